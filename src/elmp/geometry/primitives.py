@@ -1,0 +1,256 @@
+"""Posed geometric primitives (box, cylinder, sphere): the one shape vocabulary of elmp.
+
+Scenes and tools are unions of these. Each primitive knows its pose, its exact surface area,
+how to sample its surface uniformly by area, its exact signed distance (numpy, for sampling and
+tests; the batched torch version lives in :mod:`elmp.geometry.sdf`), its mesh (trimesh) and its
+dictionary form of ``INTERFACES.md`` (``center``, ``quaternion`` wxyz, ``half_extents`` /
+``radius`` / ``height`` = full height).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Union
+
+import numpy as np
+
+from elmp.errors import InputError, as_positive, as_unit_quaternion, as_vector, require_key, require_mapping
+from elmp.geometry.transforms import invert_transform_np, pose_to_matrix_np, transform_points_np
+
+IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
+
+
+def _box_sdf_local(p: np.ndarray, h: np.ndarray) -> np.ndarray:
+    q = np.abs(p) - h
+    return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+
+
+def _cylinder_sdf_local(p: np.ndarray, r: float, hh: float) -> np.ndarray:
+    q = np.stack([np.linalg.norm(p[..., :2], axis=-1) - r, np.abs(p[..., 2]) - hh], axis=-1)
+    return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+
+
+@dataclass(frozen=True)
+class _Posed:
+    center: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]
+
+    @property
+    def T(self) -> np.ndarray:
+        """T_frame_primitive (4,4): the primitive's pose in its parent frame (world or TCP)."""
+        return pose_to_matrix_np(self.center, self.quaternion)
+
+    def sdf(self, points) -> np.ndarray:
+        """Exact signed distance (m) of points (N,3) in the parent frame; negative inside."""
+        local = transform_points_np(invert_transform_np(self.T), np.atleast_2d(points))
+        return self._sdf_local(local)
+
+    def sample_surface(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n points (n,3), uniform by area on the surface, in the parent frame."""
+        return transform_points_np(self.T, self._sample_local(n, rng))
+
+    def transformed(self, T_new_parent: np.ndarray):
+        """The same primitive expressed in another frame: T_new_parent @ T_parent_prim."""
+        from elmp.geometry.transforms import matrix_to_pose_np
+
+        c, q = matrix_to_pose_np(np.asarray(T_new_parent) @ self.T)
+        return self._replace_pose(tuple(c.tolist()), tuple(q.tolist()))
+
+
+@dataclass(frozen=True)
+class Box(_Posed):
+    half_extents: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str = ""
+    type: str = field(default="box", init=False)
+
+    @property
+    def is_padding(self) -> bool:
+        return min(self.half_extents) <= 0.0
+
+    @property
+    def area(self) -> float:
+        a, b, c = self.half_extents
+        return 8.0 * (a * b + b * c + a * c)
+
+    @property
+    def bounding_radius(self) -> float:
+        return float(np.linalg.norm(self.half_extents))
+
+    def _sdf_local(self, p):
+        return _box_sdf_local(p, np.asarray(self.half_extents))
+
+    def _sample_local(self, n, rng):
+        h = np.asarray(self.half_extents)
+        face_areas = np.array([h[1] * h[2], h[1] * h[2], h[0] * h[2], h[0] * h[2], h[0] * h[1], h[0] * h[1]])
+        face = rng.choice(6, size=n, p=face_areas / face_areas.sum())
+        p = rng.uniform(-1.0, 1.0, size=(n, 3)) * h
+        axis = face // 2
+        sign = np.where(face % 2 == 0, 1.0, -1.0)
+        p[np.arange(n), axis] = sign * h[axis]
+        return p
+
+    def mesh(self):
+        import trimesh
+
+        return trimesh.creation.box(extents=2 * np.asarray(self.half_extents), transform=self.T)
+
+    def _replace_pose(self, c, q):
+        return Box(c, q, self.half_extents, self.name)
+
+    def to_dict(self) -> dict:
+        return {"type": "box", "name": self.name, "center": list(self.center),
+                "quaternion": list(self.quaternion), "half_extents": list(self.half_extents)}
+
+
+@dataclass(frozen=True)
+class Cylinder(_Posed):
+    """Axis along the local z; ``height`` is the full height."""
+
+    radius: float = 0.0
+    height: float = 0.0
+    name: str = ""
+    type: str = field(default="cylinder", init=False)
+
+    @property
+    def is_padding(self) -> bool:
+        return self.radius <= 0.0 or self.height <= 0.0
+
+    @property
+    def area(self) -> float:
+        return 2 * np.pi * self.radius * self.height + 2 * np.pi * self.radius**2
+
+    @property
+    def bounding_radius(self) -> float:
+        return float(np.hypot(self.radius, self.height / 2))
+
+    def _sdf_local(self, p):
+        return _cylinder_sdf_local(p, self.radius, self.height / 2)
+
+    def _sample_local(self, n, rng):
+        r, hh = self.radius, self.height / 2
+        side = 2 * np.pi * r * self.height
+        cap = np.pi * r * r
+        part = rng.choice(3, size=n, p=np.array([side, cap, cap]) / (side + 2 * cap))
+        theta = rng.uniform(0, 2 * np.pi, size=n)
+        rho = np.where(part == 0, r, r * np.sqrt(rng.uniform(0, 1, size=n)))
+        z = np.where(part == 0, rng.uniform(-hh, hh, size=n), np.where(part == 1, hh, -hh))
+        return np.stack([rho * np.cos(theta), rho * np.sin(theta), z], axis=-1)
+
+    def mesh(self):
+        import trimesh
+
+        return trimesh.creation.cylinder(radius=self.radius, height=self.height, sections=32, transform=self.T)
+
+    def _replace_pose(self, c, q):
+        return Cylinder(c, q, self.radius, self.height, self.name)
+
+    def to_dict(self) -> dict:
+        return {"type": "cylinder", "name": self.name, "center": list(self.center),
+                "quaternion": list(self.quaternion), "radius": self.radius, "height": self.height}
+
+
+@dataclass(frozen=True)
+class Sphere(_Posed):
+    radius: float = 0.0
+    name: str = ""
+    type: str = field(default="sphere", init=False)
+
+    @property
+    def is_padding(self) -> bool:
+        return self.radius <= 0.0
+
+    @property
+    def area(self) -> float:
+        return 4 * np.pi * self.radius**2
+
+    @property
+    def bounding_radius(self) -> float:
+        return self.radius
+
+    def _sdf_local(self, p):
+        return np.linalg.norm(p, axis=-1) - self.radius
+
+    def _sample_local(self, n, rng):
+        v = rng.normal(size=(n, 3))
+        return self.radius * v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+    def mesh(self):
+        import trimesh
+
+        m = trimesh.creation.icosphere(subdivisions=2, radius=self.radius)
+        m.apply_transform(self.T)
+        return m
+
+    def _replace_pose(self, c, q):
+        return Sphere(c, q, self.radius, self.name)
+
+    def to_dict(self) -> dict:
+        return {"type": "sphere", "name": self.name, "center": list(self.center), "radius": self.radius}
+
+
+Primitive = Union[Box, Cylinder, Sphere]
+PRIMITIVE_TYPES = ("box", "cylinder", "sphere")
+
+
+def primitive_from_dict(d, where: str = "") -> Primitive:
+    """Parse one primitive of INTERFACES.md; raises :class:`InputError` naming the bad field."""
+    d = require_mapping(d, where)
+    kind = require_key(d, "type", where)
+    if kind not in PRIMITIVE_TYPES:
+        raise InputError(f"unknown primitive type {kind!r} (expected one of {PRIMITIVE_TYPES})", f"{where}.type")
+    center = as_vector(require_key(d, "center", where), 3, f"{where}.center")
+    name = str(d.get("name", ""))
+    if kind == "sphere":
+        quat = as_unit_quaternion(d["quaternion"], f"{where}.quaternion") if "quaternion" in d else IDENTITY_QUAT
+        return Sphere(center, quat, as_positive(require_key(d, "radius", where), f"{where}.radius"), name)
+    quat = as_unit_quaternion(require_key(d, "quaternion", where), f"{where}.quaternion")
+    if kind == "box":
+        he = as_vector(require_key(d, "half_extents", where), 3, f"{where}.half_extents")
+        for i, v in enumerate(he):
+            as_positive(v, f"{where}.half_extents[{i}]")
+        return Box(center, quat, he, name)
+    radius = as_positive(require_key(d, "radius", where), f"{where}.radius")
+    height = as_positive(require_key(d, "height", where), f"{where}.height")
+    return Cylinder(center, quat, radius, height, name)
+
+
+def union_sdf(primitives, points) -> np.ndarray:
+    """min over primitives of their exact SDF; +inf for an empty list. points (N,3) -> (N,)."""
+    points = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    out = np.full(len(points), np.inf)
+    for p in primitives:
+        if not p.is_padding:
+            out = np.minimum(out, p.sdf(points))
+    return out
+
+
+def sample_union_surface(primitives, n: int, rng: np.random.Generator, exclude_inside: bool = True) -> np.ndarray:
+    """n points (n,3) uniform by area on the *outer* surface of a union of primitives.
+
+    Points of one primitive's surface that lie inside another primitive (hidden faces) are
+    rejected when ``exclude_inside`` and re-drawn, so the cloud shows what a camera could see.
+    """
+    prims = [p for p in primitives if not p.is_padding]
+    if not prims:
+        raise InputError("cannot sample points on an empty set of primitives", "obstacles")
+    areas = np.array([p.area for p in prims])
+    out: list[np.ndarray] = []
+    have = 0
+    for _ in range(20):
+        m = max(int(1.3 * (n - have)) + 8, 16)
+        counts = rng.multinomial(m, areas / areas.sum())
+        pts = np.concatenate([p.sample_surface(int(c), rng) for p, c in zip(prims, counts) if c > 0])
+        if exclude_inside and len(prims) > 1:
+            # inside another primitive by more than 1 mm -> hidden
+            keep = np.ones(len(pts), dtype=bool)
+            for p in prims:
+                keep &= p.sdf(pts) > -1e-3
+            pts = pts[keep]
+        out.append(pts)
+        have += len(pts)
+        if have >= n:
+            break
+    pts = np.concatenate(out)
+    if len(pts) < n:  # fully hidden union (degenerate); fall back to plain sampling
+        pts = np.concatenate([pts, prims[0].sample_surface(n - len(pts), rng)])
+    return pts[rng.permutation(len(pts))[:n]]

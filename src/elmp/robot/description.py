@@ -1,0 +1,281 @@
+"""Robot descriptions: a serial URDF arm compiled into a flat list of frames.
+
+A :class:`RobotDescription` holds everything the maths needs and nothing of learning: the frame
+tree in topological order (parent index, fixed origin, joint type/axis, which actuated joint
+drives it), joint limits, named frames (flange, TCP), collision meshes per link, fixed values
+of non-actuated joints (the Panda's fingers) and the links a held tool may touch.
+
+:func:`panda` builds the Franka Panda from the URDF that ships inside ``pybullet_data``, with
+the Franka datasheet limits (the URDF's ``<limit>`` tags are older and wider). Another serial
+arm is plugged in by calling :func:`from_urdf` with its own names and limits.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from elmp.errors import InputError
+from elmp.geometry.transforms import rpy_to_matrix_np
+
+FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
+_JOINT_TYPES = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
+
+
+@dataclass(frozen=True)
+class CollisionMesh:
+    path: str
+    T_link_mesh: np.ndarray  # (4,4)
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class RobotDescription:
+    """A serial arm compiled to frames. Frame ``i`` has pose ``T_world_i = T_world_parent[i] @
+    origin[i] @ J_i(q)``; ``J_i`` is a rotation/translation along ``axis[i]`` by
+    ``q[joint_index[i]]`` (actuated), by ``fixed_value[i]`` (a joint held fixed), or identity."""
+
+    name: str
+    urdf_path: str
+    frame_names: tuple[str, ...]
+    parent: tuple[int, ...]  # -1 for the root
+    origin: np.ndarray  # (F,4,4)
+    joint_type: tuple[int, ...]
+    axis: np.ndarray  # (F,3)
+    joint_index: tuple[int, ...]  # actuated joint driving the frame, or -1
+    fixed_value: tuple[float, ...]  # value of a non-actuated movable joint (e.g. fingers)
+    joint_names: tuple[str, ...]
+    lower: np.ndarray  # (dof,)
+    upper: np.ndarray
+    velocity_limits: np.ndarray
+    neutral: np.ndarray
+    flange: str
+    tcp: str
+    collision_meshes: dict = field(default_factory=dict)  # link name -> list[CollisionMesh]
+    tool_allowed_links: tuple[str, ...] = ()
+
+    @property
+    def dof(self) -> int:
+        return len(self.joint_names)
+
+    def frame_index(self, name: str) -> int:
+        try:
+            return self.frame_names.index(name)
+        except ValueError:
+            raise KeyError(f"robot {self.name!r} has no frame {name!r}; frames: {self.frame_names}") from None
+
+    @property
+    def collision_links(self) -> tuple[str, ...]:
+        """Links with collision geometry, in frame order."""
+        return tuple(n for n in self.frame_names if n in self.collision_meshes)
+
+    def adjacent(self, a: str, b: str) -> bool:
+        """True when two collision links are neighbours: one is the other's nearest ancestor
+        with geometry (frames without geometry, such as the flange, are looked through)."""
+        return self._geometric_parent(a) == b or self._geometric_parent(b) == a
+
+    def _geometric_parent(self, name: str) -> str | None:
+        i = self.parent[self.frame_index(name)]
+        while i >= 0:
+            if self.frame_names[i] in self.collision_meshes:
+                return self.frame_names[i]
+            i = self.parent[i]
+        return None
+
+    def check_within_limits(self, q, where: str = "q", tol: float = 1e-6) -> None:
+        """Raise :class:`InputError` naming the first joint outside its limits (or not finite)."""
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape[-1] != self.dof:
+            raise InputError(f"expected {self.dof} joint values, got {q.shape[-1]}", where)
+        for i in range(self.dof):
+            v = q[..., i]
+            if not np.all(np.isfinite(v)):
+                raise InputError(f"joint {self.joint_names[i]} is not finite", f"{where}[{i}]")
+            if np.any(v < self.lower[i] - tol) or np.any(v > self.upper[i] + tol):
+                bad = float(np.ravel(v)[np.argmax(np.ravel((v < self.lower[i] - tol) | (v > self.upper[i] + tol)))])
+                raise InputError(
+                    f"joint {self.joint_names[i]} = {bad:.4f} outside limits "
+                    f"[{self.lower[i]:.4f}, {self.upper[i]:.4f}]",
+                    f"{where}[{i}]",
+                )
+
+    def within_limits(self, q, tol: float = 1e-6) -> np.ndarray:
+        q = np.asarray(q)
+        return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
+
+
+def _silence_urdf_parser() -> None:
+    from pytorch_kinematics.urdf_parser_py.xml_reflection import core
+
+    core.on_error = lambda message: None
+
+
+def from_urdf(
+    urdf_path: str,
+    *,
+    name: str,
+    joint_names: list[str],
+    lower,
+    upper,
+    velocity_limits,
+    neutral,
+    flange: str,
+    tcp_parent: str,
+    tcp_offset: np.ndarray,
+    tcp_name: str = "tcp",
+    fixed_joint_values: dict[str, float] | None = None,
+    tool_allowed_links: tuple[str, ...] = (),
+    package_dir: str | None = None,
+) -> RobotDescription:
+    """Compile a serial URDF (with fixed branches, e.g. fingers) into a RobotDescription.
+
+    ``joint_names`` are the actuated joints in q order; any other movable joint must appear in
+    ``fixed_joint_values`` (mimic joints included). ``tcp_offset`` (4,4) is T_parent_tcp.
+    ``package://`` mesh paths resolve against ``package_dir`` (default: the URDF's folder).
+    """
+    from pytorch_kinematics.urdf_parser_py.urdf import URDF
+
+    _silence_urdf_parser()
+    with open(urdf_path, encoding="utf-8") as f:
+        urdf = URDF.from_xml_string(f.read())
+    package_dir = package_dir or os.path.dirname(urdf_path)
+    fixed_joint_values = dict(fixed_joint_values or {})
+
+    children: dict[str, list] = {}
+    child_links = set()
+    for j in urdf.joints:
+        children.setdefault(j.parent, []).append(j)
+        child_links.add(j.child)
+    roots = [link.name for link in urdf.links if link.name not in child_links]
+    if len(roots) != 1:
+        raise InputError(f"URDF must have exactly one root link, found {roots}", "robot", urdf_path)
+
+    names, parent, origin, jtype, axis, jidx, fval = [], [], [], [], [], [], []
+
+    def add(frame, par, T, jt, ax, ji, fv):
+        names.append(frame)
+        parent.append(par)
+        origin.append(T)
+        jtype.append(jt)
+        axis.append(ax)
+        jidx.append(ji)
+        fval.append(fv)
+
+    add(roots[0], -1, np.eye(4), FIXED, np.zeros(3), -1, 0.0)
+    stack = [roots[0]]
+    while stack:  # depth-first keeps each chain contiguous
+        link = stack.pop()
+        pi = names.index(link)
+        for j in sorted(children.get(link, []), key=lambda j: j.name, reverse=True):
+            T = np.eye(4)
+            if j.origin is not None:
+                T[:3, :3] = rpy_to_matrix_np(*(j.origin.rpy or [0, 0, 0]))
+                T[:3, 3] = j.origin.xyz or [0, 0, 0]
+            jt = _JOINT_TYPES.get(j.type)
+            if jt is None:
+                raise InputError(f"unsupported joint type {j.type!r} of joint {j.name}", "robot", urdf_path)
+            ax = np.asarray(j.axis if j.axis is not None else [1.0, 0.0, 0.0], dtype=np.float64)
+            ji, fv = -1, 0.0
+            if jt != FIXED:
+                if j.name in joint_names:
+                    ji = joint_names.index(j.name)
+                elif j.name in fixed_joint_values:
+                    fv = float(fixed_joint_values[j.name])
+                else:
+                    raise InputError(f"movable joint {j.name} is neither actuated nor given a fixed value",
+                                     "robot", urdf_path)
+            add(j.child, pi, T, jt, ax / max(np.linalg.norm(ax), 1e-12), ji, fv)
+            stack.append(j.child)
+    add(tcp_name, names.index(tcp_parent), np.asarray(tcp_offset, dtype=np.float64), FIXED, np.zeros(3), -1, 0.0)
+    missing = [n for n in joint_names if n not in [j.name for j in urdf.joints]]
+    if missing:
+        raise InputError(f"URDF has no joints {missing}", "robot.joint_names", urdf_path)
+
+    meshes: dict[str, list[CollisionMesh]] = {}
+    for link in urdf.links:
+        for c in link.collisions:
+            g = c.geometry
+            if not hasattr(g, "filename"):
+                continue
+            path = g.filename
+            if path.startswith("package://"):
+                path = os.path.join(package_dir, path[len("package://"):])
+            elif not os.path.isabs(path):
+                path = os.path.join(os.path.dirname(urdf_path), path)
+            T = np.eye(4)
+            if c.origin is not None:
+                T[:3, :3] = rpy_to_matrix_np(*(c.origin.rpy or [0, 0, 0]))
+                T[:3, 3] = c.origin.xyz or [0, 0, 0]
+            scale = tuple(g.scale) if getattr(g, "scale", None) else (1.0, 1.0, 1.0)
+            meshes.setdefault(link.name, []).append(CollisionMesh(path, T, scale))
+
+    return RobotDescription(
+        name=name,
+        urdf_path=urdf_path,
+        frame_names=tuple(names),
+        parent=tuple(parent),
+        origin=np.stack(origin),
+        joint_type=tuple(jtype),
+        axis=np.stack(axis),
+        joint_index=tuple(jidx),
+        fixed_value=tuple(fval),
+        joint_names=tuple(joint_names),
+        lower=np.asarray(lower, dtype=np.float64),
+        upper=np.asarray(upper, dtype=np.float64),
+        velocity_limits=np.asarray(velocity_limits, dtype=np.float64),
+        neutral=np.asarray(neutral, dtype=np.float64),
+        flange=flange,
+        tcp=tcp_name,
+        collision_meshes=meshes,
+        tool_allowed_links=tuple(tool_allowed_links),
+    )
+
+
+# ----------------------------------------------------------------------------- Franka Panda
+
+#: Franka datasheet limits (rad); the URDF in pybullet_data carries older, wider ones.
+PANDA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+PANDA_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+PANDA_VELOCITY = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+PANDA_NEUTRAL = np.array([-0.018, -0.760, 0.020, -2.342, 0.030, 1.541, 0.753])
+PANDA_TCP_OFFSET = 0.1034  # m along panda_hand z
+PANDA_FINGER_OPENING = 0.04  # m per finger, fully open
+
+
+def panda_urdf_path() -> str:
+    import pybullet_data
+
+    return os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+
+
+@lru_cache(maxsize=1)
+def panda() -> RobotDescription:
+    """The Franka Panda with its hand, fingers fixed fully open, TCP = panda_hand + 0.1034 m z."""
+    T_tcp = np.eye(4)
+    T_tcp[2, 3] = PANDA_TCP_OFFSET
+    return from_urdf(
+        panda_urdf_path(),
+        name="panda",
+        joint_names=[f"panda_joint{i}" for i in range(1, 8)],
+        lower=PANDA_LOWER,
+        upper=PANDA_UPPER,
+        velocity_limits=PANDA_VELOCITY,
+        neutral=PANDA_NEUTRAL,
+        flange="panda_link8",
+        tcp_parent="panda_hand",
+        tcp_offset=T_tcp,
+        fixed_joint_values={"panda_finger_joint1": PANDA_FINGER_OPENING, "panda_finger_joint2": PANDA_FINGER_OPENING},
+        tool_allowed_links=("panda_link7", "panda_link8", "panda_hand", "panda_leftfinger", "panda_rightfinger"),
+    )
+
+
+ROBOTS = {"panda": panda}
+
+
+def get_robot(name: str = "panda") -> RobotDescription:
+    if name not in ROBOTS:
+        raise InputError(f"unknown robot {name!r}; known: {sorted(ROBOTS)}", "robot")
+    return ROBOTS[name]()

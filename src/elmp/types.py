@@ -1,0 +1,172 @@
+"""The small typed values that stages hand each other: Pose, Scene, Problem, Trajectory.
+
+Units are metres and radians, quaternions are (w, x, y, z), obstacle poses are in the robot
+base frame (``panda_link0``), tool primitives are in the TCP frame. Each value has a
+``to_dict`` / ``from_dict`` pair matching ``INTERFACES.md``; ``from_dict`` validates and raises
+:class:`elmp.errors.InputError` naming the offending field. Unknown keys are kept in ``extras``
+and written back, so files round-trip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from elmp.errors import (
+    InputError,
+    as_vector,
+    as_unit_quaternion,
+    require_key,
+    require_mapping,
+)
+from elmp.geometry.primitives import Primitive, primitive_from_dict, sample_union_surface, union_sdf
+from elmp.geometry.transforms import matrix_to_pose_np, pose_to_matrix_np
+from elmp.tools.tool import Tool
+
+
+@dataclass(frozen=True)
+class Pose:
+    position: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return pose_to_matrix_np(self.position, self.quaternion)
+
+    @staticmethod
+    def from_matrix(T) -> Pose:
+        p, q = matrix_to_pose_np(T)
+        return Pose(tuple(p.tolist()), tuple(q.tolist()))
+
+    def to_dict(self) -> dict:
+        return {"position": list(self.position), "quaternion": list(self.quaternion)}
+
+    @staticmethod
+    def from_dict(d, where: str = "pose") -> Pose:
+        d = require_mapping(d, where)
+        return Pose(
+            as_vector(require_key(d, "position", where), 3, f"{where}.position"),
+            as_unit_quaternion(require_key(d, "quaternion", where), f"{where}.quaternion"),
+        )
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A static environment: a union of posed primitives in the robot base frame."""
+
+    obstacles: tuple[Primitive, ...]
+    extras: dict = field(default_factory=dict, compare=False)
+
+    def sdf(self, points) -> np.ndarray:
+        """Exact signed distance of world points (N,3) to the scene (numpy; +inf if empty)."""
+        return union_sdf(self.obstacles, points)
+
+    def sample_surface(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n visible surface points (n,3), uniform by area."""
+        return sample_union_surface(self.obstacles, n, rng)
+
+    def mesh(self):
+        import trimesh
+
+        return trimesh.util.concatenate([o.mesh() for o in self.obstacles if not o.is_padding])
+
+    def to_dict(self) -> dict:
+        return {**self.extras, "obstacles": [o.to_dict() for o in self.obstacles]}
+
+    @staticmethod
+    def from_dict(d, where: str = "scene") -> Scene:
+        d = require_mapping(d, where)
+        obs = require_key(d, "obstacles", where)
+        if not isinstance(obs, list):
+            raise InputError("expected a list of obstacles", f"{where}.obstacles")
+        prims = tuple(primitive_from_dict(o, f"{where}.obstacles[{i}]") for i, o in enumerate(obs))
+        return Scene(prims, {k: v for k, v in d.items() if k != "obstacles"})
+
+
+PROBLEM_KEYS = ("id", "env", "scene", "tool", "start", "target", "hard", "goal_configuration")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Move the robot holding ``tool`` from joint configuration ``start`` to TCP pose ``target``."""
+
+    id: str
+    env: str
+    scene: Scene
+    tool: Tool | None
+    start: tuple[float, ...]
+    target: Pose
+    hard: bool = False
+    goal_configuration: tuple[float, ...] | None = None
+    extras: dict = field(default_factory=dict, compare=False)
+
+    def to_dict(self) -> dict:
+        d = dict(self.extras)
+        d.update(
+            id=self.id,
+            env=self.env,
+            scene=self.scene.to_dict(),
+            tool=None if self.tool is None else self.tool.to_dict(),
+            start=list(self.start),
+            target=self.target.to_dict(),
+            hard=bool(self.hard),
+        )
+        if self.goal_configuration is not None:
+            d["goal_configuration"] = list(self.goal_configuration)
+        return d
+
+    @staticmethod
+    def from_dict(d, where: str = "problem", robot=None) -> Problem:
+        """Parse and validate; with ``robot`` (a RobotDescription) joints are checked against limits."""
+        d = require_mapping(d, where)
+        pid = require_key(d, "id", where)
+        if not isinstance(pid, str) or not pid:
+            raise InputError(f"expected a non-empty string, got {pid!r}", f"{where}.id")
+        env = require_key(d, "env", where)
+        if not isinstance(env, str) or not env:
+            raise InputError(f"expected a non-empty string, got {env!r}", f"{where}.env")
+        scene = Scene.from_dict(require_key(d, "scene", where), f"{where}.scene")
+        tool_d = require_key(d, "tool", where)
+        tool = None if tool_d is None else Tool.from_dict(tool_d, f"{where}.tool")
+        ndof = 7 if robot is None else robot.dof
+        start = as_vector(require_key(d, "start", where), ndof, f"{where}.start")
+        target = Pose.from_dict(require_key(d, "target", where), f"{where}.target")
+        hard = d.get("hard", False)
+        if not isinstance(hard, bool):
+            raise InputError(f"expected true or false, got {hard!r}", f"{where}.hard")
+        goal = d.get("goal_configuration")
+        if goal is not None:
+            goal = as_vector(goal, ndof, f"{where}.goal_configuration")
+        if robot is not None:
+            robot.check_within_limits(start, f"{where}.start")
+            if goal is not None:
+                robot.check_within_limits(goal, f"{where}.goal_configuration")
+        extras = {k: v for k, v in d.items() if k not in PROBLEM_KEYS}
+        return Problem(pid, env, scene, tool, start, target, hard, goal, extras)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A joint-space path (T,7) sampled every ``dt`` seconds, with how it was made."""
+
+    problem_id: str
+    configurations: np.ndarray
+    dt: float = 0.08
+    planner: str = ""
+    planning_time_s: float | None = None
+    first_action_time_s: float | None = None
+    extras: dict = field(default_factory=dict, compare=False)
+
+    def to_dict(self) -> dict:
+        d = dict(self.extras)
+        d.update(
+            format="elmp.trajectory/1",
+            problem_id=self.problem_id,
+            dt=self.dt,
+            configurations=np.asarray(self.configurations).tolist(),
+            planner=self.planner,
+            planning_time_s=self.planning_time_s,
+            first_action_time_s=self.first_action_time_s,
+        )
+        return d
