@@ -212,14 +212,18 @@ def from_urdf(
             scale = tuple(g.scale) if getattr(g, "scale", None) else (1.0, 1.0, 1.0)
             meshes.setdefault(link.name, []).append(CollisionMesh(path, T, scale))
 
+    origin_arr = np.stack(origin)
+    axis_arr = np.stack(axis)
+    origin_arr.setflags(write=False)  # shared by every model built from it
+    axis_arr.setflags(write=False)
     return RobotDescription(
         name=name,
         urdf_path=urdf_path,
         frame_names=tuple(names),
         parent=tuple(parent),
-        origin=np.stack(origin),
+        origin=origin_arr,
         joint_type=tuple(jtype),
-        axis=np.stack(axis),
+        axis=axis_arr,
         joint_index=tuple(jidx),
         fixed_value=tuple(fval),
         joint_names=tuple(joint_names),

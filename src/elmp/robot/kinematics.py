@@ -18,8 +18,9 @@ class Kinematics:
         self.robot = robot
         self.dtype = dtype
         self.device = torch.device(device)
-        self.origin = torch.as_tensor(robot.origin, dtype=dtype, device=self.device)  # (F,4,4)
-        self.axis = torch.as_tensor(robot.axis, dtype=dtype, device=self.device)  # (F,3)
+        # a copy: the description is shared and must never change
+        self.origin = torch.tensor(robot.origin, dtype=dtype, device=self.device)  # (F,4,4)
+        self.axis = torch.tensor(robot.axis, dtype=dtype, device=self.device)  # (F,3)
         self.lower = torch.as_tensor(robot.lower, dtype=dtype, device=self.device)
         self.upper = torch.as_tensor(robot.upper, dtype=dtype, device=self.device)
         # Joint transforms that do not depend on q are folded into the origin once.

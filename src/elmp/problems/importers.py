@@ -1,0 +1,597 @@
+"""Importers of external problem sets: robometrics YAML and MoveIt scene + request YAML pairs.
+
+Both produce :class:`~elmp.types.Problem` values in elmp's conventions (metres, radians,
+quaternions w, x, y, z, obstacles in ``panda_link0``, target = TCP pose). Every error is an
+:class:`~elmp.errors.InputError` naming the file and the field inside it.
+
+robometrics (``robometrics_demo_set.yaml``, the cuRobo / MotionBenchMaker evaluation sets)
+    Top-level keys are problem-set names, each a list of problems with ``start`` (7),
+    ``goal_ik`` (a list of goal configurations), ``goal_pose`` (``frame``, ``position_xyz``,
+    ``quaternion_wxyz``), ``obstacles`` (``cuboid``: name -> ``dims`` full sizes + ``pose``
+    ``[x, y, z, qw, qx, qy, qz]``; ``cylinder``: name -> ``radius``, ``height`` full height,
+    ``pose``; ``sphere``: name -> ``radius``, ``position`` or ``pose``) and ``world_frame``.
+
+    The ``goal_pose`` convention, checked on the demo set by FK of ``goal_ik[0]``: it is the pose
+    of ``panda_hand`` (its ``frame`` key says so), position + quaternion **w, x, y, z** -- FK of
+    ``panda_hand`` at ``goal_ik[0]`` matches it to < 5e-7 m and < 7e-5 deg on all five problems,
+    while reading the quaternion as x, y, z, w is off by ~180 deg. Our TCP is ``panda_hand`` +
+    0.1034 m along the hand's z axis, so the imported ``target`` (= FK TCP pose of ``goal_ik[0]``)
+    has the same orientation as ``goal_pose`` and a position 0.1034 m further along the hand's z
+    axis. The original ``goal_pose`` (and the other ``goal_ik``) are kept in
+    ``extras["robometrics"]``. Note the sets include ``cube_robot_stand``, a box under the robot
+    whose top face is the z = 0 plane of ``panda_link0``.
+
+MoveIt (MotionBenchMaker's ``sceneNNNN.yaml`` + ``requestNNNN.yaml``)
+    The scene is a ``moveit_msgs/PlanningScene``: ``world.collision_objects`` with ``primitives``
+    (``BOX`` dimensions = full sizes, ``CYLINDER`` = [height, radius], ``SPHERE`` = [radius];
+    types as names in any case or as the shape_msgs numbers 1 box, 2 sphere, 3 cylinder),
+    ``primitive_poses`` (orientation x, y, z, w, converted to w, x, y, z) and an optional object
+    ``pose`` that the primitive poses are relative to (T_base_prim = T_base_obj @ T_obj_prim).
+    Positions / orientations may be lists or ``{x, y, z(, w)}`` mappings. Frames other than the
+    base (``panda_link0``, ``world`` or empty) are refused unless the scene's
+    ``fixed_frame_transforms`` states an identity transform from the base to that frame.
+    The request is a ``moveit_msgs/MotionPlanRequest``: the start is
+    ``start_state.joint_state`` (the arm joints picked by name, fingers ignored; the scene's
+    ``robot_state`` is used when the request has none) and the goal is the first of
+    ``goal_constraints``, which must hold ``joint_constraints`` for every arm joint; the target
+    is the FK TCP pose of the goal joints.
+
+Joint values outside the datasheet limits by at most ``clip_tol`` (default 1e-6 rad, e.g.
+float32 rounding) are clipped onto the limits, and the clipped fields are listed in
+``extras["clipped_to_limits"]``; larger violations raise an InputError naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from elmp.errors import InputError, as_float, as_positive, as_vector, require_key, require_mapping
+from elmp.geometry.primitives import Box, Cylinder, Sphere
+from elmp.geometry.transforms import matrix_to_pose_np, pose_to_matrix_np, rotation_angle_between_np
+from elmp.problems.io import ProblemSet, read_text
+from elmp.types import Pose, Problem, Scene
+
+#: frames accepted as the robot base frame (obstacles are in ``panda_link0``)
+BASE_FRAMES = frozenset({"", "world", "panda_link0"})
+IMPORT_FORMATS = ("robometrics", "moveit")
+DEFAULT_CLIP_TOL = 1e-6
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _robot(robot):
+    from elmp.robot.description import get_robot, panda
+
+    if robot is None:
+        return panda()
+    if isinstance(robot, str):
+        return get_robot(robot)
+    return robot
+
+
+def _is_base_frame(frame: str) -> bool:
+    return frame.lstrip("/") in BASE_FRAMES
+
+
+def _load_yaml(path):
+    """Parse a YAML file; InputError naming the file (and line/column of a syntax error)."""
+    import yaml
+
+    text = read_text(path, "YAML file")
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+    try:
+        return yaml.load(text, Loader=loader)  # noqa: S506 - a safe loader
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise InputError(f"not valid YAML: {problem}{where}", source=str(path)) from None
+
+
+def _join(where: str, key) -> str:
+    if isinstance(key, int):
+        return f"{where}[{key}]"
+    return f"{where}.{key}" if where else str(key)
+
+
+def _require_list(obj, where: str, nonempty: bool = False) -> list:
+    if isinstance(obj, (str, bytes)) or not isinstance(obj, Sequence):
+        raise InputError(f"expected a list, got {type(obj).__name__}", where or "<root>")
+    if nonempty and not obj:
+        raise InputError("expected a non-empty list", where)
+    return list(obj)
+
+
+def _quat_wxyz(q, where: str, order: str, tol: float = 1e-3) -> tuple[float, float, float, float]:
+    """A unit quaternion given in ``order`` ("wxyz" or "xyzw"), returned as w, x, y, z."""
+    v = as_vector(q, 4, where)
+    n = math.sqrt(sum(c * c for c in v))
+    if n == 0.0 and order == "xyzw":  # MoveIt treats an all-zero quaternion as the identity
+        return (1.0, 0.0, 0.0, 0.0)
+    if abs(n - 1.0) > tol:
+        names = ", ".join(order)
+        raise InputError(f"quaternion ({names}) must have unit norm, got norm {n:.6g}", where)
+    v = tuple(c / n for c in v)
+    return v if order == "wxyz" else (v[3], v[0], v[1], v[2])  # type: ignore[return-value]
+
+
+def _vec_or_mapping(obj, keys: str, where: str) -> tuple[float, ...]:
+    """A vector given as a list or as a ROS-style mapping {x: .., y: .., ...}."""
+    if isinstance(obj, Mapping):
+        return tuple(as_float(require_key(obj, k, where), _join(where, k)) for k in keys)
+    return as_vector(obj, len(keys), where)
+
+
+def _fit_limits(q, robot, where: str, clip_tol: float, clipped: list[str], index_fields=None):
+    """Check q against the robot's limits: clip violations <= clip_tol (recording the field in
+    ``clipped``), raise for larger ones. ``index_fields[j]`` is the file field of joint j."""
+    q = np.asarray(q, dtype=np.float64)
+    out = np.clip(q, robot.lower, robot.upper)
+    for j in range(robot.dof):
+        f = index_fields[j] if index_fields is not None else f"{where}[{j}]"
+        excess = max(robot.lower[j] - q[j], q[j] - robot.upper[j])
+        if excess > clip_tol:
+            raise InputError(
+                f"joint {robot.joint_names[j]} = {q[j]:.6f} outside limits "
+                f"[{robot.lower[j]:.4f}, {robot.upper[j]:.4f}] by {excess:.3g}", f)
+        if excess > 0.0:
+            clipped.append(f)
+    return tuple(float(x) for x in out)
+
+
+class _FK:
+    """FK of the TCP (and other frames) in float64, built once per import."""
+
+    def __init__(self, robot):
+        import torch
+
+        from elmp.robot.kinematics import Kinematics
+
+        self._torch = torch
+        self.robot = robot
+        self.kin = Kinematics(robot, torch.float64)
+
+    def frames(self, qs, name: str) -> np.ndarray:
+        """qs (B, dof) -> T_base_frame (B, 4, 4) as numpy."""
+        q = self._torch.as_tensor(np.asarray(qs, dtype=np.float64).reshape(-1, self.robot.dof))
+        return self.kin.frame(q, name).numpy()
+
+    def tcp_pose(self, q) -> Pose:
+        return Pose.from_matrix(self.frames([q], self.robot.tcp)[0])
+
+
+def _check_robot_name(d: Mapping, key: str, robot, where: str) -> None:
+    name = d.get(key)
+    if isinstance(name, str) and name and robot.name not in name.lower():
+        raise InputError(f"the file is for robot {name!r}, not {robot.name!r}", _join(where, key))
+
+
+# ----------------------------------------------------------------------------- robometrics
+
+
+def _robometrics_obstacles(obs, where: str) -> tuple:
+    if obs is None:
+        return ()
+    obs = require_mapping(obs, where)
+    prims: list = []
+    for kind, group in obs.items():
+        gw = _join(where, kind)
+        if group is None:
+            continue
+        group = require_mapping(group, gw)
+        for name, o in group.items():
+            ow = _join(gw, name)
+            o = require_mapping(o, ow)
+            if kind == "cuboid":
+                dims = as_vector(require_key(o, "dims", ow), 3, f"{ow}.dims")
+                for k, v in enumerate(dims):
+                    as_positive(v, f"{ow}.dims[{k}]")
+                pose = as_vector(require_key(o, "pose", ow), 7, f"{ow}.pose")
+                q = _quat_wxyz(pose[3:], f"{ow}.pose[3:7]", "wxyz")
+                prims.append(Box(pose[:3], q, tuple(0.5 * v for v in dims), str(name)))
+            elif kind == "cylinder":
+                r = as_positive(require_key(o, "radius", ow), f"{ow}.radius")
+                h = as_positive(require_key(o, "height", ow), f"{ow}.height")
+                pose = as_vector(require_key(o, "pose", ow), 7, f"{ow}.pose")
+                q = _quat_wxyz(pose[3:], f"{ow}.pose[3:7]", "wxyz")
+                prims.append(Cylinder(pose[:3], q, r, h, str(name)))
+            elif kind == "sphere":
+                r = as_positive(require_key(o, "radius", ow), f"{ow}.radius")
+                if "position" in o:
+                    c = as_vector(o["position"], 3, f"{ow}.position")
+                else:
+                    c = as_vector(require_key(o, "pose", ow), 7, f"{ow}.pose")[:3]
+                prims.append(Sphere(c, (1.0, 0.0, 0.0, 0.0), r, str(name)))
+            else:
+                raise InputError(f"unsupported obstacle type {kind!r} (supported: cuboid, cylinder, sphere)",
+                                 gw)
+    return tuple(prims)
+
+
+def import_robometrics(path, robot=None, clip_tol: float = DEFAULT_CLIP_TOL) -> list[Problem]:
+    """Problems of a robometrics YAML file: id ``"{set}-{index:04d}"``, env ``"external/{set}"``,
+    no tool, target = FK TCP pose of ``goal_ik[0]``, goal_configuration = ``goal_ik[0]``."""
+    robot = _robot(robot)
+    src = str(path)
+    try:
+        doc = _load_yaml(path)
+        doc = require_mapping(doc, "")
+        if not doc:
+            raise InputError("the file holds no problem sets", "<root>")
+        entries = []  # (set name, index, where, start, goal, scene, extras)
+        for set_name, items in doc.items():
+            set_name = str(set_name)
+            items = _require_list(items, set_name)
+            for i, e in enumerate(items):
+                w = f"{set_name}[{i}]"
+                e = require_mapping(e, w)
+                frame = e.get("world_frame", "panda_link0")
+                if not isinstance(frame, str) or not _is_base_frame(frame):
+                    raise InputError(f"world frame {frame!r} is not the robot base (panda_link0)",
+                                     f"{w}.world_frame")
+                clipped: list[str] = []
+                start = as_vector(require_key(e, "start", w), robot.dof, f"{w}.start")
+                start = _fit_limits(start, robot, f"{w}.start", clip_tol, clipped)
+                goals = _require_list(require_key(e, "goal_ik", w), f"{w}.goal_ik", nonempty=True)
+                goal = as_vector(goals[0], robot.dof, f"{w}.goal_ik[0]")
+                goal = _fit_limits(goal, robot, f"{w}.goal_ik[0]", clip_tol, clipped)
+                scene = Scene(_robometrics_obstacles(e.get("obstacles"), f"{w}.obstacles"))
+                extras: dict = {
+                    "source": {"format": "robometrics", "file": os.path.basename(src), "set": set_name,
+                               "index": i},
+                    "robometrics": {k: v for k, v in e.items() if k not in ("start", "obstacles")},
+                }
+                if clipped:
+                    extras["clipped_to_limits"] = clipped
+                entries.append((set_name, i, w, start, goal, scene, extras))
+        fk = _FK(robot)
+        T_tcp = fk.frames([g for *_, g, _, _ in entries], robot.tcp) if entries else np.zeros((0, 4, 4))
+        problems = []
+        for (set_name, i, w, start, goal, scene, extras), T in zip(entries, T_tcp, strict=True):
+            _note_goal_pose_error(extras, fk, goal, w)
+            problems.append(Problem(
+                id=f"{set_name}-{i:04d}", env=f"external/{set_name}", scene=scene, tool=None, start=start,
+                target=Pose.from_matrix(T), hard=False, goal_configuration=goal, extras=extras,
+            ))
+        return problems
+    except InputError as e:
+        raise e.with_source(src) from None
+
+
+def _note_goal_pose_error(extras: dict, fk: _FK, goal, where: str) -> None:
+    """Record how far FK(goal_ik[0]) of the goal pose's own frame is from ``goal_pose``."""
+    gp = extras["robometrics"].get("goal_pose")
+    if not isinstance(gp, Mapping):
+        return
+    frame = gp.get("frame", "panda_hand")
+    if frame not in fk.robot.frame_names or "position_xyz" not in gp or "quaternion_wxyz" not in gp:
+        return
+    pos = as_vector(gp["position_xyz"], 3, f"{where}.goal_pose.position_xyz")
+    q = _quat_wxyz(gp["quaternion_wxyz"], f"{where}.goal_pose.quaternion_wxyz", "wxyz")
+    T = fk.frames([goal], frame)[0]
+    T_goal = pose_to_matrix_np(pos, q)
+    extras["goal_pose_fk_error"] = {
+        "frame": frame,
+        "position_m": float(np.linalg.norm(T[:3, 3] - T_goal[:3, 3])),
+        "orientation_rad": float(rotation_angle_between_np(T[:3, :3], T_goal[:3, :3])),
+    }
+
+
+# ----------------------------------------------------------------------------- MoveIt
+
+_SHAPES = {"box": "box", "1": "box", "sphere": "sphere", "2": "sphere",
+           "cylinder": "cylinder", "3": "cylinder", "cone": "cone", "4": "cone"}
+_ADD_OPERATIONS = {None, 0, 2, "0", "2", "\0", "\x02", "add", "append"}
+
+
+def _ros_pose(d, where: str) -> np.ndarray:
+    """T (4,4) of a geometry_msgs/Pose; orientation x, y, z, w (missing: identity)."""
+    d = require_mapping(d, where)
+    p = _vec_or_mapping(require_key(d, "position", where), "xyz", f"{where}.position")
+    o = d.get("orientation")
+    if o is None:
+        q = (1.0, 0.0, 0.0, 0.0)
+    elif isinstance(o, Mapping):
+        q = _quat_wxyz(_vec_or_mapping(o, "xyzw", f"{where}.orientation"), f"{where}.orientation", "xyzw")
+    else:
+        q = _quat_wxyz(o, f"{where}.orientation", "xyzw")
+    return pose_to_matrix_np(p, q)
+
+
+def _identity_fixed_frames(scene: Mapping) -> set[str]:
+    """Frames that ``fixed_frame_transforms`` states to be the base frame (identity transform)."""
+    out = set()
+    fft = scene.get("fixed_frame_transforms") or []
+    if not isinstance(fft, list):
+        return out
+    for t in fft:
+        if not isinstance(t, Mapping):
+            continue
+        header = t.get("header")
+        parent = (header.get("frame_id") or "") if isinstance(header, Mapping) else ""
+        child = t.get("child_frame_id")
+        tr = t.get("transform")
+        if not isinstance(child, str) or not isinstance(tr, Mapping) or not _is_base_frame(str(parent)):
+            continue
+        try:
+            p = np.asarray(_vec_or_mapping(tr.get("translation", [0, 0, 0]), "xyz", ""))
+            r = _vec_or_mapping(tr.get("rotation", [0, 0, 0, 1]), "xyzw", "")
+            q = np.asarray(_quat_wxyz(r, "", "xyzw"))
+        except InputError:
+            continue
+        if np.abs(p).max() <= 1e-9 and abs(abs(q[0]) - 1.0) <= 1e-9:
+            out.add(child.lstrip("/"))
+    return out
+
+
+def _moveit_obstacles(scene: Mapping, where: str) -> tuple:
+    world = scene.get("world")
+    if world is None:
+        return ()
+    world = require_mapping(world, _join(where, "world"))
+    objs = world.get("collision_objects")
+    if objs is None:
+        return ()
+    ow_all = _join(where, "world.collision_objects")
+    objs = _require_list(objs, ow_all)
+    identity_frames = _identity_fixed_frames(scene)
+    prims: list = []
+    for i, o in enumerate(objs):
+        ow = f"{ow_all}[{i}]"
+        o = require_mapping(o, ow)
+        oid = str(o.get("id", f"object{i}"))
+        op = o.get("operation")
+        if (op.lower() if isinstance(op, str) else op) not in _ADD_OPERATIONS:
+            raise InputError(f"unsupported operation {op!r}; only ADD / APPEND objects can be imported",
+                             f"{ow}.operation")
+        header = o.get("header")
+        frame = ""
+        if header is not None:
+            header = require_mapping(header, f"{ow}.header")
+            frame = header.get("frame_id") or ""
+            if not isinstance(frame, str):
+                raise InputError(f"expected a frame name, got {frame!r}", f"{ow}.header.frame_id")
+        if not _is_base_frame(frame) and frame.lstrip("/") not in identity_frames:
+            raise InputError(
+                f"frame {frame!r} is not the robot base (panda_link0 / world) and the scene states no "
+                "identity transform for it in fixed_frame_transforms", f"{ow}.header.frame_id")
+        for key in ("meshes", "planes"):
+            if o.get(key):
+                raise InputError(f"{key} are not supported (only box, cylinder and sphere primitives)",
+                                 f"{ow}.{key}")
+        T_obj = _ros_pose(o["pose"], f"{ow}.pose") if o.get("pose") is not None else np.eye(4)
+        shapes = _require_list(o.get("primitives") or [], f"{ow}.primitives")
+        poses = _require_list(o.get("primitive_poses") or [], f"{ow}.primitive_poses")
+        if len(poses) != len(shapes):
+            raise InputError(f"{len(shapes)} primitives but {len(poses)} primitive_poses",
+                             f"{ow}.primitive_poses")
+        for k, (s, ps) in enumerate(zip(shapes, poses, strict=True)):
+            sw = f"{ow}.primitives[{k}]"
+            s = require_mapping(s, sw)
+            kind_raw = require_key(s, "type", sw)
+            kind = _SHAPES.get(str(kind_raw).strip().lower())
+            if kind is None or kind == "cone":
+                raise InputError(
+                    f"unsupported primitive type {kind_raw!r} (supported: box, cylinder, sphere)",
+                    f"{sw}.type")
+            dims = require_key(s, "dimensions", sw)
+            dw = f"{sw}.dimensions"
+            T = T_obj @ _ros_pose(ps, f"{ow}.primitive_poses[{k}]")
+            c, q = matrix_to_pose_np(T)
+            c, q = tuple(c.tolist()), tuple(q.tolist())
+            name = oid if len(shapes) == 1 else f"{oid}/{k}"
+            if kind == "box":
+                v = as_vector(dims, 3, dw)
+                he = tuple(0.5 * as_positive(x, f"{dw}[{j}]") for j, x in enumerate(v))
+                prims.append(Box(c, q, he, name))
+            elif kind == "cylinder":  # [height, radius]
+                v = as_vector(dims, 2, dw)
+                h, r = as_positive(v[0], f"{dw}[0]"), as_positive(v[1], f"{dw}[1]")
+                prims.append(Cylinder(c, q, r, h, name))
+            else:
+                v = as_vector(dims, 1, dw)
+                prims.append(Sphere(c, (1.0, 0.0, 0.0, 0.0), as_positive(v[0], f"{dw}[0]"), name))
+    return tuple(prims)
+
+
+def _arm_joints(js, robot, where: str, clip_tol: float, clipped: list[str]) -> tuple[float, ...]:
+    """The robot's arm joints, picked by name from a sensor_msgs/JointState."""
+    js = require_mapping(js, where)
+    names = _require_list(require_key(js, "name", where), f"{where}.name")
+    pos = _require_list(require_key(js, "position", where), f"{where}.position")
+    if len(pos) != len(names):
+        raise InputError(f"{len(names)} joint names but {len(pos)} positions", f"{where}.position")
+    idx = {}
+    for k, n in enumerate(names):
+        idx.setdefault(str(n), k)
+    missing = [n for n in robot.joint_names if n not in idx]
+    if missing:
+        raise InputError(f"missing arm joints {missing}", f"{where}.name")
+    fields = [f"{where}.position[{idx[n]}]" for n in robot.joint_names]
+    q = [as_float(pos[idx[n]], f) for n, f in zip(robot.joint_names, fields, strict=True)]
+    return _fit_limits(q, robot, where, clip_tol, clipped, fields)
+
+
+def _goal_joints(req: Mapping, robot, clip_tol: float, clipped: list[str]) -> tuple[tuple[float, ...], int]:
+    gcs = _require_list(require_key(req, "goal_constraints", ""), "goal_constraints", nonempty=True)
+    gw = "goal_constraints[0]"
+    gc = require_mapping(gcs[0], gw)
+    jcs = gc.get("joint_constraints") or []
+    if not jcs:
+        kinds = [k for k in ("position_constraints", "orientation_constraints", "visibility_constraints")
+                 if gc.get(k)]
+        why = f" (it has only {', '.join(kinds)})" if kinds else ""
+        raise InputError(f"only joint-space goals can be imported: no joint_constraints{why}",
+                         f"{gw}.joint_constraints")
+    jcs = _require_list(jcs, f"{gw}.joint_constraints")
+    by_name: dict[str, tuple[float, str]] = {}
+    for k, jc in enumerate(jcs):
+        jw = f"{gw}.joint_constraints[{k}]"
+        jc = require_mapping(jc, jw)
+        n = require_key(jc, "joint_name", jw)
+        pw = f"{jw}.position"
+        by_name.setdefault(str(n), (as_float(require_key(jc, "position", jw), pw), pw))
+    missing = [n for n in robot.joint_names if n not in by_name]
+    if missing:
+        raise InputError(f"missing arm joints {missing}", f"{gw}.joint_constraints")
+    q = [by_name[n][0] for n in robot.joint_names]
+    fields = [by_name[n][1] for n in robot.joint_names]
+    return _fit_limits(q, robot, f"{gw}.joint_constraints", clip_tol, clipped, fields), len(gcs)
+
+
+def import_moveit(scene_path, request_path, robot=None, problem_id=None, *, env: str = "external/moveit",
+                  clip_tol: float = DEFAULT_CLIP_TOL) -> Problem:
+    """One problem from a MoveIt planning scene and a motion plan request (YAML files).
+
+    ``problem_id`` defaults to the request file's stem; ``env`` must be ``external/<name>``.
+    """
+    robot = _robot(robot)
+    if not env.startswith("external/") or env == "external/":
+        raise InputError(f"an imported problem's env must be 'external/<name>', got {env!r}", "env")
+    scene_src, req_src = str(scene_path), str(request_path)
+    try:
+        scene = require_mapping(_load_yaml(scene_path), "")
+        _check_robot_name(scene, "robot_model_name", robot, "")
+        obstacles = _moveit_obstacles(scene, "")
+    except InputError as e:
+        raise e.with_source(scene_src) from None
+    clipped: list[str] = []
+    try:
+        req = require_mapping(_load_yaml(request_path), "")
+        ss = req.get("start_state")
+        js = ss.get("joint_state") if isinstance(ss, Mapping) else None
+        has_start = isinstance(js, Mapping) and bool(js.get("name"))
+        if has_start:
+            start = _arm_joints(js, robot, "start_state.joint_state", clip_tol, clipped)
+        goal, n_goals = _goal_joints(req, robot, clip_tol, clipped)
+    except InputError as e:
+        raise e.with_source(req_src) from None
+    if not has_start:
+        try:
+            rs = require_key(scene, "robot_state", "")
+            js = require_key(require_mapping(rs, "robot_state"), "joint_state", "robot_state")
+            start = _arm_joints(js, robot, "robot_state.joint_state", clip_tol, clipped)
+        except InputError as e:
+            raise InputError(
+                "the request has no start_state.joint_state and the scene's robot state cannot be used: "
+                f"{e.message}",
+                e.field, scene_src) from None
+    extras: dict = {
+        "source": {"format": "moveit", "scene_file": os.path.basename(scene_src),
+                   "request_file": os.path.basename(req_src)},
+        "moveit": {k: req[k] for k in ("planner_id", "group_name", "allowed_planning_time") if k in req},
+    }
+    if scene.get("name"):
+        extras["moveit"]["scene_name"] = scene["name"]
+    if not has_start:
+        extras["moveit"]["start_from"] = "scene robot_state"
+    if n_goals > 1:
+        extras["moveit"]["goal_constraints_ignored"] = n_goals - 1
+    if clipped:
+        extras["clipped_to_limits"] = clipped
+    pid = problem_id if problem_id is not None else Path(req_src).stem
+    if not isinstance(pid, str) or not pid:
+        raise InputError(f"expected a non-empty problem id, got {pid!r}", "problem_id")
+    return Problem(
+        id=pid, env=env, scene=Scene(obstacles), tool=None, start=start,
+        target=_FK(robot).tcp_pose(goal), hard=False, goal_configuration=goal, extras=extras,
+    )
+
+
+# ----------------------------------------------------------------------------- many files
+
+_SCENE_RE = re.compile(r"^scene(?P<key>\d+)\.ya?ml$")
+_REQUEST_RE = re.compile(r"^request(?P<key>\d+)\.ya?ml$")
+
+
+def _moveit_folder_pairs(folder: Path) -> list[tuple[Path, Path, str]]:
+    """MotionBenchMaker layout: ``sceneNNNN.yaml`` + ``requestNNNN.yaml`` (``scene_sensed*`` ignored)."""
+    scenes, requests = {}, {}
+    for f in sorted(folder.iterdir()):
+        if m := _SCENE_RE.match(f.name):
+            scenes[m["key"]] = f
+        elif m := _REQUEST_RE.match(f.name):
+            requests[m["key"]] = f
+    if not scenes and not requests:
+        raise InputError("no sceneNNNN.yaml / requestNNNN.yaml pairs in this folder", source=str(folder))
+    lonely = sorted(set(scenes) ^ set(requests))
+    if lonely:
+        k = lonely[0]
+        have, lack = ("scene", "request") if k in scenes else ("request", "scene")
+        raise InputError(f"{have}{k}.yaml has no matching {lack}{k}.yaml", source=str(folder))
+    return [(scenes[k], requests[k], k) for k in sorted(scenes, key=lambda s: (len(s), s))]
+
+
+def import_problem_files(
+    paths: list[str], fmt: str, robot=None, clip_tol: float = DEFAULT_CLIP_TOL
+) -> ProblemSet:
+    """Import external problem files into one :class:`ProblemSet`.
+
+    ``fmt="robometrics"``: each path is a robometrics YAML file, or a folder whose ``*.yaml`` /
+    ``*.yml`` files are all robometrics files (read in name order).
+
+    ``fmt="moveit"``: paths are read in order; a file is a planning scene and must be followed by
+    its request file (``scene_a.yaml request_a.yaml scene_b.yaml request_b.yaml``; the problem id
+    is the request file's stem, env ``external/moveit``); a folder contributes every
+    ``sceneNNNN.yaml`` / ``requestNNNN.yaml`` pair in it (MotionBenchMaker's layout; id
+    ``"{folder}-{NNNN}"``, env ``"external/{folder}"``).
+
+    Problem ids must be unique across all files.
+    """
+    if fmt not in IMPORT_FORMATS:
+        raise InputError(f"unknown import format {fmt!r}; expected one of {list(IMPORT_FORMATS)}", "format")
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise InputError("no files to import", "paths")
+    robot = _robot(robot)
+    problems: list[Problem] = []
+    origin: dict[str, str] = {}  # id -> file it came from
+
+    def add(p: Problem, src: str) -> None:
+        if p.id in origin:
+            raise InputError(f"duplicate problem id {p.id!r} (also in {origin[p.id]})", "id", src)
+        origin[p.id] = src
+        problems.append(p)
+
+    if fmt == "robometrics":
+        files: list[Path] = []
+        for p in paths:
+            if p.is_dir():
+                found = sorted(f for f in p.iterdir() if f.suffix in (".yaml", ".yml") and f.is_file())
+                if not found:
+                    raise InputError("no .yaml files in this folder", source=str(p))
+                files.extend(found)
+            else:
+                files.append(p)
+        for f in files:
+            for prob in import_robometrics(f, robot, clip_tol=clip_tol):
+                add(prob, str(f))
+    else:
+        i = 0
+        while i < len(paths):
+            p = paths[i]
+            if p.is_dir():
+                name = p.resolve().name
+                for scene_f, req_f, key in _moveit_folder_pairs(p):
+                    add(import_moveit(scene_f, req_f, robot, f"{name}-{key}", env=f"external/{name}",
+                                      clip_tol=clip_tol), str(req_f))
+                i += 1
+                continue
+            if i + 1 >= len(paths) or paths[i + 1].is_dir():
+                raise InputError("a MoveIt scene file must be followed by its request file", "paths", str(p))
+            add(import_moveit(p, paths[i + 1], robot, clip_tol=clip_tol), str(paths[i + 1]))
+            i += 2
+    extras = {"imported_from": {"format": fmt, "files": [str(p) for p in paths]}}
+    return ProblemSet(problems, robot.name, extras)
+
+
+__all__ = ["BASE_FRAMES", "IMPORT_FORMATS", "import_moveit", "import_problem_files", "import_robometrics"]

@@ -1,0 +1,335 @@
+"""Reading and writing problem-set files (``INTERFACES.md``, format ``elmp.problems/1``).
+
+A problem-set file is UTF-8 JSON::
+
+    {"format": "elmp.problems/1", "robot": "panda", "problems": [{...}, ...], ...}
+
+:func:`load_problems` validates everything and raises :class:`elmp.errors.InputError` whose
+message names the file and the field path, e.g.
+``my.json: problems[3].target.quaternion: quaternion (w, x, y, z) must have unit norm, got norm 1.2``.
+:func:`save_problems` writes atomically (temp file in the same folder, fsync, ``os.replace``), so a
+crash never leaves a half-written file behind.
+
+Unknown keys survive a load → save round trip at the top level, per problem, per scene and per
+tool (they live in the ``extras`` of :class:`ProblemSet`, :class:`~elmp.types.Problem`,
+:class:`~elmp.types.Scene` and :class:`~elmp.tools.tool.Tool`). Unknown keys *inside a single
+obstacle or tool primitive* are not kept: primitives have no ``extras``.
+
+A problem's ``"tool"`` may also be given by name only (``"tool": "wrench-3"``); it is then built
+with :func:`elmp.tools.make_tool` and written back in full.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from elmp.errors import InputError, require_key, require_mapping
+from elmp.types import Problem
+
+FORMAT = "elmp.problems/1"
+
+#: environment names of the sampled problem families; imported sets use ``external/<name>``
+ENV_NAMES = frozenset({"tabletop", "cubby", "dresser", "cabinet", "bin", "external"})
+EXTERNAL_PREFIX = "external/"
+
+_TOP_LEVEL_KEYS = ("format", "robot", "problems")
+
+
+@dataclass
+class ProblemSet:
+    """An ordered list of problems for one robot, plus unknown top-level keys (kept on write)."""
+
+    problems: list[Problem]
+    robot: str = "panda"
+    extras: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.problems)
+
+    def __iter__(self) -> Iterator[Problem]:
+        return iter(self.problems)
+
+    def __getitem__(self, i):
+        return self.problems[i]
+
+    def by_id(self, problem_id: str) -> Problem:
+        for p in self.problems:
+            if p.id == problem_id:
+                return p
+        raise KeyError(problem_id)
+
+
+def is_known_env(name: str) -> bool:
+    """True for the built-in environment names and for ``external/<anything>``."""
+    return name in ENV_NAMES or (name.startswith(EXTERNAL_PREFIX) and len(name) > len(EXTERNAL_PREFIX))
+
+
+# ----------------------------------------------------------------------------- dict <-> ProblemSet
+
+
+def _make_named_tool(name: str, where: str):
+    """Build a tool from its name with ``elmp.tools.make_tool`` (imported lazily)."""
+    from elmp.tools.tool import Tool
+
+    if not name:
+        raise InputError("a tool name must be a non-empty string", where)
+    try:
+        from elmp.tools import make_tool
+    except ImportError:
+        try:
+            from elmp.tools.generator import make_tool
+        except ImportError:
+            raise InputError(
+                f"tool {name!r} is given by name, but this installation has no tool generator "
+                "(elmp.tools.make_tool); give the tool's primitives instead", where
+            ) from None
+    try:
+        tool = make_tool(name)
+    except InputError as e:
+        raise InputError(e.message, where) from e
+    except (KeyError, ValueError, TypeError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        raise InputError(f"unknown or invalid tool name {name!r}: {msg}", where) from e
+    if isinstance(tool, dict):
+        tool = Tool.from_dict(tool, where)
+    if not isinstance(tool, Tool):
+        raise InputError(f"make_tool({name!r}) returned {type(tool).__name__}, not a Tool", where)
+    return tool
+
+
+def _exact_unit_quaternion(parsed, raw):
+    """The file's own quaternion when it is already unit to 1e-12, else the parsed one.
+
+    ``as_unit_quaternion`` always divides by the norm, which is not idempotent in floating point
+    (q/|q| may differ from q in the last bit even when |q| = 1 to 1e-16); keeping the file's
+    values when they are already normalised makes load -> save -> load exact.
+    """
+    if (isinstance(raw, (list, tuple)) and len(raw) == 4
+            and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in raw)):
+        v = tuple(float(c) for c in raw)
+        if all(math.isfinite(c) for c in v) and abs(math.sqrt(sum(c * c for c in v)) - 1.0) <= 1e-12:
+            return v
+    return parsed
+
+
+def _with_exact_quaternions(prims: tuple, raw_list) -> tuple:
+    if not isinstance(raw_list, list) or len(raw_list) != len(prims):
+        return prims
+    out = []
+    for prim, raw in zip(prims, raw_list, strict=True):
+        q = _exact_unit_quaternion(prim.quaternion, raw.get("quaternion") if isinstance(raw, dict) else None)
+        out.append(prim if q == prim.quaternion else dataclasses.replace(prim, quaternion=q))
+    return tuple(out)
+
+
+def _keep_file_quaternions(p: Problem, d) -> Problem:
+    target = p.target
+    q = _exact_unit_quaternion(target.quaternion, (d.get("target") or {}).get("quaternion"))
+    if q != target.quaternion:
+        target = dataclasses.replace(target, quaternion=q)
+    raw_obstacles = (d.get("scene") or {}).get("obstacles")
+    scene = dataclasses.replace(p.scene, obstacles=_with_exact_quaternions(p.scene.obstacles, raw_obstacles))
+    tool = p.tool
+    if tool is not None and isinstance(d.get("tool"), dict):
+        tool = dataclasses.replace(tool, primitives=_with_exact_quaternions(tool.primitives,
+                                                                             d["tool"].get("primitives")))
+    return dataclasses.replace(p, target=target, scene=scene, tool=tool)
+
+
+def _problem_from_dict(d, where: str, robot) -> Problem:
+    d = require_mapping(d, where)
+    tool_name = d.get("tool")
+    by_name = isinstance(tool_name, str)
+    try:
+        p = Problem.from_dict({**d, "tool": None} if by_name else d, where=where, robot=robot)
+    except InputError:
+        raise
+    except (TypeError, ValueError, AttributeError) as e:  # a validator that slipped: still name the problem
+        raise InputError(f"invalid problem: {e}", where) from e
+    p = _keep_file_quaternions(p, d)
+    if not is_known_env(p.env):
+        raise InputError(
+            f"unknown environment {p.env!r}; expected one of {sorted(ENV_NAMES)} or 'external/<name>'",
+            f"{where}.env",
+        )
+    if by_name:
+        p = dataclasses.replace(p, tool=_make_named_tool(tool_name, f"{where}.tool"))
+    return p
+
+
+def problems_from_dict(d, source: str | None = None) -> ProblemSet:
+    """Validate a parsed problem-set document; errors name ``source`` (a file) and the field."""
+    from elmp.robot.description import get_robot
+
+    try:
+        d = require_mapping(d, "")
+        fmt = require_key(d, "format", "")
+        if fmt != FORMAT:
+            raise InputError(f"unsupported format {fmt!r}; expected {FORMAT!r}", "format")
+        robot_name = d.get("robot", "panda")
+        if not isinstance(robot_name, str):
+            raise InputError(f"expected a robot name, got {robot_name!r}", "robot")
+        robot = get_robot(robot_name)
+        items = require_key(d, "problems", "")
+        if not isinstance(items, list):
+            raise InputError(f"expected a list of problems, got {type(items).__name__}", "problems")
+        problems: list[Problem] = []
+        first_index: dict[str, int] = {}
+        for i, item in enumerate(items):
+            p = _problem_from_dict(item, f"problems[{i}]", robot)
+            if p.id in first_index:
+                raise InputError(f"duplicate problem id {p.id!r} (also problems[{first_index[p.id]}])",
+                                 f"problems[{i}].id")
+            first_index[p.id] = i
+            problems.append(p)
+    except InputError as e:
+        raise (e.with_source(source) if source else e) from None
+    extras = {k: v for k, v in d.items() if k not in _TOP_LEVEL_KEYS}
+    return ProblemSet(problems, robot_name, extras)
+
+
+def problems_to_dict(ps: ProblemSet | Iterable[Problem]) -> dict:
+    """The JSON document of a problem set (``format`` and ``robot`` first, ``problems`` last)."""
+    ps = _as_problem_set(ps)
+    d: dict = {"format": FORMAT, "robot": ps.robot}
+    d.update({k: v for k, v in ps.extras.items() if k not in _TOP_LEVEL_KEYS})
+    d["problems"] = [p.to_dict() for p in ps.problems]
+    return d
+
+
+def _as_problem_set(ps) -> ProblemSet:
+    if isinstance(ps, ProblemSet):
+        return ps
+    if isinstance(ps, Problem):
+        return ProblemSet([ps])
+    return ProblemSet(list(ps))
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def _line_col(data: bytes, offset: int) -> tuple[int, int]:
+    line = data.count(b"\n", 0, offset) + 1
+    return line, offset - (data.rfind(b"\n", 0, offset) + 1) + 1
+
+
+def read_text(path, kind: str = "file") -> str:
+    """Read a UTF-8 text file; InputError (naming the file, and line/column) when it cannot."""
+    src = str(path)
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{kind} not found", source=src) from None
+    except IsADirectoryError:
+        raise InputError(f"expected a {kind}, got a folder", source=src) from None
+    except OSError as e:
+        raise InputError(f"cannot read {kind}: {e.strerror or e}", source=src) from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line, col = _line_col(data, e.start)
+        raise InputError(
+            f"not UTF-8 text: byte 0x{data[e.start]:02x} at line {line}, column {col} "
+            f"(byte offset {e.start})",
+            source=src,
+        ) from None
+
+
+def load_problems(path) -> ProblemSet:
+    """Load and validate a problem-set file (see ``INTERFACES.md``)."""
+    src = str(path)
+    text = read_text(path, "problem-set file")
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}",
+                         source=src) from None
+    except RecursionError:
+        raise InputError("not valid JSON: nested too deeply", source=src) from None
+    return problems_from_dict(d, source=src)
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, (tuple, set, frozenset)):
+        return list(o)
+    raise TypeError(f"object of type {type(o).__name__} is not JSON serialisable")
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def save_problems(problem_set_or_list, path) -> None:
+    """Write a problem set (or a list of problems) atomically.
+
+    The document is validated first (so no file that :func:`load_problems` would reject is ever
+    written), then written to a temporary file in the target's folder, flushed and fsynced, and
+    moved over the target with ``os.replace``. On any failure the old file is untouched and the
+    temporary file is removed.
+    """
+    ps = _as_problem_set(problem_set_or_list)
+    src = str(path)
+    d = problems_to_dict(ps)
+    problems_from_dict(json.loads(json.dumps(d, default=_json_default)), source=src)  # never write a bad file
+
+    target = os.path.realpath(os.fspath(path))
+    folder = os.path.dirname(target) or "."
+    os.makedirs(folder, exist_ok=True)
+    try:
+        mode = os.stat(target).st_mode & 0o777
+    except FileNotFoundError:
+        mode = 0o666 & ~_current_umask()
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(target)}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            try:
+                json.dump(d, f, indent=2, ensure_ascii=False, allow_nan=False, default=_json_default)
+            except ValueError as e:  # NaN / inf in an extra field
+                raise InputError(f"cannot write as JSON: {e}", source=src) from None
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:  # make the rename itself durable (POSIX); best effort elsewhere
+        dfd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+
+
+__all__ = [
+    "ENV_NAMES",
+    "FORMAT",
+    "ProblemSet",
+    "is_known_env",
+    "load_problems",
+    "problems_from_dict",
+    "problems_to_dict",
+    "read_text",
+    "save_problems",
+]

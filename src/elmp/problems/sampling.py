@@ -1,0 +1,222 @@
+"""Sampling planning problems: a scene, a tool, a collision-free start and an IK-feasible target.
+
+For one problem (SPEC §2):
+1. draw a scene of the family and a tool (random family and dimensions, or a given one);
+2. *target*: candidate bare-gripper TCP poses from the family, backed off along their approach
+   axis by the tool's reach (so the tool tip, not the TCP, sits where the family aimed); analytic
+   IK over a sweep of q7; all solutions checked at once under the sphere model *with the tool*
+   (clearance ``env_margin``, self-collision included); the first free one is confirmed by the
+   independent mesh checker;
+3. *start*: an IK solution at a pose from the family's start region when it has one, else the
+   neutral configuration plus uniform noise; free under both checkers, and away from the target.
+
+*Hard* problems back the tool off less, so the tool / gripper ends −3 cm … +10 cm from the
+nearest obstacle (sphere distance; slight penetration of the target allowed, the arm itself
+must be free).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from elmp.errors import InputError
+from elmp.geometry.sdf import pack_scenes
+from elmp.robot.description import RobotDescription, panda
+from elmp.robot.ik import panda_ik
+from elmp.robot.mesh_checker import mesh_checker
+from elmp.robot.model import RobotModel, pack_tool_spheres
+from elmp.types import Pose, Problem
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    env_margin: float = 0.01  # sphere clearance (m) of start and target
+    self_margin: float = 0.0
+    n_target_candidates: int = 24  # candidate poses per round
+    n_q7: int = 6  # q7 values swept per candidate pose
+    start_noise: float = 0.25  # neutral + U(-a, a)^7
+    n_start_candidates: int = 32
+    min_start_target_distance: float = 0.10  # TCP distance (m)
+    max_rounds: int = 8  # candidate rounds per scene before a new scene is drawn
+    max_scenes: int = 50
+    hard_distance: tuple[float, float] = (-0.03, 0.10)
+    mesh_check: bool = True
+
+
+class ProblemSampler:
+    """Samples problems of any registered family; holds the models it reuses across problems."""
+
+    def __init__(self, robot: RobotDescription | None = None, config: SamplingConfig = SamplingConfig()):
+        self.robot = robot or panda()
+        if self.robot.name != "panda":
+            raise InputError("problem sampling uses the analytic Panda IK; other arms need an IK solver", "robot")
+        self.cfg = config
+        self.model = RobotModel(self.robot, torch.float32)
+        self.checker = mesh_checker(self.robot) if config.mesh_check else None
+        gripper = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+        names = self.model.spheres.links
+        self._ee_spheres = torch.as_tensor(
+            [i for i, k in enumerate(self.model.spheres.link) if names[k] in gripper], dtype=torch.long)
+        self._arm_spheres = torch.as_tensor(
+            [i for i, k in enumerate(self.model.spheres.link) if names[k] not in gripper], dtype=torch.long)
+
+    # ------------------------------------------------------------------ public
+    def sample(self, env: str, rng: np.random.Generator, tool="random", hard: bool = False,
+               problem_id: str | None = None) -> Problem:
+        from elmp.scenes import sample_environment
+
+        tool_obj = self._resolve_tool(tool, rng)
+        for _ in range(self.cfg.max_scenes):
+            es = sample_environment(env, rng)
+            found = self._target(es, tool_obj, rng, hard)
+            if found is None:
+                continue
+            q_goal, T_goal = found
+            q_start = self._start(es, tool_obj, rng, T_goal)
+            if q_start is None:
+                continue
+            return Problem(
+                id=problem_id or f"{env}-{int(rng.integers(1 << 31)):010d}",
+                env=env,
+                scene=es.scene,
+                tool=tool_obj,
+                start=tuple(float(x) for x in q_start),
+                target=Pose.from_matrix(T_goal),
+                hard=hard,
+                goal_configuration=tuple(float(x) for x in q_goal),
+            )
+        raise RuntimeError(f"could not sample a {env} problem in {self.cfg.max_scenes} scenes")
+
+    # ------------------------------------------------------------------ pieces
+    def _resolve_tool(self, tool, rng):
+        from elmp.tools import make_tool, sample_tool
+        from elmp.tools.tool import Tool
+
+        if tool is None or tool == "none":
+            return None
+        if isinstance(tool, Tool):
+            return tool
+        if tool == "random":
+            return sample_tool(rng)
+        if isinstance(tool, str):
+            return make_tool(tool)
+        raise InputError(f"tool must be 'random', 'none', a tool name or a Tool, got {tool!r}", "tool")
+
+    def _distances(self, qs: np.ndarray, scene_packed, tool_sph):
+        """-> env distance per sphere (N, M+Mt), min self distance (N,)."""
+        q = torch.as_tensor(qs, dtype=torch.float32)
+        n = len(q)
+        packed = scene_packed.index(torch.zeros(n, dtype=torch.long))
+        ts = None if tool_sph is None else tool_sph.expand(n, -1, -1)
+        with torch.no_grad():
+            f = self.model.frames(q)
+            env = self.model.env_distance(f, packed, ts)
+            selfd = self.model.self_distance(f, ts).amin(1)
+        return env, selfd
+
+    def _ik_all(self, poses: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
+        """poses (P,4,4) -> solutions (K,7) and the pose index (K,) of each."""
+        qs, idx = [], []
+        for i, T in enumerate(poses):
+            q7 = rng.uniform(self.robot.lower[6], self.robot.upper[6], self.cfg.n_q7)
+            s = panda_ik(self.robot, T, q7)
+            qs.append(s)
+            idx.append(np.full(len(s), i))
+        if not qs:
+            return np.zeros((0, 7)), np.zeros(0, dtype=int)
+        return np.concatenate(qs), np.concatenate(idx)
+
+    def _tool_tensor(self, tool):
+        return None if tool is None else pack_tool_spheres([tool])
+
+    def _target(self, es, tool, rng, hard):
+        from elmp.tools import tool_reach
+
+        packed = pack_scenes([es.scene])
+        ts = self._tool_tensor(tool)
+        reach = 0.0 if tool is None else tool_reach(tool)
+        m = self.model.num_robot_spheres
+        for _ in range(self.cfg.max_rounds):
+            poses = es.sample_targets(rng, self.cfg.n_target_candidates).copy()
+            back = reach
+            if hard:  # stop short: the tool tip ends between -3 and +10 cm of the aimed point
+                back = reach + rng.uniform(*self.cfg.hard_distance, size=len(poses)) - 0.02
+            poses[:, :3, 3] -= np.asarray(back)[..., None] * poses[:, :3, 2]
+            qs, idx = self._ik_all(poses, rng)
+            if not len(qs):
+                continue
+            env, selfd = self._distances(qs, packed, ts)
+            self_ok = selfd > self.cfg.self_margin
+            if hard:
+                arm_ok = env[:, self._arm_spheres].amin(1) > self.cfg.env_margin
+                tip = torch.cat([env[:, self._ee_spheres], env[:, m:]], 1).amin(1)
+                lo, hi = self.cfg.hard_distance
+                ok = arm_ok & self_ok & (tip >= lo) & (tip <= hi)
+            else:
+                ok = (env.amin(1) > self.cfg.env_margin) & self_ok
+            for k in torch.nonzero(ok).flatten().tolist():
+                if self._mesh_ok(qs[k], es.scene, tool, arm_only=hard):
+                    return qs[k], poses[idx[k]]
+        return None
+
+    def _start(self, es, tool, rng, T_goal):
+        packed = pack_scenes([es.scene])
+        ts = self._tool_tensor(tool)
+        for _ in range(self.cfg.max_rounds):
+            if es.sample_starts is not None and rng.uniform() < 0.8:
+                poses = es.sample_starts(rng, 8).copy()
+                if tool is not None:
+                    from elmp.tools import tool_reach
+
+                    poses[:, :3, 3] -= tool_reach(tool) * poses[:, :3, 2]
+                qs, _ = self._ik_all(poses, rng)
+            else:
+                a = self.cfg.start_noise
+                qs = self.robot.neutral + rng.uniform(-a, a, size=(self.cfg.n_start_candidates, self.robot.dof))
+                qs = np.clip(qs, self.robot.lower, self.robot.upper)
+            if not len(qs):
+                continue
+            env, selfd = self._distances(qs, packed, ts)
+            ok = (env.amin(1) > self.cfg.env_margin) & (selfd > self.cfg.self_margin)
+            with torch.no_grad():
+                tcp = self.model.tcp(self.model.frames(torch.as_tensor(qs, dtype=torch.float32)))[:, :3, 3].numpy()
+            far = np.linalg.norm(tcp - T_goal[:3, 3], axis=1) > self.cfg.min_start_target_distance
+            for k in torch.nonzero(ok & torch.as_tensor(far)).flatten().tolist():
+                if self._mesh_ok(qs[k], es.scene, tool):
+                    return qs[k]
+        return None
+
+    def _mesh_ok(self, q, scene, tool, arm_only: bool = False) -> bool:
+        if self.checker is None:
+            return True
+        rep = self.checker.check(q, scene, tool if not arm_only else None)
+        if rep.self:
+            return False
+        if arm_only:
+            gripper = {"panda_hand", "panda_leftfinger", "panda_rightfinger"}
+            if tool is not None and self.checker.check(q, None, tool).self:
+                return False
+            return not any(body not in gripper for body, _ in rep.env_pairs)
+        return not rep.env
+
+
+def sample_problems(env: str, n: int, seed: int, tool="random", hard: bool = False,
+                    sampler: ProblemSampler | None = None, progress=None) -> list[Problem]:
+    """n problems of family ``env`` (or ``mixed``: cycling through the training families),
+    deterministic in ``seed``; ids are ``{env}-{seed}-{i:06d}``."""
+    from elmp.scenes import ENVIRONMENTS, TRAINING_ENVS
+
+    if env != "mixed" and env not in ENVIRONMENTS:
+        raise InputError(f"unknown env {env!r}; known: {sorted(ENVIRONMENTS)} or 'mixed'", "env")
+    sampler = sampler or ProblemSampler()
+    out = []
+    for i in range(n):
+        e = TRAINING_ENVS[i % len(TRAINING_ENVS)] if env == "mixed" else env
+        rng = np.random.default_rng([seed, i])
+        out.append(sampler.sample(e, rng, tool=tool, hard=hard, problem_id=f"{e}-{seed}-{i:06d}"))
+        if progress is not None:
+            progress(i + 1)
+    return out

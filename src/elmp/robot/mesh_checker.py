@@ -1,0 +1,169 @@
+"""Mesh-based collision checking, independent of the sphere model.
+
+Every link is its collision mesh's convex hull (as pybullet and most physics engines treat a
+link mesh), the tool is its exact primitives, obstacles are exact boxes / cylinders / spheres;
+narrow phase is ``coal`` (exact GJK/EPA), after a bounding-sphere broad phase in numpy.
+
+Self-collision pairs: all pairs of non-adjacent links, minus MoveIt-style *default* pairs whose
+hulls already touch at the neutral configuration or in >= 95 % of random configurations (those
+contacts are modelling artefacts of the hulls, not motions to avoid); the tool is checked
+against every link except the ones it may touch (hand, fingers, link7, link8).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import torch
+
+from elmp.geometry.primitives import Box, Cylinder, Sphere
+from elmp.robot.description import RobotDescription, panda
+from elmp.robot.kinematics import Kinematics
+
+
+def _coal():
+    import coal
+
+    return coal
+
+
+def coal_shape(prim):
+    coal = _coal()
+    if isinstance(prim, Box):
+        return coal.Box(*(2 * np.asarray(prim.half_extents)))
+    if isinstance(prim, Cylinder):
+        return coal.Cylinder(prim.radius, prim.height)
+    if isinstance(prim, Sphere):
+        return coal.Sphere(prim.radius)
+    raise TypeError(type(prim))
+
+
+def _tf(T: np.ndarray):
+    return _coal().Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+
+
+@dataclass
+class CollisionReport:
+    env: bool = False
+    self: bool = False
+    env_pairs: list = field(default_factory=list)  # (body, obstacle index)
+    self_pairs: list = field(default_factory=list)  # (body, body)
+
+    @property
+    def free(self) -> bool:
+        return not (self.env or self.self)
+
+
+class MeshCollisionChecker:
+    def __init__(self, robot: RobotDescription | None = None, n_pair_samples: int = 1000, seed: int = 0):
+        from elmp.robot.spheres import load_link_mesh
+
+        coal = _coal()
+        self.robot = robot or panda()
+        self.kin = Kinematics(self.robot, torch.float64)
+        self.links = self.robot.collision_links
+        self.frame_idx = np.array([self.robot.frame_index(n) for n in self.links])
+        self.hulls, self.hull_centre, self.hull_radius = [], [], []
+        for name in self.links:
+            hull = load_link_mesh(self.robot, name).convex_hull
+            pts = coal.StdVec_Vec3s()
+            pts.extend([np.asarray(v, dtype=np.float64) for v in hull.vertices])
+            self.hulls.append(coal.Convex.convexHull(pts, False, ""))
+            c = hull.bounds.mean(axis=0)
+            self.hull_centre.append(c)
+            self.hull_radius.append(float(np.linalg.norm(hull.vertices - c, axis=1).max()))
+        self.hull_centre = np.asarray(self.hull_centre)
+        self.hull_radius = np.asarray(self.hull_radius)
+        self.tool_links = [i for i, n in enumerate(self.links) if n not in self.robot.tool_allowed_links]
+        self._req = coal.CollisionRequest()
+        self.self_pairs = self._self_pairs(n_pair_samples, seed)
+
+    # --------------------------------------------------------------------------- setup
+    def _self_pairs(self, n: int, seed: int) -> list[tuple[int, int]]:
+        cand = [(a, b) for a in range(len(self.links)) for b in range(a + 1, len(self.links))
+                if not self.robot.adjacent(self.links[a], self.links[b])]
+        rng = np.random.default_rng(seed)
+        qs = np.concatenate([self.robot.neutral[None], rng.uniform(self.robot.lower, self.robot.upper, (n, self.robot.dof))])
+        frames = self._link_frames(qs)
+        hits = np.zeros((len(qs), len(cand)), dtype=bool)
+        for k in range(len(qs)):
+            for p, (a, b) in enumerate(cand):
+                hits[k, p] = self._collide(self.hulls[a], frames[k, a], self.hulls[b], frames[k, b])
+        default = hits[0] | (hits[1:].mean(axis=0) >= 0.95)
+        return [pq for pq, d in zip(cand, default) if not d]
+
+    def _link_frames(self, qs: np.ndarray) -> np.ndarray:
+        """qs (N,dof) -> T_world_link (N, L, 4, 4)."""
+        with torch.no_grad():
+            F = self.kin(torch.as_tensor(np.atleast_2d(qs), dtype=torch.float64)).numpy()
+        return F[:, self.frame_idx]
+
+    def _collide(self, g1, T1, g2, T2) -> bool:
+        coal = _coal()
+        res = coal.CollisionResult()
+        return bool(coal.collide(g1, _tf(T1), g2, _tf(T2), self._req, res))
+
+    # --------------------------------------------------------------------------- queries
+    def check(self, q, scene=None, tool=None, stop_at_first: bool = False) -> CollisionReport:
+        """Check one configuration q (dof,) of the robot holding ``tool`` in ``scene``."""
+        return self.check_many(np.asarray(q)[None], scene, tool, stop_at_first)[0]
+
+    def check_many(self, qs, scene=None, tool=None, stop_at_first: bool = False) -> list[CollisionReport]:
+        """Check each row of qs (N,dof); env and self collisions are reported separately."""
+        qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
+        frames = self._link_frames(qs)  # (N,L,4,4)
+        with torch.no_grad():
+            T_tcp = self.kin(torch.as_tensor(qs)).numpy()[:, self.robot.frame_index(self.robot.tcp)]
+        obstacles = [o for o in (scene.obstacles if scene is not None else ()) if not o.is_padding]
+        obs_geo = [(coal_shape(o), o.T, np.asarray(o.center), o.bounding_radius) for o in obstacles]
+        tool_prims = list(tool.primitives) if tool is not None else []
+        tool_geo = [(coal_shape(p), p.T, np.asarray(p.center), p.bounding_radius) for p in tool_prims]
+        reports = []
+        for k in range(len(qs)):
+            rep = CollisionReport()
+            bodies = []  # (name, geometry, T_world, centre, radius, is_tool)
+            for i, name in enumerate(self.links):
+                T = frames[k, i]
+                bodies.append((name, self.hulls[i], T, T[:3, :3] @ self.hull_centre[i] + T[:3, 3], self.hull_radius[i]))
+            for j, (g, T_tcp_p, c, r) in enumerate(tool_geo):
+                T = T_tcp[k] @ T_tcp_p
+                bodies.append((f"tool[{j}]", g, T, T_tcp[k][:3, :3] @ c + T_tcp[k][:3, 3], r))
+            for name, g, T, c, r in bodies:
+                for oi, (og, oT, oc, orad) in enumerate(obs_geo):
+                    if np.linalg.norm(c - oc) > r + orad:
+                        continue
+                    if self._collide(g, T, og, oT):
+                        rep.env = True
+                        rep.env_pairs.append((name, oi))
+                        if stop_at_first:
+                            break
+                if rep.env and stop_at_first:
+                    break
+            if not (rep.env and stop_at_first):
+                pairs = [(a, b) for a, b in self.self_pairs]
+                nl = len(self.links)
+                pairs += [(nl + j, i) for j in range(len(tool_geo)) for i in self.tool_links]
+                for a, b in pairs:
+                    na, ga, Ta, ca, ra = bodies[a]
+                    nb, gb, Tb, cb, rb = bodies[b]
+                    if np.linalg.norm(ca - cb) > ra + rb:
+                        continue
+                    if self._collide(ga, Ta, gb, Tb):
+                        rep.self = True
+                        rep.self_pairs.append((na, nb))
+                        if stop_at_first:
+                            break
+            reports.append(rep)
+        return reports
+
+    def free(self, qs, scene=None, tool=None) -> np.ndarray:
+        """(N,) bool: True where configuration i is free of env and self collision."""
+        return np.array([r.free for r in self.check_many(qs, scene, tool, stop_at_first=True)])
+
+
+@lru_cache(maxsize=2)
+def mesh_checker(robot: RobotDescription | None = None) -> MeshCollisionChecker:
+    """A shared checker per robot (building the hulls and pair list takes about a second)."""
+    return MeshCollisionChecker(robot or panda())

@@ -1,0 +1,126 @@
+"""The robot as the learning and planning code sees it: FK + spheres + surface points + a tool.
+
+:class:`RobotModel` bundles, as tensors of one dtype on one device,
+- the compiled FK (:class:`elmp.robot.kinematics.Kinematics`),
+- the fitted sphere model (:mod:`elmp.robot.spheres`) and its self-collision pairs,
+- surface points fixed in link frames (:mod:`elmp.robot.surface`),
+and the batched, differentiable distance queries every stage uses: robot + tool spheres against
+a packed scene SDF, and self distances (non-adjacent link pairs, tool vs the links it may hit).
+
+Tools are batched as ``tool_spheres (B, MAX_TOOL_SPHERES, 4)`` in the TCP frame; padding rows
+have radius ``-FAR`` so they are infinitely far from everything and need no mask.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+import torch
+
+from elmp.geometry.sdf import FAR, PackedScenes, scene_sdf
+from elmp.robot.description import RobotDescription, panda
+from elmp.robot.kinematics import Kinematics
+from elmp.robot.spheres import SphereModel, sphere_model
+from elmp.tools.tool import MAX_TOOL_SPHERES
+
+
+def pack_tool_spheres(tools, dtype=torch.float32, device="cpu") -> torch.Tensor:
+    """list of Tool | None (B) -> (B, MAX_TOOL_SPHERES, 4) [x,y,z,r] in the TCP frame, padded."""
+    out = np.zeros((len(tools), MAX_TOOL_SPHERES, 4))
+    out[:, :, 3] = -FAR
+    for b, t in enumerate(tools):
+        if t is not None:
+            s = t.spheres
+            out[b, : len(s)] = s
+    return torch.as_tensor(out, dtype=dtype, device=device)
+
+
+class RobotModel:
+    def __init__(self, robot: RobotDescription | None = None, dtype: torch.dtype = torch.float32, device="cpu",
+                 spheres: SphereModel | None = None):
+        self.robot = robot or panda()
+        self.dtype, self.device = dtype, torch.device(device)
+        self.kin = Kinematics(self.robot, dtype, device)
+        self.spheres = spheres or sphere_model(self.robot)
+        t = {"dtype": dtype, "device": self.device}
+        self.sphere_centres = torch.as_tensor(self.spheres.centres, **t)  # (M,3) link frames
+        self.sphere_radii = torch.as_tensor(self.spheres.radii, **t)  # (M,)
+        self.sphere_frame = torch.as_tensor(self.spheres.frame, dtype=torch.long, device=self.device)
+        self.self_pairs = torch.as_tensor(self.spheres.self_pairs, dtype=torch.long, device=self.device)
+        self.tool_hit_spheres = torch.as_tensor(self.spheres.tool_pairs_links(self.robot), dtype=torch.long,
+                                                device=self.device)
+        self.tcp_index = self.robot.frame_index(self.robot.tcp)
+        self.lower = self.kin.lower
+        self.upper = self.kin.upper
+
+    @property
+    def num_robot_spheres(self) -> int:
+        return len(self.sphere_radii)
+
+    def to(self, dtype=None, device=None) -> RobotModel:
+        return RobotModel(self.robot, dtype or self.dtype, device or self.device, self.spheres)
+
+    # ------------------------------------------------------------------ kinematics
+    def frames(self, q: torch.Tensor) -> torch.Tensor:
+        """q (B,dof) -> T_world_frame (B,F,4,4)."""
+        return self.kin(q)
+
+    def tcp(self, frames: torch.Tensor) -> torch.Tensor:
+        """T_world_tcp (B,4,4) from frames (B,F,4,4)."""
+        return frames[:, self.tcp_index]
+
+    # ------------------------------------------------------------------ spheres
+    def robot_sphere_centres(self, frames: torch.Tensor) -> torch.Tensor:
+        """frames (B,F,4,4) -> world centres of the robot spheres (B,M,3)."""
+        T = frames[:, self.sphere_frame]  # (B,M,4,4)
+        return (T[..., :3, :3] @ self.sphere_centres[None, :, :, None])[..., 0] + T[..., :3, 3]
+
+    def tool_sphere_centres(self, frames: torch.Tensor, tool_spheres: torch.Tensor) -> torch.Tensor:
+        """frames (B,F,4,4), tool_spheres (B,Mt,4) TCP frame -> world centres (B,Mt,3)."""
+        T = self.tcp(frames)
+        return tool_spheres[..., :3] @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
+
+    def all_spheres(self, frames: torch.Tensor, tool_spheres: torch.Tensor | None = None):
+        """-> centres (B, M[+Mt], 3), radii (B, M[+Mt]); robot spheres first, then the tool's."""
+        c = self.robot_sphere_centres(frames)
+        r = self.sphere_radii.expand(c.shape[0], -1)
+        if tool_spheres is None:
+            return c, r
+        return torch.cat([c, self.tool_sphere_centres(frames, tool_spheres)], 1), torch.cat([r, tool_spheres[..., 3]], 1)
+
+    # ------------------------------------------------------------------ distances
+    def env_distance(self, frames: torch.Tensor, scenes: PackedScenes, tool_spheres: torch.Tensor | None = None):
+        """Signed distance of every robot (+tool) sphere to its scene: (B, M[+Mt])."""
+        c, r = self.all_spheres(frames, tool_spheres)
+        return scene_sdf(c, scenes) - r
+
+    def self_distance(self, frames: torch.Tensor, tool_spheres: torch.Tensor | None = None):
+        """Signed distances of the self-collision sphere pairs: (B, P[+Mt*Q]).
+
+        P robot pairs (non-adjacent links that can touch), then every tool sphere against every
+        sphere of a link the tool is not allowed to touch (all but link7/link8/hand/fingers)."""
+        c = self.robot_sphere_centres(frames)
+        i, j = self.self_pairs[:, 0], self.self_pairs[:, 1]
+        d = (c[:, i] - c[:, j]).norm(dim=-1) - self.sphere_radii[i] - self.sphere_radii[j]
+        if tool_spheres is None:
+            return d
+        tc = self.tool_sphere_centres(frames, tool_spheres)  # (B,Mt,3)
+        rc = c[:, self.tool_hit_spheres]  # (B,Q,3)
+        dt = torch.cdist(tc, rc) - tool_spheres[..., 3:4] - self.sphere_radii[self.tool_hit_spheres]
+        return torch.cat([d, dt.flatten(1)], dim=1)
+
+    @torch.no_grad()
+    def collision_free(self, q: torch.Tensor, scenes: PackedScenes, tool_spheres: torch.Tensor | None = None,
+                       env_margin: float = 0.0, self_margin: float = 0.0) -> torch.Tensor:
+        """Sphere-model check: (B,) bool, True where every sphere clears the scene by env_margin
+        and every self pair by self_margin."""
+        f = self.frames(q.to(self.dtype))
+        ok = self.env_distance(f, scenes, tool_spheres).amin(1) > env_margin
+        return ok & (self.self_distance(f, tool_spheres).amin(1) > self_margin)
+
+    @cached_property
+    def surface(self):
+        from elmp.robot.surface import RobotSurface
+
+        return RobotSurface(self)

@@ -1,0 +1,92 @@
+"""Surface points fixed in link frames, moved to the world by FK (differentiably).
+
+Each link's collision mesh is sampled once, densely and uniformly by area, and the samples are
+put in farthest-point order (``fpsample``), so that *any prefix* of a link's list is an even
+spread over that link. A request for ``n`` robot points gives each link a share proportional to
+its surface area (largest remainder) and takes the prefixes: no FPS runs at observation time.
+The gripper (hand + fingers) points in the TCP frame serve the target cloud.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import torch
+
+from elmp.geometry.transforms import invert_transform_np, transform_points_np
+
+DENSE_PER_LINK = 4096
+GRIPPER_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+
+
+def _fps_order(points: np.ndarray, n: int) -> np.ndarray:
+    import fpsample
+
+    return points[fpsample.fps_sampling(points, min(n, len(points)), start_idx=0)]
+
+
+def allocate(total: int, weights: np.ndarray) -> np.ndarray:
+    """Split ``total`` into integer parts proportional to ``weights`` (largest remainder)."""
+    w = np.asarray(weights, dtype=np.float64)
+    raw = total * w / w.sum()
+    out = np.floor(raw).astype(int)
+    out[np.argsort(raw - out)[::-1][: total - out.sum()]] += 1
+    return out
+
+
+class RobotSurface:
+    """Surface samples of a :class:`elmp.robot.model.RobotModel`'s links.
+
+    ``local[link]`` (DENSE_PER_LINK, 3) in FPS order, link frame; ``area[link]`` (m²)."""
+
+    def __init__(self, model, dense_per_link: int = DENSE_PER_LINK, seed: int = 0):
+        import trimesh
+
+        from elmp.robot.spheres import load_link_mesh
+
+        self.model = model
+        robot = model.robot
+        self.links = robot.collision_links
+        self.local: dict[str, np.ndarray] = {}
+        self.area: dict[str, float] = {}
+        for i, name in enumerate(self.links):
+            mesh = load_link_mesh(robot, name)
+            pts = trimesh.sample.sample_surface(mesh, 4 * dense_per_link, seed=seed + i)[0]
+            self.local[name] = _fps_order(pts, dense_per_link)
+            self.area[name] = float(mesh.area)
+        self._frame = {n: robot.frame_index(n) for n in self.links}
+
+    @lru_cache(maxsize=16)
+    def _selection(self, n: int, links: tuple[str, ...]):
+        counts = allocate(n, np.array([self.area[k] for k in links]))
+        pts = np.concatenate([self.local[k][:c] for k, c in zip(links, counts)])
+        frames = np.concatenate([np.full(c, self._frame[k]) for k, c in zip(links, counts)])
+        t = {"dtype": self.model.dtype, "device": self.model.device}
+        return torch.as_tensor(pts, **t), torch.as_tensor(frames, dtype=torch.long, device=self.model.device)
+
+    def points(self, frames: torch.Tensor, n: int, links: tuple[str, ...] | None = None) -> torch.Tensor:
+        """frames (B,F,4,4) -> n robot surface points (B,n,3) in the world, differentiable."""
+        local, fidx = self._selection(n, tuple(links or self.links))
+        T = frames[:, fidx]  # (B,n,4,4)
+        return (T[..., :3, :3] @ local[None, :, :, None])[..., 0] + T[..., :3, 3]
+
+    @lru_cache(maxsize=8)
+    def gripper_points_tcp(self, n: int) -> np.ndarray:
+        """n points (n,3) of the hand and fingers in the TCP frame (fingers open)."""
+        robot = self.model.robot
+        q = torch.as_tensor(robot.neutral[None], dtype=torch.float64)
+        from elmp.robot.kinematics import Kinematics
+
+        F = Kinematics(robot, torch.float64)(q)[0].numpy()
+        T_tcp_world = invert_transform_np(F[robot.frame_index(robot.tcp)])
+        links = tuple(k for k in GRIPPER_LINKS if k in self.local)
+        counts = allocate(n, np.array([self.area[k] for k in links]))
+        return np.concatenate([
+            transform_points_np(T_tcp_world @ F[self._frame[k]], self.local[k][:c]) for k, c in zip(links, counts)
+        ])
+
+
+def tool_points_world(T_world_tcp: torch.Tensor, tool_points_tcp: torch.Tensor) -> torch.Tensor:
+    """T_world_tcp (B,4,4), tool points (B,n,3) in the TCP frame -> (B,n,3) world."""
+    return tool_points_tcp @ T_world_tcp[:, :3, :3].transpose(1, 2) + T_world_tcp[:, None, :3, 3]

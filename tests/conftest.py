@@ -1,0 +1,44 @@
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session")
+def robot():
+    from elmp.robot.description import panda
+
+    return panda()
+
+
+@pytest.fixture(scope="session")
+def model(robot):
+    import torch
+
+    from elmp.robot.model import RobotModel
+
+    return RobotModel(robot, torch.float64)
+
+
+@pytest.fixture(scope="session")
+def checker(robot):
+    from elmp.robot.mesh_checker import mesh_checker
+
+    return mesh_checker(robot)
+
+
+@pytest.fixture(scope="session")
+def random_q(robot):
+    rng = np.random.default_rng(1234)
+    return rng.uniform(robot.lower, robot.upper, size=(200, robot.dof))
+
+
+@pytest.fixture(scope="session")
+def bullet(robot):
+    """A pybullet DIRECT client with the Panda loaded; yields (client, body, link index by name)."""
+    import pybullet as pb
+
+    cid = pb.connect(pb.DIRECT)
+    body = pb.loadURDF(robot.urdf_path, useFixedBase=True, physicsClientId=cid)
+    names = {pb.getJointInfo(body, j, physicsClientId=cid)[12].decode(): j
+             for j in range(pb.getNumJoints(body, physicsClientId=cid))}
+    yield cid, body, names
+    pb.disconnect(cid)
