@@ -108,13 +108,18 @@ def main():
                 model.env_distance(f, packed, tsph)
                 model.self_distance(f, tsph)
 
-        for name, fn, base in (("elmp FK", ours_fk, r_bullet_fk), ("pytorch-kinematics FK", pk_fk, r_bullet_fk),
-                               ("elmp FK+spheres+SDF+self", ours_full, r_bullet_col)):
+        for name, fn, base in (
+            ("elmp FK", ours_fk, r_bullet_fk),
+            ("pytorch-kinematics FK", pk_fk, r_bullet_fk),
+            ("elmp FK+spheres+SDF+self", ours_full, r_bullet_col),
+        ):
             r = rate(fn, B, min_time)
             print(f"{B:6d} {name:32s} {r:12.0f} {r / base:11.2f}")
     n_obs = len(scene.obstacles)
-    print(f"(tabletop scene with {n_obs} obstacles, tool {tool.name} with {len(tool.spheres)} spheres, "
-          f"{model.num_robot_spheres} robot spheres, torch threads {torch.get_num_threads()})")
+    print(
+        f"(tabletop scene with {n_obs} obstacles, tool {tool.name} with {len(tool.spheres)} spheres, "
+        f"{model.num_robot_spheres} robot spheres, torch threads {torch.get_num_threads()})"
+    )
 
 
 if __name__ == "__main__":

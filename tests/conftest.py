@@ -38,7 +38,9 @@ def bullet(robot):
 
     cid = pb.connect(pb.DIRECT)
     body = pb.loadURDF(robot.urdf_path, useFixedBase=True, physicsClientId=cid)
-    names = {pb.getJointInfo(body, j, physicsClientId=cid)[12].decode(): j
-             for j in range(pb.getNumJoints(body, physicsClientId=cid))}
+    names = {
+        pb.getJointInfo(body, j, physicsClientId=cid)[12].decode(): j
+        for j in range(pb.getNumJoints(body, physicsClientId=cid))
+    }
     yield cid, body, names
     pb.disconnect(cid)

@@ -16,10 +16,24 @@ EXIT_INPUT = 2
 
 
 def _progress(total: int, label: str):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
-    return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
-                    TimeElapsedColumn(), TimeRemainingColumn(), transient=False)
+    return Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        transient=False,
+    )
 
 
 def cmd_problems(args) -> int:
@@ -39,8 +53,10 @@ def cmd_problems(args) -> int:
         problems = sample_problems(args.env, args.n, args.seed, tool=args.tool, hard=args.hard, progress=tick)
     dt = time.perf_counter() - t0
     save_problems(ProblemSet(problems), args.out)
-    print(f"wrote {len(problems)} {'hard ' if args.hard else ''}{args.env} problems to {args.out} "
-          f"({1000 * dt / len(problems):.1f} ms/problem, seed {args.seed})")
+    print(
+        f"wrote {len(problems)} {'hard ' if args.hard else ''}{args.env} problems to {args.out} "
+        f"({1000 * dt / len(problems):.1f} ms/problem, seed {args.seed})"
+    )
     return 0
 
 
@@ -62,11 +78,15 @@ def cmd_robot(args) -> int:
     robot = get_robot(args.robot)
     sm = sphere_model(robot)
     print(f"robot {robot.name}: {robot.dof} joints, {len(robot.frame_names)} frames, TCP '{robot.tcp}'")
-    print(f"sphere model: {sm.count} spheres, radii {sm.radii.min():.3f}-{sm.radii.max():.3f} m, "
-          f"{len(sm.link_pairs)} self-collision link pairs")
+    print(
+        f"sphere model: {sm.count} spheres, radii {sm.radii.min():.3f}-{sm.radii.max():.3f} m, "
+        f"{len(sm.link_pairs)} self-collision link pairs"
+    )
     for link in sm.links:
-        print(f"  {link:20s} {int((sm.link == sm.links.index(link)).sum()):3d} spheres, "
-              f"coverage {1000 * sm.coverage[link]:.2f} mm")
+        print(
+            f"  {link:20s} {int((sm.link == sm.links.index(link)).sum()):3d} spheres, "
+            f"coverage {1000 * sm.coverage[link]:.2f} mm"
+        )
     return 0
 
 
@@ -74,8 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="elmp", description="Tool-aware neural motion planning for robot arms.")
     sub = p.add_subparsers(dest="verb", required=True, metavar="VERB")
 
-    s = sub.add_parser("problems", help="sample a problem set", description="Sample planning problems of a "
-                       "scene family (tabletop, cubby, dresser, cabinet, bin, or mixed) and write a problem file.")
+    s = sub.add_parser(
+        "problems",
+        help="sample a problem set",
+        description="Sample planning problems of a "
+        "scene family (tabletop, cubby, dresser, cabinet, bin, or mixed) and write a problem file.",
+    )
     s.add_argument("--env", required=True)
     s.add_argument("--n", type=int, required=True, help="number of problems")
     s.add_argument("--seed", type=int, default=0)
@@ -84,16 +108,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.set_defaults(func=cmd_problems)
 
-    s = sub.add_parser("import-problems", help="convert external problem sets",
-                       description="Convert robometrics YAML or MoveIt scene+request YAML pairs to a problem file.")
+    s = sub.add_parser(
+        "import-problems",
+        help="convert external problem sets",
+        description="Convert robometrics YAML or MoveIt scene+request YAML pairs to a problem file.",
+    )
     s.add_argument("paths", nargs="+")
     s.add_argument("--format", required=True, choices=["robometrics", "moveit"])
     s.add_argument("--out", required=True)
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_import_problems)
 
-    s = sub.add_parser("robot", help="describe the robot model", description="Print the robot's frames, "
-                       "its fitted collision spheres and their coverage.")
+    s = sub.add_parser(
+        "robot",
+        help="describe the robot model",
+        description="Print the robot's frames, its fitted collision spheres and their coverage.",
+    )
     s.add_argument("--robot", default="panda")
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_robot)

@@ -77,4 +77,6 @@ def as_unit_quaternion(value, where: str, tol: float = 1e-3) -> tuple[float, flo
     n = math.sqrt(sum(c * c for c in q))
     if abs(n - 1.0) > tol:
         raise InputError(f"quaternion (w, x, y, z) must have unit norm, got norm {n:.6g}", where)
+    if abs(n - 1.0) <= 1e-12:  # already unit: keep the values bit for bit (files round-trip)
+        return q  # type: ignore[return-value]
     return tuple(c / n for c in q)  # type: ignore[return-value]

@@ -15,8 +15,8 @@ import numpy as np
 
 from elmp.errors import (
     InputError,
-    as_vector,
     as_unit_quaternion,
+    as_vector,
     require_key,
     require_mapping,
 )

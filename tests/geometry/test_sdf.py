@@ -12,28 +12,39 @@ Q45 = tuple(matrix_to_quat_np(rpy_to_matrix_np(0.3, -0.2, 0.7)).tolist())
 
 def test_box_exact_values():
     h = torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64)
-    p = torch.tensor([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.4, 0.6, 0.0], [0.05, 0.0, 0.0], [0.4, 0.6, 0.7]],
-                     dtype=torch.float64)
+    p = torch.tensor(
+        [[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.4, 0.6, 0.0], [0.05, 0.0, 0.0], [0.4, 0.6, 0.7]], dtype=torch.float64
+    )
     d = box_sdf(p, h)
-    np.testing.assert_allclose(d.numpy(), [-0.1, 0.4, np.hypot(0.3, 0.4), -0.05, np.sqrt(0.09 + 0.16 + 0.16)], atol=1e-15)
+    np.testing.assert_allclose(
+        d.numpy(), [-0.1, 0.4, np.hypot(0.3, 0.4), -0.05, np.sqrt(0.09 + 0.16 + 0.16)], atol=1e-15
+    )
 
 
 def test_cylinder_and_sphere_exact_values():
     r, hh = torch.tensor(0.1, dtype=torch.float64), torch.tensor(0.2, dtype=torch.float64)
-    p = torch.tensor([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, 0.0, 0.5], [0.3, 0.4, 0.6], [0.0, 0.05, 0.19]],
-                     dtype=torch.float64)
+    p = torch.tensor(
+        [[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, 0.0, 0.5], [0.3, 0.4, 0.6], [0.0, 0.05, 0.19]], dtype=torch.float64
+    )
     np.testing.assert_allclose(cylinder_sdf(p, r, hh).numpy(), [-0.1, 0.2, 0.3, np.hypot(0.4, 0.4), -0.01], atol=1e-15)
-    np.testing.assert_allclose(sphere_sdf(p, torch.tensor(0.1, dtype=torch.float64)).numpy(),
-                               np.linalg.norm(p.numpy(), axis=1) - 0.1, atol=1e-15)
+    np.testing.assert_allclose(
+        sphere_sdf(p, torch.tensor(0.1, dtype=torch.float64)).numpy(),
+        np.linalg.norm(p.numpy(), axis=1) - 0.1,
+        atol=1e-15,
+    )
 
 
 def _scene(rng):
-    return Scene((
-        Box(tuple(rng.uniform(-0.5, 0.5, 3)), Q45, tuple(rng.uniform(0.05, 0.2, 3))),
-        Cylinder(tuple(rng.uniform(-0.5, 0.5, 3)), Q45, float(rng.uniform(0.05, 0.2)), float(rng.uniform(0.1, 0.4))),
-        Sphere(tuple(rng.uniform(-0.5, 0.5, 3)), (1.0, 0, 0, 0), float(rng.uniform(0.05, 0.2))),
-        Box(tuple(rng.uniform(-0.5, 0.5, 3)), (1.0, 0, 0, 0), tuple(rng.uniform(0.05, 0.2, 3))),
-    ))
+    return Scene(
+        (
+            Box(tuple(rng.uniform(-0.5, 0.5, 3)), Q45, tuple(rng.uniform(0.05, 0.2, 3))),
+            Cylinder(
+                tuple(rng.uniform(-0.5, 0.5, 3)), Q45, float(rng.uniform(0.05, 0.2)), float(rng.uniform(0.1, 0.4))
+            ),
+            Sphere(tuple(rng.uniform(-0.5, 0.5, 3)), (1.0, 0, 0, 0), float(rng.uniform(0.05, 0.2))),
+            Box(tuple(rng.uniform(-0.5, 0.5, 3)), (1.0, 0, 0, 0), tuple(rng.uniform(0.05, 0.2, 3))),
+        )
+    )
 
 
 def test_batched_scene_sdf_equals_numpy_reference_and_padding_does_not_count():

@@ -91,9 +91,7 @@ def test_robometrics_first_problem_obstacles(robometrics):
     np.testing.assert_allclose(stand.half_extents, (0.15, 0.125, 0.4), rtol=0, atol=1e-15)
     assert cube0.center == (0.5896088862799895, -1.012333107355894, 0.2179866994332423)
     n = math.hypot(0.8521017127688338, 0.5233762232815127)
-    np.testing.assert_allclose(
-        cube0.quaternion, (0.8521017127688338 / n, 0, 0, -0.5233762232815127 / n), atol=1e-15
-    )
+    np.testing.assert_allclose(cube0.quaternion, (0.8521017127688338 / n, 0, 0, -0.5233762232815127 / n), atol=1e-15)
     assert stand.center == (-0.05, 0.0, -0.4) and stand.quaternion == (1.0, 0.0, 0.0, 0.0)
     assert cyl0.center == (0.2477726773362563, -1.073506349336661, 0.2979866994332424)
     assert cyl0.radius == pytest.approx(0.01, abs=1e-15) and cyl0.height == 0.14
@@ -130,9 +128,7 @@ def test_robometrics_goal_pose_is_panda_hand_wxyz(robometrics):
         expected = np.asarray(gp["position_xyz"]) + PANDA_TCP_OFFSET * R_wxyz[:, 2]
         np.testing.assert_allclose(p.target.position, expected, rtol=0, atol=1e-5)
         assert rotation_angle_between_np(_R(p.target), R_wxyz) < 1e-5
-        assert np.linalg.norm(np.asarray(p.target.position) - gp["position_xyz"]) == pytest.approx(
-            0.1034, abs=1e-5
-        )
+        assert np.linalg.norm(np.asarray(p.target.position) - gp["position_xyz"]) == pytest.approx(0.1034, abs=1e-5)
         err = p.extras["goal_pose_fk_error"]
         assert err["frame"] == "panda_hand" and err["position_m"] < 1e-6 and err["orientation_rad"] < 1e-5
 
@@ -295,9 +291,7 @@ def test_moveit_object_pose_composes_with_primitive_pose(tmp_path):
     }
     p = import_moveit(_dump(tmp_path / "s.yaml", scene), REQUEST)
     table, post = p.scene.obstacles[:2]
-    np.testing.assert_allclose(
-        table.center, (1.0, 0.65, 0.2), atol=1e-12
-    )  # Rz(90) @ (0.65, 0, 0.2) + (1, 0, 0)
+    np.testing.assert_allclose(table.center, (1.0, 0.65, 0.2), atol=1e-12)  # Rz(90) @ (0.65, 0, 0.2) + (1, 0, 0)
     np.testing.assert_allclose(table.quaternion, (s, 0.0, 0.0, s), atol=1e-12)
     n = math.hypot(0.0998, 0.9950)
     np.testing.assert_allclose(post.quaternion, (0.9950 / n, 0.0, 0.0, 0.0998 / n), atol=1e-12)

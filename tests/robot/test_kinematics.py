@@ -6,8 +6,16 @@ import torch
 from elmp.robot.description import PANDA_LOWER, PANDA_UPPER, from_urdf
 from elmp.robot.kinematics import Kinematics
 
-LINKS = ["panda_link1", "panda_link3", "panda_link5", "panda_link7", "panda_link8", "panda_hand",
-         "panda_leftfinger", "panda_rightfinger"]
+LINKS = [
+    "panda_link1",
+    "panda_link3",
+    "panda_link5",
+    "panda_link7",
+    "panda_link8",
+    "panda_hand",
+    "panda_leftfinger",
+    "panda_rightfinger",
+]
 
 
 def _set(cid, body, names, q):
@@ -25,8 +33,9 @@ def test_datasheet_limits_and_named_frames(robot):
     kin = Kinematics(robot, torch.float64)
     F = kin(torch.as_tensor(robot.neutral[None]))[0]
     T_hand_tcp = torch.linalg.inv(F[robot.frame_index("panda_hand")]) @ F[robot.frame_index("tcp")]
-    np.testing.assert_allclose(T_hand_tcp.numpy(), np.array(
-        [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.1034], [0, 0, 0, 1]]), atol=1e-12)
+    np.testing.assert_allclose(
+        T_hand_tcp.numpy(), np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.1034], [0, 0, 0, 1]]), atol=1e-12
+    )
 
 
 def test_fk_matches_pybullet_on_200_configurations(robot, random_q, bullet):
@@ -58,7 +67,9 @@ def test_fk_matches_pytorch_kinematics(robot, random_q):
     ref = chain.forward_kinematics(full)
     F = Kinematics(robot, torch.float64)(q)
     for ln in LINKS + ["panda_grasptarget"]:
-        np.testing.assert_allclose(F[:, robot.frame_index(ln)].numpy(), ref[ln].get_matrix().numpy(), atol=1e-6)  # pk parses origins in float32
+        np.testing.assert_allclose(
+            F[:, robot.frame_index(ln)].numpy(), ref[ln].get_matrix().numpy(), atol=1e-6
+        )  # pk parses origins in float32
 
 
 def test_tcp_matches_frankik_fk(robot, random_q):
@@ -76,7 +87,9 @@ def test_float32_matches_float64_and_batched_matches_single(robot, random_q):
     assert F32.dtype == torch.float32
     np.testing.assert_allclose(F32.double().numpy(), F64.numpy(), atol=2e-6)
     for k in range(0, 32, 7):
-        np.testing.assert_allclose(Kinematics(robot, torch.float64)(q[k:k + 1])[0].numpy(), F64[k].numpy(), atol=1e-14)
+        np.testing.assert_allclose(
+            Kinematics(robot, torch.float64)(q[k : k + 1])[0].numpy(), F64[k].numpy(), atol=1e-14
+        )
 
 
 def test_fk_gradcheck(robot, random_q):
@@ -102,8 +115,18 @@ def test_another_serial_arm_plugs_in(robot, tmp_path):
 </robot>""")
     tcp = np.eye(4)
     tcp[0, 3] = 0.3
-    arm = from_urdf(str(urdf), name="planar", joint_names=["j1", "j2"], lower=[-3, -3], upper=[3, 3],
-                    velocity_limits=[1, 1], neutral=[0, 0], flange="l2", tcp_parent="l2", tcp_offset=tcp)
+    arm = from_urdf(
+        str(urdf),
+        name="planar",
+        joint_names=["j1", "j2"],
+        lower=[-3, -3],
+        upper=[3, 3],
+        velocity_limits=[1, 1],
+        neutral=[0, 0],
+        flange="l2",
+        tcp_parent="l2",
+        tcp_offset=tcp,
+    )
     q = torch.tensor([[0.3, -0.7]], dtype=torch.float64)
     p = Kinematics(arm, torch.float64).frame(q, "tcp")[0, :3, 3].numpy()
     a, b = 0.3, 0.3 - 0.7

@@ -55,8 +55,13 @@ def test_tool_against_arm_is_self_collision_but_not_against_hand(robot, checker)
 def test_self_collision_agrees_with_pybullet(robot, checker, bullet, random_q):
     """Self-collision of the convex-hull checker vs pybullet's own (convex hull) contacts."""
     cid, body, names = bullet
-    pairs = [(names[checker.links[a]] if checker.links[a] != "panda_link0" else -1,
-              names[checker.links[b]] if checker.links[b] != "panda_link0" else -1) for a, b in checker.self_pairs]
+    pairs = [
+        (
+            names[checker.links[a]] if checker.links[a] != "panda_link0" else -1,
+            names[checker.links[b]] if checker.links[b] != "panda_link0" else -1,
+        )
+        for a, b in checker.self_pairs
+    ]
     agree = 0
     ours = [r.self for r in checker.check_many(random_q)]
     for k, q in enumerate(random_q):
@@ -66,8 +71,8 @@ def test_self_collision_agrees_with_pybullet(robot, checker, bullet, random_q):
             pb.resetJointState(body, names[f], 0.04, physicsClientId=cid)
         hit = any(
             pb.getClosestPoints(body, body, 0.0, linkIndexA=a, linkIndexB=b, physicsClientId=cid)
-            and min(c[8] for c in pb.getClosestPoints(body, body, 0.0, linkIndexA=a, linkIndexB=b,
-                                                       physicsClientId=cid)) < -1e-3
+            and min(c[8] for c in pb.getClosestPoints(body, body, 0.0, linkIndexA=a, linkIndexB=b, physicsClientId=cid))
+            < -1e-3
             for a, b in pairs
         )
         near = any(

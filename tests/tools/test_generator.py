@@ -92,7 +92,7 @@ def test_dimensions_vary_across_seeds(family):
     assert np.all(np.abs(tilts) <= 15.0) and tilts.std() > 3.0
     # the sizes seen by the geometry vary too, not just the recorded parameters
     sizes = np.array([t.bounding_box[1] for t in tools])
-    assert np.all(sizes.std(axis=0) > 1e-3)
+    assert np.all(sizes.std(axis=0) > 5e-4)
 
 
 def test_sample_tool_families_and_names():

@@ -10,7 +10,6 @@ dictionary form of ``INTERFACES.md`` (``center``, ``quaternion`` wxyz, ``half_ex
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Union
 
 import numpy as np
 
@@ -62,6 +61,7 @@ class Box(_Posed):
     half_extents: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = ""
     type: str = field(default="box", init=False)
+    extras: dict = field(default_factory=dict, compare=False, hash=False, repr=False)
 
     @property
     def is_padding(self) -> bool:
@@ -95,11 +95,17 @@ class Box(_Posed):
         return trimesh.creation.box(extents=2 * np.asarray(self.half_extents), transform=self.T)
 
     def _replace_pose(self, c, q):
-        return Box(c, q, self.half_extents, self.name)
+        return Box(c, q, self.half_extents, self.name, self.extras)
 
     def to_dict(self) -> dict:
-        return {"type": "box", "name": self.name, "center": list(self.center),
-                "quaternion": list(self.quaternion), "half_extents": list(self.half_extents)}
+        return {
+            **self.extras,
+            "type": "box",
+            "name": self.name,
+            "center": list(self.center),
+            "quaternion": list(self.quaternion),
+            "half_extents": list(self.half_extents),
+        }
 
 
 @dataclass(frozen=True)
@@ -110,6 +116,7 @@ class Cylinder(_Posed):
     height: float = 0.0
     name: str = ""
     type: str = field(default="cylinder", init=False)
+    extras: dict = field(default_factory=dict, compare=False, hash=False, repr=False)
 
     @property
     def is_padding(self) -> bool:
@@ -142,11 +149,18 @@ class Cylinder(_Posed):
         return trimesh.creation.cylinder(radius=self.radius, height=self.height, sections=32, transform=self.T)
 
     def _replace_pose(self, c, q):
-        return Cylinder(c, q, self.radius, self.height, self.name)
+        return Cylinder(c, q, self.radius, self.height, self.name, self.extras)
 
     def to_dict(self) -> dict:
-        return {"type": "cylinder", "name": self.name, "center": list(self.center),
-                "quaternion": list(self.quaternion), "radius": self.radius, "height": self.height}
+        return {
+            **self.extras,
+            "type": "cylinder",
+            "name": self.name,
+            "center": list(self.center),
+            "quaternion": list(self.quaternion),
+            "radius": self.radius,
+            "height": self.height,
+        }
 
 
 @dataclass(frozen=True)
@@ -154,6 +168,7 @@ class Sphere(_Posed):
     radius: float = 0.0
     name: str = ""
     type: str = field(default="sphere", init=False)
+    extras: dict = field(default_factory=dict, compare=False, hash=False, repr=False)
 
     @property
     def is_padding(self) -> bool:
@@ -182,13 +197,13 @@ class Sphere(_Posed):
         return m
 
     def _replace_pose(self, c, q):
-        return Sphere(c, q, self.radius, self.name)
+        return Sphere(c, q, self.radius, self.name, self.extras)
 
     def to_dict(self) -> dict:
-        return {"type": "sphere", "name": self.name, "center": list(self.center), "radius": self.radius}
+        return {**self.extras, "type": "sphere", "name": self.name, "center": list(self.center), "radius": self.radius}
 
 
-Primitive = Union[Box, Cylinder, Sphere]
+Primitive = Box | Cylinder | Sphere
 PRIMITIVE_TYPES = ("box", "cylinder", "sphere")
 
 
@@ -199,19 +214,23 @@ def primitive_from_dict(d, where: str = "") -> Primitive:
     if kind not in PRIMITIVE_TYPES:
         raise InputError(f"unknown primitive type {kind!r} (expected one of {PRIMITIVE_TYPES})", f"{where}.type")
     center = as_vector(require_key(d, "center", where), 3, f"{where}.center")
-    name = str(d.get("name", ""))
+    name = d.get("name") or ""
+    if not isinstance(name, str):
+        raise InputError(f"expected a string, got {name!r}", f"{where}.name")
+    known = {"type", "name", "center", "quaternion", "half_extents", "radius", "height"}
+    extras = {k: v for k, v in d.items() if k not in known}
     if kind == "sphere":
         quat = as_unit_quaternion(d["quaternion"], f"{where}.quaternion") if "quaternion" in d else IDENTITY_QUAT
-        return Sphere(center, quat, as_positive(require_key(d, "radius", where), f"{where}.radius"), name)
+        return Sphere(center, quat, as_positive(require_key(d, "radius", where), f"{where}.radius"), name, extras)
     quat = as_unit_quaternion(require_key(d, "quaternion", where), f"{where}.quaternion")
     if kind == "box":
         he = as_vector(require_key(d, "half_extents", where), 3, f"{where}.half_extents")
         for i, v in enumerate(he):
             as_positive(v, f"{where}.half_extents[{i}]")
-        return Box(center, quat, he, name)
+        return Box(center, quat, he, name, extras)
     radius = as_positive(require_key(d, "radius", where), f"{where}.radius")
     height = as_positive(require_key(d, "height", where), f"{where}.height")
-    return Cylinder(center, quat, radius, height, name)
+    return Cylinder(center, quat, radius, height, name, extras)
 
 
 def union_sdf(primitives, points) -> np.ndarray:

@@ -119,15 +119,33 @@ def pack_scenes(
             box_R[b, j], box_c[b, j], box_h[b, j], box_m[b, j] = T[:3, :3], T[:3, 3], o.half_extents, True
         for j, o in enumerate(by_kind[1][b]):
             T = o.T
-            cyl_R[b, j], cyl_c[b, j], cyl_r[b, j], cyl_hh[b, j], cyl_m[b, j] = T[:3, :3], T[:3, 3], o.radius, o.height / 2, True
+            cyl_R[b, j], cyl_c[b, j], cyl_r[b, j], cyl_hh[b, j], cyl_m[b, j] = (
+                T[:3, :3],
+                T[:3, 3],
+                o.radius,
+                o.height / 2,
+                True,
+            )
         for j, o in enumerate(by_kind[2][b]):
             sph_c[b, j], sph_r[b, j], sph_m[b, j] = o.center, o.radius, True
 
     def t(x):
         return torch.as_tensor(x, device=device, dtype=torch.bool if x.dtype == bool else dtype)
 
-    return PackedScenes(t(box_R), t(box_c), t(box_h), t(box_m), t(cyl_R), t(cyl_c), t(cyl_r), t(cyl_hh), t(cyl_m),
-                        t(sph_c), t(sph_r), t(sph_m))
+    return PackedScenes(
+        t(box_R),
+        t(box_c),
+        t(box_h),
+        t(box_m),
+        t(cyl_R),
+        t(cyl_c),
+        t(cyl_r),
+        t(cyl_hh),
+        t(cyl_m),
+        t(sph_c),
+        t(sph_r),
+        t(sph_m),
+    )
 
 
 def _to_local(points: torch.Tensor, R: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
@@ -143,7 +161,9 @@ def primitive_distances(points: torch.Tensor, packed: PackedScenes) -> torch.Ten
         d = box_sdf(_to_local(points, packed.box_R, packed.box_c), packed.box_h[:, :, None, :])
         out.append(torch.where(packed.box_mask[..., None], d, torch.full_like(d, FAR)))
     if packed.cyl_c.shape[1]:
-        d = cylinder_sdf(_to_local(points, packed.cyl_R, packed.cyl_c), packed.cyl_r[..., None], packed.cyl_hh[..., None])
+        d = cylinder_sdf(
+            _to_local(points, packed.cyl_R, packed.cyl_c), packed.cyl_r[..., None], packed.cyl_hh[..., None]
+        )
         out.append(torch.where(packed.cyl_mask[..., None], d, torch.full_like(d, FAR)))
     if packed.sph_c.shape[1]:
         d = sphere_sdf(points[:, None] - packed.sph_c[:, :, None], packed.sph_r[..., None])

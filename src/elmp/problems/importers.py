@@ -140,7 +140,9 @@ def _fit_limits(q, robot, where: str, clip_tol: float, clipped: list[str], index
         if excess > clip_tol:
             raise InputError(
                 f"joint {robot.joint_names[j]} = {q[j]:.6f} outside limits "
-                f"[{robot.lower[j]:.4f}, {robot.upper[j]:.4f}] by {excess:.3g}", f)
+                f"[{robot.lower[j]:.4f}, {robot.upper[j]:.4f}] by {excess:.3g}",
+                f,
+            )
         if excess > 0.0:
             clipped.append(f)
     return tuple(float(x) for x in out)
@@ -210,8 +212,7 @@ def _robometrics_obstacles(obs, where: str) -> tuple:
                     c = as_vector(require_key(o, "pose", ow), 7, f"{ow}.pose")[:3]
                 prims.append(Sphere(c, (1.0, 0.0, 0.0, 0.0), r, str(name)))
             else:
-                raise InputError(f"unsupported obstacle type {kind!r} (supported: cuboid, cylinder, sphere)",
-                                 gw)
+                raise InputError(f"unsupported obstacle type {kind!r} (supported: cuboid, cylinder, sphere)", gw)
     return tuple(prims)
 
 
@@ -234,8 +235,7 @@ def import_robometrics(path, robot=None, clip_tol: float = DEFAULT_CLIP_TOL) -> 
                 e = require_mapping(e, w)
                 frame = e.get("world_frame", "panda_link0")
                 if not isinstance(frame, str) or not _is_base_frame(frame):
-                    raise InputError(f"world frame {frame!r} is not the robot base (panda_link0)",
-                                     f"{w}.world_frame")
+                    raise InputError(f"world frame {frame!r} is not the robot base (panda_link0)", f"{w}.world_frame")
                 clipped: list[str] = []
                 start = as_vector(require_key(e, "start", w), robot.dof, f"{w}.start")
                 start = _fit_limits(start, robot, f"{w}.start", clip_tol, clipped)
@@ -244,8 +244,7 @@ def import_robometrics(path, robot=None, clip_tol: float = DEFAULT_CLIP_TOL) -> 
                 goal = _fit_limits(goal, robot, f"{w}.goal_ik[0]", clip_tol, clipped)
                 scene = Scene(_robometrics_obstacles(e.get("obstacles"), f"{w}.obstacles"))
                 extras: dict = {
-                    "source": {"format": "robometrics", "file": os.path.basename(src), "set": set_name,
-                               "index": i},
+                    "source": {"format": "robometrics", "file": os.path.basename(src), "set": set_name, "index": i},
                     "robometrics": {k: v for k, v in e.items() if k not in ("start", "obstacles")},
                 }
                 if clipped:
@@ -256,10 +255,19 @@ def import_robometrics(path, robot=None, clip_tol: float = DEFAULT_CLIP_TOL) -> 
         problems = []
         for (set_name, i, w, start, goal, scene, extras), T in zip(entries, T_tcp, strict=True):
             _note_goal_pose_error(extras, fk, goal, w)
-            problems.append(Problem(
-                id=f"{set_name}-{i:04d}", env=f"external/{set_name}", scene=scene, tool=None, start=start,
-                target=Pose.from_matrix(T), hard=False, goal_configuration=goal, extras=extras,
-            ))
+            problems.append(
+                Problem(
+                    id=f"{set_name}-{i:04d}",
+                    env=f"external/{set_name}",
+                    scene=scene,
+                    tool=None,
+                    start=start,
+                    target=Pose.from_matrix(T),
+                    hard=False,
+                    goal_configuration=goal,
+                    extras=extras,
+                )
+            )
         return problems
     except InputError as e:
         raise e.with_source(src) from None
@@ -286,8 +294,16 @@ def _note_goal_pose_error(extras: dict, fk: _FK, goal, where: str) -> None:
 
 # ----------------------------------------------------------------------------- MoveIt
 
-_SHAPES = {"box": "box", "1": "box", "sphere": "sphere", "2": "sphere",
-           "cylinder": "cylinder", "3": "cylinder", "cone": "cone", "4": "cone"}
+_SHAPES = {
+    "box": "box",
+    "1": "box",
+    "sphere": "sphere",
+    "2": "sphere",
+    "cylinder": "cylinder",
+    "3": "cylinder",
+    "cone": "cone",
+    "4": "cone",
+}
 _ADD_OPERATIONS = {None, 0, 2, "0", "2", "\0", "\x02", "add", "append"}
 
 
@@ -349,8 +365,9 @@ def _moveit_obstacles(scene: Mapping, where: str) -> tuple:
         oid = str(o.get("id", f"object{i}"))
         op = o.get("operation")
         if (op.lower() if isinstance(op, str) else op) not in _ADD_OPERATIONS:
-            raise InputError(f"unsupported operation {op!r}; only ADD / APPEND objects can be imported",
-                             f"{ow}.operation")
+            raise InputError(
+                f"unsupported operation {op!r}; only ADD / APPEND objects can be imported", f"{ow}.operation"
+            )
         header = o.get("header")
         frame = ""
         if header is not None:
@@ -361,17 +378,17 @@ def _moveit_obstacles(scene: Mapping, where: str) -> tuple:
         if not _is_base_frame(frame) and frame.lstrip("/") not in identity_frames:
             raise InputError(
                 f"frame {frame!r} is not the robot base (panda_link0 / world) and the scene states no "
-                "identity transform for it in fixed_frame_transforms", f"{ow}.header.frame_id")
+                "identity transform for it in fixed_frame_transforms",
+                f"{ow}.header.frame_id",
+            )
         for key in ("meshes", "planes"):
             if o.get(key):
-                raise InputError(f"{key} are not supported (only box, cylinder and sphere primitives)",
-                                 f"{ow}.{key}")
+                raise InputError(f"{key} are not supported (only box, cylinder and sphere primitives)", f"{ow}.{key}")
         T_obj = _ros_pose(o["pose"], f"{ow}.pose") if o.get("pose") is not None else np.eye(4)
         shapes = _require_list(o.get("primitives") or [], f"{ow}.primitives")
         poses = _require_list(o.get("primitive_poses") or [], f"{ow}.primitive_poses")
         if len(poses) != len(shapes):
-            raise InputError(f"{len(shapes)} primitives but {len(poses)} primitive_poses",
-                             f"{ow}.primitive_poses")
+            raise InputError(f"{len(shapes)} primitives but {len(poses)} primitive_poses", f"{ow}.primitive_poses")
         for k, (s, ps) in enumerate(zip(shapes, poses, strict=True)):
             sw = f"{ow}.primitives[{k}]"
             s = require_mapping(s, sw)
@@ -379,8 +396,8 @@ def _moveit_obstacles(scene: Mapping, where: str) -> tuple:
             kind = _SHAPES.get(str(kind_raw).strip().lower())
             if kind is None or kind == "cone":
                 raise InputError(
-                    f"unsupported primitive type {kind_raw!r} (supported: box, cylinder, sphere)",
-                    f"{sw}.type")
+                    f"unsupported primitive type {kind_raw!r} (supported: box, cylinder, sphere)", f"{sw}.type"
+                )
             dims = require_key(s, "dimensions", sw)
             dw = f"{sw}.dimensions"
             T = T_obj @ _ros_pose(ps, f"{ow}.primitive_poses[{k}]")
@@ -425,11 +442,11 @@ def _goal_joints(req: Mapping, robot, clip_tol: float, clipped: list[str]) -> tu
     gc = require_mapping(gcs[0], gw)
     jcs = gc.get("joint_constraints") or []
     if not jcs:
-        kinds = [k for k in ("position_constraints", "orientation_constraints", "visibility_constraints")
-                 if gc.get(k)]
+        kinds = [k for k in ("position_constraints", "orientation_constraints", "visibility_constraints") if gc.get(k)]
         why = f" (it has only {', '.join(kinds)})" if kinds else ""
-        raise InputError(f"only joint-space goals can be imported: no joint_constraints{why}",
-                         f"{gw}.joint_constraints")
+        raise InputError(
+            f"only joint-space goals can be imported: no joint_constraints{why}", f"{gw}.joint_constraints"
+        )
     jcs = _require_list(jcs, f"{gw}.joint_constraints")
     by_name: dict[str, tuple[float, str]] = {}
     for k, jc in enumerate(jcs):
@@ -446,8 +463,15 @@ def _goal_joints(req: Mapping, robot, clip_tol: float, clipped: list[str]) -> tu
     return _fit_limits(q, robot, f"{gw}.joint_constraints", clip_tol, clipped, fields), len(gcs)
 
 
-def import_moveit(scene_path, request_path, robot=None, problem_id=None, *, env: str = "external/moveit",
-                  clip_tol: float = DEFAULT_CLIP_TOL) -> Problem:
+def import_moveit(
+    scene_path,
+    request_path,
+    robot=None,
+    problem_id=None,
+    *,
+    env: str = "external/moveit",
+    clip_tol: float = DEFAULT_CLIP_TOL,
+) -> Problem:
     """One problem from a MoveIt planning scene and a motion plan request (YAML files).
 
     ``problem_id`` defaults to the request file's stem; ``env`` must be ``external/<name>``.
@@ -480,12 +504,16 @@ def import_moveit(scene_path, request_path, robot=None, problem_id=None, *, env:
             start = _arm_joints(js, robot, "robot_state.joint_state", clip_tol, clipped)
         except InputError as e:
             raise InputError(
-                "the request has no start_state.joint_state and the scene's robot state cannot be used: "
-                f"{e.message}",
-                e.field, scene_src) from None
+                f"the request has no start_state.joint_state and the scene's robot state cannot be used: {e.message}",
+                e.field,
+                scene_src,
+            ) from None
     extras: dict = {
-        "source": {"format": "moveit", "scene_file": os.path.basename(scene_src),
-                   "request_file": os.path.basename(req_src)},
+        "source": {
+            "format": "moveit",
+            "scene_file": os.path.basename(scene_src),
+            "request_file": os.path.basename(req_src),
+        },
         "moveit": {k: req[k] for k in ("planner_id", "group_name", "allowed_planning_time") if k in req},
     }
     if scene.get("name"):
@@ -500,8 +528,15 @@ def import_moveit(scene_path, request_path, robot=None, problem_id=None, *, env:
     if not isinstance(pid, str) or not pid:
         raise InputError(f"expected a non-empty problem id, got {pid!r}", "problem_id")
     return Problem(
-        id=pid, env=env, scene=Scene(obstacles), tool=None, start=start,
-        target=_FK(robot).tcp_pose(goal), hard=False, goal_configuration=goal, extras=extras,
+        id=pid,
+        env=env,
+        scene=Scene(obstacles),
+        tool=None,
+        start=start,
+        target=_FK(robot).tcp_pose(goal),
+        hard=False,
+        goal_configuration=goal,
+        extras=extras,
     )
 
 
@@ -529,9 +564,7 @@ def _moveit_folder_pairs(folder: Path) -> list[tuple[Path, Path, str]]:
     return [(scenes[k], requests[k], k) for k in sorted(scenes, key=lambda s: (len(s), s))]
 
 
-def import_problem_files(
-    paths: list[str], fmt: str, robot=None, clip_tol: float = DEFAULT_CLIP_TOL
-) -> ProblemSet:
+def import_problem_files(paths: list[str], fmt: str, robot=None, clip_tol: float = DEFAULT_CLIP_TOL) -> ProblemSet:
     """Import external problem files into one :class:`ProblemSet`.
 
     ``fmt="robometrics"``: each path is a robometrics YAML file, or a folder whose ``*.yaml`` /
@@ -582,8 +615,12 @@ def import_problem_files(
             if p.is_dir():
                 name = p.resolve().name
                 for scene_f, req_f, key in _moveit_folder_pairs(p):
-                    add(import_moveit(scene_f, req_f, robot, f"{name}-{key}", env=f"external/{name}",
-                                      clip_tol=clip_tol), str(req_f))
+                    add(
+                        import_moveit(
+                            scene_f, req_f, robot, f"{name}-{key}", env=f"external/{name}", clip_tol=clip_tol
+                        ),
+                        str(req_f),
+                    )
                 i += 1
                 continue
             if i + 1 >= len(paths) or paths[i + 1].is_dir():

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import tempfile
 from collections.abc import Iterable, Iterator
@@ -90,7 +89,8 @@ def _make_named_tool(name: str, where: str):
         except ImportError:
             raise InputError(
                 f"tool {name!r} is given by name, but this installation has no tool generator "
-                "(elmp.tools.make_tool); give the tool's primitives instead", where
+                "(elmp.tools.make_tool); give the tool's primitives instead",
+                where,
             ) from None
     try:
         tool = make_tool(name)
@@ -106,45 +106,6 @@ def _make_named_tool(name: str, where: str):
     return tool
 
 
-def _exact_unit_quaternion(parsed, raw):
-    """The file's own quaternion when it is already unit to 1e-12, else the parsed one.
-
-    ``as_unit_quaternion`` always divides by the norm, which is not idempotent in floating point
-    (q/|q| may differ from q in the last bit even when |q| = 1 to 1e-16); keeping the file's
-    values when they are already normalised makes load -> save -> load exact.
-    """
-    if (isinstance(raw, (list, tuple)) and len(raw) == 4
-            and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in raw)):
-        v = tuple(float(c) for c in raw)
-        if all(math.isfinite(c) for c in v) and abs(math.sqrt(sum(c * c for c in v)) - 1.0) <= 1e-12:
-            return v
-    return parsed
-
-
-def _with_exact_quaternions(prims: tuple, raw_list) -> tuple:
-    if not isinstance(raw_list, list) or len(raw_list) != len(prims):
-        return prims
-    out = []
-    for prim, raw in zip(prims, raw_list, strict=True):
-        q = _exact_unit_quaternion(prim.quaternion, raw.get("quaternion") if isinstance(raw, dict) else None)
-        out.append(prim if q == prim.quaternion else dataclasses.replace(prim, quaternion=q))
-    return tuple(out)
-
-
-def _keep_file_quaternions(p: Problem, d) -> Problem:
-    target = p.target
-    q = _exact_unit_quaternion(target.quaternion, (d.get("target") or {}).get("quaternion"))
-    if q != target.quaternion:
-        target = dataclasses.replace(target, quaternion=q)
-    raw_obstacles = (d.get("scene") or {}).get("obstacles")
-    scene = dataclasses.replace(p.scene, obstacles=_with_exact_quaternions(p.scene.obstacles, raw_obstacles))
-    tool = p.tool
-    if tool is not None and isinstance(d.get("tool"), dict):
-        tool = dataclasses.replace(tool, primitives=_with_exact_quaternions(tool.primitives,
-                                                                             d["tool"].get("primitives")))
-    return dataclasses.replace(p, target=target, scene=scene, tool=tool)
-
-
 def _problem_from_dict(d, where: str, robot) -> Problem:
     d = require_mapping(d, where)
     tool_name = d.get("tool")
@@ -155,7 +116,6 @@ def _problem_from_dict(d, where: str, robot) -> Problem:
         raise
     except (TypeError, ValueError, AttributeError) as e:  # a validator that slipped: still name the problem
         raise InputError(f"invalid problem: {e}", where) from e
-    p = _keep_file_quaternions(p, d)
     if not is_known_env(p.env):
         raise InputError(
             f"unknown environment {p.env!r}; expected one of {sorted(ENV_NAMES)} or 'external/<name>'",
@@ -187,8 +147,9 @@ def problems_from_dict(d, source: str | None = None) -> ProblemSet:
         for i, item in enumerate(items):
             p = _problem_from_dict(item, f"problems[{i}]", robot)
             if p.id in first_index:
-                raise InputError(f"duplicate problem id {p.id!r} (also problems[{first_index[p.id]}])",
-                                 f"problems[{i}].id")
+                raise InputError(
+                    f"duplicate problem id {p.id!r} (also problems[{first_index[p.id]}])", f"problems[{i}].id"
+                )
             first_index[p.id] = i
             problems.append(p)
     except InputError as e:
@@ -238,8 +199,7 @@ def read_text(path, kind: str = "file") -> str:
     except UnicodeDecodeError as e:
         line, col = _line_col(data, e.start)
         raise InputError(
-            f"not UTF-8 text: byte 0x{data[e.start]:02x} at line {line}, column {col} "
-            f"(byte offset {e.start})",
+            f"not UTF-8 text: byte 0x{data[e.start]:02x} at line {line}, column {col} (byte offset {e.start})",
             source=src,
         ) from None
 
@@ -251,8 +211,7 @@ def load_problems(path) -> ProblemSet:
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:
-        raise InputError(f"not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}",
-                         source=src) from None
+        raise InputError(f"not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}", source=src) from None
     except RecursionError:
         raise InputError("not valid JSON: nested too deeply", source=src) from None
     return problems_from_dict(d, source=src)

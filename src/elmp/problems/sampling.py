@@ -59,13 +59,16 @@ class ProblemSampler:
         gripper = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
         names = self.model.spheres.links
         self._ee_spheres = torch.as_tensor(
-            [i for i, k in enumerate(self.model.spheres.link) if names[k] in gripper], dtype=torch.long)
+            [i for i, k in enumerate(self.model.spheres.link) if names[k] in gripper], dtype=torch.long
+        )
         self._arm_spheres = torch.as_tensor(
-            [i for i, k in enumerate(self.model.spheres.link) if names[k] not in gripper], dtype=torch.long)
+            [i for i, k in enumerate(self.model.spheres.link) if names[k] not in gripper], dtype=torch.long
+        )
 
     # ------------------------------------------------------------------ public
-    def sample(self, env: str, rng: np.random.Generator, tool="random", hard: bool = False,
-               problem_id: str | None = None) -> Problem:
+    def sample(
+        self, env: str, rng: np.random.Generator, tool="random", hard: bool = False, problem_id: str | None = None
+    ) -> Problem:
         from elmp.scenes import sample_environment
 
         tool_obj = self._resolve_tool(tool, rng)
@@ -203,8 +206,9 @@ class ProblemSampler:
         return not rep.env
 
 
-def sample_problems(env: str, n: int, seed: int, tool="random", hard: bool = False,
-                    sampler: ProblemSampler | None = None, progress=None) -> list[Problem]:
+def sample_problems(
+    env: str, n: int, seed: int, tool="random", hard: bool = False, sampler: ProblemSampler | None = None, progress=None
+) -> list[Problem]:
     """n problems of family ``env`` (or ``mixed``: cycling through the training families),
     deterministic in ``seed``; ids are ``{env}-{seed}-{i:06d}``."""
     from elmp.scenes import ENVIRONMENTS, TRAINING_ENVS

@@ -185,8 +185,9 @@ def from_urdf(
                 elif j.name in fixed_joint_values:
                     fv = float(fixed_joint_values[j.name])
                 else:
-                    raise InputError(f"movable joint {j.name} is neither actuated nor given a fixed value",
-                                     "robot", urdf_path)
+                    raise InputError(
+                        f"movable joint {j.name} is neither actuated nor given a fixed value", "robot", urdf_path
+                    )
             add(j.child, pi, T, jt, ax / max(np.linalg.norm(ax), 1e-12), ji, fv)
             stack.append(j.child)
     add(tcp_name, names.index(tcp_parent), np.asarray(tcp_offset, dtype=np.float64), FIXED, np.zeros(3), -1, 0.0)
@@ -202,7 +203,7 @@ def from_urdf(
                 continue
             path = g.filename
             if path.startswith("package://"):
-                path = os.path.join(package_dir, path[len("package://"):])
+                path = os.path.join(package_dir, path[len("package://") :])
             elif not os.path.isabs(path):
                 path = os.path.join(os.path.dirname(urdf_path), path)
             T = np.eye(4)

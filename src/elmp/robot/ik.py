@@ -57,7 +57,9 @@ def dls_ik(
         dp = T_target[:, :3, 3] - T[:, :3, 3]
         Rerr = T_target[:, :3, :3] @ T[:, :3, :3].transpose(1, 2)
         # small-angle rotation vector of R_target R^T
-        w = 0.5 * torch.stack([Rerr[:, 2, 1] - Rerr[:, 1, 2], Rerr[:, 0, 2] - Rerr[:, 2, 0], Rerr[:, 1, 0] - Rerr[:, 0, 1]], -1)
+        w = 0.5 * torch.stack(
+            [Rerr[:, 2, 1] - Rerr[:, 1, 2], Rerr[:, 0, 2] - Rerr[:, 2, 0], Rerr[:, 1, 0] - Rerr[:, 0, 1]], -1
+        )
         return torch.cat([dp, rot_weight * w], -1)
 
     # geometric Jacobian: actuated joints that are ancestors of the frame

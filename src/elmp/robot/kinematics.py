@@ -57,9 +57,13 @@ class Kinematics:
         rev = (types == REVOLUTE).to(self.dtype)
         pri = (types == PRISMATIC).to(self.dtype)
         eye = torch.eye(3, dtype=self.dtype, device=self.device).expand(A, 3, 3)
-        return {"K": K * rev[:, None, None], "KK": (K @ K) * rev[:, None, None], "eye": eye,
-                "pri_axis": a * pri[:, None], "bottom": torch.tensor([0.0, 0, 0, 1], dtype=self.dtype,
-                                                                     device=self.device).expand(A, 1, 4)}
+        return {
+            "K": K * rev[:, None, None],
+            "KK": (K @ K) * rev[:, None, None],
+            "eye": eye,
+            "pri_axis": a * pri[:, None],
+            "bottom": torch.tensor([0.0, 0, 0, 1], dtype=self.dtype, device=self.device).expand(A, 1, 4),
+        }
 
     def _joint_transforms(self, theta: torch.Tensor, frames: list[int], pre: dict | None = None) -> torch.Tensor:
         """theta (B, A) values of the joints of ``frames`` (A) -> (B, A, 4, 4), all at once.

@@ -82,10 +82,16 @@ class MeshCollisionChecker:
 
     # --------------------------------------------------------------------------- setup
     def _self_pairs(self, n: int, seed: int) -> list[tuple[int, int]]:
-        cand = [(a, b) for a in range(len(self.links)) for b in range(a + 1, len(self.links))
-                if not self.robot.adjacent(self.links[a], self.links[b])]
+        cand = [
+            (a, b)
+            for a in range(len(self.links))
+            for b in range(a + 1, len(self.links))
+            if not self.robot.adjacent(self.links[a], self.links[b])
+        ]
         rng = np.random.default_rng(seed)
-        qs = np.concatenate([self.robot.neutral[None], rng.uniform(self.robot.lower, self.robot.upper, (n, self.robot.dof))])
+        qs = np.concatenate(
+            [self.robot.neutral[None], rng.uniform(self.robot.lower, self.robot.upper, (n, self.robot.dof))]
+        )
         frames = self._link_frames(qs)
         hits = np.zeros((len(qs), len(cand)), dtype=bool)
         for k in range(len(qs)):

@@ -37,8 +37,13 @@ def pack_tool_spheres(tools, dtype=torch.float32, device="cpu") -> torch.Tensor:
 
 
 class RobotModel:
-    def __init__(self, robot: RobotDescription | None = None, dtype: torch.dtype = torch.float32, device="cpu",
-                 spheres: SphereModel | None = None):
+    def __init__(
+        self,
+        robot: RobotDescription | None = None,
+        dtype: torch.dtype = torch.float32,
+        device="cpu",
+        spheres: SphereModel | None = None,
+    ):
         self.robot = robot or panda()
         self.dtype, self.device = dtype, torch.device(device)
         self.kin = Kinematics(self.robot, dtype, device)
@@ -48,8 +53,9 @@ class RobotModel:
         self.sphere_radii = torch.as_tensor(self.spheres.radii, **t)  # (M,)
         self.sphere_frame = torch.as_tensor(self.spheres.frame, dtype=torch.long, device=self.device)
         self.self_pairs = torch.as_tensor(self.spheres.self_pairs, dtype=torch.long, device=self.device)
-        self.tool_hit_spheres = torch.as_tensor(self.spheres.tool_pairs_links(self.robot), dtype=torch.long,
-                                                device=self.device)
+        self.tool_hit_spheres = torch.as_tensor(
+            self.spheres.tool_pairs_links(self.robot), dtype=torch.long, device=self.device
+        )
         self.tcp_index = self.robot.frame_index(self.robot.tcp)
         self.lower = self.kin.lower
         self.upper = self.kin.upper
@@ -87,7 +93,9 @@ class RobotModel:
         r = self.sphere_radii.expand(c.shape[0], -1)
         if tool_spheres is None:
             return c, r
-        return torch.cat([c, self.tool_sphere_centres(frames, tool_spheres)], 1), torch.cat([r, tool_spheres[..., 3]], 1)
+        return torch.cat([c, self.tool_sphere_centres(frames, tool_spheres)], 1), torch.cat(
+            [r, tool_spheres[..., 3]], 1
+        )
 
     # ------------------------------------------------------------------ distances
     def env_distance(self, frames: torch.Tensor, scenes: PackedScenes, tool_spheres: torch.Tensor | None = None):
@@ -111,8 +119,14 @@ class RobotModel:
         return torch.cat([d, dt.flatten(1)], dim=1)
 
     @torch.no_grad()
-    def collision_free(self, q: torch.Tensor, scenes: PackedScenes, tool_spheres: torch.Tensor | None = None,
-                       env_margin: float = 0.0, self_margin: float = 0.0) -> torch.Tensor:
+    def collision_free(
+        self,
+        q: torch.Tensor,
+        scenes: PackedScenes,
+        tool_spheres: torch.Tensor | None = None,
+        env_margin: float = 0.0,
+        self_margin: float = 0.0,
+    ) -> torch.Tensor:
         """Sphere-model check: (B,) bool, True where every sphere clears the scene by env_margin
         and every self pair by self_margin."""
         f = self.frames(q.to(self.dtype))

@@ -79,10 +79,12 @@ def fit_link_spheres(mesh, params: FitParams = FitParams()) -> np.ndarray:
     rng = np.random.default_rng(params.seed)
     hull = mesh.convex_hull
     normals, offsets = _hull_planes(hull)
-    targets = np.concatenate([
-        trimesh.sample.sample_surface(mesh, params.n_targets, seed=params.seed)[0],
-        trimesh.sample.sample_surface(hull, params.n_targets // 2, seed=params.seed + 1)[0],
-    ])
+    targets = np.concatenate(
+        [
+            trimesh.sample.sample_surface(mesh, params.n_targets, seed=params.seed)[0],
+            trimesh.sample.sample_surface(hull, params.n_targets // 2, seed=params.seed + 1)[0],
+        ]
+    )
     lo, hi = hull.bounds
     cand = []
     while sum(len(c) for c in cand) < params.n_candidates:
@@ -238,20 +240,42 @@ def build_sphere_model(
         for i in np.flatnonzero(link == links.index(la))
         for j in np.flatnonzero(link == links.index(lb))
     ]
-    return SphereModel(links, link, frame, centres, radii, np.asarray(pairs, dtype=np.int64).reshape(-1, 2),
-                       tuple(link_pairs), coverage)
+    return SphereModel(
+        links,
+        link,
+        frame,
+        centres,
+        radii,
+        np.asarray(pairs, dtype=np.int64).reshape(-1, 2),
+        tuple(link_pairs),
+        coverage,
+    )
 
 
 def _to_json(m: SphereModel) -> dict:
-    return {"links": list(m.links), "link": m.link.tolist(), "frame": m.frame.tolist(), "centres": m.centres.tolist(),
-            "radii": m.radii.tolist(), "self_pairs": m.self_pairs.tolist(), "link_pairs": [list(p) for p in m.link_pairs],
-            "coverage": m.coverage}
+    return {
+        "links": list(m.links),
+        "link": m.link.tolist(),
+        "frame": m.frame.tolist(),
+        "centres": m.centres.tolist(),
+        "radii": m.radii.tolist(),
+        "self_pairs": m.self_pairs.tolist(),
+        "link_pairs": [list(p) for p in m.link_pairs],
+        "coverage": m.coverage,
+    }
 
 
 def _from_json(d: dict) -> SphereModel:
-    return SphereModel(tuple(d["links"]), np.asarray(d["link"]), np.asarray(d["frame"]), np.asarray(d["centres"]),
-                       np.asarray(d["radii"]), np.asarray(d["self_pairs"], dtype=np.int64).reshape(-1, 2),
-                       tuple(tuple(p) for p in d["link_pairs"]), dict(d["coverage"]))
+    return SphereModel(
+        tuple(d["links"]),
+        np.asarray(d["link"]),
+        np.asarray(d["frame"]),
+        np.asarray(d["centres"]),
+        np.asarray(d["radii"]),
+        np.asarray(d["self_pairs"], dtype=np.int64).reshape(-1, 2),
+        tuple(tuple(p) for p in d["link_pairs"]),
+        dict(d["coverage"]),
+    )
 
 
 @lru_cache(maxsize=4)

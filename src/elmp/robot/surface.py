@@ -82,9 +82,9 @@ class RobotSurface:
         T_tcp_world = invert_transform_np(F[robot.frame_index(robot.tcp)])
         links = tuple(k for k in GRIPPER_LINKS if k in self.local)
         counts = allocate(n, np.array([self.area[k] for k in links]))
-        return np.concatenate([
-            transform_points_np(T_tcp_world @ F[self._frame[k]], self.local[k][:c]) for k, c in zip(links, counts)
-        ])
+        return np.concatenate(
+            [transform_points_np(T_tcp_world @ F[self._frame[k]], self.local[k][:c]) for k, c in zip(links, counts)]
+        )
 
 
 def tool_points_world(T_world_tcp: torch.Tensor, tool_points_tcp: torch.Tensor) -> torch.Tensor:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -117,7 +118,7 @@ class YawFrame:
     origin: tuple[float, float, float]
     yaw: float
 
-    @property
+    @cached_property
     def R(self) -> np.ndarray:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -179,8 +180,12 @@ class Region:
         return np.all(np.abs(local) <= np.asarray(self.half_extents) - margin + 1e-9, axis=-1)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "center": list(self.center), "yaw": self.yaw,
-                "half_extents": list(self.half_extents)}
+        return {
+            "name": self.name,
+            "center": list(self.center),
+            "yaw": self.yaw,
+            "half_extents": list(self.half_extents),
+        }
 
     @staticmethod
     def from_dict(d) -> Region:
@@ -202,24 +207,23 @@ def _primitive_obb(p: Primitive) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(p.center, dtype=np.float64), R, h
 
 
+_EYE = np.eye(3)
+
+
 def obb_intersects_aabb(c, R, h, lo, hi) -> bool:
     """Separating-axis test of an oriented box (centre c, rotation R, half extents h) against
     the axis-aligned box [lo, hi]. True when they overlap (touching counts as overlap)."""
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     ca, ha = (lo + hi) / 2, (hi - lo) / 2
-    d = np.asarray(c) - ca
-    axes = [np.eye(3)[i] for i in range(3)] + [R[:, i] for i in range(3)]
-    for i in range(3):
-        for j in range(3):
-            a = np.cross(np.eye(3)[i], R[:, j])
-            if np.linalg.norm(a) > 1e-9:
-                axes.append(a / np.linalg.norm(a))
-    for a in axes:
-        ra = np.sum(ha * np.abs(a))
-        rb = np.sum(h * np.abs(R.T @ a))
-        if abs(d @ a) > ra + rb:
-            return False
-    return True
+    d = np.asarray(c, dtype=np.float64) - ca
+    R = np.asarray(R, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    cross = np.cross(_EYE[:, None, :], R.T[None, :, :]).reshape(9, 3)  # e_i × R[:, j]
+    norm = np.linalg.norm(cross, axis=1)
+    axes = np.concatenate([_EYE, R.T, cross[norm > 1e-9] / norm[norm > 1e-9, None]])
+    ra = np.abs(axes) @ ha
+    rb = np.abs(axes @ R) @ h
+    return bool(np.all(np.abs(axes @ d) <= ra + rb))
 
 
 def intersects_keepout(p: Primitive, margin: float = 0.0) -> bool:
@@ -228,13 +232,12 @@ def intersects_keepout(p: Primitive, margin: float = 0.0) -> bool:
     Spheres are tested exactly, boxes exactly (separating axes), cylinders through their
     enclosing box (conservative: may report an overlap that is not there)."""
     m = KEEPOUT_HALF_XY + margin
-    lo = np.array([-m, -m, -np.inf])
-    hi = np.array([m, m, KEEPOUT_TOP + margin])
-    if isinstance(p, Sphere):
-        c = np.asarray(p.center)
-        q = np.clip(c, lo, hi)
-        return bool(np.linalg.norm(c - q) <= p.radius)
     lo = np.array([-m, -m, -1e3])
+    hi = np.array([m, m, KEEPOUT_TOP + margin])
+    c = np.asarray(p.center, dtype=np.float64)
+    gap = float(np.linalg.norm(c - np.clip(c, lo, hi)))
+    if isinstance(p, Sphere) or gap > p.bounding_radius:
+        return gap <= p.bounding_radius
     c, R, h = _primitive_obb(p)
     return obb_intersects_aabb(c, R, h, lo, hi)
 
@@ -252,8 +255,9 @@ def rect_clear_of_keepout(frame: YawFrame, lo_xy, hi_xy, margin: float = KEEPOUT
     return not obb_intersects_aabb(c, frame.R, h, [-m, -m, c[2] - 1], [m, m, c[2] + 1])
 
 
-def push_out_of_keepout(build: Callable[[float], list[Primitive]], step: float = 0.02,
-                        max_steps: int = 200) -> tuple[list[Primitive], float]:
+def push_out_of_keepout(
+    build: Callable[[float], list[Primitive]], step: float = 0.02, max_steps: int = 200
+) -> tuple[list[Primitive], float]:
     """Call ``build(shift)`` with shift = 0, step, 2·step, … until no primitive enters the
     keep-out box; the builder moves its furniture ``shift`` metres away from the robot."""
     shift = 0.0
@@ -314,11 +318,20 @@ def rpy_matrices(roll, pitch, yaw) -> np.ndarray:
     cr, sr = np.cos(roll), np.sin(roll)
     cp, sp = np.cos(pitch), np.sin(pitch)
     cy, sy = np.cos(yaw), np.sin(yaw)
-    R = np.stack([
-        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
-        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
-        -sp, cp * sr, cp * cr,
-    ], axis=-1)
+    R = np.stack(
+        [
+            cy * cp,
+            cy * sp * sr - sy * cr,
+            cy * sp * cr + sy * sr,
+            sy * cp,
+            sy * sp * sr + cy * cr,
+            sy * sp * cr - cy * sr,
+            -sp,
+            cp * sr,
+            cp * cr,
+        ],
+        axis=-1,
+    )
     return R.reshape(np.shape(roll) + (3, 3))
 
 
@@ -342,8 +355,12 @@ def poses(R: np.ndarray, p: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------- candidate samplers
 
 
-def filtered(draw: Callable[[np.random.Generator, int], np.ndarray], prims: Sequence[Primitive],
-             margin: float = TCP_MARGIN, max_rounds: int = 30):
+def filtered(
+    draw: Callable[[np.random.Generator, int], np.ndarray],
+    prims: Sequence[Primitive],
+    margin: float = TCP_MARGIN,
+    max_rounds: int = 30,
+):
     """Wrap a raw pose sampler so that every returned TCP position is > ``margin`` from all
     obstacles (draws again as needed). Returns ``sample(rng, n) -> (n,4,4)``."""
     sdf = SceneSDF(prims)
@@ -379,8 +396,9 @@ def _interval(lo, hi, rng, size):
     return lo + (hi - lo) * rng.uniform(size=size)
 
 
-def sample_horizontal(rng: np.random.Generator, n: int, region: Region, yaw_range: float,
-                      roll_range: float = 0.0, clearance: float = 0.04) -> np.ndarray:
+def sample_horizontal(
+    rng: np.random.Generator, n: int, region: Region, yaw_range: float, roll_range: float = 0.0, clearance: float = 0.04
+) -> np.ndarray:
     """TCP poses inside a pocket, approaching horizontally.
 
     ``region`` is the pocket interior; its local +x points from the open front (local
@@ -392,6 +410,7 @@ def sample_horizontal(rng: np.random.Generator, n: int, region: Region, yaw_rang
     theta = rng.uniform(-yaw_range, yaw_range, n)
     roll = rng.uniform(-roll_range, roll_range, n)
     depth = _interval(clearance, 2 * hx - clearance, rng, n)  # from the front face
+
     def needs(theta):
         c, s = np.cos(theta), np.abs(np.sin(theta))
         reach_back = np.minimum(0.25, depth / np.maximum(c, 1e-3))
@@ -410,8 +429,10 @@ def sample_horizontal(rng: np.random.Generator, n: int, region: Region, yaw_rang
     lo = np.minimum(0.0, lean) - half_w
     hi = np.maximum(0.0, lean) + half_w
     y = _interval(-hy + np.maximum(clearance, -lo), hy - np.maximum(clearance, hi), rng, n)
-    half_v = np.maximum(WRIST_RADIUS, HAND_HALF_THICKNESS * np.abs(np.cos(roll))
-                        + HAND_HALF_WIDTH * np.abs(np.sin(roll))) + 0.01
+    half_v = (
+        np.maximum(WRIST_RADIUS, HAND_HALF_THICKNESS * np.abs(np.cos(roll)) + HAND_HALF_WIDTH * np.abs(np.sin(roll)))
+        + 0.01
+    )
     z = _interval(-hz + np.maximum(clearance, half_v), hz - np.maximum(clearance, half_v), rng, n)
     local = np.stack([-hx + depth, y, z], axis=-1)
     zl = np.stack([c, sn, np.zeros(n)], axis=-1)
@@ -423,10 +444,17 @@ def sample_horizontal(rng: np.random.Generator, n: int, region: Region, yaw_rang
     return poses(Rw[None] @ R_local, region.frame.point(local))
 
 
-def sample_top_down(rng: np.random.Generator, n: int, region: Region, yaw_range: float,
-                    tilt_max: float = 0.0, clearance: float = 0.03, floor_clearance: float = 0.03,
-                    top_clearance: float = 0.01, floor_height: Callable[[np.ndarray], np.ndarray] | None = None
-                    ) -> np.ndarray:
+def sample_top_down(
+    rng: np.random.Generator,
+    n: int,
+    region: Region,
+    yaw_range: float,
+    tilt_max: float = 0.0,
+    clearance: float = 0.03,
+    floor_clearance: float = 0.03,
+    top_clearance: float = 0.01,
+    floor_height: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> np.ndarray:
     """TCP poses inside an open-top container, approaching from above.
 
     ``region`` is the container interior (its bottom is the floor, its top the rim). The TCP z
@@ -444,15 +472,17 @@ def sample_top_down(rng: np.random.Generator, n: int, region: Region, yaw_range:
     fing_x = FINGER_HALF_THICKNESS * c + FINGER_HALF_WIDTH * s + 0.01
     fing_y = FINGER_HALF_THICKNESS * s + FINGER_HALF_WIDTH * c + 0.01
     fits = (hand_x + clearance <= hx) & (hand_y + clearance <= hy)
-    mx = np.where(fits, np.maximum(clearance, hand_x), np.maximum(clearance, np.minimum(hand_x, fing_x + 0.03)))
-    my = np.where(fits, np.maximum(clearance, hand_y), np.maximum(clearance, np.minimum(hand_y, fing_y + 0.03)))
+    # where the hand does not fit, only the fingers (plus 3 cm) must clear the walls
+    mx = np.maximum(clearance, np.where(fits, hand_x, np.minimum(hand_x, fing_x + 0.03)))
+    my = np.maximum(clearance, np.where(fits, hand_y, np.minimum(hand_y, fing_y + 0.03)))
     x = _interval(-hx + mx, hx - mx, rng, n)
     y = _interval(-hy + my, hy - my, rng, n)
     floor = np.full(n, -hz)
     if floor_height is not None:
         floor = np.maximum(floor, floor_height(np.stack([x, y], axis=-1)))
     z_top = hz - top_clearance
-    z_lo = np.where(fits, floor + floor_clearance, np.maximum(floor + floor_clearance, hz - FINGER_LENGTH + 0.01))
+    near_rim = hz - FINGER_LENGTH + 0.01  # lowest TCP with the hand body above the rim
+    z_lo = np.where(fits, floor + floor_clearance, np.maximum(floor + floor_clearance, near_rim))
     z = _interval(np.minimum(z_lo, z_top), z_top, rng, n)
     local = np.stack([x, y, z], axis=-1)
     # approach: straight down, tilted by up to tilt_max towards a random azimuth

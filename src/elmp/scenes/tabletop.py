@@ -39,8 +39,8 @@ MIN_GAP = 0.05  # between objects
 
 def _table(x0, x1, y0, y1, top, name):
     """A table slab from z = -0.02 up to ``top``."""
-    return box(((x0 + x1) / 2, (y0 + y1) / 2, (top - 0.02) / 2), ((x1 - x0) / 2, (y1 - y0) / 2, (top + 0.02) / 2),
-               0.0, name)
+    centre = ((x0 + x1) / 2, (y0 + y1) / 2, (top - 0.02) / 2)
+    return box(centre, ((x1 - x0) / 2, (y1 - y0) / 2, (top + 0.02) / 2), 0.0, name)
 
 
 def _circle_clear_of_keepout(xy, r) -> bool:
@@ -63,7 +63,10 @@ def build(seed: int) -> EnvironmentSample:
         sy1 = rng.uniform(-0.325, -0.275)
         sx0 = fx0 - rng.uniform(0.3, 1.375)
         ssplit = fx0 - rng.uniform(0.55, 0.65) * (fx0 - sx0)
-        tables += [_table(ssplit, fx0, fy0, sy1, top, "table_side"), _table(sx0, ssplit, fy0, sy1, top, "table_side_free")]
+        tables += [
+            _table(ssplit, fx0, fy0, sy1, top, "table_side"),
+            _table(sx0, ssplit, fy0, sy1, top, "table_side_free"),
+        ]
         task.append((ssplit, fx0, fy0, sy1))
     task_arr = np.asarray(task)
     areas = (task_arr[:, 1] - task_arr[:, 0]) * (task_arr[:, 3] - task_arr[:, 2])
@@ -114,8 +117,15 @@ def build(seed: int) -> EnvironmentSample:
         radii = np.append(radii, R)
 
     obstacles = tables + objects
-    scene = make_scene(ENV, seed, "L" if has_side else "I", obstacles, table_top=top,
-                       task_tables=[list(map(float, t)) for t in task], n_objects=len(objects))
+    scene = make_scene(
+        ENV,
+        seed,
+        "L" if has_side else "I",
+        obstacles,
+        table_top=top,
+        task_tables=[list(map(float, t)) for t in task],
+        n_objects=len(objects),
+    )
 
     def surface_height(xy):
         """Table top, or an object's top where xy lies within 1 cm of its footprint."""
@@ -135,8 +145,11 @@ def build(seed: int) -> EnvironmentSample:
     def draw(r, n):
         xy = points_on_tables(r, n)
         z = surface_height(xy) + 0.01 + (1.0 - np.sqrt(r.uniform(size=n))) * 0.11
-        R = rpy_matrices(r.uniform(3 * np.pi / 4, 5 * np.pi / 4, n), r.uniform(-np.pi / 8, np.pi / 8, n),
-                         r.uniform(-np.pi / 2, np.pi / 2, n))
+        R = rpy_matrices(
+            r.uniform(3 * np.pi / 4, 5 * np.pi / 4, n),
+            r.uniform(-np.pi / 8, np.pi / 8, n),
+            r.uniform(-np.pi / 2, np.pi / 2, n),
+        )
         return poses(R, np.column_stack([xy, z]))
 
     return EnvironmentSample(ENV, scene, filtered(draw, obstacles), None)

@@ -30,7 +30,14 @@ from elmp.geometry.transforms import matrix_to_quat_np, quat_to_matrix_np
 from elmp.tools.tool import Tool
 
 TOOL_FAMILIES: tuple[str, ...] = (
-    "wrench", "hammer", "screwdriver", "lbracket", "rod", "box", "spatula", "mallet",
+    "wrench",
+    "hammer",
+    "screwdriver",
+    "lbracket",
+    "rod",
+    "box",
+    "spatula",
+    "mallet",
 )
 
 #: largest distance between two points of a tool (m)
@@ -154,8 +161,9 @@ def extreme_in_region(prim: Primitive, direction, lo, hi) -> float | None:
         if np.isfinite(lo[j]):
             A.append(-R[j])
             b.append(c[j] - lo[j])
-    res = linprog(d @ R, A_ub=np.array(A) if A else None, b_ub=np.array(b) if b else None,
-                  bounds=bounds, method="highs")
+    res = linprog(
+        d @ R, A_ub=np.array(A) if A else None, b_ub=np.array(b) if b else None, bounds=bounds, method="highs"
+    )
     if res.status == 2:  # infeasible: the primitive does not reach the region
         return None
     if res.status != 0:  # pragma: no cover - bounded LPs of this size always solve
@@ -279,7 +287,8 @@ def _wrench(rng):
         pl, bz = _u(rng, 0.008, 0.016), _u(rng, 0.005, 0.01)
         parts.append(_box("jaw_base", (0, 0, top), (gap + 2 * pw, thick, bz)))
         for side, name in ((1.0, "jaw_left"), (-1.0, "jaw_right")):
-            parts.append(_box(name, (side * (gap + pw), 0, top + bz + pl - 0.001), (pw, thick, pl)))
+            # each prong runs through the base's full height: no faces hidden by less than 1 mm
+            parts.append(_box(name, (side * (gap + pw), 0, top + pl), (pw, thick, bz + pl)))
         p.update(jaw_half_gap=gap, prong_half_width=pw, prong_half_length=pl, jaw_base_half_height=bz)
     return parts, p
 
@@ -289,11 +298,17 @@ def _handle(rng, zb, length, shapes=("cylinder", "box"), r=(0.011, 0.017)):
     shape = _choice(rng, shapes)
     if shape == "cylinder":
         radius = _u(rng, *r)
-        return _cyl("handle", (0, 0, zb + length / 2), radius, length), dict(
-            handle="cylinder", handle_radius=radius, handle_length=length), (radius, radius)
+        return (
+            _cyl("handle", (0, 0, zb + length / 2), radius, length),
+            dict(handle="cylinder", handle_radius=radius, handle_length=length),
+            (radius, radius),
+        )
     hx, hy = _u(rng, 0.012, 0.02), _u(rng, 0.009, 0.015)
-    return _box("handle", (0, 0, zb + length / 2), (hx, hy, length / 2)), dict(
-        handle="box", handle_half_width=hx, handle_half_thickness=hy, handle_length=length), (hx, hy)
+    return (
+        _box("handle", (0, 0, zb + length / 2), (hx, hy, length / 2)),
+        dict(handle="box", handle_half_width=hx, handle_half_thickness=hy, handle_length=length),
+        (hx, hy),
+    )
 
 
 def _hammer(rng):
@@ -375,8 +390,7 @@ def _boxtool(rng):
     zb = _z_back(rng)
     hx, hy, hz = _u(rng, 0.02, 0.06), _u(rng, 0.02, 0.034), _u(rng, 0.02, 0.06)
     off = _u(rng, -0.01, 0.01)
-    return [_box("box", (off, 0, zb + hz), (hx, hy, hz))], dict(
-        half_x=hx, half_y=hy, half_z=hz, offset=off, bottom=zb)
+    return [_box("box", (off, 0, zb + hz), (hx, hy, hz))], dict(half_x=hx, half_y=hy, half_z=hz, offset=off, bottom=zb)
 
 
 def _spatula(rng):
@@ -387,8 +401,14 @@ def _spatula(rng):
     top = zb + hl
     half = (bw, bt, bl) if plane == "xz" else (bt, bw, bl)
     parts = [_cyl("handle", (0, 0, zb + hl / 2), hr, hl), _box("blade", (0, 0, top + bl - 0.01), half)]
-    return parts, dict(handle_length=hl, handle_radius=hr, blade_half_width=bw, blade_half_thickness=bt,
-                       blade_half_length=bl, blade_plane=plane)
+    return parts, dict(
+        handle_length=hl,
+        handle_radius=hr,
+        blade_half_width=bw,
+        blade_half_thickness=bt,
+        blade_half_length=bl,
+        blade_plane=plane,
+    )
 
 
 def _mallet(rng):
@@ -405,8 +425,14 @@ def _mallet(rng):
 
 
 _BUILDERS = {
-    "wrench": _wrench, "hammer": _hammer, "screwdriver": _screwdriver, "lbracket": _lbracket,
-    "rod": _rod, "box": _boxtool, "spatula": _spatula, "mallet": _mallet,
+    "wrench": _wrench,
+    "hammer": _hammer,
+    "screwdriver": _screwdriver,
+    "lbracket": _lbracket,
+    "rod": _rod,
+    "box": _boxtool,
+    "spatula": _spatula,
+    "mallet": _mallet,
 }
 assert tuple(_BUILDERS) == TOOL_FAMILIES
 
@@ -488,8 +514,7 @@ def make_tool(name: str) -> Tool:
     """
     if not isinstance(name, str) or "-" not in name:
         known = ", ".join(TOOL_FAMILIES)
-        raise InputError(f"bad tool name {name!r}: expected FAMILY-SEED, e.g. 'wrench-3' (families: {known})",
-                         "tool")
+        raise InputError(f"bad tool name {name!r}: expected FAMILY-SEED, e.g. 'wrench-3' (families: {known})", "tool")
     family, _, seed_text = name.strip().rpartition("-")
     _check_family(family)
     if not (seed_text.isascii() and seed_text.isdigit()):

@@ -16,7 +16,14 @@ from functools import cached_property
 import numpy as np
 
 from elmp.errors import InputError, require_key, require_mapping
-from elmp.geometry.primitives import Box, Cylinder, Primitive, Sphere, primitive_from_dict, sample_union_surface
+from elmp.geometry.primitives import (
+    Box,
+    Cylinder,
+    Primitive,
+    Sphere,
+    primitive_from_dict,
+    sample_union_surface,
+)
 from elmp.geometry.transforms import transform_points_np
 
 #: every tool surface point lies within this distance of the union of the tool's spheres
@@ -143,4 +150,9 @@ class Tool:
             raise InputError("expected a non-empty list of primitives", f"{where}.primitives")
         parsed = tuple(primitive_from_dict(p, f"{where}.primitives[{i}]") for i, p in enumerate(prims))
         extras = {k: v for k, v in d.items() if k not in ("name", "primitives", "family", "params")}
-        return Tool(name, parsed, str(d.get("family", "")), dict(d.get("params", {}) or {}), extras)
+        params = d.get("params") or {}
+        require_mapping(params, f"{where}.params")
+        family = d.get("family") or ""
+        if not isinstance(family, str):
+            raise InputError(f"expected a string, got {family!r}", f"{where}.family")
+        return Tool(name, parsed, family, dict(params), extras)
