@@ -10,6 +10,7 @@ dictionary form of ``INTERFACES.md`` (``center``, ``quaternion`` wxyz, ``half_ex
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -34,10 +35,12 @@ class _Posed:
     center: tuple[float, float, float]
     quaternion: tuple[float, float, float, float]
 
-    @property
+    @cached_property
     def T(self) -> np.ndarray:
-        """T_frame_primitive (4,4): the primitive's pose in its parent frame (world or TCP)."""
-        return pose_to_matrix_np(self.center, self.quaternion)
+        """T_frame_primitive (4,4): the primitive's pose in its parent frame (world or TCP). Read-only."""
+        T = pose_to_matrix_np(self.center, self.quaternion)
+        T.setflags(write=False)
+        return T
 
     def sdf(self, points) -> np.ndarray:
         """Exact signed distance (m) of points (N,3) in the parent frame; negative inside."""

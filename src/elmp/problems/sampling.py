@@ -49,6 +49,8 @@ class SamplingConfig:
 class ProblemSampler:
     """Samples problems of any registered family; holds the models it reuses across problems."""
 
+    GRIPPER_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+
     def __init__(self, robot: RobotDescription | None = None, config: SamplingConfig = SamplingConfig()):
         self.robot = robot or panda()
         if self.robot.name != "panda":
@@ -56,7 +58,7 @@ class ProblemSampler:
         self.cfg = config
         self.model = RobotModel(self.robot, torch.float32)
         self.checker = mesh_checker(self.robot) if config.mesh_check else None
-        gripper = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+        gripper = self.GRIPPER_LINKS
         names = self.model.spheres.links
         self._ee_spheres = torch.as_tensor(
             [i for i, k in enumerate(self.model.spheres.link) if names[k] in gripper], dtype=torch.long
@@ -74,11 +76,12 @@ class ProblemSampler:
         tool_obj = self._resolve_tool(tool, rng)
         for _ in range(self.cfg.max_scenes):
             es = sample_environment(env, rng)
-            found = self._target(es, tool_obj, rng, hard)
+            packed = pack_scenes([es.scene])
+            found = self._target(es, tool_obj, rng, hard, packed)
             if found is None:
                 continue
             q_goal, T_goal = found
-            q_start = self._start(es, tool_obj, rng, T_goal)
+            q_start = self._start(es, tool_obj, rng, T_goal, packed)
             if q_start is None:
                 continue
             return Problem(
@@ -135,10 +138,9 @@ class ProblemSampler:
     def _tool_tensor(self, tool):
         return None if tool is None else pack_tool_spheres([tool])
 
-    def _target(self, es, tool, rng, hard):
+    def _target(self, es, tool, rng, hard, packed):
         from elmp.tools import tool_reach
 
-        packed = pack_scenes([es.scene])
         ts = self._tool_tensor(tool)
         reach = 0.0 if tool is None else tool_reach(tool)
         m = self.model.num_robot_spheres
@@ -165,8 +167,7 @@ class ProblemSampler:
                     return qs[k], poses[idx[k]]
         return None
 
-    def _start(self, es, tool, rng, T_goal):
-        packed = pack_scenes([es.scene])
+    def _start(self, es, tool, rng, T_goal, packed):
         ts = self._tool_tensor(tool)
         for _ in range(self.cfg.max_rounds):
             if es.sample_starts is not None and rng.uniform() < 0.8:
@@ -199,7 +200,7 @@ class ProblemSampler:
         if rep.self:
             return False
         if arm_only:
-            gripper = {"panda_hand", "panda_leftfinger", "panda_rightfinger"}
+            gripper = set(self.GRIPPER_LINKS)
             if tool is not None and self.checker.check(q, None, tool).self:
                 return False
             return not any(body not in gripper for body, _ in rep.env_pairs)

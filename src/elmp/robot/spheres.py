@@ -26,7 +26,7 @@ import numpy as np
 
 from elmp.robot.description import RobotDescription
 
-FIT_VERSION = 1
+FIT_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -182,8 +182,9 @@ def _mesh_hash(robot: RobotDescription) -> str:
     return h.hexdigest()[:16]
 
 
-def _random_link_distances(robot, links, link, frame, centres, radii, n_configs, seed):
-    """Min sphere-sphere distance per link pair over n random configs -> (L,L) array."""
+def _link_pair_stats(robot, links, link, frame, centres, radii, n_configs, seed):
+    """Per link pair (L,L): min sphere distance over n random configs, the fraction of those
+    configs in which the pair's spheres overlap, and the distance at the neutral configuration."""
     import torch
 
     from elmp.robot.kinematics import Kinematics
@@ -191,21 +192,27 @@ def _random_link_distances(robot, links, link, frame, centres, radii, n_configs,
     kin = Kinematics(robot, torch.float64)
     rng = np.random.default_rng(seed)
     L = len(links)
-    best = np.full((L, L), np.inf)
     li = torch.as_tensor(link)
-    for _ in range(max(1, n_configs // 500)):
-        q = torch.as_tensor(rng.uniform(robot.lower, robot.upper, size=(500, robot.dof)))
-        T = kin(q)[:, torch.as_tensor(frame)]  # (B,M,4,4)
+    onehot = torch.nn.functional.one_hot(li, L).double()  # (M,L)
+    qs = [robot.neutral[None]] + [
+        rng.uniform(robot.lower, robot.upper, size=(500, robot.dof)) for _ in range(max(1, n_configs // 500))
+    ]
+    per_cfg = []
+    for q in qs:
+        T = kin(torch.as_tensor(q))[:, torch.as_tensor(frame)]  # (B,M,4,4)
         c = (T[..., :3, :3] @ torch.as_tensor(centres)[None, :, :, None])[..., 0] + T[..., :3, 3]
-        d = torch.cdist(c, c) - torch.as_tensor(radii)[None, :, None] - torch.as_tensor(radii)[None, None, :]
-        dmin = d.amin(0)  # (M,M)
-        pair_min = np.full((L, L), np.inf)
-        for a in range(L):
-            ma = li == a
-            for b in range(a + 1, L):
-                pair_min[a, b] = float(dmin[ma][:, li == b].min())
-        best = np.minimum(best, pair_min)
-    return best
+        r = torch.as_tensor(radii)
+        d = torch.cdist(c, c) - r[None, :, None] - r[None, None, :]  # (B,M,M)
+        # min over the spheres of each link pair: mask non-members with +inf
+        big = torch.where(onehot.T[None, :, :, None] > 0, d[:, None], torch.full_like(d[:, None], np.inf))
+        d_la = big.amin(2)  # (B,L,M): min over spheres of link a
+        big2 = torch.where(
+            onehot.T[None, None, :, :] > 0, d_la[:, :, None, :], torch.full_like(d_la[:, :, None], np.inf)
+        )
+        per_cfg.append(big2.amin(-1))  # (B,L,L)
+    neutral = per_cfg[0][0].numpy()
+    rand = torch.cat(per_cfg[1:]).numpy()
+    return rand.min(0), (rand < 0).mean(0), neutral
 
 
 def build_sphere_model(
@@ -226,14 +233,17 @@ def build_sphere_model(
     frame = np.array([robot.frame_index(links[i]) for i in link])
     allsph = np.concatenate([per_link[n] for n in links])
     centres, radii = allsph[:, :3], allsph[:, 3]
-    dmin = _random_link_distances(robot, links, link, frame, centres, radii, n_configs, params.seed)
+    dmin, overlap, neutral = _link_pair_stats(robot, links, link, frame, centres, radii, n_configs, params.seed)
     link_pairs = []
     for a in range(len(links)):
         for b in range(a + 1, len(links)):
             if robot.adjacent(links[a], links[b]):
                 continue
-            if dmin[a, b] < pair_margin:
-                link_pairs.append((links[a], links[b]))
+            if dmin[a, b] >= pair_margin:  # never come close: cannot collide
+                continue
+            if neutral[a, b] < 0 or overlap[a, b] >= 0.95:  # "default"/"always" contact of the spheres
+                continue
+            link_pairs.append((links[a], links[b]))
     pairs = [
         (i, j)
         for (la, lb) in link_pairs

@@ -255,18 +255,93 @@ def rect_clear_of_keepout(frame: YawFrame, lo_xy, hi_xy, margin: float = KEEPOUT
     return not obb_intersects_aabb(c, frame.R, h, [-m, -m, c[2] - 1], [m, m, c[2] + 1])
 
 
-def push_out_of_keepout(
-    build: Callable[[float], list[Primitive]], step: float = 0.02, max_steps: int = 200
-) -> tuple[list[Primitive], float]:
-    """Call ``build(shift)`` with shift = 0, step, 2·step, … until no primitive enters the
-    keep-out box; the builder moves its furniture ``shift`` metres away from the robot."""
-    shift = 0.0
-    for _ in range(max_steps):
-        prims = build(shift)
-        if not any_in_keepout(prims):
-            return prims, shift
-        shift += step
-    raise RuntimeError("could not place the scene clear of the robot base")  # pragma: no cover
+@dataclass(frozen=True)
+class Part:
+    """A primitive given in a furniture frame, before the furniture is placed.
+
+    ``kind`` is ``"box"`` (``size`` = half extents), ``"cylinder"`` (``size`` = (radius, full
+    height), vertical) or ``"sphere"`` (``size`` = (radius,)); ``yaw`` is relative to the frame."""
+
+    kind: str
+    center: tuple[float, float, float]
+    size: tuple[float, ...]
+    yaw: float = 0.0
+    name: str = ""
+
+    @staticmethod
+    def from_bounds(lo, hi, name: str = "") -> Part:
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        return Part("box", _floats((lo + hi) / 2), _floats((hi - lo) / 2), 0.0, name)
+
+    @property
+    def half_extents(self) -> np.ndarray:
+        """Half extents of the enclosing box in the part's own frame."""
+        if self.kind == "box":
+            return np.asarray(self.size, dtype=np.float64)
+        if self.kind == "cylinder":
+            return np.array([self.size[0], self.size[0], self.size[1] / 2])
+        return np.full(3, self.size[0])
+
+    def to_world(self, F: YawFrame) -> Primitive:
+        if self.kind == "box":
+            return F.box(self.center, self.size, self.yaw, self.name)
+        if self.kind == "cylinder":
+            return cylinder(F.point(self.center), self.size[0], self.size[1], F.yaw + self.yaw, self.name)
+        return F.sphere(self.center, self.size[0], self.name)
+
+
+class _PartArrays:
+    """The parts of one piece of furniture as arrays, for fast repeated keep-out tests."""
+
+    def __init__(self, parts: Sequence[Part]):
+        self.centers = np.array([p.center for p in parts], dtype=np.float64).reshape(-1, 3)
+        self.yaw = np.array([p.yaw for p in parts], dtype=np.float64)
+        self.half = np.array([p.half_extents for p in parts], dtype=np.float64).reshape(-1, 3)
+        self.round = np.array([p.kind != "box" for p in parts], dtype=bool)  # cylinder / sphere
+        self.sphere = np.array([p.kind == "sphere" for p in parts], dtype=bool)
+
+    def clear(self, F: YawFrame, margin: float) -> bool:
+        if len(self.centers) == 0:
+            return True
+        m, top = KEEPOUT_HALF_XY + margin, KEEPOUT_TOP + margin
+        c = F.point(self.centers)
+        hx, hy, hz = self.half.T
+        # boxes (yaw-only): 2-D separating axes on x, y and the box's own axes, plus the z range
+        phi = F.yaw + self.yaw
+        co, si = np.abs(np.cos(phi)), np.abs(np.sin(phi))
+        u = np.cos(phi) * c[:, 0] + np.sin(phi) * c[:, 1]
+        v = -np.sin(phi) * c[:, 0] + np.cos(phi) * c[:, 1]
+        box_hit = (
+            (np.abs(c[:, 0]) <= m + hx * co + hy * si)
+            & (np.abs(c[:, 1]) <= m + hx * si + hy * co)
+            & (np.abs(u) <= hx + m * (co + si))
+            & (np.abs(v) <= hy + m * (co + si))
+            & (c[:, 2] - hz <= top)
+        )
+        # vertical cylinders exactly (circle vs square, z range); spheres exactly
+        q = np.clip(c, [-m, -m, -np.inf], [m, m, top])
+        d_xy = np.hypot(c[:, 0] - q[:, 0], c[:, 1] - q[:, 1])
+        round_hit = np.where(self.sphere, np.linalg.norm(c - q, axis=1) <= hx, (d_xy <= hx) & (c[:, 2] - hz <= top))
+        return not bool(np.any(np.where(self.round, round_hit, box_hit)))
+
+
+def parts_clear_of_keepout(parts: Sequence[Part], F: YawFrame, margin: float = KEEPOUT_MARGIN) -> bool:
+    """Whether none of ``parts``, placed by ``F``, enters the keep-out box grown by ``margin``."""
+    return _PartArrays(parts).clear(F, margin)
+
+
+def place_parts(
+    parts: Sequence[Part], frame: Callable[[float], YawFrame], step: float = 0.02, max_steps: int = 200
+) -> tuple[list[Primitive], YawFrame]:
+    """Place furniture made of ``parts`` with ``frame(shift)`` for shift = 0, step, 2·step, …
+    (the caller's frame moves away from the robot as the shift grows) until it is clear of the
+    keep-out box. Returns the world primitives and the frame used."""
+    arrays = _PartArrays(parts)
+    for i in range(max_steps):
+        F = frame(i * step)
+        if arrays.clear(F, KEEPOUT_MARGIN):
+            return [p.to_world(F) for p in parts], F
+    raise RuntimeError("could not place the furniture clear of the robot base")  # pragma: no cover
 
 
 def radial_direction(xy) -> np.ndarray:
@@ -283,15 +358,19 @@ class SceneSDF:
     """Signed distance of a list of primitives with the inverse poses computed once."""
 
     def __init__(self, prims: Sequence[Primitive]):
+        self._prims = [p for p in prims if not p.is_padding]
+        self._items = None  # built on first use: scene generation does not pay for it
+
+    def _build(self):
         self._items = []
-        for p in prims:
-            if p.is_padding:
-                continue
+        for p in self._prims:
             T = p.T
             Rt = T[:3, :3].T
             self._items.append((p, Rt, -Rt @ T[:3, 3]))
 
     def __call__(self, points) -> np.ndarray:
+        if self._items is None:
+            self._build()
         points = np.atleast_2d(np.asarray(points, dtype=np.float64))
         out = np.full(len(points), np.inf)
         for p, Rt, t in self._items:

@@ -5,11 +5,12 @@ at an azimuth around the robot, with clutter inside):
 - a tote: outer size U(0.25, 0.5) × U(0.3, 0.6), wall height U(0.1, 0.3), wall thickness
   U(0.008, 0.02), bottom U(0.01, 0.02); on the floor, or (w.p. 0.5) on a pedestal of height
   U(0.1, 0.45); w.p. 0.4 a divider across its longer side at U(±15 %) of its length, as high as
-  U(0.5, 1) × the walls; 0–3 small objects (boxes, cylinders, spheres ≤ 4 cm across-radius, at
+  U(0.5, 1) × the walls; 0–3 small objects (boxes, cylinders, spheres; radii ≤ 4 cm, at
   most half the wall height) on its floor, apart from each other and from the walls;
 - the goal tote stands U(0.45, 0.7) m from the robot at azimuth φ = U(±π/3), turned by
-  φ + U(±π/4); w.p. 0.6 a second tote (the start) at azimuth φ ± U(0.5, 1.0) rad, not touching
-  the first; each is moved away from the robot in 2 cm steps if it would enter the keep-out box.
+  φ + U(±π/4); w.p. 0.6 a second tote (the start) U(0.45, 0.7) m away, at an azimuth step from
+  φ that keeps the two bounding circles 5 cm apart plus U(0, 0.5) rad; each tote is moved away
+  from the robot in 2 cm steps if it would enter the keep-out box.
 
 Candidate poses: TCP inside the tote (in one compartment of a divided tote), above its floor and
 objects and below the rim, approach down tilted by ≤ π/12, hand along the longer side turned by
@@ -22,14 +23,14 @@ import numpy as np
 
 from elmp.scenes.base import (
     EnvironmentSample,
+    Part,
     Region,
     YawFrame,
-    box_from_bounds,
     draw_seed,
     filtered,
     make_scene,
     obb_intersects_aabb,
-    push_out_of_keepout,
+    place_parts,
     sample_top_down,
 )
 
@@ -102,16 +103,17 @@ class _Tote:
             c = np.array([xy[0], xy[1], (floor + top) / 2])
             self.objects.append((kind, c, size, rad, top, yaw, f"{name}_object_{len(self.objects)}"))
 
-    def primitives(self, F: YawFrame) -> list:
-        out = [box_from_bounds(F, lo, hi, n) for n, lo, hi in self.boards]
+    def parts(self) -> list[Part]:
+        out = [Part.from_bounds(lo, hi, n) for n, lo, hi in self.boards]
         for kind, c, size, _, _, yaw, n in self.objects:
-            if kind == 0:
-                out.append(F.box(c, size, yaw, n))
-            elif kind == 1:
-                out.append(F.cylinder(c, size[0], size[1], n))
-            else:
-                out.append(F.sphere(c, size[0], n))
+            kind_name = ("box", "cylinder", "sphere")[kind]
+            out.append(Part(kind_name, tuple(float(v) for v in c), tuple(float(v) for v in size), float(yaw), n))
         return out
+
+    @property
+    def radius(self) -> float:
+        """Radius of the footprint's bounding circle."""
+        return float(np.hypot(self.lx / 2, self.ly / 2))
 
     def footprint(self) -> np.ndarray:
         return np.array([self.lx / 2, self.ly / 2])
@@ -124,8 +126,7 @@ def _place(tote: _Tote, r0: float, phi: float, yaw: float):
         r = r0 + shift
         return YawFrame((float(r * np.cos(phi)), float(r * np.sin(phi)), 0.0), float(yaw))
 
-    prims, shift = push_out_of_keepout(lambda s: tote.primitives(frame(s)))
-    return prims, frame(shift)
+    return place_parts(tote.parts(), frame)
 
 
 def _overlap(F1: YawFrame, t1: _Tote, F2: YawFrame, t2: _Tote, gap: float = 0.05) -> bool:
@@ -166,9 +167,17 @@ def build(seed: int) -> EnvironmentSample:
     start_tote = F2 = None
     if rng.uniform() < 0.6:
         tote = _Tote(rng, "bin_start")
+        r1 = float(np.hypot(*F1.origin[:2]))
         for _ in range(10):
-            phi2 = phi1 + (1 if rng.uniform() < 0.5 else -1) * rng.uniform(0.5, 1.0)
-            prims2, F = _place(tote, rng.uniform(0.45, 0.7), phi2, phi2 + rng.uniform(-np.pi / 4, np.pi / 4))
+            r2 = rng.uniform(0.45, 0.7)
+            # azimuth step that keeps the two bounding circles (plus 5 cm) apart
+            need = goal_tote.radius + tote.radius + 0.05
+            step = 2 * np.arcsin(min(1.0, need / (r1 + r2))) + rng.uniform(0.0, 0.5)
+            sign = 1 if rng.uniform() < 0.5 else -1
+            if abs(phi1 + sign * step) > 2.0:
+                sign = -sign
+            phi2 = phi1 + sign * step
+            prims2, F = _place(tote, r2, phi2, phi2 + rng.uniform(-np.pi / 4, np.pi / 4))
             if not _overlap(F1, goal_tote, F, tote):
                 start_tote, F2 = tote, F
                 obstacles += prims2

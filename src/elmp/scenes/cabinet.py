@@ -27,12 +27,12 @@ import numpy as np
 
 from elmp.scenes.base import (
     EnvironmentSample,
+    Part,
     YawFrame,
-    box_from_bounds,
     draw_seed,
     filtered,
     make_scene,
-    push_out_of_keepout,
+    place_parts,
     sample_horizontal,
 )
 
@@ -44,7 +44,6 @@ CLEARANCE = 0.04
 
 
 def _door(
-    F: YawFrame,
     hinge_y: float,
     side: int,
     x_front: float,
@@ -54,15 +53,17 @@ def _door(
     z1: float,
     theta: float,
     name: str,
-):
-    """A door hinged at (x_front, hinge_y) of frame F; ``side`` = +1 when the hinge is on the +y
+) -> Part:
+    """A door hinged at (x_front, hinge_y) of the cabinet frame; ``side`` = +1 when the hinge is on the +y
     edge (the closed door extends towards -y), -1 otherwise; opened by ``theta`` outwards."""
     # direction from the hinge to the free edge, and the outward normal of the closed door
     d = np.array([-np.sin(theta), -side * np.cos(theta)])
     n = np.array([side * d[1], -side * d[0]])  # (-1, 0) when closed
     c = np.array([x_front, hinge_y]) + d * width / 2 + n * thick / 2
     yaw_local = float(np.arctan2(d[1], d[0]))
-    return F.box((c[0], c[1], (z0 + z1) / 2), (width / 2, thick / 2, (z1 - z0) / 2), yaw_local, name)
+    return Part(
+        "box", (float(c[0]), float(c[1]), (z0 + z1) / 2), (width / 2, thick / 2, (z1 - z0) / 2), yaw_local, name
+    )
 
 
 def build(seed: int) -> EnvironmentSample:
@@ -130,14 +131,9 @@ def build(seed: int) -> EnvironmentSample:
         o = front_c + (D / 2) * np.array([np.cos(yaw), np.sin(yaw)])
         return YawFrame((float(o[0]), float(o[1]), 0.0), float(yaw))
 
-    def make(shift):
-        F = frame(shift)
-        prims = [box_from_bounds(F, lo, hi, name) for name, lo, hi in boards]
-        prims += [_door(F, hy, side, xf, dw, dthick, lo, hi, th, name) for hy, side, dw, lo, hi, th, name in doors]
-        return prims
-
-    obstacles, shift = push_out_of_keepout(make, step=0.03)
-    F = frame(shift)
+    parts = [Part.from_bounds(lo, hi, name) for name, lo, hi in boards]
+    parts += [_door(hy, side, xf, dw, dthick, lo, hi, th, name) for hy, side, dw, lo, hi, th, name in doors]
+    obstacles, F = place_parts(parts, frame, step=0.03)
     regions = [
         F.region((xf, -W / 2 + t, z0), (xb - t, W / 2 - t, z1), f"compartment_{k}") for k, (z0, z1) in enumerate(comps)
     ]

@@ -26,12 +26,12 @@ import numpy as np
 
 from elmp.scenes.base import (
     EnvironmentSample,
+    Part,
     YawFrame,
-    box_from_bounds,
     draw_seed,
     filtered,
     make_scene,
-    push_out_of_keepout,
+    place_parts,
     radial_direction,
     sample_top_down,
     uniform_around,
@@ -135,8 +135,7 @@ def build(seed: int) -> EnvironmentSample:
     def frame(shift):
         return YawFrame((x + shift * direction[0], y + shift * direction[1], 0.0), yaw)
 
-    obstacles, shift = push_out_of_keepout(lambda s: [box_from_bounds(frame(s), lo, hi, n) for n, lo, hi in boards])
-    F = frame(shift)
+    obstacles, F = place_parts([Part.from_bounds(lo, hi, n) for n, lo, hi in boards], frame)
 
     def drawer_region(k):
         u0, u1, v0, v1 = cells[k]

@@ -11,9 +11,10 @@ Objects ``object_<i>``: 3–15, each w.p. 0.3 a vertical cylinder (r 0.05–0.15
 else a box (x, y sizes 0.05–0.15, z 0.05–0.35, yaw U(0, π/2)), standing on a task table with
 its centre on it, ≥ 5 cm from every other object (bounding circles), clear of the robot base.
 
-Targets: a point on a task table (raised onto an object's top where it falls within 1 cm of
-one), 1–12 cm above it (denser near the surface), TCP rpy = (U(3π/4, 5π/4), U(±π/8), U(±π/2)),
-i.e. pointing down. Starts: ``None`` (neutral configuration + noise).
+Targets: a point on a task table within 0.8 m (horizontally) of the robot base, raised onto an
+object's top where it falls within 1 cm of one, then 1–12 cm above it (denser near the surface);
+TCP rpy = (U(3π/4, 5π/4), U(±π/8), U(±π/2)), i.e. pointing down (the approach within 49.2° of vertical).
+Starts: ``None`` (neutral configuration + noise).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from elmp.scenes.base import (
 
 ENV = "tabletop"
 MIN_GAP = 0.05  # between objects
+REACH = 0.8  # targets lie within this horizontal distance of the robot base
 
 
 def _table(x0, x1, y0, y1, top, name):
@@ -143,7 +145,9 @@ def build(seed: int) -> EnvironmentSample:
         return h
 
     def draw(r, n):
-        xy = points_on_tables(r, n)
+        xy = points_on_tables(r, 3 * n)
+        xy = xy[np.hypot(xy[:, 0], xy[:, 1]) <= REACH][:n]  # the rest of the tables is out of reach
+        n = len(xy)
         z = surface_height(xy) + 0.01 + (1.0 - np.sqrt(r.uniform(size=n))) * 0.11
         R = rpy_matrices(
             r.uniform(3 * np.pi / 4, 5 * np.pi / 4, n),
