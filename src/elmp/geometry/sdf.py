@@ -149,28 +149,32 @@ def pack_scenes(
 
 
 def _to_local(points: torch.Tensor, R: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-    """points (B,K,3), R (B,N,3,3), c (B,N,3) -> local coordinates (B,N,K,3) = Rᵀ (x − c)."""
-    d = points[:, None, :, :] - c[:, :, None, :]
-    return d @ R  # row-vector form of Rᵀ d
+    """points (B,K,3), R (B,N,3,3), c (B,N,3) -> local coordinates (B,K,N,3) = Rᵀ (x − c).
+
+    Row-vector form x Rₙ − c Rₙ, with every primitive's R side by side so that one batched
+    (K,3)@(3,3N) product serves all N primitives (tiny per-primitive matmuls are slow on CPU)."""
+    B, N = R.shape[:2]
+    K = points.shape[1]
+    M = R.permute(0, 2, 1, 3).reshape(B, 3, 3 * N)
+    cR = (c[:, :, None, :] @ R)[:, :, 0]  # (B,N,3)
+    return (points @ M).view(B, K, N, 3) - cR[:, None]
 
 
 def primitive_distances(points: torch.Tensor, packed: PackedScenes) -> torch.Tensor:
-    """Signed distance of each point to each primitive: (B,K,3) -> (B,Nb+Nc+Ns,K); padding = FAR."""
+    """Signed distance of each point to each primitive: (B,K,3) -> (B,K,Nb+Nc+Ns); padding = FAR."""
     out = []
     if packed.box_c.shape[1]:
-        d = box_sdf(_to_local(points, packed.box_R, packed.box_c), packed.box_h[:, :, None, :])
-        out.append(torch.where(packed.box_mask[..., None], d, torch.full_like(d, FAR)))
+        d = box_sdf(_to_local(points, packed.box_R, packed.box_c), packed.box_h[:, None])
+        out.append(torch.where(packed.box_mask[:, None], d, torch.full_like(d, FAR)))
     if packed.cyl_c.shape[1]:
-        d = cylinder_sdf(
-            _to_local(points, packed.cyl_R, packed.cyl_c), packed.cyl_r[..., None], packed.cyl_hh[..., None]
-        )
-        out.append(torch.where(packed.cyl_mask[..., None], d, torch.full_like(d, FAR)))
+        d = cylinder_sdf(_to_local(points, packed.cyl_R, packed.cyl_c), packed.cyl_r[:, None], packed.cyl_hh[:, None])
+        out.append(torch.where(packed.cyl_mask[:, None], d, torch.full_like(d, FAR)))
     if packed.sph_c.shape[1]:
-        d = sphere_sdf(points[:, None] - packed.sph_c[:, :, None], packed.sph_r[..., None])
-        out.append(torch.where(packed.sph_mask[..., None], d, torch.full_like(d, FAR)))
+        d = sphere_sdf(points[:, :, None] - packed.sph_c[:, None], packed.sph_r[:, None])
+        out.append(torch.where(packed.sph_mask[:, None], d, torch.full_like(d, FAR)))
     if not out:
-        return points.new_full((points.shape[0], 1, points.shape[1]), FAR)
-    return torch.cat(out, dim=1)
+        return points.new_full((points.shape[0], points.shape[1], 1), FAR)
+    return torch.cat(out, dim=-1)
 
 
 def scene_sdf(points: torch.Tensor, packed: PackedScenes) -> torch.Tensor:
@@ -179,7 +183,7 @@ def scene_sdf(points: torch.Tensor, packed: PackedScenes) -> torch.Tensor:
         raise ValueError(f"points must be (B, K, 3), got {tuple(points.shape)}")
     if points.shape[0] != packed.batch_size:
         raise ValueError(f"{points.shape[0]} point rows for {packed.batch_size} scenes")
-    return primitive_distances(points, packed).amin(dim=1)
+    return primitive_distances(points, packed).amin(dim=-1)
 
 
 def spheres_scene_distance(centres: torch.Tensor, radii: torch.Tensor, packed: PackedScenes) -> torch.Tensor:

@@ -35,12 +35,13 @@ from elmp.types import Pose, Problem
 class SamplingConfig:
     env_margin: float = 0.01  # sphere clearance (m) of start and target
     self_margin: float = 0.0
-    n_target_candidates: int = 24  # candidate poses per round
-    n_q7: int = 6  # q7 values swept per candidate pose
+    n_target_candidates: int = 12  # candidate poses per round
+    n_q7: int = 4  # q7 values swept per candidate pose
     start_noise: float = 0.25  # neutral + U(-a, a)^7
-    n_start_candidates: int = 32
+    n_start_candidates: int = 16
     min_start_target_distance: float = 0.10  # TCP distance (m)
-    max_rounds: int = 8  # candidate rounds per scene before a new scene is drawn
+    max_rounds: int = 6  # candidate rounds per scene before a new scene is drawn
+    tool_patience: int = 4  # with tool="random", a new tool after this many failed scenes
     max_scenes: int = 50
     hard_distance: tuple[float, float] = (-0.03, 0.10)
     mesh_check: bool = True
@@ -74,7 +75,9 @@ class ProblemSampler:
         from elmp.scenes import sample_environment
 
         tool_obj = self._resolve_tool(tool, rng)
-        for _ in range(self.cfg.max_scenes):
+        for n_scene in range(self.cfg.max_scenes):
+            if tool == "random" and n_scene and n_scene % self.cfg.tool_patience == 0:
+                tool_obj = self._resolve_tool(tool, rng)  # this tool does not fit this family well
             es = sample_environment(env, rng)
             packed = pack_scenes([es.scene])
             found = self._target(es, tool_obj, rng, hard, packed)

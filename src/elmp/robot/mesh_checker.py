@@ -117,48 +117,62 @@ class MeshCollisionChecker:
         return self.check_many(np.asarray(q)[None], scene, tool, stop_at_first)[0]
 
     def check_many(self, qs, scene=None, tool=None, stop_at_first: bool = False) -> list[CollisionReport]:
-        """Check each row of qs (N,dof); env and self collisions are reported separately."""
+        """Check each row of qs (N,dof); env and self collisions are reported separately.
+
+        Broad phase (bounding spheres of hulls, primitives) is vectorised over all configurations;
+        coal runs only on the pairs whose bounding spheres overlap."""
+        coal = _coal()
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
-        frames = self._link_frames(qs)  # (N,L,4,4)
         with torch.no_grad():
-            T_tcp = self.kin(torch.as_tensor(qs)).numpy()[:, self.robot.frame_index(self.robot.tcp)]
+            F = self.kin(torch.as_tensor(qs)).numpy()
+        N, nl = len(qs), len(self.links)
         obstacles = [o for o in (scene.obstacles if scene is not None else ()) if not o.is_padding]
-        obs_geo = [(coal_shape(o), o.T, np.asarray(o.center), o.bounding_radius) for o in obstacles]
         tool_prims = list(tool.primitives) if tool is not None else []
-        tool_geo = [(coal_shape(p), p.T, np.asarray(p.center), p.bounding_radius) for p in tool_prims]
+        # bodies: links (hulls) then tool primitives; their world transforms (N, nb, 4, 4)
+        T_tcp = F[:, self.robot.frame_index(self.robot.tcp)]
+        T_tool = np.einsum("nij,pjk->npik", T_tcp, np.array([p.T for p in tool_prims]).reshape(-1, 4, 4))
+        T_body = np.concatenate([F[:, self.frame_idx], T_tool], axis=1)
+        names = list(self.links) + [f"tool[{j}]" for j in range(len(tool_prims))]
+        geos = list(self.hulls) + [coal_shape(p) for p in tool_prims]
+        local_c = np.concatenate([self.hull_centre, np.zeros((len(tool_prims), 3))])
+        rad = np.concatenate([self.hull_radius, [p.bounding_radius for p in tool_prims]])
+        centre = np.einsum("nbij,bj->nbi", T_body[..., :3, :3], local_c) + T_body[..., :3, 3]
+        # environment candidates (N, nb, no)
+        if obstacles:
+            oc = np.array([o.center for o in obstacles])
+            orad = np.array([o.bounding_radius for o in obstacles])
+            near = np.linalg.norm(centre[:, :, None] - oc[None, None], axis=-1) <= rad[None, :, None] + orad[None, None]
+            ogeo = [coal_shape(o) for o in obstacles]
+            otf = [_tf(o.T) for o in obstacles]
+        else:
+            near = np.zeros((N, len(names), 0), dtype=bool)
+        # self candidates (N, P)
+        pairs = list(self.self_pairs) + [(nl + j, i) for j in range(len(tool_prims)) for i in self.tool_links]
+        pa = np.array([a for a, _ in pairs], dtype=int)
+        pb = np.array([b for _, b in pairs], dtype=int)
+        pnear = np.linalg.norm(centre[:, pa] - centre[:, pb], axis=-1) <= rad[pa] + rad[pb]
         reports = []
-        for k in range(len(qs)):
+        for k in range(N):
             rep = CollisionReport()
-            bodies = []  # (name, geometry, T_world, centre, radius, is_tool)
-            for i, name in enumerate(self.links):
-                T = frames[k, i]
-                bodies.append((name, self.hulls[i], T, T[:3, :3] @ self.hull_centre[i] + T[:3, 3], self.hull_radius[i]))
-            for j, (g, T_tcp_p, c, r) in enumerate(tool_geo):
-                T = T_tcp[k] @ T_tcp_p
-                bodies.append((f"tool[{j}]", g, T, T_tcp[k][:3, :3] @ c + T_tcp[k][:3, 3], r))
-            for name, g, T, c, r in bodies:
-                for oi, (og, oT, oc, orad) in enumerate(obs_geo):
-                    if np.linalg.norm(c - oc) > r + orad:
-                        continue
-                    if self._collide(g, T, og, oT):
-                        rep.env = True
-                        rep.env_pairs.append((name, oi))
-                        if stop_at_first:
-                            break
-                if rep.env and stop_at_first:
-                    break
+            tfs: dict[int, object] = {}
+
+            def tf(b, k=k, tfs=tfs):
+                if b not in tfs:
+                    tfs[b] = _tf(T_body[k, b])
+                return tfs[b]
+
+            for b, oi in zip(*np.nonzero(near[k])):
+                if coal.collide(geos[b], tf(b), ogeo[oi], otf[oi], self._req, coal.CollisionResult()):
+                    rep.env = True
+                    rep.env_pairs.append((names[b], int(oi)))
+                    if stop_at_first:
+                        break
             if not (rep.env and stop_at_first):
-                pairs = [(a, b) for a, b in self.self_pairs]
-                nl = len(self.links)
-                pairs += [(nl + j, i) for j in range(len(tool_geo)) for i in self.tool_links]
-                for a, b in pairs:
-                    na, ga, Ta, ca, ra = bodies[a]
-                    nb, gb, Tb, cb, rb = bodies[b]
-                    if np.linalg.norm(ca - cb) > ra + rb:
-                        continue
-                    if self._collide(ga, Ta, gb, Tb):
+                for p in np.flatnonzero(pnear[k]):
+                    a, b = pa[p], pb[p]
+                    if coal.collide(geos[a], tf(a), geos[b], tf(b), self._req, coal.CollisionResult()):
                         rep.self = True
-                        rep.self_pairs.append((na, nb))
+                        rep.self_pairs.append((names[a], names[b]))
                         if stop_at_first:
                             break
             reports.append(rep)

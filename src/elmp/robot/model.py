@@ -7,7 +7,7 @@
 and the batched, differentiable distance queries every stage uses: robot + tool spheres against
 a packed scene SDF, and self distances (non-adjacent link pairs, tool vs the links it may hit).
 
-Tools are batched as ``tool_spheres (B, MAX_TOOL_SPHERES, 4)`` in the TCP frame; padding rows
+Tools are batched as ``tool_spheres (B, S, 4)`` in the TCP frame (see pack_tool_spheres); padding rows
 have radius ``-FAR`` so they are infinitely far from everything and need no mask.
 """
 
@@ -22,17 +22,22 @@ from elmp.geometry.sdf import FAR, PackedScenes, scene_sdf
 from elmp.robot.description import RobotDescription, panda
 from elmp.robot.kinematics import Kinematics
 from elmp.robot.spheres import SphereModel, sphere_model
-from elmp.tools.tool import MAX_TOOL_SPHERES
 
 
-def pack_tool_spheres(tools, dtype=torch.float32, device="cpu") -> torch.Tensor:
-    """list of Tool | None (B) -> (B, MAX_TOOL_SPHERES, 4) [x,y,z,r] in the TCP frame, padded."""
-    out = np.zeros((len(tools), MAX_TOOL_SPHERES, 4))
+def pack_tool_spheres(tools, dtype=torch.float32, device="cpu", pad_to: int | None = None) -> torch.Tensor:
+    """list of Tool | None (B) -> (B, S, 4) [x,y,z,r] in the TCP frame; padding rows have r = -FAR.
+
+    S = ``pad_to`` if given (e.g. MAX_TOOL_SPHERES for shapes fixed across batches), else the
+    largest sphere count in this batch (at least 1)."""
+    counts = [0 if t is None else len(t.spheres) for t in tools]
+    S = pad_to if pad_to is not None else max(counts + [1])
+    if max(counts + [0]) > S:
+        raise ValueError(f"a tool has {max(counts)} spheres, more than pad_to={S}")
+    out = np.zeros((len(tools), S, 4))
     out[:, :, 3] = -FAR
     for b, t in enumerate(tools):
         if t is not None:
-            s = t.spheres
-            out[b, : len(s)] = s
+            out[b, : counts[b]] = t.spheres
     return torch.as_tensor(out, dtype=dtype, device=device)
 
 
@@ -56,6 +61,7 @@ class RobotModel:
         self.tool_hit_spheres = torch.as_tensor(
             self.spheres.tool_pairs_links(self.robot), dtype=torch.long, device=self.device
         )
+        self._pair_radii = self.sphere_radii[self.self_pairs[:, 0]] + self.sphere_radii[self.self_pairs[:, 1]]
         self.tcp_index = self.robot.frame_index(self.robot.tcp)
         self.lower = self.kin.lower
         self.upper = self.kin.upper
@@ -109,11 +115,14 @@ class RobotModel:
         P robot pairs (non-adjacent links that can touch), then every tool sphere against every
         sphere of a link the tool is not allowed to touch (all but link7/link8/hand/fingers)."""
         c = self.robot_sphere_centres(frames)
-        i, j = self.self_pairs[:, 0], self.self_pairs[:, 1]
-        d = (c[:, i] - c[:, j]).norm(dim=-1) - self.sphere_radii[i] - self.sphere_radii[j]
+        # one (M,M) distance matrix per batch row, then the pairs by flat index: far cheaper on CPU
+        # than gathering the pairs' centres (cdist's gradient is finite, 0 at coincident centres)
+        M = c.shape[1]
+        flat = self.self_pairs[:, 0] * M + self.self_pairs[:, 1]
+        d = torch.cdist(c, c).flatten(1)[:, flat] - self._pair_radii
         if tool_spheres is None:
             return d
-        tc = self.tool_sphere_centres(frames, tool_spheres)  # (B,Mt,3)
+        tc = self.tool_sphere_centres(frames, tool_spheres)  # (B,S,3)
         rc = c[:, self.tool_hit_spheres]  # (B,Q,3)
         dt = torch.cdist(tc, rc) - tool_spheres[..., 3:4] - self.sphere_radii[self.tool_hit_spheres]
         return torch.cat([d, dt.flatten(1)], dim=1)
