@@ -206,3 +206,25 @@ def test_grasp_check_catches_bad_grasps():
     # a tilted wide box whose corner dips into the palm's column
     q = (float(np.cos(0.15)), 0.0, float(np.sin(0.15)), 0.0)
     assert "palm" in " ".join(grasp_violations(_box_tool((0, 0, 0.0), (0.06, 0.02, 0.035), q)))
+
+
+def test_polytope_min_matches_scipy_linprog():
+    """The vertex-enumeration LP used by the grasp checks agrees with HiGHS, infeasible cases included."""
+    from scipy.optimize import linprog
+
+    from elmp.tools.generator import _polytope_min
+
+    rng = np.random.default_rng(0)
+    n_empty = 0
+    for k in range(200):
+        A = np.concatenate([rng.normal(size=(8, 3)), np.eye(3), -np.eye(3)])
+        b = np.concatenate([rng.uniform(0.1, 1, 8) - rng.uniform(0, 1.5, 8) * (k % 3 == 0), np.full(6, 0.5)])
+        obj = rng.normal(size=3)
+        ref = linprog(obj, A_ub=A, b_ub=b, bounds=[(None, None)] * 3, method="highs")
+        got = _polytope_min(obj, A, b)
+        if ref.status == 2:
+            n_empty += 1
+            assert got is None
+        else:
+            assert got == pytest.approx(ref.fun, abs=1e-9)
+    assert 10 < n_empty < 190

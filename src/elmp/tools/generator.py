@@ -21,6 +21,7 @@ Names are ``"{family}-{seed}"``; ``make_tool(name)`` rebuilds the tool from its 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -131,11 +132,9 @@ def extreme_in_region(prim: Primitive, direction, lo, hi) -> float | None:
     """min over p in (prim ∩ {lo <= p <= hi}) of direction·p, or None if they do not meet.
 
     Exact for boxes (a linear programme); cylinders are replaced by their circumscribed
-    48-gon prism and spheres by their bounding cube, so the answer is never above the truth
-    (by at most 0.2 % of a cylinder's radius).
+    24-gon prism and spheres by their bounding cube, so the answer is never above the truth
+    (by at most 0.9 % of a cylinder's radius).
     """
-    from scipy.optimize import linprog
-
     d = np.asarray(direction, dtype=np.float64)
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     c = np.asarray(prim.center, dtype=np.float64)
@@ -145,7 +144,7 @@ def extreme_in_region(prim: Primitive, direction, lo, hi) -> float | None:
         h = np.asarray(prim.half_extents)
         bounds = [(-h[i], h[i]) for i in range(3)]
     elif isinstance(prim, Cylinder):
-        r, hh, n = prim.radius, prim.height / 2, 48
+        r, hh, n = prim.radius, prim.height / 2, 24
         rc = r / math.cos(math.pi / n)
         bounds = [(-rc, rc), (-rc, rc), (-hh, hh)]
         for k in range(n):
@@ -161,14 +160,44 @@ def extreme_in_region(prim: Primitive, direction, lo, hi) -> float | None:
         if np.isfinite(lo[j]):
             A.append(-R[j])
             b.append(c[j] - lo[j])
-    res = linprog(
-        d @ R, A_ub=np.array(A) if A else None, b_ub=np.array(b) if b else None, bounds=bounds, method="highs"
-    )
-    if res.status == 2:  # infeasible: the primitive does not reach the region
+    # the bounds as rows too: a bounded polytope {x : A x <= b} in 3-D
+    for i, (lo_i, hi_i) in enumerate(bounds):
+        e = np.zeros(3)
+        e[i] = 1.0
+        A += [e, -e]
+        b += [hi_i, -lo_i]
+    v = _polytope_min(d @ R, np.array(A, dtype=np.float64), np.array(b, dtype=np.float64))
+    return None if v is None else float(d @ c + v)
+
+
+@lru_cache(maxsize=64)
+def _triples(n: int) -> np.ndarray:
+    import itertools
+
+    return np.array(list(itertools.combinations(range(n), 3)), dtype=np.intp).reshape(-1, 3)
+
+
+def _polytope_min(obj: np.ndarray, A: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> float | None:
+    """min obj·x over the bounded polytope {A x <= b} in R^3, or None if it is empty.
+
+    Exact by vertex enumeration: the minimum of a linear function over a bounded polytope is
+    attained at a vertex, and every vertex solves three of the constraints with equality. A
+    few thousand 3×3 systems are solved at once by Cramer's rule: well under a millisecond,, where scipy's
+    ``linprog`` costs ~2 ms per call in set-up alone."""
+    idx = _triples(len(A))
+    n1, n2, n3 = A[idx[:, 0]], A[idx[:, 1]], A[idx[:, 2]]
+    c23, c31, c12 = np.cross(n2, n3), np.cross(n3, n1), np.cross(n1, n2)
+    det = np.einsum("ij,ij->i", n1, c23)
+    ok = np.abs(det) > 1e-12
+    if not ok.any():
         return None
-    if res.status != 0:  # pragma: no cover - bounded LPs of this size always solve
-        raise RuntimeError(f"linprog failed: {res.message}")
-    return float(d @ c + res.fun)
+    # Cramer's rule for the three planes n_i·x = b_i
+    bb = b[idx[ok]]
+    x = (bb[:, 0:1] * c23[ok] + bb[:, 1:2] * c31[ok] + bb[:, 2:3] * c12[ok]) / det[ok, None]
+    feasible = (x @ A.T <= b + tol).all(axis=1)
+    if not feasible.any():
+        return None
+    return float((x[feasible] @ obj).min())
 
 
 _PALM_LO = np.array([-PALM_HALF_X, -PALM_HALF_Y, -np.inf])

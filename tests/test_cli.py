@@ -1,0 +1,120 @@
+"""The elmp command line: verbs work end to end, bad input exits 2 with a reason naming the field."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from elmp.cli import main
+from elmp.problems.io import load_problems
+
+FIX = Path(__file__).parent / "fixtures"
+
+
+def test_problems_verb_writes_a_loadable_set(tmp_path, capsys):
+    out = tmp_path / "p.json"
+    assert main(["problems", "--env", "mixed", "--n", "3", "--seed", "4", "--out", str(out)]) == 0
+    ps = load_problems(out)
+    assert [p.env for p in ps.problems] == ["tabletop", "cubby", "dresser"]
+    assert all(p.tool is not None for p in ps.problems)
+    assert "wrote 3 mixed problems" in capsys.readouterr().out
+
+
+def test_problems_verb_named_tool_and_hard(tmp_path):
+    out = tmp_path / "p.json"
+    assert main(["problems", "--env", "bin", "--n", "1", "--tool", "hammer-2", "--hard", "--out", str(out)]) == 0
+    p = load_problems(out).problems[0]
+    assert p.hard and p.tool.name == "hammer-2"
+
+
+@pytest.mark.parametrize(
+    "argv, field",
+    [
+        (["problems", "--env", "kitchen", "--n", "1"], "env"),
+        (["problems", "--env", "cubby", "--n", "0"], "--n"),
+        (["problems", "--env", "cubby", "--n", "1", "--tool", "spoon-1"], "tool"),
+    ],
+)
+def test_bad_arguments_exit_2_naming_the_field(tmp_path, capsys, argv, field):
+    out = tmp_path / "p.json"
+    assert main(argv + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert field in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_import_problems_robometrics(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert (
+        main(
+            [
+                "import-problems",
+                str(FIX / "formats" / "robometrics_demo_set.yaml"),
+                "--format",
+                "robometrics",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    ps = load_problems(out)
+    assert len(ps.problems) > 0 and all(p.tool is None for p in ps.problems)
+    assert "imported" in capsys.readouterr().out
+
+
+def test_import_problems_moveit(tmp_path):
+    out = tmp_path / "m.json"
+    scene, req = FIX / "formats" / "moveit_scene_example.yaml", FIX / "formats" / "moveit_request_example.yaml"
+    assert main(["import-problems", str(scene), str(req), "--format", "moveit", "--out", str(out)]) == 0
+    assert len(load_problems(out).problems) == 1
+
+
+def test_failed_import_leaves_existing_output_untouched(tmp_path, capsys):
+    out = tmp_path / "keep.json"
+    out.write_text("precious")
+    bad = tmp_path / "bad.yaml"
+    shutil.copy(FIX / "bad" / "bad_syntax.yaml", bad)
+    assert main(["import-problems", str(bad), "--format", "robometrics", "--out", str(out)]) == 2
+    assert "bad.yaml" in capsys.readouterr().err
+    assert out.read_text() == "precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "keep.json"]
+
+
+def test_missing_input_file(tmp_path, capsys):
+    assert (
+        main(
+            [
+                "import-problems",
+                str(tmp_path / "nope.yaml"),
+                "--format",
+                "robometrics",
+                "--out",
+                str(tmp_path / "o.json"),
+            ]
+        )
+        == 2
+    )
+    assert "nope.yaml" in capsys.readouterr().err
+
+
+def test_robot_verb(capsys):
+    assert main(["robot"]) == 0
+    out = capsys.readouterr().out
+    assert "sphere model:" in out and "panda_hand" in out
+
+
+@pytest.mark.parametrize("verb", ["problems", "import-problems", "robot"])
+def test_every_verb_has_help_via_console_script(verb):
+    exe = Path(sys.executable).with_name("elmp")
+    r = subprocess.run([str(exe), verb, "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "--seed" in r.stdout
+
+
+def test_saved_problem_file_is_valid_json_with_format(tmp_path):
+    out = tmp_path / "p.json"
+    main(["problems", "--env", "cabinet", "--n", "1", "--out", str(out)])
+    assert json.loads(out.read_text())["format"] == "elmp.problems/1"
