@@ -1,0 +1,433 @@
+"""The planning collision checker: robot + tool spheres against one scene, compiled with numba.
+
+The planners call it per state and per edge, so it must cost microseconds, not the ≈1 ms of a
+torch call. It evaluates exactly the sphere model of :class:`elmp.robot.model.RobotModel` (same
+FK, same spheres, same SDF formulas, same self-collision pairs, tool included) for one
+configuration at a time, with a bounding-sphere reject before each primitive's SDF and an early
+exit at the first violation.
+
+Validity: every sphere clears the scene by ``env_margin`` and every self pair by ``self_margin``.
+
+Motion resolution: an edge q1→q2 is checked at n states, ``n = ceil(D / (fraction · env_margin))``
+where ``D = Σ_j r_j |Δq_j|`` bounds how far any sphere centre moves (r_j: the largest distance of
+a sphere centre from joint j along the chain). So no sphere moves more than ``fraction`` of the
+margin between two checked states; with the default fraction ½ a sphere that clears the scene by
+the margin at every checked state clears it by ≥ ¾ of the margin everywhere on the edge.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from elmp.geometry.primitives import Box, Cylinder, Sphere
+from elmp.robot.description import FIXED, PRISMATIC, RobotDescription, panda
+from elmp.robot.spheres import SphereModel, sphere_model
+
+try:  # numba is a hard dependency; the guard only keeps import errors readable
+    import numba
+except ImportError as e:  # pragma: no cover
+    raise ImportError("elmp.experts needs numba: pip install numba") from e
+
+_NJ = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@_NJ
+def _fk(q, origin, parent, jidx, axis, jtype):
+    """q (dof,) -> frames (F,4,4); the compiled chain of RobotDescription (held joints folded)."""
+    F = origin.shape[0]
+    out = np.empty((F, 4, 4))
+    J = np.empty((4, 4))
+    for i in range(F):
+        if parent[i] < 0:
+            base = origin[i].copy()
+        else:
+            base = out[parent[i]] @ origin[i]
+        k = jidx[i]
+        if k >= 0:
+            th = q[k]
+            for a in range(4):
+                for b in range(4):
+                    J[a, b] = 1.0 if a == b else 0.0
+            ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
+            if jtype[i] == 2:  # prismatic
+                J[0, 3], J[1, 3], J[2, 3] = th * ax, th * ay, th * az
+            else:
+                c, s = math.cos(th), math.sin(th)
+                t = 1.0 - c
+                J[0, 0], J[0, 1], J[0, 2] = t * ax * ax + c, t * ax * ay - s * az, t * ax * az + s * ay
+                J[1, 0], J[1, 1], J[1, 2] = t * ax * ay + s * az, t * ay * ay + c, t * ay * az - s * ax
+                J[2, 0], J[2, 1], J[2, 2] = t * ax * az - s * ay, t * ay * az + s * ax, t * az * az + c
+            base = base @ J
+        out[i] = base
+    return out
+
+
+@_NJ
+def _centres(frames, sph_frame, sph_local):
+    M = sph_frame.shape[0]
+    c = np.empty((M, 3))
+    for m in range(M):
+        T = frames[sph_frame[m]]
+        x, y, z = sph_local[m, 0], sph_local[m, 1], sph_local[m, 2]
+        for a in range(3):
+            c[m, a] = T[a, 0] * x + T[a, 1] * y + T[a, 2] * z + T[a, 3]
+    return c
+
+
+@_NJ
+def _box_sd(px, py, pz, hx, hy, hz):
+    qx, qy, qz = abs(px) - hx, abs(py) - hy, abs(pz) - hz
+    ox, oy, oz = max(qx, 0.0), max(qy, 0.0), max(qz, 0.0)
+    return math.sqrt(ox * ox + oy * oy + oz * oz) + min(max(qx, max(qy, qz)), 0.0)
+
+
+@_NJ
+def _cyl_sd(px, py, pz, r, hh):
+    qa = math.sqrt(px * px + py * py) - r
+    qb = abs(pz) - hh
+    oa, ob = max(qa, 0.0), max(qb, 0.0)
+    return math.sqrt(oa * oa + ob * ob) + min(max(qa, qb), 0.0)
+
+
+@_NJ
+def _env_min(c, rad, box_R, box_c, box_h, box_b, cyl_R, cyl_c, cyl_rh, cyl_b, sph_c, sph_r, stop_below):
+    """min over spheres of (scene distance − radius); returns early once below stop_below."""
+    best = 1e9
+    for m in range(c.shape[0]):
+        x, y, z, r = c[m, 0], c[m, 1], c[m, 2], rad[m]
+        for j in range(box_c.shape[0]):
+            dx, dy, dz = x - box_c[j, 0], y - box_c[j, 1], z - box_c[j, 2]
+            if math.sqrt(dx * dx + dy * dy + dz * dz) - box_b[j] - r >= best:
+                continue
+            R = box_R[j]
+            lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+            ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+            lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+            d = _box_sd(lx, ly, lz, box_h[j, 0], box_h[j, 1], box_h[j, 2]) - r
+            if d < best:
+                best = d
+                if best < stop_below:
+                    return best
+        for j in range(cyl_c.shape[0]):
+            dx, dy, dz = x - cyl_c[j, 0], y - cyl_c[j, 1], z - cyl_c[j, 2]
+            if math.sqrt(dx * dx + dy * dy + dz * dz) - cyl_b[j] - r >= best:
+                continue
+            R = cyl_R[j]
+            lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+            ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+            lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+            d = _cyl_sd(lx, ly, lz, cyl_rh[j, 0], cyl_rh[j, 1]) - r
+            if d < best:
+                best = d
+                if best < stop_below:
+                    return best
+        for j in range(sph_c.shape[0]):
+            dx, dy, dz = x - sph_c[j, 0], y - sph_c[j, 1], z - sph_c[j, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz) - sph_r[j] - r
+            if d < best:
+                best = d
+                if best < stop_below:
+                    return best
+    return best
+
+
+@_NJ
+def _self_min(c, pairs, pair_r, stop_below):
+    best = 1e9
+    for p in range(pairs.shape[0]):
+        a, b = pairs[p, 0], pairs[p, 1]
+        dx, dy, dz = c[a, 0] - c[b, 0], c[a, 1] - c[b, 1], c[a, 2] - c[b, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz) - pair_r[p]
+        if d < best:
+            best = d
+            if best < stop_below:
+                return best
+    return best
+
+
+@_NJ
+def _self_step(c, pairs, pair_r, Dp, self_margin):
+    """-> (min pair distance, min over pairs of (distance − self_margin) / Dp): the edge fraction
+    that no self pair can close, Dp being each pair's bound on relative motion over the edge."""
+    best = 1e9
+    step = 1e9
+    for p in range(pairs.shape[0]):
+        a, b = pairs[p, 0], pairs[p, 1]
+        dx, dy, dz = c[a, 0] - c[b, 0], c[a, 1] - c[b, 1], c[a, 2] - c[b, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz) - pair_r[p]
+        if d < best:
+            best = d
+        if Dp[p] > 0.0:
+            st = (d - self_margin) / Dp[p]
+            if st < step:
+                step = st
+    return best, step
+
+
+@_NJ
+def _valid(q, kin, sph, scene, env_margin, self_margin):
+    frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
+    c = _centres(frames, sph[0], sph[1])
+    if _self_min(c, sph[3], sph[4], self_margin) <= self_margin:
+        return False
+    e = _env_min(
+        c,
+        sph[2],
+        scene[0],
+        scene[1],
+        scene[2],
+        scene[3],
+        scene[4],
+        scene[5],
+        scene[6],
+        scene[7],
+        scene[8],
+        scene[9],
+        env_margin,
+    )
+    return e > env_margin
+
+
+@_NJ
+def _valid_many(qs, kin, sph, scene, env_margin, self_margin):
+    out = np.empty(qs.shape[0], dtype=np.bool_)
+    for i in range(qs.shape[0]):
+        out[i] = _valid(qs[i], kin, sph, scene, env_margin, self_margin)
+    return out
+
+
+@_NJ
+def _motion_valid(q1, q2, reach, pair_reach, kin, sph, scene, env_margin, self_margin, fraction):
+    """Conservative advancement along q1 → q2 (q1 itself is valid by contract).
+
+    D = Σ_j reach_j |Δq_j| bounds how far any sphere centre moves over the whole edge, and
+    Dp = pair_reach_p · |Δq| how much pair p's distance can change (only the joints between
+    the two links count). At a checked state with env clearance e (> m, else invalid) and pair
+    distances s_p (> self_margin), the next state is min(max(e − (1−f)m, f m)/D,
+    min_p (s_p − self_margin)/Dp) further along (the env term never below f·m/D). Between checks
+    every sphere therefore keeps ≥ (1−f)·m of clearance and no self pair closes past
+    self_margin; near obstacles the steps shrink to the fixed resolution f·m/D."""
+    dq = q2 - q1
+    adq = np.abs(dq)
+    D = 0.0
+    for j in range(dq.shape[0]):
+        D += reach[j] * adq[j]
+    if D <= 0.0:
+        return True
+    Dp = pair_reach @ adq
+    min_step = fraction * env_margin / D
+    t = 0.0
+    while True:
+        q = q1 + dq * t
+        frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
+        c = _centres(frames, sph[0], sph[1])
+        s, s_step = _self_step(c, sph[3], sph[4], Dp, self_margin)
+        e = _env_min(
+            c,
+            sph[2],
+            scene[0],
+            scene[1],
+            scene[2],
+            scene[3],
+            scene[4],
+            scene[5],
+            scene[6],
+            scene[7],
+            scene[8],
+            scene[9],
+            -1e9,
+        )
+        if t > 0.0 and (s <= self_margin or e <= env_margin):
+            return False
+        if t >= 1.0:
+            return True
+        step_env = max(e - (1.0 - fraction) * env_margin, fraction * env_margin) / D
+        # the self step is not floored by the env resolution: a pair close to touching is
+        # followed closely (down to 5 % of the fixed resolution, so the loop always ends)
+        t = min(t + max(min(step_env, s_step), 0.05 * min_step), 1.0)
+
+
+@_NJ
+def _clearances(q, kin, sph, scene):
+    frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
+    c = _centres(frames, sph[0], sph[1])
+    e = _env_min(
+        c,
+        sph[2],
+        scene[0],
+        scene[1],
+        scene[2],
+        scene[3],
+        scene[4],
+        scene[5],
+        scene[6],
+        scene[7],
+        scene[8],
+        scene[9],
+        -1e9,
+    )
+    return e, _self_min(c, sph[3], sph[4], -1e9)
+
+
+def _kin_arrays(robot: RobotDescription):
+    """The compiled chain as numba-ready arrays, held joints (e.g. fingers) folded into origins."""
+    origin = np.array(robot.origin, dtype=np.float64)
+    jidx = np.array(robot.joint_index, dtype=np.int64)
+    for i, jt in enumerate(robot.joint_type):
+        if jt != FIXED and jidx[i] < 0:
+            J = np.eye(4)
+            if jt == PRISMATIC:
+                J[:3, 3] = robot.fixed_value[i] * robot.axis[i]
+            else:
+                from elmp.geometry.transforms import axis_angle_to_matrix_np
+
+                J[:3, :3] = axis_angle_to_matrix_np(robot.axis[i], robot.fixed_value[i])
+            origin[i] = origin[i] @ J
+    jtype = np.array([2 if t == PRISMATIC else 1 for t in robot.joint_type], dtype=np.int64)
+    return (origin, np.array(robot.parent, dtype=np.int64), jidx, np.array(robot.axis, dtype=np.float64), jtype)
+
+
+def _scene_arrays(scene):
+    boxes = [o for o in scene.obstacles if isinstance(o, Box) and not o.is_padding] if scene else []
+    cyls = [o for o in scene.obstacles if isinstance(o, Cylinder) and not o.is_padding] if scene else []
+    sphs = [o for o in scene.obstacles if isinstance(o, Sphere) and not o.is_padding] if scene else []
+
+    def stack(xs, shape):
+        return np.array(xs, dtype=np.float64).reshape((-1,) + shape)
+
+    return (
+        stack([o.T[:3, :3] for o in boxes], (3, 3)),
+        stack([o.center for o in boxes], (3,)),
+        stack([o.half_extents for o in boxes], (3,)),
+        stack([o.bounding_radius for o in boxes], ()),
+        stack([o.T[:3, :3] for o in cyls], (3, 3)),
+        stack([o.center for o in cyls], (3,)),
+        stack([(o.radius, o.height / 2) for o in cyls], (2,)),
+        stack([o.bounding_radius for o in cyls], ()),
+        stack([o.center for o in sphs], (3,)),
+        stack([o.radius for o in sphs], ()),
+    )
+
+
+class SphereChecker:
+    """Validity of configurations and edges for one (scene, tool), in microseconds per state."""
+
+    def __init__(
+        self,
+        scene,
+        tool=None,
+        robot: RobotDescription | None = None,
+        spheres: SphereModel | None = None,
+        env_margin: float = 0.01,
+        self_margin: float = 0.0,
+        resolution_fraction: float = 0.5,
+    ):
+        self.robot = robot or panda()
+        sm = spheres or sphere_model(self.robot)
+        self.env_margin, self.self_margin = float(env_margin), float(self_margin)
+        self.kin = _kin_arrays(self.robot)
+        tcp = self.robot.frame_index(self.robot.tcp)
+        ts = np.zeros((0, 4)) if tool is None else np.asarray(tool.spheres, dtype=np.float64)
+        M = sm.count
+        frame = np.concatenate([sm.frame, np.full(len(ts), tcp)]).astype(np.int64)
+        local = np.concatenate([sm.centres, ts[:, :3]]).astype(np.float64)
+        rad = np.concatenate([sm.radii, ts[:, 3]]).astype(np.float64)
+        hit = sm.tool_pairs_links(self.robot)
+        tool_pairs = np.array([(M + t, h) for t in range(len(ts)) for h in hit], dtype=np.int64).reshape(-1, 2)
+        pairs = np.concatenate([sm.self_pairs.astype(np.int64), tool_pairs])
+        pair_r = rad[pairs[:, 0]] + rad[pairs[:, 1]]
+        self.sph = (frame, local, rad, pairs, pair_r)
+        self.scene = _scene_arrays(scene)
+        self.lower, self.upper = self.robot.lower, self.robot.upper
+        sphere_reach = self._sphere_reach(frame, local)
+        self.reach = sphere_reach.max(axis=0)
+        self.pair_reach = self._pair_reach(frame, sphere_reach, pairs)
+        self.fraction = float(resolution_fraction)
+        self.step = resolution_fraction * self.env_margin
+
+    def _sphere_reach(self, frame, local) -> np.ndarray:
+        """(S, dof): an upper bound on the distance of sphere s's centre from joint j's origin
+        (0 where joint j does not move the sphere): the centre's offset plus the chain's link
+        offsets between the joint and the sphere's frame."""
+        r = self.robot
+        out = np.zeros((len(frame), r.dof))
+        for k, (f, c) in enumerate(zip(frame, local)):
+            length = float(np.linalg.norm(c))
+            i = int(f)
+            while i >= 0:
+                if r.joint_index[i] >= 0:
+                    out[k, r.joint_index[i]] = length
+                length += float(np.linalg.norm(r.origin[i][:3, 3]))
+                i = r.parent[i]
+        return out
+
+    def _pair_reach(self, frame, sphere_reach, pairs) -> np.ndarray:
+        """(P, dof): bound on how fast pair p's distance changes per unit |Δq_j|. Joints that
+        move both spheres rigidly together (common ancestors) do not change it."""
+        r = self.robot
+
+        def moving_joints(f):
+            js, i = set(), int(f)
+            while i >= 0:
+                if r.joint_index[i] >= 0:
+                    js.add(r.joint_index[i])
+                i = r.parent[i]
+            return js
+
+        chains = {int(f): moving_joints(f) for f in set(frame.tolist())}
+        out = np.zeros((len(pairs), r.dof))
+        for p, (a, b) in enumerate(pairs):
+            ja, jb = chains[int(frame[a])], chains[int(frame[b])]
+            for j in ja - jb:
+                out[p, j] += sphere_reach[a, j]
+            for j in jb - ja:
+                out[p, j] += sphere_reach[b, j]
+        return out
+
+    # ------------------------------------------------------------------ queries
+    def valid(self, q) -> bool:
+        q = np.asarray(q, dtype=np.float64)
+        if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
+            return False
+        return bool(_valid(q, self.kin, self.sph, self.scene, self.env_margin, self.self_margin))
+
+    def valid_many(self, qs) -> np.ndarray:
+        qs = np.ascontiguousarray(np.atleast_2d(qs), dtype=np.float64)
+        inside = np.all((qs >= self.lower - 1e-9) & (qs <= self.upper + 1e-9), axis=1)
+        return inside & _valid_many(qs, self.kin, self.sph, self.scene, self.env_margin, self.self_margin)
+
+    def edge_steps(self, q1, q2) -> int:
+        d = float(np.sum(self.reach * np.abs(np.asarray(q2) - np.asarray(q1))))
+        return max(1, math.ceil(d / self.step))
+
+    def motion_valid(self, q1, q2) -> bool:
+        """Every state of the edge (q1 excluded) at the motion resolution is valid."""
+        q1 = np.asarray(q1, dtype=np.float64)
+        q2 = np.asarray(q2, dtype=np.float64)
+        if np.any(q2 < self.lower - 1e-9) or np.any(q2 > self.upper + 1e-9):
+            return False
+        return bool(
+            _motion_valid(
+                q1,
+                q2,
+                self.reach,
+                self.pair_reach,
+                self.kin,
+                self.sph,
+                self.scene,
+                self.env_margin,
+                self.self_margin,
+                self.fraction,
+            )
+        )
+
+    def path_valid(self, path) -> bool:
+        path = np.asarray(path, dtype=np.float64)
+        return self.valid(path[0]) and all(self.motion_valid(a, b) for a, b in zip(path[:-1], path[1:]))
+
+    def clearances(self, q) -> tuple[float, float]:
+        """(min env distance − radius over spheres, min self pair distance) at q."""
+        e, s = _clearances(np.asarray(q, dtype=np.float64), self.kin, self.sph, self.scene)
+        return float(e), float(s)

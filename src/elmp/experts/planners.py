@@ -1,0 +1,170 @@
+"""Expert planners: OMPL's RRTConnect, BIT* and AIT* in joint space on the numba sphere checker.
+
+``ompl==1.7.0`` is the release that binds AIT*; its processes crash at interpreter exit, so
+this module is only imported inside worker processes that end with ``os._exit`` after flushing
+(:mod:`elmp.experts.worker`). Never import it in a long-lived main process or a test process.
+
+Determinism: states are drawn by our own state sampler from a numpy RNG seeded per problem, so
+RRTConnect (which stops at its first solution) returns the same path for the same seed in any
+process. The anytime planners (BIT*, AIT*) stop on a time budget and are not reproducible.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from elmp.experts.checker import SphereChecker
+from elmp.experts.postprocess import PostprocessConfig, RejectedPath, postprocess
+
+PLANNERS = ("rrtconnect", "bitstar", "aitstar")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    planner: str = "rrtconnect"
+    time_limit: float = 2.0  # s; the anytime planners use all of it
+    env_margin: float = 0.01
+    range: float = 0.0  # RRTConnect step (rad); 0 = OMPL's default
+    postprocess: PostprocessConfig = PostprocessConfig()
+
+
+@dataclass
+class PlanResult:
+    problem_id: str
+    success: bool
+    reason: str  # "ok" or why it was rejected
+    trajectory: np.ndarray | None
+    dt: float
+    planner: str
+    plan_time_s: float
+    total_time_s: float
+    raw_length: float
+    length: float
+    seed: int
+
+
+def path_length(path) -> float:
+    path = np.asarray(path)
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
+
+
+def _ompl():
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LOG_NONE)
+    return ob, og
+
+
+def plan(problem, cfg: PlannerConfig, seed: int) -> PlanResult:
+    """Plan one problem from ``start`` to ``goal_configuration`` and post-process it."""
+    if cfg.planner not in PLANNERS:
+        raise ValueError(f"unknown planner {cfg.planner!r}; known: {PLANNERS}")
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    checker = SphereChecker(problem.scene, problem.tool, env_margin=cfg.env_margin)
+    start = np.asarray(problem.start, dtype=np.float64)
+    goal = None if problem.goal_configuration is None else np.asarray(problem.goal_configuration, dtype=np.float64)
+
+    def fail(reason, plan_time=0.0, raw=0.0):
+        return PlanResult(
+            problem.id, False, reason, None, 0.0, cfg.planner, plan_time, time.perf_counter() - t0, raw, 0.0, seed
+        )
+
+    if goal is None:
+        return fail("no_goal_configuration")
+    if not checker.valid(start):
+        return fail("start_invalid")
+    if not checker.valid(goal):
+        return fail("goal_invalid")
+    if checker.motion_valid(start, goal):  # a straight line needs no planner
+        raw = np.stack([start, goal])
+        plan_time = time.perf_counter() - t0
+    else:
+        raw, plan_time = _ompl_plan(checker, start, goal, cfg, rng)
+        if raw is None:
+            return fail("no_solution", plan_time)
+    try:
+        traj, dt, _ = postprocess(raw, checker, rng, cfg.postprocess)
+    except RejectedPath as e:
+        return fail(e.reason, plan_time, path_length(raw))
+    return PlanResult(
+        problem.id,
+        True,
+        "ok",
+        traj.astype(np.float32),
+        dt,
+        cfg.planner,
+        plan_time,
+        time.perf_counter() - t0,
+        path_length(raw),
+        path_length(traj),
+        seed,
+    )
+
+
+def _ompl_plan(checker: SphereChecker, start, goal, cfg: PlannerConfig, rng):
+    ob, og = _ompl()
+    dof = len(start)
+    space = ob.RealVectorStateSpace(dof)
+    bounds = ob.RealVectorBounds(dof)
+    for i in range(dof):
+        bounds.setLow(i, float(checker.lower[i]))
+        bounds.setHigh(i, float(checker.upper[i]))
+    space.setBounds(bounds)
+    lo, hi = checker.lower, checker.upper
+
+    class Sampler(ob.StateSampler):  # seeded, so RRTConnect is reproducible across processes
+        def sampleUniform(self, state):
+            x = rng.uniform(lo, hi)
+            for i in range(dof):
+                state[i] = float(x[i])
+
+        def sampleUniformNear(self, state, near, distance):
+            x = np.clip(np.array([near[i] for i in range(dof)]) + rng.uniform(-distance, distance, dof), lo, hi)
+            for i in range(dof):
+                state[i] = float(x[i])
+
+        def sampleGaussian(self, state, mean, stdDev):
+            x = np.clip(np.array([mean[i] for i in range(dof)]) + rng.normal(0, stdDev, dof), lo, hi)
+            for i in range(dof):
+                state[i] = float(x[i])
+
+    space.setStateSamplerAllocator(ob.StateSamplerAllocator(lambda sp: Sampler(sp)))
+    si = ob.SpaceInformation(space)
+
+    def to_np(s):
+        return np.array([s[i] for i in range(dof)])
+
+    si.setStateValidityChecker(ob.StateValidityCheckerFn(lambda s: checker.valid(to_np(s))))
+
+    class Motion(ob.MotionValidator):
+        def checkMotion(self, s1, s2, *rest):
+            return checker.motion_valid(to_np(s1), to_np(s2))
+
+    mv = Motion(si)
+    si.setMotionValidator(mv)
+    si.setup()
+    pdef = ob.ProblemDefinition(si)
+    s, g = ob.State(space), ob.State(space)
+    for i in range(dof):
+        s[i], g[i] = float(start[i]), float(goal[i])
+    pdef.setStartAndGoalStates(s, g)
+    pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    planner = {"rrtconnect": og.RRTConnect, "bitstar": og.BITstar, "aitstar": og.AITstar}[cfg.planner](si)
+    if cfg.planner == "rrtconnect" and cfg.range > 0:
+        planner.setRange(cfg.range)
+    planner.setProblemDefinition(pdef)
+    planner.setup()
+    t = time.perf_counter()
+    status = planner.solve(cfg.time_limit)
+    plan_time = time.perf_counter() - t
+    if not pdef.hasExactSolution() or "Exact" not in str(status):
+        return None, plan_time
+    path = pdef.getSolutionPath()
+    states = path.getStates()
+    return np.array([to_np(st) for st in states]), plan_time
