@@ -7,6 +7,7 @@ one-line reason naming the field and the file.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -71,6 +72,36 @@ def cmd_import_problems(args) -> int:
     return 0
 
 
+def cmd_generate_data(args) -> int:
+    from elmp.data.generate import GenerateConfig, SampleSpec, generate
+    from elmp.experts.planners import PlannerConfig
+
+    if args.problems:
+        from elmp.problems.io import load_problems
+
+        source = load_problems(args.problems)
+    elif args.env:
+        if args.n is None:
+            raise InputError("--n is required with --env", "--n")
+        source = SampleSpec(args.env, args.n, args.seed, args.tool, args.hard)
+    else:
+        raise InputError("give --problems FILE or --env ENV --n N", "--problems")
+    cfg = GenerateConfig(
+        planner=PlannerConfig(planner=args.planner, time_limit=args.time_limit),
+        workers=args.workers,
+        shard_size=args.shard_size,
+        seed=args.seed,
+        backend=args.backend,
+    )
+    s = generate(source, args.out, cfg, progress=not args.quiet)
+    rej = ", ".join(f"{k} {v}" for k, v in s.rejected.most_common()) or "none"
+    print(
+        f"{args.out}: planned {s.done} new tasks ({s.skipped} already done): {s.succeeded} trajectories, "
+        f"rejected: {rej}; {s.wall_s:.1f} s, {s.per_hour:,.0f} trajectories/hour with {args.workers} workers"
+    )
+    return 0
+
+
 def cmd_robot(args) -> int:
     from elmp.robot.description import get_robot
     from elmp.robot.spheres import sphere_model
@@ -118,6 +149,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_import_problems)
+
+    s = sub.add_parser(
+        "generate-data",
+        help="expert trajectories (resumable)",
+        description="Plan expert trajectories with OMPL in worker processes and write a sharded, resumable HDF5 "
+        "file. Rerun the same command to resume after an interruption.",
+    )
+    s.add_argument("--problems", help="a problem file (elmp.problems/1)")
+    s.add_argument("--env", help="or sample problems on the fly: tabletop, cubby, dresser, cabinet, bin, mixed")
+    s.add_argument("--n", type=int, help="number of problems to sample (with --env)")
+    s.add_argument("--tool", default="random")
+    s.add_argument("--hard", action="store_true")
+    s.add_argument("--out", required=True)
+    s.add_argument("--planner", default="rrtconnect", help="rrtconnect (default), bitstar, aitstar")
+    s.add_argument("--time-limit", type=float, default=2.0, help="planner budget per problem (s)")
+    s.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    s.add_argument("--shard-size", type=int, default=64)
+    s.add_argument("--backend", default="local", choices=["local", "ray"])
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_generate_data)
 
     s = sub.add_parser(
         "robot",

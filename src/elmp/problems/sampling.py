@@ -210,21 +210,35 @@ class ProblemSampler:
         return not rep.env
 
 
+def check_env(env: str) -> None:
+    from elmp.scenes import ENVIRONMENTS
+
+    if env != "mixed" and env not in ENVIRONMENTS:
+        raise InputError(f"unknown env {env!r}; known: {sorted(ENVIRONMENTS)} or 'mixed'", "env")
+
+
+def sample_problem_at(env: str, seed: int, i: int, tool="random", hard: bool = False,
+                      sampler: ProblemSampler | None = None) -> Problem:
+    """Problem i of the set (env, seed): the same problem wherever and in whatever order it is
+    drawn (its RNG is seeded by (seed, i)); id ``{family}-{seed}-{i:06d}``."""
+    from elmp.scenes import TRAINING_ENVS
+
+    check_env(env)
+    e = TRAINING_ENVS[i % len(TRAINING_ENVS)] if env == "mixed" else env
+    sampler = sampler or ProblemSampler()
+    return sampler.sample(e, np.random.default_rng([seed, i]), tool=tool, hard=hard, problem_id=f"{e}-{seed}-{i:06d}")
+
+
 def sample_problems(
     env: str, n: int, seed: int, tool="random", hard: bool = False, sampler: ProblemSampler | None = None, progress=None
 ) -> list[Problem]:
     """n problems of family ``env`` (or ``mixed``: cycling through the training families),
     deterministic in ``seed``; ids are ``{env}-{seed}-{i:06d}``."""
-    from elmp.scenes import ENVIRONMENTS, TRAINING_ENVS
-
-    if env != "mixed" and env not in ENVIRONMENTS:
-        raise InputError(f"unknown env {env!r}; known: {sorted(ENVIRONMENTS)} or 'mixed'", "env")
+    check_env(env)
     sampler = sampler or ProblemSampler()
     out = []
     for i in range(n):
-        e = TRAINING_ENVS[i % len(TRAINING_ENVS)] if env == "mixed" else env
-        rng = np.random.default_rng([seed, i])
-        out.append(sampler.sample(e, rng, tool=tool, hard=hard, problem_id=f"{e}-{seed}-{i:06d}"))
+        out.append(sample_problem_at(env, seed, i, tool, hard, sampler))
         if progress is not None:
             progress(i + 1)
     return out

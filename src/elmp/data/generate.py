@@ -1,0 +1,461 @@
+"""Expert data at scale: K worker processes plan problems; the main process writes HDF5 shards.
+
+Tasks are numbered 0..n−1 (a problem of a problem file, or problem i of an (env, seed) sampling
+spec, drawn inside the worker). Each result — a trajectory or a rejection with its reason — is
+buffered by the main process and written in shards of ``shard_size`` tasks to
+``OUT.parts/shard-*.h5``, each shard atomically (temporary file, fsync, ``os.replace``). So after
+``kill -9`` at any moment every shard on disk is complete, and a rerun of the same command skips
+exactly the tasks found in the shards (and in ``OUT`` itself): nothing is lost, nothing is
+duplicated. When all tasks are done the shards are merged into ``OUT`` (again atomically) and
+removed.
+
+The planners run only in worker processes, which end with ``os._exit`` after flushing
+(``ompl==1.7.0``, the release that binds AIT*, crashes at interpreter exit).
+
+File layout (``elmp.expert/1``), one row per successful task unless noted:
+``trajectories`` float32 (N, T, dof) · ``index`` int64 task number · ``problem_id`` str ·
+``dt``, ``plan_time_s``, ``total_time_s``, ``length``, ``raw_length`` float64 · ``seed`` int64 ·
+``planner`` str · ``problem_json`` uint8 (all problems' JSON concatenated) with
+``problem_offsets`` int64 (N+1) · group ``rejected`` with ``index``, ``problem_id``, ``reason``
+(one row per rejected task) · attrs ``format``, ``code_version``, ``config`` (JSON).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import json
+import multiprocessing as mp
+import os
+import queue
+import time
+import uuid
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from elmp.errors import InputError
+from elmp.experts.planners import PLANNERS, PlannerConfig
+
+FORMAT = "elmp.expert/1"
+
+
+def code_version() -> str:
+    from elmp import __version__
+
+    try:
+        import subprocess
+
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=os.path.dirname(__file__),
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        rev = ""
+    return f"{__version__}+{rev}" if rev else __version__
+
+
+@dataclass(frozen=True)
+class SampleSpec:
+    """Problems drawn on the fly inside the workers: problem i of (env, seed)."""
+
+    env: str
+    n: int
+    seed: int
+    tool: str = "random"
+    hard: bool = False
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    planner: PlannerConfig = PlannerConfig()
+    workers: int = 2
+    shard_size: int = 64
+    seed: int = 0  # planning seeds are (seed, task index)
+    backend: str = "local"  # or "ray"
+
+
+@dataclass
+class Summary:
+    done: int = 0
+    succeeded: int = 0
+    rejected: Counter = field(default_factory=Counter)
+    skipped: int = 0  # already on disk when the run started
+    wall_s: float = 0.0
+
+    @property
+    def per_hour(self) -> float:
+        return 3600.0 * self.succeeded / self.wall_s if self.wall_s > 0 else 0.0
+
+
+# ----------------------------------------------------------------------------- worker side
+
+
+def plan_seed(cfg: GenerateConfig, index: int) -> int:
+    return int(np.random.default_rng([cfg.seed, index]).integers(2**31))
+
+
+def _task_problem(task, sampler_box):
+    kind, payload = task[1], task[2]
+    if kind == "problem":
+        from elmp.types import Problem
+
+        return Problem.from_dict(payload)
+    from elmp.problems.sampling import ProblemSampler, sample_problem_at
+
+    if sampler_box[0] is None:
+        sampler_box[0] = ProblemSampler()
+    spec = SampleSpec(**payload["spec"])
+    return sample_problem_at(spec.env, spec.seed, payload["i"], spec.tool, spec.hard, sampler_box[0])
+
+
+def run_task(task, cfg: GenerateConfig, sampler_box=None) -> dict:
+    """Plan one task; returns a plain dict (picklable, backend-independent)."""
+    from elmp.experts.planners import plan
+
+    sampler_box = sampler_box if sampler_box is not None else [None]
+    index = task[0]
+    problem = _task_problem(task, sampler_box)
+    r = plan(problem, cfg.planner, plan_seed(cfg, index))
+    return {
+        "index": index,
+        "problem_id": problem.id,
+        "success": r.success,
+        "reason": r.reason,
+        "trajectory": r.trajectory,
+        "dt": r.dt,
+        "plan_time_s": r.plan_time_s,
+        "total_time_s": r.total_time_s,
+        "length": r.length,
+        "raw_length": r.raw_length,
+        "seed": r.seed,
+        "planner": r.planner,
+        "problem_json": json.dumps(problem.to_dict(), separators=(",", ":")) if r.success else "",
+    }
+
+
+def _worker_main(tasks, results, cfg: GenerateConfig):
+    import sys
+
+    import torch
+
+    torch.set_num_threads(1)
+    box = [None]
+    try:
+        while True:
+            task = tasks.get()
+            if task is None:
+                break
+            try:
+                results.put(run_task(task, cfg, box))
+            except Exception as e:  # a bad task must not take the run down
+                results.put(
+                    {
+                        "index": task[0],
+                        "problem_id": "",
+                        "success": False,
+                        "reason": f"error:{type(e).__name__}:{e}"[:200],
+                    }
+                )
+    finally:
+        results.close()
+        results.join_thread()  # the queue's feeder thread must hand over every result first
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)  # ompl 1.7.0 crashes at interpreter exit: never reach it
+
+
+# ----------------------------------------------------------------------------- storage
+
+
+def _parts_dir(out: str) -> str:
+    return out + ".parts"
+
+
+def _write_h5_atomic(path: str, rows: list[dict], rejects: list[dict], attrs: dict) -> None:
+    import h5py
+
+    tmp = f"{path}.{uuid.uuid4().hex[:8]}.tmp"
+    try:
+        with h5py.File(tmp, "w") as f:
+            for k, v in attrs.items():
+                f.attrs[k] = v
+            _write_rows(f, rows)
+            g = f.create_group("rejected")
+            g.create_dataset("index", data=np.array([r["index"] for r in rejects], dtype=np.int64))
+            g.create_dataset(
+                "problem_id", data=np.array([r["problem_id"] for r in rejects], dtype=object), dtype=h5py.string_dtype()
+            )
+            g.create_dataset(
+                "reason", data=np.array([r["reason"] for r in rejects], dtype=object), dtype=h5py.string_dtype()
+            )
+            f.flush()
+            os.fsync(f.id.get_vfd_handle())
+        os.replace(tmp, path)
+        dfd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def _write_rows(f, rows: list[dict]) -> None:
+    import h5py
+
+    n = len(rows)
+    T, dof = rows[0]["trajectory"].shape if n else (0, 0)
+    traj = np.stack([r["trajectory"] for r in rows]).astype(np.float32) if n else np.zeros((0, T, dof), np.float32)
+    f.create_dataset("trajectories", data=traj, compression="gzip", compression_opts=4, chunks=True if n else None)
+    f.create_dataset("index", data=np.array([r["index"] for r in rows], dtype=np.int64))
+    str_t = h5py.string_dtype()
+    for k in ("problem_id", "planner"):
+        f.create_dataset(k, data=np.array([r[k] for r in rows], dtype=object), dtype=str_t)
+    for k in ("dt", "plan_time_s", "total_time_s", "length", "raw_length"):
+        f.create_dataset(k, data=np.array([r[k] for r in rows], dtype=np.float64))
+    f.create_dataset("seed", data=np.array([r["seed"] for r in rows], dtype=np.int64))
+    blobs = [r["problem_json"].encode("utf-8") for r in rows]
+    offsets = np.concatenate([[0], np.cumsum([len(b) for b in blobs])]).astype(np.int64)
+    buf = np.frombuffer(b"".join(blobs), dtype=np.uint8) if blobs else np.zeros(0, np.uint8)
+    f.create_dataset(
+        "problem_json", data=buf, compression="gzip", compression_opts=6, chunks=True if len(buf) else None
+    )
+    f.create_dataset("problem_offsets", data=offsets)
+
+
+def read_rows(path: str) -> tuple[list[dict], list[dict], dict]:
+    """All rows (successes), rejections and attrs of an expert file or shard."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        n = len(f["index"])
+        traj = f["trajectories"][:]
+        buf = f["problem_json"][:].tobytes()
+        off = f["problem_offsets"][:]
+        cols = {k: f[k][:] for k in ("index", "dt", "plan_time_s", "total_time_s", "length", "raw_length", "seed")}
+        strs = {k: [s.decode() if isinstance(s, bytes) else s for s in f[k][:]] for k in ("problem_id", "planner")}
+        rows = [
+            {
+                **{k: (int(v[i]) if v.dtype.kind == "i" else float(v[i])) for k, v in cols.items()},
+                **{k: v[i] for k, v in strs.items()},
+                "trajectory": traj[i],
+                "problem_json": buf[off[i] : off[i + 1]].decode("utf-8"),
+            }
+            for i in range(n)
+        ]
+        g = f["rejected"]
+        rej = [
+            {
+                "index": int(i),
+                "problem_id": p.decode() if isinstance(p, bytes) else p,
+                "reason": r.decode() if isinstance(r, bytes) else r,
+            }
+            for i, p, r in zip(g["index"][:], g["problem_id"][:], g["reason"][:])
+        ]
+        attrs = dict(f.attrs)
+    return rows, rej, attrs
+
+
+def done_indices(out: str) -> set[int]:
+    """Task numbers already on disk, in OUT and in its shards."""
+    import h5py
+
+    done: set[int] = set()
+    for path in ([out] if os.path.exists(out) else []) + sorted(glob.glob(os.path.join(_parts_dir(out), "*.h5"))):
+        with h5py.File(path, "r") as f:
+            done.update(int(i) for i in f["index"][:])
+            done.update(int(i) for i in f["rejected"]["index"][:])
+    return done
+
+
+def consolidate(out: str, attrs: dict) -> tuple[int, int]:
+    """Merge OUT (if present) and every shard into OUT, atomically; remove the shards."""
+    rows, rejects = [], []
+    paths = ([out] if os.path.exists(out) else []) + sorted(glob.glob(os.path.join(_parts_dir(out), "*.h5")))
+    for p in paths:
+        r, j, _ = read_rows(p)
+        rows += r
+        rejects += j
+    seen: set[int] = set()
+    uniq = []
+    for r in sorted(rows, key=lambda r: r["index"]):
+        if r["index"] not in seen:
+            seen.add(r["index"])
+            uniq.append(r)
+    rej = {r["index"]: r for r in rejects if r["index"] not in seen}
+    _write_h5_atomic(out, uniq, sorted(rej.values(), key=lambda r: r["index"]), attrs)
+    for p in paths:
+        if p != out:
+            os.remove(p)
+    if os.path.isdir(_parts_dir(out)):
+        os.rmdir(_parts_dir(out))
+    return len(uniq), len(rej)
+
+
+# ----------------------------------------------------------------------------- driver
+
+
+def _tasks_for(source) -> list[tuple]:
+    from elmp.problems.io import ProblemSet
+
+    if isinstance(source, SampleSpec):
+        from elmp.problems.sampling import check_env
+
+        check_env(source.env)
+        if source.n <= 0:
+            raise InputError(f"must be positive, got {source.n}", "n")
+        spec = dataclasses.asdict(source)
+        return [(i, "sample", {"spec": spec, "i": i}) for i in range(source.n)]
+    problems = source.problems if isinstance(source, ProblemSet) else list(source)
+    for p in problems:
+        if p.goal_configuration is None:
+            raise InputError("expert planning needs a goal_configuration", f"problem {p.id}")
+    return [(i, "problem", p.to_dict()) for i, p in enumerate(problems)]
+
+
+def generate(
+    source, out: str, cfg: GenerateConfig = GenerateConfig(), progress: bool = True, max_tasks: int | None = None
+) -> Summary:
+    """Plan every task of ``source`` (a ProblemSet, a list of Problems or a SampleSpec) not yet in
+    ``out``; resumable. ``max_tasks`` stops after that many new tasks (tests, partial runs)."""
+    if cfg.planner.planner not in PLANNERS:
+        raise InputError(f"unknown planner {cfg.planner.planner!r}; known: {list(PLANNERS)}", "planner")
+    if cfg.workers < 1:
+        raise InputError(f"must be >= 1, got {cfg.workers}", "workers")
+    out = os.path.abspath(out)
+    os.makedirs(_parts_dir(out), exist_ok=True)
+    tasks = _tasks_for(source)
+    done = done_indices(out)
+    todo = [t for t in tasks if t[0] not in done]
+    if max_tasks is not None:
+        todo = todo[:max_tasks]
+    attrs = {
+        "format": FORMAT,
+        "code_version": code_version(),
+        "config": json.dumps(dataclasses.asdict(cfg), default=str),
+        "source": json.dumps(dataclasses.asdict(source)) if isinstance(source, SampleSpec) else "problem-set",
+    }
+    summary = Summary(skipped=sum(1 for t in tasks if t[0] in done))
+    t0 = time.perf_counter()
+    runner = _run_ray if cfg.backend == "ray" else _run_local
+    if cfg.backend not in ("local", "ray"):
+        raise InputError(f"unknown backend {cfg.backend!r}; use local or ray", "backend")
+    buf_rows: list[dict] = []
+    buf_rej: list[dict] = []
+
+    def flush():
+        if buf_rows or buf_rej:
+            name = f"shard-{int(time.time() * 1e3):013d}-{uuid.uuid4().hex[:6]}.h5"
+            _write_h5_atomic(os.path.join(_parts_dir(out), name), buf_rows, buf_rej, attrs)
+            buf_rows.clear()
+            buf_rej.clear()
+
+    bar = _Bar(len(todo), progress)
+    try:
+        for res in runner(todo, cfg):
+            summary.done += 1
+            if res["success"]:
+                summary.succeeded += 1
+                buf_rows.append(res)
+            else:
+                summary.rejected[res["reason"].split(":")[0]] += 1
+                buf_rej.append(res)
+            if len(buf_rows) + len(buf_rej) >= cfg.shard_size:
+                flush()
+            summary.wall_s = time.perf_counter() - t0
+            bar.update(summary)
+        flush()
+    finally:
+        bar.close()
+    if len(done_indices(out)) >= len(tasks):
+        consolidate(out, attrs)
+    summary.wall_s = time.perf_counter() - t0
+    return summary
+
+
+class _Bar:
+    def __init__(self, total: int, enabled: bool):
+        self.enabled = enabled and total > 0
+        if self.enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.p = Progress(
+                TextColumn("expert data"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[info]}"),
+                TimeRemainingColumn(),
+            )
+            self.p.start()
+            self.t = self.p.add_task("plan", total=total, info="")
+
+    def update(self, s: Summary):
+        if self.enabled:
+            info = f"{s.per_hour:,.0f} traj/h · success {s.succeeded / max(s.done, 1):.0%}"
+            self.p.update(self.t, completed=s.done, info=info)
+
+    def close(self):
+        if self.enabled:
+            self.p.stop()
+
+
+def _run_local(todo, cfg: GenerateConfig):
+    if not todo:
+        return
+    ctx = mp.get_context("spawn")
+    tasks, results = ctx.Queue(), ctx.Queue()
+    k = min(cfg.workers, len(todo))
+    procs = [ctx.Process(target=_worker_main, args=(tasks, results, cfg), daemon=True) for _ in range(k)]
+    for p in procs:
+        p.start()
+    for t in todo:
+        tasks.put(t)
+    for _ in procs:
+        tasks.put(None)
+    received = 0
+    try:
+        while received < len(todo):
+            try:
+                res = results.get(timeout=5.0)
+            except queue.Empty:
+                if not any(p.is_alive() for p in procs):
+                    raise RuntimeError(f"all workers died after {received} of {len(todo)} tasks") from None
+                continue
+            received += 1
+            yield res
+    finally:
+        for p in procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+
+
+def _run_ray(todo, cfg: GenerateConfig):
+    try:
+        import ray
+    except ImportError as e:
+        raise InputError("the ray backend needs the extra: pip install 'elmp[ray]'", "backend") from e
+    if not todo:
+        return
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=cfg.workers, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1, max_calls=0)(_ray_task)
+        pending = [remote.remote(t, cfg) for t in todo]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield from ray.get(ready)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _ray_task(task, cfg):
+    return run_task(task, cfg)
