@@ -26,7 +26,7 @@ PANDA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]
 @dataclass(frozen=True)
 class PostprocessConfig:
     n_waypoints: int = 50
-    shortcut_iters: int = 60
+    shortcut_iters: int = 100
     limit_fraction: float = 0.9  # use at most this fraction of each limit
     min_dt: float = 0.02
 
@@ -38,16 +38,31 @@ class RejectedPath(Exception):
 
 
 def shortcut(path: np.ndarray, checker, rng: np.random.Generator, iters: int) -> np.ndarray:
-    path = [np.asarray(p, dtype=np.float64) for p in path]
+    """Random partial shortcutting: two random points along the polyline (by arc length, not
+    only vertices) are joined straight when that edge is valid; the part between is dropped."""
+    path = np.asarray(path, dtype=np.float64)
     for _ in range(iters):
-        if len(path) <= 2:
+        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        total = cum[-1]
+        if len(path) < 3 or total <= 0:
             break
-        i, j = sorted(rng.choice(len(path), size=2, replace=False))
-        if j - i < 2:
+        s1, s2 = np.sort(rng.uniform(0.0, total, 2))
+        i = int(np.searchsorted(cum, s1, side="right") - 1)  # s1 lies on segment i
+        j = int(np.searchsorted(cum, s2, side="right") - 1)
+        if i == j:
             continue
-        if checker.motion_valid(path[i], path[j]):
-            path = path[: i + 1] + path[j:]
-    return np.array(path)
+        p1 = path[i] + (s1 - cum[i]) / max(seg[i], 1e-12) * (path[i + 1] - path[i])
+        p2 = path[j] + (s2 - cum[j]) / max(seg[min(j, len(seg) - 1)], 1e-12) * (
+            path[min(j + 1, len(path) - 1)] - path[j]
+        )
+        if np.linalg.norm(p2 - p1) >= s2 - s1 - 1e-9:
+            continue  # no shorter
+        if checker.motion_valid(p1, p2):
+            path = np.concatenate([path[: i + 1], [p1, p2], path[j + 1 :]])
+    # drop vertices that are (nearly) duplicates
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(path, axis=0), axis=1) > 1e-9])
+    return path[keep]
 
 
 def resample_polyline(path: np.ndarray, n: int) -> np.ndarray:
