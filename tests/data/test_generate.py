@@ -16,14 +16,7 @@ from elmp.experts.postprocess import PANDA_ACC, PANDA_JERK, PANDA_VEL, limits_re
 from elmp.geometry.transforms import rotation_angle_between_np
 from elmp.types import Problem
 
-SPEC = SampleSpec("mixed", 8, seed=7)
-
-
-@pytest.fixture(scope="module")
-def generated(tmp_path_factory):
-    out = tmp_path_factory.mktemp("gen") / "d.h5"
-    summary = generate(SPEC, str(out), GenerateConfig(workers=2, shard_size=3), progress=False)
-    return out, summary
+SPEC = SampleSpec("mixed", 8, seed=7)  # the spec of the `generated` fixture (tests/data/conftest.py)
 
 
 def _interp3(traj):

@@ -217,8 +217,9 @@ def check_env(env: str) -> None:
         raise InputError(f"unknown env {env!r}; known: {sorted(ENVIRONMENTS)} or 'mixed'", "env")
 
 
-def sample_problem_at(env: str, seed: int, i: int, tool="random", hard: bool = False,
-                      sampler: ProblemSampler | None = None) -> Problem:
+def sample_problem_at(
+    env: str, seed: int, i: int, tool="random", hard: bool = False, sampler: ProblemSampler | None = None
+) -> Problem:
     """Problem i of the set (env, seed): the same problem wherever and in whatever order it is
     drawn (its RNG is seeded by (seed, i)); id ``{family}-{seed}-{i:06d}``."""
     from elmp.scenes import TRAINING_ENVS
