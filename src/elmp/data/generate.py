@@ -113,6 +113,17 @@ def _task_problem(task, sampler_box):
     return sample_problem_at(spec.env, spec.seed, payload["i"], spec.tool, spec.hard, sampler_box[0])
 
 
+def _rounded(obj, digits: int = 7):
+    """Floats rounded to 0.1 µm / 0.1 µrad: the stored problem compresses to about half."""
+    if isinstance(obj, float):
+        return round(obj, digits)
+    if isinstance(obj, dict):
+        return {k: _rounded(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_rounded(v, digits) for v in obj]
+    return obj
+
+
 def run_task(task, cfg: GenerateConfig, sampler_box=None) -> dict:
     """Plan one task; returns a plain dict (picklable, backend-independent)."""
     from elmp.experts.planners import plan
@@ -134,7 +145,7 @@ def run_task(task, cfg: GenerateConfig, sampler_box=None) -> dict:
         "raw_length": r.raw_length,
         "seed": r.seed,
         "planner": r.planner,
-        "problem_json": json.dumps(problem.to_dict(), separators=(",", ":")) if r.success else "",
+        "problem_json": json.dumps(_rounded(problem.to_dict()), separators=(",", ":")) if r.success else "",
     }
 
 
@@ -212,7 +223,8 @@ def _write_rows(f, rows: list[dict]) -> None:
     n = len(rows)
     T, dof = rows[0]["trajectory"].shape if n else (0, 0)
     traj = np.stack([r["trajectory"] for r in rows]).astype(np.float32) if n else np.zeros((0, T, dof), np.float32)
-    f.create_dataset("trajectories", data=traj, compression="gzip", compression_opts=4, chunks=True if n else None)
+    packed = {"compression": "gzip", "compression_opts": 6, "shuffle": True, "chunks": True} if n else {}
+    f.create_dataset("trajectories", data=traj, **packed)
     f.create_dataset("index", data=np.array([r["index"] for r in rows], dtype=np.int64))
     str_t = h5py.string_dtype()
     for k in ("problem_id", "planner"):
@@ -223,9 +235,8 @@ def _write_rows(f, rows: list[dict]) -> None:
     blobs = [r["problem_json"].encode("utf-8") for r in rows]
     offsets = np.concatenate([[0], np.cumsum([len(b) for b in blobs])]).astype(np.int64)
     buf = np.frombuffer(b"".join(blobs), dtype=np.uint8) if blobs else np.zeros(0, np.uint8)
-    f.create_dataset(
-        "problem_json", data=buf, compression="gzip", compression_opts=6, chunks=True if len(buf) else None
-    )
+    packed = {"compression": "gzip", "compression_opts": 9, "chunks": True} if len(buf) else {}
+    f.create_dataset("problem_json", data=buf, **packed)
     f.create_dataset("problem_offsets", data=offsets)
 
 

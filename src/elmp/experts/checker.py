@@ -250,6 +250,28 @@ def _motion_valid(q1, q2, reach, pair_reach, kin, sph, scene, env_margin, self_m
 
 
 @_NJ
+def _motion_valid_fixed(q1, q2, n, kin, sph, scene, env_margin, self_margin):
+    """The fixed-resolution check that conservative advancement replaces (kept as a reference):
+    q1 + t (q2 − q1) at t = k/n, k = 1..n, in bit-reversed order (far-apart states first)."""
+    dq = q2 - q1
+    bits = 0
+    while (1 << bits) < n:
+        bits += 1
+    for i in range(1 << bits):
+        k = 0
+        v = i
+        for _ in range(bits):
+            k = (k << 1) | (v & 1)
+            v >>= 1
+        k += 1
+        if k > n:
+            continue
+        if not _valid(q1 + dq * (k / n), kin, sph, scene, env_margin, self_margin):
+            return False
+    return True
+
+
+@_NJ
 def _clearances(q, kin, sph, scene):
     frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
     c = _centres(frames, sph[0], sph[1])
@@ -392,6 +414,11 @@ class SphereChecker:
         if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
             return False
         return bool(_valid(q, self.kin, self.sph, self.scene, self.env_margin, self.self_margin))
+
+    def valid_in_bounds(self, q: np.ndarray) -> bool:
+        """``valid`` for a float64 array already inside the joint limits (the planners' samples):
+        the cheapest call, used from OMPL's validity callback."""
+        return _valid(q, self.kin, self.sph, self.scene, self.env_margin, self.self_margin)
 
     def valid_many(self, qs) -> np.ndarray:
         qs = np.ascontiguousarray(np.atleast_2d(qs), dtype=np.float64)

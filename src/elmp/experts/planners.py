@@ -137,10 +137,12 @@ def _ompl_plan(checker: SphereChecker, start, goal, cfg: PlannerConfig, rng):
     space.setStateSamplerAllocator(ob.StateSamplerAllocator(lambda sp: Sampler(sp)))
     si = ob.SpaceInformation(space)
 
-    def to_np(s):
-        return np.array([s[i] for i in range(dof)])
+    idx = range(dof)
 
-    si.setStateValidityChecker(ob.StateValidityCheckerFn(lambda s: checker.valid(to_np(s))))
+    def to_np(s):
+        return np.array([s[i] for i in idx])
+
+    si.setStateValidityChecker(ob.StateValidityCheckerFn(lambda s: bool(checker.valid_in_bounds(to_np(s)))))
 
     class Motion(ob.MotionValidator):
         def checkMotion(self, s1, s2, *rest):

@@ -1,0 +1,88 @@
+"""Planners and post-processing. OMPL is only ever imported in worker processes (ompl 1.7.0
+crashes at interpreter exit), so planners are exercised through elmp.data.generate."""
+
+import numpy as np
+import pytest
+
+from elmp.data.generate import GenerateConfig, SampleSpec, generate, read_rows
+from elmp.experts.checker import SphereChecker
+from elmp.experts.planners import PlannerConfig
+from elmp.experts.postprocess import (
+    PANDA_ACC,
+    PANDA_JERK,
+    PANDA_VEL,
+    PostprocessConfig,
+    RejectedPath,
+    limits_respected,
+    postprocess,
+    resample_polyline,
+    shortcut,
+    time_parametrize,
+)
+from elmp.problems.sampling import sample_problems
+
+
+@pytest.mark.parametrize("planner", ["rrtconnect", "bitstar", "aitstar"])
+def test_each_planner_solves_easy_problems(planner, tmp_path):
+    out = tmp_path / f"{planner}.h5"
+    cfg = GenerateConfig(planner=PlannerConfig(planner, time_limit=1.5), workers=2)
+    s = generate(SampleSpec("bin", 2, seed=21), str(out), cfg, progress=False)
+    rows, _, _ = read_rows(str(out))
+    assert s.succeeded >= 1 and all(r["planner"] == planner for r in rows)
+
+
+def test_unknown_planner_is_an_input_error(tmp_path):
+    from elmp.errors import InputError
+
+    with pytest.raises(InputError, match="planner"):
+        generate(SampleSpec("bin", 1, seed=0), str(tmp_path / "x.h5"), GenerateConfig(planner=PlannerConfig("prm")))
+
+
+@pytest.fixture(scope="module")
+def free_problem():
+    p = sample_problems("tabletop", 1, seed=5, tool="none")[0]
+    return p, SphereChecker(p.scene, None)
+
+
+def test_resample_polyline_is_uniform_by_arc_length():
+    path = np.array([[0.0] * 7, [1.0] + [0.0] * 6, [1.0, 1.0] + [0.0] * 5])
+    r = resample_polyline(path, 5)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(r, axis=0), axis=1), 0.5, atol=1e-12)
+    np.testing.assert_allclose(r[[0, -1]], path[[0, -1]])
+
+
+def test_time_parametrization_meets_every_limit_and_is_tight():
+    rng = np.random.default_rng(0)
+    traj = np.cumsum(rng.normal(0, 0.05, (50, 7)), axis=0)
+    cfg = PostprocessConfig()
+    dt = time_parametrize(traj, cfg)
+    assert limits_respected(traj, dt)
+    assert not limits_respected(traj, dt * 0.85)  # 0.9 of the limits is used, so 15 % faster breaks one
+    v = np.abs(np.diff(traj, axis=0)).max(0) / dt
+    a = np.abs(np.diff(traj, 2, axis=0)).max(0) / dt**2
+    j = np.abs(np.diff(traj, 3, axis=0)).max(0) / dt**3
+    assert (v <= PANDA_VEL).all() and (a <= PANDA_ACC).all() and (j <= PANDA_JERK).all()
+
+
+def test_shortcut_never_lengthens_and_stays_valid(free_problem):
+    p, c = free_problem
+    rng = np.random.default_rng(1)
+    start, goal = np.asarray(p.start), np.asarray(p.goal_configuration)
+    # a detour through a valid midpoint
+    mids = rng.uniform(c.lower, c.upper, (500, 7))
+    mid = next(m for m in mids if c.valid(m) and c.motion_valid(start, m) and c.motion_valid(m, goal))
+    path = np.stack([start, mid, goal])
+    short = shortcut(path, c, rng, 50)
+    length = lambda x: np.linalg.norm(np.diff(x, axis=0), axis=1).sum()  # noqa: E731
+    assert length(short) <= length(path) + 1e-12 and c.path_valid(short)
+    traj, dt, _ = postprocess(path, c, rng)
+    assert traj.shape == (50, 7) and c.path_valid(traj) and limits_respected(traj, dt)
+    np.testing.assert_allclose(traj[[0, -1]], path[[0, -1]])
+
+
+def test_invalid_raw_path_is_rejected_with_a_reason(free_problem):
+    p, c = free_problem
+    bad = np.stack([np.asarray(p.start), c.upper + 0.1])
+    with pytest.raises(RejectedPath) as e:
+        postprocess(bad, c, np.random.default_rng(0))
+    assert e.value.reason == "raw_path_invalid"
