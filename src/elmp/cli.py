@@ -93,6 +93,12 @@ def cmd_generate_data(args) -> int:
         seed=args.seed,
         backend=args.backend,
     )
+    if args.merge:
+        from elmp.data.generate import merge_partial
+
+        n_ok, n_rej = merge_partial(args.out, cfg)
+        print(f"{args.out}: merged what was on disk: {n_ok} trajectories, {n_rej} rejected tasks; rerun to resume")
+        return 0
     s = generate(source, args.out, cfg, progress=not args.quiet)
     rej = ", ".join(f"{k} {v}" for k, v in s.rejected.most_common()) or "none"
     print(
@@ -169,6 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--backend", default="local", choices=["local", "ray"])
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument(
+        "--merge",
+        action="store_true",
+        help="merge the shards on disk into OUT now (a usable partial dataset) and exit; rerun to resume",
+    )
     s.set_defaults(func=cmd_generate_data)
 
     s = sub.add_parser(

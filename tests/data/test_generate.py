@@ -120,3 +120,19 @@ def test_ray_backend_gives_the_same_records(generated, tmp_path):
     for i in b:
         np.testing.assert_array_equal(a[i]["trajectory"], b[i]["trajectory"])
         assert a[i]["problem_json"] == b[i]["problem_json"]
+
+
+def test_merge_partial_then_resume(tmp_path):
+    from elmp.data.generate import merge_partial
+
+    out = tmp_path / "m.h5"
+    spec = SampleSpec("bin", 4, seed=9)
+    cfg = GenerateConfig(workers=1, shard_size=1)
+    generate(spec, str(out), cfg, progress=False, max_tasks=2)
+    assert not out.exists() and len(done_indices(str(out))) == 2
+    n_ok, n_rej = merge_partial(str(out), cfg)
+    assert n_ok + n_rej == 2 and out.exists() and not os.path.exists(str(out) + ".parts")
+    s = generate(spec, str(out), cfg, progress=False)
+    assert s.skipped == 2 and s.done == 2
+    rows, rej, _ = read_rows(str(out))
+    assert sorted([r["index"] for r in rows] + [r["index"] for r in rej]) == [0, 1, 2, 3]

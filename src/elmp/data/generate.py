@@ -309,6 +309,21 @@ def consolidate(out: str, attrs: dict) -> tuple[int, int]:
     return len(uniq), len(rej)
 
 
+def merge_partial(out: str, cfg: GenerateConfig) -> tuple[int, int]:
+    """Merge the shards of an unfinished run into OUT, so the data can be used now; a later run
+    of the same command resumes from OUT (its task numbers count as done)."""
+    out = os.path.abspath(out)
+    attrs = {
+        "format": FORMAT,
+        "code_version": code_version(),
+        "config": json.dumps(dataclasses.asdict(cfg), default=str),
+        "source": "partial",
+    }
+    if not os.path.exists(out) and not glob.glob(os.path.join(_parts_dir(out), "*.h5")):
+        raise InputError("nothing to merge: no output file and no shards", "--out")
+    return consolidate(out, attrs)
+
+
 # ----------------------------------------------------------------------------- driver
 
 
