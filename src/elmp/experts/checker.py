@@ -134,6 +134,26 @@ def _env_min(c, rad, box_R, box_c, box_h, box_b, cyl_R, cyl_c, cyl_rh, cyl_b, sp
 
 
 @_NJ
+def _scene_min(c, rad, scene, stop_below):
+    """_env_min over a scene tuple of _scene_arrays."""
+    return _env_min(
+        c,
+        rad,
+        scene[0],
+        scene[1],
+        scene[2],
+        scene[3],
+        scene[4],
+        scene[5],
+        scene[6],
+        scene[7],
+        scene[8],
+        scene[9],
+        stop_below,
+    )
+
+
+@_NJ
 def _self_min(c, pairs, pair_r, stop_below):
     best = 1e9
     for p in range(pairs.shape[0]):
@@ -172,21 +192,7 @@ def _valid(q, kin, sph, scene, env_margin, self_margin):
     c = _centres(frames, sph[0], sph[1])
     if _self_min(c, sph[3], sph[4], self_margin) <= self_margin:
         return False
-    e = _env_min(
-        c,
-        sph[2],
-        scene[0],
-        scene[1],
-        scene[2],
-        scene[3],
-        scene[4],
-        scene[5],
-        scene[6],
-        scene[7],
-        scene[8],
-        scene[9],
-        env_margin,
-    )
+    e = _scene_min(c, sph[2], scene, env_margin)
     return e > env_margin
 
 
@@ -224,21 +230,7 @@ def _motion_valid(q1, q2, reach, pair_reach, kin, sph, scene, env_margin, self_m
         frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
         c = _centres(frames, sph[0], sph[1])
         s, s_step = _self_step(c, sph[3], sph[4], Dp, self_margin)
-        e = _env_min(
-            c,
-            sph[2],
-            scene[0],
-            scene[1],
-            scene[2],
-            scene[3],
-            scene[4],
-            scene[5],
-            scene[6],
-            scene[7],
-            scene[8],
-            scene[9],
-            -1e9,
-        )
+        e = _scene_min(c, sph[2], scene, -1e9)
         if t > 0.0 and (s <= self_margin or e <= env_margin):
             return False
         if t >= 1.0:
@@ -275,21 +267,7 @@ def _motion_valid_fixed(q1, q2, n, kin, sph, scene, env_margin, self_margin):
 def _clearances(q, kin, sph, scene):
     frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
     c = _centres(frames, sph[0], sph[1])
-    e = _env_min(
-        c,
-        sph[2],
-        scene[0],
-        scene[1],
-        scene[2],
-        scene[3],
-        scene[4],
-        scene[5],
-        scene[6],
-        scene[7],
-        scene[8],
-        scene[9],
-        -1e9,
-    )
+    e = _scene_min(c, sph[2], scene, -1e9)
     return e, _self_min(c, sph[3], sph[4], -1e9)
 
 
