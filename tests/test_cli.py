@@ -107,7 +107,7 @@ def test_robot_verb(capsys):
     assert "sphere model:" in out and "panda_hand" in out
 
 
-@pytest.mark.parametrize("verb", ["problems", "import-problems", "robot"])
+@pytest.mark.parametrize("verb", ["problems", "import-problems", "generate-data", "robot"])
 def test_every_verb_has_help_via_console_script(verb):
     exe = Path(sys.executable).with_name("elmp")
     r = subprocess.run([str(exe), verb, "--help"], capture_output=True, text=True, timeout=120)
@@ -118,3 +118,11 @@ def test_saved_problem_file_is_valid_json_with_format(tmp_path):
     out = tmp_path / "p.json"
     main(["problems", "--env", "cabinet", "--n", "1", "--out", str(out)])
     assert json.loads(out.read_text())["format"] == "elmp.problems/1"
+
+
+def test_generate_data_needs_a_source(tmp_path, capsys):
+    assert main(["generate-data", "--out", str(tmp_path / "d.h5")]) == 2
+    assert "--problems" in capsys.readouterr().err
+    assert main(["generate-data", "--env", "kitchen", "--n", "3", "--out", str(tmp_path / "d.h5")]) == 2
+    assert "env" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # nothing written for a bad source

@@ -354,9 +354,11 @@ def generate(
         raise InputError(f"unknown planner {cfg.planner.planner!r}; known: {list(PLANNERS)}", "planner")
     if cfg.workers < 1:
         raise InputError(f"must be >= 1, got {cfg.workers}", "workers")
+    if cfg.backend not in ("local", "ray"):
+        raise InputError(f"unknown backend {cfg.backend!r}; use local or ray", "backend")
+    tasks = _tasks_for(source)  # validates the source before anything is written
     out = os.path.abspath(out)
     os.makedirs(_parts_dir(out), exist_ok=True)
-    tasks = _tasks_for(source)
     done = done_indices(out)
     todo = [t for t in tasks if t[0] not in done]
     if max_tasks is not None:
@@ -370,8 +372,6 @@ def generate(
     summary = Summary(skipped=sum(1 for t in tasks if t[0] in done))
     t0 = time.perf_counter()
     runner = _run_ray if cfg.backend == "ray" else _run_local
-    if cfg.backend not in ("local", "ray"):
-        raise InputError(f"unknown backend {cfg.backend!r}; use local or ray", "backend")
     buf_rows: list[dict] = []
     buf_rej: list[dict] = []
 
