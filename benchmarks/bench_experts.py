@@ -40,7 +40,9 @@ def main():
         problems += sample_problems(env, args.n, seed=9000, sampler=sampler)
     env_of = {p.id: p.env for p in problems}
     configs = [
-        ("rrtconnect (default)", PlannerConfig("rrtconnect", time_limit=2.0)),
+        ("rrtconnect best-of-2 (default)", PlannerConfig("rrtconnect", time_limit=2.0)),
+        ("rrtconnect single run", PlannerConfig("rrtconnect", time_limit=2.0, restarts=1)),
+        ("rrtconnect best-of-3", PlannerConfig("rrtconnect", time_limit=2.0, restarts=3)),
         ("bitstar 1s", PlannerConfig("bitstar", time_limit=1.0)),
         ("aitstar 1s", PlannerConfig("aitstar", time_limit=1.0)),
         (f"aitstar {args.long:g}s (reference)", PlannerConfig("aitstar", time_limit=args.long)),

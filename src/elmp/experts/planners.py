@@ -28,6 +28,8 @@ class PlannerConfig:
     time_limit: float = 2.0  # s; the anytime planners use all of it
     env_margin: float = 0.01
     range: float = 0.0  # RRTConnect step (rad); 0 = OMPL's default
+    restarts: int = 2  # RRTConnect: best of this many runs (each shortcut restart_shortcut_iters times)
+    restart_shortcut_iters: int = 30
     postprocess: PostprocessConfig = PostprocessConfig()
 
 
@@ -88,6 +90,20 @@ def plan(problem, cfg: PlannerConfig, seed: int) -> PlanResult:
         raw, plan_time = _ompl_plan(checker, start, goal, cfg, rng)
         if raw is None:
             return fail("no_solution", plan_time)
+        if cfg.planner == "rrtconnect" and cfg.restarts > 1:
+            # best of k: RRTConnect's first solution can take a long way round (another homotopy
+            # class) that shortcutting cannot repair; k cheap runs, each lightly shortcut, pick the shortest
+            from elmp.experts.postprocess import shortcut
+
+            best = shortcut(raw, checker, rng, cfg.restart_shortcut_iters)
+            for _ in range(cfg.restarts - 1):
+                other, t_other = _ompl_plan(checker, start, goal, cfg, rng)
+                plan_time += t_other
+                if other is not None:
+                    other = shortcut(other, checker, rng, cfg.restart_shortcut_iters)
+                    if path_length(other) < path_length(best):
+                        best = other
+            raw = best
     try:
         traj, dt, _ = postprocess(raw, checker, rng, cfg.postprocess)
     except RejectedPath as e:
