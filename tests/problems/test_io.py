@@ -479,13 +479,7 @@ def test_saved_file_has_normal_permissions(tmp_path):
 
 
 def test_tool_by_name_with_the_real_generator(tmp_path):
-    make_tool = getattr(elmp.tools, "make_tool", None)
-    if make_tool is None:
-        pytest.skip("elmp.tools.make_tool is not there yet")
-    try:
-        expected = make_tool("wrench-3")
-    except Exception as e:  # the generator itself is broken: not what this test checks
-        pytest.skip(f"make_tool('wrench-3') fails on its own: {e}")
+    expected = elmp.tools.make_tool("wrench-3")
     path = tmp_path / "real.json"
     path.write_text(json.dumps(_mutate(_set(["problems", 0, "tool"], "wrench-3"))), encoding="utf-8")
     ps = load_problems(path)

@@ -8,11 +8,15 @@ exit at the first violation.
 
 Validity: every sphere clears the scene by ``env_margin`` and every self pair by ``self_margin``.
 
-Motion resolution: an edge q1→q2 is checked at n states, ``n = ceil(D / (fraction · env_margin))``
-where ``D = Σ_j r_j |Δq_j|`` bounds how far any sphere centre moves (r_j: the largest distance of
-a sphere centre from joint j along the chain). So no sphere moves more than ``fraction`` of the
-margin between two checked states; with the default fraction ½ a sphere that clears the scene by
-the margin at every checked state clears it by ≥ ¾ of the margin everywhere on the edge.
+Motion resolution: ``D = Σ_j r_j |Δq_j|`` bounds how far any sphere centre moves along an edge
+q1→q2 (r_j: the largest distance of a sphere centre from joint j along the chain). Edges are
+checked by conservative advancement: from a state with env clearance e the next checked state is
+(e − (1−f)·m)/D further, never closer than the fixed resolution f·m/D, and no further than any
+self pair could close (per pair, only the joints between its two links count). So between two
+checked states no sphere moves more than its clearance minus (1−f)·m: with the default f = ½
+every sphere keeps ≥ ½ of the margin everywhere on an accepted edge (tested against dense
+sampling). In free space this takes ~10× fewer states than the fixed resolution, which remains
+available as ``_motion_valid_fixed`` for reference.
 """
 
 from __future__ import annotations
