@@ -22,6 +22,7 @@ available as ``_motion_valid_fixed`` for reference.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -315,6 +316,25 @@ def _scene_arrays(scene):
     )
 
 
+@lru_cache(maxsize=4)
+def _chain_tables(robot: RobotDescription) -> tuple[np.ndarray, np.ndarray]:
+    """moves (F, dof): joint j moves frame f; lead (F, dof): summed link offsets from frame f's
+    origin up the chain to joint j's frame (a bound on their distance)."""
+    F = len(robot.frame_names)
+    moves = np.zeros((F, robot.dof), dtype=bool)
+    lead = np.zeros((F, robot.dof))
+    for f in range(F):
+        length, i = 0.0, f
+        while i >= 0:
+            j = robot.joint_index[i]
+            if j >= 0:
+                moves[f, j] = True
+                lead[f, j] = length
+            length += float(np.linalg.norm(robot.origin[i][:3, 3]))
+            i = robot.parent[i]
+    return moves, lead
+
+
 class SphereChecker:
     """Validity of configurations and edges for one (scene, tool), in microseconds per state."""
 
@@ -355,40 +375,16 @@ class SphereChecker:
         """(S, dof): an upper bound on the distance of sphere s's centre from joint j's origin
         (0 where joint j does not move the sphere): the centre's offset plus the chain's link
         offsets between the joint and the sphere's frame."""
-        r = self.robot
-        out = np.zeros((len(frame), r.dof))
-        for k, (f, c) in enumerate(zip(frame, local)):
-            length = float(np.linalg.norm(c))
-            i = int(f)
-            while i >= 0:
-                if r.joint_index[i] >= 0:
-                    out[k, r.joint_index[i]] = length
-                length += float(np.linalg.norm(r.origin[i][:3, 3]))
-                i = r.parent[i]
-        return out
+        moves, lead = _chain_tables(self.robot)
+        return moves[frame] * (lead[frame] + np.linalg.norm(local, axis=1)[:, None])
 
     def _pair_reach(self, frame, sphere_reach, pairs) -> np.ndarray:
         """(P, dof): bound on how fast pair p's distance changes per unit |Δq_j|. Joints that
         move both spheres rigidly together (common ancestors) do not change it."""
-        r = self.robot
-
-        def moving_joints(f):
-            js, i = set(), int(f)
-            while i >= 0:
-                if r.joint_index[i] >= 0:
-                    js.add(r.joint_index[i])
-                i = r.parent[i]
-            return js
-
-        chains = {int(f): moving_joints(f) for f in set(frame.tolist())}
-        out = np.zeros((len(pairs), r.dof))
-        for p, (a, b) in enumerate(pairs):
-            ja, jb = chains[int(frame[a])], chains[int(frame[b])]
-            for j in ja - jb:
-                out[p, j] += sphere_reach[a, j]
-            for j in jb - ja:
-                out[p, j] += sphere_reach[b, j]
-        return out
+        moves, _ = _chain_tables(self.robot)
+        a, b = pairs[:, 0], pairs[:, 1]
+        ma, mb = moves[frame[a]], moves[frame[b]]
+        return (ma & ~mb) * sphere_reach[a] + (mb & ~ma) * sphere_reach[b]
 
     # ------------------------------------------------------------------ queries
     def valid(self, q) -> bool:
