@@ -471,7 +471,10 @@ def _run_ray(todo, cfg: GenerateConfig):
         return
     started = not ray.is_initialized()
     if started:
-        ray.init(num_cpus=cfg.workers, include_dashboard=False, log_to_driver=False)
+        if os.environ.get("RAY_ADDRESS"):  # a running cluster (`ray start --head` / `ray up`)
+            ray.init(address=os.environ["RAY_ADDRESS"], log_to_driver=False)
+        else:  # a local instance with one CPU per worker
+            ray.init(num_cpus=cfg.workers, include_dashboard=False, log_to_driver=False)
     try:
         remote = ray.remote(num_cpus=1, max_calls=0)(_ray_task)
         pending = [remote.remote(t, cfg) for t in todo]
