@@ -27,7 +27,11 @@ ROBOT, SCENE, TARGET = 0, 1, 2
 
 
 class ExpertDataset(torch.utils.data.Dataset):
-    def __init__(self, path: str, preset: str | ObservationPreset = "cpu", seed: int = 0, cache_size: int = 512):
+    def __init__(
+        self, path: str, preset: str | ObservationPreset = "cpu", seed: int = 0, cache_size: int | None = None
+    ):
+        """``cache_size``: how many trajectories' static clouds to keep (None: all; the cpu preset
+        needs ~30 KB per trajectory, so 20K trajectories fit in ~0.6 GB per loader worker)."""
         import h5py
 
         from elmp.robot.description import panda
@@ -88,7 +92,7 @@ class ExpertDataset(torch.utils.data.Dataset):
         pose = np.concatenate([T[:3, 3], T[:3, :3].reshape(-1)])
         out = (scene.astype(np.float32), tool_tcp, target_pts.astype(np.float32), pose.astype(np.float32))
         self._cache[k] = out
-        if len(self._cache) > self._cache_size:
+        if self._cache_size is not None and len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
         return out
 
