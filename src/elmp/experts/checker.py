@@ -39,33 +39,49 @@ _NJ = numba.njit(cache=True, fastmath=False, nogil=True)
 
 
 @_NJ
+def _mul4(A, B, out):
+    """out = A @ B for rigid 4x4 transforms (last row 0 0 0 1), without BLAS call overhead."""
+    for r in range(3):
+        a0, a1, a2, a3 = A[r, 0], A[r, 1], A[r, 2], A[r, 3]
+        for k in range(4):
+            out[r, k] = a0 * B[0, k] + a1 * B[1, k] + a2 * B[2, k]
+        out[r, 3] += a3
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@_NJ
 def _fk(q, origin, parent, jidx, axis, jtype):
     """q (dof,) -> frames (F,4,4); the compiled chain of RobotDescription (held joints folded)."""
     F = origin.shape[0]
     out = np.empty((F, 4, 4))
-    J = np.empty((4, 4))
+    J = np.zeros((4, 4))
+    base = np.empty((4, 4))
     for i in range(F):
         if parent[i] < 0:
-            base = origin[i].copy()
+            base[:, :] = origin[i]
         else:
-            base = out[parent[i]] @ origin[i]
+            _mul4(out[parent[i]], origin[i], base)
         k = jidx[i]
-        if k >= 0:
-            th = q[k]
-            for a in range(4):
-                for b in range(4):
-                    J[a, b] = 1.0 if a == b else 0.0
-            ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
-            if jtype[i] == 2:  # prismatic
-                J[0, 3], J[1, 3], J[2, 3] = th * ax, th * ay, th * az
-            else:
-                c, s = math.cos(th), math.sin(th)
-                t = 1.0 - c
-                J[0, 0], J[0, 1], J[0, 2] = t * ax * ax + c, t * ax * ay - s * az, t * ax * az + s * ay
-                J[1, 0], J[1, 1], J[1, 2] = t * ax * ay + s * az, t * ay * ay + c, t * ay * az - s * ax
-                J[2, 0], J[2, 1], J[2, 2] = t * ax * az - s * ay, t * ay * az + s * ax, t * az * az + c
-            base = base @ J
-        out[i] = base
+        if k < 0:
+            out[i] = base
+            continue
+        th = q[k]
+        ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
+        J[:, :] = 0.0
+        J[3, 3] = 1.0
+        if jtype[i] == 2:  # prismatic
+            J[0, 0] = J[1, 1] = J[2, 2] = 1.0
+            J[0, 3], J[1, 3], J[2, 3] = th * ax, th * ay, th * az
+        else:
+            c, s = math.cos(th), math.sin(th)
+            t = 1.0 - c
+            J[0, 0], J[0, 1], J[0, 2] = t * ax * ax + c, t * ax * ay - s * az, t * ax * az + s * ay
+            J[1, 0], J[1, 1], J[1, 2] = t * ax * ay + s * az, t * ay * ay + c, t * ay * az - s * ax
+            J[2, 0], J[2, 1], J[2, 2] = t * ax * az - s * ay, t * ay * az + s * ax, t * az * az + c
+        _mul4(base, J, out[i])
     return out
 
 
