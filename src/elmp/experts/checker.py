@@ -175,35 +175,64 @@ def _scene_min(c, rad, scene, stop_below):
 
 
 @_NJ
-def _self_min(c, pairs, pair_r, stop_below):
+def _group_gap(frames, grp, g):
+    """Lower bound on every pair distance of pair group g: the distance of the bounding spheres
+    of its two bodies (grp = (start, frame_a, frame_b, centre_a, radius_a, centre_b, radius_b))."""
+    A = frames[grp[1][g]]
+    B = frames[grp[2][g]]
+    ca, cb = grp[3][g], grp[5][g]
+    d2 = 0.0
+    for r in range(3):
+        xa = A[r, 0] * ca[0] + A[r, 1] * ca[1] + A[r, 2] * ca[2] + A[r, 3]
+        xb = B[r, 0] * cb[0] + B[r, 1] * cb[1] + B[r, 2] * cb[2] + B[r, 3]
+        d2 += (xa - xb) * (xa - xb)
+    return math.sqrt(d2) - grp[4][g] - grp[6][g]
+
+
+@_NJ
+def _self_min_grouped(frames, c, pairs, pair_r, grp, stop_below):
+    """Exact min pair distance (early exit below stop_below), skipping every pair group whose
+    bounding spheres are already farther apart than the best pair found so far."""
     best = 1e9
-    for p in range(pairs.shape[0]):
-        a, b = pairs[p, 0], pairs[p, 1]
-        dx, dy, dz = c[a, 0] - c[b, 0], c[a, 1] - c[b, 1], c[a, 2] - c[b, 2]
-        d = math.sqrt(dx * dx + dy * dy + dz * dz) - pair_r[p]
-        if d < best:
-            best = d
-            if best < stop_below:
-                return best
+    start = grp[0]
+    for g in range(start.shape[0] - 1):
+        if _group_gap(frames, grp, g) >= best:
+            continue
+        for p in range(start[g], start[g + 1]):
+            a, b = pairs[p, 0], pairs[p, 1]
+            dx, dy, dz = c[a, 0] - c[b, 0], c[a, 1] - c[b, 1], c[a, 2] - c[b, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz) - pair_r[p]
+            if d < best:
+                best = d
+                if best < stop_below:
+                    return best
     return best
 
 
 @_NJ
-def _self_step(c, pairs, pair_r, Dp, self_margin):
-    """-> (min pair distance, min over pairs of (distance − self_margin) / Dp): the edge fraction
-    that no self pair can close, Dp being each pair's bound on relative motion over the edge."""
+def _self_step_grouped(frames, c, pairs, pair_r, grp, Dp, Dg, self_margin):
+    """_self_step with a group bound: a group whose bounding spheres are > self_margin apart
+    and cannot close within the current step (gap/Dg, Dg its largest Dp) is skipped. The
+    returned distance is exact when below self_margin (it only decides validity)."""
     best = 1e9
     step = 1e9
-    for p in range(pairs.shape[0]):
-        a, b = pairs[p, 0], pairs[p, 1]
-        dx, dy, dz = c[a, 0] - c[b, 0], c[a, 1] - c[b, 1], c[a, 2] - c[b, 2]
-        d = math.sqrt(dx * dx + dy * dy + dz * dz) - pair_r[p]
-        if d < best:
-            best = d
-        if Dp[p] > 0.0:
-            st = (d - self_margin) / Dp[p]
-            if st < step:
-                step = st
+    start = grp[0]
+    for g in range(start.shape[0] - 1):
+        gap = _group_gap(frames, grp, g)
+        if gap > self_margin and (Dg[g] <= 0.0 or (gap - self_margin) / Dg[g] >= step):
+            if gap < best:
+                best = gap
+            continue
+        for p in range(start[g], start[g + 1]):
+            a, b = pairs[p, 0], pairs[p, 1]
+            dx, dy, dz = c[a, 0] - c[b, 0], c[a, 1] - c[b, 1], c[a, 2] - c[b, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz) - pair_r[p]
+            if d < best:
+                best = d
+            if Dp[p] > 0.0:
+                st = (d - self_margin) / Dp[p]
+                if st < step:
+                    step = st
     return best, step
 
 
@@ -211,7 +240,7 @@ def _self_step(c, pairs, pair_r, Dp, self_margin):
 def _valid(q, kin, sph, scene, env_margin, self_margin):
     frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
     c = _centres(frames, sph[0], sph[1])
-    if _self_min(c, sph[3], sph[4], self_margin) <= self_margin:
+    if _self_min_grouped(frames, c, sph[3], sph[4], sph[5], self_margin) <= self_margin:
         return False
     e = _scene_min(c, sph[2], scene, env_margin)
     return e > env_margin
@@ -244,13 +273,19 @@ def _motion_valid(q1, q2, reach, pair_reach, kin, sph, scene, env_margin, self_m
     if D <= 0.0:
         return True
     Dp = pair_reach @ adq
+    start = sph[5][0]
+    Dg = np.zeros(start.shape[0] - 1)
+    for g in range(start.shape[0] - 1):
+        for p in range(start[g], start[g + 1]):
+            if Dp[p] > Dg[g]:
+                Dg[g] = Dp[p]
     min_step = fraction * env_margin / D
     t = 0.0
     while True:
         q = q1 + dq * t
         frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
         c = _centres(frames, sph[0], sph[1])
-        s, s_step = _self_step(c, sph[3], sph[4], Dp, self_margin)
+        s, s_step = _self_step_grouped(frames, c, sph[3], sph[4], sph[5], Dp, Dg, self_margin)
         e = _scene_min(c, sph[2], scene, -1e9)
         if t > 0.0 and (s <= self_margin or e <= env_margin):
             return False
@@ -289,7 +324,7 @@ def _clearances(q, kin, sph, scene):
     frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
     c = _centres(frames, sph[0], sph[1])
     e = _scene_min(c, sph[2], scene, -1e9)
-    return e, _self_min(c, sph[3], sph[4], -1e9)
+    return e, _self_min_grouped(frames, c, sph[3], sph[4], sph[5], -1e9)
 
 
 def _kin_arrays(robot: RobotDescription):
@@ -330,6 +365,36 @@ def _scene_arrays(scene):
         stack([o.center for o in sphs], (3,)),
         stack([o.radius for o in sphs], ()),
     )
+
+
+def _group_pairs(pairs, frame, local, rad):
+    """Sort pairs by (frame_a, frame_b) and describe each group by its two bodies' bounding
+    spheres (in their frames): the broad phase of the self-collision check."""
+    key = frame[pairs[:, 0]] * 10_000 + frame[pairs[:, 1]]
+    order = np.argsort(key, kind="stable")
+    pairs, key = pairs[order], key[order]
+    cuts = np.flatnonzero(np.diff(key)) + 1
+    start = np.concatenate([[0], cuts, [len(pairs)]]).astype(np.int64) if len(pairs) else np.zeros(1, np.int64)
+    fa, fb, ca, ra, cb, rb = [], [], [], [], [], []
+    for g in range(len(start) - 1):
+        grp = pairs[start[g] : start[g + 1]]
+        for col, (fl, cl, rl) in ((0, (fa, ca, ra)), (1, (fb, cb, rb))):
+            idx = np.unique(grp[:, col])
+            centre = local[idx].mean(axis=0)
+            fl.append(frame[idx[0]])
+            cl.append(centre)
+            rl.append(float((np.linalg.norm(local[idx] - centre, axis=1) + rad[idx]).max()))
+    f64 = np.float64
+    groups = (
+        start,
+        np.array(fa, np.int64),
+        np.array(fb, np.int64),
+        np.array(ca, f64).reshape(-1, 3),
+        np.array(ra, f64),
+        np.array(cb, f64).reshape(-1, 3),
+        np.array(rb, f64),
+    )
+    return pairs, groups
 
 
 @lru_cache(maxsize=4)
@@ -377,8 +442,9 @@ class SphereChecker:
         hit = sm.tool_pairs_links(self.robot)
         tool_pairs = np.array([(M + t, h) for t in range(len(ts)) for h in hit], dtype=np.int64).reshape(-1, 2)
         pairs = np.concatenate([sm.self_pairs.astype(np.int64), tool_pairs])
+        pairs, groups = _group_pairs(pairs, frame, local, rad)
         pair_r = rad[pairs[:, 0]] + rad[pairs[:, 1]]
-        self.sph = (frame, local, rad, pairs, pair_r)
+        self.sph = (frame, local, rad, pairs, pair_r, groups)
         self.scene = _scene_arrays(scene)
         self.lower, self.upper = self.robot.lower, self.robot.upper
         sphere_reach = self._sphere_reach(frame, local)
