@@ -77,3 +77,22 @@ def test_pair_reach_excludes_joints_moving_both_links(checker):
     hand = sm_links.index("panda_hand")
     p = next(k for k, (a, b) in enumerate(pairs) if frame[a] == l5 and frame[b] == hand)
     assert np.all(checker.pair_reach[p, :5] == 0) and np.all(checker.pair_reach[p, 5:] > 0)
+
+
+def test_bare_gripper_and_empty_scene(problem, model, random_q):
+    """No tool (no tool pairs) and no obstacles: still the torch model's numbers."""
+    from elmp.types import Scene
+
+    for scene, tool in ((problem.scene, None), (Scene(()), problem.tool)):
+        c = SphereChecker(scene, tool)
+        q = torch.as_tensor(random_q[:50])
+        f = model.frames(q)
+        ts = None if tool is None else pack_tool_spheres([tool], torch.float64).expand(50, -1, -1)
+        selfd = model.self_distance(f, ts).amin(1).numpy()
+        ours = np.array([c.clearances(x) for x in random_q[:50]])
+        np.testing.assert_allclose(ours[:, 1], selfd, atol=1e-12)
+        if scene.obstacles:
+            packed = pack_scenes([scene], torch.float64).index(torch.zeros(50, dtype=torch.long))
+            np.testing.assert_allclose(ours[:, 0], model.env_distance(f, packed, ts).amin(1).numpy(), atol=1e-12)
+        else:
+            assert (ours[:, 0] >= 1e8).all()
