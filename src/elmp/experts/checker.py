@@ -26,16 +26,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from elmp.geometry.primitives import Box, Cylinder, Sphere
+from elmp.geometry.compiled import _NJ, _box_sd, _cyl_sd
+from elmp.geometry.compiled import scene_arrays as _scene_arrays
 from elmp.robot.description import FIXED, PRISMATIC, RobotDescription, panda
 from elmp.robot.spheres import SphereModel, sphere_model
-
-try:  # numba is a hard dependency; the guard only keeps import errors readable
-    import numba
-except ImportError as e:  # pragma: no cover
-    raise ImportError("elmp.experts needs numba: pip install numba") from e
-
-_NJ = numba.njit(cache=True, fastmath=False, nogil=True)
 
 
 @_NJ
@@ -95,21 +89,6 @@ def _centres(frames, sph_frame, sph_local):
         for a in range(3):
             c[m, a] = T[a, 0] * x + T[a, 1] * y + T[a, 2] * z + T[a, 3]
     return c
-
-
-@_NJ
-def _box_sd(px, py, pz, hx, hy, hz):
-    qx, qy, qz = abs(px) - hx, abs(py) - hy, abs(pz) - hz
-    ox, oy, oz = max(qx, 0.0), max(qy, 0.0), max(qz, 0.0)
-    return math.sqrt(ox * ox + oy * oy + oz * oz) + min(max(qx, max(qy, qz)), 0.0)
-
-
-@_NJ
-def _cyl_sd(px, py, pz, r, hh):
-    qa = math.sqrt(px * px + py * py) - r
-    qb = abs(pz) - hh
-    oa, ob = max(qa, 0.0), max(qb, 0.0)
-    return math.sqrt(oa * oa + ob * ob) + min(max(qa, qb), 0.0)
 
 
 @_NJ
@@ -343,28 +322,6 @@ def _kin_arrays(robot: RobotDescription):
             origin[i] = origin[i] @ J
     jtype = np.array([2 if t == PRISMATIC else 1 for t in robot.joint_type], dtype=np.int64)
     return (origin, np.array(robot.parent, dtype=np.int64), jidx, np.array(robot.axis, dtype=np.float64), jtype)
-
-
-def _scene_arrays(scene):
-    boxes = [o for o in scene.obstacles if isinstance(o, Box) and not o.is_padding] if scene else []
-    cyls = [o for o in scene.obstacles if isinstance(o, Cylinder) and not o.is_padding] if scene else []
-    sphs = [o for o in scene.obstacles if isinstance(o, Sphere) and not o.is_padding] if scene else []
-
-    def stack(xs, shape):
-        return np.array(xs, dtype=np.float64).reshape((-1,) + shape)
-
-    return (
-        stack([o.T[:3, :3] for o in boxes], (3, 3)),
-        stack([o.center for o in boxes], (3,)),
-        stack([o.half_extents for o in boxes], (3,)),
-        stack([o.bounding_radius for o in boxes], ()),
-        stack([o.T[:3, :3] for o in cyls], (3, 3)),
-        stack([o.center for o in cyls], (3,)),
-        stack([(o.radius, o.height / 2) for o in cyls], (2,)),
-        stack([o.bounding_radius for o in cyls], ()),
-        stack([o.center for o in sphs], (3,)),
-        stack([o.radius for o in sphs], ()),
-    )
 
 
 def _group_pairs(pairs, frame, local, rad):

@@ -258,16 +258,18 @@ def sample_union_surface(primitives, n: int, rng: np.random.Generator, exclude_i
     areas = np.array([p.area for p in prims])
     out: list[np.ndarray] = []
     have = 0
+    arrays = None
     for _ in range(20):
         m = max(int(1.3 * (n - have)) + 8, 16)
         counts = rng.multinomial(m, areas / areas.sum())
         pts = np.concatenate([p.sample_surface(int(c), rng) for p, c in zip(prims, counts) if c > 0])
         if exclude_inside and len(prims) > 1:
-            # inside another primitive by more than 1 mm -> hidden
-            keep = np.ones(len(pts), dtype=bool)
-            for p in prims:
-                keep &= p.sdf(pts) > -1e-3
-            pts = pts[keep]
+            # inside another primitive by more than 1 mm -> hidden (compiled: one pass, early exit)
+            from elmp.geometry.compiled import hidden_free, scene_arrays
+
+            if arrays is None:
+                arrays = scene_arrays(prims)
+            pts = pts[hidden_free(pts, arrays)]
         out.append(pts)
         have += len(pts)
         if have >= n:
