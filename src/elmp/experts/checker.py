@@ -26,7 +26,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from elmp.geometry.compiled import _NJ, _box_sd, _cyl_sd
+from elmp.geometry.compiled import _NJ, _box_dist, _cyl_dist
 from elmp.geometry.compiled import scene_arrays as _scene_arrays
 from elmp.robot.description import FIXED, PRISMATIC, RobotDescription, panda
 from elmp.robot.spheres import SphereModel, sphere_model
@@ -101,11 +101,7 @@ def _env_min(c, rad, box_R, box_c, box_h, box_b, cyl_R, cyl_c, cyl_rh, cyl_b, sp
             dx, dy, dz = x - box_c[j, 0], y - box_c[j, 1], z - box_c[j, 2]
             if math.sqrt(dx * dx + dy * dy + dz * dz) - box_b[j] - r >= best:
                 continue
-            R = box_R[j]
-            lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-            ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-            lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
-            d = _box_sd(lx, ly, lz, box_h[j, 0], box_h[j, 1], box_h[j, 2]) - r
+            d = _box_dist(j, dx, dy, dz, box_R, box_h) - r
             if d < best:
                 best = d
                 if best < stop_below:
@@ -114,11 +110,7 @@ def _env_min(c, rad, box_R, box_c, box_h, box_b, cyl_R, cyl_c, cyl_rh, cyl_b, sp
             dx, dy, dz = x - cyl_c[j, 0], y - cyl_c[j, 1], z - cyl_c[j, 2]
             if math.sqrt(dx * dx + dy * dy + dz * dz) - cyl_b[j] - r >= best:
                 continue
-            R = cyl_R[j]
-            lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-            ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-            lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
-            d = _cyl_sd(lx, ly, lz, cyl_rh[j, 0], cyl_rh[j, 1]) - r
+            d = _cyl_dist(j, dx, dy, dz, cyl_R, cyl_rh) - r
             if d < best:
                 best = d
                 if best < stop_below:

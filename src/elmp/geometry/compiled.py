@@ -35,6 +35,26 @@ def _cyl_sd(px, py, pz, r, hh):
     return math.sqrt(oa * oa + ob * ob) + min(max(qa, qb), 0.0)
 
 
+@_NJ
+def _box_dist(j, dx, dy, dz, box_R, box_h):
+    """Signed distance to box j of a point at offset (dx, dy, dz) from its centre (world axes)."""
+    R = box_R[j]
+    lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+    ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+    lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+    return _box_sd(lx, ly, lz, box_h[j, 0], box_h[j, 1], box_h[j, 2])
+
+
+@_NJ
+def _cyl_dist(j, dx, dy, dz, cyl_R, cyl_rh):
+    """Signed distance to cylinder j of a point at offset (dx, dy, dz) from its centre."""
+    R = cyl_R[j]
+    lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+    ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+    lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+    return _cyl_sd(lx, ly, lz, cyl_rh[j, 0], cyl_rh[j, 1])
+
+
 def scene_arrays(scene):
     """A scene (or a list of primitives) as the tuple of arrays the kernels take:
     (box_R, box_c, box_h, box_bound, cyl_R, cyl_c, cyl_rh, cyl_bound, sph_c, sph_r)."""
@@ -69,11 +89,7 @@ def _hidden_free(pts, box_R, box_c, box_h, box_b, cyl_R, cyl_c, cyl_rh, cyl_b, s
             dx, dy, dz = x - box_c[j, 0], y - box_c[j, 1], z - box_c[j, 2]
             if dx * dx + dy * dy + dz * dz > box_b[j] * box_b[j]:
                 continue
-            R = box_R[j]
-            lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-            ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-            lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
-            if _box_sd(lx, ly, lz, box_h[j, 0], box_h[j, 1], box_h[j, 2]) <= -depth:
+            if _box_dist(j, dx, dy, dz, box_R, box_h) <= -depth:
                 out[n] = False
                 break
         if not out[n]:
@@ -82,11 +98,7 @@ def _hidden_free(pts, box_R, box_c, box_h, box_b, cyl_R, cyl_c, cyl_rh, cyl_b, s
             dx, dy, dz = x - cyl_c[j, 0], y - cyl_c[j, 1], z - cyl_c[j, 2]
             if dx * dx + dy * dy + dz * dz > cyl_b[j] * cyl_b[j]:
                 continue
-            R = cyl_R[j]
-            lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-            ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-            lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
-            if _cyl_sd(lx, ly, lz, cyl_rh[j, 0], cyl_rh[j, 1]) <= -depth:
+            if _cyl_dist(j, dx, dy, dz, cyl_R, cyl_rh) <= -depth:
                 out[n] = False
                 break
         if not out[n]:
