@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
 
+GENERATED_SPEC = ("mixed", 8, 7)  # env, n, seed of the `generated` expert file
+
 
 @pytest.fixture(scope="session")
 def robot():
@@ -44,3 +46,14 @@ def bullet(robot):
     }
     yield cid, body, names
     pb.disconnect(cid)
+
+
+@pytest.fixture(scope="session")
+def generated(tmp_path_factory):
+    """A small real expert file (8 mixed problems, 2 workers, shards of 3), with its summary."""
+    from elmp.data.generate import GenerateConfig, SampleSpec, generate
+
+    out = tmp_path_factory.mktemp("gen") / "d.h5"
+    env, n, seed = GENERATED_SPEC
+    summary = generate(SampleSpec(env, n, seed=seed), str(out), GenerateConfig(workers=2, shard_size=3), progress=False)
+    return out, summary

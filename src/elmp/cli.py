@@ -127,6 +127,33 @@ def cmd_robot(args) -> int:
     return 0
 
 
+def cmd_train_bc(args) -> int:
+    from elmp.training.bc import BCConfig, train_bc
+
+    cfg = BCConfig(
+        data=args.data, out=args.out, preset=args.preset, kind=args.kind, epochs=args.epochs,
+        max_steps=args.max_steps, batch_size=args.batch_size, lr=args.lr, lr_decay=args.lr_decay,
+        lr_decay_steps=args.lr_decay_steps, amp=args.amp, seed=args.seed, data_seed=args.data_seed,
+        val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
+        checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
+        progress=not args.quiet, resume=not args.restart, init=args.init,
+    )  # fmt: skip
+    t0 = time.perf_counter()
+    ck = train_bc(cfg)
+    if int(os.environ.get("RANK", "0")) == 0:
+        m = ck.get("metrics", {})
+        val = f", validation success {m['val_success']:.1%}" if "val_success" in m else ""
+        print(f"trained {cfg.kind} ({cfg.preset}) to step {ck['step']} ({ck['epoch']:.2f} epochs) in "
+              f"{time.perf_counter() - t0:.0f} s{val}; checkpoint {cfg.out}")  # fmt: skip
+    return 0
+
+
+def cmd_view(args) -> int:
+    from elmp.viz.viewer import main_view
+
+    return main_view(args.traj, args.problems, args.html, args.host, args.port, args.spheres)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="elmp", description="Tool-aware neural motion planning for robot arms.")
     sub = p.add_subparsers(dest="verb", required=True, metavar="VERB")
@@ -181,6 +208,53 @@ def build_parser() -> argparse.ArgumentParser:
         help="merge the shards on disk into OUT now (a usable partial dataset) and exit; rerun to resume",
     )
     s.set_defaults(func=cmd_generate_data)
+
+    s = sub.add_parser(
+        "train-bc",
+        help="behaviour-cloning pre-training",
+        description="Train a policy network on expert trajectories (BC loss: action + FK-sphere term). Rerun the "
+        "same command to resume from OUT; under torchrun it trains data-parallel.",
+    )
+    s.add_argument("--data", required=True, help="expert HDF5 from generate-data")
+    s.add_argument("--out", required=True, help="checkpoint path (.pt); <stem>.best.pt and <stem>.logs/ beside it")
+    s.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
+    s.add_argument("--kind", default="elmp", choices=["elmp", "mpinets", "bbox"])
+    s.add_argument("--epochs", type=float, default=1.0)
+    s.add_argument("--max-steps", type=int, help="stop after this many steps (overrides --epochs)")
+    s.add_argument("--batch-size", type=int, help="per process; default: the preset's")
+    s.add_argument("--lr", type=float, default=1e-4)
+    s.add_argument("--lr-decay", type=float, default=0.5, help="factor per --lr-decay-steps")
+    s.add_argument("--lr-decay-steps", type=int, default=20_000)
+    s.add_argument("--amp", default="auto", choices=["auto", "none", "bf16", "fp16"])
+    s.add_argument("--val-every", type=int, default=1000)
+    s.add_argument("--val-n", type=int, default=32, help="held-out validation problems (0: none)")
+    s.add_argument("--val-steps", type=int, default=100)
+    s.add_argument("--val-problems", help="a problem file for validation instead of sampled problems")
+    s.add_argument("--checkpoint-every", type=int, default=500)
+    s.add_argument("--log-dir")
+    s.add_argument("--device", default="cpu")
+    s.add_argument("--threads", type=int)
+    s.add_argument("--init", help="start from this checkpoint's weights")
+    s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--data-seed", type=int, default=0, help="seed of the observation point samples")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_train_bc)
+
+    s = sub.add_parser(
+        "view",
+        help="web viewer of trajectories",
+        description="Show trajectories in their scenes: an interactive viser server on HOST:PORT (127.0.0.1 "
+        "unless told otherwise), or with --html a self-contained page.",
+    )
+    s.add_argument("traj", nargs="*", help="trajectory files (elmp.trajectory/1); none: the problems at their start")
+    s.add_argument("--problems", help="the problem file the trajectories belong to")
+    s.add_argument("--html", help="write a self-contained HTML page here instead of serving")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8080)
+    s.add_argument("--spheres", action="store_true", help="draw the collision spheres")
+    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.set_defaults(func=cmd_view)
 
     s = sub.add_parser(
         "robot",

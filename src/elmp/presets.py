@@ -1,13 +1,17 @@
 """Named configurations: ``paper`` (the sizes of SPEC §4) and ``cpu`` (what fits 2 cores).
 
-Each stage reads the part it needs; the learning issues add network and training sizes here.
+Each stage reads the part it needs: point counts (observation), network sizes, training batch.
+``paper`` is the configuration of the paper / MπNets (GPU users); ``cpu`` is sized so that BC
+and APG train in hours on 2 CPU cores (FLOPs per step in the issue notes and
+``benchmarks/bench_policy.py``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from elmp.errors import InputError
+from elmp.policy.networks import NetworkConfig, SAConfig
 
 
 @dataclass(frozen=True)
@@ -28,11 +32,39 @@ class ObservationPreset:
 class Preset:
     name: str
     observation: ObservationPreset
+    net: NetworkConfig  # kind "elmp"; network(kind) gives the others at the same sizes
+    bc_batch_size: int = 16
+    apg_batch_size: int = 48
+
+    def network(self, kind: str = "elmp") -> NetworkConfig:
+        return replace(self.net, kind=kind)
 
 
 PRESETS = {
-    "paper": Preset("paper", ObservationPreset(n_robot=2048, n_tool=256, n_scene=4096, n_target=128)),
-    "cpu": Preset("cpu", ObservationPreset(n_robot=1024, n_tool=128, n_scene=2048, n_target=64)),
+    # SPEC §4: MπNets' encoder and head sizes, the paper's point counts and batches
+    "paper": Preset(
+        "paper",
+        ObservationPreset(n_robot=2048, n_tool=256, n_scene=4096, n_target=128),
+        NetworkConfig(),
+        bc_batch_size=16,
+        apg_batch_size=48,
+    ),
+    # half the points, a quarter of the centres, narrower layers: ~50x fewer FLOPs per step
+    "cpu": Preset(
+        "cpu",
+        ObservationPreset(n_robot=1024, n_tool=128, n_scene=2048, n_target=64),
+        NetworkConfig(
+            sa1=SAConfig(128, 0.08, 32, (32, 32, 64)),
+            sa2=SAConfig(32, 0.3, 32, (64, 64, 128)),
+            sa3=(128, 256, 256),
+            q_encoder=(32, 64),
+            pose_encoder=(64, 64),
+            tool_encoder=(32, 32),
+            decoder=(512, 256, 256),
+        ),
+        bc_batch_size=64,
+        apg_batch_size=16,
+    ),
 }
 
 

@@ -31,14 +31,32 @@ def test_robot_points_equal_the_torch_surface_points_and_tool_follows_tcp(ds, mo
     q = torch.as_tensor(ds.trajectories[k, t][None])
     p = ds.problem(k)
     obs = ds.obs
-    n_arm = obs.n_robot - (obs.n_tool if p.tool is not None else 0)
+    has_tool = p.tool is not None
+    n_arm = obs.n_robot - (obs.n_tool if has_tool else 0)
+    _, _, order = ds.builder._arm if has_tool else ds.builder._full
+    robot = s["points"][: obs.n_robot, :3].numpy().astype(np.float64)
+    raw = np.empty_like(robot)
+    raw[order.numpy()] = robot  # undo the rank interleaving: link-major arm points, then the tool's
     ref = model.surface.points(model.frames(q), n_arm)[0].numpy()
-    np.testing.assert_allclose(s["points"][:n_arm, :3].numpy(), ref, atol=1e-5)
-    if p.tool is not None:
+    np.testing.assert_allclose(raw[:n_arm], ref, atol=1e-5)
+    if has_tool:
         T = model.tcp(model.frames(q))[0].numpy()
-        tool_world = s["points"][n_arm : obs.n_robot, :3].numpy().astype(np.float64)
-        tool_tcp = (tool_world - T[:3, 3]) @ T[:3, :3]
+        tool_tcp = (raw[n_arm:] - T[:3, 3]) @ T[:3, :3]
         assert np.abs(p.tool.sdf(tool_tcp)).max() < 1e-4  # on the tool's surface
+
+
+def test_bank_rows_equal_the_per_sample_constants(generated, tmp_path, monkeypatch):
+    monkeypatch.setenv("ELMP_CACHE", str(tmp_path))
+    ds = ExpertDataset(str(generated[0]), "cpu", seed=2)
+    bank = ds.bank()
+    assert bank["scene"].shape == (ds.K, ds.obs.n_scene, 3)
+    again = ExpertDataset(str(generated[0]), "cpu", seed=2).bank()  # from the cache file
+    for k in range(ds.K):
+        st = ds.statics(k)
+        np.testing.assert_array_equal(bank["scene"][k].numpy(), st.scene)
+        np.testing.assert_array_equal(again["target"][k].numpy(), st.target)
+        assert bool(bank["has_tool"][k]) == st.has_tool
+    assert len(list((tmp_path / "banks").iterdir())) == 1
 
 
 def test_scene_and_target_points(ds):

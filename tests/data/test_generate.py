@@ -16,7 +16,7 @@ from elmp.experts.postprocess import PANDA_ACC, PANDA_JERK, PANDA_VEL, limits_re
 from elmp.geometry.transforms import rotation_angle_between_np
 from elmp.types import Problem
 
-SPEC = SampleSpec("mixed", 8, seed=7)  # the spec of the `generated` fixture (tests/data/conftest.py)
+SPEC = SampleSpec("mixed", 8, seed=7)  # the spec of the `generated` fixture (tests/conftest.py)
 
 
 def _interp3(traj):

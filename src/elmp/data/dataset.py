@@ -1,64 +1,71 @@
-"""Behaviour-cloning samples from an expert file, observations built on the fly.
+"""Behaviour-cloning data from an expert file, with observations built by the policy's own code.
 
-One sample is one step t of one stored trajectory:
+One sample is one step t of one stored trajectory k. Observations are built exactly as in APG,
+evaluation and deployment (:mod:`elmp.policy.observation`): the per-problem constants (scene
+points, tool points, target cloud and pose, tool box and spheres) from a seed derived from
+(dataset seed, k), the robot points from FK at q_t.
 
-- ``points`` (N, 4) float32: xyz + class (0 robot+tool at q_t, 1 scene, 2 gripper+tool at the
-  target), N = the preset's n_robot + n_scene + n_target;
-- ``q`` (dof,), ``q_norm`` (q mapped to [−1, 1] by the joint limits), ``target`` (12,) =
-  target position + row-major rotation, ``delta`` = q_{t+1} − q_t, ``q_next``.
+Two ways to read it:
 
-Robot points are fixed in link frames and moved by FK (the numba chain of the planning checker:
-microseconds); scene, tool and target points are sampled once per problem from a seed derived
-from (dataset seed, trajectory index) and cached, so the dataset is deterministic under its seed
-and the same whatever the number of loader workers.
+- ``ds[i]`` — one sample as a dict (``points (N,4)``, ``q``, ``q_norm``, ``target (12)``,
+  ``delta``, ``q_next``, ...), for inspection and small loaders;
+- the training path (:func:`elmp.training.bc.train_bc`): ``ds.bank()`` stacks every problem's
+  constants once (cached on disk), and batches of (k, t) are turned into observations in torch,
+  batched — the robot points need FK anyway and cost microseconds per sample there.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 from collections import OrderedDict
 
 import numpy as np
 import torch
 
+from elmp.policy.observation import ROBOT, SCENE, TARGET, ObservationBuilder, Statics, stack_statics
 from elmp.presets import ObservationPreset, get_preset
 
-ROBOT, SCENE, TARGET = 0, 1, 2
+__all__ = ["ExpertDataset", "ROBOT", "SCENE", "TARGET"]
+BANK_VERSION = 1
+
+
+def _cache_dir() -> str:
+    return os.environ.get("ELMP_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "elmp"))
 
 
 class ExpertDataset(torch.utils.data.Dataset):
     def __init__(
-        self, path: str, preset: str | ObservationPreset = "cpu", seed: int = 0, cache_size: int | None = None
+        self,
+        path: str,
+        preset: str | ObservationPreset = "cpu",
+        seed: int = 0,
+        cache_size: int | None = None,
+        tool_points: bool = True,
+        model=None,
     ):
-        """``cache_size``: how many trajectories' static clouds to keep (None: all; the cpu preset
-        needs ~30 KB per trajectory, so 20K trajectories fit in ~0.6 GB per loader worker)."""
+        """``cache_size``: how many problems' constants ``ds[i]`` keeps (None: all).
+        ``tool_points=False``: the bounding-box-tool observation (no tool points)."""
         import h5py
 
-        from elmp.robot.description import panda
         from elmp.robot.model import RobotModel
 
         self.obs = preset if isinstance(preset, ObservationPreset) else get_preset(preset).observation
-        self.seed = int(seed)
-        self.path = path
+        self.seed, self.path, self.tool_points = int(seed), str(path), bool(tool_points)
         with h5py.File(path, "r") as f:
+            if "trajectories" not in f:
+                from elmp.errors import InputError
+
+                raise InputError(f"{path} holds no 'trajectories' (not an elmp expert file)", "data")
             self.trajectories = f["trajectories"][:].astype(np.float64)  # (K, T, dof)
             self._json = f["problem_json"][:].tobytes()
             self._offsets = f["problem_offsets"][:]
             self.problem_ids = [s.decode() if isinstance(s, bytes) else s for s in f["problem_id"][:]]
         self.K, self.T, self.dof = self.trajectories.shape
-        self.robot = panda()
-        model = RobotModel(self.robot, torch.float64)
-        surf = model.surface
-        self._robot_sel = {}
-        for n in {self.obs.n_robot, self.obs.n_robot - self.obs.n_tool}:
-            local, fidx = surf._selection(n, surf.links)
-            self._robot_sel[n] = (local.numpy(), fidx.numpy())
-        self._gripper_tcp = surf.gripper_points_tcp(self.obs.n_target)
-        from elmp.experts.checker import _kin_arrays
-
-        self._kin = _kin_arrays(self.robot)
-        self._tcp = self.robot.frame_index(self.robot.tcp)
-        self._lo, self._hi = self.robot.lower, self.robot.upper
+        self.model = model or RobotModel(dtype=torch.float32)
+        self.robot = self.model.robot
+        self.builder = ObservationBuilder(self.model, self.obs, self.tool_points)
         self._cache: OrderedDict = OrderedDict()
         self._cache_size = cache_size
 
@@ -70,68 +77,74 @@ class ExpertDataset(torch.utils.data.Dataset):
 
         return Problem.from_dict(json.loads(self._json[self._offsets[k] : self._offsets[k + 1]].decode("utf-8")))
 
-    def _static(self, k: int):
-        """Per-trajectory constants: scene points, tool points (TCP frame), target cloud and pose."""
+    def statics(self, k: int) -> Statics:
+        """Problem k's constant observation parts (deterministic under the dataset seed)."""
         if k in self._cache:
             self._cache.move_to_end(k)
             return self._cache[k]
-        p = self.problem(k)
-        rng = np.random.default_rng([self.seed, k])
-        scene = p.scene.sample_surface(self.obs.n_scene, rng) if p.scene.obstacles else np.zeros((self.obs.n_scene, 3))
-        T = p.target.matrix
-        if p.tool is not None:
-            tool_tcp = p.tool.surface_points(self.obs.n_tool, seed=int(rng.integers(2**31)))
-            n_tool_target = max(1, self.obs.n_target // 4)
-            target_local = np.concatenate(
-                [self._gripper_tcp[: self.obs.n_target - n_tool_target], tool_tcp[:n_tool_target]]
-            )
-        else:
-            tool_tcp = None
-            target_local = self._gripper_tcp
-        target_pts = target_local @ T[:3, :3].T + T[:3, 3]
-        pose = np.concatenate([T[:3, 3], T[:3, :3].reshape(-1)])
-        out = (scene.astype(np.float32), tool_tcp, target_pts.astype(np.float32), pose.astype(np.float32))
+        out = self.builder.statics(self.problem(k), np.random.default_rng([self.seed, k]))
         self._cache[k] = out
         if self._cache_size is not None and len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
         return out
 
-    def robot_points(self, q: np.ndarray, tool_tcp) -> np.ndarray:
-        """Robot (+ tool) surface points (n_robot, 3) at configuration q, via FK."""
-        from elmp.experts.checker import _fk
-
-        F = _fk(np.ascontiguousarray(q, dtype=np.float64), *self._kin)
-        n_robot = self.obs.n_robot - (0 if tool_tcp is None else self.obs.n_tool)
-        local, fidx = self._robot_sel[n_robot]
-        R = F[fidx, :3, :3]
-        pts = np.einsum("nij,nj->ni", R, local) + F[fidx, :3, 3]
-        if tool_tcp is not None:
-            Tt = F[self._tcp]
-            pts = np.concatenate([pts, tool_tcp @ Tt[:3, :3].T + Tt[:3, 3]])
-        return pts
-
     def __getitem__(self, idx: int) -> dict:
         if idx < 0 or idx >= len(self):
             raise IndexError(idx)
         k, t = divmod(int(idx), self.T - 1)
-        traj = self.trajectories[k]
-        q, q_next = traj[t], traj[t + 1]
-        scene, tool_tcp, target_pts, pose = self._static(k)
-        robot_pts = self.robot_points(q, tool_tcp)
-        points = np.concatenate(
-            [
-                np.concatenate([robot_pts, np.full((len(robot_pts), 1), ROBOT)], 1),
-                np.concatenate([scene, np.full((len(scene), 1), SCENE)], 1),
-                np.concatenate([target_pts, np.full((len(target_pts), 1), TARGET)], 1),
-            ]
-        ).astype(np.float32)
+        q = torch.as_tensor(self.trajectories[k, t][None], dtype=self.model.dtype)
+        q_next = torch.as_tensor(self.trajectories[k, t + 1], dtype=self.model.dtype)
+        st = stack_statics([self.statics(k)])
+        with torch.no_grad():
+            o = self.builder.build(q, self.model.frames(q), st)
         return {
-            "points": torch.from_numpy(points),
-            "q": torch.from_numpy(q.astype(np.float32)),
-            "q_norm": torch.from_numpy((2 * (q - self._lo) / (self._hi - self._lo) - 1).astype(np.float32)),
-            "target": torch.from_numpy(pose),
-            "delta": torch.from_numpy((q_next - q).astype(np.float32)),
-            "q_next": torch.from_numpy(q_next.astype(np.float32)),
+            "points": o["points"][0].float(),
+            "q": q[0].float(),
+            "q_norm": o["q_norm"][0].float(),
+            "target": o["pose"][0].float(),
+            "tool_box": o["tool_box"][0].float(),
+            "delta": (q_next - q[0]).float(),
+            "q_next": q_next.float(),
             "trajectory": k,
             "step": t,
         }
+
+    # ------------------------------------------------------------------ training path
+    def _bank_key(self) -> str:
+        st = os.stat(self.path)
+        h = hashlib.sha1(
+            json.dumps(
+                [
+                    os.path.abspath(self.path),
+                    st.st_size,
+                    st.st_mtime_ns,
+                    self.obs.__dict__,
+                    self.seed,
+                    self.tool_points,
+                    BANK_VERSION,
+                ]  # fmt: skip
+            ).encode()
+        )
+        return h.hexdigest()[:16]
+
+    def bank(self, cache: bool = True, progress: bool = False) -> dict[str, torch.Tensor]:
+        """Every problem's constants stacked: {field: (K, ...)} tensors, built once and (with
+        ``cache``) kept in ``$ELMP_CACHE/banks`` keyed by the file, preset, seed and tool mode.
+        Memory: K × (n_scene + n_tool + n_target) × 12 bytes (cpu preset: 27 KB per problem)."""
+        path = os.path.join(_cache_dir(), "banks", f"{self._bank_key()}.npz")
+        if cache and os.path.exists(path):
+            with np.load(path) as z:
+                return {k: torch.from_numpy(z[k]) for k in z.files}
+        it = range(self.K)
+        if progress:
+            from rich.progress import track
+
+            it = track(it, description="observation constants", total=self.K)
+        rows = [self.builder.statics(self.problem(k), np.random.default_rng([self.seed, k])) for k in it]
+        out = stack_statics(rows)
+        if cache:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            tmp = f"{path}.{os.getpid()}.tmp.npz"
+            np.savez(tmp, **{k: v.numpy() for k, v in out.items()})
+            os.replace(tmp, path)
+        return out

@@ -1,0 +1,167 @@
+"""The policy networks: ELMP, MπNets-style and bounding-box-tool, one module with three kinds.
+
+All map an observation (see :mod:`elmp.policy.observation`) to a joint increment Δq (B, 7) in
+radians:
+
+- ``elmp``: PointNet++ (SA1, SA2, global SA3) over the segmented cloud → ``feature``; q-MLP → 64;
+  pose-MLP → 64; concatenation → MLP decoder (GroupNorm) → Δq;
+- ``mpinets``: the same without the pose encoder (the target only as points, as MπNets);
+- ``bbox``: as ``elmp`` plus a tool encoder on the tool's bounding box (has-tool flag, centre,
+  half extents in the TCP frame), used with an observation without tool points.
+
+Per-point input features are the class one-hot (robot+tool / scene / target). The decoder's raw
+output is multiplied by ``action_scale`` (per-joint standard deviation of expert increments,
+a buffer saved with the weights), so the last layer works at unit scale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from elmp.policy.pointnet2 import GlobalSetAbstraction, SetAbstraction, mlp, prefix_centres
+
+KINDS = ("elmp", "mpinets", "bbox")
+N_CLASSES = 3
+
+
+@dataclass(frozen=True)
+class SAConfig:
+    n_centres: int
+    radius: float
+    k: int
+    channels: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Sizes of one policy network (see the presets in :mod:`elmp.presets`)."""
+
+    kind: str = "elmp"
+    sa1: SAConfig = SAConfig(512, 0.05, 128, (64, 64, 64))
+    sa2: SAConfig = SAConfig(128, 0.3, 128, (128, 128, 256))
+    sa3: tuple[int, ...] = (512, 512, 1024)
+    q_encoder: tuple[int, ...] = (32, 64, 128, 128, 64)
+    pose_encoder: tuple[int, ...] = (64, 64)
+    tool_encoder: tuple[int, ...] = (32, 64)
+    decoder: tuple[int, ...] = (4096, 2048, 2048)
+    dof: int = 7
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> NetworkConfig:
+        d = dict(d)
+        for k in ("sa1", "sa2"):
+            if isinstance(d.get(k), dict):
+                s = dict(d[k])
+                d[k] = SAConfig(int(s["n_centres"]), float(s["radius"]), int(s["k"]), tuple(s["channels"]))
+        for k in ("sa3", "q_encoder", "pose_encoder", "tool_encoder", "decoder"):
+            if k in d:
+                d[k] = tuple(d[k])
+        return cls(**d)
+
+
+class PolicyNet(nn.Module):
+    def __init__(self, cfg: NetworkConfig, segments: tuple[int, int, int]):
+        """``segments``: (n_robot, n_scene, n_target) of the observation the net will see."""
+        super().__init__()
+        if cfg.kind not in KINDS:
+            raise ValueError(f"network kind {cfg.kind!r}; known: {KINDS}")
+        self.cfg, self.segments = cfg, tuple(int(s) for s in segments)
+        c1, counts1 = prefix_centres(self.segments, cfg.sa1.n_centres)
+        c2, _ = prefix_centres(counts1, cfg.sa2.n_centres)
+        self.register_buffer("centres1", c1, persistent=False)
+        self.register_buffer("centres2", c2, persistent=False)
+        self.sa1 = SetAbstraction(cfg.sa1.n_centres, cfg.sa1.radius, cfg.sa1.k, N_CLASSES, cfg.sa1.channels)
+        self.sa2 = SetAbstraction(cfg.sa2.n_centres, cfg.sa2.radius, cfg.sa2.k, cfg.sa1.channels[-1], cfg.sa2.channels)
+        self.sa3 = GlobalSetAbstraction(cfg.sa2.channels[-1], cfg.sa3)
+        self.q_encoder = mlp([cfg.dof, *cfg.q_encoder])
+        width = cfg.sa3[-1] + cfg.q_encoder[-1]
+        self.pose_encoder = mlp([12, *cfg.pose_encoder]) if cfg.kind in ("elmp", "bbox") else None
+        if self.pose_encoder is not None:
+            width += cfg.pose_encoder[-1]
+        self.tool_encoder = mlp([7, *cfg.tool_encoder]) if cfg.kind == "bbox" else None
+        if self.tool_encoder is not None:
+            width += cfg.tool_encoder[-1]
+        self.decoder = nn.Sequential(mlp([width, *cfg.decoder], norm="group"), nn.Linear(cfg.decoder[-1], cfg.dof))
+        self.register_buffer("action_scale", torch.full((cfg.dof,), 0.05))
+
+    def encode_points(self, points: torch.Tensor) -> torch.Tensor:
+        """points (B,N,4) xyz+class -> (B, sa3[-1])."""
+        xyz = points[..., :3]
+        onehot = nn.functional.one_hot(points[..., 3].round().long(), N_CLASSES).to(xyz.dtype)
+        xyz1, f1 = self.sa1(xyz, onehot, self.centres1)
+        xyz2, f2 = self.sa2(xyz1, f1, self.centres2)
+        return self.sa3(xyz2, f2)
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """obs: points (B,N,4), q_norm (B,7), pose (B,12), tool_box (B,7) -> Δq (B,7) radians."""
+        parts = [self.encode_points(obs["points"]), self.q_encoder(obs["q_norm"])]
+        if self.pose_encoder is not None:
+            parts.append(self.pose_encoder(obs["pose"]))
+        if self.tool_encoder is not None:
+            parts.append(self.tool_encoder(obs["tool_box"]))
+        return self.decoder(torch.cat(parts, -1)) * self.action_scale
+
+
+def count_parameters(net: nn.Module) -> int:
+    return sum(p.numel() for p in net.parameters())
+
+
+def flops_per_step(cfg: NetworkConfig) -> dict[str, int]:
+    """Multiply-add FLOPs (2 per MAC) of one forward at batch 1, by stage (dense layers only;
+    ball query and gathers are counted separately as ``ball_query`` distance evaluations × 8)."""
+
+    def dense(chans, rows):
+        return 2 * rows * sum(a * b for a, b in zip(chans[:-1], chans[1:]))
+
+    s1, s2 = cfg.sa1, cfg.sa2
+    out = {
+        "sa1": dense([3 + N_CLASSES, *s1.channels], s1.n_centres * s1.k),
+        "sa2": dense([3 + s1.channels[-1], *s2.channels], s2.n_centres * s2.k),
+        "sa3": dense([3 + s2.channels[-1], *cfg.sa3], s2.n_centres),
+        "q_encoder": dense([cfg.dof, *cfg.q_encoder], 1),
+    }
+    width = cfg.sa3[-1] + cfg.q_encoder[-1]
+    if cfg.kind in ("elmp", "bbox"):
+        out["pose_encoder"] = dense([12, *cfg.pose_encoder], 1)
+        width += cfg.pose_encoder[-1]
+    if cfg.kind == "bbox":
+        out["tool_encoder"] = dense([7, *cfg.tool_encoder], 1)
+        width += cfg.tool_encoder[-1]
+    out["decoder"] = dense([width, *cfg.decoder, cfg.dof], 1)
+    out["total"] = sum(out.values())
+    return out
+
+
+def ball_query_cost(cfg: NetworkConfig, n_points: int) -> int:
+    """Distance evaluations × 8 FLOPs of the two ball queries (the non-dense part)."""
+    return 8 * (cfg.sa1.n_centres * n_points + cfg.sa2.n_centres * cfg.sa1.n_centres)
+
+
+@dataclass
+class Policy:
+    """A network with the observation it expects: what a checkpoint restores."""
+
+    net: PolicyNet
+    builder: object  # ObservationBuilder
+    extras: dict = field(default_factory=dict)
+
+    @torch.no_grad()
+    def act(self, q: torch.Tensor, statics: dict[str, torch.Tensor]) -> torch.Tensor:
+        model = self.builder.model
+        frames = model.frames(q)
+        return self.net(self.builder.build(q, frames, statics))
+
+
+def set_action_scale(net: PolicyNet, deltas: np.ndarray) -> None:
+    """Per-joint std of expert increments (K, dof) → net.action_scale (floored at 1e-3 rad)."""
+    s = np.maximum(np.asarray(deltas, dtype=np.float64).reshape(-1, net.cfg.dof).std(0), 1e-3)
+    net.action_scale.copy_(torch.as_tensor(s, dtype=net.action_scale.dtype))

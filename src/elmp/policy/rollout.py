@@ -1,0 +1,111 @@
+"""Closed-loop rollout of a policy network on a batch of problems (no gradients).
+
+Each step: observation at q (robot points from FK) → Δq → q ← clamp(q + Δq, limits). A problem
+stops (its q is held) once its TCP is within ``pos_tol`` and ``rot_tol_deg`` of the target, or at
+``max_steps``. Used by BC validation here; the evaluation protocol (mesh checker, metrics) and
+APG's differentiable rollout build on the same step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class RolloutResult:
+    configurations: list[np.ndarray]  # per problem (T_i, dof): start, …, the step that reached
+    reached: np.ndarray  # (B,) bool: within tolerance before the step cap
+    position_error: np.ndarray  # (B,) m, at the last configuration
+    rotation_error_deg: np.ndarray  # (B,)
+    first_action_time_s: float  # statics + first observation + first forward, whole batch
+    total_time_s: float
+
+
+def pose_errors(T: torch.Tensor, T_target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """T, T_target (B,4,4) -> position error (B,) m and geodesic rotation error (B,) degrees."""
+    dp = (T[:, :3, 3] - T_target[:, :3, 3]).norm(dim=-1)
+    R = T[:, :3, :3].transpose(1, 2) @ T_target[:, :3, :3]
+    cos = ((R.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
+    return dp, torch.rad2deg(torch.arccos(cos))
+
+
+def target_matrices(problems, dtype=torch.float32, device="cpu") -> torch.Tensor:
+    return torch.as_tensor(np.stack([p.target.matrix for p in problems]), dtype=dtype, device=device)
+
+
+@torch.no_grad()
+def rollout(
+    net,
+    builder,
+    problems,
+    max_steps: int = 150,
+    pos_tol: float = 0.01,
+    rot_tol_deg: float = 15.0,
+    seed: int = 0,
+    statics: dict[str, torch.Tensor] | None = None,
+) -> RolloutResult:
+    """Roll ``net`` (a PolicyNet) out on ``problems`` with ``builder`` (its ObservationBuilder)."""
+    from elmp.policy.observation import stack_statics
+
+    model = builder.model
+    dt, dev = model.dtype, model.device
+    t0 = time.perf_counter()
+    if statics is None:
+        rng = np.random.default_rng(seed)
+        statics = stack_statics([builder.statics(p, rng) for p in problems], device=dev)
+    T_target = target_matrices(problems, dt, dev)
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=dt, device=dev)
+    B = len(problems)
+    lo, hi = model.lower.to(dt), model.upper.to(dt)
+    active = torch.ones(B, dtype=torch.bool, device=dev)
+    reached = torch.zeros(B, dtype=torch.bool, device=dev)
+    history = [q.clone()]
+    stop_at = np.full(B, max_steps, dtype=np.int64)
+    first_action = None
+    was_training = net.training
+    net.eval()
+    for step in range(max_steps + 1):
+        frames = model.frames(q)
+        dp, dr = pose_errors(model.tcp(frames), T_target)
+        now = active & (dp < pos_tol) & (dr < rot_tol_deg)
+        if bool(now.any()):
+            stop_at[now.cpu().numpy()] = step
+            reached |= now
+            active &= ~now
+        if step == max_steps or not bool(active.any()):
+            break
+        delta = net(builder.build(q, frames, statics))
+        if first_action is None:
+            first_action = time.perf_counter() - t0
+        q = torch.where(active[:, None], torch.clamp(q + delta.to(dt), lo, hi), q)
+        history.append(q.clone())
+    net.train(was_training)
+    H = torch.stack(history, 1).cpu().numpy()  # (B, steps+1, dof)
+    configs = [H[b, : min(stop_at[b], H.shape[1] - 1) + 1] for b in range(B)]
+    return RolloutResult(
+        configurations=configs,
+        reached=reached.cpu().numpy(),
+        position_error=dp.cpu().numpy(),
+        rotation_error_deg=dr.cpu().numpy(),
+        first_action_time_s=float(first_action or 0.0),
+        total_time_s=time.perf_counter() - t0,
+    )
+
+
+@torch.no_grad()
+def sphere_collisions(model, problems, configurations: list[np.ndarray]) -> np.ndarray:
+    """(B,) bool: does any waypoint of each path collide under the sphere model (env or self)?"""
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.robot.model import pack_tool_spheres
+
+    out = np.zeros(len(problems), dtype=bool)
+    for b, (p, c) in enumerate(zip(problems, configurations)):
+        q = torch.as_tensor(c, dtype=model.dtype, device=model.device)
+        scenes = pack_scenes([p.scene] * len(q), dtype=model.dtype, device=model.device)
+        tools = pack_tool_spheres([p.tool] * len(q), dtype=model.dtype, device=model.device)
+        out[b] = not bool(model.collision_free(q, scenes, tools).all())
+    return out

@@ -1,0 +1,315 @@
+"""Behaviour-cloning pre-training: ``train_bc(cfg) -> checkpoint`` and ``elmp train-bc``.
+
+Each step takes a batch of (trajectory k, step t) from an expert file, builds the observations
+in torch from the per-problem constants (``ExpertDataset.bank``) and FK at q_t — the same code
+APG and evaluation use —, and minimises the BC loss of SPEC §5 (:func:`elmp.training.losses.bc_loss`)
+with Adam, exponential learning-rate decay and gradient-norm clipping.
+
+Every ``val_every`` steps rank 0 rolls the policy out in closed loop on a small held-out problem
+set (seeds from ``val_seed``, a range the expert data never uses) and logs success (reached
+within 1 cm / 15° and collision-free under the sphere model). Logs: ``<log_dir>/metrics.csv``
+and TensorBoard (when installed). Checkpoints (``cfg.out``, and ``<out stem>.best.pt`` for the
+best validation success) hold everything to resume exactly: rerunning the same command continues
+from the last checkpoint with the same batches as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from elmp.errors import InputError
+
+CSV_FIELDS = (
+    "step", "epoch", "loss", "action", "fk", "grad_norm", "lr", "samples_per_s",
+    "val_success", "val_reached", "val_collision", "val_position_error",
+)  # fmt: skip
+
+
+@dataclass
+class BCConfig:
+    data: str
+    out: str
+    preset: str = "cpu"
+    kind: str = "elmp"  # elmp | mpinets | bbox
+    epochs: float = 1.0
+    max_steps: int | None = None  # overrides epochs
+    batch_size: int | None = None  # per rank; None: the preset's
+    lr: float = 1e-4
+    lr_decay: float = 0.5  # lr = lr0 · lr_decay^(step / lr_decay_steps)
+    lr_decay_steps: int = 20_000
+    grad_clip: float = 1.0
+    lambda_action: float = 1.0
+    lambda_fk: float = 1.0
+    amp: str = "auto"  # auto (bf16 on CUDA, off on CPU) | none | bf16 | fp16
+    seed: int = 0  # init, batch order
+    data_seed: int = 0  # observation constants (scene / tool point samples)
+    val_every: int = 1000
+    val_n: int = 32
+    val_seed: int = 8000
+    val_envs: tuple[str, ...] = ("tabletop", "cubby", "dresser")
+    val_steps: int = 100
+    val_problems: str | None = None  # a problem file instead of sampled ones
+    checkpoint_every: int = 500
+    log_dir: str | None = None  # default: <out stem>.logs
+    device: str = "cpu"
+    threads: int | None = None
+    progress: bool = True
+    resume: bool = True
+    init: str | None = None  # start from another checkpoint's weights
+
+    def __post_init__(self):
+        from elmp.policy.networks import KINDS
+
+        if self.kind not in KINDS:
+            raise InputError(f"kind {self.kind!r}; known: {KINDS}", "kind")
+        if self.amp not in ("auto", "none", "bf16", "fp16"):
+            raise InputError(f"amp {self.amp!r}; known: auto, none, bf16, fp16", "amp")
+        for name in ("lr", "epochs", "grad_clip"):
+            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
+                raise InputError(f"{name} must be a positive number, got {getattr(self, name)!r}", name)
+        self.val_envs = tuple(self.val_envs)
+
+
+def stem(path: str) -> str:
+    return path[:-3] if path.endswith(".pt") else path
+
+
+def amp_context(mode: str, device: str):
+    dev = torch.device(device).type
+    if mode == "auto":
+        mode = "bf16" if dev == "cuda" and torch.cuda.is_bf16_supported() else "none"
+    if mode == "none":
+        return nullcontext(), None
+    dtype = torch.bfloat16 if mode == "bf16" else torch.float16
+    scaler = torch.amp.GradScaler(dev) if mode == "fp16" else None
+    return torch.autocast(dev, dtype=dtype), scaler
+
+
+def validation_problems(cfg) -> list:
+    if cfg.val_problems:
+        from elmp.problems.io import load_problems
+
+        return list(load_problems(cfg.val_problems).problems)[: cfg.val_n]
+    from elmp.problems.sampling import sample_problems
+
+    per = [cfg.val_n // len(cfg.val_envs) + (i < cfg.val_n % len(cfg.val_envs)) for i in range(len(cfg.val_envs))]
+    out = []
+    for i, (env, n) in enumerate(zip(cfg.val_envs, per)):
+        if n:
+            out += sample_problems(env, n, seed=cfg.val_seed + i)
+    return out
+
+
+def validate(net, builder, problems, max_steps: int, seed: int = 0) -> dict:
+    from elmp.policy.rollout import rollout, sphere_collisions
+
+    r = rollout(net, builder, problems, max_steps=max_steps, seed=seed)
+    col = sphere_collisions(builder.model, problems, r.configurations)
+    return {
+        "val_success": float(np.mean(r.reached & ~col)),
+        "val_reached": float(np.mean(r.reached)),
+        "val_collision": float(np.mean(col)),
+        "val_position_error": float(np.median(r.position_error)),
+    }
+
+
+class _Log:
+    """metrics.csv (rows past a resumed step are dropped, so a restart duplicates nothing) and TB."""
+
+    def __init__(self, log_dir: str, start_step: int):
+        os.makedirs(log_dir, exist_ok=True)
+        self.path = os.path.join(log_dir, "metrics.csv")
+        rows = []
+        if os.path.exists(self.path):
+            with open(self.path, newline="") as f:
+                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= start_step]
+        tmp = self.path + ".tmp"
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, CSV_FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, self.path)
+        self.f = open(self.path, "a", newline="")
+        self.w = csv.DictWriter(self.f, CSV_FIELDS)
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(log_dir, purge_step=start_step + 1)
+        except ImportError:  # tensorboard is optional (pip install tensorboard)
+            self.tb = None
+
+    def row(self, r: dict) -> None:
+        self.w.writerow({k: r.get(k, "") for k in CSV_FIELDS})
+        self.f.flush()
+        if self.tb is not None:
+            for k, v in r.items():
+                if k != "step" and isinstance(v, float):
+                    self.tb.add_scalar(k, v, r["step"])
+
+    def close(self) -> None:
+        self.f.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def train_bc(cfg: BCConfig) -> dict:
+    """Train (or resume) a policy by behaviour cloning; returns the final checkpoint dict."""
+    from elmp.data.dataset import ExpertDataset
+    from elmp.policy.networks import PolicyNet, set_action_scale
+    from elmp.presets import get_preset
+    from elmp.robot.model import RobotModel
+    from elmp.training.checkpoint import load_checkpoint, save_checkpoint
+    from elmp.training.distributed import EpochSampler, setup
+    from elmp.training.losses import bc_loss
+
+    if not os.path.exists(cfg.data):
+        raise InputError(f"expert data {cfg.data} does not exist", "data")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    d = setup(cfg.device)
+    device = cfg.device if not str(cfg.device).startswith("cuda") or d.world == 1 else f"cuda:{d.local_rank}"
+    preset = get_preset(cfg.preset)
+    net_cfg = preset.network(cfg.kind)
+    model = RobotModel(dtype=torch.float32, device=device)
+    ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=cfg.kind != "bbox", model=model)
+    builder = ds.builder
+    if d.main:
+        bank = ds.bank(progress=cfg.progress)
+    d.barrier()
+    if not d.main:
+        bank = ds.bank()
+    bank = {k: v.to(device) for k, v in bank.items()}
+    traj = torch.as_tensor(ds.trajectories, dtype=torch.float32, device=device)  # (K,T,dof)
+
+    torch.manual_seed(cfg.seed)
+    net = PolicyNet(net_cfg, builder.segments).to(device)
+    set_action_scale(net, np.diff(ds.trajectories, axis=1))
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    step, best = 0, -1.0
+    if cfg.resume and os.path.exists(cfg.out):
+        ck = load_checkpoint(cfg.out, map_location=device)
+        if ck.get("stage") != "bc" or ck["network"] != net_cfg.to_dict():
+            raise InputError(f"{cfg.out} holds another run (stage/network differ); pass a new --out", "out")
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        step, best = int(ck["step"]), float(ck.get("metrics", {}).get("best_val_success", -1.0))
+        torch.set_rng_state(ck["rng"])
+    elif cfg.init:
+        ck = load_checkpoint(cfg.init, map_location=device)
+        net.load_state_dict(ck["model"])
+    ddp = net
+    if d.world > 1:
+        ddp = torch.nn.parallel.DistributedDataParallel(net, device_ids=[d.local_rank] if "cuda" in device else None)
+
+    bs = cfg.batch_size or preset.bc_batch_size
+    sampler = EpochSampler(len(ds), bs, cfg.seed, d.rank, d.world)
+    total = cfg.max_steps if cfg.max_steps is not None else math.ceil(cfg.epochs * sampler.batches_per_epoch)
+    amp, scaler = amp_context(cfg.amp, device)
+    val_set = validation_problems(cfg) if d.main and cfg.val_n > 0 else []
+    log = _Log(cfg.log_dir or stem(cfg.out) + ".logs", step) if d.main else None
+    T1 = ds.T - 1
+
+    def payload(metrics: dict) -> dict:
+        return {
+            "stage": "bc",
+            "step": step,
+            "epoch": step / sampler.batches_per_epoch,
+            "network": net_cfg.to_dict(),
+            "preset": preset.name,
+            "observation": asdict(preset.observation),
+            "tool_points": cfg.kind != "bbox",
+            "config": asdict(cfg),
+            "normalisation": {
+                "lower": model.lower.tolist(),
+                "upper": model.upper.tolist(),
+                "action_scale": net.action_scale.tolist(),
+            },
+            "model": net.state_dict(),
+            "optimizer": opt.state_dict(),
+            "rng": torch.get_rng_state(),
+            "metrics": dict(metrics, best_val_success=best),
+            "data": {"path": os.path.abspath(cfg.data), "trajectories": ds.K, "samples": len(ds)},
+        }
+
+    progress = None
+    if d.main and cfg.progress:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        progress = Progress(
+            TextColumn("BC"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+            TimeRemainingColumn(),
+        )  # fmt: skip
+        progress.start()
+        task = progress.add_task("bc", total=total, completed=step, info="")
+    metrics: dict = {}
+    t_last, n_last = time.perf_counter(), 0
+    try:
+        while step < total:
+            epoch, idx = sampler.batch(step)
+            idx = idx.to(device)
+            k, t = idx // T1, idx % T1
+            q, q_next = traj[k, t], traj[k, t + 1]
+            st = {name: v[k] for name, v in bank.items()}
+            lr = cfg.lr * cfg.lr_decay ** (step / cfg.lr_decay_steps)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            with amp:
+                obs = builder.build(q, model.frames(q), st)
+                delta = ddp(obs)
+            losses = bc_loss(model, q, delta.float(), q_next, st["tool_spheres"], cfg.lambda_action, cfg.lambda_fk)
+            opt.zero_grad(set_to_none=True)
+            if scaler is not None:
+                scaler.scale(losses["loss"]).backward()
+                scaler.unscale_(opt)
+            else:
+                losses["loss"].backward()
+            gn = torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
+            if scaler is not None:
+                scaler.step(opt)
+                scaler.update()
+            else:
+                opt.step()
+            step += 1
+            n_last += bs * d.world
+            if not d.main:
+                continue
+            row = {"step": step, "epoch": round(step / sampler.batches_per_epoch, 4), "lr": lr,
+                   **{k_: float(v.detach()) for k_, v in losses.items()}, "grad_norm": float(gn)}  # fmt: skip
+            last = step == total
+            if cfg.val_n > 0 and (step % cfg.val_every == 0 or last):
+                metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed)
+                row.update(metrics)
+                if metrics["val_success"] > best:
+                    best = metrics["val_success"]
+                    save_checkpoint(stem(cfg.out) + ".best.pt", payload(metrics))
+            if step % 50 == 0 or last:
+                now = time.perf_counter()
+                row["samples_per_s"] = n_last / (now - t_last)
+                t_last, n_last = now, 0
+            log.row(row)
+            if step % cfg.checkpoint_every == 0 or last:
+                save_checkpoint(cfg.out, payload(metrics))
+            if progress is not None:
+                info = f"loss {row['loss']:.4f}"
+                if "samples_per_s" in row:
+                    info += f"  {row['samples_per_s']:.0f} samples/s"
+                if metrics:
+                    info += f"  val {metrics['val_success']:.0%}"
+                progress.update(task, completed=step, info=info)
+    finally:
+        if progress is not None:
+            progress.stop()
+        if log is not None:
+            log.close()
+    out = payload(metrics)
+    d.barrier()
+    d.close()
+    return out

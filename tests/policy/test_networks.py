@@ -1,0 +1,102 @@
+"""Policy networks: shapes, gradient flow to every parameter, golden outputs, sizes."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+from elmp.policy.networks import KINDS, NetworkConfig, PolicyNet, count_parameters, flops_per_step
+from elmp.presets import get_preset
+
+GOLDEN = Path(__file__).parents[1] / "fixtures" / "golden_policy.json"
+
+
+def synthetic_obs(segments, B=3, seed=0, dtype=torch.float64):
+    """A fixed-seed observation independent of the robot model and the samplers."""
+    g = torch.Generator().manual_seed(seed)
+    n = sum(segments)
+    xyz = torch.rand(B, n, 3, generator=g, dtype=dtype) * torch.tensor([1.2, 1.6, 1.0], dtype=dtype)
+    xyz -= torch.tensor([0.0, 0.8, 0.0], dtype=dtype)
+    cls = torch.cat([torch.full((s,), float(c), dtype=dtype) for c, s in enumerate(segments)])
+    return {
+        "points": torch.cat([xyz, cls.expand(B, -1)[..., None]], -1),
+        "q_norm": torch.rand(B, 7, generator=g, dtype=dtype) * 2 - 1,
+        "pose": torch.rand(B, 12, generator=g, dtype=dtype),
+        "tool_box": torch.rand(B, 7, generator=g, dtype=dtype),
+    }
+
+
+def cpu_net(kind, seed=0, dtype=torch.float64):
+    p = get_preset("cpu")
+    o = p.observation
+    segments = (o.n_robot, o.n_scene, o.n_target)
+    torch.manual_seed(seed)
+    return PolicyNet(p.network(kind), segments).to(dtype), segments
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_forward_and_gradient_reaches_every_parameter(kind):
+    net, seg = cpu_net(kind)
+    obs = synthetic_obs(seg)
+    obs["points"].requires_grad_(True)
+    out = net(obs)
+    assert out.shape == (3, 7) and torch.isfinite(out).all()
+    out.square().sum().backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, f"no gradient reaches {name}"
+    assert obs["points"].grad[..., :3].abs().sum() > 0  # APG needs d(out)/d(points)
+
+
+def test_kinds_differ_in_what_they_read():
+    seg_obs = None
+    for kind in KINDS:
+        net, seg = cpu_net(kind)
+        seg_obs = seg_obs or synthetic_obs(seg)
+        a = net(seg_obs)
+        changed = dict(seg_obs, pose=seg_obs["pose"] + 1.0)
+        moved_pose = not torch.allclose(a, net(changed))
+        changed = dict(seg_obs, tool_box=seg_obs["tool_box"] + 1.0)
+        moved_box = not torch.allclose(a, net(changed))
+        assert moved_pose == (kind in ("elmp", "bbox"))  # MπNets-style: the target only as points
+        assert moved_box == (kind == "bbox")
+
+
+def _golden_values():
+    out = {}
+    for kind in KINDS:
+        net, seg = cpu_net(kind, seed=123)
+        with torch.no_grad():
+            out[kind] = net(synthetic_obs(seg, seed=7)).tolist()
+    return out
+
+
+def test_golden_outputs():
+    """A fixed-seed input through each network at a fixed-seed init equals the stored outputs:
+    a silent change of an op (ball query order, grouping, norm, init) fails here.
+    Regenerate deliberately with ELMP_REGEN_GOLDEN=1 and say why in the commit."""
+    values = _golden_values()
+    if os.environ.get("ELMP_REGEN_GOLDEN") == "1":
+        GOLDEN.write_text(json.dumps({"torch": torch.__version__, "outputs": values}, indent=1) + "\n")
+    stored = json.loads(GOLDEN.read_text())["outputs"]
+    for kind in KINDS:
+        torch.testing.assert_close(torch.tensor(values[kind]), torch.tensor(stored[kind]), rtol=1e-6, atol=1e-9)
+
+
+def test_sizes_match_the_spec():
+    paper = get_preset("paper").network("elmp")
+    f = flops_per_step(paper)
+    assert 3.0e9 < f["total"] < 3.5e9  # SPEC §8: a paper-size PointNet++ forward is ~3.3 GFLOP
+    cpu = flops_per_step(get_preset("cpu").network("elmp"))["total"]
+    assert f["total"] / cpu > 30
+    o = get_preset("paper").observation
+    net = PolicyNet(paper, (o.n_robot, o.n_scene, o.n_target))
+    assert len(net.centres1) == 512 and len(net.centres2) == 128
+    assert 15e6 < count_parameters(net) < 25e6
+
+
+def test_config_round_trip():
+    cfg = get_preset("cpu").network("bbox")
+    assert NetworkConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg

@@ -1,0 +1,111 @@
+"""Observations: layout, what each segment holds, FPS-ordered prefixes, gradients through FK."""
+
+import numpy as np
+import pytest
+import torch
+
+from elmp.policy.observation import ROBOT, SCENE, TARGET, ObservationBuilder, fps_order, rank_interleave, stack_statics
+from elmp.presets import get_preset
+
+
+@pytest.fixture(scope="module")
+def setup(model):
+    from elmp.problems.sampling import sample_problems
+
+    obs = get_preset("cpu").observation
+    probs = sample_problems("cubby", 2, seed=9301) + sample_problems("tabletop", 1, seed=9302, tool="none")
+    return obs, probs, ObservationBuilder(model, obs), ObservationBuilder(model, obs, tool_points=False)
+
+
+def build(builder, probs, q=None, seed=0):
+    model = builder.model
+    st = stack_statics([builder.statics(p, np.random.default_rng([seed, i])) for i, p in enumerate(probs)])
+    if q is None:
+        q = torch.as_tensor(np.stack([p.start for p in probs]), dtype=model.dtype)
+    return builder.build(q, model.frames(q), st), st, q
+
+
+def test_layout_and_segment_contents(setup, model):
+    obs, probs, builder, _ = setup
+    o, st, q = build(builder, probs)
+    pts = o["points"]
+    assert pts.shape == (3, obs.total, 4)
+    cls = pts[0, :, 3]
+    assert (cls[: obs.n_robot] == ROBOT).all() and (cls[obs.n_robot : -obs.n_target] == SCENE).all()
+    assert (cls[-obs.n_target :] == TARGET).all()
+    assert o["q_norm"].abs().max() <= 1 and o["pose"].shape == (3, 12) and o["tool_box"].shape == (3, 7)
+    frames = model.frames(q)
+    for b, p in enumerate(probs):
+        xyz = pts[b, :, :3].numpy()
+        assert np.abs(p.scene.sdf(xyz[obs.n_robot : -obs.n_target])).max() < 2e-3  # on the obstacles
+        robot = xyz[: obs.n_robot]
+        if p.tool is None:
+            ref = model.surface.points(frames[b : b + 1], obs.n_robot)[0].numpy()
+            np.testing.assert_allclose(np.sort(robot, 0), np.sort(ref, 0), atol=1e-9)  # all on the links
+            assert o["tool_box"][b].abs().sum() == 0
+        else:
+            T = frames[b, model.tcp_index].numpy()
+            local = (robot - T[:3, 3]) @ T[:3, :3]
+            on_tool = np.abs(p.tool.sdf(local)) < 2e-3  # 2 mm: points near hidden faces the sampler keeps
+            assert on_tool.sum() >= obs.n_tool  # the tool's points ride on the TCP
+            assert o["tool_box"][b, 0] == 1
+        Tt = p.target.matrix
+        tgt = (xyz[-obs.n_target :] - Tt[:3, 3]) @ Tt[:3, :3]  # in the target TCP frame
+        np.testing.assert_allclose(o["pose"][b, :3].numpy(), Tt[:3, 3], atol=1e-6)
+        assert np.linalg.norm(tgt.mean(0)) < 0.3
+
+
+def test_bbox_observation_has_no_tool_points(setup, model):
+    obs, probs, _, builder = setup
+    o, _, q = build(builder, probs[:1])
+    assert probs[0].tool is not None
+    ref = model.surface.points(model.frames(q), obs.n_robot)[0].numpy()
+    np.testing.assert_allclose(np.sort(o["points"][0, : obs.n_robot, :3].numpy(), 0), np.sort(ref, 0), atol=1e-9)
+    assert o["tool_box"][0, 0] == 1  # the tool is given as its box instead
+
+
+def test_robot_points_are_differentiable_in_q(setup):
+    _, probs, builder, _ = setup
+    q = torch.as_tensor(np.asarray(probs[0].start)[None], dtype=torch.float64).requires_grad_(True)
+
+    def f(q):
+        return build(builder, probs[:1], q)[0]["points"][:, ::100, :3]
+
+    assert torch.autograd.gradcheck(f, (q,), eps=1e-6, atol=1e-6)
+
+
+def test_segments_are_in_spread_order(setup):
+    obs, probs, builder, _ = setup
+    o, _, _ = build(builder, probs[:1])
+    xyz = o["points"][0, :, :3]
+
+    def min_gap(p):  # mean nearest-neighbour distance
+        d = torch.cdist(p, p) + torch.eye(len(p)) * 1e9
+        return d.min(1).values.mean()
+
+    scene = xyz[obs.n_robot : obs.n_robot + obs.n_scene]
+    robot = xyz[: obs.n_robot]
+    g = torch.Generator().manual_seed(0)
+    for seg in (scene, robot):
+        rand = seg[torch.randperm(len(seg), generator=g)[:64]]
+        assert min_gap(seg[:64]) > 1.3 * min_gap(rand)  # a prefix is spread, a random subset is not
+
+
+def test_fps_order_and_rank_interleave():
+    x = np.random.default_rng(0).random((500, 3))
+    y = fps_order(x, 300, np.random.default_rng(1), n_fps=20)
+    assert len(y) == 300 and len({tuple(r) for r in y}) == 300
+    assert (y[0] == x[0]).all()
+    order = rank_interleave([30, 10])
+    assert sorted(order.tolist()) == list(range(40))
+    first = order[:8]
+    assert (first < 30).sum() == 6 and (first >= 30).sum() == 2  # prefixes keep the 3:1 ratio
+
+
+def test_statics_are_deterministic_under_their_seed(setup):
+    _, probs, builder, _ = setup
+    a = builder.statics(probs[0], np.random.default_rng(5))
+    b = builder.statics(probs[0], np.random.default_rng(5))
+    c = builder.statics(probs[0], np.random.default_rng(6))
+    np.testing.assert_array_equal(a.scene, b.scene)
+    assert not np.array_equal(a.scene, c.scene)

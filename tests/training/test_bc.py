@@ -1,0 +1,139 @@
+"""BC training on a small real expert file: loss goes down, exact save/load, exact resume, DDP."""
+
+import csv
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+import torch
+
+from elmp.errors import InputError
+from elmp.training.bc import BCConfig, train_bc
+from elmp.training.checkpoint import load_checkpoint, policy_from_checkpoint
+
+
+def cfg(data, out, **kw):
+    base = dict(data=str(data), out=str(out), val_n=0, progress=False, lr=1e-3, checkpoint_every=1000)
+    base.update(kw)
+    return BCConfig(**base)
+
+
+def rows(out):
+    with open(str(out)[:-3] + ".logs/metrics.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def full_batch_run(generated, tmp_path_factory):
+    """Three full-batch steps (every sample in each batch), with one validation rollout."""
+    from elmp.data.dataset import ExpertDataset
+
+    n = len(ExpertDataset(str(generated[0])))
+    out = tmp_path_factory.mktemp("bc") / "bc.pt"
+    ck = train_bc(cfg(generated[0], out, max_steps=3, batch_size=n, val_n=2, val_every=3, val_steps=5, lr=1e-4))
+    return out, ck
+
+
+def test_two_steps_lower_the_loss(full_batch_run):
+    out, ck = full_batch_run
+    r = rows(out)
+    assert [int(x["step"]) for x in r] == [1, 2, 3]
+    loss = [float(x["loss"]) for x in r]  # each row: the loss before that step's update
+    assert loss[2] < loss[0], loss
+    assert 0.0 <= float(r[2]["val_success"]) <= 1.0 and r[2]["val_position_error"] != ""
+    assert ck["step"] == 3 and os.path.exists(str(out)[:-3] + ".best.pt")
+
+
+def test_checkpoint_round_trip_is_exact(full_batch_run, generated):
+    from elmp.data.dataset import ExpertDataset
+    from elmp.policy.observation import stack_statics
+
+    out, ck = full_batch_run
+    disk = load_checkpoint(str(out))
+    for k, v in ck["model"].items():
+        assert torch.equal(v, disk["model"][k]), k
+    assert disk["config"]["data"] == str(generated[0]) and disk["normalisation"]["action_scale"]
+    assert disk["code_version"]["package"] and disk["observation"]["n_scene"] == 2048
+    net_a, builder = policy_from_checkpoint(ck)
+    net_b, _ = policy_from_checkpoint(str(out))
+    ds = ExpertDataset(str(generated[0]))
+    st = stack_statics([ds.statics(0), ds.statics(1)])
+    q = torch.as_tensor(ds.trajectories[:2, 5], dtype=torch.float32)
+    obs = builder.build(q, builder.model.frames(q), st)
+    with torch.no_grad():
+        assert torch.equal(net_a(obs), net_b(obs))
+
+
+def test_resume_continues_exactly(generated, tmp_path):
+    a = train_bc(cfg(generated[0], tmp_path / "a.pt", max_steps=4, batch_size=16))
+    train_bc(cfg(generated[0], tmp_path / "b.pt", max_steps=2, batch_size=16))
+    b = train_bc(cfg(generated[0], tmp_path / "b.pt", max_steps=4, batch_size=16))  # resumes at step 2
+    for k, v in a["model"].items():
+        assert torch.equal(v, b["model"][k]), k
+    assert [int(x["step"]) for x in rows(tmp_path / "b.pt")] == [1, 2, 3, 4]
+    assert [x["loss"] for x in rows(tmp_path / "a.pt")] == [x["loss"] for x in rows(tmp_path / "b.pt")]
+
+
+def test_bad_inputs_are_named(generated, tmp_path):
+    with pytest.raises(InputError) as e:
+        train_bc(cfg(tmp_path / "missing.h5", tmp_path / "x.pt"))
+    assert e.value.field == "data"
+    with pytest.raises(InputError) as e:
+        cfg(generated[0], tmp_path / "x.pt", kind="transformer")
+    assert e.value.field == "kind"
+    with pytest.raises(InputError) as e:
+        cfg(generated[0], tmp_path / "x.pt", lr=float("nan"))
+    assert e.value.field == "lr"
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError) as e:
+        load_checkpoint(str(junk))
+    assert e.value.field == "checkpoint"
+    train_bc(cfg(generated[0], tmp_path / "m.pt", max_steps=1, batch_size=8))
+    with pytest.raises(InputError) as e:  # resuming a different network into the same file
+        train_bc(cfg(generated[0], tmp_path / "m.pt", max_steps=2, batch_size=8, kind="mpinets"))
+    assert e.value.field == "out"
+
+
+def test_cli_train_bc(generated, tmp_path, capsys):
+    from elmp.cli import main
+
+    out = tmp_path / "cli.pt"
+    argv = ["train-bc", "--data", str(generated[0]), "--out", str(out), "--max-steps", "2", "--batch-size", "8",
+            "--val-n", "0", "--kind", "bbox", "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    assert "trained bbox (cpu) to step 2" in capsys.readouterr().out
+    assert load_checkpoint(str(out))["tool_points"] is False
+    assert main(["train-bc", "--data", str(tmp_path / "nope.h5"), "--out", str(out)]) == 2
+
+
+def test_ddp_two_ranks_hold_identical_weights(generated, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(
+        textwrap.dedent(f"""
+        import os, torch
+        from elmp.training.bc import BCConfig, train_bc
+        ck = train_bc(BCConfig(data={str(generated[0])!r}, out={str(tmp_path / "ddp.pt")!r}, max_steps=3,
+                               batch_size=8, val_n=0, progress=False, lr=1e-3))
+        torch.save(ck["model"], {str(tmp_path)!r} + f"/rank{{os.environ['RANK']}}.pt")
+    """)
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_PORT")}
+    env["OMP_NUM_THREADS"] = "1"
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
+    r = subprocess.run([*torchrun, str(script)], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    w0, w1 = (torch.load(tmp_path / f"rank{i}.pt", weights_only=True) for i in range(2))
+    for k in w0:
+        assert torch.equal(w0[k], w1[k]), k
+    ck = load_checkpoint(str(tmp_path / "ddp.pt"))
+    assert ck["step"] == 3 and ck["data"]["trajectories"] >= 5
+    torch.manual_seed(0)  # train_bc's init under seed 0: training moved the weights
+    from elmp.policy.networks import PolicyNet
+    from elmp.presets import get_preset
+
+    p = get_preset("cpu")
+    init = PolicyNet(p.network("elmp"), (p.observation.n_robot, p.observation.n_scene, p.observation.n_target))
+    assert any(not torch.equal(v, w0[k]) for k, v in init.state_dict().items() if k != "action_scale")
