@@ -1,7 +1,15 @@
 import numpy as np
 import pytest
 
-GENERATED_SPEC = ("mixed", 8, 7)  # env, n, seed of the `generated` expert file
+GENERATED_SPEC = ("mixed", 8, 7)
+
+
+def pytest_configure(config):
+    # the tests run small tensors: one intra-op thread is faster than two that spin against each
+    # other (and against whatever else the 2-core machine runs); up to 10x on a loaded machine
+    import torch
+
+    torch.set_num_threads(1)  # env, n, seed of the `generated` expert file
 
 
 @pytest.fixture(scope="session")

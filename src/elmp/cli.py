@@ -148,10 +148,206 @@ def cmd_train_bc(args) -> int:
     return 0
 
 
+def cmd_finetune(args) -> int:
+    from elmp.training.apg import APGConfig, APGLossWeights, train_apg
+
+    if not args.env and not args.problems:
+        raise InputError("give --env FAMILY... or --problems FILE", "env")
+    w = APGLossWeights(
+        w_target=args.w_target, w_col=args.w_col, w_smooth=args.w_smooth, w_cartesian=args.w_cartesian,
+        epsilon=args.epsilon,
+    )  # fmt: skip
+    cfg = APGConfig(
+        out=args.out, envs=tuple(args.env or ()), problems=args.problems, horizon=args.horizon,
+        batch_size=args.batch_size, max_steps=args.max_steps, lr=args.lr, lr_decay=args.lr_decay,
+        lr_decay_steps=args.lr_decay_steps, weights=w, preset=args.preset, seed=args.seed, tool=args.tool,
+        hard_fraction=args.hard_fraction, amp=args.amp, checkpoint_steps=not args.no_activation_checkpointing,
+        val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
+        checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
+        progress=not args.quiet, resume=not args.restart,
+    )  # fmt: skip
+    t0 = time.perf_counter()
+    ck = train_apg(cfg, args.checkpoint)
+    if int(os.environ.get("RANK", "0")) == 0:
+        m = ck.get("metrics", {})
+        val = f", validation success {m['val_success']:.1%}" if "val_success" in m else ""
+        print(f"APG fine-tuned to step {ck['step']} in {time.perf_counter() - t0:.0f} s{val}; checkpoint {cfg.out}")
+    return 0
+
+
 def cmd_view(args) -> int:
     from elmp.viz.viewer import main_view
 
     return main_view(args.traj, args.problems, args.html, args.host, args.port, args.spheres)
+
+
+def _eval_planner(args):
+    """The planner of ``plan`` / ``evaluate`` from --planner / --checkpoint and their options."""
+    from elmp.evaluation.planners import get_planner
+
+    if args.planner and args.checkpoint:
+        raise InputError("give --planner NAME or --checkpoint CKPT, not both", "--checkpoint/--planner")
+    if not args.planner and not args.checkpoint:
+        raise InputError(
+            "give --planner NAME (rrtconnect, aitstar, bitstar, optimizer, mpc) or --checkpoint CKPT "
+            "(no checkpoint ships with elmp yet, so a learned policy needs an explicit one)",
+            "--checkpoint",
+        )
+    for flag, v in (("--workers", args.workers), ("--batch-size", args.batch_size), ("--max-steps", args.max_steps)):
+        if v is not None and v < 1:
+            raise InputError(f"must be >= 1, got {v}", flag)
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise InputError(f"must be positive, got {args.time_limit}", "--time-limit")
+    if args.checkpoint:
+        for flag, v in (("--workers", args.workers), ("--time-limit", args.time_limit)):
+            if v is not None:
+                raise InputError("applies to the classical planners only (a policy takes --batch-size)", flag)
+        return get_planner(checkpoint=args.checkpoint, batch_size=args.batch_size, max_steps=args.max_steps,
+                           device=args.device, threads=args.threads)  # fmt: skip
+    from elmp.evaluation.planners import OMPL_NAMES, PLANNER_NAMES
+
+    if args.planner not in PLANNER_NAMES:
+        raise InputError(f"unknown planner {args.planner!r}; known: {', '.join(PLANNER_NAMES)}", "--planner")
+    for flag, v in (("--batch-size", args.batch_size), ("--max-steps", args.max_steps)):
+        if v is not None:
+            raise InputError("applies to learned policies (--checkpoint) only", flag)
+    if args.time_limit is not None and args.planner not in OMPL_NAMES + ("optimizer",):
+        raise InputError(f"{args.planner} has no time budget", "--time-limit")
+    return get_planner(args.planner, workers=args.workers, time_limit=args.time_limit)
+
+
+def _eval_progress(quiet: bool, n: int, label: str):
+    """(context manager, progress(stage, done, total)) for plan / evaluate; a no-op when quiet."""
+    import contextlib
+
+    if quiet:
+        return contextlib.nullcontext(), None
+    bar = _progress(n, label)
+    tasks = {}
+    t0 = time.perf_counter()
+
+    def tick(stage, done, total):
+        if stage not in tasks:
+            tasks[stage] = bar.add_task(stage, total=total, rate="")
+        el = time.perf_counter() - t0
+        bar.update(tasks[stage], completed=done, rate=f"{stage} {done / el:.2f}/s" if el > 0 else "")
+
+    return bar, tick
+
+
+def _load_eval_problems(path: str):
+    from elmp.problems.io import load_problems
+
+    ps = load_problems(path)
+    if not ps.problems:
+        raise InputError("the problem file holds no problems", "--problems")
+    return ps.problems
+
+
+def cmd_plan(args) -> int:
+    from elmp.evaluation.runner import write_trajectories
+
+    problems = _load_eval_problems(args.problems)
+    if args.index is not None:
+        if not 0 <= args.index < len(problems):
+            raise InputError(f"out of range: {args.problems} holds {len(problems)} problems (0-{len(problems) - 1})",
+                             "--index")  # fmt: skip
+        indices = [args.index]
+        problems = [problems[args.index]]
+    else:
+        indices = list(range(len(problems)))
+    planner = _eval_planner(args)
+    ctx, tick = _eval_progress(args.quiet, len(problems), f"planning ({planner.name})")
+    t0 = time.perf_counter()
+    with ctx:
+        trajs = planner.plan_many(problems, seed=args.seed, progress=None if tick is None else
+                                  (lambda k: tick("plan", k, len(problems))), indices=indices)  # fmt: skip
+    wall = time.perf_counter() - t0
+    write_trajectories(args.out, trajs)
+    ok = sum(bool(t.extras.get("success")) for t in trajs)
+    times = [t.planning_time_s for t in trajs if t.planning_time_s is not None]
+    mean_t = f", mean solution time {sum(times) / len(times):.3f} s" if times else ""
+    print(f"{planner.name}: planned {len(trajs)} problem(s), {ok} reported success{mean_t}; "
+          f"{wall:.1f} s wall; wrote {args.out}")  # fmt: skip
+    if len(trajs) == 1 and not trajs[0].extras.get("success"):
+        print(f"  {trajs[0].problem_id}: {trajs[0].extras.get('reason')}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from elmp.evaluation.runner import evaluate, metrics_document, summary_table, write_metrics, write_records
+
+    problems = _load_eval_problems(args.problems)
+    planner = _eval_planner(args)
+    ctx, tick = _eval_progress(args.quiet, len(problems), f"evaluating {planner.name}")
+    with ctx:
+        ev = evaluate(problems, planner, seed=args.seed, workers=args.workers, progress=tick)
+    doc = metrics_document(ev, problems_path=args.problems, seed=args.seed)
+    write_metrics(args.json, doc)
+    if args.records:
+        write_records(args.records, ev.records)
+    if args.trajectories:
+        from elmp.evaluation.runner import write_trajectories
+
+        write_trajectories(args.trajectories, ev.trajectories)
+    print(summary_table(doc))
+    if doc["heldout_fraction"] < 1.0:
+        print(f"note: {1 - doc['heldout_fraction']:.0%} of the problems do not carry held-out seeds "
+              "(see elmp benchmark-sets)")  # fmt: skip
+    print(f"wrote {args.json}" + (f" and {args.records}" if args.records else ""))
+    return 0
+
+
+def cmd_report(args) -> int:
+    from elmp.evaluation.report import write_report
+
+    written = write_report(args.metrics, args.out, labels=args.labels, plots=not args.no_plots)
+    print(f"wrote {written[0]} and {len(written) - 1} plot(s) to {args.out} from {len(args.metrics)} metrics file(s)")
+    return 0
+
+
+def cmd_benchmark_sets(args) -> int:
+    from elmp.evaluation.benchmark_sets import SETS, write_benchmark_sets
+
+    sets = args.sets or list(SETS)
+    n_total = args.n_per_env * sum(len(SETS.get(s, ())) for s in sets)
+    command = " ".join(["elmp", "benchmark-sets"] + sys.argv[2:]) if sys.argv[1:2] == ["benchmark-sets"] else None
+    t0 = time.perf_counter()
+    if args.quiet or n_total == 0:
+        m = write_benchmark_sets(args.out, args.n_per_env, args.seed, sets, args.workers, command=command)
+    else:
+        with _progress(n_total, "sampling benchmark sets") as bar:
+            task = bar.add_task("sample", total=n_total, rate="")
+
+            def tick(k, total):
+                el = time.perf_counter() - t0
+                bar.update(task, completed=k, rate=f"{1000 * el / k:.0f} ms/problem")
+
+            m = write_benchmark_sets(args.out, args.n_per_env, args.seed, sets, args.workers, tick, command)
+    for s in m["sets"]:
+        seeds = ", ".join(f"{p['env']} {p['seed']}" for p in s["parts"])
+        print(f"  {s['file']:<13} {s['n']:>5} problems ({seeds})")
+    print(f"wrote {len(m['sets'])} held-out set(s), README.md and manifest.json to {args.out} "
+          f"in {time.perf_counter() - t0:.0f} s")  # fmt: skip
+    return 0
+
+
+def _add_planner_options(s) -> None:
+    g = s.add_argument_group("planner (one of --planner / --checkpoint)")
+    g.add_argument("--planner", help="rrtconnect, aitstar (bitstar if the OMPL build lacks AIT*), bitstar, optimizer, "
+                   "mpc")  # fmt: skip
+    g.add_argument("--checkpoint", help="a learned policy's checkpoint (.pt); required for policies: none ships yet")
+    g.add_argument("--time-limit", type=float, help="budget per problem (s): OMPL planners (default 5) and the "
+                   "optimizer (default 20)")  # fmt: skip
+    g.add_argument("--workers", type=int, help="worker processes of the classical planners (default 1, so per-problem "
+                   "times are not shared)")  # fmt: skip
+    g.add_argument("--batch-size", type=int, help="policies: problems rolled out together (default 1: honest "
+                   "per-problem times; more: throughput, each problem reports its batch's times)")  # fmt: skip
+    g.add_argument("--max-steps", type=int, help="policies: rollout step cap (default 150)")
+    g.add_argument("--device", default="cpu", help="policies: torch device")
+    g.add_argument("--threads", type=int, help="policies: torch threads while planning")
+    s.add_argument("--seed", type=int, default=0, help="run seed; problem i is planned with a seed from (seed, i)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -242,6 +438,46 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_train_bc)
 
     s = sub.add_parser(
+        "finetune",
+        help="APG fine-tuning on sampled problems (no expert data)",
+        description="Fine-tune a checkpoint with Analytical Policy Gradients: unroll the policy through the "
+        "differentiable kinematics on freshly sampled problems and backpropagate target, collision and smoothness "
+        "losses. Rerun the same command to resume from OUT; under torchrun it trains data-parallel.",
+    )
+    s.add_argument("--checkpoint", required=True, help="the policy to start from (BC or APG checkpoint)")
+    s.add_argument("--env", nargs="+", help="scene families to sample problems from")
+    s.add_argument("--problems", help="or a problem file to draw from")
+    s.add_argument("--out", required=True)
+    s.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="sets the default batch size")
+    s.add_argument("--horizon", type=int, default=69)
+    s.add_argument("--batch-size", type=int)
+    s.add_argument("--max-steps", type=int, default=1000, help="iterations (one batch of problems each)")
+    s.add_argument("--lr", type=float, default=1e-4)
+    s.add_argument("--lr-decay", type=float, default=0.5)
+    s.add_argument("--lr-decay-steps", type=int, default=5000)
+    s.add_argument("--w-target", type=float, default=10.0)
+    s.add_argument("--w-col", type=float, default=1.0)
+    s.add_argument("--w-smooth", type=float, default=1.0)
+    s.add_argument("--w-cartesian", type=float, default=0.0, help="> 0: APG-Cartesian (TCP path length term)")
+    s.add_argument("--epsilon", type=float, default=0.03, help="collision hinge margin (m)")
+    s.add_argument("--tool", default="random")
+    s.add_argument("--hard-fraction", type=float, default=0.0)
+    s.add_argument("--amp", default="auto", choices=["auto", "none", "bf16", "fp16"])
+    s.add_argument("--no-activation-checkpointing", action="store_true")
+    s.add_argument("--val-every", type=int, default=100)
+    s.add_argument("--val-n", type=int, default=32)
+    s.add_argument("--val-steps", type=int, default=100)
+    s.add_argument("--val-problems")
+    s.add_argument("--checkpoint-every", type=int, default=25)
+    s.add_argument("--log-dir")
+    s.add_argument("--device", default="cpu")
+    s.add_argument("--threads", type=int)
+    s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
+    s.add_argument("--seed", type=int, default=20_000, help="problem seed (>= 20000: never an evaluation seed)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_finetune)
+
+    s = sub.add_parser(
         "view",
         help="web viewer of trajectories",
         description="Show trajectories in their scenes: an interactive viser server on HOST:PORT (127.0.0.1 "
@@ -255,6 +491,64 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--spheres", action="store_true", help="draw the collision spheres")
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_view)
+
+    s = sub.add_parser(
+        "plan",
+        help="plan one or more problems",
+        description="Plan the problems of a problem file (or only --index I, 0-based) with a classical planner or a "
+        "learned policy and write a trajectory file (elmp.trajectory/1): one object for one problem, a JSON list for "
+        "several. Each trajectory's extra fields say whether the planner itself reports success and why not.",
+    )
+    s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1)")
+    s.add_argument("--index", type=int, help="plan only this problem (0-based position in the file)")
+    s.add_argument("--out", required=True, help="trajectory file to write")
+    _add_planner_options(s)
+    s.set_defaults(func=cmd_plan)
+
+    s = sub.add_parser(
+        "evaluate",
+        help="the MpiNets-protocol metrics",
+        description="Plan every problem of a problem file and judge each trajectory by the mesh-based checker (robot + "
+        "tool, every waypoint after 3x interpolation): success (< 1 cm, < 15 deg, no collision), collision, "
+        "smoothness (SPARC), accuracy, path lengths, solution and cold-start time, overall and per environment. "
+        "Prints a short table and writes the metrics file (INTERFACES.md keys + extras such as throughput).",
+    )
+    s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1), e.g. from benchmark-sets")
+    s.add_argument("--json", required=True, help="metrics file to write")
+    s.add_argument("--records", help="also write one record per problem (JSONL)")
+    s.add_argument("--trajectories", help="also write every trajectory (a trajectory file)")
+    _add_planner_options(s)
+    s.set_defaults(func=cmd_evaluate)
+
+    s = sub.add_parser(
+        "report",
+        help="Markdown tables and plots from metrics files",
+        description="Write DIR/report.md with tables shaped like the paper's Tables I-III (metrics per method; "
+        "success per environment with solution and cold-start time; tool collisions on standard vs hard problems "
+        "where the inputs hold both) and per-environment breakdowns, plus PNG bar plots.",
+    )
+    s.add_argument("metrics", nargs="+", help="metrics files written by elmp evaluate --json")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--labels", nargs="+", help="row names, one per metrics file (default: the planner names)")
+    s.add_argument("--no-plots", action="store_true", help="tables only")
+    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.set_defaults(func=cmd_report)
+
+    s = sub.add_parser(
+        "benchmark-sets",
+        help="write the held-out benchmark sets (reserved seeds)",
+        description="Sample the held-out benchmark sets with reserved seeds (9000-9999; training refuses them), random "
+        "tools, into DIR: heldout.json (tabletop/cubby/dresser, N each: 1800 at the default N=600; seeds B, B+1, "
+        "B+2), hard.json (the same families, hard targets, N each; seeds B+100..B+102), cabinet.json (N; seed "
+        "B+200) and bin.json (N; seed B+300), with B = --seed (default 9000), plus README.md and manifest.json.",
+    )
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--n-per-env", type=int, default=600, help="problems per environment of each set (default 600)")
+    s.add_argument("--seed", type=int, default=9000, help="base seed B, 9000-9697 (default 9000)")
+    s.add_argument("--sets", nargs="+", choices=["heldout", "hard", "cabinet", "bin"], help="only these sets")
+    s.add_argument("--workers", type=int, default=1, help="sampling processes (the sets do not depend on it)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_benchmark_sets)
 
     s = sub.add_parser(
         "robot",

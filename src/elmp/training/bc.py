@@ -124,7 +124,8 @@ def validate(net, builder, problems, max_steps: int, seed: int = 0) -> dict:
 class _Log:
     """metrics.csv (rows past a resumed step are dropped, so a restart duplicates nothing) and TB."""
 
-    def __init__(self, log_dir: str, start_step: int):
+    def __init__(self, log_dir: str, start_step: int, fields: tuple[str, ...] = CSV_FIELDS):
+        self.fields = fields
         os.makedirs(log_dir, exist_ok=True)
         self.path = os.path.join(log_dir, "metrics.csv")
         rows = []
@@ -133,12 +134,12 @@ class _Log:
                 rows = [r for r in csv.DictReader(f) if int(r["step"]) <= start_step]
         tmp = self.path + ".tmp"
         with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, CSV_FIELDS)
+            w = csv.DictWriter(f, fields)
             w.writeheader()
             w.writerows(rows)
         os.replace(tmp, self.path)
         self.f = open(self.path, "a", newline="")
-        self.w = csv.DictWriter(self.f, CSV_FIELDS)
+        self.w = csv.DictWriter(self.f, fields)
         try:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -147,7 +148,7 @@ class _Log:
             self.tb = None
 
     def row(self, r: dict) -> None:
-        self.w.writerow({k: r.get(k, "") for k in CSV_FIELDS})
+        self.w.writerow({k: r.get(k, "") for k in self.fields})
         self.f.flush()
         if self.tb is not None:
             for k, v in r.items():
@@ -181,6 +182,9 @@ def train_bc(cfg: BCConfig) -> dict:
     model = RobotModel(dtype=torch.float32, device=device)
     ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=cfg.kind != "bbox", model=model)
     builder = ds.builder
+    from elmp.problems.seeds import check_training_ids
+
+    check_training_ids(ds.problem_ids, f"expert data {cfg.data}")
     if d.main:
         bank = ds.bank(progress=cfg.progress)
     d.barrier()

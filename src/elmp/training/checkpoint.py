@@ -87,3 +87,31 @@ def policy_from_checkpoint(ck: dict | str, device="cpu", dtype=torch.float32):
     net.load_state_dict(ck["model"])
     net.eval()
     return net, builder
+
+
+def fresh_checkpoint(network, observation, preset: str = "cpu", tool_points: bool = True, seed: int = 0) -> dict:
+    """A checkpoint of a freshly initialised network (stage "init"): APG from scratch, tests."""
+    from dataclasses import asdict
+
+    from elmp.policy.networks import PolicyNet
+    from elmp.robot.description import panda
+
+    torch.manual_seed(seed)
+    net = PolicyNet(network, (observation.n_robot, observation.n_scene, observation.n_target))
+    robot = panda()
+    return {
+        "format": FORMAT,
+        "stage": "init",
+        "step": 0,
+        "network": network.to_dict(),
+        "preset": preset,
+        "observation": asdict(observation),
+        "tool_points": tool_points,
+        "config": {"seed": seed},
+        "normalisation": {
+            "lower": robot.lower.tolist(),
+            "upper": robot.upper.tolist(),
+            "action_scale": net.action_scale.tolist(),
+        },
+        "model": net.state_dict(),
+    }

@@ -1,0 +1,380 @@
+"""Analytical Policy Gradient fine-tuning: ``train_apg(cfg, checkpoint) -> checkpoint``, ``elmp finetune``.
+
+No expert data anywhere: each iteration samples fresh problems (or reads them from a problem
+file), unrolls the policy ``horizon`` steps through the differentiable kinematics — observation
+at q_t (robot and tool points from FK) → Δq_t → q_{t+1} = clamp(q_t + Δq_t) — and
+backpropagates the planning objective of SPEC §5 through time into the weights:
+
+    w_target L_target + w_col (L_env + L_self) + w_smooth L_smooth [+ w_cartesian L_cartesian]
+
+with L_target = ‖p_H − p*‖² + λ_rot ‖R_H − R*‖_F² (chordal), L_env = Σ_t Σ_k ReLU(ε − Φ_k(q_t))
+over every robot + tool sphere, L_self the same hinge on the self pairs, L_smooth =
+1/H Σ_t (λ_vel ‖Δq_t‖² + λ_acc ‖Δq_{t+1} − Δq_t‖²) and, for "APG-Cartesian", L_cartesian =
+Σ_t ‖p_{t+1} − p_t‖ (TCP path length). Every term is averaged over the batch.
+
+Memory over the horizon: each step (observation + network) runs under activation
+checkpointing, so the graph keeps only the per-step inputs and recomputes a step's activations
+in the backward pass (``checkpoint_steps=False`` turns it off).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from torch.utils.checkpoint import checkpoint as activation_checkpoint
+
+from elmp.errors import InputError
+from elmp.problems.seeds import APG_BASE
+
+APG_CSV_FIELDS = (
+    "step", "loss", "target", "env", "self", "smooth", "cartesian", "position_error", "rotation_error_deg",
+    "collision_fraction", "grad_norm", "lr", "s_per_iteration", "peak_rss_mb",
+    "val_success", "val_reached", "val_collision", "val_position_error",
+)  # fmt: skip
+
+#: problem seeds APG samples from: far from the expert data (100…), validation (8000…) and the
+#: held-out benchmark sets (9000…), so fine-tuning never sees an evaluation problem
+APG_SEED_BASE = APG_BASE
+
+
+@dataclass
+class APGLossWeights:
+    # the hinges sum over H steps x (M + S) spheres; a unit target weight lets them drown the
+    # target term (a policy then learns to stay clear and stop short), hence 10
+    w_target: float = 10.0
+    lambda_rot: float = 0.1
+    w_col: float = 1.0
+    epsilon: float = 0.03
+    w_smooth: float = 1.0
+    lambda_vel: float = 1.0
+    lambda_acc: float = 1.0
+    w_cartesian: float = 0.0  # > 0: APG-Cartesian
+
+
+@dataclass
+class APGConfig:
+    out: str
+    envs: tuple[str, ...] = ("tabletop", "cubby", "dresser")
+    problems: str | None = None  # a problem file to draw from instead of sampling
+    horizon: int = 69
+    batch_size: int | None = None  # per rank; None: the preset's
+    max_steps: int = 1000
+    lr: float = 1e-4
+    lr_decay: float = 0.5
+    lr_decay_steps: int = 5000
+    grad_clip: float = 1.0
+    weights: APGLossWeights = field(default_factory=APGLossWeights)
+    preset: str = "cpu"
+    seed: int = APG_SEED_BASE
+    tool: str = "random"
+    hard_fraction: float = 0.0
+    amp: str = "auto"
+    checkpoint_steps: bool = True
+    val_every: int = 100
+    val_n: int = 32
+    val_seed: int = 8000
+    val_envs: tuple[str, ...] | None = None  # default: envs
+    val_steps: int = 100
+    val_problems: str | None = None
+    checkpoint_every: int = 25
+    log_dir: str | None = None
+    device: str = "cpu"
+    threads: int | None = None
+    progress: bool = True
+    resume: bool = True
+
+    def __post_init__(self):
+        from elmp.problems.sampling import check_env
+
+        if isinstance(self.weights, dict):
+            self.weights = APGLossWeights(**self.weights)
+        self.envs = tuple(self.envs)
+        if not self.problems:
+            if not self.envs:
+                raise InputError("give --env (one or more scene families) or --problems FILE", "envs")
+            for e in self.envs:
+                check_env(e)
+        if self.seed < APG_SEED_BASE:
+            raise InputError(f"APG problem seeds start at {APG_SEED_BASE} (below are expert/validation/benchmark "
+                             f"seeds); got {self.seed}", "seed")  # fmt: skip
+        for name in ("lr", "grad_clip"):
+            v = getattr(self, name)
+            if not (v > 0 and math.isfinite(v)):
+                raise InputError(f"{name} must be a positive number, got {v!r}", name)
+        if self.horizon < 1 or self.max_steps < 0:
+            raise InputError("horizon must be >= 1 and max_steps >= 0", "horizon")
+
+
+def target_loss(T: torch.Tensor, T_target: torch.Tensor, lambda_rot: float) -> torch.Tensor:
+    """T, T_target (B,4,4) -> (B,) ‖p − p*‖² + λ_rot ‖R − R*‖_F²."""
+    dp = (T[:, :3, 3] - T_target[:, :3, 3]).square().sum(-1)
+    dr = (T[:, :3, :3] - T_target[:, :3, :3]).square().sum((-1, -2))
+    return dp + lambda_rot * dr
+
+
+@dataclass
+class RolloutLosses:
+    loss: torch.Tensor  # scalar, weighted
+    terms: dict  # name -> scalar tensor (unweighted, batch means)
+    q: torch.Tensor  # (B, H+1, dof)
+    position_error: torch.Tensor  # (B,) at step H
+    rotation_error_deg: torch.Tensor  # (B,)
+    collided: torch.Tensor  # (B,) bool: some sphere penetrated (Φ < 0) at some step
+
+
+def apg_rollout(
+    net,
+    builder,
+    q0: torch.Tensor,
+    statics: dict[str, torch.Tensor],
+    scenes,
+    T_target: torch.Tensor,
+    horizon: int,
+    w: APGLossWeights,
+    checkpoint_steps: bool = True,
+    amp=None,
+) -> RolloutLosses:
+    """Differentiable H-step rollout and the APG objective.
+
+    q0 (B,dof); statics stacked (B,...); scenes PackedScenes (B rows); T_target (B,4,4)."""
+    from contextlib import nullcontext
+
+    from elmp.policy.rollout import pose_errors
+
+    model = builder.model
+    lo, hi = model.lower.to(q0.dtype), model.upper.to(q0.dtype)
+    amp = amp or nullcontext()
+    tool_spheres = statics["tool_spheres"].to(q0.dtype)
+
+    def step(q: torch.Tensor):
+        frames = model.frames(q)
+        with amp:
+            delta = net(builder.build(q, frames, statics)).to(q.dtype)
+        return delta
+
+    q = q0
+    qs, deltas = [q0], []
+    env_h, self_h = q0.new_zeros(q0.shape[0]), q0.new_zeros(q0.shape[0])
+    collided = torch.zeros(q0.shape[0], dtype=torch.bool, device=q0.device)
+    tcp_path = []
+    for _t in range(horizon):
+        if checkpoint_steps and torch.is_grad_enabled():
+            delta = activation_checkpoint(step, q, use_reentrant=False)
+        else:
+            delta = step(q)
+        q = torch.minimum(torch.maximum(q + delta, lo), hi)
+        deltas.append(q - qs[-1])  # the increment actually applied (after the clamp)
+        qs.append(q)
+        frames = model.frames(q)
+        d_env = model.env_distance(frames, scenes, tool_spheres)
+        d_self = model.self_distance(frames, tool_spheres)
+        env_h = env_h + torch.relu(w.epsilon - d_env).sum(-1)
+        self_h = self_h + torch.relu(w.epsilon - d_self).sum(-1)
+        collided |= (d_env.detach().amin(-1) < 0) | (d_self.detach().amin(-1) < 0)
+        if w.w_cartesian > 0:
+            tcp_path.append(model.tcp(frames)[:, :3, 3])
+    T_H = model.tcp(model.frames(q))
+    tgt = target_loss(T_H, T_target, w.lambda_rot)
+    D = torch.stack(deltas, 1)  # (B,H,dof)
+    smooth = w.lambda_vel * D.square().sum(-1).mean(1)
+    if horizon > 1:
+        smooth = smooth + w.lambda_acc * (D[:, 1:] - D[:, :-1]).square().sum(-1).sum(1) / horizon
+    terms = {"target": tgt.mean(), "env": env_h.mean(), "self": self_h.mean(), "smooth": smooth.mean()}
+    loss = w.w_target * terms["target"] + w.w_col * (terms["env"] + terms["self"]) + w.w_smooth * terms["smooth"]
+    if w.w_cartesian > 0:
+        p0 = model.tcp(model.frames(q0))[:, :3, 3]
+        P = torch.stack([p0, *tcp_path], 1)
+        cart = (P[:, 1:] - P[:, :-1]).square().sum(-1).clamp_min(1e-12).sqrt().sum(1)
+        terms["cartesian"] = cart.mean()
+        loss = loss + w.w_cartesian * terms["cartesian"]
+    with torch.no_grad():
+        dp, dr = pose_errors(T_H, T_target)
+    return RolloutLosses(loss, terms, torch.stack(qs, 1), dp, dr, collided)
+
+
+class ProblemStream:
+    """Training problems for APG, never expert data: problem i of (env, seed) sampled on demand,
+    cycling over the families, or the problems of a file (cycled in a seeded order)."""
+
+    def __init__(self, cfg: APGConfig):
+        self.cfg = cfg
+        self._file = None
+        if cfg.problems:
+            from elmp.problems.io import load_problems
+
+            self._file = list(load_problems(cfg.problems).problems)
+            if not self._file:
+                raise InputError(f"{cfg.problems} holds no problems", "problems")
+            from elmp.problems.seeds import check_training_ids
+
+            check_training_ids([p.id for p in self._file], f"APG problems {cfg.problems}")
+        self._sampler = None
+
+    def batch(self, step: int, size: int, rank: int = 0, world: int = 1) -> list:
+        ids = [(step * world + rank) * size + j for j in range(size)]
+        if self._file is not None:
+            perm = np.random.default_rng(self.cfg.seed).permutation(len(self._file))
+            return [self._file[perm[i % len(perm)]] for i in ids]
+        from elmp.problems.sampling import ProblemSampler, sample_problem_at
+
+        self._sampler = self._sampler or ProblemSampler()
+        out = []
+        for i in ids:
+            env = self.cfg.envs[i % len(self.cfg.envs)]
+            hard = bool(np.random.default_rng([self.cfg.seed, i, 1]).random() < self.cfg.hard_fraction)
+            # one seed per family so that problem i of a family is the same whatever the family list
+            seed = self.cfg.seed + 1000 * _env_offset(env)
+            out.append(sample_problem_at(env, seed, i // len(self.cfg.envs), tool=self.cfg.tool, hard=hard,
+                                         sampler=self._sampler))  # fmt: skip
+        return out
+
+
+def _env_offset(env: str) -> int:
+    from elmp.scenes.registry import ENVIRONMENTS
+
+    return sorted(ENVIRONMENTS).index(env)
+
+
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
+    """Fine-tune the policy of ``checkpoint`` (BC, APG, or fresh) with APG; returns the final
+    checkpoint dict (written to ``cfg.out``; rerun to resume from it)."""
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.observation import stack_statics
+    from elmp.policy.rollout import target_matrices
+    from elmp.presets import get_preset
+    from elmp.training.bc import _Log, amp_context, stem, validate, validation_problems
+    from elmp.training.checkpoint import load_checkpoint, policy_from_checkpoint, save_checkpoint
+    from elmp.training.distributed import setup
+
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    d = setup(cfg.device)
+    device = cfg.device if not str(cfg.device).startswith("cuda") or d.world == 1 else f"cuda:{d.local_rank}"
+    resuming = cfg.resume and os.path.exists(cfg.out)
+    src = load_checkpoint(cfg.out if resuming else checkpoint, map_location=device) if (
+        resuming or isinstance(checkpoint, str)) else checkpoint  # fmt: skip
+    net, builder = policy_from_checkpoint(src, device=device)
+    net.train()
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    step, best = 0, -1.0
+    if resuming:
+        if src.get("stage") != "apg":
+            raise InputError(f"{cfg.out} is not an APG checkpoint; pass a new --out", "out")
+        opt.load_state_dict(src["optimizer"])
+        step, best = int(src["step"]), float(src.get("metrics", {}).get("best_val_success", -1.0))
+    init_info = {"stage": src.get("stage"), "step": src.get("step"), "config": src.get("config")}
+    if resuming:
+        init_info = src.get("init", init_info)
+    ddp = net
+    if d.world > 1:
+        ddp = torch.nn.parallel.DistributedDataParallel(net, device_ids=[d.local_rank] if "cuda" in device else None)
+    preset = get_preset(cfg.preset)
+    bs = cfg.batch_size or preset.apg_batch_size
+    stream = ProblemStream(cfg)
+    amp, _ = amp_context(cfg.amp, device)
+    vcfg = cfg
+    if cfg.val_envs is None:
+        from dataclasses import replace
+
+        vcfg = replace(cfg, val_envs=cfg.envs)
+    val_set = validation_problems(vcfg) if d.main and cfg.val_n > 0 else []
+    log = None
+    if d.main:
+        log = _Log(cfg.log_dir or stem(cfg.out) + ".logs", step, APG_CSV_FIELDS)
+    model = builder.model
+
+    def payload(metrics: dict) -> dict:
+        return {
+            "stage": "apg",
+            "step": step,
+            "network": net.cfg.to_dict(),
+            "preset": src.get("preset", cfg.preset),
+            "observation": src["observation"],
+            "tool_points": src.get("tool_points", True),
+            "config": _cfg_dict(cfg),
+            "normalisation": src["normalisation"],
+            "model": net.state_dict(),
+            "optimizer": opt.state_dict(),
+            "rng": torch.get_rng_state(),
+            "metrics": dict(metrics, best_val_success=best),
+            "init": init_info,
+        }
+
+    progress = None
+    if d.main and cfg.progress:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        progress = Progress(TextColumn("APG"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                            TimeRemainingColumn())  # fmt: skip
+        progress.start()
+        task = progress.add_task("apg", total=cfg.max_steps, completed=step, info="")
+    metrics: dict = {}
+    try:
+        while step < cfg.max_steps:
+            t0 = time.perf_counter()
+            problems = stream.batch(step, bs, d.rank, d.world)
+            rng = np.random.default_rng([cfg.seed, step, d.rank])
+            st = stack_statics([builder.statics(p, rng) for p in problems], device=device)
+            scenes = pack_scenes([p.scene for p in problems], dtype=model.dtype, device=device)
+            q0 = torch.as_tensor(np.stack([p.start for p in problems]), dtype=model.dtype, device=device)
+            lr = cfg.lr * cfg.lr_decay ** (step / cfg.lr_decay_steps)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            r = apg_rollout(ddp, builder, q0, st, scenes, target_matrices(problems, model.dtype, device), cfg.horizon,
+                            cfg.weights, cfg.checkpoint_steps, amp)  # fmt: skip
+            opt.zero_grad(set_to_none=True)
+            r.loss.backward()
+            gn = torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
+            opt.step()
+            step += 1
+            if not d.main:
+                continue
+            row = {"step": step, "loss": float(r.loss.detach()), "lr": lr, "grad_norm": float(gn),
+                   **{k: float(v.detach()) for k, v in r.terms.items()},
+                   "position_error": float(r.position_error.mean()),
+                   "rotation_error_deg": float(r.rotation_error_deg.mean()),
+                   "collision_fraction": float(r.collided.float().mean()),
+                   "s_per_iteration": time.perf_counter() - t0, "peak_rss_mb": _peak_rss_mb()}  # fmt: skip
+            last = step == cfg.max_steps
+            if cfg.val_n > 0 and (step % cfg.val_every == 0 or last):
+                metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed)
+                net.train()
+                row.update(metrics)
+                if metrics["val_success"] > best:
+                    best = metrics["val_success"]
+                    save_checkpoint(stem(cfg.out) + ".best.pt", payload(metrics))
+            log.row(row)
+            if step % cfg.checkpoint_every == 0 or last:
+                save_checkpoint(cfg.out, payload(metrics))
+            if progress is not None:
+                info = f"target {row['position_error'] * 100:.1f} cm  col {row['collision_fraction']:.0%}  " \
+                       f"{row['s_per_iteration']:.1f} s/it"  # fmt: skip
+                if metrics:
+                    info += f"  val {metrics['val_success']:.0%}"
+                progress.update(task, completed=step, info=info)
+    finally:
+        if progress is not None:
+            progress.stop()
+        if log is not None:
+            log.close()
+    out = payload(metrics)
+    d.barrier()
+    d.close()
+    return out
+
+
+def _cfg_dict(cfg: APGConfig) -> dict:
+    d = asdict(cfg)
+    d["envs"] = list(cfg.envs)
+    return d

@@ -1,0 +1,187 @@
+"""APG: exact gradients through the rollout, improvement of a poor policy, no expert data, resume."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from elmp.errors import InputError
+from elmp.policy.networks import NetworkConfig, SAConfig
+from elmp.presets import ObservationPreset
+from elmp.training.apg import APGConfig, APGLossWeights, apg_rollout, train_apg
+from elmp.training.checkpoint import fresh_checkpoint, load_checkpoint
+
+TINY_OBS = ObservationPreset(n_robot=64, n_tool=16, n_scene=64, n_target=16)
+TINY_NET = NetworkConfig(
+    sa1=SAConfig(16, 0.1, 8, (16, 16)), sa2=SAConfig(8, 0.3, 8, (16, 32)), sa3=(32, 32),
+    q_encoder=(16,), pose_encoder=(16,), tool_encoder=(8,), decoder=(32, 32),
+)  # fmt: skip
+Q0 = np.array([-0.4, -0.3, 0.0, -2.4, 0.0, 2.1, 0.8])
+Q_GOAL = Q0 + np.array([0.3, 0.15, 0.0, 0.2, 0.0, 0.05, 0.0])
+
+
+def fixed_problem(model):
+    """A block beside the hand at the start; the target is the TCP pose of a nearby configuration."""
+    from elmp.geometry.transforms import matrix_to_quat_np
+    from elmp.types import Problem
+
+    fk = model.tcp(model.frames(torch.tensor(np.stack([Q0, Q_GOAL]), dtype=model.dtype))).detach().numpy()
+    T0, T = fk[0], fk[1]
+    block = [float(T0[0, 3]), float(T0[1, 3]) - 0.1, float(T0[2, 3])]
+    return Problem.from_dict({
+        "id": "apg-fixed-0", "env": "tabletop",
+        "scene": {"obstacles": [{"type": "box", "name": "block", "center": block, "quaternion": [1, 0, 0, 0],
+                                 "half_extents": [0.04, 0.03, 0.06]}]},
+        "tool": None, "start": Q0.tolist(), "hard": False,
+        "target": {"position": T[:3, 3].tolist(), "quaternion": matrix_to_quat_np(T[:3, :3]).tolist()},
+    })  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def problem_file(tmp_path_factory):
+    from elmp.problems.io import save_problems
+    from elmp.robot.model import RobotModel
+
+    path = tmp_path_factory.mktemp("apg") / "p.json"
+    save_problems([fixed_problem(RobotModel(dtype=torch.float64))], str(path))
+    return str(path)
+
+
+def test_rollout_gradient_matches_finite_differences():
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.observation import stack_statics
+    from elmp.policy.rollout import target_matrices
+    from elmp.training.checkpoint import policy_from_checkpoint
+
+    net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    net.action_scale.fill_(0.1)
+    p = fixed_problem(builder.model)
+    st = stack_statics([builder.statics(p, np.random.default_rng(0))])
+    scenes = pack_scenes([p.scene], dtype=torch.float64)
+    q0 = torch.as_tensor(Q0[None], dtype=torch.float64)
+    Tt = target_matrices([p], torch.float64)
+    w = APGLossWeights(w_cartesian=0.5)
+
+    def loss():
+        return apg_rollout(net, builder, q0, st, scenes, Tt, 3, w, checkpoint_steps=True).loss
+
+    net.zero_grad()
+    loss().backward()
+    rng = np.random.default_rng(0)
+    params = [p_ for p_ in net.parameters() if p_.requires_grad]
+    checked = 0
+    for param in [params[0], params[len(params) // 2], params[-2], params[-1]]:
+        flat, grad = param.data.view(-1), param.grad.view(-1)
+        for i in rng.choice(flat.numel(), size=min(3, flat.numel()), replace=False):
+            old, eps = float(flat[i]), 1e-6
+            with torch.no_grad():
+                flat[i] = old + eps
+                up = float(loss())
+                flat[i] = old - eps
+                down = float(loss())
+                flat[i] = old
+            fd = (up - down) / (2 * eps)
+            assert abs(fd - float(grad[i])) <= 1e-5 + 1e-4 * abs(fd), (param.shape, int(i), fd, float(grad[i]))
+            checked += 1
+    assert checked >= 8
+
+
+def test_checkpointed_and_plain_rollouts_give_the_same_gradient():
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.observation import stack_statics
+    from elmp.policy.rollout import target_matrices
+    from elmp.training.checkpoint import policy_from_checkpoint
+
+    net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=4), dtype=torch.float64)
+    p = fixed_problem(builder.model)
+    st = stack_statics([builder.statics(p, np.random.default_rng(0))])
+    args = (torch.as_tensor(Q0[None]), st, pack_scenes([p.scene], dtype=torch.float64),
+            target_matrices([p], torch.float64), 4, APGLossWeights())  # fmt: skip
+    grads = []
+    for ck in (True, False):
+        net.zero_grad()
+        apg_rollout(net, builder, *args, checkpoint_steps=ck).loss.backward()
+        grads.append([q.grad.clone() for q in net.parameters()])
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
+
+
+def read_rows(out):
+    with open(out[:-3] + ".logs/metrics.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_apg_improves_a_poor_policy_within_a_fixed_budget(problem_file, tmp_path):
+    """A fresh network (random increments) starts inside a block, 29 cm from where its rollout
+    ends up; 40 APG iterations must bring the final TCP near the target and the collision hinge
+    down (measured: 28.6 -> 5.9 cm, hinge 2.83 -> 0.10; the first steps cannot leave the block)."""
+    ck = fresh_checkpoint(TINY_NET, TINY_OBS, seed=0)
+    out = str(tmp_path / "apg.pt")
+    cfg = APGConfig(out=out, problems=problem_file, horizon=6, batch_size=1, max_steps=40, lr=1e-2, lr_decay=1.0,
+                    val_n=0, progress=False, checkpoint_every=1000)  # fmt: skip
+    train_apg(cfg, ck)
+    rows = read_rows(out)
+    first, last = rows[0], rows[-1]
+    pos0, pos1 = float(first["position_error"]), float(last["position_error"])
+    env0, env1 = float(first["env"]), float(last["env"])
+    assert pos0 > 0.15 and env0 > 0.1, (pos0, env0)  # the deliberately poor start
+    assert pos1 < 0.09 and pos1 < 0.35 * pos0, (pos0, pos1)
+    assert env1 < 0.1 * env0, (env0, env1)
+
+
+def test_apg_reads_no_expert_data(problem_file, tmp_path, monkeypatch):
+    import h5py
+
+    import elmp.data.dataset as dataset
+
+    def refuse(*a, **k):
+        raise AssertionError("the APG path opened expert data")
+
+    monkeypatch.setattr(h5py, "File", refuse)
+    monkeypatch.setattr(dataset.ExpertDataset, "__init__", refuse)
+    out = str(tmp_path / "n.pt")
+    cfg = APGConfig(out=out, envs=("cubby",), horizon=2, batch_size=2, max_steps=1, val_n=2, val_steps=2,
+                    val_every=1, progress=False)  # fmt: skip
+    ck = train_apg(cfg, fresh_checkpoint(TINY_NET, TINY_OBS))
+    assert ck["stage"] == "apg" and ck["step"] == 1 and "val_success" in ck["metrics"]
+
+
+def test_apg_resume_is_exact(problem_file, tmp_path):
+    base = dict(problems=problem_file, horizon=3, batch_size=1, lr=1e-3, val_n=0, progress=False)
+    init = fresh_checkpoint(TINY_NET, TINY_OBS, seed=1)
+    a = train_apg(APGConfig(out=str(tmp_path / "a.pt"), max_steps=4, **base), init)
+    train_apg(APGConfig(out=str(tmp_path / "b.pt"), max_steps=2, **base), init)
+    b = train_apg(APGConfig(out=str(tmp_path / "b.pt"), max_steps=4, **base), init)
+    for k, v in a["model"].items():
+        assert torch.equal(v, b["model"][k]), k
+    assert load_checkpoint(str(tmp_path / "b.pt"))["init"]["stage"] == "init"
+    assert [r["step"] for r in read_rows(str(tmp_path / "b.pt"))] == ["1", "2", "3", "4"]
+
+
+def test_bad_config_is_named():
+    with pytest.raises(InputError) as e:
+        APGConfig(out="x.pt", envs=("kitchen",))
+    assert e.value.field == "env"
+    with pytest.raises(InputError) as e:
+        APGConfig(out="x.pt", seed=9000)  # a benchmark seed
+    assert e.value.field == "seed"
+    with pytest.raises(InputError) as e:
+        APGConfig(out="x.pt", envs=())
+    assert e.value.field == "envs"
+
+
+def test_cli_finetune(problem_file, tmp_path, capsys):
+    from elmp.cli import main
+    from elmp.training.checkpoint import save_checkpoint
+
+    init = tmp_path / "init.pt"
+    save_checkpoint(str(init), fresh_checkpoint(TINY_NET, TINY_OBS))
+    out = tmp_path / "ft.pt"
+    argv = ["finetune", "--checkpoint", str(init), "--problems", problem_file, "--out", str(out), "--horizon", "2",
+            "--batch-size", "1", "--max-steps", "2", "--val-n", "0", "--quiet", "--w-cartesian", "0.1"]  # fmt: skip
+    assert main(argv) == 0
+    assert "APG fine-tuned to step 2" in capsys.readouterr().out
+    ck = load_checkpoint(str(out))
+    assert ck["config"]["weights"]["w_cartesian"] == 0.1
+    assert main(["finetune", "--checkpoint", str(tmp_path / "none.pt"), "--env", "cubby", "--out", str(out) + "x"]) == 2
