@@ -253,9 +253,10 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import target_matrices
     from elmp.presets import get_preset
-    from elmp.training.bc import _Log, amp_context, stem, validate, validation_problems
-    from elmp.training.checkpoint import load_checkpoint, policy_from_checkpoint, save_checkpoint
+    from elmp.training.bc import amp_context, validate, validation_problems
+    from elmp.training.checkpoint import load_checkpoint, policy_from_checkpoint
     from elmp.training.distributed import setup
+    from elmp.training.recorder import Recorder
 
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -289,9 +290,6 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
 
         vcfg = replace(cfg, val_envs=cfg.envs)
     val_set = validation_problems(vcfg) if d.main and cfg.val_n > 0 else []
-    log = None
-    if d.main:
-        log = _Log(cfg.log_dir or stem(cfg.out) + ".logs", step, APG_CSV_FIELDS)
     model = builder.model
 
     def payload(metrics: dict) -> dict:
@@ -307,18 +305,12 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
             "model": net.state_dict(),
             "optimizer": opt.state_dict(),
             "rng": torch.get_rng_state(),
-            "metrics": dict(metrics, best_val_success=best),
+            "metrics": dict(metrics, best_val_success=rec.best if rec is not None else best),
             "init": init_info,
         }
 
-    progress = None
-    if d.main and cfg.progress:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        progress = Progress(TextColumn("APG"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-                            TimeRemainingColumn())  # fmt: skip
-        progress.start()
-        task = progress.add_task("apg", total=cfg.max_steps, completed=step, info="")
+    rec = Recorder(cfg.out, cfg.log_dir, step, cfg.max_steps, APG_CSV_FIELDS, "APG", cfg.progress,
+                   cfg.checkpoint_every, best) if d.main else None  # fmt: skip
     metrics: dict = {}
     try:
         while step < cfg.max_steps:
@@ -351,23 +343,14 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
                 metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed)
                 net.train()
                 row.update(metrics)
-                if metrics["val_success"] > best:
-                    best = metrics["val_success"]
-                    save_checkpoint(stem(cfg.out) + ".best.pt", payload(metrics))
-            log.row(row)
-            if step % cfg.checkpoint_every == 0 or last:
-                save_checkpoint(cfg.out, payload(metrics))
-            if progress is not None:
-                info = f"target {row['position_error'] * 100:.1f} cm  col {row['collision_fraction']:.0%}  " \
-                       f"{row['s_per_iteration']:.1f} s/it"  # fmt: skip
-                if metrics:
-                    info += f"  val {metrics['val_success']:.0%}"
-                progress.update(task, completed=step, info=info)
+                rec.validated(metrics, payload)
+                best = rec.best
+            info = f"target {row['position_error'] * 100:.1f} cm  col {row['collision_fraction']:.0%}  " \
+                   f"{row['s_per_iteration']:.1f} s/it"  # fmt: skip
+            rec.step(step, row, last, payload, metrics, info)
     finally:
-        if progress is not None:
-            progress.stop()
-        if log is not None:
-            log.close()
+        if rec is not None:
+            rec.close()
     out = payload(metrics)
     d.barrier()
     d.close()

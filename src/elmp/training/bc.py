@@ -15,7 +15,6 @@ from the last checkpoint with the same batches as an uninterrupted run.
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import time
@@ -26,6 +25,7 @@ import numpy as np
 import torch
 
 from elmp.errors import InputError
+from elmp.training.recorder import Recorder
 
 CSV_FIELDS = (
     "step", "epoch", "loss", "action", "fk", "grad_norm", "lr", "samples_per_s",
@@ -78,10 +78,6 @@ class BCConfig:
         self.val_envs = tuple(self.val_envs)
 
 
-def stem(path: str) -> str:
-    return path[:-3] if path.endswith(".pt") else path
-
-
 def amp_context(mode: str, device: str):
     dev = torch.device(device).type
     if mode == "auto":
@@ -121,53 +117,13 @@ def validate(net, builder, problems, max_steps: int, seed: int = 0) -> dict:
     }
 
 
-class _Log:
-    """metrics.csv (rows past a resumed step are dropped, so a restart duplicates nothing) and TB."""
-
-    def __init__(self, log_dir: str, start_step: int, fields: tuple[str, ...] = CSV_FIELDS):
-        self.fields = fields
-        os.makedirs(log_dir, exist_ok=True)
-        self.path = os.path.join(log_dir, "metrics.csv")
-        rows = []
-        if os.path.exists(self.path):
-            with open(self.path, newline="") as f:
-                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= start_step]
-        tmp = self.path + ".tmp"
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fields)
-            w.writeheader()
-            w.writerows(rows)
-        os.replace(tmp, self.path)
-        self.f = open(self.path, "a", newline="")
-        self.w = csv.DictWriter(self.f, fields)
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.tb = SummaryWriter(log_dir, purge_step=start_step + 1)
-        except ImportError:  # tensorboard is optional (pip install tensorboard)
-            self.tb = None
-
-    def row(self, r: dict) -> None:
-        self.w.writerow({k: r.get(k, "") for k in self.fields})
-        self.f.flush()
-        if self.tb is not None:
-            for k, v in r.items():
-                if k != "step" and isinstance(v, float):
-                    self.tb.add_scalar(k, v, r["step"])
-
-    def close(self) -> None:
-        self.f.close()
-        if self.tb is not None:
-            self.tb.close()
-
-
 def train_bc(cfg: BCConfig) -> dict:
     """Train (or resume) a policy by behaviour cloning; returns the final checkpoint dict."""
     from elmp.data.dataset import ExpertDataset
     from elmp.policy.networks import PolicyNet, set_action_scale
     from elmp.presets import get_preset
     from elmp.robot.model import RobotModel
-    from elmp.training.checkpoint import load_checkpoint, save_checkpoint
+    from elmp.training.checkpoint import load_checkpoint
     from elmp.training.distributed import EpochSampler, setup
     from elmp.training.losses import bc_loss
 
@@ -218,7 +174,6 @@ def train_bc(cfg: BCConfig) -> dict:
     total = cfg.max_steps if cfg.max_steps is not None else math.ceil(cfg.epochs * sampler.batches_per_epoch)
     amp, scaler = amp_context(cfg.amp, device)
     val_set = validation_problems(cfg) if d.main and cfg.val_n > 0 else []
-    log = _Log(cfg.log_dir or stem(cfg.out) + ".logs", step) if d.main else None
     T1 = ds.T - 1
 
     def payload(metrics: dict) -> dict:
@@ -239,20 +194,12 @@ def train_bc(cfg: BCConfig) -> dict:
             "model": net.state_dict(),
             "optimizer": opt.state_dict(),
             "rng": torch.get_rng_state(),
-            "metrics": dict(metrics, best_val_success=best),
+            "metrics": dict(metrics, best_val_success=rec.best if rec is not None else best),
             "data": {"path": os.path.abspath(cfg.data), "trajectories": ds.K, "samples": len(ds)},
         }
 
-    progress = None
-    if d.main and cfg.progress:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        progress = Progress(
-            TextColumn("BC"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-            TimeRemainingColumn(),
-        )  # fmt: skip
-        progress.start()
-        task = progress.add_task("bc", total=total, completed=step, info="")
+    rec = Recorder(cfg.out, cfg.log_dir, step, total, CSV_FIELDS, "BC", cfg.progress, cfg.checkpoint_every, best) \
+        if d.main else None  # fmt: skip
     metrics: dict = {}
     t_last, n_last = time.perf_counter(), 0
     try:
@@ -291,28 +238,19 @@ def train_bc(cfg: BCConfig) -> dict:
             if cfg.val_n > 0 and (step % cfg.val_every == 0 or last):
                 metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed)
                 row.update(metrics)
-                if metrics["val_success"] > best:
-                    best = metrics["val_success"]
-                    save_checkpoint(stem(cfg.out) + ".best.pt", payload(metrics))
+                rec.validated(metrics, payload)
+                best = rec.best
             if step % 50 == 0 or last:
                 now = time.perf_counter()
                 row["samples_per_s"] = n_last / (now - t_last)
                 t_last, n_last = now, 0
-            log.row(row)
-            if step % cfg.checkpoint_every == 0 or last:
-                save_checkpoint(cfg.out, payload(metrics))
-            if progress is not None:
-                info = f"loss {row['loss']:.4f}"
-                if "samples_per_s" in row:
-                    info += f"  {row['samples_per_s']:.0f} samples/s"
-                if metrics:
-                    info += f"  val {metrics['val_success']:.0%}"
-                progress.update(task, completed=step, info=info)
+            info = f"loss {row['loss']:.4f}"
+            if "samples_per_s" in row:
+                info += f"  {row['samples_per_s']:.0f} samples/s"
+            rec.step(step, row, last, payload, metrics, info)
     finally:
-        if progress is not None:
-            progress.stop()
-        if log is not None:
-            log.close()
+        if rec is not None:
+            rec.close()
     out = payload(metrics)
     d.barrier()
     d.close()
