@@ -204,17 +204,21 @@ def read_text(path, kind: str = "file") -> str:
         ) from None
 
 
-def load_problems(path) -> ProblemSet:
-    """Load and validate a problem-set file (see ``INTERFACES.md``)."""
+def read_json(path, kind: str = "file"):
+    """Parse a UTF-8 JSON file; InputError naming the file (and line/column) when it cannot."""
     src = str(path)
-    text = read_text(path, "problem-set file")
+    text = read_text(path, kind)
     try:
-        d = json.loads(text)
+        return json.loads(text)
     except json.JSONDecodeError as e:
         raise InputError(f"not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}", source=src) from None
     except RecursionError:
         raise InputError("not valid JSON: nested too deeply", source=src) from None
-    return problems_from_dict(d, source=src)
+
+
+def load_problems(path) -> ProblemSet:
+    """Load and validate a problem-set file (see ``INTERFACES.md``)."""
+    return problems_from_dict(read_json(path, "problem-set file"), source=str(path))
 
 
 def _json_default(o):

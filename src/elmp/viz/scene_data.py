@@ -22,7 +22,6 @@ Trajectory files (``INTERFACES.md``, format ``elmp.trajectory/1``) are read by
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -434,16 +433,10 @@ def trajectory_from_dict(d, where: str = "trajectory", dof: int = 7) -> Trajecto
 
 def load_trajectories(path, dof: int = 7) -> list[Trajectory]:
     """Read a trajectory file: one ``elmp.trajectory/1`` object, or a JSON list of them."""
-    from elmp.problems.io import read_text
+    from elmp.problems.io import read_json
 
     src = str(path)
-    text = read_text(path, "trajectory file")
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(f"not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}", source=src) from None
-    except RecursionError:
-        raise InputError("not valid JSON: nested too deeply", source=src) from None
+    d = read_json(path, "trajectory file")
     try:
         if isinstance(d, list):
             if not d:
