@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-GENERATED_SPEC = ("mixed", 8, 7)
+GENERATED_SPEC = ("mixed", 8, 7)  # env, n, seed of the `generated` expert file
 
 
 def pytest_configure(config):
@@ -9,7 +9,7 @@ def pytest_configure(config):
     # other (and against whatever else the 2-core machine runs); up to 10x on a loaded machine
     import torch
 
-    torch.set_num_threads(1)  # env, n, seed of the `generated` expert file
+    torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

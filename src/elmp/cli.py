@@ -199,6 +199,8 @@ def _eval_planner(args):
     if args.time_limit is not None and not args.time_limit > 0:
         raise InputError(f"must be positive, got {args.time_limit}", "--time-limit")
     if args.checkpoint:
+        if not os.path.exists(args.checkpoint):
+            raise InputError(f"{args.checkpoint}: no such file (no checkpoint ships with elmp yet)", "--checkpoint")
         for flag, v in (("--workers", args.workers), ("--time-limit", args.time_limit)):
             if v is not None:
                 raise InputError("applies to the classical planners only (a policy takes --batch-size)", flag)
@@ -238,6 +240,8 @@ def _eval_progress(quiet: bool, n: int, label: str):
 def _load_eval_problems(path: str):
     from elmp.problems.io import load_problems
 
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such file", "--problems")
     ps = load_problems(path)
     if not ps.problems:
         raise InputError("the problem file holds no problems", "--problems")
@@ -291,9 +295,9 @@ def cmd_evaluate(args) -> int:
 
         write_trajectories(args.trajectories, ev.trajectories)
     print(summary_table(doc))
-    if doc["heldout_fraction"] < 1.0:
-        print(f"note: {1 - doc['heldout_fraction']:.0%} of the problems do not carry held-out seeds "
-              "(see elmp benchmark-sets)")  # fmt: skip
+    if doc["n_training_seed_problems"]:
+        print(f"note: {doc['n_training_seed_problems']} of {doc['n']} problems are sampled from seeds outside the "
+              "held-out range 9000-9999 (see elmp benchmark-sets)")  # fmt: skip
     print(f"wrote {args.json}" + (f" and {args.records}" if args.records else ""))
     return 0
 
@@ -301,6 +305,9 @@ def cmd_evaluate(args) -> int:
 def cmd_report(args) -> int:
     from elmp.evaluation.report import write_report
 
+    for path in args.metrics:
+        if not os.path.exists(path):
+            raise InputError(f"{path}: no such file", "metrics")
     written = write_report(args.metrics, args.out, labels=args.labels, plots=not args.no_plots)
     print(f"wrote {written[0]} and {len(written) - 1} plot(s) to {args.out} from {len(args.metrics)} metrics file(s)")
     return 0

@@ -35,26 +35,38 @@ def allocate(total: int, weights: np.ndarray) -> np.ndarray:
     return out
 
 
+_DENSE: dict = {}
+
+
+def _dense_samples(robot, links: tuple[str, ...], dense_per_link: int, seed: int):
+    """FPS-ordered samples and areas per link, computed once per process and robot (~5 s: every
+    RobotModel of the same robot shares them)."""
+    key = (robot.urdf_path, tuple(links), dense_per_link, seed)
+    if key not in _DENSE:
+        import trimesh
+
+        from elmp.robot.spheres import load_link_mesh
+
+        local, area = {}, {}
+        for i, name in enumerate(links):
+            mesh = load_link_mesh(robot, name)
+            pts = trimesh.sample.sample_surface(mesh, 4 * dense_per_link, seed=seed + i)[0]
+            local[name] = _fps_order(pts, dense_per_link)
+            area[name] = float(mesh.area)
+        _DENSE[key] = (local, area)
+    return _DENSE[key]
+
+
 class RobotSurface:
     """Surface samples of a :class:`elmp.robot.model.RobotModel`'s links.
 
     ``local[link]`` (DENSE_PER_LINK, 3) in FPS order, link frame; ``area[link]`` (m²)."""
 
     def __init__(self, model, dense_per_link: int = DENSE_PER_LINK, seed: int = 0):
-        import trimesh
-
-        from elmp.robot.spheres import load_link_mesh
-
         self.model = model
         robot = model.robot
         self.links = robot.collision_links
-        self.local: dict[str, np.ndarray] = {}
-        self.area: dict[str, float] = {}
-        for i, name in enumerate(self.links):
-            mesh = load_link_mesh(robot, name)
-            pts = trimesh.sample.sample_surface(mesh, 4 * dense_per_link, seed=seed + i)[0]
-            self.local[name] = _fps_order(pts, dense_per_link)
-            self.area[name] = float(mesh.area)
+        self.local, self.area = _dense_samples(robot, self.links, dense_per_link, seed)
         self._frame = {n: robot.frame_index(n) for n in self.links}
 
     @lru_cache(maxsize=16)

@@ -1,0 +1,664 @@
+"""Every planner behind one interface, so that ours and the baselines face the same problems.
+
+:func:`get_planner` returns a :class:`Planner` whose :meth:`Planner.plan_many` turns a list of
+problems into one :class:`~elmp.types.Trajectory` per problem, in order. Every trajectory carries
+in ``extras``: ``success`` (the planner's own verdict: reached the target and, for the classical
+planners, valid under their sphere model), ``reason`` (``"ok"`` or why not), ``has_trajectory``
+(False when the planner produced no path; ``configurations`` is then the start alone, (1, dof)),
+``seed`` and ``index`` (the problem's position in its file, which seeds it). ``planning_time_s``
+is the solution time (query received → complete trajectory), ``first_action_time_s`` the
+cold-start time (query received → first action).
+
+Names:
+
+- ``rrtconnect``, ``aitstar`` (OMPL 1.7's AIT*; ``bitstar`` when a build binds no AIT*) and
+  ``bitstar``: :class:`OMPLPlanner`, the expert planners of :mod:`elmp.experts.planners` (joint
+  space, numba sphere checker with the tool, shortcut + spline post-processing to 50 waypoints)
+  in spawn worker processes that end with ``os._exit`` (``ompl==1.7.0`` crashes the interpreter
+  at exit, so it is never imported in this process). Budget: :data:`OMPL_TIME_LIMITS` — 5 s per
+  problem for each (AIT* / BIT* are anytime and use all of it; RRTConnect stops at its first
+  solution and takes the best of 2 runs, each capped at 5 s). They plan to the problem's
+  ``goal_configuration``; a problem without one gets the collision-free analytic-IK solution
+  nearest to the start (:func:`elmp.evaluation.baselines.optimizer.ik_goals`), its time counted
+  in the solution time. Solution and cold-start time are both the worker's time for the problem
+  (a global planner acts only once it is done); each worker warms up (numba cache, OMPL import)
+  before its first problem.
+- ``optimizer`` and ``mpc``: :class:`BaselinePlanner` over
+  :data:`elmp.evaluation.baselines.PLANNERS`, in this process (or in spawn workers with
+  ``workers > 1``).
+- a checkpoint path (``elmp.checkpoint/1``): :class:`PolicyPlanner`, closed-loop rollouts of the
+  policy (:func:`elmp.policy.rollout.rollout`) until within 1 cm and 15° or the step cap (150).
+  By default one problem at a time (``batch_size=1``), so that solution time = that problem's
+  rollout wall time and cold-start time = query → first action, observation building (scene and
+  target point sampling) included; ``batch_size > 1`` rolls batches out together for throughput
+  (each problem then reports its batch's times). No checkpoint ships with the package yet, so a
+  learned policy needs an explicit checkpoint.
+
+Kinds: the classical *global* planners (``rrtconnect``, ``aitstar``, ``bitstar``,
+``optimizer``) either return a plan or report failure — a failure is a run without a trajectory
+(as robometrics counts them); *reactive* planners (``mpc``, policies) execute as they go, so
+their path is always scored, reached or not (:attr:`Planner.kind`).
+
+Seeds: problem ``index`` is planned with seed ``task_seed(seed, index)`` (the formula of
+:func:`elmp.data.generate.plan_seed`), so ``elmp plan --index I`` and ``elmp evaluate`` plan a
+problem identically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import os
+import queue
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from elmp.errors import InputError
+from elmp.types import Problem, Trajectory
+
+#: per-problem budget (s) of the OMPL planners; AIT* and BIT* use all of it
+OMPL_TIME_LIMITS = {"rrtconnect": 5.0, "aitstar": 5.0, "bitstar": 5.0}
+OMPL_NAMES = tuple(OMPL_TIME_LIMITS)
+BASELINE_NAMES = ("optimizer", "mpc")
+PLANNER_NAMES = OMPL_NAMES + BASELINE_NAMES
+GLOBAL, REACTIVE = "global", "reactive"
+
+Progress = Callable[[int], None]  # called with the number of problems finished so far
+
+
+def task_seed(seed: int, index: int) -> int:
+    """The planning seed of problem ``index`` under run seed ``seed`` (as
+    :func:`elmp.data.generate.plan_seed`): an int in [0, 2³¹)."""
+    return int(np.random.default_rng([int(seed), int(index)]).integers(2**31))
+
+
+def _as_problems(problems) -> list[Problem]:
+    out = list(problems.problems if hasattr(problems, "problems") else problems)
+    for i, p in enumerate(out):
+        if not isinstance(p, Problem):
+            raise InputError(f"expected a Problem, got {type(p).__name__}", f"problems[{i}]")
+    return out
+
+
+def _indices(indices, n: int) -> list[int]:
+    if indices is None:
+        return list(range(n))
+    idx = [int(i) for i in indices]
+    if len(idx) != n:
+        raise InputError(f"expected {n} indices (one per problem), got {len(idx)}", "indices")
+    return idx
+
+
+def _check_workers(workers) -> int:
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise InputError(f"expected an integer >= 1, got {workers!r}", "workers")
+    return int(workers)
+
+
+def no_trajectory(problem: Problem, planner: str, reason: str, time_s: float, **extras) -> Trajectory:
+    """The trajectory record of a run that produced no path: the start alone, (1, dof)."""
+    return Trajectory(
+        problem_id=problem.id,
+        configurations=np.asarray(problem.start, dtype=np.float64)[None],
+        planner=planner,
+        planning_time_s=time_s,
+        first_action_time_s=time_s,
+        extras={"success": False, "reason": reason, "has_trajectory": False, **extras},
+    )
+
+
+class Planner:
+    """A planner under the common interface; see the module docstring.
+
+    Attributes
+    ----------
+    name : str
+        Recorded in trajectories and metrics (``"rrtconnect"``, ``"elmp-apg"``, …).
+    kind : str
+        ``"global"`` (a reported failure is a run without a trajectory) or ``"reactive"``
+        (the executed path is always scored).
+    """
+
+    name: str = ""
+    kind: str = GLOBAL
+
+    def config(self) -> dict:
+        """The planner's settings as plain JSON values (stored in the metrics file)."""
+        raise NotImplementedError
+
+    def plan_many(
+        self, problems, seed: int = 0, workers: int | None = None, progress: Progress | None = None, indices=None
+    ) -> list[Trajectory]:
+        """Plan every problem; one :class:`Trajectory` per problem, in order.
+
+        Parameters
+        ----------
+        problems : sequence of Problem (or a ProblemSet)
+        seed : int
+            Run seed; problem i is planned with ``task_seed(seed, indices[i])``.
+        workers : int, optional
+            Worker processes (classical planners; policies batch instead). None: the planner's own.
+        progress : callable, optional
+            Called with the number of problems done after each one.
+        indices : sequence of int, optional
+            The problems' positions in their file (default 0 … n−1), for the seeds.
+
+        Returns
+        -------
+        list of Trajectory
+            ``configurations`` (T_i, dof) float64; ``extras`` as in the module docstring.
+        """
+        raise NotImplementedError
+
+
+# --------------------------------------------------------------------------- worker processes
+def _warm_up(spec: dict, first: dict | None) -> None:
+    """Load what a first problem would otherwise pay for (numba cache, OMPL, torch kernels)."""
+    if first is None:
+        return
+    if spec["kind"] == "baseline":
+        BaselinePlanner(spec["name"], spec["cfg"]).warm_up(Problem.from_dict(first))
+        return
+    from elmp.experts.checker import SphereChecker
+    from elmp.experts.planners import _ompl
+
+    p = Problem.from_dict(first)
+    c = SphereChecker(p.scene, p.tool, env_margin=spec["generate"].planner.env_margin)
+    q = np.asarray(p.start, dtype=np.float64)
+    c.valid(q)
+    c.motion_valid(q, q + 1e-3)
+    _ompl()
+
+
+def _aitstar_fallback(spec: dict) -> dict:
+    """A build of OMPL without AIT* gets BIT*, the closest anytime planner (and says so)."""
+    gen = spec["generate"]
+    if gen.planner.planner != "aitstar":
+        return spec
+    from ompl import geometric as og
+
+    if hasattr(og, "AITstar"):
+        return spec
+    planner = dataclasses.replace(gen.planner, planner="bitstar")
+    return dict(spec, generate=dataclasses.replace(gen, planner=planner))
+
+
+def _run_one(task, spec: dict) -> dict:
+    index, problem_d = task
+    if spec["kind"] == "ompl":
+        from elmp.data.generate import run_task
+
+        r = run_task((index, "problem", problem_d), spec["generate"])
+        r.pop("problem_json", None)
+        return r
+    from elmp.evaluation.baselines import PLANNERS
+
+    problem = Problem.from_dict(problem_d)
+    tr = PLANNERS[spec["name"]](problem, spec["cfg"], task_seed(spec["seed"], index))
+    return {"index": index, "trajectory": tr.to_dict()}
+
+
+def _worker_main(tasks, results, spec: dict, first: dict | None) -> None:
+    """Worker loop: plan tasks (index, problem dict) until None, then ``os._exit`` (never reach the
+    interpreter exit that ompl 1.7.0 crashes in)."""
+    import sys
+
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        try:
+            if spec["kind"] == "ompl":
+                spec = _aitstar_fallback(spec)
+            _warm_up(spec, first)
+        except Exception:  # warm-up is an optimisation: the first task reports any real problem
+            pass
+        while True:
+            task = tasks.get()
+            if task is None:
+                break
+            try:
+                results.put(_run_one(task, spec))
+            except Exception as e:  # a bad task must not take the run down
+                results.put({"index": task[0], "error": f"error:{type(e).__name__}:{e}"[:200]})
+    finally:
+        results.close()
+        results.join_thread()  # the queue's feeder thread must hand every result over first
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+
+
+def run_in_workers(tasks: list[tuple[int, dict]], spec: dict, workers: int, progress: Progress | None = None) -> dict:
+    """Run ``tasks`` [(index, problem dict)] in ``workers`` spawn processes -> {index: result dict}.
+
+    Raises RuntimeError when every worker died before all results came back."""
+    out: dict = {}
+    if not tasks:
+        return out
+    ctx = mp.get_context("spawn")
+    tq, rq = ctx.Queue(), ctx.Queue()
+    k = min(workers, len(tasks))
+    procs = [ctx.Process(target=_worker_main, args=(tq, rq, spec, tasks[0][1]), daemon=True) for _ in range(k)]
+    for p in procs:
+        p.start()
+    for t in tasks:
+        tq.put(t)
+    for _ in procs:
+        tq.put(None)
+    try:
+        while len(out) < len(tasks):
+            try:
+                res = rq.get(timeout=5.0)
+            except queue.Empty:
+                if not any(p.is_alive() for p in procs):
+                    raise RuntimeError(f"all workers died after {len(out)} of {len(tasks)} problems") from None
+                continue
+            out[res["index"]] = res
+            if progress is not None:
+                progress(len(out))
+    finally:
+        for p in procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.kill()
+    return out
+
+
+# --------------------------------------------------------------------------- OMPL
+class OMPLPlanner(Planner):
+    """RRTConnect / AIT* / BIT* (:mod:`elmp.experts.planners`) in spawn worker processes.
+
+    Parameters
+    ----------
+    planner : str
+        ``"rrtconnect"``, ``"aitstar"`` or ``"bitstar"``.
+    time_limit : float, optional
+        Budget per problem (s); default :data:`OMPL_TIME_LIMITS`.
+    workers : int
+        Worker processes (default 1: per-problem times are not shared with other planning).
+    """
+
+    kind = GLOBAL
+
+    def __init__(self, planner: str = "rrtconnect", time_limit: float | None = None, workers: int = 1):
+        from elmp.experts.planners import PlannerConfig  # no ompl import: that happens in plan()
+
+        if planner not in OMPL_NAMES:
+            raise InputError(f"unknown OMPL planner {planner!r}; known: {list(OMPL_NAMES)}", "planner")
+        limit = OMPL_TIME_LIMITS[planner] if time_limit is None else time_limit
+        if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not np.isfinite(limit) or limit <= 0:
+            raise InputError(f"must be a positive number of seconds, got {limit!r}", "time_limit")
+        self.name = planner
+        self.workers = _check_workers(workers)
+        self.cfg = PlannerConfig(planner=planner, time_limit=float(limit))
+
+    def config(self) -> dict:
+        d = dataclasses.asdict(self.cfg)
+        d.update(name=self.name, workers=self.workers, goal="goal_configuration, else the nearest analytic IK")
+        return d
+
+    def _with_goals(self, problems: list[Problem]) -> tuple[list[Problem], list[float], list[str]]:
+        """Problems without a goal configuration get the nearest collision-free IK solution."""
+        from elmp.evaluation.baselines.optimizer import OptimizerConfig, ik_goals, robot_model
+        from elmp.experts.checker import SphereChecker
+
+        out, extra_t, source = [], [], []
+        for p in problems:
+            if p.goal_configuration is not None:
+                out.append(p)
+                extra_t.append(0.0)
+                source.append("problem")
+                continue
+            t0 = time.perf_counter()
+            checker = SphereChecker(p.scene, p.tool, env_margin=self.cfg.env_margin)
+            goals, _ = ik_goals(p, checker, OptimizerConfig(n_goals=1), np.random.default_rng(0), robot_model())
+            if len(goals):
+                p = dataclasses.replace(p, goal_configuration=tuple(float(x) for x in goals[0]))
+            out.append(p)
+            extra_t.append(time.perf_counter() - t0)
+            source.append("ik" if len(goals) else "none")
+        return out, extra_t, source
+
+    def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
+        from elmp.data.generate import GenerateConfig, plan_seed
+
+        problems = _as_problems(problems)
+        idx = _indices(indices, len(problems))
+        workers = self.workers if workers is None else _check_workers(workers)
+        with_goal, goal_t, goal_src = self._with_goals(problems)
+        gen = GenerateConfig(planner=self.cfg, workers=workers, seed=int(seed))
+        spec = {"kind": "ompl", "generate": gen}
+        tasks = [(i, p.to_dict()) for i, p in zip(idx, with_goal)]
+        res = run_in_workers(tasks, spec, workers, progress)
+        out = []
+        for p, i, gt, gs in zip(problems, idx, goal_t, goal_src):
+            r = res[i]
+            info = {"seed": plan_seed(gen, i), "index": i, "goal_source": gs}
+            if "error" in r:
+                out.append(no_trajectory(p, self.name, r["error"], gt, **info))
+                continue
+            t = float(r["total_time_s"]) + gt
+            info.update(ompl_planner=r["planner"], ompl_plan_time_s=float(r["plan_time_s"]))
+            if not r["success"]:
+                out.append(no_trajectory(p, self.name, r["reason"], t, **info))
+                continue
+            out.append(
+                Trajectory(
+                    problem_id=p.id,
+                    configurations=np.asarray(r["trajectory"], dtype=np.float64),
+                    dt=float(r["dt"]),
+                    planner=self.name,
+                    planning_time_s=t,
+                    first_action_time_s=t,
+                    extras={"success": True, "reason": "ok", "has_trajectory": True, **info},
+                )
+            )
+        return out
+
+
+# --------------------------------------------------------------------------- optimizer / mpc
+class BaselinePlanner(Planner):
+    """The trajectory optimiser (``optimizer``, global) or the reactive MPC (``mpc``) of
+    :mod:`elmp.evaluation.baselines`.
+
+    Parameters
+    ----------
+    name : str
+        ``"optimizer"`` or ``"mpc"``.
+    cfg : OptimizerConfig or MPCConfig, optional
+        Default: the module's defaults (``time_limit`` sets the optimiser's ``time_budget_s``).
+    workers : int
+        1 (default): plan in this process; more: spawn worker processes.
+    """
+
+    def __init__(self, name: str, cfg=None, workers: int = 1, time_limit: float | None = None):
+        from elmp.evaluation.baselines.mpc import MPCConfig
+        from elmp.evaluation.baselines.optimizer import OptimizerConfig
+
+        if name not in BASELINE_NAMES:
+            raise InputError(f"unknown baseline {name!r}; known: {list(BASELINE_NAMES)}", "planner")
+        self.name = name
+        self.kind = GLOBAL if name == "optimizer" else REACTIVE
+        self.workers = _check_workers(workers)
+        if cfg is None:
+            cfg = OptimizerConfig() if name == "optimizer" else MPCConfig()
+        if time_limit is not None:
+            if name != "optimizer":
+                raise InputError("only the optimizer and the OMPL planners have a time budget", "time_limit")
+            if isinstance(time_limit, bool) or not isinstance(time_limit, (int, float)) or not time_limit > 0:
+                raise InputError(f"must be a positive number of seconds, got {time_limit!r}", "time_limit")
+            cfg = dataclasses.replace(cfg, time_budget_s=float(time_limit))
+        self.cfg = cfg
+        self._warm = False
+
+    def config(self) -> dict:
+        d = {
+            k: (str(v) if not isinstance(v, (int, float, str, bool, type(None))) else v)
+            for k, v in dataclasses.asdict(self.cfg).items()
+        }
+        d.update(name=self.name, workers=self.workers)
+        return d
+
+    def warm_up(self, problem: Problem) -> None:
+        """One cheap plan of ``problem`` (one iteration / one step) before anything is timed, so
+        the first timed query does not pay for one-off costs (numba cache, torch kernels)."""
+        from elmp.evaluation.baselines import PLANNERS
+
+        if self.name == "optimizer":
+            cfg = dataclasses.replace(self.cfg, iterations=1, check_every=1)
+        else:
+            cfg = dataclasses.replace(self.cfg, max_steps=1)
+        PLANNERS[self.name](problem, cfg, 0)
+
+    def _finish(self, p: Problem, tr: Trajectory, index: int, seed: int) -> Trajectory:
+        extras = dict(tr.extras)
+        q = np.asarray(tr.configurations, dtype=np.float64)
+        # the optimiser reports failure with its lowest-cost seed, or the start alone
+        planned = bool(extras.get("success")) or (self.kind == REACTIVE and len(q) > 1)
+        extras.update(has_trajectory=planned, seed=seed, index=index)
+        return dataclasses.replace(tr, configurations=q, planner=self.name, extras=extras)
+
+    def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
+        from elmp.evaluation.baselines import PLANNERS
+        from elmp.viz.scene_data import trajectory_from_dict
+
+        problems = _as_problems(problems)
+        idx = _indices(indices, len(problems))
+        workers = self.workers if workers is None else _check_workers(workers)
+        seeds = [task_seed(seed, i) for i in idx]
+        if workers == 1:
+            if problems and not self._warm:
+                self.warm_up(problems[0])
+                self._warm = True
+            out = []
+            for k, (p, i, s) in enumerate(zip(problems, idx, seeds)):
+                out.append(self._finish(p, PLANNERS[self.name](p, self.cfg, s), i, s))
+                if progress is not None:
+                    progress(k + 1)
+            return out
+        spec = {"kind": "baseline", "name": self.name, "cfg": self.cfg, "seed": int(seed)}
+        res = run_in_workers([(i, p.to_dict()) for i, p in zip(idx, problems)], spec, workers, progress)
+        out = []
+        for p, i, s in zip(problems, idx, seeds):
+            r = res[i]
+            if "error" in r:
+                out.append(no_trajectory(p, self.name, r["error"], 0.0, seed=s, index=i))
+            else:
+                out.append(self._finish(p, trajectory_from_dict(r["trajectory"]), i, s))
+        return out
+
+
+# --------------------------------------------------------------------------- learned policies
+class PolicyPlanner(Planner):
+    """A learned policy (any checkpoint kind: elmp, mpinets, bbox) rolled out in closed loop.
+
+    Parameters
+    ----------
+    checkpoint : str or dict
+        A checkpoint file (``elmp.checkpoint/1``) or its loaded dict.
+    batch_size : int
+        1 (default): one problem at a time, honest per-problem times. More: batched rollouts.
+    max_steps : int
+        Step cap (150, MπNets).
+    pos_tol, rot_tol_deg : float
+        Stop once within these of the target (1 cm, 15°).
+    device : str
+        Torch device of the policy.
+    threads : int, optional
+        Torch intra-op threads while planning (restored afterwards); None leaves torch's setting.
+    warmup : bool
+        Roll the first problem out for a couple of steps before timing anything, so the first
+        timed query does not pay for one-off allocations.
+    dt : float
+        Time step of the rollout's waypoints (0.08 s, SPEC §6).
+    name : str, optional
+        Default ``"{network kind}-{stage}"`` from the checkpoint, e.g. ``"elmp-apg"``.
+    """
+
+    kind = REACTIVE
+
+    def __init__(
+        self,
+        checkpoint,
+        batch_size: int = 1,
+        max_steps: int = 150,
+        pos_tol: float = 0.01,
+        rot_tol_deg: float = 15.0,
+        device: str = "cpu",
+        threads: int | None = None,
+        warmup: bool = True,
+        dt: float = 0.08,
+        name: str | None = None,
+    ):
+        from elmp.training.checkpoint import load_checkpoint, policy_from_checkpoint
+
+        for key, v in (("batch_size", batch_size), ("max_steps", max_steps)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise InputError(f"expected an integer >= 1, got {v!r}", key)
+        if threads is not None:
+            _check_workers(threads)
+        self.path = checkpoint if isinstance(checkpoint, str) else None
+        ck = load_checkpoint(checkpoint, map_location=device) if isinstance(checkpoint, str) else checkpoint
+        try:
+            self.net, self.builder = policy_from_checkpoint(ck, device=device)
+        except (KeyError, TypeError, RuntimeError) as e:
+            raise InputError(f"cannot restore a policy from it ({type(e).__name__}: {e})", "checkpoint") from e
+        net_kind = ck.get("network", {}).get("kind", "elmp")
+        self.name = name or f"{net_kind}-{ck.get('stage', 'policy')}"
+        self.info = {
+            "checkpoint": self.path,
+            "stage": ck.get("stage"),
+            "step": ck.get("step"),
+            "preset": ck.get("preset"),
+            "network_kind": net_kind,
+        }
+        self.batch_size, self.max_steps = int(batch_size), int(max_steps)
+        self.pos_tol, self.rot_tol_deg, self.dt = float(pos_tol), float(rot_tol_deg), float(dt)
+        self.device, self.threads, self.warmup = device, threads, bool(warmup)
+        self._warm = False
+
+    def config(self) -> dict:
+        return {
+            **self.info,
+            "name": self.name,
+            "batch_size": self.batch_size,
+            "max_steps": self.max_steps,
+            "pos_tol": self.pos_tol,
+            "rot_tol_deg": self.rot_tol_deg,
+            "device": self.device,
+            "threads": self.threads,
+            "dt": self.dt,
+        }
+
+    def _batch(self, batch: Sequence[Problem], seeds: Sequence[int]):
+        """Roll a batch out -> (RolloutResult, statics time s). Observation statics (scene and
+        target points) are drawn per problem from its own seed, so batching does not change them."""
+        from elmp.policy.observation import stack_statics
+        from elmp.policy.rollout import rollout
+
+        t0 = time.perf_counter()
+        st = [self.builder.statics(p, np.random.default_rng(s)) for p, s in zip(batch, seeds)]
+        statics = stack_statics(st, device=self.builder.model.device)
+        t_statics = time.perf_counter() - t0
+        r = rollout(
+            self.net, self.builder, list(batch), self.max_steps, self.pos_tol, self.rot_tol_deg, statics=statics
+        )
+        return r, t_statics
+
+    def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
+        from elmp.evaluation.baselines.optimizer import torch_threads
+
+        problems = _as_problems(problems)
+        idx = _indices(indices, len(problems))
+        seeds = [task_seed(seed, i) for i in idx]
+        out: list[Trajectory] = []
+        with torch_threads(self.threads):
+            if self.warmup and not self._warm and problems:
+                from elmp.policy.rollout import rollout
+
+                rollout(self.net, self.builder, problems[:1], max_steps=2, seed=0)
+                self._warm = True
+            for b0 in range(0, len(problems), self.batch_size):
+                batch, bseeds = problems[b0 : b0 + self.batch_size], seeds[b0 : b0 + self.batch_size]
+                r, t_st = self._batch(batch, bseeds)
+                solution, cold = t_st + r.total_time_s, t_st + r.first_action_time_s
+                for k, p in enumerate(batch):
+                    q = np.asarray(r.configurations[k], dtype=np.float64)
+                    reached = bool(r.reached[k])
+                    out.append(
+                        Trajectory(
+                            problem_id=p.id,
+                            configurations=q,
+                            dt=self.dt,
+                            planner=self.name,
+                            planning_time_s=solution,
+                            first_action_time_s=cold,
+                            extras={
+                                "success": reached,
+                                "reason": "ok" if reached else "step_cap",
+                                "has_trajectory": True,
+                                "steps": len(q) - 1,
+                                "position_error": float(r.position_error[k]),
+                                "rotation_error_deg": float(r.rotation_error_deg[k]),
+                                "batch_size": len(batch),
+                                "seed": bseeds[k],
+                                "index": idx[b0 + k],
+                            },
+                        )
+                    )
+                if progress is not None:
+                    progress(len(out))
+        return out
+
+
+# --------------------------------------------------------------------------- factory
+def get_planner(name: str | None = None, checkpoint=None, **options) -> Planner:
+    """The planner called ``name``, or the policy in ``checkpoint``.
+
+    Parameters
+    ----------
+    name : str, optional
+        One of :data:`PLANNER_NAMES`, or a checkpoint path (a ``.pt`` name or an existing file).
+    checkpoint : str or dict, optional
+        A learned policy's checkpoint; exclusive with ``name``.
+    **options
+        ``workers``, ``time_limit`` (OMPL planners, optimizer); ``batch_size``, ``max_steps``,
+        ``device``, ``threads``, ``warmup`` (policies); ``cfg`` (optimizer / mpc config).
+        Options that do not apply to the chosen planner are ignored when None.
+
+    Returns
+    -------
+    Planner
+
+    Raises
+    ------
+    InputError
+        Unknown name (field ``planner``), both or neither of name and checkpoint, a missing or
+        unreadable checkpoint (field ``checkpoint``), a bad option (named).
+    """
+    if name is not None and checkpoint is not None:
+        raise InputError("give a planner name or a checkpoint, not both", "planner")
+    if name is None and checkpoint is None:
+        raise InputError(
+            f"give a planner ({', '.join(PLANNER_NAMES)}) or a checkpoint (no checkpoint ships with elmp yet)",
+            "checkpoint",
+        )
+    if name is not None and name not in PLANNER_NAMES:
+        if name.endswith(".pt") or os.path.isfile(name):
+            checkpoint, name = name, None
+        else:
+            raise InputError(
+                f"unknown planner {name!r}; known: {', '.join(PLANNER_NAMES)}, or a checkpoint file", "planner"
+            )
+    opts = {k: v for k, v in options.items() if v is not None}
+
+    def take(*keys):
+        unknown = sorted(set(opts) - set(keys))
+        if unknown:
+            raise InputError(f"option(s) {unknown} do not apply to this planner", unknown[0])
+        return opts
+
+    if checkpoint is not None:
+        return PolicyPlanner(checkpoint, **take("batch_size", "max_steps", "device", "threads", "warmup", "name"))
+    if name in OMPL_NAMES:
+        return OMPLPlanner(name, **take("time_limit", "workers"))
+    return BaselinePlanner(name, **take("cfg", "workers", "time_limit"))
+
+
+__all__ = [
+    "BASELINE_NAMES",
+    "OMPL_NAMES",
+    "OMPL_TIME_LIMITS",
+    "PLANNER_NAMES",
+    "BaselinePlanner",
+    "OMPLPlanner",
+    "Planner",
+    "PolicyPlanner",
+    "get_planner",
+    "no_trajectory",
+    "run_in_workers",
+    "task_seed",
+]

@@ -1,0 +1,373 @@
+"""Reports from metrics files: Markdown tables shaped like the paper's Tables I–III, and PNG plots.
+
+``elmp report METRICS.json… --out DIR`` writes into DIR:
+
+- ``report.md``:
+  *Table I* (one row per method: env / self collision %, smooth %, position within 1 / 5 cm,
+  orientation within 5 / 15 / 30°, EE and joint path length, plus n and success %);
+  *Table II* (success % per environment, their average — the mean of the per-environment rates,
+  as the paper's "Average Success" —, solution time and cold-start time);
+  *Table III* (tool collision % and env collision % on standard vs hard problems, for every
+  method whose inputs hold both, from the metrics files' ``by_hardness`` groups — one file with
+  both kinds or two files of the same planner);
+  per-environment breakdowns (a Table I per environment) and throughput (problems/s);
+- ``success_by_env.png``, ``collisions.png``, ``times.png`` (log scale) and, with Table III,
+  ``tool_collisions.png`` (matplotlib, Agg backend).
+
+A method is named by its metrics file's ``planner`` (else the file name); give ``labels`` to
+name them yourself. Two files of the same method with disjoint problem kinds (standard / hard)
+make one Table III row; in Tables I and II every file is its own row.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+from elmp.errors import InputError
+from elmp.evaluation.metrics import METRIC_KEYS
+
+ENV_ORDER = ("tabletop", "cubby", "dresser", "cabinet", "bin")
+
+TABLE_I = (
+    ("Env. col. %", "env_collision_rate", "pct"),
+    ("Self col. %", "self_collision_rate", "pct"),
+    ("Smooth %", "smooth_rate", "pct"),
+    ("Pos. 1 cm %", "position_within_1cm", "pct"),
+    ("Pos. 5 cm %", "position_within_5cm", "pct"),
+    ("Ori. 5° %", "orientation_within_5deg", "pct"),
+    ("Ori. 15° %", "orientation_within_15deg", "pct"),
+    ("Ori. 30° %", "orientation_within_30deg", "pct"),
+    ("EE path (m)", "ee_path_length_m", "num"),
+    ("Joint path (rad)", "joint_path_length_rad", "num"),
+)
+
+
+def load_metrics(path: str) -> dict:
+    """Read and check a metrics file: every key of ``INTERFACES.md`` at the top level and in each
+    ``by_env`` group (InputError naming the file and the missing field)."""
+    from elmp.problems.io import read_text
+
+    text = read_text(path, "metrics file")
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}", source=str(path)) from None
+    if not isinstance(d, dict):
+        raise InputError(f"expected an object, got {type(d).__name__}", "<root>", str(path))
+    groups = [("", d)] + [(f"by_env.{k}.", v) for k, v in (d.get("by_env") or {}).items()]
+    for where, g in groups:
+        if not isinstance(g, dict):
+            raise InputError("expected an object", where.rstrip(".") or "<root>", str(path))
+        for key in METRIC_KEYS:
+            if key not in g:
+                raise InputError("missing required field", f"{where}{key}", str(path))
+    return d
+
+
+def _pct(x) -> str:
+    return "–" if x is None else f"{100 * x:.1f}"
+
+
+def _num(x, digits: int = 2) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def _time(x) -> str:
+    if x is None:
+        return "–"
+    if x < 0.1:
+        return f"{1000 * x:.1f} ms"
+    return f"{x:.2f} s"
+
+
+def _cell(m: dict, key: str, fmt: str) -> str:
+    v = m.get(key)
+    return _pct(v) if fmt == "pct" else _num(v)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    align = ["---"] + ["---:"] * (len(header) - 1)
+    out = ["| " + " | ".join(header) + " |", "| " + " | ".join(align) + " |"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _envs(docs: list[dict]) -> list[str]:
+    seen = {e for d in docs for e in (d.get("by_env") or {})}
+    return [e for e in ENV_ORDER if e in seen] + sorted(seen - set(ENV_ORDER))
+
+
+def _labels(paths: list[str], docs: list[dict], labels) -> list[str]:
+    if labels is not None:
+        if len(labels) != len(paths):
+            raise InputError(f"expected {len(paths)} labels (one per metrics file), got {len(labels)}", "--labels")
+        return list(labels)
+    names = [d.get("planner") or os.path.splitext(os.path.basename(p))[0] for p, d in zip(paths, docs)]
+    stems = [os.path.splitext(os.path.basename(p))[0] for p in paths]
+    return [f"{n} [{s}]" if names.count(n) > 1 and n != s else n for n, s in zip(names, stems)]
+
+
+def table_i(labels, docs) -> str:
+    """Table I: the MπNets metrics per method (plus n and success %)."""
+    header = ["Method", "n", "Success %"] + [h for h, _, _ in TABLE_I]
+    rows = [
+        [lab, str(d["n"]), _pct(d["success_rate"])] + [_cell(d, k, f) for _, k, f in TABLE_I]
+        for lab, d in zip(labels, docs)
+    ]
+    return _table(header, rows)
+
+
+def average_success(d: dict, envs: list[str]) -> float | None:
+    """Mean of the per-environment success rates over ``envs`` present in ``d`` (the paper's
+    "Average Success"); the overall rate when ``d`` has no per-environment groups."""
+    by = d.get("by_env") or {}
+    v = [by[e]["success_rate"] for e in envs if e in by and by[e]["success_rate"] is not None]
+    if not by:
+        return d.get("success_rate")
+    return sum(v) / len(v) if v else None
+
+
+def method_type(d: dict) -> str:
+    """The paper's "Type" column: Sampling, Optimization, Local or Neural."""
+    from elmp.evaluation.planners import OMPL_NAMES
+
+    name, cfg = d.get("planner"), d.get("planner_config") or {}
+    if name in OMPL_NAMES:
+        return "Sampling"
+    if name == "optimizer":
+        return "Optimization"
+    if name == "mpc":
+        return "Local"
+    if "network_kind" in cfg or "checkpoint" in cfg:
+        return "Neural"
+    return "–"
+
+
+def table_ii(labels, docs, envs) -> str:
+    """Table II: success per environment, average success, solution and cold-start time."""
+    header = ["Method", "Type"] + [f"{e.capitalize()} %" for e in envs] + ["Average %", "Sol. time", "CS time"]
+    rows = []
+    for lab, d in zip(labels, docs):
+        by = d.get("by_env") or {}
+        cells = [_pct(by[e]["success_rate"]) if e in by else "–" for e in envs]
+        rows.append(
+            [lab, method_type(d)]
+            + cells
+            + [_pct(average_success(d, envs)), _time(d["solution_time_s"]), _time(d["cold_start_time_s"])]
+        )
+    return _table(header, rows)
+
+
+def hardness_groups(labels, docs) -> dict[str, dict[str, dict]]:
+    """{method: {"standard": group, "hard": group}} merged over the inputs (first file wins)."""
+    out: dict[str, dict[str, dict]] = {}
+    for lab, d in zip(labels, docs):
+        method = d.get("planner") or lab
+        for kind, g in (d.get("by_hardness") or {}).items():
+            out.setdefault(method, {}).setdefault(kind, g)
+    return out
+
+
+def table_iii(groups: dict) -> str | None:
+    """Table III: tool and env collision % on standard vs hard problems; None if no method has both."""
+    rows = []
+    for method, g in groups.items():
+        if "standard" in g and "hard" in g:
+            s, h = g["standard"], g["hard"]
+            rows.append(
+                [
+                    method,
+                    _pct(s.get("tool_collision_rate")),
+                    _pct(h.get("tool_collision_rate")),
+                    _pct(s["env_collision_rate"]),
+                    _pct(h["env_collision_rate"]),
+                    str(s["n"]),
+                    str(h["n"]),
+                ]
+            )
+    if not rows:
+        return None
+    header = [
+        "Method",
+        "Tool col. % (standard)",
+        "Tool col. % (hard)",
+        "Env col. % (standard)",
+        "Env col. % (hard)",
+        "n standard",
+        "n hard",
+    ]
+    return _table(header, rows)
+
+
+def _throughput(labels, docs) -> str:
+    rows = []
+    for lab, d in zip(labels, docs):
+        t = d.get("throughput") or {}
+
+        def f(k, t=t):
+            return "–" if t.get(k) is None else f"{t[k]:.3f}"
+
+        rows.append(
+            [
+                lab,
+                str(d["n"]),
+                f("problems_per_s"),
+                f("planning_problems_per_s"),
+                f("checking_problems_per_s"),
+                str(t.get("workers", "–")),
+            ]
+        )
+    return _table(["Method", "n", "problems/s (end to end)", "planning /s", "checking /s", "workers"], rows)
+
+
+def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as e:  # pragma: no cover - matplotlib is installed with elmp's viz/dev tools
+        raise InputError(f"plots need matplotlib ({e}); pip install matplotlib", "matplotlib") from e
+    import numpy as np
+
+    written = []
+
+    def bars(fname, title, ylabel, groups_x, series, log=False):
+        fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(groups_x) * max(1, len(series)) / 2), 4.0))
+        x = np.arange(len(groups_x))
+        w = 0.8 / max(1, len(series))
+        for k, (name, vals) in enumerate(series):
+            v = [np.nan if a is None else a for a in vals]
+            ax.bar(x + (k - (len(series) - 1) / 2) * w, v, w, label=name)
+        ax.set_xticks(x, groups_x)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        if log:
+            ax.set_yscale("log")
+        ax.legend(fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+        fig.tight_layout()
+        path = os.path.join(out_dir, fname)
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+
+    def pct(v):
+        return None if v is None else 100 * v
+
+    cols = envs + ["average"]
+    bars(
+        "success_by_env.png",
+        "Success rate per environment",
+        "success (%)",
+        cols,
+        [
+            (
+                lab,
+                [pct((d.get("by_env") or {}).get(e, {}).get("success_rate")) for e in envs]
+                + [pct(average_success(d, envs))],
+            )
+            for lab, d in zip(labels, docs)
+        ],
+    )
+    kinds = [("env", "env_collision_rate"), ("self", "self_collision_rate"), ("tool", "tool_collision_rate")]
+    bars(
+        "collisions.png",
+        "Collision rates",
+        "collision (%)",
+        [k for k, _ in kinds],
+        [(lab, [pct(d.get(key)) for _, key in kinds]) for lab, d in zip(labels, docs)],
+    )
+    bars(
+        "times.png",
+        "Solution and cold-start time",
+        "time (s, log scale)",
+        ["solution", "cold start"],
+        [(lab, [d["solution_time_s"], d["cold_start_time_s"]]) for lab, d in zip(labels, docs)],
+        log=True,
+    )
+    both = {m: g for m, g in groups.items() if "standard" in g and "hard" in g}
+    if both:
+        bars(
+            "tool_collisions.png",
+            "Tool collision rate: standard vs hard problems",
+            "tool collision (%)",
+            ["standard", "hard"],
+            [
+                (m, [pct(g["standard"].get("tool_collision_rate")), pct(g["hard"].get("tool_collision_rate"))])
+                for m, g in both.items()
+            ],
+        )
+    return written
+
+
+def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[str]:
+    """Write ``report.md`` (and the PNG plots) for metrics files ``paths`` into ``out_dir``.
+
+    Parameters
+    ----------
+    paths : sequence of str
+        Metrics files (``elmp evaluate --json``), one method each.
+    out_dir : str
+        Folder (created).
+    labels : sequence of str, optional
+        Row names, one per file.
+    plots : bool
+        Also write the PNGs.
+
+    Returns
+    -------
+    list of str
+        The files written, ``report.md`` first.
+    """
+    from elmp.evaluation.runner import _atomic_write_text
+
+    paths = list(paths)
+    if not paths:
+        raise InputError("give at least one metrics file", "metrics")
+    docs = [load_metrics(p) for p in paths]
+    names = _labels(paths, docs, labels)
+    envs = _envs(docs)
+    groups = hardness_groups(names, docs)
+    parts = [
+        "# Evaluation report",
+        "",
+        "Inputs: " + ", ".join(f"`{os.path.basename(p)}` ({n})" for p, n in zip(paths, names)) + ".",
+        "Success = final position error < 1 cm, orientation error < 15° and no collision (env or self, tool "
+        "included), mesh-checked at every waypoint after 3× interpolation. Rates in %; collision, smoothness and "
+        "accuracy rates over runs that produced a trajectory; path lengths over successful runs.",
+        "",
+        "## Table I — metrics (all problems)",
+        "",
+        table_i(names, docs),
+        "",
+        "## Table II — success per environment and timing",
+        "",
+        table_ii(names, docs, envs),
+        "",
+        "Average = mean of the per-environment success rates. Sol. time: query → complete trajectory; CS "
+        "(cold-start) time: query → first action.",
+        "",
+        "## Table III — tool-aware collisions, standard vs hard problems",
+        "",
+    ]
+    t3 = table_iii(groups)
+    parts += [t3 if t3 else "_Not available: no method has metrics of both standard and hard problems._", ""]
+    parts += ["## Per-environment breakdown", ""]
+    for e in envs:
+        have = [(n, d["by_env"][e]) for n, d in zip(names, docs) if e in (d.get("by_env") or {})]
+        parts += [f"### {e}", "", table_i([n for n, _ in have], [g for _, g in have]), ""]
+    parts += ["## Throughput", "", _throughput(names, docs), ""]
+    os.makedirs(out_dir, exist_ok=True)
+    written = []
+    if plots:
+        pngs = _plots(out_dir, names, docs, envs, groups)
+        parts += ["## Plots", ""] + [f"![{os.path.basename(p)}]({os.path.basename(p)})" for p in pngs] + [""]
+        written += pngs
+    md = os.path.join(out_dir, "report.md")
+    _atomic_write_text(md, "\n".join(parts))
+    return [md] + written
+
+
+__all__ = ["load_metrics", "table_i", "table_ii", "table_iii", "write_report"]

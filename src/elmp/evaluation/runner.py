@@ -1,0 +1,312 @@
+"""Run a planner on a problem set and judge every trajectory by the same independent checker.
+
+:func:`evaluate` plans all problems with a :class:`~elmp.evaluation.planners.Planner`, then
+scores each trajectory with :func:`elmp.evaluation.metrics.evaluate_configurations` (mesh-based
+collision check of robot + tool after 3× interpolation, goal errors, SPARC, path lengths) —
+the planner's own verdict (``extras["success"]``) plays no part in the score, except that a
+run flagged ``has_trajectory = False`` (a global planner that found nothing) is scored as a run
+without a trajectory. It measures throughput: planning, checking and end-to-end problems/s.
+
+:func:`metrics_document` turns an :class:`Evaluation` into the metrics file of
+``INTERFACES.md`` (every interface key, overall and under ``"by_env"``) plus extras: ``format``,
+``planner``, ``planner_kind``, ``planner_config``, ``problems``, ``seed``, ``throughput``,
+``by_hardness`` (``"standard"`` / ``"hard"`` groups, for Table III), ``planner_reasons`` (the
+planners' own outcome counts), ``heldout_fraction`` (share of problems whose ids carry a
+held-out seed) and ``n_training_seed_problems`` (sampled problems whose seed is *not* held out;
+imported problems carry no seed and count in neither).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from elmp.errors import InputError
+from elmp.evaluation.metrics import METRIC_KEYS, TrajectoryRecord, aggregate, evaluate_configurations
+from elmp.types import Trajectory
+
+METRICS_FORMAT = "elmp.metrics/1"
+
+
+@dataclass
+class Evaluation:
+    """The outcome of :func:`evaluate`; unpacks as ``records, trajectories = evaluate(...)``.
+
+    Attributes
+    ----------
+    records : list of TrajectoryRecord
+        One per problem, in order.
+    trajectories : list of Trajectory
+        One per problem, in order, as the planner returned them.
+    planner : str
+    planner_kind : str
+        ``"global"`` or ``"reactive"``.
+    planner_config : dict
+    timing : dict
+        ``plan_wall_s``, ``check_wall_s``, ``wall_s`` (s) and ``problems_per_s`` (end to end),
+        ``planning_problems_per_s``, ``checking_problems_per_s``, ``workers``.
+    """
+
+    records: list[TrajectoryRecord]
+    trajectories: list[Trajectory]
+    planner: str = ""
+    planner_kind: str = ""
+    planner_config: dict = field(default_factory=dict)
+    timing: dict = field(default_factory=dict)
+
+    def __iter__(self):
+        yield self.records
+        yield self.trajectories
+
+
+def record_for(problem, trajectory: Trajectory, checker=None) -> TrajectoryRecord:
+    """Score one planner output (see the module docstring) -> TrajectoryRecord."""
+    if trajectory.problem_id != problem.id:
+        raise InputError(
+            f"trajectory is for problem {trajectory.problem_id!r}, not {problem.id!r}", "trajectory.problem_id"
+        )
+    planned = trajectory.extras.get("has_trajectory", True)
+    return evaluate_configurations(
+        problem,
+        trajectory.configurations if planned else None,
+        dt=trajectory.dt,
+        solution_time_s=trajectory.planning_time_s,
+        cold_start_time_s=trajectory.first_action_time_s,
+        planner=trajectory.planner,
+        checker=checker,
+    )
+
+
+def _rate(n: int, s: float) -> float | None:
+    return n / s if s > 0 else None
+
+
+def evaluate(
+    problems, planner, seed: int = 0, workers: int | None = None, checker=None, progress=None, indices=None
+) -> Evaluation:
+    """Plan every problem with ``planner`` and judge every trajectory by the mesh checker.
+
+    Parameters
+    ----------
+    problems : sequence of Problem or ProblemSet
+    planner : Planner or str
+        A :class:`~elmp.evaluation.planners.Planner`, or a name / checkpoint path for
+        :func:`~elmp.evaluation.planners.get_planner`.
+    seed : int
+        Run seed (problem i is planned with ``task_seed(seed, i)``).
+    workers : int, optional
+        Planner worker processes (classical planners); None: the planner's default.
+    checker : MeshCollisionChecker, optional
+        Default: the shared mesh checker.
+    progress : callable, optional
+        ``progress(stage, done, total)`` with stage ``"plan"`` or ``"check"``.
+    indices : sequence of int, optional
+        The problems' positions in their file (seeds); default 0 … n−1.
+
+    Returns
+    -------
+    Evaluation
+    """
+    from elmp.evaluation.planners import Planner, _as_problems, get_planner
+
+    problems = _as_problems(problems)
+    if not problems:
+        raise InputError("no problems to evaluate", "problems")
+    if not isinstance(planner, Planner):
+        planner = get_planner(planner)
+    n = len(problems)
+
+    def tick(stage):
+        return None if progress is None else (lambda done: progress(stage, done, n))
+
+    t0 = time.perf_counter()
+    trajectories = planner.plan_many(problems, seed=seed, workers=workers, progress=tick("plan"), indices=indices)
+    t_plan = time.perf_counter() - t0
+    if len(trajectories) != n:  # pragma: no cover - a planner bug, not bad input
+        raise RuntimeError(f"{planner.name} returned {len(trajectories)} trajectories for {n} problems")
+    if checker is None:  # load the meshes before the checking clock starts
+        from elmp.robot.mesh_checker import mesh_checker
+
+        checker = mesh_checker()
+    t1 = time.perf_counter()
+    records = []
+    for k, (p, tr) in enumerate(zip(problems, trajectories)):
+        records.append(record_for(p, tr, checker))
+        if progress is not None:
+            progress("check", k + 1, n)
+    t_check = time.perf_counter() - t1
+    timing = {
+        "n": n,
+        "plan_wall_s": t_plan,
+        "check_wall_s": t_check,
+        "wall_s": t_plan + t_check,
+        "problems_per_s": _rate(n, t_plan + t_check),
+        "planning_problems_per_s": _rate(n, t_plan),
+        "checking_problems_per_s": _rate(n, t_check),
+        "workers": workers if workers is not None else getattr(planner, "workers", 1),
+        "batch_size": getattr(planner, "batch_size", None),
+    }
+    return Evaluation(records, trajectories, planner.name, planner.kind, planner.config(), timing)
+
+
+def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int = 0) -> dict:
+    """The metrics file of ``INTERFACES.md`` for an evaluation (see the module docstring)."""
+    from elmp.problems.seeds import is_heldout, seed_of
+
+    doc = aggregate(ev.records, by_env=True)
+    hard = {
+        name: aggregate([r for r in ev.records if r.hard == flag], by_env=False)
+        for name, flag in (("standard", False), ("hard", True))
+        if any(r.hard == flag for r in ev.records)
+    }
+    reasons = Counter(str(t.extras.get("reason", "unknown")).split(":")[0] for t in ev.trajectories)
+    doc.update(
+        format=METRICS_FORMAT,
+        planner=ev.planner,
+        planner_kind=ev.planner_kind,
+        planner_config=ev.planner_config,
+        problems=problems_path,
+        seed=int(seed),
+        throughput=ev.timing,
+        by_hardness=hard,
+        planner_reasons=dict(reasons.most_common()),
+        heldout_fraction=float(np.mean([is_heldout(r.problem_id) for r in ev.records])),
+        n_training_seed_problems=sum(
+            seed_of(r.problem_id) is not None and not is_heldout(r.problem_id) for r in ev.records
+        ),
+    )
+    return doc
+
+
+def _atomic_write_text(path: str, text: str) -> None:
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, (tuple, set, frozenset)):
+        return list(o)
+    return str(o)
+
+
+def dumps(obj, indent: int | None = 2) -> str:
+    """JSON text of metrics / trajectories (numpy values converted; NaN and inf refused)."""
+    return json.dumps(obj, indent=indent, default=_json_default, allow_nan=False, ensure_ascii=False)
+
+
+def write_metrics(path: str, doc: dict) -> None:
+    """Write a metrics document atomically."""
+    _atomic_write_text(path, dumps(doc) + "\n")
+
+
+def write_trajectories(path: str, trajectories: list[Trajectory]) -> None:
+    """Write a trajectory file (``elmp.trajectory/1``): one object for one trajectory, a JSON list
+    for several (read back with :func:`elmp.viz.scene_data.load_trajectories`)."""
+    if not trajectories:
+        raise InputError("no trajectories to write", "trajectories")
+    head = ("format", "problem_id", "planner", "dt", "planning_time_s", "first_action_time_s")
+    docs = []
+    for t in trajectories:
+        d = t.to_dict()
+        docs.append({**{k: d[k] for k in head}, **{k: v for k, v in d.items() if k not in head}})
+    _atomic_write_text(path, dumps(docs[0] if len(docs) == 1 else docs, indent=None) + "\n")
+
+
+def write_records(path: str, records: list[TrajectoryRecord]) -> None:
+    """One :class:`TrajectoryRecord` dict per line (JSONL); :func:`read_records` reads it back."""
+    _atomic_write_text(path, "".join(dumps(r.to_dict(), indent=None) + "\n" for r in records))
+
+
+def read_records(path: str) -> list[TrajectoryRecord]:
+    """Records written by :func:`write_records` (``aggregate`` of them rebuilds the metrics)."""
+    from elmp.problems.io import read_text
+
+    out = []
+    for n, line in enumerate(read_text(path, "records file").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            d = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise InputError(f"not valid JSON: {e.msg}", f"line {n}", source=str(path)) from None
+        try:
+            out.append(TrajectoryRecord.from_dict(d, f"line {n}"))
+        except (InputError, TypeError) as e:
+            raise InputError(str(e), f"line {n}", source=str(path)) from None
+    return out
+
+
+def _pct(x) -> str:
+    return "–" if x is None else f"{100 * x:.1f}"
+
+
+def _sec(x) -> str:
+    if x is None:
+        return "–"
+    return f"{1000 * x:.1f} ms" if x < 1 else f"{x:.2f} s"
+
+
+def summary_table(doc: dict) -> str:
+    """A short plain-text table of a metrics document: one row per environment and the total."""
+    w = max([12] + [len(e) + 2 for e in doc.get("by_env", {})])
+    head = (
+        f"{'env':<{w}}{'n':>6}{'success':>9}{'env col':>9}{'self col':>9}{'smooth':>8}"
+        f"{'sol. time':>11}{'cold start':>12}"
+    )
+    rows = [head, "-" * len(head)]
+
+    def row(name, m):
+        return (
+            f"{name:<{w}}{m['n']:>6}{_pct(m['success_rate']):>9}{_pct(m['env_collision_rate']):>9}"
+            f"{_pct(m['self_collision_rate']):>9}{_pct(m['smooth_rate']):>8}{_sec(m['solution_time_s']):>11}"
+            f"{_sec(m['cold_start_time_s']):>12}"
+        )
+
+    for env, m in doc.get("by_env", {}).items():
+        rows.append(row(env, m))
+    rows.append(row("all", doc))
+    tp = doc.get("throughput") or {}
+    if tp.get("problems_per_s"):
+        rows.append(
+            f"{doc.get('planner', '')}: {tp['problems_per_s']:.3f} problems/s end to end "
+            f"(planning {tp['planning_problems_per_s']:.3f}/s, checking {tp['checking_problems_per_s']:.3f}/s)"
+        )
+    return "\n".join(rows)
+
+
+__all__ = [
+    "METRICS_FORMAT",
+    "METRIC_KEYS",
+    "Evaluation",
+    "dumps",
+    "evaluate",
+    "metrics_document",
+    "read_records",
+    "record_for",
+    "summary_table",
+    "write_metrics",
+    "write_records",
+    "write_trajectories",
+]

@@ -1,0 +1,218 @@
+"""plan / evaluate end to end: classical planners and a (fresh) policy, the metrics schema, trajectory
+files that round-trip, RRTConnect through its spawn workers, honest timings, and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from elmp.cli import main
+from elmp.evaluation.metrics import METRIC_KEYS, RATE_KEYS, aggregate
+from elmp.evaluation.planners import PLANNER_NAMES, OMPLPlanner, PolicyPlanner, get_planner, task_seed
+from elmp.evaluation.runner import evaluate, read_records, record_for
+from elmp.policy.networks import NetworkConfig, SAConfig
+from elmp.presets import ObservationPreset
+from elmp.problems.io import load_problems, save_problems
+from elmp.training.checkpoint import fresh_checkpoint, save_checkpoint
+from elmp.viz.scene_data import load_trajectories
+
+TINY_OBS = ObservationPreset(n_robot=64, n_tool=16, n_scene=64, n_target=16)
+TINY_NET = NetworkConfig(
+    sa1=SAConfig(16, 0.1, 8, (16, 16)), sa2=SAConfig(8, 0.3, 8, (16, 32)), sa3=(32, 32),
+    q_encoder=(16,), pose_encoder=(16,), tool_encoder=(8,), decoder=(32, 32),
+)  # fmt: skip
+N_PROBLEMS = 2
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """Two sampled held-out tabletop problems (easy for the optimiser) and a fresh tiny checkpoint."""
+    from elmp.problems.sampling import sample_problems
+
+    d = tmp_path_factory.mktemp("eval")
+    problems = sample_problems("tabletop", N_PROBLEMS, seed=9000)
+    save_problems(problems, str(d / "p.json"))
+    save_checkpoint(str(d / "tiny.pt"), fresh_checkpoint(TINY_NET, TINY_OBS, seed=1))
+    return d
+
+
+def check_metrics_schema(doc: dict, n: int, envs: set[str]):
+    for group in [doc] + list(doc["by_env"].values()):
+        assert set(METRIC_KEYS) <= set(group)
+        for k in RATE_KEYS:
+            assert group[k] is None or 0.0 <= group[k] <= 1.0, k
+        for k in ("solution_time_s", "cold_start_time_s"):
+            assert group[k] is None or group[k] >= 0.0
+    assert doc["n"] == n and set(doc["by_env"]) == envs
+    assert sum(g["n"] for g in doc["by_env"].values()) == n
+    assert doc["format"] == "elmp.metrics/1" and doc["heldout_fraction"] == 1.0 and doc["n_training_seed_problems"] == 0
+    tp = doc["throughput"]
+    assert (
+        tp["n"] == n
+        and tp["problems_per_s"] > 0
+        and tp["wall_s"] == pytest.approx(tp["plan_wall_s"] + tp["check_wall_s"])
+    )
+
+
+def test_optimizer_plan_and_evaluate(files, capsys):
+    d = files
+    ev_out, rec_out, tr_out, one = d / "opt.json", d / "opt.jsonl", d / "opt-traj.json", d / "opt-1.json"
+    argv = ["--problems", str(d / "p.json"), "--planner", "optimizer", "--quiet", "--seed", "3"]
+    outputs = ["--json", str(ev_out), "--records", str(rec_out), "--trajectories", str(tr_out)]
+    assert main(["evaluate", *argv, *outputs]) == 0
+    out = capsys.readouterr().out
+    assert "tabletop" in out and "problems/s" in out
+    doc = json.loads(ev_out.read_text())
+    check_metrics_schema(doc, N_PROBLEMS, {"tabletop"})
+    assert doc["planner"] == "optimizer" and doc["planner_kind"] == "global" and doc["seed"] == 3
+    assert doc["success_rate"] == 1.0 and doc["planner_reasons"] == {"ok": N_PROBLEMS}
+    assert doc["by_hardness"]["standard"]["n"] == N_PROBLEMS and "hard" not in doc["by_hardness"]
+    # a global planner acts when it is done: cold start = solution time
+    assert doc["cold_start_time_s"] == pytest.approx(doc["solution_time_s"])
+
+    # the records re-aggregate to the same metrics; the trajectory file holds what they came from
+    records = read_records(str(rec_out))
+    assert [r.problem_id for r in records] == [p.id for p in load_problems(d / "p.json")]
+    again = aggregate(records)
+    assert {k: again[k] for k in METRIC_KEYS} == {k: doc[k] for k in METRIC_KEYS}
+    trajs = load_trajectories(str(tr_out))
+    problems = load_problems(d / "p.json").problems
+    for p, tr, rec in zip(problems, trajs, records):
+        assert tr.planner == "optimizer" and tr.extras["success"] and tr.extras["has_trajectory"]
+        assert record_for(p, tr) == rec
+
+    # `plan --index 1` plans problem 1 exactly as evaluate did (same seed), one JSON object
+    assert main(["plan", *argv, "--index", "1", "--out", str(one)]) == 0
+    obj = json.loads(one.read_text())
+    assert isinstance(obj, dict) and obj["format"] == "elmp.trajectory/1" and obj["problem_id"] == problems[1].id
+    assert obj["seed"] == task_seed(3, 1) == trajs[1].extras["seed"]
+    np.testing.assert_allclose(load_trajectories(str(one))[0].configurations, trajs[1].configurations)
+
+
+def test_policy_plan_and_evaluate(files, capsys):
+    d = files
+    ck, out, m = str(d / "tiny.pt"), d / "pol.json", d / "pol-metrics.json"
+    argv = ["--problems", str(d / "p.json"), "--checkpoint", ck, "--max-steps", "8", "--quiet", "--threads", "1"]
+    assert main(["plan", *argv, "--out", str(out)]) == 0
+    docs = json.loads(out.read_text())
+    assert isinstance(docs, list) and len(docs) == N_PROBLEMS
+    trajs = load_trajectories(str(out))
+    for t, raw in zip(trajs, docs):
+        assert t.planner == "elmp-init" and t.dt == 0.08
+        assert len(t.configurations) == t.extras["steps"] + 1 <= 9
+        np.testing.assert_array_equal(t.configurations, np.asarray(raw["configurations"]))
+        # per problem: query → first action (observation included) is part of the rollout
+        assert 0 < t.first_action_time_s < t.planning_time_s
+        assert t.extras["batch_size"] == 1
+    assert main(["evaluate", *argv, "--json", str(m)]) == 0
+    doc = json.loads(m.read_text())
+    check_metrics_schema(doc, N_PROBLEMS, {"tabletop"})
+    assert doc["planner_kind"] == "reactive" and doc["n_with_trajectory"] == N_PROBLEMS  # always scored
+    assert doc["planner_config"]["checkpoint"] == ck and doc["planner_config"]["batch_size"] == 1
+    assert "elmp-init" in capsys.readouterr().out
+
+
+def test_policy_batched_rollout_matches_one_at_a_time(files):
+    problems = load_problems(files / "p.json").problems
+    ck = fresh_checkpoint(TINY_NET, TINY_OBS, seed=1)
+    before = torch.get_num_threads()
+    planner = PolicyPlanner(ck, max_steps=4, threads=1)
+    single = planner.plan_many(problems, seed=5)
+    assert torch.get_num_threads() == before  # the planner's thread setting is restored
+    planner.batch_size = N_PROBLEMS  # (one planner: building the robot's surface points takes seconds)
+    batched = planner.plan_many(problems, seed=5)
+    for a, b in zip(single, batched):
+        assert a.extras["seed"] == b.extras["seed"]  # the same observation samples either way
+        np.testing.assert_allclose(a.configurations, b.configurations, atol=1e-4)
+        assert b.extras["batch_size"] == N_PROBLEMS
+    assert batched[0].planning_time_s == batched[1].planning_time_s  # the batch's time, honestly
+
+
+def test_rrtconnect_through_spawn_workers(files):
+    """One worker, three problems: the sampled one (to its goal configuration), the same without a
+    goal configuration (the planner picks the nearest collision-free IK solution), and the same with
+    a goal outside the joint limits (the planner reports failure: a run without a trajectory)."""
+    from elmp.types import Problem
+
+    p = load_problems(files / "p.json").problems[0]
+    d = p.to_dict()
+    del d["goal_configuration"]
+    problems = [p, Problem.from_dict({**d, "id": "no-goal"})]
+    bad = Problem.from_dict({**d, "id": "bad-goal", "goal_configuration": [9.0] * 7})
+    planner = get_planner("rrtconnect")
+    assert isinstance(planner, OMPLPlanner) and planner.cfg.time_limit == 5.0
+    records, trajs = evaluate(problems + [bad], planner, seed=0)
+    assert [t.extras["goal_source"] for t in trajs] == ["problem", "ik", "problem"]
+    t, r = trajs.pop(), records.pop()
+    assert not t.extras["success"] and not t.extras["has_trajectory"] and t.extras["reason"] == "goal_invalid"
+    assert t.configurations.shape == (1, 7) and not r.has_trajectory and not r.success
+    for prob, t, r in zip(problems, trajs, records):
+        assert t.extras["success"] and t.extras["ompl_planner"] == "rrtconnect", t.extras
+        assert t.configurations.shape == (50, 7)
+        np.testing.assert_allclose(t.configurations[0], prob.start, atol=1e-6)
+        assert r.has_trajectory and r.solution_time_s == t.planning_time_s == t.first_action_time_s > 0
+        assert r.position_error_m < 0.01 and not r.env_collision and not r.self_collision
+    assert "ompl" not in __import__("sys").modules  # never imported in this process
+
+
+def test_get_planner_names_and_errors(files):
+    from elmp.errors import InputError
+
+    assert set(PLANNER_NAMES) >= {"rrtconnect", "aitstar", "optimizer", "mpc"}
+    assert get_planner("mpc").kind == "reactive" and get_planner("optimizer").kind == "global"
+    assert get_planner("aitstar").config()["time_limit"] == 5.0
+    with pytest.raises(InputError, match="checkpoint .*missing.pt does not exist"):  # a .pt name is a checkpoint
+        get_planner(str(files / "missing.pt"))
+    with pytest.raises(InputError, match="planner"):
+        get_planner("rrtstar")
+    with pytest.raises(InputError, match="not both"):
+        get_planner("mpc", checkpoint=str(files / "tiny.pt"))
+    with pytest.raises(InputError, match="checkpoint"):
+        get_planner()
+    with pytest.raises(InputError, match="workers"):
+        get_planner("rrtconnect", workers=0)
+    with pytest.raises(InputError, match="time_limit"):
+        get_planner("mpc", time_limit=3.0)
+
+
+@pytest.mark.parametrize(
+    "verb, extra, field",
+    [
+        ("evaluate", ["--planner", "rrtstar"], "--planner"),
+        ("plan", ["--planner", "rrtstar"], "--planner"),
+        ("evaluate", ["--planner", "optimizer", "--checkpoint", "CK"], "--checkpoint/--planner"),
+        ("plan", [], "--checkpoint"),
+        ("plan", ["--planner", "optimizer", "--index", "7"], "--index"),
+        ("plan", ["--planner", "optimizer", "--index", "-1"], "--index"),
+        ("evaluate", ["--checkpoint", "missing.pt"], "--checkpoint"),
+        ("evaluate", ["--planner", "optimizer", "--batch-size", "4"], "--batch-size"),
+        ("evaluate", ["--planner", "mpc", "--time-limit", "2"], "--time-limit"),
+        ("evaluate", ["--planner", "rrtconnect", "--workers", "0"], "--workers"),
+    ],
+)
+def test_bad_input_exits_2_naming_the_field(files, tmp_path, capsys, verb, extra, field):
+    extra = [str(files / "tiny.pt") if a == "CK" else a for a in extra]
+    out = tmp_path / "o.json"
+    flag = "--json" if verb == "evaluate" else "--out"
+    assert main([verb, "--problems", str(files / "p.json"), *extra, flag, str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert field in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_missing_problem_file_exits_2(tmp_path, capsys):
+    out = tmp_path / "m.json"
+    assert main(["evaluate", "--problems", str(tmp_path / "nope.json"), "--planner", "mpc", "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--problems" in err and "nope.json" in err and err.count("\n") == 1
+
+
+def test_help_of_every_new_verb(capsys):
+    for verb in ("plan", "evaluate", "report", "benchmark-sets"):
+        with pytest.raises(SystemExit) as e:
+            main([verb, "--help"])
+        assert e.value.code == 0
+        assert "--seed" in capsys.readouterr().out
