@@ -46,6 +46,7 @@ problem identically.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import multiprocessing as mp
 import os
@@ -109,7 +110,7 @@ def no_trajectory(problem: Problem, planner: str, reason: str, time_s: float, **
     )
 
 
-class Planner:
+class Planner(abc.ABC):
     """A planner under the common interface; see the module docstring.
 
     Attributes
@@ -124,10 +125,11 @@ class Planner:
     name: str = ""
     kind: str = GLOBAL
 
+    @abc.abstractmethod
     def config(self) -> dict:
         """The planner's settings as plain JSON values (stored in the metrics file)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def plan_many(
         self, problems, seed: int = 0, workers: int | None = None, progress: Progress | None = None, indices=None
     ) -> list[Trajectory]:
@@ -150,7 +152,6 @@ class Planner:
         list of Trajectory
             ``configurations`` (T_i, dof) float64; ``extras`` as in the module docstring.
         """
-        raise NotImplementedError
 
 
 # --------------------------------------------------------------------------- worker processes
