@@ -202,8 +202,7 @@ def write_benchmark_sets(
         ``parts`` [{``env``, ``seed``, ``hard``, ``tool``, ``n``}]}].
     """
     from elmp import __version__
-    from elmp.evaluation.runner import _atomic_write_text
-    from elmp.problems.io import ProblemSet, save_problems
+    from elmp.problems.io import ProblemSet, atomic_write_text, save_problems
 
     if isinstance(n_per_env, bool) or not isinstance(n_per_env, int) or n_per_env < 1:
         raise InputError(f"must be a positive integer, got {n_per_env!r}", "--n-per-env")
@@ -238,8 +237,8 @@ def write_benchmark_sets(
                 "parts": [{"env": p.env, "seed": s, "hard": p.hard, "tool": p.tool, "n": n_per_env} for p, s in parts],
             }
         )
-    _atomic_write_text(os.path.join(out_dir, "manifest.json"), json.dumps(manifest, indent=2) + "\n")
-    _atomic_write_text(os.path.join(out_dir, "README.md"), _readme(manifest))
+    atomic_write_text(os.path.join(out_dir, "manifest.json"), json.dumps(manifest, indent=2) + "\n")
+    atomic_write_text(os.path.join(out_dir, "README.md"), _readme(manifest))
     return manifest
 
 

@@ -321,7 +321,7 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
     list of str
         The files written, ``report.md`` first.
     """
-    from elmp.evaluation.runner import _atomic_write_text
+    from elmp.problems.io import atomic_write_text
 
     paths = list(paths)
     if not paths:
@@ -366,7 +366,7 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
         parts += ["## Plots", ""] + [f"![{os.path.basename(p)}]({os.path.basename(p)})" for p in pngs] + [""]
         written += pngs
     md = os.path.join(out_dir, "report.md")
-    _atomic_write_text(md, "\n".join(parts))
+    atomic_write_text(md, "\n".join(parts))
     return [md] + written
 
 

@@ -19,8 +19,6 @@ imported problems carry no seed and count in neither).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -29,6 +27,7 @@ import numpy as np
 
 from elmp.errors import InputError
 from elmp.evaluation.metrics import METRIC_KEYS, TrajectoryRecord, aggregate, evaluate_configurations
+from elmp.problems.io import atomic_write_text
 from elmp.types import Trajectory
 
 METRICS_FORMAT = "elmp.metrics/1"
@@ -184,23 +183,6 @@ def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int
     return doc
 
 
-def _atomic_write_text(path: str, text: str) -> None:
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
@@ -218,7 +200,7 @@ def dumps(obj, indent: int | None = 2) -> str:
 
 def write_metrics(path: str, doc: dict) -> None:
     """Write a metrics document atomically."""
-    _atomic_write_text(path, dumps(doc) + "\n")
+    atomic_write_text(path, dumps(doc) + "\n")
 
 
 def write_trajectories(path: str, trajectories: list[Trajectory]) -> None:
@@ -231,12 +213,12 @@ def write_trajectories(path: str, trajectories: list[Trajectory]) -> None:
     for t in trajectories:
         d = t.to_dict()
         docs.append({**{k: d[k] for k in head}, **{k: v for k, v in d.items() if k not in head}})
-    _atomic_write_text(path, dumps(docs[0] if len(docs) == 1 else docs, indent=None) + "\n")
+    atomic_write_text(path, dumps(docs[0] if len(docs) == 1 else docs, indent=None) + "\n")
 
 
 def write_records(path: str, records: list[TrajectoryRecord]) -> None:
     """One :class:`TrajectoryRecord` dict per line (JSONL); :func:`read_records` reads it back."""
-    _atomic_write_text(path, "".join(dumps(r.to_dict(), indent=None) + "\n" for r in records))
+    atomic_write_text(path, "".join(dumps(r.to_dict(), indent=None) + "\n" for r in records))
 
 
 def read_records(path: str) -> list[TrajectoryRecord]:

@@ -250,6 +250,25 @@ def save_problems(problem_set_or_list, path) -> None:
     d = problems_to_dict(ps)
     problems_from_dict(json.loads(json.dumps(d, default=_json_default)), source=src)  # never write a bad file
 
+    def write(f):
+        try:
+            json.dump(d, f, indent=2, ensure_ascii=False, allow_nan=False, default=_json_default)
+        except ValueError as e:  # NaN / inf in an extra field
+            raise InputError(f"cannot write as JSON: {e}", source=src) from None
+        f.write("\n")
+
+    atomic_write(path, write)
+
+
+def atomic_write_text(path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (see :func:`atomic_write`)."""
+    atomic_write(path, lambda f: f.write(text))
+
+
+def atomic_write(path, write) -> None:
+    """Write a UTF-8 text file atomically: ``write(f)`` fills a temporary file in the target's
+    folder, which is flushed and fsynced, given the old file's mode, then moved over the target
+    with ``os.replace``; on any failure the old file is untouched and the temporary file removed."""
     target = os.path.realpath(os.fspath(path))
     folder = os.path.dirname(target) or "."
     os.makedirs(folder, exist_ok=True)
@@ -260,11 +279,7 @@ def save_problems(problem_set_or_list, path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(target)}.", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
-            try:
-                json.dump(d, f, indent=2, ensure_ascii=False, allow_nan=False, default=_json_default)
-            except ValueError as e:  # NaN / inf in an extra field
-                raise InputError(f"cannot write as JSON: {e}", source=src) from None
-            f.write("\n")
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, mode)
@@ -289,6 +304,7 @@ __all__ = [
     "ENV_NAMES",
     "FORMAT",
     "ProblemSet",
+    "atomic_write_text",
     "is_known_env",
     "load_problems",
     "problems_from_dict",
