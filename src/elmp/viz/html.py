@@ -20,7 +20,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from importlib import resources
 from pathlib import Path
 
@@ -203,24 +202,11 @@ def export_html(
     ``problem_id``) or of (T, 7) arrays (matched by position). ``spheres`` adds the robot's
     collision spheres and the tool's (toggled in the page). Returns the path written (atomically).
     Raises :class:`elmp.errors.InputError` naming the field for bad input."""
+    from elmp.problems.io import atomic_write_text
+
     text = render_html(problems, trajectories, spheres=spheres, title=title, robot=robot)
     target = Path(path)
-    folder = target.resolve().parent
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write_text(target, text)
     return target
 
 
