@@ -107,7 +107,14 @@ def test_robot_verb(capsys):
     assert "sphere model:" in out and "panda_hand" in out
 
 
-@pytest.mark.parametrize("verb", ["problems", "import-problems", "generate-data", "robot"])
+def _verbs():
+    from elmp.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "verb")
+    return sorted(sub.choices)
+
+
+@pytest.mark.parametrize("verb", _verbs())
 def test_every_verb_has_help_via_console_script(verb):
     exe = Path(sys.executable).with_name("elmp")
     r = subprocess.run([str(exe), verb, "--help"], capture_output=True, text=True, timeout=120)
@@ -126,3 +133,12 @@ def test_generate_data_needs_a_source(tmp_path, capsys):
     assert main(["generate-data", "--env", "kitchen", "--n", "3", "--out", str(tmp_path / "d.h5")]) == 2
     assert "env" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []  # nothing written for a bad source
+
+
+def test_plan_without_a_default_model_names_the_flag(tmp_path, capsys, monkeypatch):
+    import elmp.checkpoints as cks
+
+    monkeypatch.setattr(cks, "shipped_path", lambda name=cks.DEFAULT: str(tmp_path / "none.pt"))
+    assert main(["problems", "--env", "cubby", "--n", "1", "--out", str(tmp_path / "p.json")]) == 0
+    assert main(["plan", "--problems", str(tmp_path / "p.json"), "--out", str(tmp_path / "t.json"), "--quiet"]) == 2
+    assert "--checkpoint" in capsys.readouterr().err

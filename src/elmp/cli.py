@@ -66,9 +66,20 @@ def cmd_import_problems(args) -> int:
     from elmp.problems.io import save_problems
 
     ps = import_problem_files(args.paths, args.format)
+    summary = None
+    if not args.no_check:
+        from elmp.problems.importers import check_imported, summarize_checks
+
+        summary = summarize_checks(check_imported(ps))
     save_problems(ps, args.out)
     envs = sorted({p.env for p in ps.problems})
     print(f"imported {len(ps.problems)} problems ({', '.join(envs)}) from {len(args.paths)} file(s) to {args.out}")
+    if summary is not None:
+        why = ", ".join(f"{k} {v}" for k, v in summary["reasons"].items()) or "none"
+        n, m = summary["n"], summary["planner_env_margin"]
+        print(f"  mesh checker: {summary['valid']}/{n} valid at start and goal; rejected: {why}")
+        print(f"  planners' sphere model ({100 * m:g} cm margin): start valid {summary['planner_start_valid']}/{n}, "
+              f"goal valid {summary['planner_goal_valid']}/{n}")  # fmt: skip
     return 0
 
 
@@ -129,6 +140,7 @@ def cmd_robot(args) -> int:
 
 def cmd_train_bc(args) -> int:
     from elmp.training.bc import BCConfig, train_bc
+    from elmp.training.checkpoint import invocation
 
     cfg = BCConfig(
         data=args.data, out=args.out, preset=args.preset, kind=args.kind, epochs=args.epochs,
@@ -136,7 +148,7 @@ def cmd_train_bc(args) -> int:
         lr_decay_steps=args.lr_decay_steps, amp=args.amp, seed=args.seed, data_seed=args.data_seed,
         val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
         checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
-        progress=not args.quiet, resume=not args.restart, init=args.init,
+        progress=not args.quiet, resume=not args.restart, init=args.init, command=invocation(),
     )  # fmt: skip
     t0 = time.perf_counter()
     ck = train_bc(cfg)
@@ -150,6 +162,7 @@ def cmd_train_bc(args) -> int:
 
 def cmd_finetune(args) -> int:
     from elmp.training.apg import APGConfig, APGLossWeights, train_apg
+    from elmp.training.checkpoint import invocation
 
     if not args.env and not args.problems:
         raise InputError("give --env FAMILY... or --problems FILE", "env")
@@ -164,7 +177,7 @@ def cmd_finetune(args) -> int:
         hard_fraction=args.hard_fraction, amp=args.amp, checkpoint_steps=not args.no_activation_checkpointing,
         val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
         checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
-        progress=not args.quiet, resume=not args.restart,
+        progress=not args.quiet, resume=not args.restart, command=invocation(),
     )  # fmt: skip
     t0 = time.perf_counter()
     ck = train_apg(cfg, args.checkpoint)
@@ -188,11 +201,13 @@ def _eval_planner(args):
     if args.planner and args.checkpoint:
         raise InputError("give --planner NAME or --checkpoint CKPT, not both", "--checkpoint/--planner")
     if not args.planner and not args.checkpoint:
-        raise InputError(
-            "give --planner NAME (rrtconnect, aitstar, bitstar, optimizer, mpc) or --checkpoint CKPT "
-            "(no checkpoint ships with elmp yet, so a learned policy needs an explicit one)",
-            "--checkpoint",
-        )
+        from elmp.checkpoints import default_checkpoint
+
+        try:
+            args.checkpoint = default_checkpoint()
+        except InputError as e:
+            raise InputError(f"give --planner NAME (rrtconnect, aitstar, bitstar, optimizer, mpc) or --checkpoint "
+                             f"CKPT: {e}", "--checkpoint") from None  # fmt: skip
     for flag, v in (("--workers", args.workers), ("--batch-size", args.batch_size), ("--max-steps", args.max_steps)):
         if v is not None and v < 1:
             raise InputError(f"must be >= 1, got {v}", flag)
@@ -200,7 +215,7 @@ def _eval_planner(args):
         raise InputError(f"must be positive, got {args.time_limit}", "--time-limit")
     if args.checkpoint:
         if not os.path.exists(args.checkpoint):
-            raise InputError(f"{args.checkpoint}: no such file (no checkpoint ships with elmp yet)", "--checkpoint")
+            raise InputError(f"{args.checkpoint}: no such file", "--checkpoint")
         for flag, v in (("--workers", args.workers), ("--time-limit", args.time_limit)):
             if v is not None:
                 raise InputError("applies to the classical planners only (a policy takes --batch-size)", flag)
@@ -278,6 +293,37 @@ def cmd_plan(args) -> int:
     return 0
 
 
+def cmd_demo(args) -> int:
+    from elmp.demo import FAMILIES, demo_table, run_demo
+
+    ctx, tick = _eval_progress(args.quiet, len(args.envs or FAMILIES) * args.n_per_env, "demo")
+    with ctx:
+        r = run_demo(checkpoint=args.checkpoint, n_per_env=args.n_per_env, envs=args.envs or FAMILIES,
+                     html=None if args.no_html else args.html, max_steps=args.max_steps, seed=args.seed,
+                     threads=args.threads, progress=tick)  # fmt: skip
+    print(f"model: {r.checkpoint}")
+    print(demo_table(r))
+    if args.json:
+        from elmp.evaluation.runner import write_metrics
+
+        write_metrics(args.json, r.metrics)
+    where = f"; viewer page {r.html} (open it in a browser)" if r.html else ""
+    print(f"demo took {r.timing['total_s']:.1f} s{where}")
+    return 0
+
+
+def cmd_ship(args) -> int:
+    from elmp.checkpoints import describe, shipped_path
+    from elmp.training.checkpoint import ship_checkpoint
+
+    if not os.path.exists(args.checkpoint):
+        raise InputError(f"{args.checkpoint}: no such file", "--checkpoint")
+    out = args.out or shipped_path()
+    ship_checkpoint(args.checkpoint, out, note=args.note)
+    print(describe(out))
+    return 0
+
+
 def cmd_evaluate(args) -> int:
     from elmp.evaluation.runner import evaluate, metrics_document, summary_table, write_metrics, write_records
 
@@ -343,7 +389,8 @@ def _add_planner_options(s) -> None:
     g = s.add_argument_group("planner (one of --planner / --checkpoint)")
     g.add_argument("--planner", help="rrtconnect, aitstar (bitstar if the OMPL build lacks AIT*), bitstar, optimizer, "
                    "mpc")  # fmt: skip
-    g.add_argument("--checkpoint", help="a learned policy's checkpoint (.pt); required for policies: none ships yet")
+    g.add_argument("--checkpoint", help="a learned policy's checkpoint (.pt); default (neither flag): the model "
+                   "shipped with elmp")  # fmt: skip
     g.add_argument("--time-limit", type=float, help="budget per problem (s): OMPL planners (default 5) and the "
                    "optimizer (default 20)")  # fmt: skip
     g.add_argument("--workers", type=int, help="worker processes of the classical planners (default 1, so per-problem "
@@ -384,6 +431,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--format", required=True, choices=["robometrics", "moveit"])
     s.add_argument("--out", required=True)
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument(
+        "--no-check",
+        action="store_true",
+        help="skip checking each start and goal (mesh checker; the planners' sphere model), recorded in "
+        "extras.import_check",
+    )
     s.set_defaults(func=cmd_import_problems)
 
     s = sub.add_parser(
@@ -498,6 +551,38 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--spheres", action="store_true", help="draw the collision spheres")
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_view)
+
+    s = sub.add_parser(
+        "demo",
+        help="plan, check and draw fresh problems with the shipped model",
+        description="Load the model shipped with elmp (or --checkpoint), sample N held-out problems with random tools "
+        "in each scene family (tabletop, cubby, dresser and the unseen cabinet, bin; seeds 9900+), plan them in "
+        "closed loop one at a time, judge each path with the mesh collision checker, print a table and write a "
+        "self-contained viewer page.",
+    )
+    s.add_argument("--checkpoint", help="a policy checkpoint (default: the shipped model)")
+    s.add_argument("--n-per-env", type=int, default=2, help="problems per scene family (default 2)")
+    s.add_argument("--envs", nargs="+", help="scene families (default: all five)")
+    s.add_argument("--html", default="elmp-demo.html", help="viewer page to write (default elmp-demo.html)")
+    s.add_argument("--no-html", action="store_true", help="write no page")
+    s.add_argument("--json", help="also write the metrics file")
+    s.add_argument("--max-steps", type=int, default=150, help="rollout step cap (default 150)")
+    s.add_argument("--threads", type=int, help="torch threads")
+    s.add_argument("--seed", type=int, default=9900, help="first seed of the held-out demo problems (default 9900)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_demo)
+
+    s = sub.add_parser(
+        "ship",
+        help="make a checkpoint the package's default model",
+        description="Write an inference-only copy of a trained checkpoint (optimizer state dropped, training "
+        "commands kept) as the package's default model (src/elmp/checkpoints/elmp-cpu.pt) or --out, and describe it.",
+    )
+    s.add_argument("--checkpoint", required=True, help="a trained checkpoint (stage bc or apg)")
+    s.add_argument("--out", help="where to write (default: the package's default model)")
+    s.add_argument("--note", help="a line recorded in the checkpoint's provenance")
+    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.set_defaults(func=cmd_ship)
 
     s = sub.add_parser(
         "plan",

@@ -170,8 +170,7 @@ def test_get_planner_names_and_errors(files):
         get_planner("rrtstar")
     with pytest.raises(InputError, match="not both"):
         get_planner("mpc", checkpoint=str(files / "tiny.pt"))
-    with pytest.raises(InputError, match="checkpoint"):
-        get_planner()
+    assert get_planner().kind == "reactive"  # the shipped model
     with pytest.raises(InputError, match="workers"):
         get_planner("rrtconnect", workers=0)
     with pytest.raises(InputError, match="time_limit"):
@@ -184,7 +183,6 @@ def test_get_planner_names_and_errors(files):
         ("evaluate", ["--planner", "rrtstar"], "--planner"),
         ("plan", ["--planner", "rrtstar"], "--planner"),
         ("evaluate", ["--planner", "optimizer", "--checkpoint", "CK"], "--checkpoint/--planner"),
-        ("plan", [], "--checkpoint"),
         ("plan", ["--planner", "optimizer", "--index", "7"], "--index"),
         ("plan", ["--planner", "optimizer", "--index", "-1"], "--index"),
         ("evaluate", ["--checkpoint", "missing.pt"], "--checkpoint"),

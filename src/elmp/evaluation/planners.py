@@ -31,8 +31,8 @@ Names:
   By default one problem at a time (``batch_size=1``), so that solution time = that problem's
   rollout wall time and cold-start time = query → first action, observation building (scene and
   target point sampling) included; ``batch_size > 1`` rolls batches out together for throughput
-  (each problem then reports its batch's times). No checkpoint ships with the package yet, so a
-  learned policy needs an explicit checkpoint.
+  (each problem then reports its batch's times). Without a name or checkpoint, the model shipped
+  in the package (:mod:`elmp.checkpoints`).
 
 Kinds: the classical *global* planners (``rrtconnect``, ``aitstar``, ``bitstar``,
 ``optimizer``) either return a plan or report failure — a failure is a run without a trajectory
@@ -618,15 +618,15 @@ def get_planner(name: str | None = None, checkpoint=None, **options) -> Planner:
     ------
     InputError
         Unknown name (field ``planner``), both or neither of name and checkpoint, a missing or
-        unreadable checkpoint (field ``checkpoint``), a bad option (named).
+        unreadable checkpoint (field ``checkpoint``), a bad option (named). Neither name nor
+        checkpoint: the model shipped in :mod:`elmp.checkpoints`.
     """
     if name is not None and checkpoint is not None:
         raise InputError("give a planner name or a checkpoint, not both", "planner")
     if name is None and checkpoint is None:
-        raise InputError(
-            f"give a planner ({', '.join(PLANNER_NAMES)}) or a checkpoint (no checkpoint ships with elmp yet)",
-            "checkpoint",
-        )
+        from elmp.checkpoints import default_checkpoint
+
+        checkpoint = default_checkpoint()
     if name is not None and name not in PLANNER_NAMES:
         if name.endswith(".pt") or os.path.isfile(name):
             checkpoint, name = name, None

@@ -87,6 +87,7 @@ class APGConfig:
     threads: int | None = None
     progress: bool = True
     resume: bool = True
+    command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
         from elmp.problems.sampling import check_env
@@ -274,7 +275,8 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
             raise InputError(f"{cfg.out} is not an APG checkpoint; pass a new --out", "out")
         opt.load_state_dict(src["optimizer"])
         step, best = int(src["step"]), float(src.get("metrics", {}).get("best_val_success", -1.0))
-    init_info = {"stage": src.get("stage"), "step": src.get("step"), "config": src.get("config")}
+    init_info = {"stage": src.get("stage"), "step": src.get("step"), "config": src.get("config"),
+                 "data": src.get("data"), "init": src.get("init")}  # fmt: skip
     if resuming:
         init_info = src.get("init", init_info)
     ddp = net

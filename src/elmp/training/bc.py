@@ -64,6 +64,7 @@ class BCConfig:
     progress: bool = True
     resume: bool = True
     init: str | None = None  # start from another checkpoint's weights
+    command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
         from elmp.policy.networks import KINDS

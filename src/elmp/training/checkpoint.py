@@ -8,13 +8,21 @@ pickled code runs on load):
   ``tool_points`` (observation mode), ``config`` (the stage's config as a dict);
 - ``normalisation``: joint ``lower`` / ``upper`` (q → [−1, 1]) and ``action_scale``;
 - ``model`` (state_dict), ``optimizer``, ``rng`` (torch CPU RNG state), ``metrics``;
-- ``code_version``: package version and, when run from a git checkout, the commit.
+- ``code_version``: package version and, when run from a git checkout, the commit;
+- ``config["command"]``: the command line that trained it, when it came from the CLI (an APG
+  checkpoint keeps its parent's stage, step and config, command included, under ``init``).
+
+:func:`ship_checkpoint` makes the inference-only copy that ships in the package
+(:mod:`elmp.checkpoints`): optimizer and RNG state dropped, the lineage of training commands kept.
 """
 
 from __future__ import annotations
 
 import os
+import shlex
 import subprocess
+import sys
+import time
 from functools import lru_cache
 
 import torch
@@ -48,9 +56,57 @@ def code_version() -> dict:
     return out
 
 
+def invocation() -> str:
+    """The current process's command line as a shell string (``elmp train-bc …``), recorded in
+    checkpoints so that a shipped model names the command that made it."""
+    prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "python"
+    if prog in ("__main__.py", "cli.py"):
+        prog = "elmp"
+    return shlex.join([prog, *sys.argv[1:]])
+
+
+def lineage(ck: dict) -> list[dict]:
+    """The training stages behind a checkpoint, oldest first: ``[{"stage", "step", "command",
+    "data"}, …]`` (BC, then APG …), from its ``init`` chain."""
+    chain, node = [], ck
+    while isinstance(node, dict) and node.get("stage"):
+        cfg = node.get("config") or {}
+        chain.append({"stage": node.get("stage"), "step": node.get("step"), "command": cfg.get("command"),
+                      "data": node.get("data")})  # fmt: skip
+        node = node.get("init")
+    return chain[::-1]
+
+
+def ship_checkpoint(src: str | dict, dst: str, note: str | None = None, max_mb: float = 30.0) -> dict:
+    """Write the inference-only copy of ``src`` to ``dst`` (atomic): weights, network and
+    observation config, normalisation, training config, metrics and code version; optimizer and
+    RNG state dropped. Adds ``provenance``: the source file, when it was shipped, the training
+    lineage (:func:`lineage`) and ``note``. Refuses a result larger than ``max_mb`` MB."""
+    ck = load_checkpoint(src) if isinstance(src, str) else dict(src)
+    if ck.get("stage") not in ("bc", "apg"):
+        stage = ck.get("stage")
+        raise InputError(f"only trained checkpoints ship (stage bc or apg), got stage {stage!r}", "checkpoint")
+    keep = ("stage", "step", "epoch", "network", "preset", "observation", "tool_points", "config",
+            "normalisation", "model", "metrics", "init", "data", "code_version")  # fmt: skip
+    out = {k: ck[k] for k in keep if k in ck}
+    out["provenance"] = {
+        "source": os.path.abspath(src) if isinstance(src, str) else None,
+        "shipped_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "lineage": lineage(ck),
+        "note": note,
+    }
+    save_checkpoint(dst, out)
+    mb = os.path.getsize(dst) / 2**20
+    if mb > max_mb:
+        os.unlink(dst)
+        raise InputError(f"the shipped checkpoint would be {mb:.1f} MB, over the {max_mb:g} MB limit", "checkpoint")
+    return out
+
+
 def save_checkpoint(path: str, payload: dict) -> None:
     """Write atomically: a reader (or a kill) never sees a half-written file."""
-    payload = dict(payload, format=FORMAT, code_version=code_version())
+    payload = dict(payload, format=FORMAT)
+    payload.setdefault("code_version", code_version())
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     tmp = f"{path}.{os.getpid()}.tmp"
