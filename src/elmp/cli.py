@@ -324,6 +324,28 @@ def cmd_ship(args) -> int:
     return 0
 
 
+def cmd_transfer(args) -> int:
+    from elmp.training.checkpoint import invocation
+    from elmp.training.transfer import TransferConfig, run_transfer
+
+    cfg = TransferConfig(
+        checkpoint=args.checkpoint, env=args.env, out=args.out, budgets=tuple(args.budgets),
+        batch_size=args.batch_size, horizon=args.horizon, apg_lr=args.apg_lr, bc_lr=args.bc_lr,
+        bc_epochs=args.bc_epochs, planner=args.planner, planner_time_limit=args.time_limit,
+        expert_workers=args.workers, eval_problems=args.eval_problems, n_eval=args.n_eval,
+        eval_steps=args.eval_steps, threads=args.threads, progress=not args.quiet, command=invocation(),
+    )  # fmt: skip
+    curve = run_transfer(cfg)
+    print(f"{'model':<10} {'success':>8} {'env col':>8} {'pos<1cm':>8} {'median pos cm':>14}")
+    rows = [("pre", curve["pre"])] + [(f"{a}-{n}", r) for a in ("apg", "bc") for n, r in curve[a].items()]
+    for name, r in rows:
+        med = r.get("position_error_m_median")
+        print(f"{name:<10} {r['success_rate']:>8.1%} {r['env_collision_rate']:>8.1%} {r['position_within_1cm']:>8.1%} "
+              f"{'-' if med is None else f'{100 * med:.1f}':>14}")  # fmt: skip
+    print(f"wrote {os.path.join(cfg.out, 'curve.json')} and curve.png")
+    return 0
+
+
 def cmd_evaluate(args) -> int:
     from elmp.evaluation.runner import evaluate, metrics_document, summary_table, write_metrics, write_records
 
@@ -583,6 +605,34 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--note", help="a line recorded in the checkpoint's provenance")
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_ship)
+
+    s = sub.add_parser(
+        "transfer",
+        help="APG vs BC fine-tuning on an unseen family against the number of problems",
+        description="From a checkpoint pre-trained on other families: APG fine-tuning on sampled problems of ENV, "
+        "snapshotted after each budget of problems, beside BC fine-tuning on expert trajectories of the same "
+        "problems; every model evaluated on held-out ENV problems (mesh-checked). Writes OUT/curve.json and "
+        "curve.png. Rerun the same command to resume.",
+    )
+    s.add_argument("--checkpoint", required=True, help="the pre-trained checkpoint")
+    s.add_argument("--env", required=True, help="the unseen family (cabinet, bin)")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--budgets", type=int, nargs="+", default=[64, 128, 256, 512], help="numbers of problems")
+    s.add_argument("--batch-size", type=int, default=16, help="APG problems per iteration (default 16)")
+    s.add_argument("--horizon", type=int, default=69)
+    s.add_argument("--apg-lr", type=float, default=1e-4)
+    s.add_argument("--bc-lr", type=float, default=1e-4)
+    s.add_argument("--bc-epochs", type=float, default=4.0, help="BC passes over each budget's trajectories")
+    s.add_argument("--planner", default="rrtconnect", help="expert planner of the BC arm")
+    s.add_argument("--time-limit", type=float, default=5.0, help="expert planner budget per problem (s)")
+    s.add_argument("--workers", type=int, default=1, help="expert planning processes")
+    s.add_argument("--eval-problems", help="held-out problem file (default: sampled at the benchmark set's seed)")
+    s.add_argument("--n-eval", type=int, default=48, help="held-out problems (default 48)")
+    s.add_argument("--eval-steps", type=int, default=150)
+    s.add_argument("--threads", type=int, help="torch threads")
+    s.add_argument("--seed", type=int, default=0, help="unused: every stage has its own fixed seeds")
+    s.add_argument("--quiet", action="store_true", help="no progress bars")
+    s.set_defaults(func=cmd_transfer)
 
     s = sub.add_parser(
         "plan",

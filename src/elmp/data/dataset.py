@@ -44,9 +44,12 @@ class ExpertDataset(torch.utils.data.Dataset):
         cache_size: int | None = None,
         tool_points: bool = True,
         model=None,
+        limit: int | None = None,
     ):
         """``cache_size``: how many problems' constants ``ds[i]`` keeps (None: all).
-        ``tool_points=False``: the bounding-box-tool observation (no tool points)."""
+        ``tool_points=False``: the bounding-box-tool observation (no tool points).
+        ``limit``: keep only the trajectories of the file's first ``limit`` tasks (task index
+        < limit): nested subsets of one expert file for data-size curves."""
         import h5py
 
         from elmp.robot.model import RobotModel
@@ -62,6 +65,23 @@ class ExpertDataset(torch.utils.data.Dataset):
             self._json = f["problem_json"][:].tobytes()
             self._offsets = f["problem_offsets"][:]
             self.problem_ids = [s.decode() if isinstance(s, bytes) else s for s in f["problem_id"][:]]
+            task_index = f["index"][:]
+        self.limit = None if limit is None else int(limit)
+        if self.limit is not None:
+            if self.limit < 1:
+                from elmp.errors import InputError
+
+                raise InputError(f"must be >= 1, got {limit!r}", "limit")
+            rows = np.flatnonzero(task_index < self.limit)
+            if not len(rows):
+                from elmp.errors import InputError
+
+                raise InputError(f"{path} holds no trajectory of its first {self.limit} tasks", "limit")
+            spans = [self._json[self._offsets[k] : self._offsets[k + 1]] for k in rows]
+            self.trajectories = self.trajectories[rows]
+            self.problem_ids = [self.problem_ids[k] for k in rows]
+            self._json = b"".join(spans)
+            self._offsets = np.concatenate([[0], np.cumsum([len(b) for b in spans])]).astype(np.int64)
         self.K, self.T, self.dof = self.trajectories.shape
         self.model = model or RobotModel(dtype=torch.float32)
         self.robot = self.model.robot
@@ -122,6 +142,7 @@ class ExpertDataset(torch.utils.data.Dataset):
                     self.seed,
                     self.tool_points,
                     BANK_VERSION,
+                    *([] if self.limit is None else [self.limit]),  # (keeps the keys of full files)
                 ]  # fmt: skip
             ).encode()
         )

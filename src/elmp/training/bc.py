@@ -64,6 +64,7 @@ class BCConfig:
     progress: bool = True
     resume: bool = True
     init: str | None = None  # start from another checkpoint's weights
+    data_limit: int | None = None  # only the trajectories of the data file's first N tasks
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
@@ -137,7 +138,8 @@ def train_bc(cfg: BCConfig) -> dict:
     preset = get_preset(cfg.preset)
     net_cfg = preset.network(cfg.kind)
     model = RobotModel(dtype=torch.float32, device=device)
-    ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=cfg.kind != "bbox", model=model)
+    ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=cfg.kind != "bbox", model=model,
+                       limit=cfg.data_limit)  # fmt: skip
     builder = ds.builder
     from elmp.problems.seeds import check_training_ids
 
@@ -171,6 +173,8 @@ def train_bc(cfg: BCConfig) -> dict:
         ddp = torch.nn.parallel.DistributedDataParallel(net, device_ids=[d.local_rank] if "cuda" in device else None)
 
     bs = cfg.batch_size or preset.bc_batch_size
+    if len(ds) // d.world < bs:
+        raise InputError(f"{len(ds)} samples do not fill one batch of {bs} on {d.world} rank(s)", "batch_size")
     sampler = EpochSampler(len(ds), bs, cfg.seed, d.rank, d.world)
     total = cfg.max_steps if cfg.max_steps is not None else math.ceil(cfg.epochs * sampler.batches_per_epoch)
     amp, scaler = amp_context(cfg.amp, device)
@@ -196,7 +200,7 @@ def train_bc(cfg: BCConfig) -> dict:
             "optimizer": opt.state_dict(),
             "rng": torch.get_rng_state(),
             "metrics": dict(metrics, best_val_success=rec.best if rec is not None else best),
-            "data": {"path": os.path.abspath(cfg.data), "trajectories": ds.K, "samples": len(ds)},
+            "data": {"path": os.path.abspath(cfg.data), "trajectories": ds.K, "samples": len(ds), "limit": ds.limit},
         }
 
     rec = Recorder(cfg.out, cfg.log_dir, step, total, CSV_FIELDS, "BC", cfg.progress, cfg.checkpoint_every, best) \

@@ -1,0 +1,61 @@
+"""The transfer study end to end at toy size: both arms see the same problems, every stage
+resumes, the curve has a point per budget and arm."""
+
+import json
+import os
+
+import pytest
+
+from elmp.presets import get_preset
+from elmp.training.checkpoint import fresh_checkpoint, load_checkpoint
+from elmp.training.transfer import TransferConfig, run_transfer, stream_problems
+
+
+@pytest.fixture
+def pre(tmp_path):
+    import torch
+
+    p = get_preset("cpu")
+    path = tmp_path / "pre.pt"
+    ck = fresh_checkpoint(p.network("elmp"), p.observation)
+    ck["stage"] = "bc"
+    torch.save(ck, path)
+    return str(path)
+
+
+def test_transfer_runs_and_resumes(tmp_path, pre):
+    out = tmp_path / "t"
+    cfg = TransferConfig(checkpoint=pre, env="cabinet", out=str(out), budgets=(4, 2), batch_size=2, horizon=2,
+                         bc_epochs=0.05, planner_time_limit=1.0, n_eval=2, eval_steps=3, eval_batch_size=2,
+                         threads=1, progress=False)  # fmt: skip
+    assert cfg.budgets == (2, 4)
+    problems = stream_problems(cfg)
+    assert len(problems) == 4 and all(p.env == "cabinet" and p.id.startswith("cabinet-2") for p in problems)
+    logs = []
+    curve = run_transfer(cfg, log=logs.append)
+    assert set(curve["apg"]) == {"2", "4"} and curve["n_eval"] == 2
+    assert set(curve["bc"]) <= {"2", "4"} and curve["bc"], logs  # at least one budget has expert data
+    for n in ("2", "4"):
+        ck = load_checkpoint(str(out / f"apg-{n}.pt"))
+        assert ck["stage"] == "apg" and ck["step"] == int(n) // 2
+    for n in curve["bc"]:
+        ck = load_checkpoint(str(out / f"bc-{n}.pt"))
+        assert ck["data"]["limit"] == int(n) and ck["data"]["trajectories"] <= int(n)
+    assert (out / "curve.png").stat().st_size > 0
+    doc = json.loads((out / "curve.json").read_text())
+    assert doc["format"] == "elmp.transfer/1" and 0.0 <= doc["pre"]["success_rate"] <= 1.0
+    mtimes = {f: os.path.getmtime(out / f) for f in os.listdir(out) if f.endswith(".pt")}
+    logs.clear()
+    run_transfer(cfg, log=logs.append)  # everything on disk: nothing retrained or re-evaluated
+    assert logs == [] and mtimes == {f: os.path.getmtime(out / f) for f in mtimes}
+
+
+def test_transfer_bad_config(tmp_path, pre):
+    from elmp.errors import InputError
+
+    with pytest.raises(InputError, match="env"):
+        TransferConfig(checkpoint=pre, env="kitchen", out=str(tmp_path))
+    with pytest.raises(InputError, match="budgets"):
+        TransferConfig(checkpoint=pre, env="bin", out=str(tmp_path), budgets=(0,))
+    with pytest.raises(InputError, match="checkpoint"):
+        TransferConfig(checkpoint=str(tmp_path / "none.pt"), env="bin", out=str(tmp_path))
