@@ -148,7 +148,7 @@ def cmd_train_bc(args) -> int:
         lr_decay_steps=args.lr_decay_steps, amp=args.amp, seed=args.seed, data_seed=args.data_seed,
         val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
         checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
-        progress=not args.quiet, resume=not args.restart, init=args.init, command=invocation(),
+        progress=not args.quiet, resume=not args.restart, init=args.init, command=invocation(), goal_q=args.goal_q,
     )  # fmt: skip
     t0 = time.perf_counter()
     ck = train_bc(cfg)
@@ -407,6 +407,62 @@ def cmd_benchmark_sets(args) -> int:
     return 0
 
 
+def cmd_deploy(args) -> int:
+    import json
+
+    import numba
+    import numpy as np
+    import torch
+
+    from elmp.deploy.camera import default_cameras
+    from elmp.deploy.loop import bare_policy_latency, deploy_problems, deployment_summary, resolve_policy, summary_text
+
+    if not os.path.exists(args.checkpoint):
+        raise InputError(f"{args.checkpoint}: no such file", "--checkpoint")
+    for flag, v in (("--max-steps", args.max_steps), ("--threads", args.threads)):
+        if v < 1:
+            raise InputError(f"must be >= 1, got {v}", flag)
+    if args.n is not None and args.n < 1:
+        raise InputError(f"must be >= 1, got {args.n}", "--n")
+    for flag, v in (("--speed", args.speed), ("--noise", args.noise)):
+        if not v >= 0:
+            raise InputError(f"must be >= 0, got {v}", flag)
+    problems = _load_eval_problems(args.problems)[: args.n]
+    torch.set_num_threads(args.threads)
+    numba.set_num_threads(max(1, min(args.threads, numba.config.NUMBA_NUM_THREADS)))  # the ball query's workers
+    policy = resolve_policy(args.checkpoint)
+    cams = default_cameras(noise_std=args.noise, dropout=0.01 if args.noise else 0.0)
+    name = "moving" if args.moving else "static"
+    t0 = time.perf_counter()
+    if args.quiet:
+        results = deploy_problems(policy, problems, args.moving, cams, args.seed, max_steps=args.max_steps,
+                                  speed=args.speed)  # fmt: skip
+    else:
+        with _progress(len(problems), f"deploying ({name})") as bar:
+            task = bar.add_task("deploy", total=len(problems), rate="")
+
+            def tick(i):
+                bar.update(task, completed=i, rate=f"{(time.perf_counter() - t0) / i:.1f} s/problem")
+
+            results = deploy_problems(policy, problems, args.moving, cams, args.seed, tick, max_steps=args.max_steps,
+                                      speed=args.speed)  # fmt: skip
+    wall = time.perf_counter() - t0
+    base = np.concatenate([bare_policy_latency(policy, p, n=10) for p in problems[:4]])
+    doc = deployment_summary(results, base)
+    print(summary_text({name: doc}))
+    print(f"{len(results)} problem(s) in {wall:.1f} s ({os.cpu_count()} CPUs, {args.threads} thread(s)); policy 30 Hz, "
+          f"perception 10 Hz, {len(cams)} cameras, step cap {args.max_steps}")  # fmt: skip
+    if args.json:
+        out = {"format": "elmp.deploy/1", "checkpoint": args.checkpoint, "problems": args.problems,
+               "moving": bool(args.moving), "seed": args.seed, "summary": doc,
+               "runs": [r.to_dict() for r in results]}  # fmt: skip
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def _add_planner_options(s) -> None:
     g = s.add_argument_group("planner (one of --planner / --checkpoint)")
     g.add_argument("--planner", help="rrtconnect, aitstar (bitstar if the OMPL build lacks AIT*), bitstar, optimizer, "
@@ -513,6 +569,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device", default="cpu")
     s.add_argument("--threads", type=int)
     s.add_argument("--init", help="start from this checkpoint's weights")
+    s.add_argument("--goal-q", action="store_true", help="condition the network on the goal configuration as "
+                   "well (the problem's, or the nearest collision-free IK solution of the target pose); not in the "
+                   "paper")  # fmt: skip
     s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--data-seed", type=int, default=0, help="seed of the observation point samples")
@@ -691,6 +750,28 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=1, help="sampling processes (the sets do not depend on it)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_benchmark_sets)
+
+    s = sub.add_parser(
+        "deploy",
+        help="closed-loop deployment with simulated depth cameras",
+        description="Run a policy in closed loop on each problem (SPEC section 7): two simulated depth cameras at 10 "
+        "Hz (robot points filtered out), the policy at 30 Hz, a safety filter that holds position on non-finite, "
+        "out-of-limit, too-fast or colliding commands, three waypoints per step to a simulated position controller; "
+        "every executed waypoint is judged by the mesh checker against the true scene. With --moving, a 5 cm sphere "
+        "sweeps across each problem's route. Prints success, collision and hold rates and per-stage latencies.",
+    )
+    s.add_argument("--checkpoint", required=True, help="policy checkpoint (.pt)")
+    s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1)")
+    s.add_argument("--n", type=int, help="only the first N problems")
+    s.add_argument("--moving", action="store_true", help="add a moving obstacle to every problem")
+    s.add_argument("--speed", type=float, default=0.2, help="moving obstacle speed (m/s, default 0.2)")
+    s.add_argument("--noise", type=float, default=0.002, help="depth noise std (m, default 0.002; 0: ideal cameras)")
+    s.add_argument("--max-steps", type=int, default=150, help="policy steps per problem (default 150 = 5 s)")
+    s.add_argument("--threads", type=int, default=1, help="torch / numba threads (default 1)")
+    s.add_argument("--json", help="write the summary and every run here")
+    s.add_argument("--seed", type=int, default=0, help="run seed (sensor noise, resampling, obstacle paths)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_deploy)
 
     s = sub.add_parser(
         "robot",

@@ -109,3 +109,47 @@ def test_statics_are_deterministic_under_their_seed(setup):
     c = builder.statics(probs[0], np.random.default_rng(6))
     np.testing.assert_array_equal(a.scene, b.scene)
     assert not np.array_equal(a.scene, c.scene)
+
+
+def test_goal_configuration_from_the_problem_or_ik(setup, model):
+    import dataclasses
+
+    from elmp.errors import InputError
+    from elmp.policy.observation import goal_configuration
+    from elmp.policy.rollout import pose_errors
+    from elmp.types import Pose
+
+    _, probs, _, _ = setup
+    p = probs[0]
+    assert np.allclose(goal_configuration(p), p.goal_configuration)
+    free = dataclasses.replace(p, goal_configuration=None)
+    g = goal_configuration(free)  # analytic IK: reaches the target pose, inside the limits
+    T = model.tcp(model.frames(torch.as_tensor(g[None], dtype=model.dtype)))
+    dp, dr = pose_errors(T, torch.as_tensor(p.target.matrix[None], dtype=model.dtype))
+    assert float(dp[0]) < 1e-3 and float(dr[0]) < 0.5
+    assert np.all(g >= model.robot.lower - 1e-9) and np.all(g <= model.robot.upper + 1e-9)
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 0.5]  # 3 m away: out of reach
+    with pytest.raises(InputError, match="target"):
+        goal_configuration(dataclasses.replace(free, target=Pose.from_matrix(far)))
+
+
+def test_goal_q_observation_and_network(setup, model):
+    from elmp.policy.networks import PolicyNet
+
+    obs, probs, _, _ = setup
+    builder = ObservationBuilder(model, obs, goal_q=True)
+    o, st, q = build(builder, probs)
+    assert torch.allclose(
+        st["goal_q"], torch.as_tensor(np.stack([p.goal_configuration for p in probs]), dtype=st["goal_q"].dtype)
+    )
+    assert torch.allclose(o["goal_norm"], builder.normalise(st["goal_q"].to(model.dtype)))
+    import dataclasses
+
+    cfg = dataclasses.replace(get_preset("cpu").network("elmp"), goal_q=True)
+    net = PolicyNet(cfg, builder.segments).to(model.dtype)
+    assert net.q_encoder[0].in_features == 21
+    out = net(o)
+    assert out.shape == (len(probs), 7)
+    o2 = dict(o, goal_norm=o["goal_norm"] + 0.5)
+    assert not torch.allclose(net(o2), out)  # the goal configuration reaches the output

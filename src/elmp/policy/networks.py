@@ -9,6 +9,12 @@ radians:
 - ``bbox``: as ``elmp`` plus a tool encoder on the tool's bounding box (has-tool flag, centre,
   half extents in the TCP frame), used with an observation without tool points.
 
+With ``goal_q`` (any kind) the q-encoder also sees the goal configuration: ``[q, q_goal,
+q_goal − q]`` normalised to [−1, 1] — the problem's goal configuration, or the collision-free
+analytic IK solution of the target pose nearest the start (:func:`elmp.policy.observation.goal_configuration`);
+the target then enters as points, pose and goal configuration. Not in the paper: it turns the
+hardest part of pose-conditioned imitation (learning IK from few demonstrations) into a lookup.
+
 Per-point input features are the class one-hot (robot+tool / scene / target). The decoder's raw
 output is multiplied by ``action_scale`` (per-joint standard deviation of expert increments,
 a buffer saved with the weights), so the last layer works at unit scale.
@@ -49,6 +55,7 @@ class NetworkConfig:
     tool_encoder: tuple[int, ...] = (32, 64)
     decoder: tuple[int, ...] = (4096, 2048, 2048)
     dof: int = 7
+    goal_q: bool = False  # condition on the goal configuration too (see the module docstring)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -82,7 +89,7 @@ class PolicyNet(nn.Module):
         self.sa1 = SetAbstraction(cfg.sa1.n_centres, cfg.sa1.radius, cfg.sa1.k, N_CLASSES, cfg.sa1.channels)
         self.sa2 = SetAbstraction(cfg.sa2.n_centres, cfg.sa2.radius, cfg.sa2.k, cfg.sa1.channels[-1], cfg.sa2.channels)
         self.sa3 = GlobalSetAbstraction(cfg.sa2.channels[-1], cfg.sa3)
-        self.q_encoder = mlp([cfg.dof, *cfg.q_encoder])
+        self.q_encoder = mlp([cfg.dof * (3 if cfg.goal_q else 1), *cfg.q_encoder])
         width = cfg.sa3[-1] + cfg.q_encoder[-1]
         self.pose_encoder = mlp([12, *cfg.pose_encoder]) if cfg.kind in ("elmp", "bbox") else None
         if self.pose_encoder is not None:
@@ -102,8 +109,12 @@ class PolicyNet(nn.Module):
         return self.sa3(xyz2, f2)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        """obs: points (B,N,4), q_norm (B,7), pose (B,12), tool_box (B,7) -> Δq (B,7) radians."""
-        parts = [self.encode_points(obs["points"]), self.q_encoder(obs["q_norm"])]
+        """obs: points (B,N,4), q_norm (B,7), pose (B,12), tool_box (B,7), goal_norm (B,7) (with
+        ``goal_q``) -> Δq (B,7) radians."""
+        qn = obs["q_norm"]
+        if self.cfg.goal_q:
+            qn = torch.cat([qn, obs["goal_norm"], obs["goal_norm"] - qn], -1)
+        parts = [self.encode_points(obs["points"]), self.q_encoder(qn)]
         if self.pose_encoder is not None:
             parts.append(self.pose_encoder(obs["pose"]))
         if self.tool_encoder is not None:
@@ -127,7 +138,7 @@ def flops_per_step(cfg: NetworkConfig) -> dict[str, int]:
         "sa1": dense([3 + N_CLASSES, *s1.channels], s1.n_centres * s1.k),
         "sa2": dense([3 + s1.channels[-1], *s2.channels], s2.n_centres * s2.k),
         "sa3": dense([3 + s2.channels[-1], *cfg.sa3], s2.n_centres),
-        "q_encoder": dense([cfg.dof, *cfg.q_encoder], 1),
+        "q_encoder": dense([cfg.dof * (3 if cfg.goal_q else 1), *cfg.q_encoder], 1),
     }
     width = cfg.sa3[-1] + cfg.q_encoder[-1]
     if cfg.kind in ("elmp", "bbox"):

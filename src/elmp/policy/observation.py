@@ -23,6 +23,7 @@ target cloud (the robot cloud then has all n_robot points on the links).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,6 +77,7 @@ class Statics:
     pose: np.ndarray  # (12,) target position + row-major rotation
     tool_box: np.ndarray  # (7,) [has tool, centre, half extents] TCP frame
     tool_spheres: np.ndarray  # (MAX_TOOL_SPHERES, 4) TCP frame, padding radius -FAR
+    goal_q: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(7, np.float32))  # (dof,) rad
 
 
 def target_tool_count(obs: ObservationPreset) -> int:
@@ -83,11 +85,36 @@ def target_tool_count(obs: ObservationPreset) -> int:
     return max(1, obs.n_target // 4)
 
 
+def goal_configuration(problem, model=None) -> np.ndarray:
+    """The goal configuration a ``goal_q`` policy is conditioned on: the problem's
+    ``goal_configuration`` when it has one (the classical baselines plan to the same), else the
+    collision-free analytic IK solution of the target pose nearest the start (damped least
+    squares when the analytic IK finds none). InputError ("target") when no solution exists."""
+    if problem.goal_configuration is not None:
+        return np.asarray(problem.goal_configuration, dtype=np.float64)
+    from elmp.evaluation.baselines.optimizer import OptimizerConfig, ik_goals, robot_model
+    from elmp.experts.checker import SphereChecker
+
+    checker = SphereChecker(problem.scene, problem.tool)
+    goals, _ = ik_goals(problem, checker, OptimizerConfig(n_goals=1), np.random.default_rng(0), model or robot_model())
+    if not len(goals):
+        from elmp.errors import InputError
+
+        raise InputError(f"problem {problem.id}: no collision-free IK solution reaches the target pose", "target")
+    return goals[0]
+
+
 def problem_statics(
-    problem, obs: ObservationPreset, rng: np.random.Generator, gripper_tcp: np.ndarray, tool_points: bool = True
+    problem,
+    obs: ObservationPreset,
+    rng: np.random.Generator,
+    gripper_tcp: np.ndarray,
+    tool_points: bool = True,
+    goal_q: bool = False,
 ) -> Statics:
     """The constant parts of ``problem``'s observation; ``gripper_tcp`` (n_target, 3) is
-    ``RobotSurface.gripper_points_tcp(n_target)``."""
+    ``RobotSurface.gripper_points_tcp(n_target)``; ``goal_q``: fill ``Statics.goal_q`` with
+    :func:`goal_configuration` (zeros otherwise)."""
     from elmp.geometry.sdf import FAR
 
     scene = problem.scene
@@ -116,9 +143,10 @@ def problem_statics(
     target = local @ T[:3, :3].T + T[:3, 3]
     pose = np.concatenate([T[:3, 3], T[:3, :3].reshape(-1)])
     f32 = np.float32
+    goal = goal_configuration(problem) if goal_q else np.zeros(len(problem.start))
     return Statics(
         pts.astype(f32), tool_tcp.astype(f32), tool is not None, target.astype(f32), pose.astype(f32),
-        box.astype(f32), spheres.astype(f32),
+        box.astype(f32), spheres.astype(f32), goal.astype(f32),
     )  # fmt: skip
 
 
@@ -136,8 +164,8 @@ class ObservationBuilder:
 
     ``model`` is a :class:`elmp.robot.model.RobotModel` (its dtype/device are used)."""
 
-    def __init__(self, model, obs: ObservationPreset, tool_points: bool = True):
-        self.model, self.obs, self.tool_points = model, obs, bool(tool_points)
+    def __init__(self, model, obs: ObservationPreset, tool_points: bool = True, goal_q: bool = False):
+        self.model, self.obs, self.tool_points, self.goal_q = model, obs, bool(tool_points), bool(goal_q)
         surf = model.surface
         t = {"dtype": model.dtype, "device": model.device}
         self.gripper_tcp = surf.gripper_points_tcp(obs.n_target)
@@ -162,7 +190,7 @@ class ObservationBuilder:
         return self.obs.n_robot, self.obs.n_scene, self.obs.n_target
 
     def statics(self, problem, rng: np.random.Generator) -> Statics:
-        return problem_statics(problem, self.obs, rng, self.gripper_tcp, self.tool_points)
+        return problem_statics(problem, self.obs, rng, self.gripper_tcp, self.tool_points, self.goal_q)
 
     def normalise(self, q: torch.Tensor) -> torch.Tensor:
         return 2 * (q - self._lo) / self._span - 1
@@ -186,17 +214,21 @@ class ObservationBuilder:
 
     def build(self, q: torch.Tensor, frames: torch.Tensor, st: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """q (B,7), frames = FK(q) (B,F,4,4), st = stacked statics (B,...) -> policy input:
-        points (B,N,4), q_norm (B,7), pose (B,12), tool_box (B,7)."""
+        points (B,N,4), q_norm (B,7), pose (B,12), tool_box (B,7), and goal_norm (B,7) when
+        ``st`` holds ``goal_q``."""
         dt = frames.dtype
         robot = self.robot_points(frames, st["tool_tcp"], st["has_tool"])
         xyz = torch.cat([robot, st["scene"].to(dt), st["target"].to(dt)], 1)
         cls = self.classes.to(dt).expand(xyz.shape[0], -1)[..., None]
-        return {
+        out = {
             "points": torch.cat([xyz, cls], -1),
             "q_norm": self.normalise(q),
             "pose": st["pose"].to(dt),
             "tool_box": st["tool_box"].to(dt),
         }
+        if "goal_q" in st:
+            out["goal_norm"] = self.normalise(st["goal_q"].to(dt))
+        return out
 
 
 def surf_allocation(surf, n: int) -> np.ndarray:

@@ -15,6 +15,7 @@ from the last checkpoint with the same batches as an uninterrupted run.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -65,6 +66,7 @@ class BCConfig:
     resume: bool = True
     init: str | None = None  # start from another checkpoint's weights
     data_limit: int | None = None  # only the trajectories of the data file's first N tasks
+    goal_q: bool = False  # condition the network on the goal configuration (NetworkConfig.goal_q)
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
@@ -136,7 +138,7 @@ def train_bc(cfg: BCConfig) -> dict:
     d = setup(cfg.device)
     device = cfg.device if not str(cfg.device).startswith("cuda") or d.world == 1 else f"cuda:{d.local_rank}"
     preset = get_preset(cfg.preset)
-    net_cfg = preset.network(cfg.kind)
+    net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q))
     model = RobotModel(dtype=torch.float32, device=device)
     ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=cfg.kind != "bbox", model=model,
                        limit=cfg.data_limit)  # fmt: skip
@@ -149,8 +151,10 @@ def train_bc(cfg: BCConfig) -> dict:
     d.barrier()
     if not d.main:
         bank = ds.bank()
-    bank = {k: v.to(device) for k, v in bank.items()}
+    bank = {k: v.to(device) for k, v in bank.items() if k != "goal_q"}
     traj = torch.as_tensor(ds.trajectories, dtype=torch.float32, device=device)  # (K,T,dof)
+    if net_cfg.goal_q:  # the expert's last waypoint is the problem's goal configuration
+        bank["goal_q"] = traj[:, -1].clone()
 
     torch.manual_seed(cfg.seed)
     net = PolicyNet(net_cfg, builder.segments).to(device)

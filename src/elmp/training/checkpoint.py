@@ -138,8 +138,9 @@ def policy_from_checkpoint(ck: dict | str, device="cpu", dtype=torch.float32):
         ck = load_checkpoint(ck, map_location=device)
     obs = ObservationPreset(**ck["observation"])
     model = RobotModel(dtype=dtype, device=device)
-    builder = ObservationBuilder(model, obs, tool_points=ck.get("tool_points", True))
-    net = PolicyNet(NetworkConfig.from_dict(ck["network"]), builder.segments).to(device=device, dtype=dtype)
+    cfg = NetworkConfig.from_dict(ck["network"])
+    builder = ObservationBuilder(model, obs, tool_points=ck.get("tool_points", True), goal_q=cfg.goal_q)
+    net = PolicyNet(cfg, builder.segments).to(device=device, dtype=dtype)
     net.load_state_dict(ck["model"])
     net.eval()
     return net, builder
