@@ -1,5 +1,9 @@
-import numpy as np
-import pytest
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads: see elmp/__init__.py
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 GENERATED_SPEC = ("mixed", 8, 7)  # env, n, seed of the `generated` expert file
 
