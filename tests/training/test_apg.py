@@ -10,7 +10,7 @@ from elmp.errors import InputError
 from elmp.policy.networks import NetworkConfig, SAConfig
 from elmp.presets import ObservationPreset
 from elmp.training.apg import APGConfig, APGLossWeights, apg_rollout, train_apg
-from elmp.training.checkpoint import fresh_checkpoint, load_checkpoint
+from elmp.training.checkpoint import fresh_checkpoint, load_checkpoint, policy_from_checkpoint
 
 TINY_OBS = ObservationPreset(n_robot=64, n_tool=16, n_scene=64, n_target=16)
 TINY_NET = NetworkConfig(
@@ -185,3 +185,16 @@ def test_cli_finetune(problem_file, tmp_path, capsys):
     ck = load_checkpoint(str(out))
     assert ck["config"]["weights"]["w_cartesian"] == 0.1
     assert main(["finetune", "--checkpoint", str(tmp_path / "none.pt"), "--env", "cubby", "--out", str(out) + "x"]) == 2
+
+
+def test_apg_with_a_goal_configuration_policy(tmp_path):
+    """A goal_q policy fine-tunes on sampled problems (their goal configurations reach the net)."""
+    import dataclasses
+
+    net_cfg = dataclasses.replace(TINY_NET, goal_q=True)
+    cfg = APGConfig(out=str(tmp_path / "g.pt"), envs=("bin",), horizon=2, batch_size=2, max_steps=1, val_n=1,
+                    val_steps=2, val_every=1, progress=False)  # fmt: skip
+    ck = train_apg(cfg, fresh_checkpoint(net_cfg, TINY_OBS))
+    assert ck["network"]["goal_q"] is True and ck["step"] == 1
+    net, builder = policy_from_checkpoint(ck)
+    assert builder.goal_q and net.q_encoder[0].in_features == 21
