@@ -137,3 +137,18 @@ def test_ddp_two_ranks_hold_identical_weights(generated, tmp_path):
     p = get_preset("cpu")
     init = PolicyNet(p.network("elmp"), (p.observation.n_robot, p.observation.n_scene, p.observation.n_target))
     assert any(not torch.equal(v, w0[k]) for k, v in init.state_dict().items() if k != "action_scale")
+
+
+def test_goal_q_training_validates_with_goal_configurations(generated, tmp_path):
+    """In-training validation of a goal_q net sees the problems' goal configurations: its numbers
+    equal an independent validation of the saved checkpoint on the same problems."""
+    from elmp.training.bc import validate, validation_problems
+
+    c = cfg(generated[0], tmp_path / "g.pt", max_steps=2, batch_size=32, goal_q=True, val_n=3, val_every=2,
+            val_steps=6)  # fmt: skip
+    ck = train_bc(c)
+    assert ck["network"]["goal_q"] is True
+    net, builder = policy_from_checkpoint(ck)
+    assert builder.goal_q
+    again = validate(net, builder, validation_problems(c), c.val_steps, seed=c.val_seed)
+    assert again["val_position_error"] == pytest.approx(ck["metrics"]["val_position_error"], rel=1e-4)

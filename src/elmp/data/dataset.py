@@ -45,11 +45,13 @@ class ExpertDataset(torch.utils.data.Dataset):
         tool_points: bool = True,
         model=None,
         limit: int | None = None,
+        goal_q: bool = False,
     ):
         """``cache_size``: how many problems' constants ``ds[i]`` keeps (None: all).
         ``tool_points=False``: the bounding-box-tool observation (no tool points).
         ``limit``: keep only the trajectories of the file's first ``limit`` tasks (task index
-        < limit): nested subsets of one expert file for data-size curves."""
+        < limit): nested subsets of one expert file for data-size curves. ``goal_q``: the builder
+        serves goal-configuration networks (``NetworkConfig.goal_q``)."""
         import h5py
 
         from elmp.robot.model import RobotModel
@@ -85,7 +87,7 @@ class ExpertDataset(torch.utils.data.Dataset):
         self.K, self.T, self.dof = self.trajectories.shape
         self.model = model or RobotModel(dtype=torch.float32)
         self.robot = self.model.robot
-        self.builder = ObservationBuilder(self.model, self.obs, self.tool_points)
+        self.builder = ObservationBuilder(self.model, self.obs, self.tool_points, goal_q=goal_q)
         self._cache: OrderedDict = OrderedDict()
         self._cache_size = cache_size
 

@@ -214,8 +214,8 @@ class ObservationBuilder:
 
     def build(self, q: torch.Tensor, frames: torch.Tensor, st: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """q (B,7), frames = FK(q) (B,F,4,4), st = stacked statics (B,...) -> policy input:
-        points (B,N,4), q_norm (B,7), pose (B,12), tool_box (B,7), and goal_norm (B,7) when
-        ``st`` holds ``goal_q``."""
+        points (B,N,4), q_norm (B,7), pose (B,12), tool_box (B,7), and goal_norm (B,7) from
+        ``st["goal_q"]`` when the builder serves goal-configuration networks."""
         dt = frames.dtype
         robot = self.robot_points(frames, st["tool_tcp"], st["has_tool"])
         xyz = torch.cat([robot, st["scene"].to(dt), st["target"].to(dt)], 1)
@@ -226,7 +226,7 @@ class ObservationBuilder:
             "pose": st["pose"].to(dt),
             "tool_box": st["tool_box"].to(dt),
         }
-        if "goal_q" in st:
+        if self.goal_q:
             out["goal_norm"] = self.normalise(st["goal_q"].to(dt))
         return out
 

@@ -141,7 +141,7 @@ def train_bc(cfg: BCConfig) -> dict:
     net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q))
     model = RobotModel(dtype=torch.float32, device=device)
     ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=cfg.kind != "bbox", model=model,
-                       limit=cfg.data_limit)  # fmt: skip
+                       limit=cfg.data_limit, goal_q=net_cfg.goal_q)  # fmt: skip
     builder = ds.builder
     from elmp.problems.seeds import check_training_ids
 
