@@ -198,3 +198,30 @@ def test_apg_with_a_goal_configuration_policy(tmp_path):
     assert ck["network"]["goal_q"] is True and ck["step"] == 1
     net, builder = policy_from_checkpoint(ck)
     assert builder.goal_q and net.q_encoder[0].in_features == 21
+
+
+def test_self_margins_relax_only_structurally_near_pairs():
+    from elmp.robot.model import RobotModel
+    from elmp.training.apg import self_margins
+
+    model = RobotModel(dtype=torch.float32)
+    eps = 0.03
+    m = self_margins(model, eps, n=6000, seed=1)
+    assert m.shape == (model.self_pairs.shape[0],) and bool((m <= eps).all()) and bool((m >= 0).all())
+    relaxed = torch.nonzero(m < eps).flatten()
+    assert 0 < len(relaxed) <= 5  # a few wrist pairs, not the arm's real approaches
+    # independent recount on other configurations: the relaxed pairs are within eps most of the time
+    g = torch.Generator().manual_seed(7)
+    q = model.lower + (model.upper - model.lower) * torch.rand(3000, 7, generator=g)
+    with torch.no_grad():
+        d = model.self_distance(model.frames(q))
+    d = d[d.amin(1) > 0]
+    near = (d < eps).float().mean(0)
+    assert bool((near[relaxed] > 0.4).all())
+    others = torch.ones_like(near, dtype=torch.bool)
+    others[relaxed] = False
+    assert bool((near[others] < 0.6).all())
+    # along a valid configuration the hinge with these margins is (nearly) zero, with one eps it is not
+    q0 = torch.as_tensor(Q0[None], dtype=torch.float32)
+    d0 = model.self_distance(model.frames(q0))[0]
+    assert float(torch.relu(m - d0).sum()) < 0.5 * float(torch.relu(eps - d0).sum())

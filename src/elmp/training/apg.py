@@ -54,6 +54,42 @@ class APGLossWeights:
     lambda_vel: float = 1.0
     lambda_acc: float = 1.0
     w_cartesian: float = 0.0  # > 0: APG-Cartesian
+    self_margins: bool = True  # per-pair self-collision margins (self_margins), not one ε for all
+
+
+_MARGINS: dict = {}
+
+
+def _cached_margins(model, epsilon: float) -> torch.Tensor:
+    """self_margins once per (robot, sphere model, ε) in this process (~5 s on one core)."""
+    key = (model.robot.name, tuple(model.self_pairs.shape), float(model.sphere_radii.sum()), float(epsilon))
+    if key not in _MARGINS:
+        _MARGINS[key] = self_margins(model, epsilon).cpu()
+    return _MARGINS[key].to(dtype=model.dtype, device=model.device)
+
+
+def self_margins(model, epsilon: float, n: int = 20_000, quantile: float = 0.01, seed: int = 0) -> torch.Tensor:
+    """Per-pair margins (P,) of the self-collision hinge. A pair closer than ε in more than half
+    of n random self-collision-free configurations is *structurally* near (MoveIt would call it
+    "usually in collision"): its margin is its own q-quantile distance over those configurations
+    (floored at 0); every other pair keeps ε.
+
+    On the Panda's fitted spheres two link5–link7 pairs are such: one sits within ε = 3 cm in
+    every configuration (1.6 cm along all 20,000 waypoints of the expert data), one in 70 %.
+    With one global ε their hinge is a constant bias (≈ 2.5 per 69-step rollout, most of the self
+    term) whose gradient pushes every step's joints with no collision to avoid."""
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = model.lower.double().cpu(), model.upper.double().cpu()
+    q = (lo + (hi - lo) * torch.rand(n, len(lo), generator=g, dtype=torch.float64)).to(model.dtype)
+    with torch.no_grad():
+        d = torch.cat([model.self_distance(model.frames(c.to(model.device))).cpu() for c in q.split(4096)])
+    eps = torch.full((d.shape[1],), float(epsilon), dtype=torch.float64)
+    d = d[d.amin(1) > 0].double()
+    if len(d) >= 100:
+        structural = (d < epsilon).double().mean(0) > 0.5
+        near = torch.quantile(d, quantile, dim=0).clamp(0.0, float(epsilon))
+        eps = torch.where(structural, near, eps)
+    return eps.to(dtype=model.dtype, device=model.device)
 
 
 @dataclass
@@ -158,6 +194,12 @@ def apg_rollout(
             delta = net(builder.build(q, frames, statics)).to(q.dtype)
         return delta
 
+    eps_self = torch.full((model.self_pairs.shape[0],), w.epsilon, dtype=q0.dtype, device=q0.device)
+    if w.self_margins:
+        eps_self = _cached_margins(model, w.epsilon).to(q0.dtype)
+    if tool_spheres.shape[1]:  # tool pairs keep ε
+        n_tool = model.self_distance(model.frames(q0[:1]), tool_spheres[:1]).shape[1] - eps_self.shape[0]
+        eps_self = torch.cat([eps_self, eps_self.new_full((n_tool,), w.epsilon)])
     q = q0
     qs, deltas = [q0], []
     env_h, self_h = q0.new_zeros(q0.shape[0]), q0.new_zeros(q0.shape[0])
@@ -175,7 +217,7 @@ def apg_rollout(
         d_env = model.env_distance(frames, scenes, tool_spheres)
         d_self = model.self_distance(frames, tool_spheres)
         env_h = env_h + torch.relu(w.epsilon - d_env).sum(-1)
-        self_h = self_h + torch.relu(w.epsilon - d_self).sum(-1)
+        self_h = self_h + torch.relu(eps_self - d_self).sum(-1)
         collided |= (d_env.detach().amin(-1) < 0) | (d_self.detach().amin(-1) < 0)
         if w.w_cartesian > 0:
             tcp_path.append(model.tcp(frames)[:, :3, 3])
