@@ -1,4 +1,5 @@
-"""Named configurations: ``paper`` (the sizes of SPEC §4) and ``cpu`` (what fits 2 cores).
+"""Named configurations: ``paper`` (the sizes of SPEC §4), ``cpu`` (what fits 2 cores) and
+``tiny`` (smoke runs and tests).
 
 Each stage reads the part it needs: point counts (observation), network sizes, training batch.
 ``paper`` is the configuration of the paper / MπNets (GPU users); ``cpu`` is sized so that BC
@@ -64,6 +65,22 @@ PRESETS = {
         ),
         bc_batch_size=64,
         apg_batch_size=16,
+    ),
+    # smoke runs and tests: a network that builds and steps in milliseconds; learns nothing useful
+    "tiny": Preset(
+        "tiny",
+        ObservationPreset(n_robot=64, n_tool=16, n_scene=64, n_target=16),
+        NetworkConfig(
+            sa1=SAConfig(16, 0.1, 8, (16, 16)),
+            sa2=SAConfig(8, 0.3, 8, (16, 32)),
+            sa3=(32, 32),
+            q_encoder=(16,),
+            pose_encoder=(16,),
+            tool_encoder=(8,),
+            decoder=(32, 32),
+        ),
+        bc_batch_size=8,
+        apg_batch_size=2,
     ),
 }
 

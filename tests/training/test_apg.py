@@ -7,16 +7,12 @@ import pytest
 import torch
 
 from elmp.errors import InputError
-from elmp.policy.networks import NetworkConfig, SAConfig
-from elmp.presets import ObservationPreset
+from elmp.presets import get_preset
 from elmp.training.apg import APGConfig, APGLossWeights, apg_rollout, train_apg
 from elmp.training.checkpoint import fresh_checkpoint, load_checkpoint, policy_from_checkpoint
 
-TINY_OBS = ObservationPreset(n_robot=64, n_tool=16, n_scene=64, n_target=16)
-TINY_NET = NetworkConfig(
-    sa1=SAConfig(16, 0.1, 8, (16, 16)), sa2=SAConfig(8, 0.3, 8, (16, 32)), sa3=(32, 32),
-    q_encoder=(16,), pose_encoder=(16,), tool_encoder=(8,), decoder=(32, 32),
-)  # fmt: skip
+TINY_OBS = get_preset("tiny").observation
+TINY_NET = get_preset("tiny").network("elmp")
 Q0 = np.array([-0.4, -0.3, 0.0, -2.4, 0.0, 2.1, 0.8])
 Q_GOAL = Q0 + np.array([0.3, 0.15, 0.0, 0.2, 0.0, 0.05, 0.0])
 
