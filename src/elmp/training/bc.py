@@ -108,11 +108,22 @@ def validation_problems(cfg) -> list:
     return out
 
 
-def validate(net, builder, problems, max_steps: int, seed: int = 0) -> dict:
+def validate(net, builder, problems, max_steps: int, seed: int = 0, checker: str = "mesh") -> dict:
+    """Closed-loop rollouts on ``problems``: success = reached (1 cm, 15°) and collision-free.
+    ``checker``: ``"mesh"`` (default: the evaluation protocol's mesh checker after 3x
+    interpolation, environment and self) or ``"spheres"`` (the training sphere model: faster,
+    but over-conservative at the wrist, so it understates success)."""
     from elmp.policy.rollout import rollout, sphere_collisions
 
     r = rollout(net, builder, problems, max_steps=max_steps, seed=seed)
-    col = sphere_collisions(builder.model, problems, r.configurations)
+    if checker == "mesh":
+        from elmp.evaluation.collision import check_trajectory
+
+        col = np.array([not check_trajectory(p, c).free for p, c in zip(problems, r.configurations)])
+    elif checker == "spheres":
+        col = sphere_collisions(builder.model, problems, r.configurations)
+    else:
+        raise InputError(f"unknown checker {checker!r}; use mesh or spheres", "checker")
     return {
         "val_success": float(np.mean(r.reached & ~col)),
         "val_reached": float(np.mean(r.reached)),
