@@ -11,7 +11,7 @@ import torch
 
 from elmp.cli import main
 from elmp.evaluation.metrics import METRIC_KEYS, RATE_KEYS, aggregate
-from elmp.evaluation.planners import PLANNER_NAMES, OMPLPlanner, PolicyPlanner, get_planner, task_seed
+from elmp.evaluation.planners import PLANNER_NAMES, OMPLPlanner, Planner, PolicyPlanner, get_planner, task_seed
 from elmp.evaluation.runner import evaluate, read_records, record_for
 from elmp.policy.networks import NetworkConfig, SAConfig
 from elmp.presets import ObservationPreset
@@ -214,3 +214,59 @@ def test_help_of_every_new_verb(capsys):
             main([verb, "--help"])
         assert e.value.code == 0
         assert "--seed" in capsys.readouterr().out
+
+
+class _StraightLine(Planner):
+    """A planner stub: the straight joint-space line to each goal configuration (no search)."""
+
+    name, kind = "straight", "global"
+
+    def config(self) -> dict:
+        return {}
+
+    def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None):
+        from elmp.types import Trajectory
+        from elmp.viz.scene_data import linear_path
+
+        return [
+            Trajectory(p.id, linear_path(p.start, p.goal_configuration, 50), planner=self.name, planning_time_s=0.0)
+            for p in problems
+        ]
+
+
+def test_checking_stage_runs_with_one_torch_thread_and_restores(files, checker):
+    """The checking stage's small tensors run with ``check_threads`` torch threads (2 threads on a
+    loaded 2-core machine made it ~8x slower); the caller's setting is restored afterwards."""
+    seen = []
+
+    class Spy:
+        robot = checker.robot
+
+        def check_many(self, *a, **k):
+            seen.append(torch.get_num_threads())
+            return checker.check_many(*a, **k)
+
+    problems = load_problems(files / "p.json").problems
+    old = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        ev = evaluate(problems, _StraightLine(), checker=Spy())
+        assert seen and set(seen) == {1} and torch.get_num_threads() == 2
+        assert [r.problem_id for r in ev.records] == [p.id for p in problems]
+        assert len(seen) == len(problems) + 1  # one untimed warm-up record
+        seen.clear()
+        evaluate(problems, _StraightLine(), checker=Spy(), check_threads=None)
+        assert set(seen) == {2}
+    finally:
+        torch.set_num_threads(old)
+    direct = [record_for(p, t, checker) for p, t in zip(problems, _StraightLine().plan_many(problems))]
+    assert [r.to_dict() for r in ev.records] == [r.to_dict() for r in direct]
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "1"])
+def test_bad_check_threads(files, bad):
+    from elmp.errors import InputError
+
+    with pytest.raises(InputError) as e:
+        evaluate(load_problems(files / "p.json").problems, _StraightLine(), check_threads=bad)
+    assert e.value.field == "check_threads"

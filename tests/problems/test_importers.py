@@ -541,3 +541,120 @@ def test_import_robometrics_files_and_duplicates(tmp_path):
     assert len(ps) == 7 and ps[5].id == "cubby_panda-0000" and ps[5].env == "external/cubby_panda"
     with pytest.raises(InputError, match=r"duplicate problem id 'bookshelf_small_panda-0000'"):
         import_problem_files([str(ROBOMETRICS), str(ROBOMETRICS)], "robometrics")
+
+
+# ----------------------------------------------------------------------------- validity (the robot's stand)
+
+
+def _with_obstacles(p, obstacles):
+    import dataclasses
+
+    from elmp.types import Scene
+
+    return dataclasses.replace(p, scene=Scene(tuple(obstacles)), extras={})
+
+
+def test_robometrics_stand_touches_the_base_but_problems_are_valid(robometrics, robot, checker, model):
+    """cube_robot_stand is the mount under panda_link0 (its top face is the base's z = 0 plane): the
+    base's geometry reaches it, but the fixed base is left out of env checks, so every imported
+    problem is valid at its start and goal for the mesh checker and at its start for the planners."""
+    from elmp.experts.checker import SphereChecker
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.problems.importers import check_imported
+
+    assert robot.static_links == ("panda_link0",)
+    p0 = robometrics[0]
+    stand = next(o for o in p0.scene.obstacles if o.name == "cube_robot_stand")
+    assert stand.center[2] + stand.half_extents[2] == pytest.approx(0.0, abs=1e-12)
+    base = model.spheres.spheres_of("panda_link0")  # link0's frame is the world frame
+    assert (base[:, 2] - base[:, 3]).min() < -0.01  # its spheres dip into the stand
+    # the torch model reports the base as infinitely far from the scene, every other sphere as usual
+    f = model.frames(torch.as_tensor(np.asarray([p0.start])))
+    d = model.env_distance(f, pack_scenes([p0.scene], torch.float64))[0].numpy()
+    static = model.spheres.static_mask(robot)
+    assert static.sum() == len(base) and (d[static] > 1e3).all() and (d[~static] < 10).all()
+    checks = check_imported(robometrics, record=False)
+    assert [c.valid for c in checks] == [True] * 5 and {c.reason for c in checks} == {"ok"}
+    assert all(c.planner_start for c in checks)
+    assert checks[0].planner_goal and checks[2].planner_goal  # the sphere model is stricter at some goals
+    for p in robometrics:
+        assert checker.check(p.start, p.scene, p.tool).free
+        assert checker.check(p.goal_configuration, p.scene, p.tool).free
+        assert SphereChecker(p.scene, p.tool).valid(p.start)
+    assert "import_check" not in p0.extras  # record=False
+
+
+def test_colliding_start_is_still_rejected(robometrics, robot):
+    """A box around the elbow at the start configuration is an env collision for both checkers."""
+    from elmp.experts.checker import SphereChecker
+    from elmp.problems.importers import check_imported
+
+    p = robometrics[0]
+    T4 = _fk(p.start, "panda_link4")[0]
+    elbow = Box(tuple(T4[:3, 3]), (1.0, 0.0, 0.0, 0.0), (0.05, 0.05, 0.05), "elbow_box")
+    bad = _with_obstacles(p, p.scene.obstacles + (elbow,))
+    (c,) = check_imported([bad])
+    assert not c.valid and c.reason == "start_env_collision" and c.start == "env_collision"
+    assert any(o == "elbow_box" for _, o in c.start_pairs)
+    assert not c.planner_start and not SphereChecker(bad.scene, bad.tool).valid(bad.start)
+    assert bad.extras["import_check"]["reason"] == "start_env_collision"
+    assert bad.extras["import_check"]["valid"] is False
+
+
+def test_the_stand_still_counts_for_moving_links(robometrics, checker):
+    """Only the fixed base is exempt: a stand raised into the arm collides with the moving links."""
+    from elmp.experts.checker import SphereChecker
+    from elmp.problems.importers import check_imported
+
+    p = robometrics[0]
+    raised = Box((-0.05, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.15, 0.125, 0.4), "cube_robot_stand")
+    bad = _with_obstacles(p, [o for o in p.scene.obstacles if o.name != "cube_robot_stand"] + [raised])
+    rep = checker.check(bad.start, bad.scene, bad.tool)
+    bodies = {b for b, _ in rep.env_pairs}
+    assert rep.env and "panda_link0" not in bodies and bodies & {"panda_link1", "panda_link2"}
+    assert not SphereChecker(bad.scene, bad.tool).valid(bad.start)
+    assert check_imported([bad], record=False)[0].reason == "start_env_collision"
+
+
+def test_goal_collision_and_missing_goal(robometrics):
+    """A box at the goal's hand rejects the problem as goal_env_collision; no goal configuration
+    is not a rejection."""
+    import dataclasses
+
+    from elmp.problems.importers import check_imported, summarize_checks
+
+    p = robometrics[0]
+    Th = _fk(p.goal_configuration, "panda_hand")[0]
+    at_goal = Box(tuple(Th[:3, 3]), (1.0, 0.0, 0.0, 0.0), (0.03, 0.03, 0.03), "goal_box")
+    bad = _with_obstacles(p, p.scene.obstacles + (at_goal,))
+    no_goal = dataclasses.replace(p, goal_configuration=None, extras={})
+    checks = check_imported([p, bad, no_goal], record=False)
+    assert [c.reason for c in checks] == ["ok", "goal_env_collision", "ok"]
+    assert checks[1].start == "ok" and checks[1].planner_goal is False
+    assert checks[2].goal == "no_goal_configuration" and checks[2].planner_goal is None and checks[2].valid
+    s = summarize_checks(checks)
+    assert s["n"] == 3 and s["valid"] == 2 and s["rejected"] == 1 and s["reasons"] == {"goal_env_collision": 1}
+    assert s["planner_start_valid"] == 3 and s["planner_goal_valid"] == 1 and s["planner_valid"] == 2
+
+
+@pytest.mark.parametrize("margin", [-0.01, float("nan"), "x"])
+def test_check_imported_bad_margin(robometrics, margin):
+    from elmp.problems.importers import check_imported
+
+    with pytest.raises(InputError) as e:
+        check_imported(robometrics[:1], planner_margin=margin)
+    assert e.value.field == "planner_margin"
+
+
+def test_cli_import_reports_validity(tmp_path, capsys):
+    from elmp.cli import main
+
+    out = tmp_path / "rm.json"
+    assert main(["import-problems", str(ROBOMETRICS), "--format", "robometrics", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "5/5 valid at start and goal; rejected: none" in text and "start valid 5/5" in text
+    loaded = load_problems(out).problems
+    assert all(p.extras["import_check"]["valid"] for p in loaded)
+    assert main(["import-problems", str(ROBOMETRICS), "--format", "robometrics", "--out", str(out), "--no-check"]) == 0
+    assert "mesh checker" not in capsys.readouterr().out
+    assert all("import_check" not in p.extras for p in load_problems(out).problems)

@@ -239,7 +239,8 @@ class BulletWorld:
     exact poses; links are the URDF's collision meshes (pybullet uses their convex hulls). Self
     collision uses the mesh checker's pair list (so that pair *policy* does not show up as a
     geometric disagreement): its link pairs, and every tool primitive against the links the tool
-    may not touch. Non-actuated joints (the fingers) are held at the description's values.
+    may not touch. Non-actuated joints (the fingers) are held at the description's values. The
+    fixed base (``static_links``) is left out of env distances, as in the mesh checker.
     """
 
     def __init__(self, robot=None, self_pairs=None, tool_links=None):
@@ -278,6 +279,8 @@ class BulletWorld:
             tool_links = [mc.links[i] for i in mc.tool_links] if tool_links is None else tool_links
         self.self_pairs = [(child[a], child[b]) for a, b in self_pairs]
         self.tool_links = [child[n] for n in tool_links]
+        # the fixed base is left out of env checks, as in the other checkers
+        self.static_links = frozenset(child[n] for n in self.robot.static_links if n in child)
         self.obstacle_bodies: list[int] = []
         self.tool_bodies: list[int] = []
         self.tool_T = np.zeros((0, 4, 4))
@@ -324,9 +327,9 @@ class BulletWorld:
         self.tool_bodies = [self._body(p) for p in prims]
         self.tool_T = np.array([p.T for p in prims]).reshape(-1, 4, 4)
 
-    def _min_distance(self, margin: float, **kw) -> float:
+    def _min_distance(self, margin: float, skip_links_a=frozenset(), **kw) -> float:
         pts = self.pb.getClosestPoints(distance=margin, physicsClientId=self.cid, **kw)
-        return min((c[8] for c in pts), default=np.inf)
+        return min((c[8] for c in pts if c[3] not in skip_links_a), default=np.inf)
 
     def distances(self, qs, margin: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
         """Signed distances (N,), (N,) of the closest env and self contact at each configuration.
@@ -356,7 +359,8 @@ class BulletWorld:
                 pb.resetBasePositionAndOrientation(b, p.tolist(), [x, y, z, w], physicsClientId=cid)
             e = np.inf
             for ob in self.obstacle_bodies:
-                for a in [self.body] + self.tool_bodies:
+                e = min(e, self._min_distance(margin, self.static_links, bodyA=self.body, bodyB=ob))
+                for a in self.tool_bodies:
                     e = min(e, self._min_distance(margin, bodyA=a, bodyB=ob))
             s = np.inf
             for la, lb in self.self_pairs:

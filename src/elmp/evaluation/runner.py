@@ -5,7 +5,8 @@ scores each trajectory with :func:`elmp.evaluation.metrics.evaluate_configuratio
 collision check of robot + tool after 3× interpolation, goal errors, SPARC, path lengths) —
 the planner's own verdict (``extras["success"]``) plays no part in the score, except that a
 run flagged ``has_trajectory = False`` (a global planner that found nothing) is scored as a run
-without a trajectory. It measures throughput: planning, checking and end-to-end problems/s.
+without a trajectory. It measures throughput: planning, checking and end-to-end problems/s (the
+checking stage runs with one torch thread by default and after one untimed warm-up record).
 
 :func:`metrics_document` turns an :class:`Evaluation` into the metrics file of
 ``INTERFACES.md`` (every interface key, overall and under ``"by_env"``) plus extras: ``format``,
@@ -21,6 +22,7 @@ from __future__ import annotations
 import json
 import time
 from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,8 +88,31 @@ def _rate(n: int, s: float) -> float | None:
     return n / s if s > 0 else None
 
 
+@contextmanager
+def _torch_threads(n: int | None):
+    """Run the block with ``torch.set_num_threads(n)`` (unchanged if None), then restore."""
+    import torch
+
+    if n is None:
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 def evaluate(
-    problems, planner, seed: int = 0, workers: int | None = None, checker=None, progress=None, indices=None
+    problems,
+    planner,
+    seed: int = 0,
+    workers: int | None = None,
+    checker=None,
+    progress=None,
+    indices=None,
+    check_threads: int | None = 1,
 ) -> Evaluation:
     """Plan every problem with ``planner`` and judge every trajectory by the mesh checker.
 
@@ -107,6 +132,10 @@ def evaluate(
         ``progress(stage, done, total)`` with stage ``"plan"`` or ``"check"``.
     indices : sequence of int, optional
         The problems' positions in their file (seeds); default 0 … n−1.
+    check_threads : int, optional
+        torch threads of the checking stage (default 1; None: leave the process's setting). Its
+        tensors are small (FK of ~150 configurations per trajectory), so more threads only spin:
+        on a 2-core machine shared with a training job, 2 threads made the stage ~8x slower.
 
     Returns
     -------
@@ -114,6 +143,10 @@ def evaluate(
     """
     from elmp.evaluation.planners import Planner, _as_problems, get_planner
 
+    if check_threads is not None and (
+        isinstance(check_threads, bool) or not isinstance(check_threads, int) or check_threads < 1
+    ):
+        raise InputError(f"expected an integer >= 1 or None, got {check_threads!r}", "check_threads")
     problems = _as_problems(problems)
     if not problems:
         raise InputError("no problems to evaluate", "problems")
@@ -133,13 +166,15 @@ def evaluate(
         from elmp.robot.mesh_checker import mesh_checker
 
         checker = mesh_checker()
-    t1 = time.perf_counter()
-    records = []
-    for k, (p, tr) in enumerate(zip(problems, trajectories)):
-        records.append(record_for(p, tr, checker))
-        if progress is not None:
-            progress("check", k + 1, n)
-    t_check = time.perf_counter() - t1
+    with _torch_threads(check_threads):
+        record_for(problems[0], trajectories[0], checker)  # warm-up (lazily built kinematics), not timed
+        t1 = time.perf_counter()
+        records = []
+        for k, (p, tr) in enumerate(zip(problems, trajectories)):
+            records.append(record_for(p, tr, checker))
+            if progress is not None:
+                progress("check", k + 1, n)
+        t_check = time.perf_counter() - t1
     timing = {
         "n": n,
         "plan_wall_s": t_plan,

@@ -7,6 +7,11 @@ configuration at a time, with a bounding-sphere reject before each primitive's S
 exit at the first violation.
 
 Validity: every sphere clears the scene by ``env_margin`` and every self pair by ``self_margin``.
+The spheres of the fixed base (:attr:`~elmp.robot.description.RobotDescription.static_links`,
+``panda_link0``) are left out of the env check, as in :meth:`elmp.robot.model.RobotModel.
+env_distance`: the base cannot move, so its contact with the scene -- typically the stand or table
+it is mounted on, e.g. robometrics' ``cube_robot_stand`` -- is not something a motion causes or
+avoids. They still count for self-collision (the tool or hand hitting the base is a collision).
 
 Motion resolution: ``D = Σ_j r_j |Δq_j|`` bounds how far any sphere centre moves along an edge
 q1→q2 (r_j: the largest distance of a sphere centre from joint j along the chain). Edges are
@@ -213,7 +218,7 @@ def _valid(q, kin, sph, scene, env_margin, self_margin):
     c = _centres(frames, sph[0], sph[1])
     if _self_min_grouped(frames, c, sph[3], sph[4], sph[5], self_margin) <= self_margin:
         return False
-    e = _scene_min(c, sph[2], scene, env_margin)
+    e = _scene_min(c[sph[6] :], sph[2][sph[6] :], scene, env_margin)
     return e > env_margin
 
 
@@ -257,7 +262,7 @@ def _motion_valid(q1, q2, reach, pair_reach, kin, sph, scene, env_margin, self_m
         frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
         c = _centres(frames, sph[0], sph[1])
         s, s_step = _self_step_grouped(frames, c, sph[3], sph[4], sph[5], Dp, Dg, self_margin)
-        e = _scene_min(c, sph[2], scene, -1e9)
+        e = _scene_min(c[sph[6] :], sph[2][sph[6] :], scene, -1e9)
         if t > 0.0 and (s <= self_margin or e <= env_margin):
             return False
         if t >= 1.0:
@@ -294,7 +299,7 @@ def _motion_valid_fixed(q1, q2, n, kin, sph, scene, env_margin, self_margin):
 def _clearances(q, kin, sph, scene):
     frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
     c = _centres(frames, sph[0], sph[1])
-    e = _scene_min(c, sph[2], scene, -1e9)
+    e = _scene_min(c[sph[6] :], sph[2][sph[6] :], scene, -1e9)
     return e, _self_min_grouped(frames, c, sph[3], sph[4], sph[5], -1e9)
 
 
@@ -385,15 +390,21 @@ class SphereChecker:
         tcp = self.robot.frame_index(self.robot.tcp)
         ts = np.zeros((0, 4)) if tool is None else np.asarray(tool.spheres, dtype=np.float64)
         M = sm.count
-        frame = np.concatenate([sm.frame, np.full(len(ts), tcp)]).astype(np.int64)
-        local = np.concatenate([sm.centres, ts[:, :3]]).astype(np.float64)
-        rad = np.concatenate([sm.radii, ts[:, 3]]).astype(np.float64)
-        hit = sm.tool_pairs_links(self.robot)
+        # the fixed base's spheres first: the env checks skip the first n_static spheres
+        static = sm.static_mask(self.robot)
+        order = np.concatenate([np.flatnonzero(static), np.flatnonzero(~static)])
+        inv = np.empty(M, dtype=np.int64)
+        inv[order] = np.arange(M)
+        self.n_static = int(static.sum())
+        frame = np.concatenate([sm.frame[order], np.full(len(ts), tcp)]).astype(np.int64)
+        local = np.concatenate([sm.centres[order], ts[:, :3]]).astype(np.float64)
+        rad = np.concatenate([sm.radii[order], ts[:, 3]]).astype(np.float64)
+        hit = inv[sm.tool_pairs_links(self.robot)]
         tool_pairs = np.array([(M + t, h) for t in range(len(ts)) for h in hit], dtype=np.int64).reshape(-1, 2)
-        pairs = np.concatenate([sm.self_pairs.astype(np.int64), tool_pairs])
+        pairs = np.concatenate([inv[sm.self_pairs.astype(np.int64)].reshape(-1, 2), tool_pairs])
         pairs, groups = _group_pairs(pairs, frame, local, rad)
         pair_r = rad[pairs[:, 0]] + rad[pairs[:, 1]]
-        self.sph = (frame, local, rad, pairs, pair_r, groups)
+        self.sph = (frame, local, rad, pairs, pair_r, groups, np.int64(self.n_static))
         self.scene = _scene_arrays(scene)
         self.lower, self.upper = self.robot.lower, self.robot.upper
         sphere_reach = self._sphere_reach(frame, local)

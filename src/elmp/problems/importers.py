@@ -18,8 +18,27 @@ robometrics (``robometrics_demo_set.yaml``, the cuRobo / MotionBenchMaker evalua
     0.1034 m along the hand's z axis, so the imported ``target`` (= FK TCP pose of ``goal_ik[0]``)
     has the same orientation as ``goal_pose`` and a position 0.1034 m further along the hand's z
     axis. The original ``goal_pose`` (and the other ``goal_ik``) are kept in
-    ``extras["robometrics"]``. Note the sets include ``cube_robot_stand``, a box under the robot
-    whose top face is the z = 0 plane of ``panda_link0``.
+    ``extras["robometrics"]``.
+
+    The robot's stand: every problem of the sets carries ``cube_robot_stand``, a 0.3 x 0.25 x 0.8 m
+    box centred at (-0.05, 0, -0.4) whose top face is the z = 0 plane of ``panda_link0`` -- the
+    mount the robot is bolted onto. The base link's collision geometry reaches that plane (its
+    convex hull touches it; its fitted spheres dip 2.5 cm below it), so a checker that tests
+    ``panda_link0`` against the scene finds *every* configuration in collision and every problem
+    ``start_invalid``. The stand is kept as an ordinary obstacle (the moving links and the tool
+    can still hit it, e.g. reaching down behind the robot); instead, all of elmp's checkers (the
+    planners' numba :class:`~elmp.experts.checker.SphereChecker`, the torch
+    :meth:`~elmp.robot.model.RobotModel.env_distance`, the evaluation's
+    :class:`~elmp.robot.mesh_checker.MeshCollisionChecker` and the pybullet cross-check) leave the
+    robot's *static* links (:attr:`~elmp.robot.description.RobotDescription.static_links`: links
+    no joint moves, i.e. ``panda_link0``) out of environment checks, since their contact with the
+    scene is the same at every configuration and no motion can cause or avoid it; the base still
+    counts for self-collision (the tool or hand hitting it). This is what the reference systems
+    amount to: cuRobo's evaluation sphere set for the Panda (``franka_mesh.yml``) shrinks and lifts
+    the two ``panda_link0`` spheres to radius 0.03 m at z = 0.085 m, clear of the stand, while
+    robometrics' default spheres would put the base into the stand. None of elmp's own scene
+    families comes within 13 cm of ``panda_link0`` (checked on 300 scenes of each), so the rule
+    changes no verdict on generated problems.
 
 MoveIt (MotionBenchMaker's ``sceneNNNN.yaml`` + ``requestNNNN.yaml``)
     The scene is a ``moveit_msgs/PlanningScene``: ``world.collision_objects`` with ``primitives``
@@ -39,6 +58,13 @@ MoveIt (MotionBenchMaker's ``sceneNNNN.yaml`` + ``requestNNNN.yaml``)
 Joint values outside the datasheet limits by at most ``clip_tol`` (default 1e-6 rad, e.g.
 float32 rounding) are clipped onto the limits, and the clipped fields are listed in
 ``extras["clipped_to_limits"]``; larger violations raise an InputError naming the field.
+
+:func:`check_imported` (run by ``elmp import-problems`` unless ``--no-check``) judges the start and
+the goal configuration of every imported problem with the evaluation's mesh checker (a colliding
+start or goal makes a problem unusable: *rejected*, with the reason) and with the planners' sphere
+model at their 1 cm margin (more conservative; a problem valid for the mesh checker may still be
+refused by a planner as ``start_invalid`` / ``goal_invalid``), and records the verdict in
+``extras["import_check"]``.
 """
 
 from __future__ import annotations
@@ -47,6 +73,7 @@ import math
 import os
 import re
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -631,4 +658,146 @@ def import_problem_files(paths: list[str], fmt: str, robot=None, clip_tol: float
     return ProblemSet(problems, robot.name, extras)
 
 
-__all__ = ["BASE_FRAMES", "IMPORT_FORMATS", "import_moveit", "import_problem_files", "import_robometrics"]
+# ----------------------------------------------------------------------------- validity
+
+#: the planners' env margin (m) under which :func:`check_imported` reports the sphere-model verdict
+PLANNER_ENV_MARGIN = 0.01
+
+
+def _mesh_reason(rep) -> str:
+    kinds = [k for k, hit in (("env", rep.env), ("self", rep.self)) if hit]
+    return "ok" if not kinds else "+".join(kinds) + "_collision"
+
+
+@dataclass(frozen=True)
+class ImportCheck:
+    """The verdict on one imported problem.
+
+    ``start`` / ``goal``: the mesh checker's verdict (``"ok"``, ``"env_collision"``,
+    ``"self_collision"``, ``"env+self_collision"``; ``goal`` is ``"no_goal_configuration"`` when the
+    problem has none); ``*_bodies``: the colliding ``(body, obstacle name)`` / ``(body, body)`` pairs.
+    ``planner_start`` / ``planner_goal``: whether the planners' sphere model accepts the state at
+    ``planner_margin`` (None without a goal configuration)."""
+
+    problem_id: str
+    start: str
+    goal: str
+    planner_start: bool
+    planner_goal: bool | None
+    planner_margin: float = PLANNER_ENV_MARGIN
+    start_pairs: tuple = ()
+    goal_pairs: tuple = ()
+
+    @property
+    def valid(self) -> bool:
+        return self.start == "ok" and self.goal in ("ok", "no_goal_configuration")
+
+    @property
+    def reason(self) -> str:
+        """``"ok"`` or the first reason the problem is rejected: ``start_<kind>`` / ``goal_<kind>``."""
+        if self.start != "ok":
+            return f"start_{self.start}"
+        if not self.valid:
+            return f"goal_{self.goal}"
+        return "ok"
+
+    def to_dict(self) -> dict:
+        return {
+            "valid": self.valid,
+            "reason": self.reason,
+            "start": self.start,
+            "goal": self.goal,
+            "start_pairs": [list(p) for p in self.start_pairs],
+            "goal_pairs": [list(p) for p in self.goal_pairs],
+            "planner_start_valid": self.planner_start,
+            "planner_goal_valid": self.planner_goal,
+            "planner_env_margin": self.planner_margin,
+        }
+
+
+def check_imported(
+    problems, robot=None, planner_margin: float = PLANNER_ENV_MARGIN, checker=None, record: bool = True
+) -> list[ImportCheck]:
+    """Judge the start and goal configuration of each problem (see the module docstring).
+
+    Parameters
+    ----------
+    problems : sequence of Problem or ProblemSet
+    robot : RobotDescription or str, optional
+    planner_margin : float
+        Env margin (m, >= 0) of the sphere-model verdict (the OMPL planners use 0.01).
+    checker : MeshCollisionChecker, optional
+        Default: the shared one.
+    record : bool
+        Also store each verdict (:meth:`ImportCheck.to_dict`) in ``problem.extras["import_check"]``.
+
+    Returns
+    -------
+    list of ImportCheck, one per problem, in order.
+    """
+    from elmp.experts.checker import SphereChecker
+    from elmp.robot.mesh_checker import mesh_checker
+
+    margin = as_float(planner_margin, "planner_margin")
+    if not margin >= 0.0:
+        raise InputError(f"must be >= 0, got {planner_margin!r}", "planner_margin")
+    robot = _robot(robot)
+    checker = checker or mesh_checker(robot)
+    problems = list(problems.problems if isinstance(problems, ProblemSet) else problems)
+    out = []
+    for p in problems:
+        names = [o.name or f"obstacle[{k}]" for k, o in enumerate(p.scene.obstacles) if not o.is_padding]
+        qs = [p.start] + ([] if p.goal_configuration is None else [p.goal_configuration])
+        reps = checker.check_many(np.asarray(qs, dtype=np.float64), p.scene, p.tool)
+
+        def pairs(rep, names=names):
+            return tuple((b, names[o]) for b, o in rep.env_pairs) + tuple(tuple(bb) for bb in rep.self_pairs)
+
+        sc = SphereChecker(p.scene, p.tool, robot, env_margin=margin)
+        has_goal = p.goal_configuration is not None
+        c = ImportCheck(
+            problem_id=p.id,
+            start=_mesh_reason(reps[0]),
+            goal=_mesh_reason(reps[1]) if has_goal else "no_goal_configuration",
+            planner_start=bool(sc.valid(p.start)),
+            planner_goal=bool(sc.valid(p.goal_configuration)) if has_goal else None,
+            planner_margin=margin,
+            start_pairs=pairs(reps[0]),
+            goal_pairs=pairs(reps[1]) if has_goal else (),
+        )
+        if record:
+            p.extras["import_check"] = c.to_dict()
+        out.append(c)
+    return out
+
+
+def summarize_checks(checks: Sequence[ImportCheck]) -> dict:
+    """Counts over :func:`check_imported` verdicts: ``n``, ``valid``, ``rejected``, ``reasons``
+    (rejection reason -> count), ``planner_start_valid``, ``planner_goal_valid`` and
+    ``planner_valid`` (valid, and both states accepted by the sphere model)."""
+    from collections import Counter
+
+    reasons = Counter(c.reason for c in checks if not c.valid)
+    return {
+        "n": len(checks),
+        "valid": sum(c.valid for c in checks),
+        "rejected": sum(not c.valid for c in checks),
+        "reasons": dict(reasons.most_common()),
+        "planner_env_margin": checks[0].planner_margin if checks else PLANNER_ENV_MARGIN,
+        "planner_start_valid": sum(c.planner_start for c in checks),
+        "planner_goal_valid": sum(bool(c.planner_goal) for c in checks),
+        "planner_valid": sum(c.valid and c.planner_start and c.planner_goal is not False for c in checks),
+    }
+
+
+__all__ = [
+    "BASE_FRAMES",
+    "IMPORT_FORMATS",
+    "PLANNER_ENV_MARGIN",
+    "ImportCheck",
+    "check_imported",
+    "import_moveit",
+    "import_problem_files",
+    "import_robometrics",
+    "summarize_checks",
+]

@@ -72,6 +72,21 @@ class RobotDescription:
         """Links with collision geometry, in frame order."""
         return tuple(n for n in self.frame_names if n in self.collision_meshes)
 
+    @property
+    def static_links(self) -> tuple[str, ...]:
+        """Collision links whose pose no actuated joint changes (the fixed base, e.g. ``panda_link0``,
+        and anything rigidly attached to it). Their contact with the scene is the same at every
+        configuration -- it describes how the robot is mounted, not a motion -- so the collision
+        checkers leave them out of *environment* checks (they still count for self-collision)."""
+        out = []
+        for name in self.collision_links:
+            i = self.frame_index(name)
+            while i >= 0 and self.joint_index[i] < 0:
+                i = self.parent[i]
+            if i < 0:
+                out.append(name)
+        return tuple(out)
+
     def adjacent(self, a: str, b: str) -> bool:
         """True when two collision links are neighbours: one is the other's nearest ancestor
         with geometry (frames without geometry, such as the flange, are looked through)."""

@@ -8,6 +8,12 @@ Self-collision pairs: all pairs of non-adjacent links, minus MoveIt-style *defau
 hulls already touch at the neutral configuration or in >= 95 % of random configurations (those
 contacts are modelling artefacts of the hulls, not motions to avoid); the tool is checked
 against every link except the ones it may touch (hand, fingers, link7, link8).
+
+Environment contacts are checked for the links that move and the tool; the fixed base
+(:attr:`~elmp.robot.description.RobotDescription.static_links`, ``panda_link0``) is left out,
+as in the sphere checkers: its contact with the scene is the robot's mount (e.g. robometrics'
+``cube_robot_stand``, whose top face is the base's z = 0 plane), the same at every configuration,
+not a collision of the motion. The base still counts for self-collision.
 """
 
 from __future__ import annotations
@@ -77,6 +83,8 @@ class MeshCollisionChecker:
         self.hull_centre = np.asarray(self.hull_centre)
         self.hull_radius = np.asarray(self.hull_radius)
         self.tool_links = [i for i, n in enumerate(self.links) if n not in self.robot.tool_allowed_links]
+        # the fixed base (panda_link0) is not checked against the scene, only for self-collision
+        self.static_links = [i for i, n in enumerate(self.links) if n in self.robot.static_links]
         self._req = coal.CollisionRequest()
         self.self_pairs = self._self_pairs(n_pair_samples, seed)
 
@@ -142,6 +150,7 @@ class MeshCollisionChecker:
             oc = np.array([o.center for o in obstacles])
             orad = np.array([o.bounding_radius for o in obstacles])
             near = np.linalg.norm(centre[:, :, None] - oc[None, None], axis=-1) <= rad[None, :, None] + orad[None, None]
+            near[:, self.static_links] = False
             ogeo = [coal_shape(o) for o in obstacles]
             otf = [_tf(o.T) for o in obstacles]
         else:

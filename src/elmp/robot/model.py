@@ -62,6 +62,9 @@ class RobotModel:
             self.spheres.tool_pairs_links(self.robot), dtype=torch.long, device=self.device
         )
         self._pair_radii = self.sphere_radii[self.self_pairs[:, 0]] + self.sphere_radii[self.self_pairs[:, 1]]
+        # spheres of the fixed base (panda_link0): not checked against the scene (see env_distance)
+        self.static_spheres = torch.as_tensor(self.spheres.static_mask(self.robot), device=self.device)
+        self._has_static = bool(self.static_spheres.any())
         self.tcp_index = self.robot.frame_index(self.robot.tcp)
         self.lower = self.kin.lower
         self.upper = self.kin.upper
@@ -105,9 +108,27 @@ class RobotModel:
 
     # ------------------------------------------------------------------ distances
     def env_distance(self, frames: torch.Tensor, scenes: PackedScenes, tool_spheres: torch.Tensor | None = None):
-        """Signed distance of every robot (+tool) sphere to its scene: (B, M[+Mt])."""
+        """Signed distance of every robot (+tool) sphere to its scene: (B, M[+Mt]).
+
+        The spheres of the static links (:attr:`static_spheres`: the fixed base ``panda_link0``)
+        read ``FAR``: the base does not move, so its contact with the scene (e.g. the stand the
+        robot is mounted on) is the same for every configuration and is not a collision a motion
+        can cause or avoid. They still count in :meth:`self_distance`."""
         c, r = self.all_spheres(frames, tool_spheres)
-        return scene_sdf(c, scenes) - r
+        d = scene_sdf(c, scenes) - r
+        if self._has_static:
+            M = self.num_robot_spheres
+            d = torch.cat([d[:, :M].masked_fill(self.static_spheres, FAR), d[:, M:]], dim=1)
+        return d
+
+    def env_radii(self, radii: torch.Tensor) -> torch.Tensor:
+        """Radii (B, M[+Mt]) of :meth:`all_spheres` with the static spheres' set to ``-FAR`` (so that
+        any distance query built on them, e.g. a sparse hinge, leaves the fixed base out as
+        :meth:`env_distance` does)."""
+        if not self._has_static:
+            return radii
+        M = self.num_robot_spheres
+        return torch.cat([radii[:, :M].masked_fill(self.static_spheres, -FAR), radii[:, M:]], dim=1)
 
     def self_distance(self, frames: torch.Tensor, tool_spheres: torch.Tensor | None = None):
         """Signed distances of the self-collision sphere pairs: (B, P[+Mt*Q]).

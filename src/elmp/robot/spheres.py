@@ -171,6 +171,12 @@ class SphereModel:
         allowed = set(robot.tool_allowed_links)
         return np.array([i for i in range(self.count) if self.links[self.link[i]] not in allowed], dtype=np.int64)
 
+    def static_mask(self, robot: RobotDescription) -> np.ndarray:
+        """(M,) bool: spheres of the robot's static links (:attr:`RobotDescription.static_links`,
+        the fixed base), which are left out of environment checks (not of self-collision)."""
+        static = set(robot.static_links)
+        return np.array([self.links[k] in static for k in self.link], dtype=bool).reshape(-1)
+
 
 def _mesh_hash(robot: RobotDescription) -> str:
     h = hashlib.sha256()

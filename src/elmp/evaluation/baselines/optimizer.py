@@ -280,7 +280,7 @@ class Objective:
         f = self.model.frames(q)
         ts = self._tools(q.shape[0])
         c, r = self.model.all_spheres(f, ts)
-        env = self.env(c, r).sum(1)
+        env = self.env(c, self.model.env_radii(r)).sum(1)  # the fixed base is not checked against the scene
         slf = self.self_hinge(c, r)
         T = self.model.tcp(f)
         pos = ((T[:, :3, 3] - self.p_target) ** 2).sum(-1)
