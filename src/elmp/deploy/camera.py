@@ -389,27 +389,11 @@ class SimWorld(BulletWorld):
     def set_state(self, q, t: float = 0.0) -> None:
         """Pose the robot at q (dof,) rad (fingers at their held values), the tool at FK(q)'s TCP and
         the moving obstacles at time t (s)."""
-        import torch
-
-        from elmp.geometry.transforms import matrix_to_pose_np
-        from elmp.robot.kinematics import Kinematics
-
         pb, cid = self.pb, self.cid
         q = np.asarray(q, dtype=np.float64).reshape(-1)
         if q.shape != (self.robot.dof,) or not np.all(np.isfinite(q)):
             raise InputError(f"expected {self.robot.dof} finite joint values, got {q.tolist()}", "q")
-        for j, v in zip(self.q_joints, q):
-            pb.resetJointState(self.body, j, float(v), physicsClientId=cid)
-        for j, v in self.held:
-            pb.resetJointState(self.body, j, v, physicsClientId=cid)
-        if self.tool_bodies:
-            if self._kin is None:
-                self._kin = Kinematics(self.robot, torch.float64)
-            with torch.no_grad():
-                T_tcp = self._kin(torch.as_tensor(q[None]))[0, self.robot.frame_index(self.robot.tcp)].numpy()
-            for b, Tp in zip(self.tool_bodies, self.tool_T):
-                p, (w, x, y, z) = matrix_to_pose_np(T_tcp @ Tp)
-                pb.resetBasePositionAndOrientation(b, p.tolist(), [x, y, z, w], physicsClientId=cid)
+        self.set_configuration(q)
         for b, m in zip(self.moving_bodies, self.moving):
             c = m.position(t)
             w, x, y, z = m.primitive.quaternion

@@ -331,32 +331,44 @@ class BulletWorld:
         pts = self.pb.getClosestPoints(distance=margin, physicsClientId=self.cid, **kw)
         return min((c[8] for c in pts if c[3] not in skip_links_a), default=np.inf)
 
+    def tcp_poses(self, qs: np.ndarray) -> np.ndarray:
+        """(N,dof) -> TCP poses (N,4,4) by our FK (float64)."""
+        import torch
+
+        from elmp.robot.kinematics import Kinematics
+
+        if self._kin is None:
+            self._kin = Kinematics(self.robot, torch.float64)
+        with torch.no_grad():
+            return self._kin(torch.as_tensor(qs))[:, self.robot.frame_index(self.robot.tcp)].numpy()
+
+    def set_configuration(self, q, T_tcp: np.ndarray | None = None) -> None:
+        """Pose the arm at q (dof,) rad, the held joints (fingers) at their values and the tool
+        bodies at the TCP pose ``T_tcp`` (4,4; default FK(q))."""
+        from elmp.geometry.transforms import matrix_to_pose_np
+
+        pb, cid = self.pb, self.cid
+        for j, v in zip(self.q_joints, q):
+            pb.resetJointState(self.body, j, float(v), physicsClientId=cid)
+        for j, v in self.held:
+            pb.resetJointState(self.body, j, v, physicsClientId=cid)
+        if self.tool_bodies:
+            T = self.tcp_poses(np.asarray(q, dtype=np.float64)[None])[0] if T_tcp is None else T_tcp
+            for b, Tp in zip(self.tool_bodies, self.tool_T):
+                p, (w, x, y, z) = matrix_to_pose_np(T @ Tp)
+                pb.resetBasePositionAndOrientation(b, p.tolist(), [x, y, z, w], physicsClientId=cid)
+
     def distances(self, qs, margin: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
         """Signed distances (N,), (N,) of the closest env and self contact at each configuration.
 
         Only contacts closer than ``margin`` are found; +inf where there is none. Collision is a
         negative distance."""
-        import torch
-
-        from elmp.geometry.transforms import matrix_to_pose_np
-        from elmp.robot.kinematics import Kinematics
-
-        pb, cid = self.pb, self.cid
         qs = as_configurations(qs, self.robot.dof, "qs")
-        if self._kin is None:
-            self._kin = Kinematics(self.robot, torch.float64)
-        with torch.no_grad():
-            T_tcp = self._kin(torch.as_tensor(qs))[:, self.robot.frame_index(self.robot.tcp)].numpy()
+        T_tcp = self.tcp_poses(qs)
         env = np.full(len(qs), np.inf)
         slf = np.full(len(qs), np.inf)
         for k, q in enumerate(qs):
-            for j, v in zip(self.q_joints, q):
-                pb.resetJointState(self.body, j, float(v), physicsClientId=cid)
-            for j, v in self.held:
-                pb.resetJointState(self.body, j, v, physicsClientId=cid)
-            for b, Tp in zip(self.tool_bodies, self.tool_T):
-                p, (w, x, y, z) = matrix_to_pose_np(T_tcp[k] @ Tp)
-                pb.resetBasePositionAndOrientation(b, p.tolist(), [x, y, z, w], physicsClientId=cid)
+            self.set_configuration(q, T_tcp[k])
             e = np.inf
             for ob in self.obstacle_bodies:
                 e = min(e, self._min_distance(margin, self.static_links, bodyA=self.body, bodyB=ob))
