@@ -22,7 +22,6 @@ from __future__ import annotations
 import json
 import time
 from collections import Counter
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -88,20 +87,6 @@ def _rate(n: int, s: float) -> float | None:
     return n / s if s > 0 else None
 
 
-@contextmanager
-def _torch_threads(n: int | None):
-    """Run the block with ``torch.set_num_threads(n)`` (unchanged if None), then restore."""
-    import torch
-
-    if n is None:
-        yield
-        return
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
 
 
 def evaluate(
@@ -166,7 +151,9 @@ def evaluate(
         from elmp.robot.mesh_checker import mesh_checker
 
         checker = mesh_checker()
-    with _torch_threads(check_threads):
+    from elmp.evaluation.baselines.optimizer import torch_threads
+
+    with torch_threads(check_threads):
         record_for(problems[0], trajectories[0], checker)  # warm-up (lazily built kinematics), not timed
         t1 = time.perf_counter()
         records = []
