@@ -40,6 +40,7 @@ occludes, anything out of view) the safety filter cannot stop: the ground truth 
 
 from __future__ import annotations
 
+import abc
 import logging
 import math
 import os
@@ -150,14 +151,16 @@ def perceive(
 
 
 # --------------------------------------------------------------------------- control
-class PositionController:
-    """A joint position controller: :meth:`send` takes waypoints (K, dof) rad to be reached evenly
-    over one control period; :attr:`q` is the measured configuration (dof,) rad."""
+class PositionController(abc.ABC):
+    """A joint position controller (the interface a real robot's driver implements): :meth:`send`
+    takes waypoints (K, dof) rad to be reached evenly over one control period; :attr:`q` is the
+    measured configuration (dof,) rad."""
 
     q: np.ndarray
 
-    def send(self, waypoints: np.ndarray) -> None:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def send(self, waypoints: np.ndarray) -> None:
+        """Command the waypoints (K, dof) rad for the next control period."""
 
 
 class SimulatedController(PositionController):
