@@ -168,7 +168,7 @@ def cmd_finetune(args) -> int:
         raise InputError("give --env FAMILY... or --problems FILE", "env")
     w = APGLossWeights(
         w_target=args.w_target, w_col=args.w_col, w_smooth=args.w_smooth, w_cartesian=args.w_cartesian,
-        epsilon=args.epsilon,
+        epsilon=args.epsilon, target_form=args.target_form,
     )  # fmt: skip
     cfg = APGConfig(
         out=args.out, envs=tuple(args.env or ()), problems=args.problems, horizon=args.horizon,
@@ -597,6 +597,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--lr-decay", type=float, default=0.5)
     s.add_argument("--lr-decay-steps", type=int, default=5000)
     s.add_argument("--w-target", type=float, default=10.0)
+    s.add_argument("--target-form", choices=["squared", "distance"], default="squared",
+                   help="target term: squared errors (paper) or distances (a gradient that keeps its size near the "
+                   "target)")  # fmt: skip
     s.add_argument("--w-col", type=float, default=1.0)
     s.add_argument("--w-smooth", type=float, default=1.0)
     s.add_argument("--w-cartesian", type=float, default=0.0, help="> 0: APG-Cartesian (TCP path length term)")

@@ -221,3 +221,22 @@ def test_self_margins_relax_only_structurally_near_pairs():
     q0 = torch.as_tensor(Q0[None], dtype=torch.float32)
     d0 = model.self_distance(model.frames(q0))[0]
     assert float(torch.relu(m - d0).sum()) < 0.5 * float(torch.relu(eps - d0).sum())
+
+
+def test_target_loss_forms():
+    from elmp.training.apg import target_loss
+
+    T_target = torch.eye(4, dtype=torch.float64)[None]
+    for err in (0.01, 0.1):
+        T = torch.eye(4, dtype=torch.float64)[None].clone()
+        T[0, 0, 3] = err
+        T.requires_grad_(True)
+        sq = target_loss(T, T_target, 0.1)
+        (g_sq,) = torch.autograd.grad(sq.sum(), T)
+        d = target_loss(T, T_target, 0.1, "distance")
+        (g_d,) = torch.autograd.grad(d.sum(), T)
+        assert float(sq) == pytest.approx(err**2) and float(d) == pytest.approx(err, abs=1e-6)
+        assert float(g_sq[0, 0, 3]) == pytest.approx(2 * err)  # vanishes at the target
+        assert float(g_d[0, 0, 3]) == pytest.approx(1.0)  # keeps its size
+    with pytest.raises(InputError, match="target_form"):
+        APGConfig(out="x.pt", weights=APGLossWeights(target_form="cubic"))

@@ -55,6 +55,7 @@ class APGLossWeights:
     lambda_acc: float = 1.0
     w_cartesian: float = 0.0  # > 0: APG-Cartesian
     self_margins: bool = True  # per-pair self-collision margins (self_margins), not one ε for all
+    target_form: str = "squared"  # or "distance" (see target_loss)
 
 
 _MARGINS: dict = {}
@@ -130,6 +131,9 @@ class APGConfig:
 
         if isinstance(self.weights, dict):
             self.weights = APGLossWeights(**self.weights)
+        if self.weights.target_form not in ("squared", "distance"):
+            raise InputError(f"unknown target loss form {self.weights.target_form!r}; use squared or distance",
+                             "target_form")  # fmt: skip
         self.envs = tuple(self.envs)
         if not self.problems:
             if not self.envs:
@@ -147,11 +151,17 @@ class APGConfig:
             raise InputError("horizon must be >= 1 and max_steps >= 0", "horizon")
 
 
-def target_loss(T: torch.Tensor, T_target: torch.Tensor, lambda_rot: float) -> torch.Tensor:
-    """T, T_target (B,4,4) -> (B,) ‖p − p*‖² + λ_rot ‖R − R*‖_F²."""
+def target_loss(T: torch.Tensor, T_target: torch.Tensor, lambda_rot: float, form: str = "squared") -> torch.Tensor:
+    """T, T_target (B,4,4) -> (B,): ``"squared"`` (SPEC §5, the paper) ‖p − p*‖² + λ_rot ‖R − R*‖_F²;
+    ``"distance"`` ‖p − p*‖ + λ_rot ‖R − R*‖_F, whose gradient keeps its size near the target
+    (the squared form's vanishes: 2·0.01 per metre at 1 cm, where the hinges still push)."""
     dp = (T[:, :3, 3] - T_target[:, :3, 3]).square().sum(-1)
     dr = (T[:, :3, :3] - T_target[:, :3, :3]).square().sum((-1, -2))
-    return dp + lambda_rot * dr
+    if form == "squared":
+        return dp + lambda_rot * dr
+    if form == "distance":
+        return dp.clamp_min(1e-12).sqrt() + lambda_rot * dr.clamp_min(1e-12).sqrt()
+    raise InputError(f"unknown target loss form {form!r}; use squared or distance", "target_form")
 
 
 @dataclass
@@ -222,7 +232,7 @@ def apg_rollout(
         if w.w_cartesian > 0:
             tcp_path.append(model.tcp(frames)[:, :3, 3])
     T_H = model.tcp(model.frames(q))
-    tgt = target_loss(T_H, T_target, w.lambda_rot)
+    tgt = target_loss(T_H, T_target, w.lambda_rot, w.target_form)
     D = torch.stack(deltas, 1)  # (B,H,dof)
     smooth = w.lambda_vel * D.square().sum(-1).mean(1)
     if horizon > 1:
