@@ -235,7 +235,7 @@ def test_target_loss_forms():
         (g_sq,) = torch.autograd.grad(sq.sum(), T)
         d = target_loss(T, T_target, 0.1, "distance")
         (g_d,) = torch.autograd.grad(d.sum(), T)
-        assert float(sq) == pytest.approx(err**2) and float(d) == pytest.approx(err, abs=1e-6)
+        assert float(sq.detach()) == pytest.approx(err**2) and float(d.detach()) == pytest.approx(err, abs=1e-6)
         assert float(g_sq[0, 0, 3]) == pytest.approx(2 * err)  # vanishes at the target
         assert float(g_d[0, 0, 3]) == pytest.approx(1.0)  # keeps its size
     with pytest.raises(InputError, match="target_form"):
