@@ -206,13 +206,13 @@ def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int
 
 
 def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    if isinstance(o, (tuple, set, frozenset)):
-        return list(o)
-    return str(o)
+    """Numpy and containers as in problem files; anything else (e.g. a config object) as text."""
+    from elmp.problems.io import json_default
+
+    try:
+        return json_default(o)
+    except TypeError:
+        return str(o)
 
 
 def dumps(obj, indent: int | None = 2) -> str:

@@ -221,7 +221,8 @@ def load_problems(path) -> ProblemSet:
     return problems_from_dict(read_json(path, "problem-set file"), source=str(path))
 
 
-def _json_default(o):
+def json_default(o):
+    """``json.dumps(default=…)`` for numpy arrays / scalars and tuples / sets; TypeError otherwise."""
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, (np.floating, np.integer, np.bool_)):
@@ -248,11 +249,11 @@ def save_problems(problem_set_or_list, path) -> None:
     ps = _as_problem_set(problem_set_or_list)
     src = str(path)
     d = problems_to_dict(ps)
-    problems_from_dict(json.loads(json.dumps(d, default=_json_default)), source=src)  # never write a bad file
+    problems_from_dict(json.loads(json.dumps(d, default=json_default)), source=src)  # never write a bad file
 
     def write(f):
         try:
-            json.dump(d, f, indent=2, ensure_ascii=False, allow_nan=False, default=_json_default)
+            json.dump(d, f, indent=2, ensure_ascii=False, allow_nan=False, default=json_default)
         except ValueError as e:  # NaN / inf in an extra field
             raise InputError(f"cannot write as JSON: {e}", source=src) from None
         f.write("\n")

@@ -207,8 +207,8 @@ def apg_rollout(
     eps_self = torch.full((model.self_pairs.shape[0],), w.epsilon, dtype=q0.dtype, device=q0.device)
     if w.self_margins:
         eps_self = _cached_margins(model, w.epsilon).to(q0.dtype)
-    if tool_spheres.shape[1]:  # tool pairs keep ε
-        n_tool = model.self_distance(model.frames(q0[:1]), tool_spheres[:1]).shape[1] - eps_self.shape[0]
+    if tool_spheres.shape[1]:  # tool pairs (every tool sphere x every tool-hit sphere, see self_distance) keep ε
+        n_tool = tool_spheres.shape[1] * len(model.tool_hit_spheres)
         eps_self = torch.cat([eps_self, eps_self.new_full((n_tool,), w.epsilon)])
     q = q0
     qs, deltas = [q0], []
