@@ -330,7 +330,8 @@ def cmd_transfer(args) -> int:
 
     cfg = TransferConfig(
         checkpoint=args.checkpoint, env=args.env, out=args.out, budgets=tuple(args.budgets),
-        batch_size=args.batch_size, horizon=args.horizon, apg_lr=args.apg_lr, bc_lr=args.bc_lr,
+        batch_size=args.batch_size, horizon=args.horizon, apg_lr=args.apg_lr, apg_w_target=args.w_target,
+        apg_target_form=args.target_form, bc_lr=args.bc_lr,
         bc_epochs=args.bc_epochs, planner=args.planner, planner_time_limit=args.time_limit,
         expert_workers=args.workers, eval_problems=args.eval_problems, n_eval=args.n_eval,
         eval_steps=args.eval_steps, threads=args.threads, progress=not args.quiet, command=invocation(),
@@ -683,6 +684,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--batch-size", type=int, default=16, help="APG problems per iteration (default 16)")
     s.add_argument("--horizon", type=int, default=69)
     s.add_argument("--apg-lr", type=float, default=1e-4)
+    s.add_argument("--w-target", type=float, default=100.0, help="APG target-loss weight (default 100)")
+    s.add_argument("--target-form", choices=["squared", "distance"], default="squared", help="APG target loss form")
     s.add_argument("--bc-lr", type=float, default=1e-4)
     s.add_argument("--bc-epochs", type=float, default=4.0, help="BC passes over each budget's trajectories")
     s.add_argument("--planner", default="rrtconnect", help="expert planner of the BC arm")

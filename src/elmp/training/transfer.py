@@ -40,6 +40,10 @@ class TransferConfig:
     batch_size: int = 16  # APG problems per iteration (budgets are rounded up to multiples)
     horizon: int = 69
     apg_lr: float = 1e-4
+    # APG target weight / form: w_target 100 held the target against the hinges when fine-tuning
+    # the goal-configuration BC model (issue 8 note); the APGLossWeights default of 10 let them win
+    apg_w_target: float = 100.0
+    apg_target_form: str = "squared"
     bc_lr: float = 1e-4
     bc_epochs: float = 4.0
     bc_batch_size: int = 64
@@ -96,7 +100,7 @@ def eval_problems(cfg: TransferConfig) -> list:
 
 
 def _apg_arm(cfg: TransferConfig, log) -> dict[int, str]:
-    from elmp.training.apg import APGConfig, train_apg
+    from elmp.training.apg import APGConfig, APGLossWeights, train_apg
 
     paths = {}
     for n in cfg.budgets:
@@ -105,6 +109,7 @@ def _apg_arm(cfg: TransferConfig, log) -> dict[int, str]:
             t0 = time.perf_counter()
             acfg = APGConfig(out=os.path.join(cfg.out, "apg.pt"), envs=(cfg.env,), horizon=cfg.horizon,
                              batch_size=cfg.batch_size, max_steps=_iterations(cfg, n), lr=cfg.apg_lr,
+                             weights=APGLossWeights(w_target=cfg.apg_w_target, target_form=cfg.apg_target_form),
                              val_n=0, checkpoint_every=5, threads=cfg.threads, progress=cfg.progress,
                              command=cfg.command)  # fmt: skip
             train_apg(acfg, cfg.checkpoint)
