@@ -62,3 +62,11 @@ def test_missing_default_model_is_a_clear_error(monkeypatch, tmp_path):
     with pytest.raises(InputError, match="checkpoint"):
         cks.default_checkpoint()
     assert shipped_path().endswith("elmp-cpu.pt")
+
+
+def test_python_dash_m_describes_the_shipped_model():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "elmp.checkpoints"], capture_output=True, text=True, check=True)
+    assert "stage" in out.stdout and "elmp-cpu.pt" in out.stdout

@@ -54,7 +54,3 @@ def describe(path: str | None = None) -> str:
     cv = ck.get("code_version") or {}
     lines.append(f"trained with elmp {cv.get('package')} at commit {cv.get('commit')}")
     return "\n".join(lines)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    print(describe())
