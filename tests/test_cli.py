@@ -36,6 +36,7 @@ def test_problems_verb_named_tool_and_hard(tmp_path):
         (["problems", "--env", "kitchen", "--n", "1"], "env"),
         (["problems", "--env", "cubby", "--n", "0"], "--n"),
         (["problems", "--env", "cubby", "--n", "1", "--tool", "spoon-1"], "tool"),
+        (["train-bc", "--data", "expert.h5", "--data-limit", "0"], "data_limit"),
     ],
 )
 def test_bad_arguments_exit_2_naming_the_field(tmp_path, capsys, argv, field):

@@ -149,6 +149,7 @@ def cmd_train_bc(args) -> int:
         val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
         checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
         progress=not args.quiet, resume=not args.restart, init=args.init, command=invocation(), goal_q=args.goal_q,
+        data_limit=args.data_limit,
     )  # fmt: skip
     t0 = time.perf_counter()
     ck = train_bc(cfg)
@@ -570,6 +571,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device", default="cpu")
     s.add_argument("--threads", type=int)
     s.add_argument("--init", help="start from this checkpoint's weights")
+    s.add_argument("--data-limit", type=int, help="use only the trajectories of the data file's first N tasks "
+                   "(data-size ablations)")  # fmt: skip
     s.add_argument("--goal-q", action="store_true", help="condition the network on the goal configuration as "
                    "well (the problem's, or the nearest collision-free IK solution of the target pose); not in the "
                    "paper")  # fmt: skip

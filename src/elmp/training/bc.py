@@ -79,6 +79,8 @@ class BCConfig:
         for name in ("lr", "epochs", "grad_clip"):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise InputError(f"{name} must be a positive number, got {getattr(self, name)!r}", name)
+        if self.data_limit is not None and int(self.data_limit) < 1:
+            raise InputError(f"must be >= 1 (a number of tasks), got {self.data_limit!r}", "data_limit")
         self.val_envs = tuple(self.val_envs)
 
 
