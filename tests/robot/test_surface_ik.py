@@ -71,3 +71,45 @@ def test_dls_ik_converges_from_nearby_seeds(robot, random_q):
     qs, res = dls_ik(kin, T, seed, iters=60)
     assert (res < 1e-4).float().mean() >= 0.8
     assert ((qs >= kin.lower - 1e-9) & (qs <= kin.upper + 1e-9)).all()
+
+
+def test_collision_free_goals_reach_the_pose_nearest_first(model, random_q):
+    from elmp.robot.ik import collision_free_goals, tcp_pose_errors
+
+    goal, start = random_q[0], random_q[1]
+    T = model.tcp(model.frames(torch.as_tensor(goal[None])))[0].numpy()
+    calls = []
+
+    def valid_many(q):  # "collides" when q1 > 0: the goals must honour it
+        calls.append(len(q))
+        return q[:, 1] <= 0.0
+
+    goals, source = collision_free_goals(model, T, start, valid_many, n_goals=3, separation=0.2)
+    assert source == "analytic" and 1 <= len(goals) <= 3 and calls
+    pos, rot = tcp_pose_errors(model, goals, T)
+    assert pos.max() < 1e-5 and rot.max() < 1e-3
+    assert (goals[:, 1] <= 0).all()
+    d = np.abs(goals - start).sum(1)
+    assert (np.diff(d) >= 0).all()  # nearest to the start first
+    sep = np.abs(goals[:, None] - goals[None]).max(-1) + np.eye(len(goals))
+    assert sep.min() > 0.2
+    # nothing valid anywhere: no goals, said so
+    none, src = collision_free_goals(model, T, start, lambda q: np.zeros(len(q), bool))
+    assert len(none) == 0 and src == "none"
+
+
+def test_collision_free_goals_fall_back_to_dls(model, random_q):
+    from elmp.robot.ik import collision_free_goals, tcp_pose_errors
+
+    goal, start = random_q[2], random_q[3]
+    T = model.tcp(model.frames(torch.as_tensor(goal[None])))[0].numpy()
+    seen = {"n": 0}
+
+    def valid_many(q):  # rejects the analytic solutions (the first call), accepts the DLS ones
+        seen["n"] += 1
+        return np.full(len(q), seen["n"] > 1)
+
+    goals, source = collision_free_goals(model, T, goal + 0.05, valid_many, n_goals=2)
+    assert source == "dls" and len(goals) >= 1
+    pos, rot = tcp_pose_errors(model, goals, T)
+    assert pos.max() < 0.002 and rot.max() < 3.0

@@ -19,7 +19,7 @@ Names:
   problem for each (AIT* / BIT* are anytime and use all of it; RRTConnect stops at its first
   solution and takes the best of 2 runs, each capped at 5 s). They plan to the problem's
   ``goal_configuration``; a problem without one gets the collision-free analytic-IK solution
-  nearest to the start (:func:`elmp.evaluation.baselines.optimizer.ik_goals`), its time counted
+  nearest to the start (:func:`elmp.robot.ik.collision_free_goals`), its time counted
   in the solution time. Solution and cold-start time are both the worker's time for the problem
   (a global planner acts only once it is done); each worker warms up (numba cache, OMPL import)
   before its first problem.
@@ -303,8 +303,9 @@ class OMPLPlanner(Planner):
 
     def _with_goals(self, problems: list[Problem]) -> tuple[list[Problem], list[float], list[str]]:
         """Problems without a goal configuration get the nearest collision-free IK solution."""
-        from elmp.evaluation.baselines.optimizer import OptimizerConfig, ik_goals, robot_model
         from elmp.experts.checker import SphereChecker
+        from elmp.robot.ik import collision_free_goals
+        from elmp.robot.model import robot_model
 
         out, extra_t, source = [], [], []
         for p in problems:
@@ -315,7 +316,7 @@ class OMPLPlanner(Planner):
                 continue
             t0 = time.perf_counter()
             checker = SphereChecker(p.scene, p.tool, env_margin=self.cfg.env_margin)
-            goals, _ = ik_goals(p, checker, OptimizerConfig(n_goals=1), np.random.default_rng(0), robot_model())
+            goals, _ = collision_free_goals(robot_model(), p.target.matrix, p.start, checker.valid_many)
             if len(goals):
                 p = dataclasses.replace(p, goal_configuration=tuple(float(x) for x in goals[0]))
             out.append(p)

@@ -87,8 +87,6 @@ def _rate(n: int, s: float) -> float | None:
     return n / s if s > 0 else None
 
 
-
-
 def evaluate(
     problems,
     planner,

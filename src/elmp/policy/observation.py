@@ -92,11 +92,12 @@ def goal_configuration(problem, model=None) -> np.ndarray:
     squares when the analytic IK finds none). InputError ("target") when no solution exists."""
     if problem.goal_configuration is not None:
         return np.asarray(problem.goal_configuration, dtype=np.float64)
-    from elmp.evaluation.baselines.optimizer import OptimizerConfig, ik_goals, robot_model
     from elmp.experts.checker import SphereChecker
+    from elmp.robot.ik import collision_free_goals
+    from elmp.robot.model import robot_model
 
     checker = SphereChecker(problem.scene, problem.tool)
-    goals, _ = ik_goals(problem, checker, OptimizerConfig(n_goals=1), np.random.default_rng(0), model or robot_model())
+    goals, _ = collision_free_goals(model or robot_model(), problem.target.matrix, problem.start, checker.valid_many)
     if not len(goals):
         from elmp.errors import InputError
 

@@ -7,13 +7,19 @@ keeps only solutions inside the datasheet limits whose FK reproduces the pose.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
+from elmp.geometry.transforms import rotation_angle_between_np
 from elmp.robot.description import REVOLUTE, RobotDescription
 from elmp.robot.kinematics import Kinematics
+
+if TYPE_CHECKING:
+    from elmp.robot.model import RobotModel
 
 
 @lru_cache(maxsize=4)
@@ -90,3 +96,74 @@ def dls_ik(
         q = kin.clamp(q + dq)
     e = err(q)
     return q, e[:, :3].norm(dim=-1) + e[:, 3:].norm(dim=-1)
+
+
+def tcp_pose_errors(model: RobotModel, q: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """q (N,dof) -> TCP position error (N,) in m and rotation error (N,) in degrees w.r.t. T_target (4,4)."""
+    with torch.no_grad():
+        T = model.tcp(model.frames(torch.as_tensor(np.atleast_2d(q), dtype=torch.float64).to(model.dtype)))
+    T = T.double().cpu().numpy()
+    pos = np.linalg.norm(T[:, :3, 3] - T_target[:3, 3], axis=1)
+    rot = np.degrees(rotation_angle_between_np(T[:, :3, :3], T_target[None, :3, :3]))
+    return pos, rot
+
+
+def collision_free_goals(
+    model: RobotModel,
+    T_target: np.ndarray,
+    start: np.ndarray,
+    valid_many: Callable[[np.ndarray], np.ndarray],
+    *,
+    n_goals: int = 1,
+    n_q7: int = 16,
+    separation: float = 0.2,
+    position_tolerance: float = 0.01,
+    rotation_tolerance_deg: float = 15.0,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, str]:
+    """Up to ``n_goals`` collision-free configurations (G,dof) whose TCP reaches ``T_target``,
+    nearest to ``start`` (L1) first and pairwise more than ``separation`` rad apart (max-abs).
+
+    ``valid_many(q (N,dof)) -> bool (N,)`` is the collision test (e.g. a scene's
+    :class:`~elmp.experts.checker.SphereChecker`). The Panda's analytic IK (frankik, a sweep of
+    ``n_q7`` values of q7 plus the start's) comes first; when it yields nothing valid (or the arm
+    is not a Panda), damped least squares from the start and 4·n_goals − 1 random seeds, keeping
+    solutions within a fifth of the tolerances. Returns the goals and their source:
+    ``"analytic"``, ``"dls"`` or ``"none"`` (G = 0)."""
+    robot = model.robot
+    start = np.asarray(start, dtype=np.float64)
+    T_target = np.asarray(T_target, dtype=np.float64)
+    rng = rng if rng is not None else np.random.default_rng(0)
+    source = "analytic"
+    sols = np.zeros((0, robot.dof))
+    if robot.name == "panda":
+        q7 = np.concatenate([[start[6]], np.linspace(robot.lower[6], robot.upper[6], n_q7)])
+        sols = panda_ik(robot, T_target, q7)
+    if len(sols):
+        sols = sols[valid_many(sols)]
+    if not len(sols):
+        source = "dls"
+        n = 4 * n_goals
+        q0 = np.concatenate([start[None], rng.uniform(robot.lower, robot.upper, (n - 1, robot.dof))])
+        kin = model.kin
+        q, _ = dls_ik(
+            kin,
+            torch.as_tensor(T_target, dtype=kin.dtype, device=model.device).expand(n, 4, 4),
+            torch.as_tensor(q0, dtype=kin.dtype, device=model.device),
+            iters=150,
+        )
+        q = q.double().cpu().numpy()
+        pos, rot = tcp_pose_errors(model, q, T_target)
+        sols = q[(pos < 0.2 * position_tolerance) & (rot < 0.2 * rotation_tolerance_deg)]
+        if len(sols):
+            sols = sols[valid_many(sols)]
+    if not len(sols):
+        return np.zeros((0, robot.dof)), "none"
+    sols = sols[np.argsort(np.abs(sols - start).sum(1))]
+    keep: list[np.ndarray] = []
+    for s_ in sols:
+        if all(np.abs(s_ - k).max() > separation for k in keep):
+            keep.append(s_)
+        if len(keep) == n_goals:
+            break
+    return np.array(keep), source

@@ -13,7 +13,7 @@ have radius ``-FAR`` so they are infinitely far from everything and need no mask
 
 from __future__ import annotations
 
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import torch
@@ -168,3 +168,9 @@ class RobotModel:
         from elmp.robot.surface import RobotSurface
 
         return RobotSurface(self)
+
+
+@lru_cache(maxsize=4)
+def robot_model(dtype: torch.dtype = torch.float32, device: str = "cpu") -> RobotModel:
+    """The Panda :class:`RobotModel`, built once per (dtype, device)."""
+    return RobotModel(panda(), dtype, device)

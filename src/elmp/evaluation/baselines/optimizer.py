@@ -39,7 +39,6 @@ import math
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import torch
@@ -49,10 +48,10 @@ from elmp.experts.checker import SphereChecker
 from elmp.experts.postprocess import PostprocessConfig, time_parametrize
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.sdf import box_sdf, cylinder_sdf, sphere_sdf
-from elmp.geometry.transforms import rotation_angle_between_np
-from elmp.robot.description import RobotDescription, panda
-from elmp.robot.ik import dls_ik, panda_ik
-from elmp.robot.model import RobotModel, pack_tool_spheres
+from elmp.robot.description import RobotDescription
+from elmp.robot.ik import collision_free_goals, dls_ik
+from elmp.robot.ik import tcp_pose_errors as pose_errors
+from elmp.robot.model import RobotModel, pack_tool_spheres, robot_model
 from elmp.types import Problem, Trajectory
 
 
@@ -116,12 +115,6 @@ def torch_threads(n: int | None):
         torch.set_num_threads(old)
 
 
-@lru_cache(maxsize=4)
-def robot_model(dtype: torch.dtype = torch.float32, device: str = "cpu") -> RobotModel:
-    """The Panda :class:`RobotModel`, built once per (dtype, device)."""
-    return RobotModel(panda(), dtype, device)
-
-
 def validate_problem(problem: Problem, robot: RobotDescription) -> tuple[np.ndarray, np.ndarray]:
     """-> start (dof,) float64, T_target (4,4); raises InputError on non-finite or out-of-limit input.
 
@@ -141,16 +134,6 @@ def validate_problem(problem: Problem, robot: RobotDescription) -> tuple[np.ndar
             f"expected a finite unit quaternion, got {problem.target.quaternion}", "problem.target.quaternion"
         )
     return start, problem.target.matrix
-
-
-def pose_errors(model: RobotModel, q: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """q (N,7) -> TCP position error (N,) in m and rotation error (N,) in degrees w.r.t. T_target (4,4)."""
-    with torch.no_grad():
-        T = model.tcp(model.frames(torch.as_tensor(np.atleast_2d(q), dtype=torch.float64).to(model.dtype)))
-    T = T.double().cpu().numpy()
-    pos = np.linalg.norm(T[:, :3, 3] - T_target[:3, 3], axis=1)
-    rot = np.degrees(rotation_angle_between_np(T[:, :3, :3], T_target[None, :3, :3]))
-    return pos, rot
 
 
 class EnvHinge:
@@ -331,47 +314,12 @@ class Objective:
 def ik_goals(
     problem: Problem, checker: SphereChecker, cfg: OptimizerConfig, rng: np.random.Generator, model: RobotModel
 ) -> tuple[np.ndarray, str]:
-    """Collision-free goal configurations (G,7) for the target pose, nearest to the start first.
-
-    Returns the goals and their source: ``"analytic"`` (frankik), ``"dls"`` (the fallback) or
-    ``"none"`` (G = 0)."""
-    robot = model.robot
-    start = np.asarray(problem.start, dtype=np.float64)
-    T = problem.target.matrix
-    source = "analytic"
-    sols = np.zeros((0, robot.dof))
-    if robot.name == "panda":
-        q7 = np.concatenate([[start[6]], np.linspace(robot.lower[6], robot.upper[6], cfg.n_q7)])
-        sols = panda_ik(robot, T, q7)
-    if len(sols):
-        sols = sols[checker.valid_many(sols)]
-    if not len(sols):
-        source = "dls"
-        n = 4 * cfg.n_goals
-        q0 = np.concatenate([start[None], rng.uniform(robot.lower, robot.upper, (n - 1, robot.dof))])
-        kin = model.kin
-        q, res = dls_ik(
-            kin,
-            torch.as_tensor(T, dtype=kin.dtype, device=model.device).expand(n, 4, 4),
-            torch.as_tensor(q0, dtype=kin.dtype, device=model.device),
-            iters=150,
-        )
-        q = q.double().cpu().numpy()
-        pos, rot = pose_errors(model, q, T)
-        ok = (pos < 0.2 * cfg.position_tolerance) & (rot < 0.2 * cfg.rotation_tolerance_deg)
-        sols = q[ok]
-        if len(sols):
-            sols = sols[checker.valid_many(sols)]
-    if not len(sols):
-        return np.zeros((0, robot.dof)), "none"
-    sols = sols[np.argsort(np.abs(sols - start).sum(1))]
-    keep: list[np.ndarray] = []
-    for s in sols:
-        if all(np.abs(s - k).max() > cfg.goal_separation for k in keep):
-            keep.append(s)
-        if len(keep) == cfg.n_goals:
-            break
-    return np.array(keep), source
+    """The optimizer's goals: :func:`elmp.robot.ik.collision_free_goals` with ``cfg``'s counts and tolerances."""
+    return collision_free_goals(
+        model, problem.target.matrix, problem.start, checker.valid_many, n_goals=cfg.n_goals, n_q7=cfg.n_q7,
+        separation=cfg.goal_separation, position_tolerance=cfg.position_tolerance,
+        rotation_tolerance_deg=cfg.rotation_tolerance_deg, rng=rng,
+    )  # fmt: skip
 
 
 def initial_seeds(
