@@ -101,7 +101,7 @@ def test_collision_free_goals_reach_the_pose_nearest_first(model, random_q):
 def test_collision_free_goals_fall_back_to_dls(model, random_q):
     from elmp.robot.ik import collision_free_goals, tcp_pose_errors
 
-    goal, start = random_q[2], random_q[3]
+    goal = random_q[2]
     T = model.tcp(model.frames(torch.as_tensor(goal[None])))[0].numpy()
     seen = {"n": 0}
 

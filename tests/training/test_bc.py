@@ -95,6 +95,10 @@ def test_bad_inputs_are_named(generated, tmp_path):
     with pytest.raises(InputError) as e:  # resuming a different network into the same file
         train_bc(cfg(generated[0], tmp_path / "m.pt", max_steps=2, batch_size=8, kind="mpinets"))
     assert e.value.field == "out"
+    with pytest.raises(InputError) as e:  # fine-tuning another network's weights: named, not a size mismatch
+        train_bc(cfg(generated[0], tmp_path / "n.pt", max_steps=1, batch_size=8, init=str(tmp_path / "m.pt"),
+                     goal_q=True))  # fmt: skip
+    assert e.value.field == "init" and "goal_q" in str(e.value)
 
 
 def test_cli_train_bc(generated, tmp_path, capsys):

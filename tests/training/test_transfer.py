@@ -1,6 +1,7 @@
 """The transfer study end to end at toy size: both arms see the same problems, every stage
 resumes, the curve has a point per budget and arm."""
 
+import dataclasses
 import json
 import os
 
@@ -17,7 +18,8 @@ def pre(tmp_path):
 
     p = get_preset("cpu")
     path = tmp_path / "pre.pt"
-    ck = fresh_checkpoint(p.network("elmp"), p.observation)
+    net = dataclasses.replace(p.network("elmp"), goal_q=True)  # the shipped kind: both arms must keep it
+    ck = fresh_checkpoint(net, p.observation)
     ck["stage"] = "bc"
     torch.save(ck, path)
     return str(path)
@@ -41,6 +43,7 @@ def test_transfer_runs_and_resumes(tmp_path, pre):
     for n in curve["bc"]:
         ck = load_checkpoint(str(out / f"bc-{n}.pt"))
         assert ck["data"]["limit"] == int(n) and ck["data"]["trajectories"] <= int(n)
+        assert ck["network"]["goal_q"] and ck["network"]["kind"] == "elmp"
     assert (out / "curve.png").stat().st_size > 0
     doc = json.loads((out / "curve.json").read_text())
     assert doc["format"] == "elmp.transfer/1" and 0.0 <= doc["pre"]["success_rate"] <= 1.0

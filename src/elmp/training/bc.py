@@ -137,7 +137,7 @@ def validate(net, builder, problems, max_steps: int, seed: int = 0, checker: str
 def train_bc(cfg: BCConfig) -> dict:
     """Train (or resume) a policy by behaviour cloning; returns the final checkpoint dict."""
     from elmp.data.dataset import ExpertDataset
-    from elmp.policy.networks import PolicyNet, set_action_scale
+    from elmp.policy.networks import NetworkConfig, PolicyNet, set_action_scale
     from elmp.presets import get_preset
     from elmp.robot.model import RobotModel
     from elmp.training.checkpoint import load_checkpoint
@@ -184,6 +184,13 @@ def train_bc(cfg: BCConfig) -> dict:
         torch.set_rng_state(ck["rng"])
     elif cfg.init:
         ck = load_checkpoint(cfg.init, map_location=device)
+        theirs = ck.get("network") or {}
+        if not theirs or NetworkConfig.from_dict(theirs) != net_cfg:
+            raise InputError(
+                f"{cfg.init} holds a {theirs.get('kind')} network (goal_q={theirs.get('goal_q', False)}, preset "
+                f"{ck.get('preset')}), not the {net_cfg.kind} network (goal_q={net_cfg.goal_q}, preset {preset.name}) "
+                "this run builds; match --kind / --goal-q / --preset", "init",
+            )  # fmt: skip
         net.load_state_dict(ck["model"])
     ddp = net
     if d.world > 1:

@@ -130,6 +130,10 @@ def _bc_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
     s = generate(problems, expert, GenerateConfig(planner=pc, workers=cfg.expert_workers), progress=cfg.progress)
     if s.done:
         log(f"expert data: {s.succeeded}/{s.done} planned in {time.perf_counter() - t0:.0f} s")
+    from elmp.training.checkpoint import load_checkpoint
+
+    pre = load_checkpoint(cfg.checkpoint)  # BC fine-tunes the parent's own network
+    parent = {"preset": pre["preset"], "kind": pre["network"]["kind"], "goal_q": bool(pre["network"].get("goal_q"))}
     paths = {}
     for n in cfg.budgets:
         out = os.path.join(cfg.out, f"bc-{n}.pt")
@@ -146,8 +150,8 @@ def _bc_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
             steps = max(1, round(cfg.bc_epochs * k * 49 / bs))
             t0 = time.perf_counter()
             bcfg = BCConfig(data=expert, out=out + ".run", init=cfg.checkpoint, data_limit=n, max_steps=steps,
-                            batch_size=bs, lr=cfg.bc_lr, val_n=0, checkpoint_every=100,
-                            threads=cfg.threads, progress=cfg.progress, command=cfg.command)  # fmt: skip
+                            batch_size=bs, lr=cfg.bc_lr, val_n=0, checkpoint_every=100, threads=cfg.threads,
+                            progress=cfg.progress, command=cfg.command, **parent)  # fmt: skip
             train_bc(bcfg)
             os.replace(bcfg.out, out)
             log(f"BC at {n} problems ({k} trajectories, {steps} steps): {time.perf_counter() - t0:.0f} s")
