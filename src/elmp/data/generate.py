@@ -25,9 +25,7 @@ from __future__ import annotations
 import dataclasses
 import glob
 import json
-import multiprocessing as mp
 import os
-import queue
 import time
 import uuid
 from collections import Counter
@@ -432,34 +430,9 @@ class _Bar:
 
 
 def _run_local(todo, cfg: GenerateConfig):
-    if not todo:
-        return
-    ctx = mp.get_context("spawn")
-    tasks, results = ctx.Queue(), ctx.Queue()
-    k = min(cfg.workers, len(todo))
-    procs = [ctx.Process(target=_worker_main, args=(tasks, results, cfg), daemon=True) for _ in range(k)]
-    for p in procs:
-        p.start()
-    for t in todo:
-        tasks.put(t)
-    for _ in procs:
-        tasks.put(None)
-    received = 0
-    try:
-        while received < len(todo):
-            try:
-                res = results.get(timeout=5.0)
-            except queue.Empty:
-                if not any(p.is_alive() for p in procs):
-                    raise RuntimeError(f"all workers died after {received} of {len(todo)} tasks") from None
-                continue
-            received += 1
-            yield res
-    finally:
-        for p in procs:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.kill()
+    from elmp.experts.pool import spawn_map
+
+    yield from spawn_map(_worker_main, (cfg,), todo, cfg.workers, "tasks")
 
 
 def _run_ray(todo, cfg: GenerateConfig):

@@ -48,9 +48,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import multiprocessing as mp
 import os
-import queue
 import time
 from collections.abc import Callable, Sequence
 
@@ -236,35 +234,13 @@ def run_in_workers(tasks: list[tuple[int, dict]], spec: dict, workers: int, prog
     """Run ``tasks`` [(index, problem dict)] in ``workers`` spawn processes -> {index: result dict}.
 
     Raises RuntimeError when every worker died before all results came back."""
+    from elmp.experts.pool import spawn_map
+
     out: dict = {}
-    if not tasks:
-        return out
-    ctx = mp.get_context("spawn")
-    tq, rq = ctx.Queue(), ctx.Queue()
-    k = min(workers, len(tasks))
-    procs = [ctx.Process(target=_worker_main, args=(tq, rq, spec, tasks[0][1]), daemon=True) for _ in range(k)]
-    for p in procs:
-        p.start()
-    for t in tasks:
-        tq.put(t)
-    for _ in procs:
-        tq.put(None)
-    try:
-        while len(out) < len(tasks):
-            try:
-                res = rq.get(timeout=5.0)
-            except queue.Empty:
-                if not any(p.is_alive() for p in procs):
-                    raise RuntimeError(f"all workers died after {len(out)} of {len(tasks)} problems") from None
-                continue
-            out[res["index"]] = res
-            if progress is not None:
-                progress(len(out))
-    finally:
-        for p in procs:
-            p.join(timeout=10)
-            if p.is_alive():
-                p.kill()
+    for res in spawn_map(_worker_main, (spec, tasks[0][1] if tasks else None), tasks, workers, "problems"):
+        out[res["index"]] = res
+        if progress is not None:
+            progress(len(out))
     return out
 
 

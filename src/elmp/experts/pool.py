@@ -1,0 +1,48 @@
+"""Spawn worker processes for the classical planners (OMPL must never load in the main process:
+``ompl==1.7.0`` crashes its process at interpreter exit).
+
+:func:`spawn_map` is the one pool behind expert-data generation (:mod:`elmp.data.generate`) and
+the evaluation of classical planners (:mod:`elmp.evaluation.planners`).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+from collections.abc import Callable, Iterator, Sequence
+
+
+def spawn_map(worker_main: Callable, args: tuple, tasks: Sequence, workers: int, what: str = "tasks") -> Iterator:
+    """Run ``tasks`` in ``min(workers, len(tasks))`` spawn processes; yield each result as it arrives.
+
+    ``worker_main(task_queue, result_queue, *args)`` takes tasks from the queue until ``None`` and
+    puts exactly one result per task. Raises RuntimeError naming ``what`` when every worker has
+    died before all results came back; workers still alive at the end are joined, then killed."""
+    if not tasks:
+        return
+    ctx = mp.get_context("spawn")
+    tq, rq = ctx.Queue(), ctx.Queue()
+    k = min(workers, len(tasks))
+    procs = [ctx.Process(target=worker_main, args=(tq, rq, *args), daemon=True) for _ in range(k)]
+    for p in procs:
+        p.start()
+    for t in tasks:
+        tq.put(t)
+    for _ in procs:
+        tq.put(None)
+    received = 0
+    try:
+        while received < len(tasks):
+            try:
+                res = rq.get(timeout=5.0)
+            except queue.Empty:
+                if not any(p.is_alive() for p in procs):
+                    raise RuntimeError(f"all workers died after {received} of {len(tasks)} {what}") from None
+                continue
+            received += 1
+            yield res
+    finally:
+        for p in procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.kill()
