@@ -45,11 +45,11 @@ apg() {
     --checkpoint-every 5 --threads "$T" --quiet "$@"
 }
 
-# a copy of a running BC's checkpoint at exactly CMP_STEPS (the comparison nets all stop there)
+# a copy of a training run's checkpoint at exactly step $3 (default CMP_STEPS, where the comparison nets stop)
 snapshot_at() {
-  local src=$1 dst=$2
+  local src=$1 dst=$2 at=${3:-$CMP_STEPS}
   [ -f "$dst" ] && return 0
-  python - "$src" "$dst" "$CMP_STEPS" <<'EOF'
+  python - "$src" "$dst" "$at" <<'EOF'
 import shutil, sys, torch
 src, dst, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 ck = torch.load(src, map_location="cpu", weights_only=False)
@@ -91,8 +91,12 @@ stage_bc() {
 stage_apg() {
   apg "$R/bc-elmp.pt" "$R/apg-elmp.pt"                                      # the shipped candidate
   apg "$R/bc-elmp-$CMP_STEPS.pt" "$R/apg-elmp-$CMP_STEPS.pt"                 # Table I, ELMP
-  # then a target term whose gradient keeps its size near the goal (later flags win)
-  apg "$R/apg-elmp-$CMP_STEPS.pt" "$R/apgd-elmp-$CMP_STEPS.pt" --w-target 30 --target-form distance --max-steps 60
+  # then a target term whose gradient keeps its size near the goal (later flags win): 60 iterations
+  # (the shipped model, chosen by its validation success), then on to 100
+  local d="$R/apgd-elmp-$CMP_STEPS"
+  apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps 60 --val-every 20
+  snapshot_at "$d.pt" "$d-s60.pt" 60
+  apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps 100 --val-every 20
   apg "$R/bc-elmp-$CMP_STEPS.pt" "$R/apgc-elmp-$CMP_STEPS.pt" --w-cartesian 1  # APG-Cartesian
   apg "$R/bc-mpinets.pt" "$R/apg-mpinets.pt"                                 # Table I, MπNets-style
   apg "$R/bc-mpinets.pt" "$R/apgc-mpinets.pt" --w-cartesian 1
@@ -120,6 +124,7 @@ stage_eval() {
   evaluate elmp-apg "$R/apg-elmp.pt" "$H"
   evaluate elmp-bc-$CMP_STEPS "$R/bc-elmp-$CMP_STEPS.pt" "$H"
   evaluate elmp-apg-$CMP_STEPS "$R/apg-elmp-$CMP_STEPS.pt" "$H"
+  evaluate elmp-apgd-$CMP_STEPS-s60 "$R/apgd-elmp-$CMP_STEPS-s60.pt" "$H"
   evaluate elmp-apgd-$CMP_STEPS "$R/apgd-elmp-$CMP_STEPS.pt" "$H"
   evaluate elmp-apgc-$CMP_STEPS "$R/apgc-elmp-$CMP_STEPS.pt" "$H"
   for k in mpinets bbox; do
@@ -137,7 +142,7 @@ stage_eval() {
 
 stage_report() {
   local files=() labels=() name
-  for name in elmp-bc-$CMP_STEPS elmp-apg-$CMP_STEPS elmp-apgd-$CMP_STEPS elmp-apgc-$CMP_STEPS mpinets-bc mpinets-apg mpinets-apgc \
+  for name in elmp-bc-$CMP_STEPS elmp-apg-$CMP_STEPS elmp-apgd-$CMP_STEPS-s60 elmp-apgd-$CMP_STEPS elmp-apgc-$CMP_STEPS mpinets-bc mpinets-apg mpinets-apgc \
               bbox-bc bbox-apg elmp-bc elmp-apg; do
     [ -f "$M/$name.json" ] && files+=("$M/$name.json") && labels+=("$name")
   done
