@@ -60,5 +60,7 @@ def test_transfer_bad_config(tmp_path, pre):
         TransferConfig(checkpoint=pre, env="kitchen", out=str(tmp_path))
     with pytest.raises(InputError, match="budgets"):
         TransferConfig(checkpoint=pre, env="bin", out=str(tmp_path), budgets=(0,))
+    with pytest.raises(InputError, match="target loss form"):
+        TransferConfig(checkpoint=pre, env="bin", out=str(tmp_path), apg_target_form="cubic")
     with pytest.raises(InputError, match="checkpoint"):
         TransferConfig(checkpoint=str(tmp_path / "none.pt"), env="bin", out=str(tmp_path))

@@ -68,6 +68,9 @@ class TransferConfig:
         for name in ("batch_size", "horizon", "n_eval", "eval_steps", "eval_batch_size", "bc_batch_size"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"must be >= 1, got {getattr(self, name)!r}", name)
+        if self.apg_target_form not in ("squared", "distance"):
+            raise InputError(f"unknown target loss form {self.apg_target_form!r}; use squared or distance",
+                             "apg_target_form")  # fmt: skip
         if not os.path.exists(self.checkpoint):
             raise InputError(f"{self.checkpoint}: no such file", "checkpoint")
 
