@@ -42,6 +42,9 @@ APG_CSV_FIELDS = (
 APG_SEED_BASE = APG_BASE
 
 
+TARGET_FORMS = ("squared", "distance")
+
+
 @dataclass
 class APGLossWeights:
     # the hinges sum over H steps x (M + S) spheres; a unit target weight lets them drown the
@@ -56,6 +59,10 @@ class APGLossWeights:
     w_cartesian: float = 0.0  # > 0: APG-Cartesian
     self_margins: bool = True  # per-pair self-collision margins (self_margins), not one ε for all
     target_form: str = "squared"  # or "distance" (see target_loss)
+
+    def __post_init__(self):
+        if self.target_form not in TARGET_FORMS:
+            raise InputError(f"unknown target loss form {self.target_form!r}; use squared or distance", "target_form")
 
 
 _MARGINS: dict = {}
@@ -131,9 +138,6 @@ class APGConfig:
 
         if isinstance(self.weights, dict):
             self.weights = APGLossWeights(**self.weights)
-        if self.weights.target_form not in ("squared", "distance"):
-            raise InputError(f"unknown target loss form {self.weights.target_form!r}; use squared or distance",
-                             "target_form")  # fmt: skip
         self.envs = tuple(self.envs)
         if not self.problems:
             if not self.envs:

@@ -68,11 +68,14 @@ class TransferConfig:
         for name in ("batch_size", "horizon", "n_eval", "eval_steps", "eval_batch_size", "bc_batch_size"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"must be >= 1, got {getattr(self, name)!r}", name)
-        if self.apg_target_form not in ("squared", "distance"):
-            raise InputError(f"unknown target loss form {self.apg_target_form!r}; use squared or distance",
-                             "apg_target_form")  # fmt: skip
+        self.apg_weights()  # a bad target form is refused here, before anything is written
         if not os.path.exists(self.checkpoint):
             raise InputError(f"{self.checkpoint}: no such file", "checkpoint")
+
+    def apg_weights(self):
+        from elmp.training.apg import APGLossWeights
+
+        return APGLossWeights(w_target=self.apg_w_target, target_form=self.apg_target_form)
 
 
 def _iterations(cfg: TransferConfig, n: int) -> int:
@@ -103,7 +106,7 @@ def eval_problems(cfg: TransferConfig) -> list:
 
 
 def _apg_arm(cfg: TransferConfig, log) -> dict[int, str]:
-    from elmp.training.apg import APGConfig, APGLossWeights, train_apg
+    from elmp.training.apg import APGConfig, train_apg
 
     paths = {}
     for n in cfg.budgets:
@@ -112,7 +115,7 @@ def _apg_arm(cfg: TransferConfig, log) -> dict[int, str]:
             t0 = time.perf_counter()
             acfg = APGConfig(out=os.path.join(cfg.out, "apg.pt"), envs=(cfg.env,), horizon=cfg.horizon,
                              batch_size=cfg.batch_size, max_steps=_iterations(cfg, n), lr=cfg.apg_lr,
-                             weights=APGLossWeights(w_target=cfg.apg_w_target, target_form=cfg.apg_target_form),
+                             weights=cfg.apg_weights(),
                              val_n=0, checkpoint_every=5, threads=cfg.threads, progress=cfg.progress,
                              command=cfg.command)  # fmt: skip
             train_apg(acfg, cfg.checkpoint)
