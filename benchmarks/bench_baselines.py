@@ -44,12 +44,12 @@ def interpolate3(q: np.ndarray) -> np.ndarray:
 
 def judge(problem, q, checker, model) -> dict:
     """Goal errors at the final configuration and mesh collisions along the 3×-interpolated path."""
-    from elmp.evaluation.baselines.optimizer import pose_errors
+    from elmp.robot.ik import tcp_pose_errors
 
     if q is None or len(q) == 0:
         none = {"reached": False, "env_collision": False, "self_collision": False, "success": False}
         return {**none, "pos": None, "rot": None}
-    pos, rot = pose_errors(model, np.asarray(q)[-1:], problem.target.matrix)
+    pos, rot = tcp_pose_errors(model, np.asarray(q)[-1:], problem.target.matrix)
     reports = checker.check_many(interpolate3(q), problem.scene, problem.tool, stop_at_first=True)
     env = any(r.env for r in reports)
     slf = any(r.self for r in reports)
@@ -116,9 +116,9 @@ def main():
         print("warning: seeds below 9000 overlap the training / tuning ranges", file=sys.stderr)
     torch.set_num_threads(args.threads)
 
-    from elmp.evaluation.baselines.optimizer import robot_model
     from elmp.problems.sampling import ProblemSampler, sample_problem_at
     from elmp.robot.mesh_checker import mesh_checker
+    from elmp.robot.model import robot_model
 
     sampler = ProblemSampler()
     checker = mesh_checker()

@@ -13,10 +13,11 @@ import torch
 from elmp.errors import InputError
 from elmp.evaluation.baselines import PLANNERS
 from elmp.evaluation.baselines.mpc import MPCConfig, plan, step_cost
-from elmp.evaluation.baselines.optimizer import Objective, pose_errors, robot_model, torch_threads
+from elmp.evaluation.baselines.optimizer import Objective, torch_threads
 from elmp.geometry.primitives import Box, Sphere
 from elmp.geometry.sdf import pack_scenes
-from elmp.robot.model import pack_tool_spheres
+from elmp.robot.ik import tcp_pose_errors
+from elmp.robot.model import pack_tool_spheres, robot_model
 from elmp.tools import make_tool
 from elmp.types import Pose, Problem, Scene
 
@@ -48,10 +49,10 @@ def test_reaches_easy_target(easy):
     assert q.shape == (x["steps"] + 1, 7) and 1 <= x["steps"] < cfg.max_steps
     np.testing.assert_allclose(q[0], easy.start)
     model = robot_model(torch.float64)
-    pos, rot = pose_errors(model, q[-1:], easy.target.matrix)
+    pos, rot = tcp_pose_errors(model, q[-1:], easy.target.matrix)
     assert pos[0] < 0.01 and rot[0] < 15.0
     # the step before the last was not yet within the tolerances: the rollout stopped on arrival
-    pos2, rot2 = pose_errors(model, q[-2:-1], easy.target.matrix)
+    pos2, rot2 = tcp_pose_errors(model, q[-2:-1], easy.target.matrix)
     assert pos2[0] >= 0.01 or rot2[0] >= 15.0
     # every increment within ±max_step, every waypoint inside the limits and free under the sphere model
     assert np.abs(np.diff(q, axis=0)).max() <= cfg.max_step + 1e-6  # float32 state

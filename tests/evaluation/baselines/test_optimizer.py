@@ -19,14 +19,13 @@ from elmp.evaluation.baselines.optimizer import (
     ik_goals,
     initial_seeds,
     plan,
-    pose_errors,
-    robot_model,
     torch_threads,
 )
 from elmp.experts.checker import SphereChecker
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.sdf import pack_scenes
-from elmp.robot.model import pack_tool_spheres
+from elmp.robot.ik import tcp_pose_errors
+from elmp.robot.model import pack_tool_spheres, robot_model
 from elmp.tools import make_tool
 from elmp.types import Pose, Problem, Scene
 
@@ -65,7 +64,7 @@ def _assert_solved(tr, problem, model, cfg):
     assert tr.extras["reason"] == "ok"
     assert q.shape == (cfg.n_waypoints, 7)
     np.testing.assert_allclose(q[0], problem.start, atol=1e-6)
-    pos, rot = pose_errors(model, q[-1:], problem.target.matrix)
+    pos, rot = tcp_pose_errors(model, q[-1:], problem.target.matrix)
     assert pos[0] < 0.01 and rot[0] < 15.0
     assert abs(tr.extras["position_error"] - pos[0]) < 1e-6
     free = model.collision_free(

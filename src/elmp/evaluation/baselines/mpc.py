@@ -32,9 +32,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from elmp.evaluation.baselines.optimizer import Objective, pose_errors, robot_model, torch_threads, validate_problem
+from elmp.evaluation.baselines.optimizer import Objective, torch_threads, validate_problem
 from elmp.experts.checker import SphereChecker
 from elmp.experts.postprocess import PostprocessConfig, time_parametrize
+from elmp.robot.ik import tcp_pose_errors
+from elmp.robot.model import robot_model
 from elmp.types import Problem, Trajectory
 
 
@@ -145,7 +147,7 @@ def _rollout(problem: Problem, cfg: MPCConfig) -> Trajectory:
     lower, upper = objective.lower, objective.upper
 
     def errors(qn: np.ndarray):
-        pos, rot = pose_errors(model, qn[None], T_target)
+        pos, rot = tcp_pose_errors(model, qn[None], T_target)
         return float(pos[0]), float(rot[0])
 
     path = [start.copy()]

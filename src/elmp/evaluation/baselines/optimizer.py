@@ -49,8 +49,7 @@ from elmp.experts.postprocess import PostprocessConfig, time_parametrize
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.sdf import box_sdf, cylinder_sdf, sphere_sdf
 from elmp.robot.description import RobotDescription
-from elmp.robot.ik import collision_free_goals, dls_ik
-from elmp.robot.ik import tcp_pose_errors as pose_errors
+from elmp.robot.ik import collision_free_goals, dls_ik, tcp_pose_errors
 from elmp.robot.model import RobotModel, pack_tool_spheres, robot_model
 from elmp.types import Problem, Trajectory
 
@@ -353,7 +352,7 @@ def _select(
 ) -> int | None:
     """Index of the lowest-cost seed of q (S,T,7) (among ``candidates``, default all) whose final
     TCP is within the tolerances and whose waypoints and edges pass the sphere check."""
-    pos, rot = pose_errors(model, q[:, -1], T_target)
+    pos, rot = tcp_pose_errors(model, q[:, -1], T_target)
     order = np.argsort(cost)
     if candidates is not None:
         order = order[np.isin(order, candidates)]
@@ -409,7 +408,7 @@ def _plan(problem: Problem, cfg: OptimizerConfig, seed: int) -> Trajectory:
 
     def result(q: np.ndarray, reason: str, **extras) -> Trajectory:
         q = np.asarray(q, dtype=np.float64)
-        pos, rot = pose_errors(model, q[-1:], T_target)
+        pos, rot = tcp_pose_errors(model, q[-1:], T_target)
         elapsed = time.perf_counter() - t0
         return Trajectory(
             problem_id=problem.id,
