@@ -527,7 +527,7 @@ class PolicyPlanner(Planner):
         return r, t_statics
 
     def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
-        from elmp.evaluation.baselines.optimizer import torch_threads
+        from elmp.runtime import torch_threads
 
         problems = _as_problems(problems)
         idx = _indices(indices, len(problems))

@@ -149,7 +149,7 @@ def evaluate(
         from elmp.robot.mesh_checker import mesh_checker
 
         checker = mesh_checker()
-    from elmp.evaluation.baselines.optimizer import torch_threads
+    from elmp.runtime import torch_threads
 
     with torch_threads(check_threads):
         record_for(problems[0], trajectories[0], checker)  # warm-up (lazily built kinematics), not timed

@@ -13,11 +13,12 @@ import torch
 from elmp.errors import InputError
 from elmp.evaluation.baselines import PLANNERS
 from elmp.evaluation.baselines.mpc import MPCConfig, plan, step_cost
-from elmp.evaluation.baselines.optimizer import Objective, torch_threads
+from elmp.evaluation.baselines.optimizer import Objective
 from elmp.geometry.primitives import Box, Sphere
 from elmp.geometry.sdf import pack_scenes
 from elmp.robot.ik import tcp_pose_errors
 from elmp.robot.model import pack_tool_spheres, robot_model
+from elmp.runtime import torch_threads
 from elmp.tools import make_tool
 from elmp.types import Pose, Problem, Scene
 

@@ -19,13 +19,13 @@ from elmp.evaluation.baselines.optimizer import (
     ik_goals,
     initial_seeds,
     plan,
-    torch_threads,
 )
 from elmp.experts.checker import SphereChecker
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.sdf import pack_scenes
 from elmp.robot.ik import tcp_pose_errors
 from elmp.robot.model import pack_tool_spheres, robot_model
+from elmp.runtime import torch_threads
 from elmp.tools import make_tool
 from elmp.types import Pose, Problem, Scene
 

@@ -32,11 +32,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from elmp.evaluation.baselines.optimizer import Objective, torch_threads, validate_problem
+from elmp.evaluation.baselines.optimizer import Objective, validate_problem
 from elmp.experts.checker import SphereChecker
 from elmp.experts.postprocess import PostprocessConfig, time_parametrize
 from elmp.robot.ik import tcp_pose_errors
 from elmp.robot.model import robot_model
+from elmp.runtime import torch_threads
 from elmp.types import Problem, Trajectory
 
 

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import math
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +50,7 @@ from elmp.geometry.sdf import box_sdf, cylinder_sdf, sphere_sdf
 from elmp.robot.description import RobotDescription
 from elmp.robot.ik import collision_free_goals, dls_ik, tcp_pose_errors
 from elmp.robot.model import RobotModel, pack_tool_spheres, robot_model
+from elmp.runtime import torch_threads
 from elmp.types import Problem, Trajectory
 
 
@@ -98,20 +98,6 @@ class OptimizerConfig:
 
 
 # --------------------------------------------------------------------------- shared pieces
-
-
-@contextmanager
-def torch_threads(n: int | None):
-    """Run the block with ``torch.set_num_threads(n)`` (no change if n is None), then restore."""
-    if n is None:
-        yield
-        return
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
 
 
 def validate_problem(problem: Problem, robot: RobotDescription) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,32 @@
+import pytest
+import torch
+
+from elmp.runtime import torch_threads
+
+
+def test_torch_threads_sets_and_restores():
+    old = torch.get_num_threads()
+    with torch_threads(1):
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == old
+
+
+def test_torch_threads_restores_after_an_error():
+    old = torch.get_num_threads()
+    with pytest.raises(KeyError):
+        with torch_threads(1):
+            raise KeyError("x")
+    assert torch.get_num_threads() == old
+
+
+def test_torch_threads_none_leaves_the_setting():
+    old = torch.get_num_threads()
+    with torch_threads(None):
+        assert torch.get_num_threads() == old
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True])
+def test_torch_threads_refuses_bad_counts(bad):
+    with pytest.raises(ValueError, match="thread count"):
+        with torch_threads(bad):
+            pass
