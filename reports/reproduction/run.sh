@@ -8,10 +8,13 @@
 # Heavy outputs go to $ELMP_RUNS (default runs/repro, gitignored); metrics files (small) go to
 # reports/reproduction/metrics and are committed; `report` turns them into reports/reproduction/report/.
 #
-# Costs measured on the 2-core CPU box (idle): BC 0.5 s/step (batch 64), APG 24 s/iteration
-# (batch 16, H 69), evaluation of 300 problems by a policy ~6 min, transfer ~1 h per family.
-# Knobs (environment): THREADS (2), BC_STEPS (12000, the shipped ELMP net), CMP_STEPS (2000: the
-# Table I / III / ablation nets), APG_STEPS (120), DATA (artifacts/expert-cpu.h5).
+# Costs measured on the 2-core CPU box (idle): BC 0.5 s/step (batch 64), APG 15.5 s/iteration
+# (batch 16, H 69, 2 threads; ~30 s with 1 thread beside another job), evaluation of 300 problems
+# by a policy ~6 min (150: ~3 min), transfer ~1 h per family.
+# Knobs (environment): THREADS (2), BC_STEPS (12000, the ELMP net's long run), CMP_STEPS (2000: the
+# Table I / III / ablation nets), APG_STEPS (120), CMP_APG (30: the comparison nets' APG),
+# DATA (artifacts/expert-cpu.h5), NOACT (1: the comparison APG runs without activation
+# checkpointing, ~20 % faster, 8.6 GB peak RSS instead of 2.4 GB; 0 on a small machine).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -22,6 +25,8 @@ DATA=${DATA:-artifacts/expert-cpu.h5}
 BC_STEPS=${BC_STEPS:-12000}
 CMP_STEPS=${CMP_STEPS:-2000}
 APG_STEPS=${APG_STEPS:-120}
+CMP_APG=${CMP_APG:-30}
+NOACT=${NOACT:-1}
 ENVS="tabletop cubby dresser"
 mkdir -p "$R" "$M"
 say() { echo "[$(date -u +%H:%M:%S)] $*"; }
@@ -43,6 +48,17 @@ apg() {
   elmp finetune --checkpoint "$init" --env $ENVS --out "$out" --w-target 100 --max-steps "$APG_STEPS" \
     --lr 1e-4 --lr-decay 0.5 --lr-decay-steps 400 --val-every 25 --val-n 24 --val-steps 100 \
     --checkpoint-every 5 --threads "$T" --quiet "$@"
+}
+
+# the comparison recipe (one per network for Table I / III and the ablation): CMP_APG iterations of
+# the distance target from the net's BC snapshot; $1 init, $2 out, then extra flags (--w-cartesian 1)
+apg_cmp() {
+  local init=$1 out=$2; shift 2
+  local act=(); [ "$NOACT" = 1 ] && act=(--no-activation-checkpointing)
+  say "APG (comparison recipe) $init -> $out ($CMP_APG iterations)"
+  elmp finetune --checkpoint "$init" --env $ENVS --out "$out" --w-target 30 --target-form distance \
+    --max-steps "$CMP_APG" --lr 1e-4 --lr-decay 0.5 --lr-decay-steps 400 --val-every "$CMP_APG" \
+    --val-n 24 --val-steps 100 --checkpoint-every 5 --threads "$T" --quiet "${act[@]}" "$@"
 }
 
 # a copy of a training run's checkpoint at exactly step $3 (default CMP_STEPS, where the comparison nets stop)
@@ -74,9 +90,14 @@ EOF
     --json "$M/$name.json" --records "$M/$name.records.jsonl" --quiet
 }
 
-stage_sets() {  # 100 problems per env: heldout (== reports/baselines' sample), hard, cabinet, bin
-  [ -f "$R/sets/heldout.json" ] && [ -f "$R/sets/bin.json" ] && return 0
-  elmp benchmark-sets --out "$R/sets" --n-per-env 100 --sets heldout hard cabinet bin --workers 1 --quiet
+stage_sets() {  # 100 problems per env: heldout (== reports/baselines' sample) and hard; and their
+  # first halves, 50 per env (the sampler draws the same problems first), which score the comparison nets
+  [ -f "$R/sets/heldout.json" ] && [ -f "$R/sets/hard.json" ] ||
+    elmp benchmark-sets --out "$R/sets" --n-per-env 100 --sets heldout hard --workers 1 --quiet
+  [ -f "$R/sets/heldout150.json" ] && [ -f "$R/sets/hard150.json" ] && return 0
+  elmp benchmark-sets --out "$R/sets/half" --n-per-env 50 --sets heldout hard --workers 1 --quiet
+  cp "$R/sets/half/heldout.json" "$R/sets/heldout150.json"
+  cp "$R/sets/half/hard.json" "$R/sets/hard150.json"
 }
 
 stage_bc() {
@@ -89,24 +110,26 @@ stage_bc() {
 }
 
 stage_apg() {
-  apg "$R/bc-elmp.pt" "$R/apg-elmp.pt"                                      # the shipped candidate
-  apg "$R/bc-elmp-$CMP_STEPS.pt" "$R/apg-elmp-$CMP_STEPS.pt"                 # Table I, ELMP
+  apg "$R/bc-elmp.pt" "$R/apg-elmp.pt"                                      # the long-BC candidate
+  apg "$R/bc-elmp-$CMP_STEPS.pt" "$R/apg-elmp-$CMP_STEPS.pt"                 # squared target, 120 it.
   # then a target term whose gradient keeps its size near the goal (later flags win): 60 iterations
   # (the shipped model, chosen by its validation success), then on to 100
   local d="$R/apgd-elmp-$CMP_STEPS"
   apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps 60 --val-every 20
   snapshot_at "$d.pt" "$d-s60.pt" 60
   apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps 100 --val-every 20
-  apg "$R/bc-elmp-$CMP_STEPS.pt" "$R/apgc-elmp-$CMP_STEPS.pt" --w-cartesian 1  # APG-Cartesian
-  apg "$R/bc-mpinets.pt" "$R/apg-mpinets.pt"                                 # Table I, MπNets-style
-  apg "$R/bc-mpinets.pt" "$R/apgc-mpinets.pt" --w-cartesian 1
-  apg "$R/bc-bbox.pt" "$R/apg-bbox.pt"                                       # Table III
+  # Table I / III: one short recipe for every network
+  apg_cmp "$R/bc-elmp-$CMP_STEPS.pt" "$R/apg30-elmp.pt"
+  apg_cmp "$R/bc-elmp-$CMP_STEPS.pt" "$R/apgc30-elmp.pt" --w-cartesian 1    # APG-Cartesian
+  apg_cmp "$R/bc-mpinets.pt" "$R/apg30-mpinets.pt"
+  apg_cmp "$R/bc-mpinets.pt" "$R/apgc30-mpinets.pt" --w-cartesian 1
+  apg_cmp "$R/bc-bbox.pt" "$R/apg30-bbox.pt"
 }
 
-stage_ablation() {  # data size: the first 1,000 / 4,000 tasks (~975 / ~3,900 trajectories) vs all
+stage_ablation() {  # data size: BC on the first 1,000 / 4,000 tasks of the expert file (all: 13,248)
   for n in 1000 4000; do
     bc "$R/bc-elmp-d$n.pt" elmp "$CMP_STEPS" --data-limit "$n"
-    apg "$R/bc-elmp-d$n.pt" "$R/apg-elmp-d$n.pt"
+    apg_cmp "$R/bc-elmp-d$n.pt" "$R/apg30-elmp-d$n.pt"
   done
 }
 
@@ -119,37 +142,80 @@ stage_transfer() {
 }
 
 stage_eval() {
-  local H=$R/sets/heldout.json X=$R/sets/hard.json
+  local H=$R/sets/heldout.json h=$R/sets/heldout150.json x=$R/sets/hard150.json
   evaluate elmp-bc "$R/bc-elmp.pt" "$H"
   evaluate elmp-apg "$R/apg-elmp.pt" "$H"
   evaluate elmp-bc-$CMP_STEPS "$R/bc-elmp-$CMP_STEPS.pt" "$H"
   evaluate elmp-apg-$CMP_STEPS "$R/apg-elmp-$CMP_STEPS.pt" "$H"
   evaluate elmp-apgd-$CMP_STEPS-s60 "$R/apgd-elmp-$CMP_STEPS-s60.pt" "$H"
   evaluate elmp-apgd-$CMP_STEPS "$R/apgd-elmp-$CMP_STEPS.pt" "$H"
-  evaluate elmp-apgc-$CMP_STEPS "$R/apgc-elmp-$CMP_STEPS.pt" "$H"
+  # the comparison nets, on the 150-problem half; the 300-problem runs above are re-scored on it
+  rescore "$h" elmp-bc-$CMP_STEPS elmp-apg-$CMP_STEPS elmp-apgd-$CMP_STEPS-s60 elmp-apgd-$CMP_STEPS
+  evaluate elmp-apg30-150 "$R/apg30-elmp.pt" "$h"
+  evaluate elmp-apgc30-150 "$R/apgc30-elmp.pt" "$h"
   for k in mpinets bbox; do
-    evaluate $k-bc "$R/bc-$k.pt" "$H"
-    evaluate $k-apg "$R/apg-$k.pt" "$H"
+    evaluate $k-bc-150 "$R/bc-$k.pt" "$h"
+    evaluate $k-apg30-150 "$R/apg30-$k.pt" "$h"
   done
-  evaluate mpinets-apgc "$R/apgc-mpinets.pt" "$H"
-  evaluate elmp-apg-$CMP_STEPS-hard "$R/apg-elmp-$CMP_STEPS.pt" "$X"  # Table III
-  evaluate bbox-apg-hard "$R/apg-bbox.pt" "$X"
+  evaluate mpinets-apgc30-150 "$R/apgc30-mpinets.pt" "$h"
+  evaluate elmp-bc-$CMP_STEPS-hard150 "$R/bc-elmp-$CMP_STEPS.pt" "$x"        # Table III
+  evaluate elmp-apg30-hard150 "$R/apg30-elmp.pt" "$x"
+  evaluate bbox-bc-hard150 "$R/bc-bbox.pt" "$x"
+  evaluate bbox-apg30-hard150 "$R/apg30-bbox.pt" "$x"
   for n in 1000 4000; do
-    evaluate elmp-bc-d$n "$R/bc-elmp-d$n.pt" "$H"
-    evaluate elmp-apg-d$n "$R/apg-elmp-d$n.pt" "$H"
+    evaluate elmp-bc-d$n-150 "$R/bc-elmp-d$n.pt" "$h"
+    evaluate elmp-apg30-d$n-150 "$R/apg30-elmp-d$n.pt" "$h"
   done
 }
 
+# re-score 300-problem runs on a subset of their problems from their per-problem records (the same
+# trajectories, not re-planned): $1 problem file, then metrics names -> $M/NAME-150.json
+rescore() {
+  local problems=$1; shift
+  python - "$problems" "$M" "$@" <<'EOF'
+import json, sys
+from elmp.evaluation.metrics import aggregate
+problems, m, names = sys.argv[1], sys.argv[2], sys.argv[3:]
+ids = [p["id"] for p in json.load(open(problems))["problems"]]
+for name in names:
+    recs = {r["problem_id"]: r for r in map(json.loads, open(f"{m}/{name}.records.jsonl"))}
+    full = json.load(open(f"{m}/{name}.json"))
+    keep = ("format", "planner", "planner_kind", "planner_config", "seed")
+    out = {k: full[k] for k in keep if k in full}
+    out.update(aggregate([recs[i] for i in ids]), problems=problems, rescored_from=f"{m}/{name}.json")
+    json.dump(out, open(f"{m}/{name}-150.json", "w"), indent=1)
+EOF
+}
+
+# elmp report over the metrics files that exist: $1 out dir, then name=label pairs
+report_of() {
+  local out=$1 files=() labels=() pair; shift
+  for pair in "$@"; do
+    [ -f "$M/${pair%%=*}.json" ] && files+=("$M/${pair%%=*}.json") && labels+=("${pair#*=}")
+  done
+  [ ${#files[@]} -gt 0 ] && elmp report "${files[@]}" --labels "${labels[@]}" --out "$out"
+}
+
 stage_report() {
-  local files=() labels=() name
-  for name in elmp-bc-$CMP_STEPS elmp-apg-$CMP_STEPS elmp-apgd-$CMP_STEPS-s60 elmp-apgd-$CMP_STEPS elmp-apgc-$CMP_STEPS mpinets-bc mpinets-apg mpinets-apgc \
-              bbox-bc bbox-apg elmp-bc elmp-apg; do
-    [ -f "$M/$name.json" ] && files+=("$M/$name.json") && labels+=("$name")
-  done
-  for name in optimizer rrtconnect aitstar mpc; do
-    files+=("reports/baselines/$name.json") && labels+=("$name")
-  done
-  elmp report "${files[@]}" --labels "${labels[@]}" --out reports/reproduction/report
+  local c=$CMP_STEPS
+  # Tables I / II on the 300 problems: the ELMP net's runs and the classical baselines
+  local b=() name
+  for name in optimizer rrtconnect aitstar mpc; do b+=("../../baselines/$name=$name"); done
+  report_of reports/reproduction/report elmp-bc-$c=elmp-bc-$c elmp-apg-$c=elmp-apg-$c \
+    elmp-apgd-$c-s60=elmp-apgd-$c-s60 elmp-apgd-$c=elmp-apgd-$c elmp-bc=elmp-bc elmp-apg=elmp-apg "${b[@]}"
+  # the comparison nets on the 150-problem half: Table I (ELMP vs MπNets-style, BC / APG / APG-Cartesian),
+  # Table III (point cloud vs bounding box, standard vs hard: one label per net for both sets) and
+  # the data-size ablation
+  report_of reports/reproduction/report150 \
+    elmp-bc-$c-150=ELMP-BC elmp-apg30-150=ELMP-APG30 elmp-apgc30-150=ELMP-APG30-Cartesian \
+    elmp-apgd-$c-s60-150="ELMP-APG (shipped, 180 it.)" \
+    mpinets-bc-150=MPiNets-BC mpinets-apg30-150=MPiNets-APG30 mpinets-apgc30-150=MPiNets-APG30-Cartesian
+  report_of reports/reproduction/report-tool \
+    elmp-bc-$c-150=ELMP-BC elmp-bc-$c-hard150=ELMP-BC elmp-apg30-150=ELMP-APG30 elmp-apg30-hard150=ELMP-APG30 \
+    bbox-bc-150=BBox-BC bbox-bc-hard150=BBox-BC bbox-apg30-150=BBox-APG30 bbox-apg30-hard150=BBox-APG30
+  report_of reports/reproduction/report-data \
+    elmp-bc-d1000-150=BC-d1000 elmp-apg30-d1000-150=APG30-d1000 elmp-bc-d4000-150=BC-d4000 \
+    elmp-apg30-d4000-150=APG30-d4000 elmp-bc-$c-150=BC-all elmp-apg30-150=APG30-all
 }
 
 stages=("$@")

@@ -739,7 +739,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("metrics", nargs="+", help="metrics files written by elmp evaluate --json")
     s.add_argument("--out", required=True, help="output folder")
-    s.add_argument("--labels", nargs="+", help="row names, one per metrics file (default: the planner names)")
+    s.add_argument("--labels", nargs="+", help="row names, one per metrics file (default: the planner names); "
+                   "in Table III, files with one label are one method (its standard and hard sets)")  # fmt: skip
     s.add_argument("--no-plots", action="store_true", help="tables only")
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_report)

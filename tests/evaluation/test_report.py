@@ -98,6 +98,26 @@ def test_table_iii_merges_standard_and_hard_files_of_one_method(tmp_path):
     assert not list(out.glob("*.png"))
 
 
+def test_table_iii_with_labels_keeps_two_networks_of_one_planner_name_apart(tmp_path):
+    files = {}
+    for net, tool_std, tool_hard in (("pc", 0, 1), ("box", 2, 2)):
+        for kind, n_tool in (("std", tool_std), ("hard", tool_hard)):
+            recs = [rec("tabletop", i, False, hard=kind == "hard", tool=i < n_tool) for i in range(4)]
+            files[net, kind] = tmp_path / f"{net}-{kind}.json"
+            write_metrics(str(files[net, kind]), document("elmp-apg", "neural", recs))
+    out = tmp_path / "rep"
+    order = [("pc", "std"), ("pc", "hard"), ("box", "std"), ("box", "hard")]
+    args = ["report", *(str(files[k]) for k in order), "--labels", "pc", "pc", "box", "box"]
+    assert main([*args, "--out", str(out), "--no-plots"]) == 0
+    md = (out / "report.md").read_text()
+    assert "| pc | 0.0 | 25.0 |" in md and "| box | 50.0 | 50.0 |" in md
+    assert "| pc [pc-std] |" in md and "| box [box-hard] |" in md  # Tables I/II: a row per file
+    # without labels the two networks are one planner, "elmp-apg": the first files win
+    assert main(["report", *(str(files[k]) for k in order), "--out", str(out), "--no-plots"]) == 0
+    md = (out / "report.md").read_text()
+    assert "| elmp-apg | 0.0 | 25.0 |" in md and "| box" not in md
+
+
 def test_average_success_is_the_mean_over_environments():
     d = {"success_rate": 0.9, "by_env": {"a": {"success_rate": 1.0}, "b": {"success_rate": 0.5}}}
     assert average_success(d, ["a", "b"]) == 0.75

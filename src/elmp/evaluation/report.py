@@ -9,7 +9,8 @@
   as the paper's "Average Success" —, solution time and cold-start time);
   *Table III* (tool collision % and env collision % on standard vs hard problems, for every
   method whose inputs hold both, from the metrics files' ``by_hardness`` groups — one file with
-  both kinds or two files of the same planner);
+  both kinds, or two files of one method: the same planner name, or the same label when labels
+  are given, so two networks that share a planner name stay apart);
   per-environment breakdowns (a Table I per environment) and throughput (problems/s);
 - ``success_by_env.png``, ``collisions.png``, ``times.png`` (log scale) and, with Table III,
   ``tool_collisions.png`` (matplotlib, Agg backend).
@@ -102,9 +103,10 @@ def _labels(paths: list[str], docs: list[dict], labels) -> list[str]:
     if labels is not None:
         if len(labels) != len(paths):
             raise InputError(f"expected {len(paths)} labels (one per metrics file), got {len(labels)}", "--labels")
-        return list(labels)
-    names = [d.get("planner") or os.path.splitext(os.path.basename(p))[0] for p, d in zip(paths, docs)]
     stems = [os.path.splitext(os.path.basename(p))[0] for p in paths]
+    if labels is not None:  # a label given to several files (one method's sets) names rows by file
+        return [f"{n} [{s}]" if list(labels).count(n) > 1 else n for n, s in zip(labels, stems)]
+    names = [d.get("planner") or os.path.splitext(os.path.basename(p))[0] for p, d in zip(paths, docs)]
     return [f"{n} [{s}]" if names.count(n) > 1 and n != s else n for n, s in zip(names, stems)]
 
 
@@ -159,11 +161,12 @@ def table_ii(labels, docs, envs) -> str:
     return _table(header, rows)
 
 
-def hardness_groups(labels, docs) -> dict[str, dict[str, dict]]:
-    """{method: {"standard": group, "hard": group}} merged over the inputs (first file wins)."""
+def hardness_groups(labels, docs, by_label: bool = False) -> dict[str, dict[str, dict]]:
+    """{method: {"standard": group, "hard": group}} merged over the inputs (first file wins); the
+    method is the planner name, or with ``by_label`` the row label (user labels name methods)."""
     out: dict[str, dict[str, dict]] = {}
     for lab, d in zip(labels, docs):
-        method = d.get("planner") or lab
+        method = lab if by_label else (d.get("planner") or lab)
         for kind, g in (d.get("by_hardness") or {}).items():
             out.setdefault(method, {}).setdefault(kind, g)
     return out
@@ -312,7 +315,8 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
     out_dir : str
         Folder (created).
     labels : sequence of str, optional
-        Row names, one per file.
+        Row names, one per file; files with the same label are one method in Table III (give
+        a method's standard and hard files the same label).
     plots : bool
         Also write the PNGs.
 
@@ -329,7 +333,7 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
     docs = [load_metrics(p) for p in paths]
     names = _labels(paths, docs, labels)
     envs = _envs(docs)
-    groups = hardness_groups(names, docs)
+    groups = hardness_groups(names if labels is None else list(labels), docs, by_label=labels is not None)
     parts = [
         "# Evaluation report",
         "",
