@@ -143,3 +143,23 @@ def test_plan_without_a_default_model_names_the_flag(tmp_path, capsys, monkeypat
     assert main(["problems", "--env", "cubby", "--n", "1", "--out", str(tmp_path / "p.json")]) == 0
     assert main(["plan", "--problems", str(tmp_path / "p.json"), "--out", str(tmp_path / "t.json"), "--quiet"]) == 2
     assert "--checkpoint" in capsys.readouterr().err
+
+
+def test_compare_verb_pairs_two_record_files(tmp_path, capsys):
+    from elmp.evaluation.metrics import TrajectoryRecord
+    from elmp.evaluation.runner import write_records
+
+    def recs(flags):
+        return [TrajectoryRecord(f"tabletop-9000-{i:06d}", "tabletop", env_collision=f) for i, f in enumerate(flags)]
+
+    a, b, out = tmp_path / "a.jsonl", tmp_path / "b.jsonl", tmp_path / "cmp.json"
+    write_records(str(a), recs([True] * 6 + [False] * 4))
+    write_records(str(b), recs([False] * 6 + [False] * 4))
+    argv = ["compare", str(a), str(b), "--keys", "env_collision", "--labels", "bc", "apg", "--json", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "A = bc, B = apg" in text and "env_collision" in text and "0.0312" in text  # 2 * 0.5^6
+    doc = json.loads(out.read_text())
+    assert doc["comparisons"][0]["only_a"] == 6 and doc["comparisons"][0]["p_value"] == pytest.approx(2 / 64)
+    assert main(["compare", str(tmp_path / "none.jsonl"), str(b)]) == 2
+    assert "none.jsonl" in capsys.readouterr().err

@@ -383,6 +383,28 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from elmp.evaluation.metrics import paired_comparison
+    from elmp.evaluation.runner import read_records
+
+    a, b = read_records(args.a), read_records(args.b)
+    la, lb = args.labels or (os.path.basename(args.a), os.path.basename(args.b))
+    rows = [paired_comparison(a, b, key) for key in args.keys]
+    if args.json:
+        import json
+
+        from elmp.problems.io import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps({"a": args.a, "b": args.b, "comparisons": rows}, indent=1) + "\n")
+    w = max(len(k) for k in args.keys) + 2
+    print(f"paired on {rows[0]['n']} common problems: A = {la}, B = {lb}")
+    print(f"{'outcome':<{w}}{'A %':>8}{'B %':>8}{'only A':>8}{'only B':>8}{'p (McNemar)':>13}")
+    for r in rows:
+        rates = f"{100 * r['a']:>8.1f}{100 * r['b']:>8.1f}"
+        print(f"{r['key']:<{w}}{rates}{r['only_a']:>8}{r['only_b']:>8}{r['p_value']:>13.3g}")
+    return 0
+
+
 def cmd_benchmark_sets(args) -> int:
     from elmp.evaluation.benchmark_sets import SETS, write_benchmark_sets
 
@@ -744,6 +766,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-plots", action="store_true", help="tables only")
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_report)
+
+    s = sub.add_parser(
+        "compare",
+        help="paired comparison of two planners on the same problems (exact McNemar test)",
+        description="Compare two record files (elmp evaluate --records) problem by problem: for each outcome, "
+        "both rates, the problems where only one planner has it, and the exact McNemar p-value. On a few hundred "
+        "problems, rates a few points apart overlap in their intervals; the paired test says whether the "
+        "problems that differ lean one way.",
+    )
+    s.add_argument("a", help="records file of planner A (JSONL)")
+    s.add_argument("b", help="records file of planner B, the same problems")
+    s.add_argument("--keys", nargs="+", default=["success", "env_collision", "tool_collision"],
+                   choices=["success", "env_collision", "tool_collision", "self_collision", "smooth"],
+                   help="outcomes to compare (default: success env_collision tool_collision)")  # fmt: skip
+    s.add_argument("--labels", nargs=2, metavar=("A", "B"), help="names for the two planners")
+    s.add_argument("--json", help="also write the comparisons to this file")
+    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.set_defaults(func=cmd_compare)
 
     s = sub.add_parser(
         "benchmark-sets",

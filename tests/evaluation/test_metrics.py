@@ -21,6 +21,7 @@ from elmp.evaluation.metrics import (
     is_smooth,
     joint_path_length,
     joint_speed_profile,
+    paired_comparison,
     smoothness,
     sparc,
     wilson,
@@ -273,3 +274,47 @@ def test_aggregate_has_exactly_the_interface_keys():
     json.dumps(m, allow_nan=False)
     assert aggregate([r.to_dict() for r in recs]) == m
     assert "by_env" not in aggregate(recs, by_env=False)
+
+
+def _paired(flags, key="env_collision", **kw):
+    return [_rec("tabletop", problem_id=f"p{i}", **{key: f}, **kw) for i, f in enumerate(flags)]
+
+
+def test_paired_comparison_exact_mcnemar():
+    # 5 problems only B collides on, 0 only A, 3 both, 2 neither: p = 2 * 0.5^5 = 0.0625
+    a = _paired([False] * 5 + [True] * 3 + [False] * 2)
+    b = _paired([True] * 5 + [True] * 3 + [False] * 2)
+    r = paired_comparison(a, b, "env_collision")
+    assert (r["n"], r["only_a"], r["only_b"]) == (10, 0, 5)
+    assert r["a"] == pytest.approx(0.3) and r["b"] == pytest.approx(0.8)
+    assert r["p_value"] == pytest.approx(0.0625)
+    # 3 vs 1 discordant: p = 2 * (C(4,0) + C(4,1)) / 2^4 = 0.625; symmetric in A and B
+    a = _paired([True, True, True, False])
+    b = _paired([False, False, False, True])
+    assert paired_comparison(a, b, "env_collision")["p_value"] == pytest.approx(0.625)
+    assert paired_comparison(b, a, "env_collision")["p_value"] == pytest.approx(0.625)
+    # no discordant problem: p = 1
+    assert paired_comparison(a, a, "env_collision")["p_value"] == 1.0
+
+
+def test_paired_comparison_matches_problems_by_id_and_skips_missing_trajectories():
+    a = _paired([True, True, False], key="success")
+    b = list(reversed(_paired([True, False, False, True], key="success")))  # p3 only in B; order differs
+    r = paired_comparison(a, b, "success")
+    assert (r["n"], r["only_a"], r["only_b"]) == (3, 1, 0)
+    # a run without a trajectory is a failed success but no evidence about collisions
+    a = _paired([False, False], key="env_collision")
+    b = _paired([True, True], key="env_collision")
+    b[0] = _rec("tabletop", problem_id="p0", has_trajectory=False)
+    assert paired_comparison(a, b, "env_collision")["n"] == 1
+    assert paired_comparison(a, b, "success")["n"] == 2
+
+
+def test_paired_comparison_bad_input():
+    a = _paired([True])
+    with pytest.raises(InputError, match="key"):
+        paired_comparison(a, a, "reached")
+    with pytest.raises(InputError, match="share no problem_id"):
+        paired_comparison(a, [_rec("tabletop", problem_id="other")])
+    with pytest.raises(InputError, match=r"a\[0\]"):
+        paired_comparison([{"env": "tabletop"}], a)

@@ -450,6 +450,43 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, c - h), min(1.0, c + h)
 
 
+PAIRED_KEYS = ("success", "env_collision", "tool_collision", "self_collision", "smooth")
+
+
+def paired_comparison(a, b, key: str = "success") -> dict:
+    """Two planners' records on the same problems compared on one yes/no outcome ``key``.
+
+    Rows are matched by ``problem_id``; only problems in both (and, for the rates other than
+    success, with a trajectory in both) count. At a benchmark's size two rates a few points apart
+    are within their Wilson intervals, but the same problems make the comparison paired: only
+    the discordant problems carry information, and under "no difference" each of them is a fair
+    coin. Returns ``{"key", "n", "a", "b", "only_a", "only_b", "p_value"}``: ``a`` / ``b`` the
+    rates, ``only_a`` the problems where the outcome holds for ``a`` and not ``b``, and
+    ``p_value`` the exact two-sided McNemar test (binomial on the discordant pairs; 1.0 when there
+    are none)."""
+    from scipy.stats import binomtest
+
+    if key not in PAIRED_KEYS:
+        raise InputError(f"expected one of {list(PAIRED_KEYS)}, got {key!r}", "key")
+    ra, rb = ({r.problem_id: r for r in _as_records(x, w)} for x, w in ((a, "a"), (b, "b")))
+    ids = [i for i in ra if i in rb and (key == "success" or (ra[i].has_trajectory and rb[i].has_trajectory))]
+    if not ids:
+        raise InputError("the two record sets share no problem_id", "records")
+    va = np.array([bool(getattr(ra[i], key)) for i in ids])
+    vb = np.array([bool(getattr(rb[i], key)) for i in ids])
+    only_a, only_b = int((va & ~vb).sum()), int((vb & ~va).sum())
+    p = binomtest(only_a, only_a + only_b).pvalue if only_a + only_b else 1.0
+    return {"key": key, "n": len(ids), "a": float(va.mean()), "b": float(vb.mean()),
+            "only_a": only_a, "only_b": only_b, "p_value": float(p)}  # fmt: skip
+
+
+def _as_records(records, where: str) -> list[TrajectoryRecord]:
+    return [
+        r if isinstance(r, TrajectoryRecord) else TrajectoryRecord.from_dict(r, f"{where}[{i}]")
+        for i, r in enumerate(records)
+    ]
+
+
 def _mean(values) -> float | None:
     v = [float(x) for x in values if x is not None]
     return float(np.mean(v)) if v else None
@@ -507,10 +544,7 @@ def aggregate(records, by_env: bool = True) -> dict:
         the runs that report them. Extra keys: ``tool_collision_rate``, ``n_with_trajectory``,
         ``n_success`` and ``ci95`` = {rate key: [lo, hi] Wilson 95 % interval or None}.
     """
-    recs = [
-        r if isinstance(r, TrajectoryRecord) else TrajectoryRecord.from_dict(r, f"records[{i}]")
-        for i, r in enumerate(records)
-    ]
+    recs = _as_records(records, "records")
     out = _group(recs)
     if by_env:
         envs = sorted({r.env for r in recs})
