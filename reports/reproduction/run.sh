@@ -113,16 +113,17 @@ stage_apg() {
   apg "$R/bc-elmp.pt" "$R/apg-elmp.pt"                                      # the long-BC candidate
   apg "$R/bc-elmp-$CMP_STEPS.pt" "$R/apg-elmp-$CMP_STEPS.pt"                 # squared target, 120 it.
   # then a target term whose gradient keeps its size near the goal (later flags win): 60 iterations
-  # (the shipped model, chosen by its validation success), then on to 100
-  local d="$R/apgd-elmp-$CMP_STEPS"
-  apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps 60 --val-every 20
-  snapshot_at "$d.pt" "$d-s60.pt" 60
-  apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps 100 --val-every 20
+  # (the shipped model, chosen by its validation success), then on to 100 and 140
+  local d="$R/apgd-elmp-$CMP_STEPS" n
+  for n in 60 100; do
+    apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps $n --val-every 20
+    snapshot_at "$d.pt" "$d-s$n.pt" $n
+  done
+  apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps 140 --val-every 20
   # Table I / III: one short recipe for every network
   apg_cmp "$R/bc-elmp-$CMP_STEPS.pt" "$R/apg30-elmp.pt"
   apg_cmp "$R/bc-elmp-$CMP_STEPS.pt" "$R/apgc30-elmp.pt" --w-cartesian 1    # APG-Cartesian
   apg_cmp "$R/bc-mpinets.pt" "$R/apg30-mpinets.pt"
-  apg_cmp "$R/bc-mpinets.pt" "$R/apgc30-mpinets.pt" --w-cartesian 1
   apg_cmp "$R/bc-bbox.pt" "$R/apg30-bbox.pt"
 }
 
@@ -148,16 +149,16 @@ stage_eval() {
   evaluate elmp-bc-$CMP_STEPS "$R/bc-elmp-$CMP_STEPS.pt" "$H"
   evaluate elmp-apg-$CMP_STEPS "$R/apg-elmp-$CMP_STEPS.pt" "$H"
   evaluate elmp-apgd-$CMP_STEPS-s60 "$R/apgd-elmp-$CMP_STEPS-s60.pt" "$H"
-  evaluate elmp-apgd-$CMP_STEPS "$R/apgd-elmp-$CMP_STEPS.pt" "$H"
+  evaluate elmp-apgd-$CMP_STEPS-s100 "$R/apgd-elmp-$CMP_STEPS-s100.pt" "$H"
+  evaluate elmp-apgd-$CMP_STEPS "$R/apgd-elmp-$CMP_STEPS.pt" "$H"                 # 140 iterations
   # the comparison nets, on the 150-problem half; the 300-problem runs above are re-scored on it
-  rescore "$h" elmp-bc-$CMP_STEPS elmp-apg-$CMP_STEPS elmp-apgd-$CMP_STEPS-s60 elmp-apgd-$CMP_STEPS
+  rescore "$h" elmp-bc-$CMP_STEPS elmp-apg-$CMP_STEPS elmp-apgd-$CMP_STEPS-s60 elmp-apgd-$CMP_STEPS-s100 elmp-apgd-$CMP_STEPS
   evaluate elmp-apg30-150 "$R/apg30-elmp.pt" "$h"
   evaluate elmp-apgc30-150 "$R/apgc30-elmp.pt" "$h"
   for k in mpinets bbox; do
     evaluate $k-bc-150 "$R/bc-$k.pt" "$h"
     evaluate $k-apg30-150 "$R/apg30-$k.pt" "$h"
   done
-  evaluate mpinets-apgc30-150 "$R/apgc30-mpinets.pt" "$h"
   evaluate elmp-bc-$CMP_STEPS-hard150 "$R/bc-elmp-$CMP_STEPS.pt" "$x"        # Table III
   evaluate elmp-apg30-hard150 "$R/apg30-elmp.pt" "$x"
   evaluate bbox-bc-hard150 "$R/bc-bbox.pt" "$x"
@@ -174,16 +175,13 @@ rescore() {
   local problems=$1; shift
   python - "$problems" "$M" "$@" <<'EOF'
 import json, sys
-from elmp.evaluation.metrics import aggregate
+from elmp.evaluation.runner import read_records, subset_document, write_metrics
 problems, m, names = sys.argv[1], sys.argv[2], sys.argv[3:]
 ids = [p["id"] for p in json.load(open(problems))["problems"]]
 for name in names:
-    recs = {r["problem_id"]: r for r in map(json.loads, open(f"{m}/{name}.records.jsonl"))}
-    full = json.load(open(f"{m}/{name}.json"))
-    keep = ("format", "planner", "planner_kind", "planner_config", "seed")
-    out = {k: full[k] for k in keep if k in full}
-    out.update(aggregate([recs[i] for i in ids]), problems=problems, rescored_from=f"{m}/{name}.json")
-    json.dump(out, open(f"{m}/{name}-150.json", "w"), indent=1)
+    src = f"{m}/{name}.json"
+    doc = subset_document(json.load(open(src)), read_records(f"{m}/{name}.records.jsonl"), ids, problems, src)
+    write_metrics(f"{m}/{name}-150.json", doc)
 EOF
 }
 
@@ -202,20 +200,50 @@ stage_report() {
   local b=() name
   for name in optimizer rrtconnect aitstar mpc; do b+=("../../baselines/$name=$name"); done
   report_of reports/reproduction/report elmp-bc-$c=elmp-bc-$c elmp-apg-$c=elmp-apg-$c \
-    elmp-apgd-$c-s60=elmp-apgd-$c-s60 elmp-apgd-$c=elmp-apgd-$c elmp-bc=elmp-bc elmp-apg=elmp-apg "${b[@]}"
-  # the comparison nets on the 150-problem half: Table I (ELMP vs MπNets-style, BC / APG / APG-Cartesian),
+    elmp-apgd-$c-s60=elmp-apgd-$c-s60 elmp-apgd-$c-s100=elmp-apgd-$c-s100 \
+    elmp-apgd-$c=elmp-apgd-$c-s140 elmp-bc=elmp-bc elmp-apg=elmp-apg "${b[@]}"
+  # the comparison nets on the 150-problem half: Table I (the paper's rows: ELMP BC / APG / APG-Cartesian,
+  # MπNets-style BC / APG),
   # Table III (point cloud vs bounding box, standard vs hard: one label per net for both sets) and
   # the data-size ablation
   report_of reports/reproduction/report150 \
     elmp-bc-$c-150=ELMP-BC elmp-apg30-150=ELMP-APG30 elmp-apgc30-150=ELMP-APG30-Cartesian \
     elmp-apgd-$c-s60-150="ELMP-APG (shipped, 180 it.)" \
-    mpinets-bc-150=MPiNets-BC mpinets-apg30-150=MPiNets-APG30 mpinets-apgc30-150=MPiNets-APG30-Cartesian
+    mpinets-bc-150=MPiNets-BC mpinets-apg30-150=MPiNets-APG30
   report_of reports/reproduction/report-tool \
     elmp-bc-$c-150=ELMP-BC elmp-bc-$c-hard150=ELMP-BC elmp-apg30-150=ELMP-APG30 elmp-apg30-hard150=ELMP-APG30 \
     bbox-bc-150=BBox-BC bbox-bc-hard150=BBox-BC bbox-apg30-150=BBox-APG30 bbox-apg30-hard150=BBox-APG30
   report_of reports/reproduction/report-data \
     elmp-bc-d1000-150=BC-d1000 elmp-apg30-d1000-150=APG30-d1000 elmp-bc-d4000-150=BC-d4000 \
     elmp-apg30-d4000-150=APG30-d4000 elmp-bc-$c-150=BC-all elmp-apg30-150=APG30-all
+  # the data-size curve: success, env collision and within-1 cm vs expert trajectories, BC vs APG
+  python - "$M" "$DATA" "$c" <<'EOF'
+import json, os, sys
+import h5py, matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+m, data, c = sys.argv[1], sys.argv[2], sys.argv[3]
+with h5py.File(data, "r") as f:
+    task = f["index"][:]
+sizes = {"d1000": int((task < 1000).sum()), "d4000": int((task < 4000).sum()), "all": len(task)}
+names = {"BC": {"d1000": "elmp-bc-d1000-150", "d4000": "elmp-bc-d4000-150", "all": f"elmp-bc-{c}-150"},
+         "APG (30 it.)": {"d1000": "elmp-apg30-d1000-150", "d4000": "elmp-apg30-d4000-150", "all": "elmp-apg30-150"}}
+keys = (("success_rate", "success %"), ("env_collision_rate", "env collision %"), ("position_within_1cm", "within 1 cm %"))
+fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+curve = {}
+for arm, files in names.items():
+    pts = [(sizes[k], json.load(open(f"{m}/{v}.json"))) for k, v in files.items() if os.path.exists(f"{m}/{v}.json")]
+    curve[arm] = [{"trajectories": n, **{k: d[k] for k, _ in keys}} for n, d in pts]
+    for ax, (k, title) in zip(axes, keys):
+        ax.plot([n for n, _ in pts], [100 * d[k] for _, d in pts], "o-", label=arm)
+for ax, (_, title) in zip(axes, keys):
+    ax.set_xscale("log"); ax.set_xlabel("expert trajectories"); ax.set_title(title); ax.grid(alpha=0.3)
+axes[0].legend()
+fig.suptitle("data size (150 held-out problems, BC 2,000 steps each)")
+fig.tight_layout()
+fig.savefig("reports/reproduction/data-size.png", dpi=110)
+json.dump(curve, open("reports/reproduction/data-size.json", "w"), indent=1)
+EOF
 }
 
 stages=("$@")

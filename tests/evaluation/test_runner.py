@@ -270,3 +270,36 @@ def test_bad_check_threads(files, bad):
     with pytest.raises(InputError) as e:
         evaluate(load_problems(files / "p.json").problems, _StraightLine(), check_threads=bad)
     assert e.value.field == "check_threads"
+
+
+def test_subset_document_rescores_some_problems_from_the_records():
+    from elmp.errors import InputError
+    from elmp.evaluation.metrics import TrajectoryRecord, aggregate
+    from elmp.evaluation.runner import subset_document
+
+    recs = [
+        TrajectoryRecord(
+            f"{env}-9000-{i:06d}",
+            env,
+            hard=i % 2 == 1,
+            success=i < 2,
+            env_collision=i == 3,
+            position_error_m=0.005,
+            orientation_error_deg=3.0,
+            n_waypoints=10,
+        )  # fmt: skip
+        for env in ("tabletop", "cubby")
+        for i in range(4)
+    ]
+    full = {"planner": "elmp-apg", "planner_kind": "neural", "planner_config": {"step": 7}, "seed": 3,
+            "problems": "all.json", "throughput": {"n": 8}}  # fmt: skip
+    ids = ["cubby-9000-000003", "tabletop-9000-000000", "tabletop-9000-000001", "tabletop-9000-000000"]
+    doc = subset_document(full, recs, ids, "half.json", source="m.json")
+    sub = [recs[0], recs[1], recs[7]]
+    assert doc["n"] == 3 and doc["success_rate"] == aggregate(sub)["success_rate"] == 2 / 3
+    assert doc["by_env"]["cubby"]["env_collision_rate"] == 1.0
+    assert doc["by_hardness"]["standard"]["n"] == 1 and doc["by_hardness"]["hard"]["n"] == 2
+    assert doc["planner_config"] == {"step": 7} and doc["problems"] == "half.json" and doc["rescored_from"] == "m.json"
+    assert "throughput" not in doc  # per-batch timing does not survive re-scoring
+    with pytest.raises(InputError, match="no record"):
+        subset_document(full, recs, ["dresser-9000-000000"])

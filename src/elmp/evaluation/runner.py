@@ -176,14 +176,7 @@ def evaluate(
 
 def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int = 0) -> dict:
     """The metrics file of ``INTERFACES.md`` for an evaluation (see the module docstring)."""
-    from elmp.problems.seeds import is_heldout, seed_of
-
     doc = aggregate(ev.records, by_env=True)
-    hard = {
-        name: aggregate([r for r in ev.records if r.hard == flag], by_env=False)
-        for name, flag in (("standard", False), ("hard", True))
-        if any(r.hard == flag for r in ev.records)
-    }
     reasons = Counter(str(t.extras.get("reason", "unknown")).split(":")[0] for t in ev.trajectories)
     doc.update(
         format=METRICS_FORMAT,
@@ -193,14 +186,52 @@ def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int
         problems=problems_path,
         seed=int(seed),
         throughput=ev.timing,
-        by_hardness=hard,
+        by_hardness=_by_hardness(ev.records),
         planner_reasons=dict(reasons.most_common()),
-        heldout_fraction=float(np.mean([is_heldout(r.problem_id) for r in ev.records])),
-        n_training_seed_problems=sum(
-            seed_of(r.problem_id) is not None and not is_heldout(r.problem_id) for r in ev.records
-        ),
+        **_provenance(ev.records),
     )
     return doc
+
+
+def _by_hardness(records) -> dict:
+    return {
+        name: aggregate([r for r in records if r.hard == flag], by_env=False)
+        for name, flag in (("standard", False), ("hard", True))
+        if any(r.hard == flag for r in records)
+    }
+
+
+def _provenance(records) -> dict:
+    from elmp.problems.seeds import is_heldout, seed_of
+
+    return {
+        "heldout_fraction": float(np.mean([is_heldout(r.problem_id) for r in records])),
+        "n_training_seed_problems": sum(
+            seed_of(r.problem_id) is not None and not is_heldout(r.problem_id) for r in records
+        ),
+    }
+
+
+def subset_document(
+    doc: dict, records, problem_ids, problems_path: str | None = None, source: str | None = None
+) -> dict:
+    """The metrics document of an evaluation re-scored on some of its problems, from its records.
+
+    The same trajectories, not re-planned: ``doc`` is the full run's metrics document (its planner
+    fields are kept), ``records`` its per-problem records (:func:`read_records`), ``problem_ids``
+    the subset, in any order. Per-batch timing and planner reasons are dropped (they are not in
+    the records); ``problems`` is ``problems_path`` (the subset's file) and ``rescored_from``
+    ``source`` (the full run's metrics file). Raises InputError naming
+    ``problem_ids`` when one of them has no record."""
+    by_id = {r.problem_id: r for r in records}
+    missing = [i for i in problem_ids if i not in by_id]
+    if missing:
+        raise InputError(f"{len(missing)} of them have no record, e.g. {missing[0]!r}", "problem_ids")
+    sub = [by_id[i] for i in dict.fromkeys(problem_ids)]
+    out = {k: doc[k] for k in ("planner", "planner_kind", "planner_config", "seed") if k in doc}
+    out = {**aggregate(sub, by_env=True), "format": METRICS_FORMAT, **out, "problems": problems_path,
+           "by_hardness": _by_hardness(sub), **_provenance(sub), "rescored_from": source}  # fmt: skip
+    return out
 
 
 def _json_default(o):
