@@ -16,18 +16,11 @@ import sys
 
 import numpy as np
 
+from elmp.evaluation.metrics import METRIC_KEYS
+
 M = "reports/reproduction/metrics"
-RATES = (
-    "env_collision_rate",
-    "tool_collision_rate",
-    "self_collision_rate",
-    "smooth_rate",
-    "position_within_1cm",
-    "position_within_5cm",
-    "orientation_within_5deg",
-    "orientation_within_15deg",
-    "orientation_within_30deg",
-)
+# env collision, then the tool's share, then self collision … within 30 degrees (the metrics file's order)
+RATES = (METRIC_KEYS[2], "tool_collision_rate", *METRIC_KEYS[3:10])
 
 
 def pct(x) -> str:

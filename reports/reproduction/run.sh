@@ -113,7 +113,7 @@ stage_apg() {
   apg "$R/bc-elmp.pt" "$R/apg-elmp.pt"                                      # the long-BC candidate
   apg "$R/bc-elmp-$CMP_STEPS.pt" "$R/apg-elmp-$CMP_STEPS.pt"                 # squared target, 120 it.
   # then a target term whose gradient keeps its size near the goal (later flags win): 60 iterations
-  # (the shipped model, chosen by its validation success), then on to 100 and 140
+  # (shipped until 2026-12-13), then on to 100 and 140 (the shipped model: the best validation success)
   local d="$R/apgd-elmp-$CMP_STEPS" n
   for n in 60 100; do
     apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps $n --val-every 20
@@ -208,7 +208,7 @@ stage_report() {
   # the data-size ablation
   report_of reports/reproduction/report150 \
     elmp-bc-$c-150=ELMP-BC elmp-apg30-150=ELMP-APG30 elmp-apgc30-150=ELMP-APG30-Cartesian \
-    elmp-apgd-$c-s60-150="ELMP-APG (shipped, 180 it.)" \
+    elmp-apgd-$c-s60-150="ELMP-APG (60 distance it.)" elmp-apgd-$c-150="ELMP-APG (shipped, 140 distance it.)" \
     mpinets-bc-150=MPiNets-BC mpinets-apg30-150=MPiNets-APG30
   report_of reports/reproduction/report-tool \
     elmp-bc-$c-150=ELMP-BC elmp-bc-$c-hard150=ELMP-BC elmp-apg30-150=ELMP-APG30 elmp-apg30-hard150=ELMP-APG30 \
