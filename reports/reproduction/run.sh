@@ -115,11 +115,10 @@ stage_apg() {
   # then a target term whose gradient keeps its size near the goal (later flags win): 60 iterations
   # (shipped until 2026-12-13), then on to 100 and 140 (the shipped model: the best validation success)
   local d="$R/apgd-elmp-$CMP_STEPS" n
-  for n in 60 100; do
+  for n in 60 100 140; do
     apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps $n --val-every 20
     snapshot_at "$d.pt" "$d-s$n.pt" $n
   done
-  apg "$R/apg-elmp-$CMP_STEPS.pt" "$d.pt" --w-target 30 --target-form distance --max-steps 140 --val-every 20
   # Table I / III: one short recipe for every network
   apg_cmp "$R/bc-elmp-$CMP_STEPS.pt" "$R/apg30-elmp.pt"
   apg_cmp "$R/bc-elmp-$CMP_STEPS.pt" "$R/apgc30-elmp.pt" --w-cartesian 1    # APG-Cartesian
@@ -150,9 +149,9 @@ stage_eval() {
   evaluate elmp-apg-$CMP_STEPS "$R/apg-elmp-$CMP_STEPS.pt" "$H"
   evaluate elmp-apgd-$CMP_STEPS-s60 "$R/apgd-elmp-$CMP_STEPS-s60.pt" "$H"
   evaluate elmp-apgd-$CMP_STEPS-s100 "$R/apgd-elmp-$CMP_STEPS-s100.pt" "$H"
-  evaluate elmp-apgd-$CMP_STEPS "$R/apgd-elmp-$CMP_STEPS.pt" "$H"                 # 140 iterations
+  evaluate elmp-apgd-$CMP_STEPS-s140 "$R/apgd-elmp-$CMP_STEPS-s140.pt" "$H"       # the shipped model
   # the comparison nets, on the 150-problem half; the 300-problem runs above are re-scored on it
-  rescore "$h" elmp-bc-$CMP_STEPS elmp-apg-$CMP_STEPS elmp-apgd-$CMP_STEPS-s60 elmp-apgd-$CMP_STEPS-s100 elmp-apgd-$CMP_STEPS
+  rescore "$h" elmp-bc-$CMP_STEPS elmp-apg-$CMP_STEPS elmp-apgd-$CMP_STEPS-s60 elmp-apgd-$CMP_STEPS-s100 elmp-apgd-$CMP_STEPS-s140
   evaluate elmp-apg30-150 "$R/apg30-elmp.pt" "$h"
   evaluate elmp-apgc30-150 "$R/apgc30-elmp.pt" "$h"
   for k in mpinets bbox; do
@@ -201,14 +200,14 @@ stage_report() {
   for name in optimizer rrtconnect aitstar mpc; do b+=("../../baselines/$name=$name"); done
   report_of reports/reproduction/report elmp-bc-$c=elmp-bc-$c elmp-apg-$c=elmp-apg-$c \
     elmp-apgd-$c-s60=elmp-apgd-$c-s60 elmp-apgd-$c-s100=elmp-apgd-$c-s100 \
-    elmp-apgd-$c=elmp-apgd-$c-s140 elmp-bc=elmp-bc elmp-apg=elmp-apg "${b[@]}"
+    elmp-apgd-$c-s140=elmp-apgd-$c-s140 elmp-bc=elmp-bc elmp-apg=elmp-apg "${b[@]}"
   # the comparison nets on the 150-problem half: Table I (the paper's rows: ELMP BC / APG / APG-Cartesian,
   # MπNets-style BC / APG),
   # Table III (point cloud vs bounding box, standard vs hard: one label per net for both sets) and
   # the data-size ablation
   report_of reports/reproduction/report150 \
     elmp-bc-$c-150=ELMP-BC elmp-apg30-150=ELMP-APG30 elmp-apgc30-150=ELMP-APG30-Cartesian \
-    elmp-apgd-$c-s60-150="ELMP-APG (60 distance it.)" elmp-apgd-$c-150="ELMP-APG (shipped, 140 distance it.)" \
+    elmp-apgd-$c-s60-150="ELMP-APG (60 distance it.)" elmp-apgd-$c-s140-150="ELMP-APG (shipped, 140 distance it.)" \
     mpinets-bc-150=MPiNets-BC mpinets-apg30-150=MPiNets-APG30
   report_of reports/reproduction/report-tool \
     elmp-bc-$c-150=ELMP-BC elmp-bc-$c-hard150=ELMP-BC elmp-apg30-150=ELMP-APG30 elmp-apg30-hard150=ELMP-APG30 \
