@@ -163,3 +163,5 @@ def test_compare_verb_pairs_two_record_files(tmp_path, capsys):
     assert doc["comparisons"][0]["only_a"] == 6 and doc["comparisons"][0]["p_value"] == pytest.approx(2 / 64)
     assert main(["compare", str(tmp_path / "none.jsonl"), str(b)]) == 2
     assert "none.jsonl" in capsys.readouterr().err
+    assert main(["compare", str(a), str(b), "--keys", "reached"]) == 2
+    assert "key" in capsys.readouterr().err

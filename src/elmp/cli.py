@@ -778,8 +778,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("a", help="records file of planner A (JSONL)")
     s.add_argument("b", help="records file of planner B, the same problems")
     s.add_argument("--keys", nargs="+", default=["success", "env_collision", "tool_collision"],
-                   choices=["success", "env_collision", "tool_collision", "self_collision", "smooth"],
-                   help="outcomes to compare (default: success env_collision tool_collision)")  # fmt: skip
+                   help="outcomes to compare, yes/no fields of the records (default: success env_collision "
+                   "tool_collision; also self_collision, smooth)")  # fmt: skip
     s.add_argument("--labels", nargs=2, metavar=("A", "B"), help="names for the two planners")
     s.add_argument("--json", help="also write the comparisons to this file")
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")

@@ -161,12 +161,11 @@ def table_ii(labels, docs, envs) -> str:
     return _table(header, rows)
 
 
-def hardness_groups(labels, docs, by_label: bool = False) -> dict[str, dict[str, dict]]:
-    """{method: {"standard": group, "hard": group}} merged over the inputs (first file wins); the
-    method is the planner name, or with ``by_label`` the row label (user labels name methods)."""
+def hardness_groups(methods, docs) -> dict[str, dict[str, dict]]:
+    """{method: {"standard": group, "hard": group}} merged over the inputs, one method name per
+    metrics document (first file wins)."""
     out: dict[str, dict[str, dict]] = {}
-    for lab, d in zip(labels, docs):
-        method = lab if by_label else (d.get("planner") or lab)
+    for method, d in zip(methods, docs):
         for kind, g in (d.get("by_hardness") or {}).items():
             out.setdefault(method, {}).setdefault(kind, g)
     return out
@@ -333,7 +332,9 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
     docs = [load_metrics(p) for p in paths]
     names = _labels(paths, docs, labels)
     envs = _envs(docs)
-    groups = hardness_groups(names if labels is None else list(labels), docs, by_label=labels is not None)
+    # Table III's methods: the user's labels (they name methods), else the planner names
+    methods = list(labels) if labels is not None else [d.get("planner") or n for n, d in zip(names, docs)]
+    groups = hardness_groups(methods, docs)
     parts = [
         "# Evaluation report",
         "",
