@@ -44,7 +44,7 @@ bc() {
 # APG from a BC checkpoint; $1 init, $2 out, then extra flags (e.g. --w-cartesian for APG-Cartesian)
 apg() {
   local init=$1 out=$2; shift 2
-  say "APG $init -> $out ($APG_STEPS iterations)"
+  say "APG $init -> $out ($APG_STEPS iterations unless overridden: $*)"
   elmp finetune --checkpoint "$init" --env $ENVS --out "$out" --w-target 100 --max-steps "$APG_STEPS" \
     --lr 1e-4 --lr-decay 0.5 --lr-decay-steps 400 --val-every 25 --val-n 24 --val-steps 100 \
     --checkpoint-every 5 --threads "$T" --quiet "$@"
@@ -55,10 +55,8 @@ apg() {
 apg_cmp() {
   local init=$1 out=$2; shift 2
   local act=(); [ "$NOACT" = 1 ] && act=(--no-activation-checkpointing)
-  say "APG (comparison recipe) $init -> $out ($CMP_APG iterations)"
-  elmp finetune --checkpoint "$init" --env $ENVS --out "$out" --w-target 30 --target-form distance \
-    --max-steps "$CMP_APG" --lr 1e-4 --lr-decay 0.5 --lr-decay-steps 400 --val-every "$CMP_APG" \
-    --val-n 24 --val-steps 100 --checkpoint-every 5 --threads "$T" --quiet "${act[@]}" "$@"
+  apg "$init" "$out" --w-target 30 --target-form distance --max-steps "$CMP_APG" --val-every "$CMP_APG" \
+    "${act[@]}" "$@"
 }
 
 # a copy of a training run's checkpoint at exactly step $3 (default CMP_STEPS, where the comparison nets stop)
