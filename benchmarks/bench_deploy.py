@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     numba.set_num_threads(max(1, min(args.threads, numba.config.NUMBA_NUM_THREADS)))
     from elmp.deploy.camera import default_cameras
     from elmp.deploy.loop import bare_policy_latency, deploy_problems, deployment_summary, resolve_policy, summary_text
-    from elmp.training.checkpoint import load_checkpoint
+    from elmp.policy.checkpoint import load_checkpoint
 
     tmp = tempfile.mkdtemp(prefix="bench-deploy-")
     try:

@@ -139,8 +139,8 @@ def cmd_robot(args) -> int:
 
 
 def cmd_train_bc(args) -> int:
+    from elmp.policy.checkpoint import invocation
     from elmp.training.bc import BCConfig, train_bc
-    from elmp.training.checkpoint import invocation
 
     cfg = BCConfig(
         data=args.data, out=args.out, preset=args.preset, kind=args.kind, epochs=args.epochs,
@@ -149,7 +149,7 @@ def cmd_train_bc(args) -> int:
         val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
         checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
         progress=not args.quiet, resume=not args.restart, init=args.init, command=invocation(), goal_q=args.goal_q,
-        data_limit=args.data_limit,
+        data_limit=args.data_limit, traj_steps=args.traj_steps,
     )  # fmt: skip
     t0 = time.perf_counter()
     ck = train_bc(cfg)
@@ -162,8 +162,8 @@ def cmd_train_bc(args) -> int:
 
 
 def cmd_finetune(args) -> int:
+    from elmp.policy.checkpoint import invocation
     from elmp.training.apg import APGConfig, APGLossWeights, train_apg
-    from elmp.training.checkpoint import invocation
 
     if not args.env and not args.problems:
         raise InputError("give --env FAMILY... or --problems FILE", "env")
@@ -195,43 +195,62 @@ def cmd_view(args) -> int:
     return main_view(args.traj, args.problems, args.html, args.host, args.port, args.spheres)
 
 
+#: CLI flag -> planner option (the registry says which planner takes which)
+_PLANNER_FLAGS = {"--workers": "workers", "--time-limit": "time_limit", "--batch-size": "batch_size",
+                  "--max-steps": "max_steps", "--threads": "threads"}  # fmt: skip
+
+
 def _eval_planner(args):
-    """The planner of ``plan`` / ``evaluate`` from --planner / --checkpoint and their options."""
-    from elmp.evaluation.planners import get_planner
+    """The planner of ``plan`` / ``evaluate`` from --planner / --checkpoint and their options
+    (:data:`elmp.evaluation.planners.REGISTRY` says which planner takes which option)."""
+    from elmp.evaluation.planners import DEFAULT_PLANNER, PLANNER_NAMES, REGISTRY, get_planner
 
-    if args.planner and args.checkpoint:
-        raise InputError("give --planner NAME or --checkpoint CKPT, not both", "--checkpoint/--planner")
-    if not args.planner and not args.checkpoint:
-        from elmp.checkpoints import default_checkpoint
-
-        try:
-            args.checkpoint = default_checkpoint()
-        except InputError as e:
-            raise InputError(f"give --planner NAME (rrtconnect, aitstar, bitstar, optimizer, mpc) or --checkpoint "
-                             f"CKPT: {e}", "--checkpoint") from None  # fmt: skip
+    name = args.planner or DEFAULT_PLANNER
+    if name not in REGISTRY:
+        raise InputError(f"unknown planner {name!r}; known: {', '.join(PLANNER_NAMES)}", "--planner")
+    entry = REGISTRY[name]
     for flag, v in (("--workers", args.workers), ("--batch-size", args.batch_size), ("--max-steps", args.max_steps)):
         if v is not None and v < 1:
             raise InputError(f"must be >= 1, got {v}", flag)
     if args.time_limit is not None and not args.time_limit > 0:
         raise InputError(f"must be positive, got {args.time_limit}", "--time-limit")
+    opts = {}
+    for flag, key in _PLANNER_FLAGS.items():
+        v = getattr(args, key)
+        if v is None:
+            continue
+        if key not in entry.options:
+            raise InputError(f"{name} takes no {flag}", flag)
+        opts[key] = v
+    if "device" in entry.options:
+        opts["device"] = args.device
     if args.checkpoint:
+        if not entry.learned:
+            raise InputError(f"{name} is a classical planner: it takes no checkpoint (learned: hybrid, policy)",
+                             "--checkpoint")  # fmt: skip
         if not os.path.exists(args.checkpoint):
             raise InputError(f"{args.checkpoint}: no such file", "--checkpoint")
-        for flag, v in (("--workers", args.workers), ("--time-limit", args.time_limit)):
-            if v is not None:
-                raise InputError("applies to the classical planners only (a policy takes --batch-size)", flag)
-        return get_planner(checkpoint=args.checkpoint, batch_size=args.batch_size, max_steps=args.max_steps,
-                           device=args.device, threads=args.threads)  # fmt: skip
-    from elmp.evaluation.planners import OMPL_NAMES, PLANNER_NAMES
+    return get_planner(name, checkpoint=args.checkpoint or None, **opts)
 
-    if args.planner not in PLANNER_NAMES:
-        raise InputError(f"unknown planner {args.planner!r}; known: {', '.join(PLANNER_NAMES)}", "--planner")
-    for flag, v in (("--batch-size", args.batch_size), ("--max-steps", args.max_steps)):
-        if v is not None:
-            raise InputError("applies to learned policies (--checkpoint) only", flag)
-    if args.time_limit is not None and args.planner not in OMPL_NAMES + ("optimizer",):
-        raise InputError(f"{args.planner} has no time budget", "--time-limit")
-    return get_planner(args.planner, workers=args.workers, time_limit=args.time_limit)
+
+def check_output_path(path: str, flag: str) -> None:
+    """Refuse, before any work, an output path that cannot be written: a directory, a parent
+    that is a file, a parent that cannot be created or written."""
+    if os.path.isdir(path):
+        raise InputError(f"{path} is a directory, not a file", flag)
+    parent = os.path.dirname(os.path.abspath(path))
+    probe = parent
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        raise InputError(f"cannot create {path}: {probe} is a file", flag)
+    if not os.access(probe, os.W_OK):
+        raise InputError(f"cannot write {path}: {probe} is not writable", flag)
+
+
+def _exit_status(trajs) -> int:
+    """0 when every result is a verified success, 3 when some is not (the output was written)."""
+    return 0 if all(t.extras.get("success") for t in trajs) else 3
 
 
 def _eval_progress(quiet: bool, n: int, label: str):
@@ -277,21 +296,29 @@ def cmd_plan(args) -> int:
     else:
         indices = list(range(len(problems)))
     planner = _eval_planner(args)
+    check_output_path(args.out, "--out")
     ctx, tick = _eval_progress(args.quiet, len(problems), f"planning ({planner.name})")
     t0 = time.perf_counter()
     with ctx:
         trajs = planner.plan_many(problems, seed=args.seed, progress=None if tick is None else
                                   (lambda k: tick("plan", k, len(problems))), indices=indices)  # fmt: skip
     wall = time.perf_counter() - t0
+    from elmp.evaluation.verify import verify
+
+    # every result verified (the hybrid verified its own already: the same check, not repeated)
+    trajs = [t if "verified_by" in t.extras else verify(p, t)[0] for p, t in zip(problems, trajs)]
     write_trajectories(args.out, trajs)
     ok = sum(bool(t.extras.get("success")) for t in trajs)
     times = [t.planning_time_s for t in trajs if t.planning_time_s is not None]
     mean_t = f", mean solution time {sum(times) / len(times):.3f} s" if times else ""
-    print(f"{planner.name}: planned {len(trajs)} problem(s), {ok} reported success{mean_t}; "
+    print(f"{planner.name}: planned {len(trajs)} problem(s), {ok} verified success(es) (mesh checker){mean_t}; "
           f"{wall:.1f} s wall; wrote {args.out}")  # fmt: skip
-    if len(trajs) == 1 and not trajs[0].extras.get("success"):
-        print(f"  {trajs[0].problem_id}: {trajs[0].extras.get('reason')}")
-    return 0
+    for t in trajs:
+        if not t.extras.get("success"):
+            where = t.extras.get("collision")
+            at = f" at waypoint {where['waypoint']} ({' / '.join(where['pair'])})" if where else ""
+            print(f"  {t.problem_id}: {t.extras.get('status')}{at}")
+    return _exit_status(trajs)
 
 
 def cmd_demo(args) -> int:
@@ -315,7 +342,7 @@ def cmd_demo(args) -> int:
 
 def cmd_ship(args) -> int:
     from elmp.checkpoints import describe, shipped_path
-    from elmp.training.checkpoint import ship_checkpoint
+    from elmp.policy.checkpoint import ship_checkpoint
 
     if not os.path.exists(args.checkpoint):
         raise InputError(f"{args.checkpoint}: no such file", "--checkpoint")
@@ -326,7 +353,7 @@ def cmd_ship(args) -> int:
 
 
 def cmd_transfer(args) -> int:
-    from elmp.training.checkpoint import invocation
+    from elmp.policy.checkpoint import invocation
     from elmp.training.transfer import TransferConfig, run_transfer
 
     cfg = TransferConfig(
@@ -353,6 +380,9 @@ def cmd_evaluate(args) -> int:
 
     problems = _load_eval_problems(args.problems)
     planner = _eval_planner(args)
+    for flag, path in (("--json", args.json), ("--records", args.records), ("--trajectories", args.trajectories)):
+        if path:
+            check_output_path(path, flag)
     ctx, tick = _eval_progress(args.quiet, len(problems), f"evaluating {planner.name}")
     with ctx:
         ev = evaluate(problems, planner, seed=args.seed, workers=args.workers, progress=tick)
@@ -369,7 +399,7 @@ def cmd_evaluate(args) -> int:
         print(f"note: {doc['n_training_seed_problems']} of {doc['n']} problems are sampled from seeds outside the "
               "held-out range 9000-9999 (see elmp benchmark-sets)")  # fmt: skip
     print(f"wrote {args.json}" + (f" and {args.records}" if args.records else ""))
-    return 0
+    return _exit_status(ev.trajectories)
 
 
 def cmd_report(args) -> int:
@@ -488,13 +518,15 @@ def cmd_deploy(args) -> int:
 
 
 def _add_planner_options(s) -> None:
-    g = s.add_argument_group("planner (one of --planner / --checkpoint)")
-    g.add_argument("--planner", help="rrtconnect, aitstar (bitstar if the OMPL build lacks AIT*), bitstar, optimizer, "
-                   "mpc")  # fmt: skip
-    g.add_argument("--checkpoint", help="a learned policy's checkpoint (.pt); default (neither flag): the model "
+    from elmp.evaluation.planners import DEFAULT_PLANNER, REGISTRY
+
+    g = s.add_argument_group("planner")
+    names = "; ".join(f"{e.name}: {e.help}" for e in REGISTRY.values())
+    g.add_argument("--planner", help=f"default {DEFAULT_PLANNER}. {names}")
+    g.add_argument("--checkpoint", help="the model of the learned planners (hybrid, policy); default: the model "
                    "shipped with elmp")  # fmt: skip
-    g.add_argument("--time-limit", type=float, help="budget per problem (s): OMPL planners (default 5) and the "
-                   "optimizer (default 20)")  # fmt: skip
+    g.add_argument("--time-limit", type=float, help="budget per problem (s): hybrid (default 20, all stages), OMPL "
+                   "planners (default 5) and the optimizer (default 20)")  # fmt: skip
     g.add_argument("--workers", type=int, help="worker processes of the classical planners (default 1, so per-problem "
                    "times are not shared)")  # fmt: skip
     g.add_argument("--batch-size", type=int, help="policies: problems rolled out together (default 1: honest "
@@ -576,10 +608,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--data", required=True, help="expert HDF5 from generate-data")
     s.add_argument("--out", required=True, help="checkpoint path (.pt); <stem>.best.pt and <stem>.logs/ beside it")
     s.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
-    s.add_argument("--kind", default="elmp", choices=["elmp", "mpinets", "bbox"])
+    s.add_argument(
+        "--kind",
+        default="elmp",
+        choices=["elmp", "mpinets", "bbox", "local"],
+        help="local: scene encoded once per problem, FK keypoints per step (trains by trajectory)",
+    )
     s.add_argument("--epochs", type=float, default=1.0)
     s.add_argument("--max-steps", type=int, help="stop after this many steps (overrides --epochs)")
-    s.add_argument("--batch-size", type=int, help="per process; default: the preset's")
+    s.add_argument("--batch-size", type=int, help="per process (kind local: trajectories); default: the preset's")
+    s.add_argument("--traj-steps", type=int, help="kind local: waypoints per trajectory and step (default: all)")
     s.add_argument("--lr", type=float, default=1e-4)
     s.add_argument("--lr-decay", type=float, default=0.5, help="factor per --lr-decay-steps")
     s.add_argument("--lr-decay-steps", type=int, default=20_000)
@@ -727,9 +765,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser(
         "plan",
         help="plan one or more problems",
-        description="Plan the problems of a problem file (or only --index I, 0-based) with a classical planner or a "
-        "learned policy and write a trajectory file (elmp.trajectory/1): one object for one problem, a JSON list for "
-        "several. Each trajectory's extra fields say whether the planner itself reports success and why not.",
+        description="Plan the problems of a problem file (or only --index I, 0-based) and write a trajectory file "
+        "(elmp.trajectory/1): one object for one problem, a JSON list for several. Every result is verified by the "
+        "mesh checker: 'success' and 'status' are its verdict (the planner's own opinion is 'planner_success'). Exit "
+        "status 0: all succeeded; 3: written, some did not; 2: malformed input (nothing written).",
     )
     s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1)")
     s.add_argument("--index", type=int, help="plan only this problem (0-based position in the file)")

@@ -36,6 +36,7 @@ class Preset:
     net: NetworkConfig  # kind "elmp"; network(kind) gives the others at the same sizes
     bc_batch_size: int = 16
     apg_batch_size: int = 48
+    bc_traj_batch_size: int = 8  # trajectories per BC step for the "local" kind (all their waypoints)
 
     def network(self, kind: str = "elmp") -> NetworkConfig:
         return replace(self.net, kind=kind)
@@ -65,6 +66,7 @@ PRESETS = {
         ),
         bc_batch_size=64,
         apg_batch_size=16,
+        bc_traj_batch_size=8,
     ),
     # smoke runs and tests: a network that builds and steps in milliseconds; learns nothing useful
     "tiny": Preset(
@@ -81,6 +83,7 @@ PRESETS = {
         ),
         bc_batch_size=8,
         apg_batch_size=2,
+        bc_traj_batch_size=2,
     ),
 }
 

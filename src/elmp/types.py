@@ -10,11 +10,13 @@ and written back, so files round-trip.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
 from elmp.errors import (
     InputError,
+    as_float,
     as_unit_quaternion,
     as_vector,
     require_key,
@@ -146,6 +148,49 @@ class Problem:
         return Problem(pid, env, scene, tool, start, target, hard, goal, extras)
 
 
+TRAJECTORY_FORMAT = "elmp.trajectory/1"
+
+
+class PlanStatus(str, Enum):
+    """The verified outcome of planning one problem: the trajectory file's ``status``.
+
+    ``OK`` only when the path was checked (mesh checker after 3x interpolation) and reaches the
+    target within 1 cm / 15° with no collision; otherwise why not. The first three are verdicts
+    on a path; the rest say why there is none."""
+
+    OK = "ok"
+    ENV_COLLISION = "env_collision"
+    SELF_COLLISION = "self_collision"
+    NOT_REACHED = "not_reached"
+    NO_SOLUTION = "no_solution"
+    TIMEOUT = "timeout"
+    START_INVALID = "start_invalid"
+    GOAL_INVALID = "goal_invalid"
+    UNREACHABLE_TARGET = "unreachable_target"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+def as_configurations(q, dof: int, where: str) -> np.ndarray:
+    """Waypoints (T, dof) float64, T >= 1, finite; a single waypoint (dof,) becomes (1, dof)."""
+    try:
+        arr = np.asarray(q, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"expected a list of waypoints of {dof} numbers each, got {q!r:.80}", where) from None
+    if arr.ndim == 1 and arr.shape[0] == dof:
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[0] == 0:
+        raise InputError(f"expected a non-empty list of waypoints of {dof} numbers each", where)
+    if arr.shape[1] != dof:
+        raise InputError(f"expected {dof} joint values per waypoint, got {arr.shape[1]}", f"{where}[0]")
+    bad = np.argwhere(~np.isfinite(arr))
+    if len(bad):
+        t, j = bad[0]
+        raise InputError(f"must be finite, got {arr[t, j]}", f"{where}[{t}][{j}]")
+    return arr
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """A joint-space path (T,7) sampled every ``dt`` seconds, with how it was made."""
@@ -161,7 +206,7 @@ class Trajectory:
     def to_dict(self) -> dict:
         d = dict(self.extras)
         d.update(
-            format="elmp.trajectory/1",
+            format=TRAJECTORY_FORMAT,
             problem_id=self.problem_id,
             dt=self.dt,
             configurations=np.asarray(self.configurations).tolist(),
@@ -170,3 +215,38 @@ class Trajectory:
             first_action_time_s=self.first_action_time_s,
         )
         return d
+
+    @staticmethod
+    def from_dict(d, where: str = "trajectory", dof: int = 7) -> Trajectory:
+        """Validate one ``elmp.trajectory/1`` object; unknown keys go to extras (and back out)."""
+        d = require_mapping(d, where)
+        prefix = f"{where}." if where else ""
+        fmt = d.get("format", TRAJECTORY_FORMAT)
+        if fmt != TRAJECTORY_FORMAT:
+            raise InputError(f"unsupported format {fmt!r}; expected {TRAJECTORY_FORMAT!r}", f"{prefix}format")
+        pid = require_key(d, "problem_id", where)
+        if not isinstance(pid, str) or not pid:
+            raise InputError(f"expected a non-empty string, got {pid!r}", f"{prefix}problem_id")
+        dt = as_float(d.get("dt", 0.08), f"{prefix}dt")
+        if dt <= 0:
+            raise InputError(f"must be positive, got {dt}", f"{prefix}dt")
+        q = as_configurations(require_key(d, "configurations", where), dof, f"{prefix}configurations")
+        planner = d.get("planner") or ""
+        if not isinstance(planner, str):
+            raise InputError(f"expected a string, got {planner!r}", f"{prefix}planner")
+        times = {}
+        for k in ("planning_time_s", "first_action_time_s"):
+            v = d.get(k)
+            times[k] = None if v is None else as_float(v, f"{prefix}{k}")
+        status = d.get("status")
+        if status is not None and status not in {s.value for s in PlanStatus}:
+            raise InputError(f"unknown status {status!r}; known: {[s.value for s in PlanStatus]}", f"{prefix}status")
+        known = ("format", "problem_id", "dt", "configurations", "planner", "planning_time_s", "first_action_time_s")
+        extras = {k: v for k, v in d.items() if k not in known}
+        return Trajectory(pid, q, dt, planner, times["planning_time_s"], times["first_action_time_s"], extras)
+
+    @property
+    def status(self) -> PlanStatus | None:
+        """The verified status, when the trajectory has been verified (see PlanStatus)."""
+        s = self.extras.get("status")
+        return None if s is None else PlanStatus(s)

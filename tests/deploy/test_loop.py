@@ -31,10 +31,10 @@ from elmp.deploy.self_filter import SelfFilter
 from elmp.errors import InputError
 from elmp.geometry.primitives import Box, Sphere
 from elmp.geometry.transforms import matrix_to_quat_np
+from elmp.policy.checkpoint import fresh_checkpoint
 from elmp.policy.networks import Policy
 from elmp.presets import get_preset
 from elmp.tools.tool import Tool
-from elmp.training.checkpoint import fresh_checkpoint
 from elmp.types import Problem
 
 TINY_OBS = get_preset("tiny").observation
@@ -306,8 +306,8 @@ def test_bad_input_names_the_field(policy, problem, world):
 
 def test_cli_deploy_prints_the_summary_and_writes_json(problem, tmp_path, capsys):
     from elmp.cli import main
+    from elmp.policy.checkpoint import save_checkpoint
     from elmp.problems.io import save_problems
-    from elmp.training.checkpoint import save_checkpoint
 
     ck, pf, out = str(tmp_path / "tiny.pt"), str(tmp_path / "p.json"), str(tmp_path / "deploy.json")
     save_checkpoint(ck, fresh_checkpoint(TINY_NET, TINY_OBS, seed=1))

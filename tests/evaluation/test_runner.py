@@ -13,10 +13,10 @@ from elmp.cli import main
 from elmp.evaluation.metrics import METRIC_KEYS, RATE_KEYS, aggregate
 from elmp.evaluation.planners import PLANNER_NAMES, OMPLPlanner, Planner, PolicyPlanner, get_planner, task_seed
 from elmp.evaluation.runner import evaluate, read_records, record_for
+from elmp.policy.checkpoint import fresh_checkpoint, save_checkpoint
 from elmp.policy.networks import NetworkConfig, SAConfig
 from elmp.presets import ObservationPreset
 from elmp.problems.io import load_problems, save_problems
-from elmp.training.checkpoint import fresh_checkpoint, save_checkpoint
 from elmp.viz.scene_data import load_trajectories
 
 TINY_OBS = ObservationPreset(n_robot=64, n_tool=16, n_scene=64, n_target=16)

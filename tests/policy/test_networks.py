@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from elmp.policy.networks import KINDS, NetworkConfig, PolicyNet, count_parameters, flops_per_step
+from elmp.policy.networks import POINTNET_KINDS, NetworkConfig, PolicyNet, count_parameters, flops_per_step
 from elmp.presets import get_preset
 
 GOLDEN = Path(__file__).parents[1] / "fixtures" / "golden_policy.json"
@@ -36,7 +36,7 @@ def cpu_net(kind, seed=0, dtype=torch.float64):
     return PolicyNet(p.network(kind), segments).to(dtype), segments
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", POINTNET_KINDS)
 def test_forward_and_gradient_reaches_every_parameter(kind):
     net, seg = cpu_net(kind)
     obs = synthetic_obs(seg)
@@ -52,7 +52,7 @@ def test_forward_and_gradient_reaches_every_parameter(kind):
 
 def test_kinds_differ_in_what_they_read():
     seg_obs = None
-    for kind in KINDS:
+    for kind in POINTNET_KINDS:
         net, seg = cpu_net(kind)
         seg_obs = seg_obs or synthetic_obs(seg)
         a = net(seg_obs)
@@ -66,7 +66,7 @@ def test_kinds_differ_in_what_they_read():
 
 def _golden_values():
     out = {}
-    for kind in KINDS:
+    for kind in POINTNET_KINDS:
         net, seg = cpu_net(kind, seed=123)
         with torch.no_grad():
             out[kind] = net(synthetic_obs(seg, seed=7)).tolist()
@@ -81,7 +81,7 @@ def test_golden_outputs():
     if os.environ.get("ELMP_REGEN_GOLDEN") == "1":
         GOLDEN.write_text(json.dumps({"torch": torch.__version__, "outputs": values}, indent=1) + "\n")
     stored = json.loads(GOLDEN.read_text())["outputs"]
-    for kind in KINDS:
+    for kind in POINTNET_KINDS:
         torch.testing.assert_close(torch.tensor(values[kind]), torch.tensor(stored[kind]), rtol=1e-6, atol=1e-9)
 
 

@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from elmp.errors import InputError
+from elmp.policy.checkpoint import fresh_checkpoint, load_checkpoint, policy_from_checkpoint
 from elmp.presets import get_preset
 from elmp.training.apg import APGConfig, APGLossWeights, apg_rollout, train_apg
-from elmp.training.checkpoint import fresh_checkpoint, load_checkpoint, policy_from_checkpoint
 
 TINY_OBS = get_preset("tiny").observation
 TINY_NET = get_preset("tiny").network("elmp")
@@ -46,9 +46,9 @@ def problem_file(tmp_path_factory):
 
 def test_rollout_gradient_matches_finite_differences():
     from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.checkpoint import policy_from_checkpoint
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import target_matrices
-    from elmp.training.checkpoint import policy_from_checkpoint
 
     net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
     net.action_scale.fill_(0.1)
@@ -85,9 +85,9 @@ def test_rollout_gradient_matches_finite_differences():
 
 def test_checkpointed_and_plain_rollouts_give_the_same_gradient():
     from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.checkpoint import policy_from_checkpoint
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import target_matrices
-    from elmp.training.checkpoint import policy_from_checkpoint
 
     net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=4), dtype=torch.float64)
     p = fixed_problem(builder.model)
@@ -169,7 +169,7 @@ def test_bad_config_is_named():
 
 def test_cli_finetune(problem_file, tmp_path, capsys):
     from elmp.cli import main
-    from elmp.training.checkpoint import save_checkpoint
+    from elmp.policy.checkpoint import save_checkpoint
 
     init = tmp_path / "init.pt"
     save_checkpoint(str(init), fresh_checkpoint(TINY_NET, TINY_OBS))
@@ -240,3 +240,26 @@ def test_target_loss_forms():
         assert float(g_d[0, 0, 3]) == pytest.approx(1.0)  # keeps its size
     with pytest.raises(InputError, match="target_form"):
         APGConfig(out="x.pt", weights=APGLossWeights(target_form="cubic"))
+
+
+def test_resume_restores_the_torch_rng(problem_file, tmp_path):
+    """APG saves torch's RNG state; resuming must restore it (it was saved and never read)."""
+    base = dict(problems=problem_file, horizon=2, batch_size=1, lr=1e-3, val_n=0, progress=False)
+    out = str(tmp_path / "r.pt")
+    ck = train_apg(APGConfig(out=out, max_steps=1, **base), fresh_checkpoint(TINY_NET, TINY_OBS, seed=1))
+    torch.manual_seed(12345)  # anything else
+    train_apg(APGConfig(out=out, max_steps=1, **base), fresh_checkpoint(TINY_NET, TINY_OBS, seed=1))  # resumes, 0 steps
+    assert torch.equal(torch.get_rng_state(), ck["rng"])
+
+
+def test_fp16_uses_a_gradient_scaler(problem_file, tmp_path, monkeypatch):
+    calls = []
+    scale = torch.amp.GradScaler.scale
+    monkeypatch.setattr(torch.amp.GradScaler, "scale", lambda self, x: calls.append(1) or scale(self, x))
+    base = dict(problems=problem_file, horizon=2, batch_size=1, lr=1e-3, val_n=0, progress=False)
+    train_apg(APGConfig(out=str(tmp_path / "f.pt"), max_steps=1, amp="fp16", **base),
+              fresh_checkpoint(TINY_NET, TINY_OBS, seed=1))  # fmt: skip
+    assert calls, "fp16 APG must scale the loss"
+    with pytest.raises(InputError) as e:
+        APGConfig(out="x.pt", envs=("tabletop",), amp="fp8")
+    assert e.value.field == "amp"

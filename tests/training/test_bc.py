@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from elmp.errors import InputError
+from elmp.policy.checkpoint import load_checkpoint, policy_from_checkpoint
 from elmp.training.bc import BCConfig, train_bc
-from elmp.training.checkpoint import load_checkpoint, policy_from_checkpoint
 
 
 def cfg(data, out, **kw):
@@ -156,3 +156,53 @@ def test_goal_q_training_validates_with_goal_configurations(generated, tmp_path)
     assert builder.goal_q
     again = validate(net, builder, validation_problems(c), c.val_steps, seed=c.val_seed)
     assert again["val_position_error"] == pytest.approx(ck["metrics"]["val_position_error"], rel=1e-4)
+
+
+LOCAL = dict(kind="local", preset="tiny", batch_size=2, traj_steps=5, goal_q=True)
+
+
+def test_local_kind_trains_by_trajectory_and_resumes_exactly(generated, tmp_path):
+    """Trajectory batches (each problem encoded once, several of its waypoints stepped): the loss
+    falls on a repeated batch and a stopped run resumes to the same weights and the same rows."""
+    a = train_bc(cfg(generated[0], tmp_path / "a.pt", max_steps=4, **LOCAL))
+    train_bc(cfg(generated[0], tmp_path / "b.pt", max_steps=2, **LOCAL))
+    b = train_bc(cfg(generated[0], tmp_path / "b.pt", max_steps=4, **LOCAL))
+    for k, v in a["model"].items():
+        assert torch.equal(v, b["model"][k]), k
+    assert [x["loss"] for x in rows(tmp_path / "a.pt")] == [x["loss"] for x in rows(tmp_path / "b.pt")]
+    assert a["network"]["kind"] == "local" and a["robot"] == "panda"
+    policy_net, _ = policy_from_checkpoint(str(tmp_path / "a.pt"))
+    assert policy_net.cfg.kind == "local"
+
+
+def test_trajectory_steps_are_a_seeded_subset():
+    from elmp.training.bc import trajectory_steps
+
+    rows_, t = trajectory_steps(3, 49, 49, 0, 7)
+    assert rows_.tolist() == [i for i in range(3) for _ in range(49)] and t.tolist() == list(range(49)) * 3
+    rows_, t = trajectory_steps(3, 49, 5, 0, 7)
+    assert len(t) == 15 and all(len(set(t[i * 5 : (i + 1) * 5].tolist())) == 5 for i in range(3))
+    assert torch.equal(t, trajectory_steps(3, 49, 5, 0, 7)[1]) and not torch.equal(t, trajectory_steps(3, 49, 5, 0, 8)[1])
+
+
+def test_ddp_local_kind_averages_gradients(generated, tmp_path):
+    """The local kind is called through context/step, not forward: its gradients are averaged by
+    hand, so the two ranks still hold identical weights."""
+    script = tmp_path / "ddp_local.py"
+    script.write_text(
+        textwrap.dedent(f"""
+        import os, torch
+        from elmp.training.bc import BCConfig, train_bc
+        ck = train_bc(BCConfig(data={str(generated[0])!r}, out={str(tmp_path / "ddp.pt")!r}, max_steps=2,
+                               val_n=0, progress=False, lr=1e-3, **{LOCAL!r}))
+        torch.save(ck["model"], {str(tmp_path)!r} + f"/rank{{os.environ['RANK']}}.pt")
+    """)
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_PORT")}
+    env["OMP_NUM_THREADS"] = "1"
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
+    r = subprocess.run([*torchrun, str(script)], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    w0, w1 = (torch.load(tmp_path / f"rank{i}.pt", weights_only=True) for i in range(2))
+    for k in w0:
+        assert torch.equal(w0[k], w1[k]), k

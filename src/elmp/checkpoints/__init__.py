@@ -4,7 +4,7 @@ use it when no ``--checkpoint`` is given.
 ``elmp-cpu.pt`` is an inference-only checkpoint (``elmp.checkpoint/1`` without optimizer state) of
 the ``cpu`` preset, trained by this repository's own pipeline; its ``provenance`` names the
 training commands (``elmp ship --checkpoint X`` writes it, see
-:func:`elmp.training.checkpoint.ship_checkpoint`). ``python -m elmp.checkpoints`` prints what it
+:func:`elmp.policy.checkpoint.ship_checkpoint`). ``python -m elmp.checkpoints`` prints what it
 holds.
 """
 
@@ -35,7 +35,7 @@ def default_checkpoint() -> str:
 
 def describe(path: str | None = None) -> str:
     """A few lines on a checkpoint: stage, step, preset, size, validation metrics, lineage."""
-    from elmp.training.checkpoint import lineage, load_checkpoint
+    from elmp.policy.checkpoint import lineage, load_checkpoint
 
     path = path or default_checkpoint()
     ck = load_checkpoint(path)

@@ -327,8 +327,8 @@ def ground_truth_collisions(problem, executed, times, obstacles=(), checker=None
 def resolve_policy(checkpoint_or_policy, device="cpu", dtype=torch.float32):
     """A checkpoint path, a checkpoint dict, an :class:`elmp.policy.networks.Policy` or a
     ``(net, builder)`` pair -> Policy (network in eval mode)."""
+    from elmp.policy.checkpoint import policy_from_checkpoint
     from elmp.policy.networks import Policy
-    from elmp.training.checkpoint import policy_from_checkpoint
 
     p = checkpoint_or_policy
     if isinstance(p, Policy):
@@ -393,7 +393,7 @@ def run_closed_loop(
     from elmp.types import Scene
 
     policy = resolve_policy(checkpoint_or_policy, device, dtype)
-    net, builder = policy.net, policy.builder
+    builder = policy.builder
     model = builder.model
     robot = model.robot
     policy_hz = _as_rate(policy_hz, "policy_hz")
@@ -414,6 +414,7 @@ def run_closed_loop(
     t_ = {"dtype": model.dtype, "device": model.device}
     # the observation's constant parts, with no scene: its points come from the camera only
     st = stack_statics([builder.statics(replace(problem, scene=Scene(())), rng)], device=model.device)
+    ctx = None  # the policy's per-problem context, encoded again after each perception frame
     T_target = torch.as_tensor(problem.target.matrix[None], **t_)
     lo, hi = model.lower.to(model.dtype), model.upper.to(model.dtype)
     dt = 1.0 / policy_hz
@@ -464,6 +465,7 @@ def run_closed_loop(
                     log.warning("t=%.3f s: no scene points; keeping the last cloud", t)
                 if per is not None:
                     st["scene"] = torch.as_tensor(per.scene[None], device=model.device)
+                    ctx = None  # a new cloud: the policy encodes it again (once per frame, not per step)
                     guard.set_cloud(per.cloud)
                     frames_t.append(t)
                     sizes.append((per.n_raw, per.n_filtered, len(per.cloud)))
@@ -475,9 +477,10 @@ def run_closed_loop(
                 while next_frame <= t + 1e-9:  # the next frame's time (a camera faster than the policy skips)
                     next_frame += 1.0 / perception_hz
             t0 = time.perf_counter()
-            obs = builder.build(qt, frames, st)
+            if ctx is None:
+                ctx = policy.context(st)
             t1 = time.perf_counter()
-            delta = net(obs)
+            delta = policy.step(qt, frames, ctx)
             q_next = torch.clamp(qt + delta.to(model.dtype), lo, hi)[0].cpu().numpy().astype(np.float64)
             t2 = time.perf_counter()
             decision = guard.check(q, q_next)
@@ -566,19 +569,20 @@ def crossing_obstacle(problem, model, rng: np.random.Generator, radius: float = 
 
 @torch.no_grad()
 def bare_policy_latency(policy, problem, n: int = 30, seed: int = 0) -> np.ndarray:
-    """The baseline: (n,) seconds of one bare policy step — observation build + network forward at the
-    start configuration on the problem's sampled statics, no perception and no safety filter."""
+    """The baseline: (n,) seconds of one bare policy step — FK + :meth:`Policy.step` at the start
+    configuration on the problem's sampled statics (encoded once), no perception, no safety filter."""
     from elmp.policy.observation import stack_statics
 
     policy = resolve_policy(policy)
-    builder, net = policy.builder, policy.net
+    builder = policy.builder
     model = builder.model
     st = stack_statics([builder.statics(problem, np.random.default_rng(seed))], device=model.device)
     q = torch.as_tensor(np.asarray(problem.start)[None], dtype=model.dtype, device=model.device)
+    ctx = policy.context(st)
     out = []
     for _ in range(n + 2):
         t0 = time.perf_counter()
-        net(builder.build(q, model.frames(q), st))
+        policy.step(q, model.frames(q), ctx)
         out.append(time.perf_counter() - t0)
     return np.asarray(out[2:])  # the first calls warm up allocators
 

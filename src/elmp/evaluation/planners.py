@@ -50,7 +50,7 @@ import abc
 import dataclasses
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import numpy as np
 
@@ -61,7 +61,6 @@ from elmp.types import Problem, Trajectory
 OMPL_TIME_LIMITS = {"rrtconnect": 5.0, "aitstar": 5.0, "bitstar": 5.0}
 OMPL_NAMES = tuple(OMPL_TIME_LIMITS)
 BASELINE_NAMES = ("optimizer", "mpc")
-PLANNER_NAMES = OMPL_NAMES + BASELINE_NAMES
 GLOBAL, REACTIVE = "global", "reactive"
 
 Progress = Callable[[int], None]  # called with the number of problems finished so far
@@ -471,7 +470,7 @@ class PolicyPlanner(Planner):
         dt: float = 0.08,
         name: str | None = None,
     ):
-        from elmp.training.checkpoint import load_checkpoint, policy_from_checkpoint
+        from elmp.policy.checkpoint import load_checkpoint, policy_from_checkpoint
 
         for key, v in (("batch_size", batch_size), ("max_steps", max_steps)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -511,22 +510,26 @@ class PolicyPlanner(Planner):
             "dt": self.dt,
         }
 
-    def _batch(self, batch: Sequence[Problem], seeds: Sequence[int]):
-        """Roll a batch out -> (RolloutResult, statics time s). Observation statics (scene and
-        target points) are drawn per problem from its own seed, so batching does not change them."""
-        from elmp.policy.observation import stack_statics
-        from elmp.policy.rollout import rollout
+    def _statics(self, p: Problem, seed: int):
+        """The problem's observation statics from its own seed (so batching does not change
+        them) -> (Statics or None, the reason it cannot be planned, or None): a start that
+        collides (mesh checker) is ``start_invalid``; a goal-configuration network whose target
+        has no collision-free IK solution is ``unreachable_target``. Neither stops the batch."""
+        from elmp.evaluation.collision import check_configurations
 
-        t0 = time.perf_counter()
-        st = [self.builder.statics(p, np.random.default_rng(s)) for p, s in zip(batch, seeds)]
-        statics = stack_statics(st, device=self.builder.model.device)
-        t_statics = time.perf_counter() - t0
-        r = rollout(
-            self.net, self.builder, list(batch), self.max_steps, self.pos_tol, self.rot_tol_deg, statics=statics
-        )
-        return r, t_statics
+        env, slf, _ = check_configurations(p, np.asarray(p.start, dtype=np.float64)[None])
+        if env[0] or slf[0]:
+            return None, "start_invalid"
+        try:
+            return self.builder.statics(p, np.random.default_rng(seed)), None
+        except InputError as e:
+            if e.field != "target":
+                raise
+            return None, "unreachable_target"
 
     def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
+        from elmp.policy.observation import stack_statics
+        from elmp.policy.rollout import rollout
         from elmp.runtime import torch_threads
 
         problems = _as_problems(problems)
@@ -535,99 +538,139 @@ class PolicyPlanner(Planner):
         out: list[Trajectory] = []
         with torch_threads(self.threads):
             if self.warmup and not self._warm and problems:
-                from elmp.policy.rollout import rollout
-
                 rollout(self.net, self.builder, problems[:1], max_steps=2, seed=0)
                 self._warm = True
             for b0 in range(0, len(problems), self.batch_size):
                 batch, bseeds = problems[b0 : b0 + self.batch_size], seeds[b0 : b0 + self.batch_size]
-                r, t_st = self._batch(batch, bseeds)
-                solution, cold = t_st + r.total_time_s, t_st + r.first_action_time_s
+                t0 = time.perf_counter()
+                prepared = [self._statics(p, s) for p, s in zip(batch, bseeds)]
+                live = [k for k, (st, _) in enumerate(prepared) if st is not None]
+                t_st = time.perf_counter() - t0
+                r = None
+                if live:
+                    statics = stack_statics([prepared[k][0] for k in live], device=self.builder.model.device)
+                    r = rollout(self.net, self.builder, [batch[k] for k in live], self.max_steps, self.pos_tol,
+                                self.rot_tol_deg, statics=statics)  # fmt: skip
+                solution = t_st + (r.total_time_s if r else 0.0)
+                cold = t_st + (r.first_action_time_s if r else 0.0)
                 for k, p in enumerate(batch):
-                    q = np.asarray(r.configurations[k], dtype=np.float64)
-                    reached = bool(r.reached[k])
+                    info = {"batch_size": len(batch), "seed": bseeds[k], "index": idx[b0 + k]}
+                    if k not in live:
+                        out.append(no_trajectory(p, self.name, prepared[k][1], solution, **info))
+                        continue
+                    i = live.index(k)
+                    q = np.asarray(r.configurations[i], dtype=np.float64)
+                    reached = bool(r.reached[i])
                     out.append(
                         Trajectory(
-                            problem_id=p.id,
-                            configurations=q,
-                            dt=self.dt,
-                            planner=self.name,
-                            planning_time_s=solution,
-                            first_action_time_s=cold,
+                            problem_id=p.id, configurations=q, dt=self.dt, planner=self.name,
+                            planning_time_s=solution, first_action_time_s=cold,
                             extras={
-                                "success": reached,
-                                "reason": "ok" if reached else "step_cap",
-                                "has_trajectory": True,
-                                "steps": len(q) - 1,
-                                "position_error": float(r.position_error[k]),
-                                "rotation_error_deg": float(r.rotation_error_deg[k]),
-                                "batch_size": len(batch),
-                                "seed": bseeds[k],
-                                "index": idx[b0 + k],
+                                "success": reached, "reason": "ok" if reached else "step_cap",
+                                "has_trajectory": True, "steps": len(q) - 1,
+                                "position_error": float(r.position_error[i]),
+                                "rotation_error_deg": float(r.rotation_error_deg[i]), **info,
                             },
                         )
-                    )
+                    )  # fmt: skip
                 if progress is not None:
                     progress(len(out))
         return out
 
 
-# --------------------------------------------------------------------------- factory
+# --------------------------------------------------------------------------- registry
+@dataclasses.dataclass(frozen=True)
+class PlannerEntry:
+    """One planner name: how to build it, which options it takes, whether it is learned (takes
+    a checkpoint), and one line of help (the CLI's ``--planner`` help is made from these)."""
+
+    name: str
+    factory: Callable[..., Planner]
+    options: tuple[str, ...]
+    learned: bool
+    help: str
+
+
+def _hybrid(checkpoint=None, **kw) -> Planner:
+    from elmp.evaluation.hybrid import HybridPlanner
+
+    return HybridPlanner(checkpoint, **kw)
+
+
+def _policy(checkpoint=None, **kw) -> Planner:
+    if checkpoint is None:
+        from elmp.checkpoints import default_checkpoint
+
+        checkpoint = default_checkpoint()
+    return PolicyPlanner(checkpoint, **kw)
+
+
+REGISTRY: dict[str, PlannerEntry] = {
+    e.name: e
+    for e in (
+        PlannerEntry("hybrid", _hybrid, ("cfg", "workers", "threads", "time_limit", "device", "name"), True,
+                     "the policy proposes, verification selects, the optimizer refines, RRTConnect finishes"),
+        PlannerEntry("policy", _policy, ("batch_size", "max_steps", "device", "threads", "warmup", "name"), True,
+                     "the learned policy alone, in closed loop"),
+        *(PlannerEntry(n, lambda n=n, **kw: OMPLPlanner(n, **kw), ("time_limit", "workers"), False,
+                       f"OMPL {n} in worker processes") for n in OMPL_NAMES),
+        PlannerEntry("optimizer", lambda **kw: BaselinePlanner("optimizer", **kw), ("cfg", "workers", "time_limit"),
+                     False, "batched trajectory optimisation"),
+        PlannerEntry("mpc", lambda **kw: BaselinePlanner("mpc", **kw), ("cfg", "workers"), False,
+                     "one-step-lookahead MPC"),
+    )
+}  # fmt: skip
+PLANNER_NAMES = tuple(REGISTRY)
+DEFAULT_PLANNER = "hybrid"
+
+
 def get_planner(name: str | None = None, checkpoint=None, **options) -> Planner:
-    """The planner called ``name``, or the policy in ``checkpoint``.
+    """The planner called ``name`` (default ``hybrid``) from :data:`REGISTRY`.
 
     Parameters
     ----------
     name : str, optional
-        One of :data:`PLANNER_NAMES`, or a checkpoint path (a ``.pt`` name or an existing file).
+        One of :data:`PLANNER_NAMES`, or a checkpoint path (a ``.pt`` name or an existing file),
+        which means ``policy`` with that checkpoint. None: ``policy`` when a checkpoint is given,
+        else ``hybrid``.
     checkpoint : str or dict, optional
-        A learned policy's checkpoint; exclusive with ``name``.
+        The model of a learned planner (``hybrid``, ``policy``); default the one shipped in
+        :mod:`elmp.checkpoints`.
     **options
-        ``workers``, ``time_limit`` (OMPL planners, optimizer); ``batch_size``, ``max_steps``,
-        ``device``, ``threads``, ``warmup`` (policies); ``cfg`` (optimizer / mpc config).
-        Options that do not apply to the chosen planner are ignored when None.
-
-    Returns
-    -------
-    Planner
+        The planner's options (:attr:`PlannerEntry.options`); options that are None are ignored.
 
     Raises
     ------
     InputError
-        Unknown name (field ``planner``), both or neither of name and checkpoint, a missing or
-        unreadable checkpoint (field ``checkpoint``), a bad option (named). Neither name nor
-        checkpoint: the model shipped in :mod:`elmp.checkpoints`.
+        Unknown name (field ``planner``), a checkpoint for a classical planner, a missing or
+        unreadable checkpoint (field ``checkpoint``), an option the planner does not take (named).
     """
-    if name is not None and checkpoint is not None:
-        raise InputError("give a planner name or a checkpoint, not both", "planner")
-    if name is None and checkpoint is None:
-        from elmp.checkpoints import default_checkpoint
-
-        checkpoint = default_checkpoint()
-    if name is not None and name not in PLANNER_NAMES:
+    if name is not None and name not in REGISTRY:
         if name.endswith(".pt") or os.path.isfile(name):
-            checkpoint, name = name, None
+            if checkpoint is not None:
+                raise InputError("give a planner name or a checkpoint, not both", "planner")
+            checkpoint, name = name, "policy"
         else:
             raise InputError(
                 f"unknown planner {name!r}; known: {', '.join(PLANNER_NAMES)}, or a checkpoint file", "planner"
             )
+    if name is None:
+        name = "policy" if checkpoint is not None else DEFAULT_PLANNER
+    entry = REGISTRY[name]
+    if checkpoint is not None and not entry.learned:
+        raise InputError(f"{name} is a classical planner: it takes no checkpoint", "planner")
     opts = {k: v for k, v in options.items() if v is not None}
-
-    def take(*keys):
-        unknown = sorted(set(opts) - set(keys))
-        if unknown:
-            raise InputError(f"option(s) {unknown} do not apply to this planner", unknown[0])
-        return opts
-
-    if checkpoint is not None:
-        return PolicyPlanner(checkpoint, **take("batch_size", "max_steps", "device", "threads", "warmup", "name"))
-    if name in OMPL_NAMES:
-        return OMPLPlanner(name, **take("time_limit", "workers"))
-    return BaselinePlanner(name, **take("cfg", "workers", "time_limit"))
+    unknown = sorted(set(opts) - set(entry.options))
+    if unknown:
+        raise InputError(f"option(s) {unknown} do not apply to {name}", unknown[0])
+    return entry.factory(checkpoint=checkpoint, **opts) if entry.learned else entry.factory(**opts)
 
 
 __all__ = [
     "BASELINE_NAMES",
+    "DEFAULT_PLANNER",
+    "REGISTRY",
+    "PlannerEntry",
     "OMPL_NAMES",
     "OMPL_TIME_LIMITS",
     "PLANNER_NAMES",

@@ -160,6 +160,10 @@ def evaluate(
             if progress is not None:
                 progress("check", k + 1, n)
         t_check = time.perf_counter() - t1
+        from elmp.evaluation.verify import with_verdict
+
+        # each trajectory carries the verdict of its record: plan and evaluate never disagree
+        trajectories = [with_verdict(p, tr, r, checker) for p, tr, r in zip(problems, trajectories, records)]
     timing = {
         "n": n,
         "plan_wall_s": t_plan,

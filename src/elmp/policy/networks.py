@@ -30,7 +30,8 @@ from torch import nn
 
 from elmp.policy.pointnet2 import GlobalSetAbstraction, SetAbstraction, mlp, prefix_centres
 
-KINDS = ("elmp", "mpinets", "bbox")
+POINTNET_KINDS = ("elmp", "mpinets", "bbox")  # PolicyNet: PointNet++ over the whole cloud per step
+KINDS = (*POINTNET_KINDS, "local")  # local: elmp.policy.local.LocalPolicyNet
 N_CLASSES = 3
 
 
@@ -56,6 +57,15 @@ class NetworkConfig:
     decoder: tuple[int, ...] = (4096, 2048, 2048)
     dof: int = 7
     goal_q: bool = False  # condition on the goal configuration too (see the module docstring)
+    # kind "local" only (elmp.policy.local): scene tokens once per problem, FK keypoints per step
+    n_tokens: int = 256  # scene tokens: the first n_tokens scene points (FPS order) as centres
+    token_radius: float = 0.08
+    token_k: int = 16
+    token_channels: tuple[int, ...] = (32, 64)
+    neighbours: int = 4  # tokens each keypoint gathers
+    kp_hidden: int = 64
+    kp_out: int = 16
+    n_tool_keypoints: int = 16
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -69,7 +79,7 @@ class NetworkConfig:
             if isinstance(d.get(k), dict):
                 s = dict(d[k])
                 d[k] = SAConfig(int(s["n_centres"]), float(s["radius"]), int(s["k"]), tuple(s["channels"]))
-        for k in ("sa3", "q_encoder", "pose_encoder", "tool_encoder", "decoder"):
+        for k in ("sa3", "q_encoder", "pose_encoder", "tool_encoder", "decoder", "token_channels"):
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)
@@ -79,8 +89,8 @@ class PolicyNet(nn.Module):
     def __init__(self, cfg: NetworkConfig, segments: tuple[int, int, int]):
         """``segments``: (n_robot, n_scene, n_target) of the observation the net will see."""
         super().__init__()
-        if cfg.kind not in KINDS:
-            raise ValueError(f"network kind {cfg.kind!r}; known: {KINDS}")
+        if cfg.kind not in POINTNET_KINDS:
+            raise ValueError(f"network kind {cfg.kind!r} is not a PointNet++ kind; build it with build_network")
         self.cfg, self.segments = cfg, tuple(int(s) for s in segments)
         c1, counts1 = prefix_centres(self.segments, cfg.sa1.n_centres)
         c2, _ = prefix_centres(counts1, cfg.sa2.n_centres)
@@ -157,19 +167,63 @@ def ball_query_cost(cfg: NetworkConfig, n_points: int) -> int:
     return 8 * (cfg.sa1.n_centres * n_points + cfg.sa2.n_centres * cfg.sa1.n_centres)
 
 
+def build_network(cfg: NetworkConfig, builder) -> nn.Module:
+    """The network of ``cfg.kind`` for observations of ``builder`` (an ObservationBuilder)."""
+    if cfg.kind not in KINDS:
+        raise ValueError(f"network kind {cfg.kind!r}; known: {KINDS}")
+    if cfg.kind == "local":
+        from elmp.policy.local import LocalPolicyNet
+
+        return LocalPolicyNet(cfg, builder.model, builder.obs.n_tool)
+    return PolicyNet(cfg, builder.segments)
+
+
 @dataclass
 class Policy:
-    """A network with the observation it expects: what a checkpoint restores."""
+    """A network with the observation it expects: the one policy step that rollout, APG, deploy,
+    BC and the benchmarks share.
 
-    net: PolicyNet
+    ``ctx = policy.context(statics)`` once per problem (stacked statics, see
+    :func:`elmp.policy.observation.stack_statics`), then ``Δq = policy.step(q, frames, ctx)`` at
+    every step (``frames = model.frames(q)``). Both are differentiable (BC trains the encoder
+    through ``context``, APG backpropagates through ``step``). For the PointNet++ kinds the
+    context is the statics themselves and a step builds the whole observation cloud; the
+    ``local`` kind encodes the scene in ``context`` and steps only what q moves."""
+
+    net: nn.Module
     builder: object  # ObservationBuilder
     extras: dict = field(default_factory=dict)
 
+    @property
+    def local(self) -> bool:
+        cfg = getattr(getattr(self.net, "module", self.net), "cfg", None)  # (a DDP wrapper holds .module)
+        return cfg is not None and cfg.kind == "local"
+
+    @property
+    def model(self):
+        return self.builder.model
+
+    def context(self, statics: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        if not self.local:
+            return statics
+        net = getattr(self.net, "module", self.net)
+        ctx = net.context(statics)
+        if net.cfg.goal_q:
+            ctx["goal_norm"] = self.builder.normalise(statics["goal_q"].to(self.model.dtype))
+        return ctx
+
+    def step(self, q: torch.Tensor, frames: torch.Tensor, ctx: dict, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """q (B,dof), frames (B,F,4,4), ctx (R rows) -> Δq (B,dof); ``rows`` (B,) long: the
+        context row of each sample (default: one row per sample)."""
+        if self.local:
+            return getattr(self.net, "module", self.net).step(q, frames, ctx, self.builder.normalise(q), rows)
+        st = ctx if rows is None else {k: v.index_select(0, rows) for k, v in ctx.items()}
+        return self.net(self.builder.build(q, frames, st))
+
     @torch.no_grad()
-    def act(self, q: torch.Tensor, statics: dict[str, torch.Tensor]) -> torch.Tensor:
-        model = self.builder.model
-        frames = model.frames(q)
-        return self.net(self.builder.build(q, frames, statics))
+    def act(self, q: torch.Tensor, ctx: dict) -> torch.Tensor:
+        """Δq at q (no gradient): FK, then :meth:`step`."""
+        return self.step(q, self.model.frames(q), ctx)
 
 
 def set_action_scale(net: PolicyNet, deltas: np.ndarray) -> None:

@@ -165,14 +165,16 @@ class ObservationBuilder:
 
     ``model`` is a :class:`elmp.robot.model.RobotModel` (its dtype/device are used)."""
 
-    def __init__(self, model, obs: ObservationPreset, tool_points: bool = True, goal_q: bool = False):
+    def __init__(self, model, obs: ObservationPreset, tool_points: bool = True, goal_q: bool = False, limits=None):
+        """``limits``: (lower, upper) (dof,) that map q to [−1, 1] (default: the model's joint
+        limits; a checkpoint passes the limits it was trained with)."""
         self.model, self.obs, self.tool_points, self.goal_q = model, obs, bool(tool_points), bool(goal_q)
         surf = model.surface
         t = {"dtype": model.dtype, "device": model.device}
         self.gripper_tcp = surf.gripper_points_tcp(obs.n_target)
         self._full = self._layout(surf, obs.n_robot, 0)
         self._arm = self._layout(surf, obs.n_robot - obs.n_tool, obs.n_tool)
-        lo, hi = model.lower, model.upper
+        lo, hi = (model.lower, model.upper) if limits is None else (torch.as_tensor(np.asarray(x)) for x in limits)
         self._lo, self._span = lo.to(**t), (hi - lo).to(**t)
         classes = np.concatenate(
             [np.full(obs.n_robot, ROBOT), np.full(obs.n_scene, SCENE), np.full(obs.n_target, TARGET)]

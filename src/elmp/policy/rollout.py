@@ -47,8 +47,16 @@ def rollout(
     rot_tol_deg: float = 15.0,
     seed: int = 0,
     statics: dict[str, torch.Tensor] | None = None,
+    action_noise=None,
+    noise_seed: int = 0,
 ) -> RolloutResult:
-    """Roll ``net`` (a PolicyNet) out on ``problems`` with ``builder`` (its ObservationBuilder)."""
+    """Roll ``net`` (a policy network of any kind) out on ``problems`` with ``builder`` (its
+    ObservationBuilder): the problems are encoded once (:meth:`Policy.context`), then stepped.
+
+    ``action_noise`` (B,) (optional): per-row standard deviation of a Gaussian perturbation of
+    every action, in units of the network's per-joint ``action_scale`` (0 = the policy's own
+    action), drawn from ``noise_seed``: diverse proposals for test-time selection."""
+    from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
 
     model = builder.model
@@ -68,6 +76,12 @@ def rollout(
     first_action = None
     was_training = net.training
     net.eval()
+    policy = Policy(net, builder)
+    ctx = policy.context(statics)
+    noise = None
+    if action_noise is not None:
+        noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)
+        gen = torch.Generator(device=dev).manual_seed(int(noise_seed))
     for step in range(max_steps + 1):
         frames = model.frames(q)
         dp, dr = pose_errors(model.tcp(frames), T_target)
@@ -78,7 +92,9 @@ def rollout(
             active &= ~now
         if step == max_steps or not bool(active.any()):
             break
-        delta = net(builder.build(q, frames, statics))
+        delta = policy.step(q, frames, ctx).to(dt)
+        if noise is not None:
+            delta = delta + noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)
         if first_action is None:
             first_action = time.perf_counter() - t0
         q = torch.where(active[:, None], torch.clamp(q + delta.to(dt), lo, hi), q)

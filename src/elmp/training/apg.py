@@ -135,7 +135,9 @@ class APGConfig:
 
     def __post_init__(self):
         from elmp.problems.sampling import check_env
+        from elmp.training.bc import check_amp
 
+        check_amp(self.amp)
         if isinstance(self.weights, dict):
             self.weights = APGLossWeights(**self.weights)
         self.envs = tuple(self.envs)
@@ -195,17 +197,21 @@ def apg_rollout(
     q0 (B,dof); statics stacked (B,...); scenes PackedScenes (B rows); T_target (B,4,4)."""
     from contextlib import nullcontext
 
+    from elmp.policy.networks import Policy
     from elmp.policy.rollout import pose_errors
 
     model = builder.model
     lo, hi = model.lower.to(q0.dtype), model.upper.to(q0.dtype)
     amp = amp or nullcontext()
     tool_spheres = statics["tool_spheres"].to(q0.dtype)
+    policy = Policy(net, builder)
+    with amp:
+        ctx = policy.context(statics)  # once per rollout (the local kind encodes the scene here)
 
     def step(q: torch.Tensor):
         frames = model.frames(q)
         with amp:
-            delta = net(builder.build(q, frames, statics)).to(q.dtype)
+            delta = policy.step(q, frames, ctx).to(q.dtype)
         return delta
 
     eps_self = torch.full((model.self_pairs.shape[0],), w.epsilon, dtype=q0.dtype, device=q0.device)
@@ -307,12 +313,12 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     """Fine-tune the policy of ``checkpoint`` (BC, APG, or fresh) with APG; returns the final
     checkpoint dict (written to ``cfg.out``; rerun to resume from it)."""
     from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.checkpoint import Checkpoint, load_checkpoint, policy_from_checkpoint
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import target_matrices
     from elmp.presets import get_preset
     from elmp.training.bc import amp_context, validate, validation_problems
-    from elmp.training.checkpoint import load_checkpoint, policy_from_checkpoint
-    from elmp.training.distributed import setup
+    from elmp.training.distributed import average_gradients, data_parallel, setup
     from elmp.training.recorder import Recorder
 
     if cfg.threads:
@@ -331,17 +337,17 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
             raise InputError(f"{cfg.out} is not an APG checkpoint; pass a new --out", "out")
         opt.load_state_dict(src["optimizer"])
         step, best = int(src["step"]), float(src.get("metrics", {}).get("best_val_success", -1.0))
+        if src.get("rng") is not None:
+            torch.set_rng_state(src["rng"])
     init_info = {"stage": src.get("stage"), "step": src.get("step"), "config": src.get("config"),
                  "data": src.get("data"), "init": src.get("init")}  # fmt: skip
     if resuming:
         init_info = src.get("init", init_info)
-    ddp = net
-    if d.world > 1:
-        ddp = torch.nn.parallel.DistributedDataParallel(net, device_ids=[d.local_rank] if "cuda" in device else None)
+    ddp, sync = data_parallel(net, d, device)
     preset = get_preset(cfg.preset)
     bs = cfg.batch_size or preset.apg_batch_size
     stream = ProblemStream(cfg)
-    amp, _ = amp_context(cfg.amp, device)
+    amp, scaler = amp_context(cfg.amp, device)
     vcfg = cfg
     if cfg.val_envs is None:
         from dataclasses import replace
@@ -351,21 +357,13 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     model = builder.model
 
     def payload(metrics: dict) -> dict:
-        return {
-            "stage": "apg",
-            "step": step,
-            "network": net.cfg.to_dict(),
-            "preset": src.get("preset", cfg.preset),
-            "observation": src["observation"],
-            "tool_points": src.get("tool_points", True),
-            "config": _cfg_dict(cfg),
-            "normalisation": src["normalisation"],
-            "model": net.state_dict(),
-            "optimizer": opt.state_dict(),
-            "rng": torch.get_rng_state(),
-            "metrics": dict(metrics, best_val_success=rec.best if rec is not None else best),
-            "init": init_info,
-        }
+        return Checkpoint(
+            stage="apg", step=step, network=net.cfg.to_dict(), preset=src.get("preset", cfg.preset),
+            observation=src["observation"], tool_points=src.get("tool_points", True), config=_cfg_dict(cfg),
+            normalisation=src["normalisation"], model=net.state_dict(), optimizer=opt.state_dict(),
+            rng=torch.get_rng_state(), robot=src.get("robot", "panda"),
+            metrics=dict(metrics, best_val_success=rec.best if rec is not None else best), init=init_info,
+        ).to_dict()  # fmt: skip
 
     rec = Recorder(cfg.out, cfg.log_dir, step, cfg.max_steps, APG_CSV_FIELDS, "APG", cfg.progress,
                    cfg.checkpoint_every, best) if d.main else None  # fmt: skip
@@ -384,9 +382,19 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
             r = apg_rollout(ddp, builder, q0, st, scenes, target_matrices(problems, model.dtype, device), cfg.horizon,
                             cfg.weights, cfg.checkpoint_steps, amp)  # fmt: skip
             opt.zero_grad(set_to_none=True)
-            r.loss.backward()
+            if scaler is not None:  # fp16: scale the loss, unscale before clipping
+                scaler.scale(r.loss).backward()
+                scaler.unscale_(opt)
+            else:
+                r.loss.backward()
+            if sync:
+                average_gradients(net, d)
             gn = torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
-            opt.step()
+            if scaler is not None:
+                scaler.step(opt)
+                scaler.update()
+            else:
+                opt.step()
             step += 1
             if not d.main:
                 continue

@@ -39,10 +39,13 @@ class BCConfig:
     data: str
     out: str
     preset: str = "cpu"
-    kind: str = "elmp"  # elmp | mpinets | bbox
+    kind: str = "elmp"  # elmp | mpinets | bbox | local
     epochs: float = 1.0
     max_steps: int | None = None  # overrides epochs
     batch_size: int | None = None  # per rank; None: the preset's
+    # trajectory batches (kind "local" only): each step takes batch_size whole trajectories, encodes
+    # each problem once, and steps traj_steps of its waypoints (None: all of them)
+    traj_steps: int | None = None
     lr: float = 1e-4
     lr_decay: float = 0.5  # lr = lr0 · lr_decay^(step / lr_decay_steps)
     lr_decay_steps: int = 20_000
@@ -74,14 +77,23 @@ class BCConfig:
 
         if self.kind not in KINDS:
             raise InputError(f"kind {self.kind!r}; known: {KINDS}", "kind")
-        if self.amp not in ("auto", "none", "bf16", "fp16"):
-            raise InputError(f"amp {self.amp!r}; known: auto, none, bf16, fp16", "amp")
+        check_amp(self.amp)
         for name in ("lr", "epochs", "grad_clip"):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise InputError(f"{name} must be a positive number, got {getattr(self, name)!r}", name)
+        if self.traj_steps is not None and int(self.traj_steps) < 1:
+            raise InputError(f"must be >= 1 (waypoints per trajectory), got {self.traj_steps!r}", "traj_steps")
         if self.data_limit is not None and int(self.data_limit) < 1:
             raise InputError(f"must be >= 1 (a number of tasks), got {self.data_limit!r}", "data_limit")
         self.val_envs = tuple(self.val_envs)
+
+
+AMP_MODES = ("auto", "none", "bf16", "fp16")
+
+
+def check_amp(mode: str) -> None:
+    if mode not in AMP_MODES:
+        raise InputError(f"amp {mode!r}; known: {', '.join(AMP_MODES)}", "amp")
 
 
 def amp_context(mode: str, device: str):
@@ -134,14 +146,27 @@ def validate(net, builder, problems, max_steps: int, seed: int = 0, checker: str
     }
 
 
+def trajectory_steps(n_traj: int, T1: int, n_steps: int, seed: int, step: int, device="cpu"):
+    """Which waypoints a trajectory batch trains on: -> (rows (n_traj·n_steps,), t (same)) —
+    the batch row of each sample and its step index in [0, T1). All steps when n_steps == T1,
+    else a random subset per trajectory drawn from (seed, step), so a resumed run draws the same."""
+    rows = torch.arange(n_traj).repeat_interleave(n_steps)
+    if n_steps >= T1:
+        t = torch.arange(T1).repeat(n_traj)
+    else:
+        g = torch.Generator().manual_seed(seed * 1_000_003 + step)
+        t = torch.rand(n_traj, T1, generator=g).argsort(1)[:, :n_steps].reshape(-1)
+    return rows.to(device), t.to(device)
+
+
 def train_bc(cfg: BCConfig) -> dict:
     """Train (or resume) a policy by behaviour cloning; returns the final checkpoint dict."""
     from elmp.data.dataset import ExpertDataset
-    from elmp.policy.networks import NetworkConfig, PolicyNet, set_action_scale
+    from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
+    from elmp.policy.networks import NetworkConfig, Policy, build_network, set_action_scale
     from elmp.presets import get_preset
     from elmp.robot.model import RobotModel
-    from elmp.training.checkpoint import load_checkpoint
-    from elmp.training.distributed import EpochSampler, setup
+    from elmp.training.distributed import EpochSampler, average_gradients, data_parallel, setup
     from elmp.training.losses import bc_loss
 
     if not os.path.exists(cfg.data):
@@ -170,13 +195,14 @@ def train_bc(cfg: BCConfig) -> dict:
         bank["goal_q"] = traj[:, -1].clone()
 
     torch.manual_seed(cfg.seed)
-    net = PolicyNet(net_cfg, builder.segments).to(device)
+    net = build_network(net_cfg, builder).to(device)
+    policy = Policy(net, builder)
     set_action_scale(net, np.diff(ds.trajectories, axis=1))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     step, best = 0, -1.0
     if cfg.resume and os.path.exists(cfg.out):
         ck = load_checkpoint(cfg.out, map_location=device)
-        if ck.get("stage") != "bc" or ck["network"] != net_cfg.to_dict():
+        if ck.get("stage") != "bc" or NetworkConfig.from_dict(ck["network"]) != net_cfg:
             raise InputError(f"{cfg.out} holds another run (stage/network differ); pass a new --out", "out")
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
@@ -192,40 +218,34 @@ def train_bc(cfg: BCConfig) -> dict:
                 "this run builds; match --kind / --goal-q / --preset", "init",
             )  # fmt: skip
         net.load_state_dict(ck["model"])
-    ddp = net
-    if d.world > 1:
-        ddp = torch.nn.parallel.DistributedDataParallel(net, device_ids=[d.local_rank] if "cuda" in device else None)
+    ddp, sync = data_parallel(net, d, device)
 
-    bs = cfg.batch_size or preset.bc_batch_size
-    if len(ds) // d.world < bs:
-        raise InputError(f"{len(ds)} samples do not fill one batch of {bs} on {d.world} rank(s)", "batch_size")
-    sampler = EpochSampler(len(ds), bs, cfg.seed, d.rank, d.world)
+    by_traj = net_cfg.kind == "local"
+    T1 = ds.T - 1
+    if by_traj:  # batches of whole trajectories: each problem encoded once per step
+        bs = cfg.batch_size or preset.bc_traj_batch_size
+        n_items, what = ds.K, "trajectories"
+        t_steps = min(int(cfg.traj_steps or T1), T1)
+    else:
+        bs = cfg.batch_size or preset.bc_batch_size
+        n_items, what = len(ds), "samples"
+    if n_items // d.world < bs:
+        raise InputError(f"{n_items} {what} do not fill one batch of {bs} on {d.world} rank(s)", "batch_size")
+    sampler = EpochSampler(n_items, bs, cfg.seed, d.rank, d.world)
     total = cfg.max_steps if cfg.max_steps is not None else math.ceil(cfg.epochs * sampler.batches_per_epoch)
     amp, scaler = amp_context(cfg.amp, device)
     val_set = validation_problems(cfg) if d.main and cfg.val_n > 0 else []
-    T1 = ds.T - 1
+    per_step = bs * (t_steps if by_traj else 1)  # samples per rank and step
 
     def payload(metrics: dict) -> dict:
-        return {
-            "stage": "bc",
-            "step": step,
-            "epoch": step / sampler.batches_per_epoch,
-            "network": net_cfg.to_dict(),
-            "preset": preset.name,
-            "observation": asdict(preset.observation),
-            "tool_points": cfg.kind != "bbox",
-            "config": asdict(cfg),
-            "normalisation": {
-                "lower": model.lower.tolist(),
-                "upper": model.upper.tolist(),
-                "action_scale": net.action_scale.tolist(),
-            },
-            "model": net.state_dict(),
-            "optimizer": opt.state_dict(),
-            "rng": torch.get_rng_state(),
-            "metrics": dict(metrics, best_val_success=rec.best if rec is not None else best),
-            "data": {"path": os.path.abspath(cfg.data), "trajectories": ds.K, "samples": len(ds), "limit": ds.limit},
-        }
+        return Checkpoint(
+            stage="bc", step=step, epoch=step / sampler.batches_per_epoch, network=net_cfg.to_dict(),
+            preset=preset.name, observation=asdict(preset.observation), tool_points=cfg.kind != "bbox",
+            config=asdict(cfg), normalisation=normalisation(model, net), model=net.state_dict(),
+            optimizer=opt.state_dict(), rng=torch.get_rng_state(), robot=model.robot.name,
+            metrics=dict(metrics, best_val_success=rec.best if rec is not None else best),
+            data={"path": os.path.abspath(cfg.data), "trajectories": ds.K, "samples": len(ds), "limit": ds.limit},
+        ).to_dict()  # fmt: skip
 
     rec = Recorder(cfg.out, cfg.log_dir, step, total, CSV_FIELDS, "BC", cfg.progress, cfg.checkpoint_every, best) \
         if d.main else None  # fmt: skip
@@ -235,22 +255,34 @@ def train_bc(cfg: BCConfig) -> dict:
         while step < total:
             epoch, idx = sampler.batch(step)
             idx = idx.to(device)
-            k, t = idx // T1, idx % T1
-            q, q_next = traj[k, t], traj[k, t + 1]
-            st = {name: v[k] for name, v in bank.items()}
             lr = cfg.lr * cfg.lr_decay ** (step / cfg.lr_decay_steps)
             for g in opt.param_groups:
                 g["lr"] = lr
-            with amp:
-                obs = builder.build(q, model.frames(q), st)
-                delta = ddp(obs)
-            losses = bc_loss(model, q, delta.float(), q_next, st["tool_spheres"], cfg.lambda_action, cfg.lambda_fk)
+            if by_traj:
+                rows, t = trajectory_steps(len(idx), T1, t_steps, cfg.seed, step, device)
+                k = idx[rows]
+                q, q_next = traj[k, t], traj[k, t + 1]
+                with amp:
+                    ctx = policy.context({name: v[idx] for name, v in bank.items()})
+                    delta = policy.step(q, model.frames(q), ctx, rows)
+                tool_spheres = bank["tool_spheres"][k]
+            else:
+                k, t = idx // T1, idx % T1
+                q, q_next = traj[k, t], traj[k, t + 1]
+                st = {name: v[k] for name, v in bank.items()}
+                with amp:
+                    obs = builder.build(q, model.frames(q), st)
+                    delta = ddp(obs)
+                tool_spheres = st["tool_spheres"]
+            losses = bc_loss(model, q, delta.float(), q_next, tool_spheres, cfg.lambda_action, cfg.lambda_fk)
             opt.zero_grad(set_to_none=True)
             if scaler is not None:
                 scaler.scale(losses["loss"]).backward()
                 scaler.unscale_(opt)
             else:
                 losses["loss"].backward()
+            if sync:  # (after unscale_: averaging is linear)
+                average_gradients(net, d)
             gn = torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
             if scaler is not None:
                 scaler.step(opt)
@@ -258,7 +290,7 @@ def train_bc(cfg: BCConfig) -> dict:
             else:
                 opt.step()
             step += 1
-            n_last += bs * d.world
+            n_last += per_step * d.world
             if not d.main:
                 continue
             row = {"step": step, "epoch": round(step / sampler.batches_per_epoch, 4), "lr": lr,

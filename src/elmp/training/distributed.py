@@ -69,3 +69,25 @@ class EpochSampler:
             self._perm = torch.randperm(self.n, generator=g)[self.rank :: self.world]
             self._epoch = epoch
         return epoch, self._perm[i * self.bs : (i + 1) * self.bs]
+
+
+def data_parallel(net: torch.nn.Module, d: Dist, device: str):
+    """-> (the module to call, whether gradients must be averaged by hand after backward).
+
+    PointNet++ kinds are called through their forward, so DDP wraps them; the ``local`` kind is
+    called through ``context`` / ``step`` (no forward for DDP to hook), so its gradients are
+    averaged by :func:`average_gradients` instead."""
+    if d.world <= 1:
+        return net, False
+    if getattr(net, "cfg", None) is not None and net.cfg.kind == "local":
+        return net, True
+    ids = [d.local_rank] if "cuda" in str(device) else None
+    return torch.nn.parallel.DistributedDataParallel(net, device_ids=ids), False
+
+
+def average_gradients(net: torch.nn.Module, d: Dist) -> None:
+    """All-reduce (mean) every parameter's gradient over the ranks."""
+    for p in net.parameters():
+        if p.grad is not None:
+            dist.all_reduce(p.grad)
+            p.grad /= d.world

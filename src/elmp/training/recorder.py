@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import os
 
-from elmp.training.checkpoint import save_checkpoint
+from elmp.policy.checkpoint import save_checkpoint
 
 
 def stem(path: str) -> str:

@@ -136,7 +136,7 @@ def _bc_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
     s = generate(problems, expert, GenerateConfig(planner=pc, workers=cfg.expert_workers), progress=cfg.progress)
     if s.done:
         log(f"expert data: {s.succeeded}/{s.done} planned in {time.perf_counter() - t0:.0f} s")
-    from elmp.training.checkpoint import load_checkpoint
+    from elmp.policy.checkpoint import load_checkpoint
 
     pre = load_checkpoint(cfg.checkpoint)  # BC fine-tunes the parent's own network
     parent = {"preset": pre["preset"], "kind": pre["network"]["kind"], "goal_q": bool(pre["network"].get("goal_q"))}

@@ -27,13 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from elmp.errors import InputError, as_float, as_positive, require_key, require_mapping
+from elmp.errors import InputError, as_positive
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.transforms import invert_transform_np, matrix_to_quat_np
 from elmp.robot.description import RobotDescription, panda
-from elmp.types import Problem, Trajectory
+from elmp.types import TRAJECTORY_FORMAT, Problem, Trajectory, as_configurations
 
-TRAJECTORY_FORMAT = "elmp.trajectory/1"
 #: the whole robot's link meshes are kept below this many triangles (the Panda's have 3,472)
 MAX_TRIANGLES = 6000
 #: links drawn as the target ghost (those that exist on the robot)
@@ -231,24 +230,6 @@ class ViewData:
         return len(self.configurations)
 
 
-def _as_configurations(q, dof: int, where: str) -> np.ndarray:
-    try:
-        arr = np.asarray(q, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"expected a list of waypoints of {dof} numbers each, got {q!r:.80}", where) from None
-    if arr.ndim == 1 and arr.shape[0] == dof:
-        arr = arr[None]
-    if arr.ndim != 2 or arr.shape[0] == 0:
-        raise InputError(f"expected a non-empty list of waypoints of {dof} numbers each", where)
-    if arr.shape[1] != dof:
-        raise InputError(f"expected {dof} joint values per waypoint, got {arr.shape[1]}", f"{where}[0]")
-    bad = np.argwhere(~np.isfinite(arr))
-    if len(bad):
-        t, j = bad[0]
-        raise InputError(f"must be finite, got {arr[t, j]}", f"{where}[{t}][{j}]")
-    return arr
-
-
 _CUBE = np.array([[x, y, z, 1.0] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
 
 
@@ -294,7 +275,7 @@ def view_data(
         if problem is None:
             raise InputError("give a problem or configurations", where)
         configurations = [problem.start]
-    q = _as_configurations(configurations, robot.dof, where)
+    q = as_configurations(configurations, robot.dof, where)
     with torch.no_grad():
         F = Kinematics(robot, torch.float64).forward(torch.as_tensor(q, dtype=torch.float64)).numpy()
     frames = np.ascontiguousarray(F[:, list(visual.robot_index)])
@@ -406,29 +387,8 @@ def build_views(
 
 
 def trajectory_from_dict(d, where: str = "trajectory", dof: int = 7) -> Trajectory:
-    """Validate one ``elmp.trajectory/1`` object (see ``INTERFACES.md``); unknown keys go to extras."""
-    d = require_mapping(d, where)
-    prefix = f"{where}." if where else ""
-    fmt = d.get("format", TRAJECTORY_FORMAT)
-    if fmt != TRAJECTORY_FORMAT:
-        raise InputError(f"unsupported format {fmt!r}; expected {TRAJECTORY_FORMAT!r}", f"{prefix}format")
-    pid = require_key(d, "problem_id", where)
-    if not isinstance(pid, str) or not pid:
-        raise InputError(f"expected a non-empty string, got {pid!r}", f"{prefix}problem_id")
-    dt = as_float(d.get("dt", 0.08), f"{prefix}dt")
-    if dt <= 0:
-        raise InputError(f"must be positive, got {dt}", f"{prefix}dt")
-    q = _as_configurations(require_key(d, "configurations", where), dof, f"{prefix}configurations")
-    planner = d.get("planner") or ""
-    if not isinstance(planner, str):
-        raise InputError(f"expected a string, got {planner!r}", f"{prefix}planner")
-    times = {}
-    for k in ("planning_time_s", "first_action_time_s"):
-        v = d.get(k)
-        times[k] = None if v is None else as_float(v, f"{prefix}{k}")
-    known = ("format", "problem_id", "dt", "configurations", "planner", "planning_time_s", "first_action_time_s")
-    extras = {k: v for k, v in d.items() if k not in known}
-    return Trajectory(pid, q, dt, planner, times["planning_time_s"], times["first_action_time_s"], extras)
+    """:meth:`elmp.types.Trajectory.from_dict` (kept under this name for the viewer's callers)."""
+    return Trajectory.from_dict(d, where, dof)
 
 
 def load_trajectories(path, dof: int = 7) -> list[Trajectory]:

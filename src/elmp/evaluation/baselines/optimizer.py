@@ -360,7 +360,19 @@ def refine_goals(model: RobotModel, q_end: torch.Tensor, T_target: np.ndarray, i
     return q
 
 
-def plan(problem: Problem, cfg: OptimizerConfig = OptimizerConfig(), seed: int = 0) -> Trajectory:
+def resample_path(path: np.ndarray, n: int) -> np.ndarray:
+    """path (T,dof) -> (n,dof) evenly spaced by arc length in joint space (first and last kept)."""
+    path = np.asarray(path, dtype=np.float64)
+    if len(path) == 1:
+        return np.repeat(path, n, axis=0)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    if s[-1] <= 0:
+        return np.repeat(path[:1], n, axis=0)
+    u = np.linspace(0.0, s[-1], n)
+    return np.stack([np.interp(u, s, path[:, j]) for j in range(path.shape[1])], axis=1)
+
+
+def plan(problem: Problem, cfg: OptimizerConfig = OptimizerConfig(), seed: int = 0, init=None) -> Trajectory:
     """Plan ``problem`` by batched trajectory optimisation (see the module docstring).
 
     Parameters
@@ -371,6 +383,10 @@ def plan(problem: Problem, cfg: OptimizerConfig = OptimizerConfig(), seed: int =
         Seeds, iterations, weights, margins, tolerances, dtype and device.
     seed : int
         Seeds the random via-points and the DLS-IK fallback: same seed, same result.
+    init : array-like (T', dof), optional
+        A path to refine (e.g. a policy rollout): resampled to ``cfg.n_waypoints`` (its start
+        replaced by the problem's), it takes the place of the last random seed and is eligible
+        at the first check like the straight lines.
 
     Returns
     -------
@@ -381,10 +397,10 @@ def plan(problem: Problem, cfg: OptimizerConfig = OptimizerConfig(), seed: int =
         ``seed_index``, ``position_error``, ``rotation_error_deg``, ``cost``.
     """
     with torch_threads(cfg.num_threads):
-        return _plan(problem, cfg, seed)
+        return _plan(problem, cfg, seed, init)
 
 
-def _plan(problem: Problem, cfg: OptimizerConfig, seed: int) -> Trajectory:
+def _plan(problem: Problem, cfg: OptimizerConfig, seed: int, init=None) -> Trajectory:
     t0 = time.perf_counter()
     model = robot_model(cfg.dtype, cfg.device)
     robot = model.robot
@@ -419,6 +435,13 @@ def _plan(problem: Problem, cfg: OptimizerConfig, seed: int) -> Trajectory:
         return result(start[None], "no_ik_solution", goal_source=source, n_goals=0, iterations=0)
     info = {"goal_source": source, "n_goals": len(goals)}
     seeds = initial_seeds(start, goals, cfg, rng, robot.lower, robot.upper)
+    eligible = np.arange(min(len(goals), cfg.n_seeds))  # the straight lines
+    if init is not None:
+        path = resample_path(init, cfg.n_waypoints)
+        path[0] = start
+        seeds[-1] = np.clip(path, robot.lower, robot.upper)
+        eligible = np.union1d(eligible, [cfg.n_seeds - 1])
+        info["init"] = True
 
     objective = Objective(problem, cfg, model)
     t = {"dtype": model.dtype, "device": model.device}
@@ -440,7 +463,7 @@ def _plan(problem: Problem, cfg: OptimizerConfig, seed: int) -> Trajectory:
             q_np = q.detach().double().cpu().numpy()
             cost_np = total.detach().double().cpu().numpy()
             # the first check judges the straight lines only: a random bump is accepted once optimised
-            cand = np.arange(len(goals)) if it == 0 else None
+            cand = eligible if it == 0 else None
             best = _select(q_np, cost_np, checker, model, T_target, cfg, cand)
             if best is not None:
                 return result(q_np[best], "ok", iterations=it, seed_index=best, cost=float(cost_np[best]), **info)

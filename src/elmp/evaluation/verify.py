@@ -1,0 +1,107 @@
+"""Verification: every result is judged by the mesh checker before anyone calls it a success.
+
+A planner's own opinion (a policy that reached, a classical planner valid under its sphere model)
+is kept as ``planner_success`` / ``planner_reason``; :func:`verify` replaces ``success`` with the
+verdict of the evaluation protocol — the mesh checker after 3x interpolation, environment and
+self collisions, the final TCP within 1 cm and 15° — and adds ``status``
+(:class:`~elmp.types.PlanStatus`), ``verified_by`` and, for a collision, the first colliding
+waypoint and pair. :func:`evaluate` in :mod:`elmp.evaluation.runner` scores with the same
+record, so ``plan`` and ``evaluate`` can never disagree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from elmp.evaluation.collision import check_configurations, interpolate
+from elmp.evaluation.metrics import TrajectoryRecord, evaluate_trajectory
+from elmp.types import PlanStatus, Problem, Trajectory
+
+VERIFIED_BY = "mesh"
+
+#: planners' failure reasons (no path) -> status
+_REASONS = {
+    "start_invalid": PlanStatus.START_INVALID,
+    "goal_invalid": PlanStatus.GOAL_INVALID,
+    "no_goal_configuration": PlanStatus.UNREACHABLE_TARGET,
+    "no_ik_solution": PlanStatus.UNREACHABLE_TARGET,
+    "unreachable_target": PlanStatus.UNREACHABLE_TARGET,
+    "timeout": PlanStatus.TIMEOUT,
+    "no_valid_seed_in_time": PlanStatus.TIMEOUT,
+}
+
+
+def status_of_reason(reason: str | None) -> PlanStatus:
+    """The status of a run without a path, from the planner's reason (anything else: no_solution)."""
+    return _REASONS.get(str(reason), PlanStatus.NO_SOLUTION)
+
+
+def first_collision(problem: Problem, trajectory: Trajectory, record: TrajectoryRecord, checker=None) -> dict | None:
+    """``{"waypoint", "pair", "kind"}`` of the first colliding configuration of a checked path (the
+    waypoint it follows; pair = (body, obstacle name) or (body, body)), or None when it is free."""
+    col = record.collision or {}
+    firsts = [(i, k) for i, k in ((col.get("first_env_index"), "env"), (col.get("first_self_index"), "self"))
+              if i is not None]  # fmt: skip
+    if not firsts:
+        return None
+    index, kind = min(firsts)
+    factor = int(col.get("factor", 3))
+    qi = interpolate(trajectory.configurations, factor)[index : index + 1]
+    _, _, [report] = check_configurations(problem, qi, checker)
+    if kind == "env" and report.env_pairs:
+        body, obstacle = report.env_pairs[0]
+        o = problem.scene.obstacles[obstacle]
+        pair = [body, o.name or f"obstacle[{obstacle}]"]
+    elif report.self_pairs:
+        pair = list(report.self_pairs[0])
+    else:
+        pair = []
+    return {"waypoint": index // factor, "pair": pair, "kind": kind}
+
+
+def status_of_record(record: TrajectoryRecord) -> PlanStatus:
+    if record.success:
+        return PlanStatus.OK
+    if record.env_collision:
+        return PlanStatus.ENV_COLLISION
+    if record.self_collision:
+        return PlanStatus.SELF_COLLISION
+    return PlanStatus.NOT_REACHED
+
+
+def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRecord, checker=None) -> Trajectory:
+    """``trajectory`` with its verified ``success``, ``status``, ``verified_by`` and ``collision``
+    (from ``record``, the mesh-checked :class:`TrajectoryRecord` of this very path); the planner's
+    own verdict moves to ``planner_success`` / ``planner_reason``."""
+    ex = dict(trajectory.extras)
+    if "planner_success" not in ex:  # (verifying twice keeps the planner's first word)
+        ex["planner_success"] = bool(ex.pop("success", False))
+        ex["planner_reason"] = ex.pop("reason", None)
+    else:
+        ex.pop("success", None), ex.pop("reason", None)
+    if not ex.get("has_trajectory", True):
+        status, collision = status_of_reason(ex["planner_reason"]), None
+    else:
+        status = status_of_record(record)
+        collision = first_collision(problem, trajectory, record, checker) if status in (
+            PlanStatus.ENV_COLLISION, PlanStatus.SELF_COLLISION) else None  # fmt: skip
+    ex.update(success=status is PlanStatus.OK, status=status.value, verified_by=VERIFIED_BY)
+    ex["position_error"] = record.position_error_m
+    ex["rotation_error_deg"] = record.orientation_error_deg
+    if collision is not None:
+        ex["collision"] = collision
+    else:
+        ex.pop("collision", None)
+    return dataclasses.replace(trajectory, extras=ex)
+
+
+def verify(problem: Problem, trajectory: Trajectory, checker=None) -> tuple[Trajectory, TrajectoryRecord]:
+    """Mesh-check ``trajectory`` of ``problem`` -> (the trajectory with its verdict, the record)."""
+    planned = trajectory.extras.get("has_trajectory", True)
+    record = evaluate_trajectory(problem, trajectory if planned else None, checker)
+    return with_verdict(problem, trajectory, record, checker), record
+
+
+def verify_many(problems, trajectories, checker=None) -> tuple[list[Trajectory], list[TrajectoryRecord]]:
+    out = [verify(p, t, checker) for p, t in zip(problems, trajectories)]
+    return [t for t, _ in out], [r for _, r in out]

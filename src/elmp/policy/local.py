@@ -1,0 +1,166 @@
+"""The ``local`` policy network: encode what never moves once per problem, per step only what q moves.
+
+PointNet++ over the whole observation cloud (kinds ``elmp``, ``mpinets``, ``bbox``) re-derives,
+at every step, features of a scene that does not change during a trajectory, and re-derives from
+points a robot pose that q and FK state exactly. This network splits the work:
+
+*Once per problem* (:meth:`LocalPolicyNet.context`; per rollout, per BC trajectory):
+
+- **scene tokens**: a set abstraction on the scene cloud alone, centred on its first
+  ``n_tokens`` points (the scene segment is kept in farthest-point order, so these are a
+  farthest-point sample) → token positions ``(B,S,3)`` and features; the features go through the
+  first (linear) layer of the per-neighbour MLP here, once, instead of at every gather;
+- a global scene feature (max over tokens), the tool (a PointNet over its points in the TCP frame,
+  plus its bounding box), the target pose.
+
+*Per step* (:meth:`LocalPolicyNet.step`, differentiable in q):
+
+- **keypoints** placed by FK: the centres of the moving robot collision spheres and the first
+  ``n_tool_keypoints`` tool points (FPS order, TCP frame → world);
+- each keypoint gathers its ``neighbours`` nearest scene tokens (indices found without
+  gradient; flattened index_select, so the backward is an index-add and never materialises an
+  expanded tensor), with the relative position and the clearance ``|rel| − r`` (one linear
+  layer, whose token terms are precomputed per problem) → max over the neighbours → a small
+  per-keypoint feature, plus its nearest clearance;
+- the keypoint features are concatenated in their fixed order (the decoder knows which link is
+  near what), with encodings of ``[q, q_goal, q_goal − q]`` and of the target pose and the
+  current TCP error → MLP decoder (GroupNorm) → Δq × ``action_scale``.
+
+The input is still a point cloud (a depth camera's cloud works as in ``deploy``), the tool enters
+as points, and the whole step is differentiable in q (APG): keypoints come from FK, and the
+relative positions carry the gradient.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from elmp.policy.pointnet2 import SetAbstraction, mlp
+
+
+def nearest_tokens(keys: torch.Tensor, tokens: torch.Tensor, k: int) -> torch.Tensor:
+    """keys (B,K,3), tokens (B,S,3) -> indices (B,K,k) of each key's k nearest tokens (no grad)."""
+    with torch.no_grad():
+        d = torch.cdist(keys.detach(), tokens.detach())
+        return d.topk(min(k, tokens.shape[1]), dim=-1, largest=False).indices
+
+
+def flat_gather(x: torch.Tensor, idx: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+    """x (R,S,C), idx (B,...) long into S, rows (B,) long into R (default arange(B)) ->
+    (B,...,C) = x[rows[b], idx[b, ...]], by one index_select on the flattened ``x`` (its backward
+    is an index-add of the output's size, not a scatter into an expanded copy of ``x``)."""
+    R, S, C = x.shape
+    B = idx.shape[0]
+    if rows is None:
+        rows = torch.arange(B, device=idx.device)
+    flat = (idx + (rows * S).view(B, *([1] * (idx.dim() - 1)))).reshape(-1)
+    return x.reshape(R * S, C).index_select(0, flat).reshape(*idx.shape, C)
+
+
+class LocalPolicyNet(nn.Module):
+    """See the module docstring. ``model`` is the :class:`elmp.robot.model.RobotModel` whose
+    spheres give the keypoints (their link frames and radii are buffers, not weights)."""
+
+    def __init__(self, cfg, model, n_tool: int):
+        super().__init__()
+        self.cfg = cfg
+        moving = ~model.static_spheres
+        t = {"dtype": torch.float32, "device": "cpu"}
+        self.register_buffer("kp_centres", model.sphere_centres[moving].to(**t), persistent=False)
+        self.register_buffer("kp_frame", model.sphere_frame[moving].clone(), persistent=False)
+        self.register_buffer("kp_radius", model.sphere_radii[moving].to(**t), persistent=False)
+        self.tcp_index = int(model.tcp_index)
+        self.n_tool_kp = min(int(cfg.n_tool_keypoints), int(n_tool))
+        self.n_kp = int(moving.sum()) + self.n_tool_kp
+        H, C = int(cfg.kp_hidden), int(cfg.kp_out)
+        self.tokens = SetAbstraction(cfg.n_tokens, cfg.token_radius, cfg.token_k, 0, cfg.token_channels)
+        tc = cfg.token_channels[-1]
+        # the per-neighbour layer  W_f f_token + W_x (x_token − x_key) + w_c clearance  is linear:
+        # the token terms are computed once per problem, W_x x_key once per keypoint and step
+        self.token_proj = nn.Linear(tc, H)
+        self.xyz_proj = nn.Linear(3, H, bias=False)
+        self.clear_w = nn.Parameter(torch.randn(H) * 0.5)
+        self.kp_embed = nn.Parameter(torch.zeros(self.n_kp, H))  # which keypoint (link / tool point)
+        self.kp_out = nn.Sequential(nn.LeakyReLU(0.01), nn.Linear(H, C), nn.LeakyReLU(0.01))
+        self.tool_encoder = mlp([3, *cfg.tool_encoder])
+        dof = cfg.dof
+        self.q_encoder = mlp([dof * (3 if cfg.goal_q else 1), *cfg.q_encoder])
+        self.pose_encoder = mlp([12 + 12, *cfg.pose_encoder])
+        width = self.n_kp * (C + 1) + tc + cfg.tool_encoder[-1] + 7 + cfg.q_encoder[-1] + cfg.pose_encoder[-1]
+        self.decoder = nn.Sequential(mlp([width, *cfg.decoder], norm="group"), nn.Linear(cfg.decoder[-1], dof))
+        self.register_buffer("action_scale", torch.full((dof,), 0.05))
+
+    # ------------------------------------------------------------------ once per problem
+    def context(self, st: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Stacked statics (B,...) -> the per-problem context: token xyz (B,S,3), projected token
+        features (B,S,H), scene / tool features; the statics' own fields ride along."""
+        scene = st["scene"].to(self.kp_radius.dtype)
+        S = min(int(self.cfg.n_tokens), scene.shape[1])
+        centres = torch.arange(S, device=scene.device)
+        txyz, tfeat = self.tokens(scene, None, centres)
+        tool = st["tool_tcp"].to(scene.dtype)
+        has = st["has_tool"].to(scene.dtype)[:, None]
+        tool_f = self.tool_encoder(tool).max(1).values * has
+        out = dict(st)
+        out.update(
+            token_xyz=txyz,
+            token_feat=self.token_proj(tfeat) + self.xyz_proj(txyz),
+            scene_feat=tfeat.max(1).values,
+            tool_feat=torch.cat([tool_f, st["tool_box"].to(scene.dtype)], -1),
+        )
+        return out
+
+    # ------------------------------------------------------------------ per step
+    def keypoints(self, frames: torch.Tensor, ctx: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """frames (B,F,4,4) -> keypoint world positions (B,K,3), radii (B,K) (tool points: 0;
+        without a tool they sit at the TCP and their features are zeroed in :meth:`step`)."""
+        T = frames[:, self.kp_frame]
+        arm = (T[..., :3, :3] @ self.kp_centres[None, :, :, None].to(frames.dtype))[..., 0] + T[..., :3, 3]
+        B = frames.shape[0]
+        r = self.kp_radius.to(frames.dtype).expand(B, -1)
+        if not self.n_tool_kp:
+            return arm, r
+        Tt = frames[:, self.tcp_index]
+        tool = ctx["tool_tcp"][:, : self.n_tool_kp].to(frames.dtype)
+        tool_w = tool @ Tt[:, :3, :3].transpose(1, 2) + Tt[:, None, :3, 3]
+        return torch.cat([arm, tool_w], 1), torch.cat([r, r.new_zeros(B, self.n_tool_kp)], 1)
+
+    def step(self, q: torch.Tensor, frames: torch.Tensor, ctx: dict, q_norm: torch.Tensor,
+             rows: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+        """q (B,dof), frames = FK(q), ctx from :meth:`context` (R rows), q_norm (B,dof) (q in
+        [−1,1]), ``rows`` (B,) the context row of each sample (default: row b for sample b; BC
+        steps many waypoints of few problems) -> Δq (B,dof) radians."""
+        dt = frames.dtype
+        B = q.shape[0]
+        pick = (lambda v: v) if rows is None else (lambda v: v.index_select(0, rows))
+        kp, rad = self.keypoints(frames, {"tool_tcp": pick(ctx["tool_tcp"])})
+        txyz = ctx["token_xyz"].to(dt)
+        idx = nearest_tokens(kp, txyz if rows is None else txyz.index_select(0, rows), self.cfg.neighbours)
+        nxyz = flat_gather(txyz, idx, rows)  # (B,K,k,3)
+        rel = nxyz - kp[:, :, None]
+        clear = rel.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt() - rad[:, :, None, None]
+        h = flat_gather(ctx["token_feat"].to(dt), idx, rows) + clear * self.clear_w.to(dt)  # (B,K,k,H)
+        # max over the neighbours, then the keypoint's own term (constant over them)
+        h = h.max(2).values - self.xyz_proj(kp) + self.kp_embed.to(dt)  # (B,K,H)
+        f = self.kp_out(h)  # (B,K,C)
+        if self.n_tool_kp:
+            has = pick(ctx["has_tool"]).to(dt)
+            mask = torch.ones(B, self.n_kp, 1, dtype=dt, device=q.device)
+            mask[:, -self.n_tool_kp :] = has[:, None, None]
+            f, clear_min = f * mask, clear.amin(2) * mask
+        else:
+            clear_min = clear.amin(2)
+        qn = q_norm
+        if self.cfg.goal_q:
+            gn = pick(ctx["goal_norm"]).to(dt)
+            qn = torch.cat([qn, gn, gn - qn], -1)
+        pose = pick(ctx["pose"]).to(dt)
+        Tt = frames[:, self.tcp_index]
+        R_err = Tt[:, :3, :3].transpose(1, 2) @ pose[:, 3:].reshape(B, 3, 3)
+        tcp_err = torch.cat([pose[:, :3] - Tt[:, :3, 3], R_err.reshape(B, 9)], -1)
+        parts = [
+            f.flatten(1), clear_min.flatten(1), pick(ctx["scene_feat"]).to(dt), pick(ctx["tool_feat"]).to(dt),
+            self.q_encoder(qn), self.pose_encoder(torch.cat([pose, tcp_err], -1)),
+        ]  # fmt: skip
+        return self.decoder(torch.cat(parts, -1)) * self.action_scale

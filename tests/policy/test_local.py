@@ -1,0 +1,129 @@
+"""The ``local`` network: shapes, its gather against a naive one, its gradient in q (finite
+differences, float64), and that encoding once then stepping equals encoding at every step."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from elmp.policy.local import flat_gather, nearest_tokens
+from elmp.policy.networks import NetworkConfig, Policy, build_network
+from elmp.policy.observation import ObservationBuilder, stack_statics
+from elmp.presets import get_preset
+from elmp.problems.sampling import sample_problems
+
+TINY = get_preset("tiny")
+LOCAL = dataclasses.replace(
+    TINY.network("local"), goal_q=True, n_tokens=32, token_k=8, token_radius=0.5, token_channels=(8, 16),
+    kp_hidden=16, kp_out=4, n_tool_keypoints=8, neighbours=4,
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def setup(model):
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
+    net = build_network(LOCAL, builder).double()
+    problems = sample_problems("cubby", 2, seed=3) + sample_problems("tabletop", 1, seed=4, tool="none")
+    st = stack_statics([builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)])
+    st = {k: (v.double() if v.is_floating_point() else v) for k, v in st.items()}
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
+    return Policy(net, builder), st, q
+
+
+def test_flat_gather_equals_indexing():
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3, 10, 5, generator=g)
+    idx = torch.randint(0, 10, (4, 6, 2), generator=g)
+    rows = torch.tensor([2, 0, 0, 1])
+    out = flat_gather(x, idx, rows)
+    for b in range(4):
+        assert torch.equal(out[b], x[rows[b]][idx[b]])
+    assert torch.equal(flat_gather(x, idx[:3]), torch.stack([x[b][idx[b]] for b in range(3)]))
+
+
+def test_nearest_tokens_are_the_nearest():
+    g = torch.Generator().manual_seed(1)
+    keys, toks = torch.randn(2, 5, 3, generator=g), torch.randn(2, 40, 3, generator=g)
+    idx = nearest_tokens(keys, toks, 3)
+    d = torch.cdist(keys, toks)
+    for b in range(2):
+        for i in range(5):
+            assert set(idx[b, i].tolist()) == set(d[b, i].argsort()[:3].tolist())
+
+
+def test_shapes_and_keypoints(setup, model):
+    policy, st, q = setup
+    ctx = policy.context(st)
+    assert ctx["token_xyz"].shape == (3, LOCAL.n_tokens, 3)
+    assert ctx["token_feat"].shape == (3, LOCAL.n_tokens, LOCAL.kp_hidden)
+    frames = model.frames(q)
+    delta = policy.step(q, frames, ctx)
+    assert delta.shape == (3, 7) and torch.isfinite(delta).all()
+    kp, r = policy.net.keypoints(frames, ctx)
+    n_arm = int((~model.static_spheres).sum())
+    assert kp.shape == (3, n_arm + LOCAL.n_tool_keypoints, 3)
+    # the arm keypoints are the moving collision spheres' centres
+    centres = model.robot_sphere_centres(frames)[:, ~model.static_spheres]
+    assert torch.allclose(kp[:, :n_arm], centres) and torch.all(r[:, n_arm:] == 0)
+
+
+def test_gradient_reaches_every_parameter(setup, model):
+    policy, st, q = setup
+    ctx = policy.context(st)
+    policy.step(q, model.frames(q), ctx).square().sum().backward()
+    for name, p in policy.net.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, f"no gradient reaches {name}"
+    policy.net.zero_grad()
+
+
+def test_encoding_once_equals_encoding_every_step(setup, model):
+    policy, st, q = setup
+    ctx = policy.context(st)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        q = q + torch.as_tensor(rng.normal(0, 0.05, q.shape))
+        frames = model.frames(q)
+        assert torch.equal(policy.step(q, frames, ctx), policy.step(q, frames, policy.context(st)))
+
+
+def test_rows_select_the_context_of_each_sample(setup, model):
+    """BC's trajectory batches: samples pointing at context rows == one context row per sample."""
+    policy, st, q = setup
+    rows = torch.tensor([0, 0, 2, 1, 2])
+    qs = q[rows] + 0.01
+    frames = model.frames(qs)
+    a = policy.step(qs, frames, policy.context(st), rows)
+    b = policy.step(qs, frames, policy.context({k: v[rows] for k, v in st.items()}))
+    assert torch.allclose(a, b, atol=1e-12)
+
+
+def test_gradient_in_q_matches_finite_differences(setup, model):
+    policy, st, q = setup
+    ctx = policy.context(st)
+    q = q.clone().requires_grad_(True)
+    w = torch.randn(3, 7, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+
+    def f(x):
+        return (policy.step(x, model.frames(x), ctx) * w).sum()
+
+    f(q).backward()
+    eps = 1e-6
+    num = torch.zeros_like(q)
+    with torch.no_grad():
+        for b in range(3):
+            for j in range(7):
+                e = torch.zeros_like(q)
+                e[b, j] = eps
+                num[b, j] = (f(q + e) - f(q - e)) / (2 * eps)
+    # nearest-token indices are piecewise constant; a small step stays inside one piece
+    assert torch.allclose(q.grad, num, rtol=1e-4, atol=1e-7), (q.grad - num).abs().max()
+
+
+def test_config_round_trip():
+    d = LOCAL.to_dict()
+    assert NetworkConfig.from_dict(d) == LOCAL
+    old = {k: v for k, v in d.items() if k not in ("n_tokens", "token_channels")}  # a checkpoint before kind local
+    assert NetworkConfig.from_dict(old).n_tokens == NetworkConfig().n_tokens
