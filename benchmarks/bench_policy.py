@@ -1,15 +1,25 @@
-"""Policy cost per preset: batch-1 step latency beside a dense matmul of the same FLOP count,
+"""Policy cost: the ``local`` kind against the PointNet++ ``elmp`` kind, then per-preset details.
+
+Part 1 (always): both kinds at the ``cpu`` preset with goal conditioning, in this run —
+BC training samples/s (the ``train_bc`` step: observation / context, forward, BC loss, backward,
+Adam; ``elmp`` on batches of 64 random waypoints, ``local`` on batches of 8 whole 50-waypoint
+trajectories), APG seconds per iteration (the ``apg_rollout`` of ``train_apg``: batch 16,
+horizon 69, backward), the batch-1 policy step (FK + step) and the cold start (query → first
+action: observation constants, encoding, first step), each as a ratio local / elmp.
+
+Part 2 (``--detail``): per preset, the batch-1 step beside a dense matmul of the same FLOP count,
 training samples/s (fp32 vs bf16 autocast), and what precomputed FPS prefixes save.
 
 Everything is measured in this run on this machine; ratios, not absolute numbers, are the
 point (our machines are noisy). Run:
 
-    python benchmarks/bench_policy.py [--presets cpu paper] [--repeats 20] [--threads 2]
+    python benchmarks/bench_policy.py [--threads 1] [--apg-iterations 2] [--detail --presets cpu paper]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 
 import numpy as np
@@ -34,14 +44,135 @@ def matmul_of(flops: float):
     return (lambda: a @ b), 2 * n**3
 
 
+def compare(args) -> None:
+    """Part 1: local vs elmp (see the module docstring)."""
+    import dataclasses
+
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.networks import Policy, build_network
+    from elmp.policy.observation import ObservationBuilder, stack_statics
+    from elmp.policy.rollout import target_matrices
+    from elmp.presets import get_preset
+    from elmp.problems.sampling import sample_problems
+    from elmp.robot.model import robot_model
+    from elmp.training.apg import APGLossWeights, apg_rollout
+    from elmp.training.bc import trajectory_steps
+    from elmp.training.losses import bc_loss
+
+    model = robot_model()
+    p = get_preset("cpu")
+    problems = sample_problems("cubby", 8, seed=9500) + sample_problems("tabletop", 8, seed=9501)
+    rows = {}
+    for kind in ("elmp", "local"):
+        torch.manual_seed(0)
+        cfg = dataclasses.replace(p.network(kind), goal_q=True)
+        builder = ObservationBuilder(model, p.observation, goal_q=True)
+        net = build_network(cfg, builder)
+        policy = Policy(net, builder)
+        rng = np.random.default_rng(0)
+        statics = [builder.statics(q, rng) for q in problems]
+        st = stack_statics(statics)
+        starts = torch.as_tensor(np.stack([q.start for q in problems]), dtype=torch.float32)
+        goals = st["goal_q"].float()
+        s_ = torch.linspace(0, 1, 50)[None, :, None]
+        traj = (1 - s_) * starts[:, None] + s_ * goals[:, None]  # (16, 50, 7) straight-line "experts"
+        opt = torch.optim.Adam(net.parameters(), lr=1e-4)
+
+        if kind == "local":
+            n_traj = p.bc_traj_batch_size
+
+            counter = itertools.count()
+
+            def bc_step():
+                i = next(counter)
+                idx = torch.arange(n_traj) + (i % 2) * n_traj
+                r, t = trajectory_steps(n_traj, 49, 49, 0, i)
+                k = idx[r]
+                q, qn = traj[k, t], traj[k, t + 1]
+                ctx = policy.context({n: v[idx] for n, v in st.items()})
+                delta = policy.step(q, model.frames(q), ctx, r)
+                return q, delta, qn, st["tool_spheres"][k]
+
+            samples = n_traj * 49
+        else:
+            bs = p.bc_batch_size
+            g = torch.Generator().manual_seed(0)
+
+            def bc_step():
+                k, t = torch.randint(0, 16, (bs,), generator=g), torch.randint(0, 49, (bs,), generator=g)
+                q, qn = traj[k, t], traj[k, t + 1]
+                sub = {n: v[k] for n, v in st.items()}
+                delta = policy.step(q, model.frames(q), sub)
+                return q, delta, qn, sub["tool_spheres"]
+
+            samples = bs
+
+        def train_step():
+            q, delta, qn, ts = bc_step()
+            loss = bc_loss(model, q, delta, qn, ts)["loss"]
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
+        t_bc = timeit(train_step, args.train_batches, warmup=1)
+        scenes = pack_scenes([q.scene for q in problems])
+        T_target = target_matrices(problems)
+        w = APGLossWeights()
+
+        def apg_iteration():
+            r = apg_rollout(net, builder, starts, st, scenes, T_target, 69, w)
+            opt.zero_grad()
+            r.loss.backward()
+            opt.step()
+
+        t_apg = timeit(apg_iteration, args.apg_iterations, warmup=0)
+        st1 = stack_statics([statics[0]])
+        q1 = starts[:1]
+        with torch.no_grad():
+            ctx1 = policy.context(st1)
+            t_step = timeit(lambda: policy.step(q1, model.frames(q1), ctx1), args.repeats)
+
+            def cold():  # query -> first action: constants (scene and target points, goal IK), encoding, step
+                s1 = stack_statics([builder.statics(problems[0], np.random.default_rng(1))])
+                return policy.step(q1, model.frames(q1), policy.context(s1))
+
+            t_cold = timeit(cold, args.repeats)
+            t_statics = timeit(lambda: builder.statics(problems[0], np.random.default_rng(1)), args.repeats)
+            t_ctx = timeit(lambda: policy.context(st1), args.repeats)
+        rows[kind] = {"bc": samples / t_bc, "apg": t_apg, "step": t_step, "cold": t_cold, "statics": t_statics,
+                      "context": t_ctx, "params": sum(x.numel() for x in net.parameters())}  # fmt: skip
+    a, b = rows["elmp"], rows["local"]
+
+    def ms(key):
+        return f"{1e3 * a[key]:20.2f}{1e3 * b[key]:14.2f}{a[key] / b[key]:15.1f}x faster"
+
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s); cpu preset, goal-conditioned")
+    print(f"{'':28s}{'elmp (PointNet++)':>20s}{'local':>14s}{'local / elmp':>16s}")
+    print(f"{'parameters (M)':28s}{a['params'] / 1e6:20.2f}{b['params'] / 1e6:14.2f}")
+    print(f"{'BC samples/s':28s}{a['bc']:20.0f}{b['bc']:14.0f}{b['bc'] / a['bc']:15.1f}x")
+    print(f"{'APG s/iteration (16 x 69)':28s}{a['apg']:20.2f}{b['apg']:14.2f}{a['apg'] / b['apg']:15.1f}x faster")
+    print(f"{'batch-1 step (ms)':28s}{ms('step')}")
+    print(f"{'cold start (ms)':28s}{ms('cold')}")
+    print(f"{'  of which constants (ms)':28s}{1e3 * a['statics']:20.2f}{1e3 * b['statics']:14.2f}")
+    print(f"{'  of which encoding (ms)':28s}{'-':>20s}{1e3 * b['context']:14.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--presets", nargs="+", default=["cpu", "paper"])
     ap.add_argument("--repeats", type=int, default=20)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--train-batches", type=int, default=5)
+    ap.add_argument("--apg-iterations", type=int, default=2)
+    ap.add_argument("--detail", action="store_true", help="also the per-preset details (part 2)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    compare(args)
+    if args.detail:
+        detail(args)
+
+
+def detail(args):
 
     from elmp.policy.networks import PolicyNet, ball_query_cost, count_parameters, flops_per_step
     from elmp.policy.observation import ObservationBuilder, stack_statics

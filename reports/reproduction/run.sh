@@ -84,7 +84,7 @@ sys.exit(0 if done == torch.load(sys.argv[2], map_location="cpu", weights_only=F
 EOF
   fi
   say "evaluate $name"
-  elmp evaluate --problems "$problems" --checkpoint "$ck" --batch-size 16 --threads "$T" \
+  elmp evaluate --problems "$problems" --planner policy --checkpoint "$ck" --batch-size 16 --threads "$T" \
     --json "$M/$name.json" --records "$M/$name.records.jsonl" --quiet
 }
 

@@ -95,19 +95,22 @@ def test_optimizer_plan_and_evaluate(files, capsys):
 def test_policy_plan_and_evaluate(files, capsys):
     d = files
     ck, out, m = str(d / "tiny.pt"), d / "pol.json", d / "pol-metrics.json"
-    argv = ["--problems", str(d / "p.json"), "--checkpoint", ck, "--max-steps", "8", "--quiet", "--threads", "1"]
-    assert main(["plan", *argv, "--out", str(out)]) == 0
+    argv = ["--problems", str(d / "p.json"), "--planner", "policy", "--checkpoint", ck, "--max-steps", "8", "--quiet",
+            "--threads", "1"]  # fmt: skip
+    assert main(["plan", *argv, "--out", str(out)]) == 3  # written; an untrained policy reaches nothing in 8 steps
     docs = json.loads(out.read_text())
     assert isinstance(docs, list) and len(docs) == N_PROBLEMS
     trajs = load_trajectories(str(out))
     for t, raw in zip(trajs, docs):
+        assert raw["success"] is False and raw["status"] in ("not_reached", "env_collision", "self_collision")
+        assert raw["verified_by"] == "mesh" and raw["planner_success"] is False and raw["planner_reason"] == "step_cap"
         assert t.planner == "elmp-init" and t.dt == 0.08
         assert len(t.configurations) == t.extras["steps"] + 1 <= 9
         np.testing.assert_array_equal(t.configurations, np.asarray(raw["configurations"]))
         # per problem: query → first action (observation included) is part of the rollout
         assert 0 < t.first_action_time_s < t.planning_time_s
         assert t.extras["batch_size"] == 1
-    assert main(["evaluate", *argv, "--json", str(m)]) == 0
+    assert main(["evaluate", *argv, "--json", str(m)]) == 3
     doc = json.loads(m.read_text())
     check_metrics_schema(doc, N_PROBLEMS, {"tabletop"})
     assert doc["planner_kind"] == "reactive" and doc["n_with_trajectory"] == N_PROBLEMS  # always scored
@@ -147,10 +150,11 @@ def test_rrtconnect_through_spawn_workers(files):
     records, trajs = evaluate(problems + [bad], planner, seed=0)
     assert [t.extras["goal_source"] for t in trajs] == ["problem", "ik", "problem"]
     t, r = trajs.pop(), records.pop()
-    assert not t.extras["success"] and not t.extras["has_trajectory"] and t.extras["reason"] == "goal_invalid"
+    assert not t.extras["success"] and not t.extras["has_trajectory"] and t.extras["planner_reason"] == "goal_invalid"
+    assert t.extras["status"] == "goal_invalid"
     assert t.configurations.shape == (1, 7) and not r.has_trajectory and not r.success
     for prob, t, r in zip(problems, trajs, records):
-        assert t.extras["success"] and t.extras["ompl_planner"] == "rrtconnect", t.extras
+        assert t.extras["success"] and t.extras["status"] == "ok" and t.extras["ompl_planner"] == "rrtconnect", t.extras
         assert t.configurations.shape == (50, 7)
         np.testing.assert_allclose(t.configurations[0], prob.start, atol=1e-6)
         assert r.has_trajectory and r.solution_time_s == t.planning_time_s == t.first_action_time_s > 0
@@ -168,9 +172,11 @@ def test_get_planner_names_and_errors(files):
         get_planner(str(files / "missing.pt"))
     with pytest.raises(InputError, match="planner"):
         get_planner("rrtstar")
-    with pytest.raises(InputError, match="not both"):
+    with pytest.raises(InputError, match="takes no checkpoint"):
         get_planner("mpc", checkpoint=str(files / "tiny.pt"))
-    assert get_planner().kind == "reactive"  # the shipped model
+    assert get_planner().name == "hybrid" and get_planner().kind == "global"  # the default, on the shipped model
+    assert get_planner(checkpoint=str(files / "tiny.pt")).name == "elmp-init"  # a checkpoint alone: the policy
+    assert set(PLANNER_NAMES) >= {"hybrid", "policy"} and get_planner("policy").kind == "reactive"
     with pytest.raises(InputError, match="workers"):
         get_planner("rrtconnect", workers=0)
     with pytest.raises(InputError, match="time_limit"):
@@ -182,7 +188,8 @@ def test_get_planner_names_and_errors(files):
     [
         ("evaluate", ["--planner", "rrtstar"], "--planner"),
         ("plan", ["--planner", "rrtstar"], "--planner"),
-        ("evaluate", ["--planner", "optimizer", "--checkpoint", "CK"], "--checkpoint/--planner"),
+        ("evaluate", ["--planner", "optimizer", "--checkpoint", "CK"], "--checkpoint"),
+        ("plan", ["--planner", "hybrid", "--batch-size", "2"], "--batch-size"),
         ("plan", ["--planner", "optimizer", "--index", "7"], "--index"),
         ("plan", ["--planner", "optimizer", "--index", "-1"], "--index"),
         ("evaluate", ["--checkpoint", "missing.pt"], "--checkpoint"),

@@ -182,7 +182,8 @@ def test_trajectory_steps_are_a_seeded_subset():
     assert rows_.tolist() == [i for i in range(3) for _ in range(49)] and t.tolist() == list(range(49)) * 3
     rows_, t = trajectory_steps(3, 49, 5, 0, 7)
     assert len(t) == 15 and all(len(set(t[i * 5 : (i + 1) * 5].tolist())) == 5 for i in range(3))
-    assert torch.equal(t, trajectory_steps(3, 49, 5, 0, 7)[1]) and not torch.equal(t, trajectory_steps(3, 49, 5, 0, 8)[1])
+    assert torch.equal(t, trajectory_steps(3, 49, 5, 0, 7)[1])
+    assert not torch.equal(t, trajectory_steps(3, 49, 5, 0, 8)[1])
 
 
 def test_ddp_local_kind_averages_gradients(generated, tmp_path):

@@ -104,6 +104,8 @@ class TrajectoryCollision:
     self_pairs: tuple[tuple[str, str], ...] = ()  # distinct (body, body)
     n_env_configurations: int = 0
     n_self_configurations: int = 0
+    first_env_pair: tuple[str, int] | None = None  # (body, obstacle index) at first_env_index
+    first_self_pair: tuple[str, str] | None = None  # (body, body) at first_self_index
 
     @property
     def free(self) -> bool:
@@ -144,6 +146,8 @@ class TrajectoryCollision:
             "n_self_configurations": int(self.n_self_configurations),
             "env_pairs": [[b, int(o)] for b, o in self.env_pairs],
             "self_pairs": [[a, b] for a, b in self.self_pairs],
+            "first_env_pair": None if (fe := self.first_env_pair) is None else [fe[0], int(fe[1])],
+            "first_self_pair": None if self.first_self_pair is None else list(self.first_self_pair),
             "tool_collision": bool(self.tool),
         }
 
@@ -163,7 +167,10 @@ class TrajectoryCollision:
             self_pairs=tuple((str(a), str(b)) for a, b in d.get("self_pairs", [])),
             n_env_configurations=int(d.get("n_env_configurations", 0)),
             n_self_configurations=int(d.get("n_self_configurations", 0)),
-        )
+            first_env_pair=None if d.get("first_env_pair") is None else (str(d["first_env_pair"][0]),
+                                                                         int(d["first_env_pair"][1])),
+            first_self_pair=None if d.get("first_self_pair") is None else tuple(map(str, d["first_self_pair"])),
+        )  # fmt: skip
 
 
 def check_configurations(problem, qs, checker=None) -> tuple[np.ndarray, np.ndarray, list]:
@@ -217,6 +224,8 @@ def check_trajectory(problem, configs, checker=None, factor: int = INTERPOLATION
     env, slf, reports = check_configurations(problem, qi, checker)
     env_pairs = sorted({p for r in reports for p in r.env_pairs})
     self_pairs = sorted({tuple(p) for r in reports for p in r.self_pairs})
+    i_env = int(np.argmax(env)) if env.any() else None
+    i_self = int(np.argmax(slf)) if slf.any() else None
     return TrajectoryCollision(
         env=bool(env.any()),
         self=bool(slf.any()),
@@ -228,7 +237,10 @@ def check_trajectory(problem, configs, checker=None, factor: int = INTERPOLATION
         self_pairs=tuple(self_pairs),
         n_env_configurations=int(env.sum()),
         n_self_configurations=int(slf.sum()),
-    )
+        first_env_pair=tuple(reports[i_env].env_pairs[0]) if i_env is not None and reports[i_env].env_pairs else None,
+        first_self_pair=tuple(reports[i_self].self_pairs[0]) if i_self is not None and reports[i_self].self_pairs
+        else None,
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- pybullet

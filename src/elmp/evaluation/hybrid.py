@@ -30,7 +30,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from elmp.errors import InputError
 from elmp.evaluation.planners import GLOBAL, Planner, _as_problems, _check_workers, _indices, no_trajectory, task_seed

@@ -12,7 +12,8 @@ checking stage runs with one torch thread by default and after one untimed warm-
 ``INTERFACES.md`` (every interface key, overall and under ``"by_env"``) plus extras: ``format``,
 ``planner``, ``planner_kind``, ``planner_config``, ``problems``, ``seed``, ``throughput``,
 ``by_hardness`` (``"standard"`` / ``"hard"`` groups, for Table III), ``planner_reasons`` (the
-planners' own outcome counts), ``heldout_fraction`` (share of problems whose ids carry a
+planners' own outcome counts), ``statuses`` (the verified statuses), ``stages`` (hybrid: what
+each stage solved and how fast), ``heldout_fraction`` (share of problems whose ids carry a
 held-out seed) and ``n_training_seed_problems`` (sampled problems whose seed is *not* held out;
 imported problems carry no seed and count in neither).
 """
@@ -163,7 +164,7 @@ def evaluate(
         from elmp.evaluation.verify import with_verdict
 
         # each trajectory carries the verdict of its record: plan and evaluate never disagree
-        trajectories = [with_verdict(p, tr, r, checker) for p, tr, r in zip(problems, trajectories, records)]
+        trajectories = [with_verdict(p, tr, r) for p, tr, r in zip(problems, trajectories, records)]
     timing = {
         "n": n,
         "plan_wall_s": t_plan,
@@ -181,7 +182,9 @@ def evaluate(
 def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int = 0) -> dict:
     """The metrics file of ``INTERFACES.md`` for an evaluation (see the module docstring)."""
     doc = aggregate(ev.records, by_env=True)
-    reasons = Counter(str(t.extras.get("reason", "unknown")).split(":")[0] for t in ev.trajectories)
+    reasons = Counter(str(t.extras.get("planner_reason", t.extras.get("reason", "unknown"))).split(":")[0]
+                      for t in ev.trajectories)  # fmt: skip
+    statuses = Counter(str(t.extras.get("status", "unverified")) for t in ev.trajectories)
     doc.update(
         format=METRICS_FORMAT,
         planner=ev.planner,
@@ -192,9 +195,27 @@ def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int
         throughput=ev.timing,
         by_hardness=_by_hardness(ev.records),
         planner_reasons=dict(reasons.most_common()),
+        statuses=dict(statuses.most_common()),
+        stages=_stages(ev.trajectories),
         **_provenance(ev.records),
     )
     return doc
+
+
+def _stages(trajectories) -> dict | None:
+    """For a planner with stages (hybrid): per stage the share of problems it solved and the
+    median / p95 solution time of those problems; None for single-stage planners."""
+    if not any("stage" in t.extras for t in trajectories):
+        return None
+    n = len(trajectories)
+    out = {}
+    for name in sorted({str(t.extras.get("stage")) for t in trajectories}):
+        ts = [t.planning_time_s for t in trajectories if str(t.extras.get("stage")) == name
+              and t.planning_time_s is not None]  # fmt: skip
+        k = sum(str(t.extras.get("stage")) == name for t in trajectories)
+        out[name] = {"n": k, "share": k / n, "median_time_s": float(np.median(ts)) if ts else None,
+                     "p95_time_s": float(np.percentile(ts, 95)) if ts else None}  # fmt: skip
+    return out
 
 
 def _by_hardness(records) -> dict:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 
-from elmp.evaluation.collision import check_configurations, interpolate
 from elmp.evaluation.metrics import TrajectoryRecord, evaluate_trajectory
 from elmp.types import PlanStatus, Problem, Trajectory
 
@@ -36,7 +35,7 @@ def status_of_reason(reason: str | None) -> PlanStatus:
     return _REASONS.get(str(reason), PlanStatus.NO_SOLUTION)
 
 
-def first_collision(problem: Problem, trajectory: Trajectory, record: TrajectoryRecord, checker=None) -> dict | None:
+def first_collision(problem: Problem, record: TrajectoryRecord) -> dict | None:
     """``{"waypoint", "pair", "kind"}`` of the first colliding configuration of a checked path (the
     waypoint it follows; pair = (body, obstacle name) or (body, body)), or None when it is free."""
     col = record.collision or {}
@@ -45,18 +44,11 @@ def first_collision(problem: Problem, trajectory: Trajectory, record: Trajectory
     if not firsts:
         return None
     index, kind = min(firsts)
-    factor = int(col.get("factor", 3))
-    qi = interpolate(trajectory.configurations, factor)[index : index + 1]
-    _, _, [report] = check_configurations(problem, qi, checker)
-    if kind == "env" and report.env_pairs:
-        body, obstacle = report.env_pairs[0]
-        o = problem.scene.obstacles[obstacle]
-        pair = [body, o.name or f"obstacle[{obstacle}]"]
-    elif report.self_pairs:
-        pair = list(report.self_pairs[0])
-    else:
-        pair = []
-    return {"waypoint": index // factor, "pair": pair, "kind": kind}
+    pair = col.get(f"first_{kind}_pair") or []
+    if kind == "env" and pair:
+        body, obstacle = pair
+        pair = [body, problem.scene.obstacles[int(obstacle)].name or f"obstacle[{obstacle}]"]
+    return {"waypoint": index // int(col.get("factor", 3)), "pair": list(pair), "kind": kind}
 
 
 def status_of_record(record: TrajectoryRecord) -> PlanStatus:
@@ -69,7 +61,7 @@ def status_of_record(record: TrajectoryRecord) -> PlanStatus:
     return PlanStatus.NOT_REACHED
 
 
-def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRecord, checker=None) -> Trajectory:
+def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRecord) -> Trajectory:
     """``trajectory`` with its verified ``success``, ``status``, ``verified_by`` and ``collision``
     (from ``record``, the mesh-checked :class:`TrajectoryRecord` of this very path); the planner's
     own verdict moves to ``planner_success`` / ``planner_reason``."""
@@ -83,7 +75,7 @@ def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRec
         status, collision = status_of_reason(ex["planner_reason"]), None
     else:
         status = status_of_record(record)
-        collision = first_collision(problem, trajectory, record, checker) if status in (
+        collision = first_collision(problem, record) if status in (
             PlanStatus.ENV_COLLISION, PlanStatus.SELF_COLLISION) else None  # fmt: skip
     ex.update(success=status is PlanStatus.OK, status=status.value, verified_by=VERIFIED_BY)
     ex["position_error"] = record.position_error_m
@@ -99,9 +91,4 @@ def verify(problem: Problem, trajectory: Trajectory, checker=None) -> tuple[Traj
     """Mesh-check ``trajectory`` of ``problem`` -> (the trajectory with its verdict, the record)."""
     planned = trajectory.extras.get("has_trajectory", True)
     record = evaluate_trajectory(problem, trajectory if planned else None, checker)
-    return with_verdict(problem, trajectory, record, checker), record
-
-
-def verify_many(problems, trajectories, checker=None) -> tuple[list[Trajectory], list[TrajectoryRecord]]:
-    out = [verify(p, t, checker) for p, t in zip(problems, trajectories)]
-    return [t for t, _ in out], [r for _, r in out]
+    return with_verdict(problem, trajectory, record), record

@@ -184,8 +184,3 @@ def scene_sdf(points: torch.Tensor, packed: PackedScenes) -> torch.Tensor:
     if points.shape[0] != packed.batch_size:
         raise ValueError(f"{points.shape[0]} point rows for {packed.batch_size} scenes")
     return primitive_distances(points, packed).amin(dim=-1)
-
-
-def spheres_scene_distance(centres: torch.Tensor, radii: torch.Tensor, packed: PackedScenes) -> torch.Tensor:
-    """Signed distance of spheres to the scene: centres (B,M,3), radii (B,M) or (M,) -> (B,M)."""
-    return scene_sdf(centres, packed) - radii

@@ -9,7 +9,6 @@ Conventions, stated once for the whole package:
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 # ----------------------------------------------------------------------------- numpy
 
@@ -104,45 +103,3 @@ def rotation_angle_between_np(R_a, R_b) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- torch
-
-
-def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
-    """q (..., 4) wxyz -> (..., 3, 3). Normalises, differentiable."""
-    q = q / q.norm(dim=-1, keepdim=True)
-    w, x, y, z = q.unbind(-1)
-    R = torch.stack(
-        [
-            1 - 2 * (y * y + z * z),
-            2 * (x * y - w * z),
-            2 * (x * z + w * y),
-            2 * (x * y + w * z),
-            1 - 2 * (x * x + z * z),
-            2 * (y * z - w * x),
-            2 * (x * z - w * y),
-            2 * (y * z + w * x),
-            1 - 2 * (x * x + y * y),
-        ],
-        dim=-1,
-    )
-    return R.reshape(q.shape[:-1] + (3, 3))
-
-
-def transform_points(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """T (..., 4, 4), points (..., K, 3) -> (..., K, 3)."""
-    return points @ T[..., :3, :3].transpose(-1, -2) + T[..., None, :3, 3]
-
-
-def invert_transform(T: torch.Tensor) -> torch.Tensor:
-    """T (..., 4, 4) rigid -> T^-1 (..., 4, 4)."""
-    Rt = T[..., :3, :3].transpose(-1, -2)
-    t = -(Rt @ T[..., :3, 3:4])
-    bottom = torch.zeros_like(T[..., 3:, :])
-    bottom[..., 3] = 1
-    return torch.cat([torch.cat([Rt, t], dim=-1), bottom], dim=-2)
-
-
-def rotation_angle_between(R_a: torch.Tensor, R_b: torch.Tensor) -> torch.Tensor:
-    """Geodesic angle (rad) between (...,3,3) rotations."""
-    R = R_a.transpose(-1, -2) @ R_b
-    c = (R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0
-    return torch.arccos(c.clamp(-1.0, 1.0))

@@ -220,11 +220,6 @@ class Policy:
         st = ctx if rows is None else {k: v.index_select(0, rows) for k, v in ctx.items()}
         return self.net(self.builder.build(q, frames, st))
 
-    @torch.no_grad()
-    def act(self, q: torch.Tensor, ctx: dict) -> torch.Tensor:
-        """Δq at q (no gradient): FK, then :meth:`step`."""
-        return self.step(q, self.model.frames(q), ctx)
-
 
 def set_action_scale(net: PolicyNet, deltas: np.ndarray) -> None:
     """Per-joint std of expert increments (K, dof) → net.action_scale (floored at 1e-3 rad)."""

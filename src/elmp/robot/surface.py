@@ -97,8 +97,3 @@ class RobotSurface:
         return np.concatenate(
             [transform_points_np(T_tcp_world @ F[self._frame[k]], self.local[k][:c]) for k, c in zip(links, counts)]
         )
-
-
-def tool_points_world(T_world_tcp: torch.Tensor, tool_points_tcp: torch.Tensor) -> torch.Tensor:
-    """T_world_tcp (B,4,4), tool points (B,n,3) in the TCP frame -> (B,n,3) world."""
-    return tool_points_tcp @ T_world_tcp[:, :3, :3].transpose(1, 2) + T_world_tcp[:, None, :3, 3]

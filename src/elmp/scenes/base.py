@@ -242,19 +242,6 @@ def intersects_keepout(p: Primitive, margin: float = 0.0) -> bool:
     return obb_intersects_aabb(c, R, h, lo, hi)
 
 
-def any_in_keepout(prims: Sequence[Primitive], margin: float = KEEPOUT_MARGIN) -> bool:
-    return any(intersects_keepout(p, margin) for p in prims)
-
-
-def rect_clear_of_keepout(frame: YawFrame, lo_xy, hi_xy, margin: float = KEEPOUT_MARGIN) -> bool:
-    """2-D test: the rectangle [lo_xy, hi_xy] of ``frame`` misses the keep-out square."""
-    lo_xy, hi_xy = np.asarray(lo_xy, dtype=np.float64), np.asarray(hi_xy, dtype=np.float64)
-    c = frame.point(np.r_[(lo_xy + hi_xy) / 2, 0.0])
-    h = np.r_[(hi_xy - lo_xy) / 2, 1.0]
-    m = KEEPOUT_HALF_XY + margin
-    return not obb_intersects_aabb(c, frame.R, h, [-m, -m, c[2] - 1], [m, m, c[2] + 1])
-
-
 @dataclass(frozen=True)
 class Part:
     """A primitive given in a furniture frame, before the furniture is placed.
@@ -323,11 +310,6 @@ class _PartArrays:
         d_xy = np.hypot(c[:, 0] - q[:, 0], c[:, 1] - q[:, 1])
         round_hit = np.where(self.sphere, np.linalg.norm(c - q, axis=1) <= hx, (d_xy <= hx) & (c[:, 2] - hz <= top))
         return not bool(np.any(np.where(self.round, round_hit, box_hit)))
-
-
-def parts_clear_of_keepout(parts: Sequence[Part], F: YawFrame, margin: float = KEEPOUT_MARGIN) -> bool:
-    """Whether none of ``parts``, placed by ``F``, enters the keep-out box grown by ``margin``."""
-    return _PartArrays(parts).clear(F, margin)
 
 
 def place_parts(

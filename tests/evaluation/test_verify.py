@@ -1,0 +1,75 @@
+"""Verification: a planner's "success" is never the file's success — the mesh checker decides, and
+every status (ok, collisions with their first waypoint and pair, not reached, no path) is right."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from elmp.errors import InputError
+from elmp.evaluation.verify import status_of_reason, verify
+from elmp.types import PlanStatus, Trajectory
+
+
+def claimed(q, **extras) -> Trajectory:
+    """A trajectory whose planner claims success (as the policy did for colliding paths)."""
+    return Trajectory("v-0", np.asarray(q, dtype=np.float64), planner="test",
+                      extras={"success": True, "reason": "ok", "has_trajectory": True, **extras})  # fmt: skip
+
+
+def test_a_free_path_that_reaches_is_ok(h):
+    tr, rec = verify(h.problem(), claimed(h.line(h.Q0, h.Q1)))
+    assert tr.extras["success"] is True and tr.extras["status"] == "ok" and tr.status is PlanStatus.OK
+    assert tr.extras["verified_by"] == "mesh" and tr.extras["planner_success"] is True and "collision" not in tr.extras
+    assert rec.success and tr.extras["position_error"] < 1e-6
+
+
+def test_a_colliding_path_is_never_a_success(h):
+    mid = (h.Q0 + h.Q1) / 2
+    p = h.problem([h.wall_at(mid, "shelf_top")])
+    tr, _ = verify(p, claimed(h.line(h.Q0, h.Q1)))
+    assert tr.extras["success"] is False and tr.extras["status"] == "env_collision"
+    assert tr.extras["planner_success"] is True  # the planner's opinion is kept, apart
+    col = tr.extras["collision"]
+    assert 0 < col["waypoint"] < 19 and col["pair"][1] == "shelf_top" and col["kind"] == "env"
+    # the first collision lies at or after waypoint w, before w + 1: the path up to w is free
+    # before it, the path up to w + 1 is not
+    from elmp.evaluation.collision import check_trajectory
+
+    assert check_trajectory(p, h.line(h.Q0, h.Q1)[: col["waypoint"]]).free
+    assert not check_trajectory(p, h.line(h.Q0, h.Q1)[: col["waypoint"] + 2]).free
+
+
+def test_self_collision_and_not_reached(h):
+    from elmp.robot.mesh_checker import mesh_checker
+
+    c = mesh_checker()
+    rng = np.random.default_rng(0)  # the first of a fixed random sequence that collides with itself
+    folded = next(q for q in rng.uniform(c.robot.lower, c.robot.upper, (500, 7))
+                  if c.check(q, h.problem().scene, None).self)  # fmt: skip
+    tr, _ = verify(h.problem(), claimed(h.line(h.Q0, folded)))
+    assert tr.extras["status"] == "self_collision" and tr.extras["collision"]["kind"] == "self"
+    tr, _ = verify(h.problem(), claimed(h.line(h.Q0, (h.Q0 + h.Q1) / 2)))
+    assert tr.extras["status"] == "not_reached" and tr.extras["success"] is False
+
+
+def test_runs_without_a_path_keep_the_reason_as_status(h):
+    from elmp.evaluation.planners import no_trajectory
+
+    for reason, status in (("start_invalid", "start_invalid"), ("goal_invalid", "goal_invalid"),
+                           ("no_goal_configuration", "unreachable_target"), ("no_valid_seed_in_time", "timeout"),
+                           ("something odd", "no_solution")):  # fmt: skip
+        tr, _ = verify(h.problem(), no_trajectory(h.problem(), "x", reason, 0.1))
+        assert tr.extras["status"] == status and tr.extras["success"] is False
+    assert status_of_reason("unreachable_target") is PlanStatus.UNREACHABLE_TARGET
+
+
+def test_trajectory_round_trip_and_bad_status(h):
+    tr, _ = verify(h.problem(), claimed(h.line(h.Q0, h.Q1)))
+    back = Trajectory.from_dict(tr.to_dict())
+    assert back.status is PlanStatus.OK and np.array_equal(back.configurations, tr.configurations)
+    d = tr.to_dict()
+    d["status"] = "fine"
+    with pytest.raises(InputError) as e:
+        Trajectory.from_dict(d)
+    assert e.value.field == "trajectory.status"
