@@ -658,3 +658,25 @@ def test_cli_import_reports_validity(tmp_path, capsys):
     assert main(["import-problems", str(ROBOMETRICS), "--format", "robometrics", "--out", str(out), "--no-check"]) == 0
     assert "mesh checker" not in capsys.readouterr().out
     assert all("import_check" not in p.extras for p in load_problems(out).problems)
+
+
+def _alias_bomb(levels: int = 9) -> str:
+    """'Billion laughs': each level lists the previous one nine times (9^levels leaves)."""
+    lines = ['a0: &a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    for i in range(1, levels):
+        lines.append(f"a{i}: &a{i} [" + ",".join([f"*a{i - 1}"] * 9) + "]")
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("fmt", ["robometrics", "moveit"])
+def test_yaml_aliases_are_refused_before_anything_expands(tmp_path, fmt, capsys):
+    from elmp.cli import main
+
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text(_alias_bomb(), encoding="utf-8")  # 9^9 = 387 M leaves if expanded
+    paths = [str(bomb)] if fmt == "robometrics" else [str(bomb), str(REQUEST)]
+    with pytest.raises(InputError, match="anchors and aliases"):
+        import_problem_files(paths, fmt)
+    out = tmp_path / "out.json"
+    assert main(["import-problems", *paths, "--format", fmt, "--out", str(out)]) == 2
+    assert "anchors and aliases" in capsys.readouterr().err and not out.exists()

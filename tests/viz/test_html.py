@@ -223,3 +223,18 @@ def test_chromium_draws_robot_scene_and_spheres(page, problem, path, tmp_path):
     img = _screenshot(html, tmp_path / "empty.png", tmp_path, fragment="frame=0&spheres=1")
     assert _fraction(img, "scene") == 0.0
     assert _fraction(img, "spheres", tol_deg=12) > 0.01 and _background(img) > 0.3
+
+
+def test_hostile_text_in_the_data_cannot_break_the_page(problem, tmp_path):
+    """An id that would open a comment and a script inside the embedded JSON (only "</" was
+    escaped, and the page rendered nothing): every <, > and & is a JSON escape now."""
+    from dataclasses import replace
+
+    from elmp.viz.html import render_html
+
+    evil = replace(problem, id='x<!--<script>alert(1)</script>&amp;')
+    page = render_html([evil], title="t")
+    data = re.search(r'<script id="elmp-data" type="application/json">(.*?)</script>', page, re.S).group(1)
+    assert "<" not in data and ">" not in data and "&" not in data
+    assert read_page_data(page)["views"][0]["problem_id"] == evil.id
+    assert page.count("<script") == render_html([problem], title="t").count("<script")  # nothing injected

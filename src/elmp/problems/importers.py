@@ -108,12 +108,21 @@ def _is_base_frame(frame: str) -> bool:
 
 
 def _load_yaml(path):
-    """Parse a YAML file; InputError naming the file (and line/column of a syntax error)."""
+    """Parse a YAML file; InputError naming the file (and line/column of a syntax error).
+
+    Anchors and aliases are refused before anything is built: no scene or problem format needs
+    them, and nested aliases expand exponentially (a few KB of "billion laughs" YAML would
+    become gigabytes in memory)."""
     import yaml
 
     text = read_text(path, "YAML file")
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
+        for ev in yaml.parse(text, Loader=loader):  # events only: nothing is expanded
+            if isinstance(ev, yaml.AliasEvent) or getattr(ev, "anchor", None) is not None:
+                m = ev.start_mark
+                raise InputError(f"YAML anchors and aliases are not accepted (line {m.line + 1}, column "
+                                 f"{m.column + 1})", source=str(path))  # fmt: skip
         return yaml.load(text, Loader=loader)  # noqa: S506 - a safe loader
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)

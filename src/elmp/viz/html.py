@@ -116,7 +116,7 @@ def read_page_data(page: str | os.PathLike) -> dict:
     m = _DATA_RE.search(text)
     if m is None:
         raise ValueError("not an elmp viewer page: no elmp-data script")
-    return json.loads(m.group(1))  # "<\/" is a JSON escape of "</"
+    return json.loads(m.group(1))  # "\u003c" etc. are JSON escapes
 
 
 def decode_frames(view: dict, n_links: int) -> np.ndarray:
@@ -182,7 +182,9 @@ def render_html(problems, trajectories=None, spheres: bool = False, title: str =
     return _PAGE.format(
         title=_html.escape(title),
         bg=_hex(COLOURS["background"]),
-        data=data.replace("</", "<\\/"),
+        # every <, > and & as a JSON escape: no text in the data (an id such as "<!--<script>")
+        # can end the script element or open a comment inside it
+        data=data.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026"),
         js=_viewer_js(),
     )
 

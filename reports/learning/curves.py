@@ -1,0 +1,71 @@
+"""Learning curves against CPU time from train-bc / finetune logs (``<out stem>.logs/metrics.csv``).
+
+Wall time is rebuilt from the logs themselves: every 50 steps a row holds ``samples_per_s`` over
+those 50 steps (validation included), so the time of a row is the sum of 50 · samples-per-step /
+samples_per_s over the rows before it. Each run here ran on one thread of the same 2-core box,
+beside the other run, so equal wall time is equal CPU time.
+
+    python reports/learning/curves.py --runs local=runs/bc-local.logs/metrics.csv \\
+        elmp=runs/bc-elmp-cmp.logs/metrics.csv --samples-per-step local=392 elmp=64 --out reports/learning/bc-equal-compute.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+
+
+def read(path: str, per_step: int) -> list[dict]:
+    rows, t, last_step = [], 0.0, 0
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            step = int(r["step"])
+            if r.get("samples_per_s"):
+                t += (step - last_step) * per_step / float(r["samples_per_s"])
+                last_step = step
+            rows.append({"step": step, "t": t, **{k: float(v) for k, v in r.items() if v not in ("", None) and k != "step"}})
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", nargs="+", required=True, help="LABEL=metrics.csv")
+    ap.add_argument("--samples-per-step", nargs="+", required=True, help="LABEL=N")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--max-minutes", type=float, default=None, help="cut every run at this CPU time")
+    args = ap.parse_args()
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    per = {k: int(v) for k, v in (a.split("=") for a in args.samples_per_step)}
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for arg in args.runs:
+        label, path = arg.split("=", 1)
+        rows = read(path, per[label])
+        if args.max_minutes:
+            rows = [r for r in rows if r["t"] <= 60 * args.max_minutes]
+        val = [r for r in rows if "val_success" in r]
+        tm = [r["t"] / 60 for r in rows]
+        axes[0].plot(tm, [r["action"] for r in rows], label=label, alpha=0.6, lw=0.8)
+        axes[1].plot([r["t"] / 60 for r in val], [r["val_reached"] for r in val], "o-", label=f"{label} reached")
+        axes[1].plot([r["t"] / 60 for r in val], [r["val_success"] for r in val], "s--", label=f"{label} success")
+        axes[2].plot([r["t"] / 60 for r in val], [100 * r["val_position_error"] for r in val], "o-", label=label)
+        last = val[-1] if val else {}
+        print(f"{label}: {rows[-1]['step']} steps in {rows[-1]['t'] / 60:.1f} CPU-min; last validation "
+              f"success {last.get('val_success')}, reached {last.get('val_reached')}, "
+              f"collision {last.get('val_collision')}, median position error {last.get('val_position_error')}")
+    axes[0].set(yscale="log", xlabel="CPU minutes (1 thread)", ylabel="BC action loss (batch)")
+    axes[1].set(xlabel="CPU minutes (1 thread)", ylabel="validation (32 problems, mesh-checked)")
+    axes[2].set(xlabel="CPU minutes (1 thread)", ylabel="median final position error (cm)", yscale="log")
+    for a in axes:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
