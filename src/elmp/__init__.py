@@ -13,6 +13,7 @@ import os as _os
 # job running. Set before torch loads (importing elmp first); an explicit OMP_WAIT_POLICY wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from elmp.api import plan, plan_many  # noqa: E402
 from elmp.errors import InputError  # noqa: E402
 from elmp.geometry.primitives import Box, Cylinder, Sphere  # noqa: E402
 from elmp.geometry.sdf import PackedScenes, pack_scenes, scene_sdf  # noqa: E402
@@ -24,7 +25,7 @@ from elmp.robot.mesh_checker import MeshCollisionChecker, mesh_checker  # noqa: 
 from elmp.robot.model import RobotModel, pack_tool_spheres  # noqa: E402
 from elmp.scenes import ENVIRONMENTS, TRAINING_ENVS, UNSEEN_ENVS, sample_environment  # noqa: E402
 from elmp.tools import TOOL_FAMILIES, Tool, make_tool, sample_tool  # noqa: E402
-from elmp.types import Pose, Problem, Scene, Trajectory  # noqa: E402
+from elmp.types import PlanStatus, Pose, Problem, Scene, Trajectory  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -36,6 +37,7 @@ __all__ = [
     "Kinematics",
     "MeshCollisionChecker",
     "PackedScenes",
+    "PlanStatus",
     "Pose",
     "Problem",
     "ProblemSampler",
@@ -57,6 +59,8 @@ __all__ = [
     "pack_scenes",
     "pack_tool_spheres",
     "panda",
+    "plan",
+    "plan_many",
     "sample_environment",
     "sample_problems",
     "sample_tool",

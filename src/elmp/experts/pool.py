@@ -9,7 +9,31 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
+import sys
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+
+
+@contextmanager
+def _main_not_rerun():
+    """While workers start: hide the calling script from multiprocessing, so that spawn children
+    do not run it again. A spawn child re-imports ``__main__`` (by its ``__spec__`` name or its
+    ``__file__``) to find the target; ours live in elmp modules, so nothing there is needed — and
+    re-running a script without an ``if __name__ == "__main__":`` guard would plan again inside
+    every worker, which multiprocessing refuses (the workers died). Restored afterwards."""
+    main = sys.modules.get("__main__")
+    saved = {k: getattr(main, k) for k in ("__file__", "__spec__") if main is not None and hasattr(main, k)}
+    try:
+        if main is not None:
+            for k in saved:
+                if k == "__spec__":
+                    main.__spec__ = None
+                else:
+                    delattr(main, k)
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(main, k, v)
 
 
 def spawn_map(worker_main: Callable, args: tuple, tasks: Sequence, workers: int, what: str = "tasks") -> Iterator:
@@ -24,8 +48,9 @@ def spawn_map(worker_main: Callable, args: tuple, tasks: Sequence, workers: int,
     tq, rq = ctx.Queue(), ctx.Queue()
     k = min(workers, len(tasks))
     procs = [ctx.Process(target=worker_main, args=(tq, rq, *args), daemon=True) for _ in range(k)]
-    for p in procs:
-        p.start()
+    with _main_not_rerun():
+        for p in procs:
+            p.start()
     for t in tasks:
         tq.put(t)
     for _ in procs:

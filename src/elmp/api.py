@@ -1,0 +1,69 @@
+"""The one-call planning API: ``elmp.plan(problem) -> Trajectory``, every result verified.
+
+    import elmp
+    [problem] = elmp.sample_problems("cubby", 1, seed=9000)
+    traj = elmp.plan(problem)                       # the hybrid planner on the shipped model
+    traj.extras["success"], traj.status             # the mesh checker's verdict, PlanStatus
+
+Safe in a plain script (no ``if __name__ == "__main__":`` needed): the classical planners'
+worker processes never re-run the calling script (:func:`elmp.experts.pool.spawn_map`).
+"""
+
+from __future__ import annotations
+
+from elmp.errors import InputError
+from elmp.types import Pose, Problem, Scene, Trajectory
+
+
+def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0, **options) -> list[Trajectory]:
+    """Plan ``problems`` (Problems or a ProblemSet) with ``planner`` (a name of
+    :data:`elmp.evaluation.planners.PLANNER_NAMES`; ``checkpoint`` the model of ``hybrid`` and
+    ``policy``) -> one verified :class:`~elmp.types.Trajectory` per problem, in order: its
+    ``extras["success"]`` / ``status`` are the mesh checker's verdict. ``options`` are the
+    planner's (e.g. ``time_limit``, ``workers``). An infeasible problem gets its status; it never
+    stops the others."""
+    from elmp.evaluation.planners import _as_problems, get_planner
+    from elmp.evaluation.verify import verify
+
+    problems = _as_problems(problems)
+    p = get_planner(planner, checkpoint=checkpoint, **options)
+    out = p.plan_many(problems, seed=seed)
+    return [t if "verified_by" in t.extras else verify(pr, t)[0] for pr, t in zip(problems, out)]
+
+
+def plan(problem=None, *, scene=None, tool=None, start=None, target=None, planner: str = "hybrid", checkpoint=None,
+         seed: int = 0, **options) -> Trajectory:  # fmt: skip
+    """Plan one problem: a :class:`~elmp.types.Problem`, or its parts — ``scene`` (a Scene or
+    its dict), ``tool`` (a Tool, its dict, or None), ``start`` (7 joints) and ``target`` (a Pose,
+    its dict, or a 4x4 TCP pose). See :func:`plan_many`."""
+    if problem is None:
+        if start is None or target is None:
+            raise InputError("give a problem, or start and target (and a scene)", "problem")
+        problem = make_problem(scene, tool, start, target)
+    elif not isinstance(problem, Problem):
+        problem = Problem.from_dict(problem)
+    return plan_many([problem], planner, checkpoint, seed, **options)[0]
+
+
+def make_problem(scene, tool, start, target, pid: str = "problem") -> Problem:
+    """A validated Problem from its parts (dicts are parsed as in problem files)."""
+    import numpy as np
+
+    from elmp.geometry.transforms import matrix_to_pose_np
+    from elmp.tools.tool import Tool
+
+    if isinstance(target, Pose):
+        target = target.to_dict()
+    elif not isinstance(target, dict):
+        T = np.asarray(target, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise InputError(f"expected a Pose, its dict or a 4x4 matrix, got shape {T.shape}", "target")
+        pos, quat = matrix_to_pose_np(T)
+        target = {"position": list(pos), "quaternion": list(quat)}
+    scene = scene if scene is not None else Scene(())
+    d = {"id": pid, "env": "custom", "scene": scene.to_dict() if isinstance(scene, Scene) else scene,
+         "tool": tool.to_dict() if isinstance(tool, Tool) else tool,
+         "start": [float(x) for x in np.asarray(start, dtype=np.float64).reshape(-1)], "target": target}  # fmt: skip
+    from elmp.robot.description import panda
+
+    return Problem.from_dict(d, robot=panda())
