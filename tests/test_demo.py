@@ -14,7 +14,8 @@ def test_demo_problems_are_heldout_and_deterministic():
 
 
 def test_demo_runs_end_to_end(tmp_path):
-    r = run_demo(n_per_env=1, envs=("cubby", "cabinet"), html=str(tmp_path / "d.html"), max_steps=6, threads=1)
+    r = run_demo(n_per_env=1, envs=("cubby", "cabinet"), html=str(tmp_path / "d.html"), max_steps=6, threads=1,
+                 planner="policy")  # fmt: skip
     assert len(r.records) == len(r.trajectories) == 2 and r.metrics["n"] == 2
     assert all(rec.collision is not None for rec in r.records)  # judged by the mesh checker
     assert all(1 <= len(t.configurations) <= 7 for t in r.trajectories)
@@ -24,11 +25,11 @@ def test_demo_runs_end_to_end(tmp_path):
 
 def test_demo_verb_prints_the_table_and_writes_the_page(tmp_path, capsys):
     html, js = tmp_path / "demo.html", tmp_path / "m.json"
-    argv = ["demo", "--n-per-env", "1", "--envs", "dresser", "--max-steps", "4", "--html", str(html), "--json",
-            str(js), "--threads", "1", "--quiet"]  # fmt: skip
-    assert main(argv) == 0
+    argv = ["demo", "--n-per-env", "1", "--envs", "dresser", "--html", str(html), "--json", str(js), "--threads",
+            "1", "--quiet"]  # fmt: skip
+    assert main(argv) == 0  # the default: the hybrid planner, which finishes what the model does not
     out = capsys.readouterr().out
-    assert "dresser-9902-000000" in out and ("success 0/1" in out or "success 1/1" in out)
+    assert "dresser-9902-000000" in out and "success 1/1" in out and " ok " in out
     assert html.exists() and js.exists()
 
 

@@ -6,7 +6,8 @@ samples_per_s over the rows before it. Each run here ran on one thread of the sa
 beside the other run, so equal wall time is equal CPU time.
 
     python reports/learning/curves.py --runs local=runs/bc-local.logs/metrics.csv \\
-        elmp=runs/bc-elmp-cmp.logs/metrics.csv --samples-per-step local=392 elmp=64 --out reports/learning/bc-equal-compute.png
+        elmp=runs/bc-elmp-cmp.logs/metrics.csv --samples-per-step local=392 elmp=64 \\
+        --out reports/learning/bc-equal-compute.png
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ def read(path: str, per_step: int) -> list[dict]:
             if r.get("samples_per_s"):
                 t += (step - last_step) * per_step / float(r["samples_per_s"])
                 last_step = step
-            rows.append({"step": step, "t": t, **{k: float(v) for k, v in r.items() if v not in ("", None) and k != "step"}})
+            rows.append(
+                {"step": step, "t": t, **{k: float(v) for k, v in r.items() if v not in ("", None) and k != "step"}}
+            )
     return rows
 
 
@@ -53,9 +56,11 @@ def main():
         axes[1].plot([r["t"] / 60 for r in val], [r["val_success"] for r in val], "s--", label=f"{label} success")
         axes[2].plot([r["t"] / 60 for r in val], [100 * r["val_position_error"] for r in val], "o-", label=label)
         last = val[-1] if val else {}
-        print(f"{label}: {rows[-1]['step']} steps in {rows[-1]['t'] / 60:.1f} CPU-min; last validation "
-              f"success {last.get('val_success')}, reached {last.get('val_reached')}, "
-              f"collision {last.get('val_collision')}, median position error {last.get('val_position_error')}")
+        print(
+            f"{label}: {rows[-1]['step']} steps in {rows[-1]['t'] / 60:.1f} CPU-min; last validation "
+            f"success {last.get('val_success')}, reached {last.get('val_reached')}, "
+            f"collision {last.get('val_collision')}, median position error {last.get('val_position_error')}"
+        )
     axes[0].set(yscale="log", xlabel="CPU minutes (1 thread)", ylabel="BC action loss (batch)")
     axes[1].set(xlabel="CPU minutes (1 thread)", ylabel="validation (32 problems, mesh-checked)")
     axes[2].set(xlabel="CPU minutes (1 thread)", ylabel="median final position error (cm)", yscale="log")

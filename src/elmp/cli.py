@@ -328,7 +328,7 @@ def cmd_demo(args) -> int:
     with ctx:
         r = run_demo(checkpoint=args.checkpoint, n_per_env=args.n_per_env, envs=args.envs or FAMILIES,
                      html=None if args.no_html else args.html, max_steps=args.max_steps, seed=args.seed,
-                     threads=args.threads, progress=tick)  # fmt: skip
+                     threads=args.threads, progress=tick, planner=args.planner)  # fmt: skip
     print(f"model: {r.checkpoint}")
     print(demo_table(r))
     if args.json:
@@ -704,11 +704,14 @@ def build_parser() -> argparse.ArgumentParser:
         "demo",
         help="plan, check and draw fresh problems with the shipped model",
         description="Load the model shipped with elmp (or --checkpoint), sample N held-out problems with random tools "
-        "in each scene family (tabletop, cubby, dresser and the unseen cabinet, bin; seeds 9900+), plan them in "
-        "closed loop one at a time, judge each path with the mesh collision checker, print a table and write a "
-        "self-contained viewer page.",
+        "in each scene family (tabletop, cubby, dresser and the unseen cabinet, bin; seeds 9900+), plan them one "
+        "at a time (hybrid planner by default), judge each path with the mesh collision checker, print a table and "
+        "write a self-contained viewer page.",
     )
     s.add_argument("--checkpoint", help="a policy checkpoint (default: the shipped model)")
+    s.add_argument("--planner", default="hybrid", choices=["hybrid", "policy"],
+                   help="hybrid (default: the model proposes, verification selects, refinement and RRTConnect "
+                   "finish) or policy (the model alone, in closed loop)")
     s.add_argument("--n-per-env", type=int, default=2, help="problems per scene family (default 2)")
     s.add_argument("--envs", nargs="+", help="scene families (default: all five)")
     s.add_argument("--html", default="elmp-demo.html", help="viewer page to write (default elmp-demo.html)")

@@ -2,10 +2,12 @@
 
 With no arguments it loads the checkpoint inside the package (:mod:`elmp.checkpoints`), samples
 ``n_per_env`` problems (with random tools) in each scene family — the three training families
-and the two unseen ones, Cabinet and Bin —, plans them in closed loop (one at a time, so the
-times are per-problem), judges every trajectory with the mesh collision checker (the evaluation
-protocol's, independent of the sphere model the policy was trained with), prints a table and
-writes a self-contained viewer page (``elmp-demo.html``).
+and the two unseen ones, Cabinet and Bin —, plans them one at a time (so the times are
+per-problem) with the hybrid planner (the model proposes; ``planner="policy"``: the model alone,
+in closed loop), judges every trajectory with the mesh collision checker (the evaluation
+protocol's, independent of the sphere model the policy was trained with), prints a table with
+each verified status and the stage that solved it, and writes a self-contained viewer page
+(``elmp-demo.html``).
 
 Problems come from the held-out seed range (:data:`DEMO_SEED` + family index, inside 9000–9999,
 which training refuses), so the demo shows problems the model has never seen and is the same on
@@ -69,20 +71,26 @@ def run_demo(
     seed: int = DEMO_SEED,
     threads: int | None = None,
     progress=None,
+    planner: str = "hybrid",
 ) -> DemoResult:
     """Plan, check and draw the demo problems; see the module docstring.
 
-    ``checkpoint``: a checkpoint path, default the shipped model. ``html``: the page to write,
-    None for none. ``progress(stage, done, total)`` as in :func:`elmp.evaluation.runner.evaluate`."""
+    ``checkpoint``: a checkpoint path, default the shipped model. ``planner``: ``hybrid`` (the
+    default: the model proposes, verification selects, refinement and RRTConnect finish) or
+    ``policy`` (the model alone, ``max_steps`` per rollout). ``html``: the page to write, None
+    for none. ``progress(stage, done, total)`` as in :func:`elmp.evaluation.runner.evaluate`."""
     from elmp.checkpoints import default_checkpoint
-    from elmp.evaluation.planners import PolicyPlanner
+    from elmp.evaluation.planners import get_planner
     from elmp.evaluation.runner import evaluate, metrics_document
 
+    if planner not in ("hybrid", "policy"):
+        raise InputError(f"the demo shows the learned planners: hybrid or policy, got {planner!r}", "planner")
     t0 = time.perf_counter()
     path = checkpoint or default_checkpoint()
     problems = demo_problems(n_per_env, envs, seed)
     t1 = time.perf_counter()
-    planner = PolicyPlanner(path, batch_size=1, max_steps=max_steps, threads=threads)
+    opts = {"batch_size": 1, "max_steps": max_steps} if planner == "policy" else {}
+    planner = get_planner(planner, checkpoint=path, threads=threads, **opts)
     t2 = time.perf_counter()
     ev = evaluate(problems, planner, seed=0, progress=progress)
     t3 = time.perf_counter()
@@ -101,18 +109,17 @@ def run_demo(
 
 def demo_table(result: DemoResult) -> str:
     """A plain-text table: one row per problem, then the totals."""
-    head = f"{'problem':<24} {'tool':<12} {'reached':>7} {'pos cm':>7} {'rot deg':>7} {'env col':>7} " \
-           f"{'self col':>8} {'steps':>5} {'time s':>6}"  # fmt: skip
+    head = f"{'problem':<24} {'tool':<12} {'status':<14} {'stage':<9} {'pos cm':>7} {'rot deg':>7} " \
+           f"{'waypoints':>9} {'time s':>6}"  # fmt: skip
     rows = [head, "-" * len(head)]
     for p, t, r in zip(result.problems, result.trajectories, result.records):
         tool = "none" if p.tool is None else (p.tool.family or p.tool.name)
         pos = "-" if r.position_error_m is None else f"{100 * r.position_error_m:.1f}"
         rot = "-" if r.orientation_error_deg is None else f"{r.orientation_error_deg:.1f}"
-        reached = r.position_error_m is not None and r.position_error_m <= 0.01 and r.orientation_error_deg <= 15.0
+        stage = t.extras.get("stage") or "-"
         rows.append(
-            f"{p.id:<24} {tool[:12]:<12} {'yes' if reached else 'no':>7} {pos:>7} {rot:>7} "
-            f"{'yes' if r.env_collision else 'no':>7} {'yes' if r.self_collision else 'no':>8} "
-            f"{t.extras.get('steps', len(t.configurations) - 1):>5} {r.solution_time_s or 0:>6.2f}"
+            f"{p.id:<24} {tool[:12]:<12} {t.extras.get('status', '?'):<14} {stage:<9} {pos:>7} {rot:>7} "
+            f"{len(t.configurations):>9} {r.solution_time_s or 0:>6.2f}"
         )
     m = result.metrics
     rows.append("-" * len(head))

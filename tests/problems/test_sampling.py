@@ -80,14 +80,14 @@ def test_hard_problems_put_tool_or_gripper_near_obstacles(sampler, model, checke
         f = model.frames(torch.as_tensor([p.goal_configuration], dtype=model.dtype))
         env = model.env_distance(f, pack_scenes([p.scene], model.dtype), pack_tool_spheres([p.tool], model.dtype))[0]
         links = model.spheres.links
-        gripper = [i for i, k in enumerate(model.spheres.link) if links[k] in sampler.GRIPPER_LINKS]
-        arm = [i for i, k in enumerate(model.spheres.link) if links[k] not in sampler.GRIPPER_LINKS]
+        gripper = [i for i, k in enumerate(model.spheres.link) if links[k] in sampler.robot.gripper_links]
+        arm = [i for i, k in enumerate(model.spheres.link) if links[k] not in sampler.robot.gripper_links]
         tip = torch.cat([env[gripper], env[model.num_robot_spheres :]]).amin()
         assert -0.03 - 1e-6 <= tip <= 0.10 + 1e-6
         assert env[arm].amin() > 0.01 - 1e-6
         rep = checker.check(p.goal_configuration, p.scene, None)
         assert not rep.self
-        assert all(body in sampler.GRIPPER_LINKS for body, _ in rep.env_pairs)
+        assert all(body in sampler.robot.gripper_links for body, _ in rep.env_pairs)
         assert checker.check(p.start, p.scene, p.tool).free
 
 

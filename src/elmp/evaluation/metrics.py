@@ -517,6 +517,9 @@ def _group(recs: list[TrajectoryRecord]) -> dict:
     out["joint_path_length_rad"] = _mean(r.joint_path_length_rad for r in succ)
     out["solution_time_s"] = _mean(r.solution_time_s for r in recs)
     out["cold_start_time_s"] = _mean(r.cold_start_time_s for r in recs)
+    times = [r.solution_time_s for r in recs if r.solution_time_s is not None]
+    out["solution_time_median_s"] = float(np.median(times)) if times else None
+    out["solution_time_p95_s"] = float(np.percentile(times, 95)) if times else None
     tool = (sum(r.tool_collision for r in planned), m)
     out["tool_collision_rate"] = tool[0] / m if m else None
     out["n_with_trajectory"] = m

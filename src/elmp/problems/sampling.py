@@ -50,8 +50,6 @@ class SamplingConfig:
 class ProblemSampler:
     """Samples problems of any registered family; holds the models it reuses across problems."""
 
-    GRIPPER_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
-
     def __init__(self, robot: RobotDescription | None = None, config: SamplingConfig = SamplingConfig()):
         self.robot = robot or panda()
         if self.robot.name != "panda":
@@ -59,7 +57,7 @@ class ProblemSampler:
         self.cfg = config
         self.model = RobotModel(self.robot, torch.float32)
         self.checker = mesh_checker(self.robot) if config.mesh_check else None
-        gripper = self.GRIPPER_LINKS
+        gripper = self.robot.gripper_links
         names = self.model.spheres.links
         self._ee_spheres = torch.as_tensor(
             [i for i, k in enumerate(self.model.spheres.link) if names[k] in gripper], dtype=torch.long
@@ -203,7 +201,7 @@ class ProblemSampler:
         if rep.self:
             return False
         if arm_only:
-            gripper = set(self.GRIPPER_LINKS)
+            gripper = set(self.robot.gripper_links)
             if tool is not None and self.checker.check(q, None, tool).self:
                 return False
             return not any(body not in gripper for body, _ in rep.env_pairs)

@@ -56,6 +56,7 @@ class RobotDescription:
     tcp: str
     collision_meshes: dict = field(default_factory=dict)  # link name -> list[CollisionMesh]
     tool_allowed_links: tuple[str, ...] = ()
+    gripper_links: tuple[str, ...] = ()  # the end effector drawn / sampled at the target (hand, fingers)
 
     @property
     def dof(self) -> int:
@@ -143,6 +144,7 @@ def from_urdf(
     tcp_name: str = "tcp",
     fixed_joint_values: dict[str, float] | None = None,
     tool_allowed_links: tuple[str, ...] = (),
+    gripper_links: tuple[str, ...] = (),
     package_dir: str | None = None,
 ) -> RobotDescription:
     """Compile a serial URDF (with fixed branches, e.g. fingers) into a RobotDescription.
@@ -251,6 +253,7 @@ def from_urdf(
         tcp=tcp_name,
         collision_meshes=meshes,
         tool_allowed_links=tuple(tool_allowed_links),
+        gripper_links=tuple(gripper_links),
     )
 
 
@@ -289,6 +292,7 @@ def panda() -> RobotDescription:
         tcp_offset=T_tcp,
         fixed_joint_values={"panda_finger_joint1": PANDA_FINGER_OPENING, "panda_finger_joint2": PANDA_FINGER_OPENING},
         tool_allowed_links=("panda_link7", "panda_link8", "panda_hand", "panda_leftfinger", "panda_rightfinger"),
+        gripper_links=("panda_hand", "panda_leftfinger", "panda_rightfinger"),
     )
 
 

@@ -17,7 +17,6 @@ import torch
 from elmp.geometry.transforms import invert_transform_np, transform_points_np
 
 DENSE_PER_LINK = 4096
-GRIPPER_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
 
 
 def _fps_order(points: np.ndarray, n: int) -> np.ndarray:
@@ -92,7 +91,7 @@ class RobotSurface:
 
         F = Kinematics(robot, torch.float64)(q)[0].numpy()
         T_tcp_world = invert_transform_np(F[robot.frame_index(robot.tcp)])
-        links = tuple(k for k in GRIPPER_LINKS if k in self.local)
+        links = tuple(k for k in self.model.robot.gripper_links if k in self.local)
         counts = allocate(n, np.array([self.area[k] for k in links]))
         return np.concatenate(
             [transform_points_np(T_tcp_world @ F[self._frame[k]], self.local[k][:c]) for k, c in zip(links, counts)]

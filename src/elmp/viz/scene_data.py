@@ -35,8 +35,6 @@ from elmp.types import TRAJECTORY_FORMAT, Problem, Trajectory, as_configurations
 
 #: the whole robot's link meshes are kept below this many triangles (the Panda's have 3,472)
 MAX_TRIANGLES = 6000
-#: links drawn as the target ghost (those that exist on the robot)
-GHOST_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
 
 
 # ----------------------------------------------------------------------------- shapes and meshes
@@ -197,7 +195,7 @@ def robot_visual(
         q0 = torch.as_tensor(robot.neutral[None], dtype=torch.float64)
         T0 = Kinematics(robot, torch.float64).forward(q0)[0].numpy()
     T_tcp_world = invert_transform_np(T0[robot.frame_index(robot.tcp)])
-    ghost = tuple((k, T_tcp_world @ T0[index[k]]) for k, n in enumerate(names) if n in GHOST_LINKS)
+    ghost = tuple((k, T_tcp_world @ T0[index[k]]) for k, n in enumerate(names) if n in robot.gripper_links)
     vis = RobotVisual(robot, names, index, tuple(meshes) + (None,), ghost, sphere_frame, sphere_arr)
     _VISUALS[key] = vis
     return vis
@@ -414,7 +412,6 @@ def linear_path(q0: Sequence[float], q1: Sequence[float], n: int) -> np.ndarray:
 
 
 __all__ = [
-    "GHOST_LINKS",
     "MAX_TRIANGLES",
     "TRAJECTORY_FORMAT",
     "MeshData",
