@@ -19,16 +19,25 @@ def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0,
     """Plan ``problems`` (Problems or a ProblemSet) with ``planner`` (a name of
     :data:`elmp.evaluation.planners.PLANNER_NAMES`; ``checkpoint`` the model of ``hybrid`` and
     ``policy``) -> one verified :class:`~elmp.types.Trajectory` per problem, in order: its
-    ``extras["success"]`` / ``status`` are the mesh checker's verdict. ``options`` are the
+    ``extras["success"]`` / ``status`` are the mesh checker's verdict, and it is timed
+    (``time_from_start``, ``velocities``, ``accelerations``, :mod:`elmp.timing`). ``options`` are the
     planner's (e.g. ``time_limit``, ``workers``). An infeasible problem gets its status; it never
     stops the others."""
     from elmp.evaluation.planners import _as_problems, get_planner
-    from elmp.evaluation.verify import verify
 
     problems = _as_problems(problems)
     p = get_planner(planner, checkpoint=checkpoint, **options)
-    out = p.plan_many(problems, seed=seed)
-    return [t if "verified_by" in t.extras else verify(pr, t)[0] for pr, t in zip(problems, out)]
+    return finish(problems, p.plan_many(problems, seed=seed))
+
+
+def finish(problems, trajectories) -> list[Trajectory]:
+    """What every planned result goes through before a user sees it: verification (unless the
+    planner verified it with the same check: hybrid) and a time parameterisation."""
+    from elmp.evaluation.verify import verify
+    from elmp.timing import with_timing
+
+    out = [t if "verified_by" in t.extras else verify(p, t)[0] for p, t in zip(problems, trajectories)]
+    return [with_timing(t) for t in out]
 
 
 def plan(problem=None, *, scene=None, tool=None, start=None, target=None, planner: str = "hybrid", checkpoint=None,

@@ -189,6 +189,30 @@ def cmd_finetune(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from elmp.problems.io import atomic_write_text
+    from elmp.timing import export_text
+    from elmp.viz.scene_data import load_trajectories
+
+    check_output_path(args.out, "--out")
+    trajs = load_trajectories(args.trajectory)
+    if args.index is None and len(trajs) > 1:
+        raise InputError(f"{args.trajectory} holds {len(trajs)} trajectories: pick one with --index", "--index")
+    i = args.index or 0
+    if not 0 <= i < len(trajs):
+        raise InputError(f"out of range: {args.trajectory} holds {len(trajs)} trajectories", "--index")
+    t = trajs[i]
+    atomic_write_text(args.out, export_text(t, args.format))
+    dur = t.extras.get("time_from_start", [0.0])[-1]
+    status = t.extras.get("status", "unverified")
+    print(f"wrote {args.out}: {t.problem_id}, {len(t.configurations)} points over {dur:.2f} s ({args.format}); "
+          f"status {status}")  # fmt: skip
+    if status != "ok":
+        print(f"  warning: {t.problem_id} is not a verified success ({status}): do not run it on a robot",
+              file=sys.stderr)  # fmt: skip
+    return 0
+
+
 def cmd_view(args) -> int:
     from elmp.viz.viewer import main_view
 
@@ -302,11 +326,10 @@ def cmd_plan(args) -> int:
     with ctx:
         trajs = planner.plan_many(problems, seed=args.seed, progress=None if tick is None else
                                   (lambda k: tick("plan", k, len(problems))), indices=indices)  # fmt: skip
-    wall = time.perf_counter() - t0
-    from elmp.evaluation.verify import verify
+    from elmp.api import finish
 
-    # every result verified (the hybrid verified its own already: the same check, not repeated)
-    trajs = [t if "verified_by" in t.extras else verify(p, t)[0] for p, t in zip(problems, trajs)]
+    trajs = finish(problems, trajs)  # every result verified and timed
+    wall = time.perf_counter() - t0
     write_trajectories(args.out, trajs)
     ok = sum(bool(t.extras.get("success")) for t in trajs)
     times = [t.planning_time_s for t in trajs if t.planning_time_s is not None]
@@ -392,8 +415,9 @@ def cmd_evaluate(args) -> int:
         write_records(args.records, ev.records)
     if args.trajectories:
         from elmp.evaluation.runner import write_trajectories
+        from elmp.timing import with_timing
 
-        write_trajectories(args.trajectories, ev.trajectories)
+        write_trajectories(args.trajectories, [with_timing(t) for t in ev.trajectories])  # (verified by evaluate)
     print(summary_table(doc))
     if doc["n_training_seed_problems"]:
         print(f"note: {doc['n_training_seed_problems']} of {doc['n']} problems are sampled from seeds outside the "
@@ -684,6 +708,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=20_000, help="problem seed (>= 20000: never an evaluation seed)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_finetune)
+
+    s = sub.add_parser(
+        "export",
+        help="a timed trajectory for a controller (MoveIt YAML or CSV)",
+        description="Write one trajectory of a trajectory file (from elmp plan: verified and timed within the "
+        "datasheet limits) as a MoveIt moveit_msgs/RobotTrajectory YAML (joint_trajectory: joint_names, points with "
+        "positions, velocities, accelerations, time_from_start) or a CSV.",
+    )
+    s.add_argument("trajectory", help="a trajectory file (elmp.trajectory/1)")
+    s.add_argument("--format", required=True, choices=["moveit", "csv"])
+    s.add_argument("--out", required=True)
+    s.add_argument("--index", type=int, help="which trajectory of a file with several (0-based)")
+    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.set_defaults(func=cmd_export)
 
     s = sub.add_parser(
         "view",

@@ -112,6 +112,7 @@ def test_plan_exit_codes_and_the_written_file(ckpt, h, tmp_path, capsys):
     d = json.loads((tmp_path / "t.json").read_text())
     assert [t["problem_id"] for t in d] == ["ok", "far"] and d[1]["status"] == "unreachable_target"
     assert all(t["verified_by"] == "mesh" and "planner_success" in t for t in d)
+    assert d[0]["joint_names"][0] == "panda_joint1" and len(d[0]["time_from_start"]) == len(d[0]["configurations"])
     assert "far: unreachable_target" in capsys.readouterr().out
     # malformed input: exit 2, nothing written
     assert main([*argv, "--out", str(tmp_path / "t2.json"), "--time-limit", "3"]) == 2

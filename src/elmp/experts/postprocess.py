@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 # Franka Panda datasheet limits (rad/s, rad/s², rad/s³)
-PANDA_VEL = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
-PANDA_ACC = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
-PANDA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+from elmp.robot.description import PANDA_ACCELERATION as PANDA_ACC  # noqa: E402
+from elmp.robot.description import PANDA_JERK  # noqa: E402
+from elmp.robot.description import PANDA_VELOCITY as PANDA_VEL  # noqa: E402
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,8 @@ class RobotDescription:
     collision_meshes: dict = field(default_factory=dict)  # link name -> list[CollisionMesh]
     tool_allowed_links: tuple[str, ...] = ()
     gripper_links: tuple[str, ...] = ()  # the end effector drawn / sampled at the target (hand, fingers)
+    acceleration_limits: np.ndarray | None = None  # (dof,) rad/s², the datasheet's
+    jerk_limits: np.ndarray | None = None  # (dof,) rad/s³
 
     @property
     def dof(self) -> int:
@@ -145,6 +147,8 @@ def from_urdf(
     fixed_joint_values: dict[str, float] | None = None,
     tool_allowed_links: tuple[str, ...] = (),
     gripper_links: tuple[str, ...] = (),
+    acceleration_limits=None,
+    jerk_limits=None,
     package_dir: str | None = None,
 ) -> RobotDescription:
     """Compile a serial URDF (with fixed branches, e.g. fingers) into a RobotDescription.
@@ -254,6 +258,8 @@ def from_urdf(
         collision_meshes=meshes,
         tool_allowed_links=tuple(tool_allowed_links),
         gripper_links=tuple(gripper_links),
+        acceleration_limits=None if acceleration_limits is None else np.asarray(acceleration_limits, dtype=np.float64),
+        jerk_limits=None if jerk_limits is None else np.asarray(jerk_limits, dtype=np.float64),
     )
 
 
@@ -263,6 +269,8 @@ def from_urdf(
 PANDA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 PANDA_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 PANDA_VELOCITY = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+PANDA_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+PANDA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 PANDA_NEUTRAL = np.array([-0.018, -0.760, 0.020, -2.342, 0.030, 1.541, 0.753])
 PANDA_TCP_OFFSET = 0.1034  # m along panda_hand z
 PANDA_FINGER_OPENING = 0.04  # m per finger, fully open
@@ -293,6 +301,8 @@ def panda() -> RobotDescription:
         fixed_joint_values={"panda_finger_joint1": PANDA_FINGER_OPENING, "panda_finger_joint2": PANDA_FINGER_OPENING},
         tool_allowed_links=("panda_link7", "panda_link8", "panda_hand", "panda_leftfinger", "panda_rightfinger"),
         gripper_links=("panda_hand", "panda_leftfinger", "panda_rightfinger"),
+        acceleration_limits=PANDA_ACCELERATION,
+        jerk_limits=PANDA_JERK,
     )
 
 

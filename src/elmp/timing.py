@@ -1,0 +1,186 @@
+"""Time parameterisation: a geometric joint path -> times, velocities and accelerations a
+controller can run, within the robot's datasheet velocity, acceleration and jerk limits, at rest
+at both ends.
+
+TOPP-RA (``toppra``) finds the time-optimal parameterisation of a cubic spline through the
+waypoints (it passes through every waypoint) under the velocity and acceleration limits, scaled
+by ``fraction``. TOPP-RA bounds acceleration, not jerk; the result is sampled at the waypoints
+and, where the finite-difference jerk between waypoints exceeds the limit, the acceleration
+bounds are lowered and the path parameterised again (each round halves the excess).
+:func:`check_limits` is the independent check: finite differences of the returned samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from elmp.errors import InputError
+
+
+@dataclass(frozen=True)
+class TimedPath:
+    """``time_from_start`` (T,) s, ``velocities`` / ``accelerations`` (T, dof) at the waypoints."""
+
+    time_from_start: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return float(self.time_from_start[-1])
+
+    def to_dict(self) -> dict:
+        return {
+            "time_from_start": [round(float(t), 6) for t in self.time_from_start],
+            "velocities": np.round(self.velocities, 6).tolist(),
+            "accelerations": np.round(self.accelerations, 6).tolist(),
+        }
+
+
+def _limits(robot, fraction: float):
+    if robot.acceleration_limits is None or robot.jerk_limits is None:
+        raise InputError(f"robot {robot.name!r} has no acceleration / jerk limits to time a path with", "robot")
+    return fraction * robot.velocity_limits, fraction * robot.acceleration_limits, fraction * robot.jerk_limits
+
+
+def _dedupe(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Waypoints without exact repeats (a spline needs a strictly increasing parameter) and, for
+    every original waypoint, the index of the kept one it equals."""
+    keep = np.ones(len(q), dtype=bool)
+    keep[1:] = np.abs(np.diff(q, axis=0)).max(axis=1) > 1e-9
+    return q[keep], np.cumsum(keep) - 1
+
+
+def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: int = 8) -> TimedPath:
+    """configurations (T, dof) -> TimedPath within ``fraction`` of the robot's datasheet limits
+    (see the module docstring); one waypoint (or none that differ) is at rest at time 0."""
+    import toppra
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    q = np.asarray(configurations, dtype=np.float64)
+    T, dof = q.shape
+    vel, acc, jerk = _limits(robot, fraction)
+    u, owner = _dedupe(q)
+    if len(u) < 2:
+        z = np.zeros((T, dof))
+        return TimedPath(np.zeros(T), z, z.copy())
+    toppra.setup_logging("WARNING")
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(u, axis=0), axis=1))])
+    s /= s[-1]
+    path = toppra.SplineInterpolator(s, u, bc_type="clamped")  # zero path velocity at both ends
+    a_lim = acc.copy()
+    for _ in range(max_rounds):
+        cons = [constraint.JointVelocityConstraint(np.stack([-vel, vel], 1)),
+                constraint.JointAccelerationConstraint(np.stack([-a_lim, a_lim], 1))]  # fmt: skip
+        grid = np.unique(np.concatenate([s, np.linspace(0, 1, 200)]))
+        inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        traj = inst.compute_trajectory(0, 0)
+        if traj is None:
+            raise InputError("the path cannot be timed within the limits (TOPP-RA found no solution)", "configurations")
+        t_u = _times_at(inst, s)
+        v_u, a_u = traj(t_u, 1), traj(t_u, 2)
+        v_u[[0, -1]] = 0.0
+        a_u[[0, -1]] = 0.0
+        dt = np.diff(t_u)
+        j = np.abs(np.diff(a_u, axis=0)) / np.maximum(dt, 1e-9)[:, None]
+        excess = float((j / jerk).max(initial=0.0))
+        if excess <= 1.0:
+            break
+        a_lim = a_lim / np.sqrt(2.0)  # jerk ~ acceleration / switching time, which grows as accelerations fall
+    return TimedPath(t_u[owner], v_u[owner], a_u[owner])
+
+
+def _times_at(inst, s: np.ndarray) -> np.ndarray:
+    """Times at path parameters ``s`` from TOPP-RA's gridded solution (path velocity ``sd_vec`` at
+    the grid points, constant path acceleration per interval: Δt = 2 Δs / (ṡ_i + ṡ_{i+1}))."""
+    grid = np.asarray(inst.problem_data.gridpoints, dtype=np.float64)
+    sd = np.sqrt(np.maximum(np.asarray(inst.problem_data.sd_vec, dtype=np.float64) ** 2, 0.0))
+    mean = sd[:-1] + sd[1:]
+    dt = 2 * np.diff(grid) / np.maximum(mean, 1e-12)
+    t_grid = np.concatenate([[0.0], np.cumsum(dt)])
+    return np.interp(s, grid, t_grid)
+
+
+def check_limits(timed: TimedPath, configurations, robot, tol: float = 1e-6) -> dict:
+    """Independent check by finite differences of the samples: the largest ratio of velocity,
+    acceleration and jerk to the robot's limits, and whether both ends are at rest."""
+    q = np.asarray(configurations, dtype=np.float64)
+    t = timed.time_from_start
+    dt = np.diff(t)
+    moving = dt > 1e-12
+    v_fd = np.abs(np.diff(q, axis=0)[moving]) / dt[moving, None]
+    a_fd = np.abs(np.diff(timed.velocities, axis=0)[moving]) / dt[moving, None]
+    j_fd = np.abs(np.diff(timed.accelerations, axis=0)[moving]) / dt[moving, None]
+
+    def ratio(x, lim):
+        return float((x / lim).max(initial=0.0))
+
+    return {
+        "velocity": max(ratio(v_fd, robot.velocity_limits), ratio(np.abs(timed.velocities), robot.velocity_limits)),
+        "acceleration": max(ratio(a_fd, robot.acceleration_limits),
+                            ratio(np.abs(timed.accelerations), robot.acceleration_limits)),
+        "jerk": ratio(j_fd, robot.jerk_limits),
+        "at_rest": bool(np.abs(timed.velocities[[0, -1]]).max() <= tol),
+        "monotonic": bool((dt >= 0).all()),
+    }  # fmt: skip
+
+
+def with_timing(trajectory, robot=None):
+    """``trajectory`` (:class:`elmp.types.Trajectory`) with ``joint_names``, ``time_from_start``,
+    ``velocities`` and ``accelerations`` in its extras (a run without a path: the start, at rest)."""
+    import dataclasses
+
+    from elmp.robot.description import panda
+
+    robot = robot or panda()
+    q = np.asarray(trajectory.configurations, dtype=np.float64)
+    timed = time_parameterize(q, robot) if trajectory.extras.get("has_trajectory", True) else \
+        TimedPath(np.zeros(len(q)), np.zeros_like(q), np.zeros_like(q))  # fmt: skip
+    ex = dict(trajectory.extras, joint_names=list(robot.joint_names), **timed.to_dict())
+    return dataclasses.replace(trajectory, extras=ex)
+
+
+def timed_path_of(trajectory) -> TimedPath:
+    """The TimedPath stored in a trajectory's extras (InputError naming the field when absent)."""
+    ex = trajectory.extras
+    for k in ("time_from_start", "velocities", "accelerations"):
+        if k not in ex:
+            raise InputError(f"the trajectory of {trajectory.problem_id} has no {k!r} (plan it with elmp plan)", k)
+    return TimedPath(np.asarray(ex["time_from_start"], dtype=np.float64),
+                     np.asarray(ex["velocities"], dtype=np.float64),
+                     np.asarray(ex["accelerations"], dtype=np.float64))  # fmt: skip
+
+
+EXPORT_FORMATS = ("moveit", "csv")
+
+
+def export_text(trajectory, fmt: str, frame_id: str = "panda_link0") -> str:
+    """A timed trajectory as a MoveIt ``moveit_msgs/RobotTrajectory`` YAML document (ROS 2 time
+    fields ``sec`` / ``nanosec``) or a CSV (time, then positions, velocities, accelerations per
+    joint)."""
+    if fmt not in EXPORT_FORMATS:
+        raise InputError(f"unknown format {fmt!r}; known: {', '.join(EXPORT_FORMATS)}", "format")
+    timed = timed_path_of(trajectory)
+    names = list(trajectory.extras.get("joint_names") or [f"joint{i + 1}" for i in range(timed.velocities.shape[1])])
+    q = np.asarray(trajectory.configurations, dtype=np.float64)
+    if fmt == "csv":
+        head = ["time_from_start"] + names + [f"{n}_velocity" for n in names] + [f"{n}_acceleration" for n in names]
+        rows = [",".join(head)]
+        for t, p, v, a in zip(timed.time_from_start, q, timed.velocities, timed.accelerations):
+            rows.append(",".join(f"{x:.9g}" for x in [t, *p, *v, *a]))
+        return "\n".join(rows) + "\n"
+    import yaml
+
+    points = []
+    for t, p, v, a in zip(timed.time_from_start, q, timed.velocities, timed.accelerations):
+        sec = int(np.floor(t))
+        points.append({"positions": [float(x) for x in p], "velocities": [float(x) for x in v],
+                       "accelerations": [float(x) for x in a], "effort": [],
+                       "time_from_start": {"sec": sec, "nanosec": int(round((t - sec) * 1e9))}})  # fmt: skip
+    header = {"frame_id": frame_id}
+    doc = {"joint_trajectory": {"header": header, "joint_names": names, "points": points},
+           "multi_dof_joint_trajectory": {"header": dict(header), "joint_names": [], "points": []}}  # fmt: skip
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)

@@ -1,0 +1,69 @@
+"""Time parameterisation: within the datasheet limits (checked by finite differences), at rest at
+both ends, through every waypoint; and `elmp export` to MoveIt YAML and CSV."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from elmp.cli import main
+from elmp.errors import InputError
+from elmp.robot.description import panda
+from elmp.timing import check_limits, export_text, time_parameterize, with_timing
+from elmp.types import Trajectory
+
+ROBOT = panda()
+
+
+def paths():
+    rng = np.random.default_rng(0)
+    yield "straight", np.linspace(ROBOT.neutral, ROBOT.neutral + [0.8, 0.3, -0.2, 0.5, 0.4, -0.3, 1.0], 50)
+    yield "random walk", ROBOT.neutral + np.cumsum(rng.normal(0, 0.05, (80, 7)), 0)
+    yield "sharp corner", np.concatenate([np.linspace(ROBOT.neutral, ROBOT.neutral + [1, 0, 0, 0, 0, 0, 0], 20),
+                                          np.linspace(ROBOT.neutral + [1, 0, 0, 0, 0, 0, 0],
+                                                      ROBOT.neutral + [1, 0, 0, 0.6, 0, 0, 0], 20)[1:]])  # fmt: skip
+    yield "repeats", np.repeat(np.linspace(ROBOT.neutral, ROBOT.neutral + 0.3, 10), 3, axis=0)
+
+
+@pytest.mark.parametrize("name, q", list(paths()))
+def test_within_the_datasheet_limits_and_at_rest(name, q):
+    timed = time_parameterize(q, ROBOT)
+    c = check_limits(timed, q, ROBOT)
+    assert c["velocity"] <= 1.0 and c["acceleration"] <= 1.0 and c["jerk"] <= 1.0, (name, c)
+    assert c["at_rest"] and c["monotonic"] and timed.time_from_start[0] == 0.0
+    assert np.abs(timed.accelerations[[0, -1]]).max() == 0.0
+    assert timed.duration > 0
+    # the path itself is unchanged: times are per waypoint, repeats get the same time
+    assert len(timed.time_from_start) == len(q)
+
+
+def test_a_single_configuration_is_at_rest():
+    timed = time_parameterize(ROBOT.neutral[None], ROBOT)
+    assert timed.duration == 0.0 and not timed.velocities.any()
+
+
+def test_export_moveit_and_csv(tmp_path):
+    q = np.linspace(ROBOT.neutral, ROBOT.neutral + 0.4, 30)
+    t = with_timing(Trajectory("p-0", q, planner="test", extras={"status": "ok", "success": True}))
+    doc = yaml.safe_load(export_text(t, "moveit"))
+    jt = doc["joint_trajectory"]
+    assert jt["joint_names"] == list(ROBOT.joint_names) and len(jt["points"]) == 30
+    times = [p["time_from_start"]["sec"] + 1e-9 * p["time_from_start"]["nanosec"] for p in jt["points"]]
+    assert times[0] == 0 and all(b >= a for a, b in zip(times, times[1:]))
+    assert np.allclose([p["positions"] for p in jt["points"]], q)
+    assert all(len(p["velocities"]) == len(p["accelerations"]) == 7 for p in jt["points"])
+    rows = export_text(t, "csv").strip().splitlines()
+    assert rows[0].split(",")[:2] == ["time_from_start", "panda_joint1"] and len(rows) == 31
+    assert len(rows[1].split(",")) == 1 + 21
+    with pytest.raises(InputError) as e:
+        export_text(Trajectory("p-1", q), "moveit")  # not timed
+    assert e.value.field == "time_from_start"
+
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps([t.to_dict(), t.to_dict()]))
+    assert main(["export", str(path), "--format", "moveit", "--out", str(tmp_path / "a.yaml")]) == 2  # which one?
+    assert main(["export", str(path), "--index", "1", "--format", "csv", "--out", str(tmp_path / "a.csv")]) == 0
+    assert (tmp_path / "a.csv").read_text().count("\n") == 31
