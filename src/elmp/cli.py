@@ -14,6 +14,13 @@ import time
 from elmp.errors import InputError
 
 EXIT_INPUT = 2
+#: the output *files* of each verb (folders, such as report --out, are not listed): checked before
+#: any work starts, so a bad path is found at once, not after minutes of planning
+OUTPUT_FILES = {
+    "problems": ("out",), "import-problems": ("out",), "generate-data": ("out",), "train-bc": ("out",),
+    "finetune": ("out",), "plan": ("out",), "evaluate": ("json", "records", "trajectories"), "export": ("out",),
+    "demo": ("json", "html"), "ship": ("out",), "compare": ("json",), "deploy": ("json",), "view": ("html",),
+}  # fmt: skip
 
 
 def _progress(total: int, label: str):
@@ -194,7 +201,6 @@ def cmd_export(args) -> int:
     from elmp.timing import export_text
     from elmp.viz.scene_data import load_trajectories
 
-    check_output_path(args.out, "--out")
     trajs = load_trajectories(args.trajectory)
     if args.index is None and len(trajs) > 1:
         raise InputError(f"{args.trajectory} holds {len(trajs)} trajectories: pick one with --index", "--index")
@@ -320,7 +326,6 @@ def cmd_plan(args) -> int:
     else:
         indices = list(range(len(problems)))
     planner = _eval_planner(args)
-    check_output_path(args.out, "--out")
     ctx, tick = _eval_progress(args.quiet, len(problems), f"planning ({planner.name})")
     t0 = time.perf_counter()
     with ctx:
@@ -403,9 +408,6 @@ def cmd_evaluate(args) -> int:
 
     problems = _load_eval_problems(args.problems)
     planner = _eval_planner(args)
-    for flag, path in (("--json", args.json), ("--records", args.records), ("--trajectories", args.trajectories)):
-        if path:
-            check_output_path(path, flag)
     ctx, tick = _eval_progress(args.quiet, len(problems), f"evaluating {planner.name}")
     with ctx:
         ev = evaluate(problems, planner, seed=args.seed, workers=args.workers, progress=tick)
@@ -534,9 +536,9 @@ def cmd_deploy(args) -> int:
         out = {"format": "elmp.deploy/1", "checkpoint": args.checkpoint, "problems": args.problems,
                "moving": bool(args.moving), "seed": args.seed, "summary": doc,
                "runs": [r.to_dict() for r in results]}  # fmt: skip
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
+        from elmp.problems.io import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(out, indent=1))
         print(f"wrote {args.json}")
     return 0
 
@@ -917,12 +919,22 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        for key in OUTPUT_FILES.get(args.verb, ()):
+            if getattr(args, key, None):
+                check_output_path(getattr(args, key), f"--{key}")
         return args.func(args)
     except InputError as e:
         print(f"elmp {args.verb}: error: {e}", file=sys.stderr)
         return EXIT_INPUT
     except FileNotFoundError as e:
         print(f"elmp {args.verb}: error: {e.filename}: no such file", file=sys.stderr)
+        return EXIT_INPUT
+    except (IsADirectoryError, NotADirectoryError, PermissionError) as e:
+        print(f"elmp {args.verb}: error: {e.filename}: {e.strerror.lower()}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as e:  # a file that is not what it claims (truncated HDF5, a foreign format), a full disk
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"elmp {args.verb}: error: {msg}", file=sys.stderr)
         return EXIT_INPUT
 
 

@@ -136,3 +136,24 @@ def test_merge_partial_then_resume(tmp_path):
     assert s.skipped == 2 and s.done == 2
     rows, rej, _ = read_rows(str(out))
     assert sorted([r["index"] for r in rows] + [r["index"] for r in rej]) == [0, 1, 2, 3]
+
+
+def test_a_second_writer_is_refused_and_the_first_completes(tmp_path, capsys):
+    """Two generate-data runs on one --out: the second is refused at once with a clear message
+    (they used to plan everything twice and race to consolidate); the first's file is whole."""
+    from elmp.cli import main
+    from elmp.data.generate import writer_lock
+
+    out = tmp_path / "d.h5"
+    with writer_lock(str(out)):  # a run in progress
+        argv = ["generate-data", "--env", "tabletop", "--n", "2", "--seed", "31", "--out", str(out), "--quiet"]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "another process is writing" in err and "--out" in err and err.count("\n") == 1
+        assert not out.exists()
+    assert main(argv) == 0  # the lock is released with its holder
+    import h5py
+
+    with h5py.File(out) as f:
+        idx = f["index"][:].tolist() + f["rejected/index"][:].tolist()
+    assert sorted(idx) == [0, 1]

@@ -58,10 +58,17 @@ class ExpertDataset(torch.utils.data.Dataset):
 
         self.obs = preset if isinstance(preset, ObservationPreset) else get_preset(preset).observation
         self.seed, self.path, self.tool_points = int(seed), str(path), bool(tool_points)
-        with h5py.File(path, "r") as f:
-            if "trajectories" not in f:
-                from elmp.errors import InputError
+        from elmp.errors import InputError
 
+        if not os.path.isfile(path):
+            raise InputError(f"{path} is not a file", "data")
+        try:
+            f = h5py.File(path, "r")
+        except OSError as e:  # truncated, or not HDF5 at all
+            why = str(e).splitlines()[0].split("(")[-1].rstrip(")") if str(e) else type(e).__name__
+            raise InputError(f"{path} is not a readable HDF5 file ({why})", "data") from None
+        with f:
+            if "trajectories" not in f:
                 raise InputError(f"{path} holds no 'trajectories' (not an elmp expert file)", "data")
             self.trajectories = f["trajectories"][:].astype(np.float64)  # (K, T, dof)
             self._json = f["problem_json"][:].tobytes()

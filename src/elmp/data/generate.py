@@ -22,6 +22,7 @@ File layout (``elmp.expert/1``), one row per successful task unless noted:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import glob
 import json
@@ -307,6 +308,29 @@ def consolidate(out: str, attrs: dict) -> tuple[int, int]:
     return len(uniq), len(rej)
 
 
+@contextlib.contextmanager
+def writer_lock(out: str):
+    """Hold the exclusive writer lock of the dataset ``out`` (``<out>.lock``, ``flock``; released
+    when the holder exits, however it exits). A second writer is refused at once with an
+    InputError naming ``--out``: two runs would plan the same tasks and race to consolidate."""
+    import fcntl
+
+    path = os.path.abspath(out) + ".lock"
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(f"another process is writing {out} (it holds {path}); wait for it to finish, or give "
+                             "another --out", "--out") from None  # fmt: skip
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def merge_partial(out: str, cfg: GenerateConfig) -> tuple[int, int]:
     """Merge the shards of an unfinished run into OUT, so the data can be used now; a later run
     of the same command resumes from OUT (its task numbers count as done)."""
@@ -319,7 +343,8 @@ def merge_partial(out: str, cfg: GenerateConfig) -> tuple[int, int]:
     }
     if not os.path.exists(out) and not glob.glob(os.path.join(_parts_dir(out), "*.h5")):
         raise InputError("nothing to merge: no output file and no shards", "--out")
-    return consolidate(out, attrs)
+    with writer_lock(out):
+        return consolidate(out, attrs)
 
 
 # ----------------------------------------------------------------------------- driver
@@ -356,6 +381,11 @@ def generate(
         raise InputError(f"unknown backend {cfg.backend!r}; use local or ray", "backend")
     tasks = _tasks_for(source)  # validates the source before anything is written
     out = os.path.abspath(out)
+    with writer_lock(out):
+        return _generate(tasks, source, out, cfg, progress, max_tasks)
+
+
+def _generate(tasks, source, out: str, cfg: GenerateConfig, progress: bool, max_tasks: int | None) -> Summary:
     os.makedirs(_parts_dir(out), exist_ok=True)
     done = done_indices(out)
     todo = [t for t in tasks if t[0] not in done]

@@ -201,8 +201,23 @@ def save_checkpoint(path: str, payload: dict) -> None:
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     tmp = f"{path}.{os.getpid()}.tmp"
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())  # on disk before the rename makes it the checkpoint
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    try:  # the rename itself, durable
+        fd = os.open(d, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:  # pragma: no cover - a filesystem without directory fsync
+        pass
 
 
 def load_checkpoint(path: str, map_location="cpu") -> dict:
@@ -210,8 +225,13 @@ def load_checkpoint(path: str, map_location="cpu") -> dict:
         raise InputError(f"checkpoint {path} does not exist", "checkpoint")
     try:
         ck = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # a truncated or foreign file: say so, not a pickle traceback
-        raise InputError(f"{path} is not a readable elmp checkpoint ({type(e).__name__}: {e})", "checkpoint") from e
+    except Exception as e:  # a truncated or foreign file: one line, not a pickle traceback
+        text = str(e)
+        if "weights_only" in text or "Unsupported global" in text or "Unpickl" in type(e).__name__:
+            why = "it holds Python objects beyond tensors and plain data; refused, since loading it could run code"
+        else:
+            why = (text.splitlines()[0] if text else type(e).__name__)[:160]
+        raise InputError(f"{path} is not a readable elmp checkpoint: {why}", "checkpoint") from None
     fmt = ck.get("format") if isinstance(ck, dict) else None
     if fmt != FORMAT:
         raise InputError(f"{path} is not an elmp checkpoint (format {fmt!r})", "checkpoint")

@@ -228,6 +228,11 @@ class Viewer:
         self.server.stop()
 
 
+def _check_port(port) -> None:
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise InputError(f"expected a TCP port 0-65535 (0: any free one), got {port!r}", "port")
+
+
 def start_viewer(
     problems,
     trajectories=None,
@@ -240,7 +245,9 @@ def start_viewer(
 ) -> Viewer:
     """Start a viser server showing ``trajectories`` in their ``problems`` (same arguments as
     :func:`elmp.viz.html.export_html`); returns at once. ``port=0`` picks a free port; a busy
-    port is replaced by the next free one (``Viewer.port`` says which)."""
+    port is replaced by the next free one (``Viewer.port`` says which). A port outside
+    0-65535 is an InputError (field ``port``)."""
+    _check_port(port)
     viser = _import_viser()
     visual, views = build_views(problems, trajectories, spheres=spheres, robot=robot)
     server = viser.ViserServer(host=host, port=port, verbose=verbose)
@@ -257,9 +264,12 @@ def view(problems, trajectories=None, host: str = "127.0.0.1", port: int = 8080,
     """Serve the viewer until Ctrl-C (see :func:`start_viewer`)."""
     viewer = start_viewer(problems, trajectories, host=host, port=port, spheres=spheres, robot=robot)
     print(f"elmp view: {len(viewer.views)} trajectories at {viewer.url} (Ctrl-C to stop)", flush=True)
+    threads = [t for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon]
     try:
         while True:
             time.sleep(0.5)
+            if threads and not any(t.is_alive() for t in threads):  # the server's threads died
+                raise RuntimeError("the viewer's server stopped")
     except KeyboardInterrupt:
         pass
     finally:
@@ -280,6 +290,8 @@ def main_view(
     from elmp.problems.io import load_problems
     from elmp.robot.description import get_robot
 
+    if not html:
+        _check_port(port)
     ps = load_problems(problems_path) if problems_path else None
     robot = get_robot(ps.robot) if ps is not None else get_robot("panda")
     ids = None if ps is None else {p.id for p in ps}
