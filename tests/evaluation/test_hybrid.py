@@ -121,3 +121,30 @@ def test_plan_exit_codes_and_the_written_file(ckpt, h, tmp_path, capsys):
     # every result ok: exit 0 (the optimizer solves the open problem)
     assert main(["plan", "--problems", str(tmp_path / "p.json"), "--index", "0", "--planner", "optimizer",
                  "--quiet", "--out", str(tmp_path / "t3.json")]) == 0  # fmt: skip
+
+
+def test_a_goal_near_contact_is_reached_through_a_pre_goal(ckpt, h):
+    """A box a few mm beyond the fingertips: the goal is free for the mesh checker but inside the
+    planners' 1 cm margin (RRTConnect alone: goal_invalid). Refinement and the fallback plan to a
+    pre-goal backed off along the approach axis and finish in a straight line; verified."""
+    from elmp.experts.checker import SphereChecker
+    from elmp.geometry.transforms import matrix_to_quat_np
+    from elmp.robot.mesh_checker import mesh_checker
+    from elmp.robot.model import robot_model
+
+    m = robot_model(torch.float64)
+    T = m.tcp(m.frames(torch.as_tensor(h.Q1[None]))).numpy()[0]
+    quat = matrix_to_quat_np(T[:3, :3]).tolist()
+    c = mesh_checker()
+    for gap in np.arange(0.001, 0.02, 0.001):  # the nearest box face the goal is free of
+        box = {"type": "box", "name": "surface", "center": (T[:3, 3] + (gap + 0.02) * T[:3, 2]).tolist(),
+               "quaternion": quat, "half_extents": [0.06, 0.06, 0.02]}  # fmt: skip
+        p = h.problem([box, h.wall_at((h.Q0 + h.Q1) / 2, half=0.05)], goal_configuration=True)
+        if not c.check(h.Q1, p.scene, None).env:
+            break
+    assert not SphereChecker(p.scene, None).valid(h.Q1)  # inside the planners' margin: near contact
+    [tr] = scripted(ckpt, n_rollouts=1).plan_many([p])
+    assert tr.extras["status"] == "ok" and tr.extras["stage"] == "refine" and tr.extras["near_contact"]
+    assert tr.extras["approach"] and np.allclose(tr.configurations[-1], h.Q1)
+    [tr] = scripted(ckpt, n_rollouts=1, refine=False).plan_many([p])
+    assert tr.extras["status"] == "ok" and tr.extras["stage"] == "fallback" and tr.extras["approach"]

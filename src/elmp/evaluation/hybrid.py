@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from elmp.errors import InputError
 from elmp.evaluation.planners import GLOBAL, Planner, _as_problems, _check_workers, _indices, no_trajectory, task_seed
@@ -51,6 +52,7 @@ class HybridConfig:
     refine_time_s: float = 3.0
     fallback: str | None = "rrtconnect"  # an OMPL planner, or None
     time_limit: float = 20.0  # s per problem, all stages
+    approach_m: float = 0.05  # near-contact goals: the pre-goal backs the TCP off this far along its z axis
     dt: float = 0.08  # time step of the rollouts' waypoints
 
     def __post_init__(self):
@@ -58,7 +60,7 @@ class HybridConfig:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise InputError(f"expected an integer >= 1, got {v!r}", k)
-        for k in ("refine_time_s", "time_limit", "dt"):
+        for k in ("refine_time_s", "time_limit", "dt", "approach_m"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise InputError(f"must be a positive number, got {v!r}", k)
@@ -108,15 +110,62 @@ class HybridPlanner(Planner):
 
     # ------------------------------------------------------------------ stages
     def _goals(self, p: Problem) -> np.ndarray:
+        from elmp.evaluation.collision import check_configurations
         from elmp.experts.checker import SphereChecker
         from elmp.robot.ik import collision_free_goals
 
         if p.goal_configuration is not None:
-            return np.asarray(p.goal_configuration, dtype=np.float64)[None]
+            g = np.asarray(p.goal_configuration, dtype=np.float64)[None]
+            env, slf, _ = check_configurations(p, g)
+            if not (env[0] or slf[0]):
+                return g
+            # the given goal configuration collides: other IK solutions of the target may not
         checker = SphereChecker(p.scene, p.tool, env_margin=0.0)
         goals, _ = collision_free_goals(self.policy.model, p.target.matrix, p.start, checker.valid_many,
                                         n_goals=self.cfg.n_goals)  # fmt: skip
+        if not len(goals):  # near contact: the sphere model is conservative; the mesh checker decides
+            from elmp.robot.mesh_checker import mesh_checker
+
+            mesh = mesh_checker()
+
+            def mesh_valid(Q):
+                return np.array([not (r.env or r.self) for r in mesh.check_many(np.asarray(Q), p.scene, p.tool)])
+
+            goals, _ = collision_free_goals(self.policy.model, p.target.matrix, p.start, mesh_valid,
+                                            n_goals=self.cfg.n_goals)  # fmt: skip
         return goals
+
+    def _approach(self, p: Problem, goal: np.ndarray):
+        """A goal near contact (inside the planners' margins) is reached through a pre-goal: the TCP
+        backed off ``approach_m`` along its own z axis (the approach direction of grasps, tool
+        contacts and insertions), by DLS IK from the goal. -> (the problem of reaching the
+        pre-goal, the straight joint-space tail pre-goal → goal (n, dof)), or None when the goal
+        is clear of the margins or no valid pre-goal exists. The joined path is mesh-verified."""
+        from elmp.experts.checker import SphereChecker
+        from elmp.geometry.transforms import matrix_to_pose_np
+        from elmp.robot.ik import dls_ik
+        from elmp.types import Pose
+
+        margin = SphereChecker(p.scene, p.tool)  # the planners' margins
+        if margin.valid(goal):
+            return None
+        T = p.target.matrix.copy()
+        for d in (self.cfg.approach_m, 2 * self.cfg.approach_m):
+            T_pre = T.copy()
+            T_pre[:3, 3] -= d * T[:3, 2]
+            model = self.policy.model
+            t = {"dtype": model.dtype, "device": model.device}
+            q, res = dls_ik(model.kin, torch.as_tensor(T_pre[None], **t), torch.as_tensor(goal[None], **t), iters=60,
+                            damping=1e-3)  # fmt: skip
+            pre = q[0].double().cpu().numpy()
+            if float(res[0]) > 1e-3 or not margin.valid(pre):
+                continue
+            pos, quat = matrix_to_pose_np(T_pre)
+            sub = dataclasses.replace(p, target=Pose(tuple(pos), tuple(quat)), goal_configuration=tuple(pre))
+            n = max(2, int(np.ceil(np.abs(goal - pre).max() / 0.02)) + 1)
+            tail = np.linspace(pre, goal, n)[1:]
+            return sub, tail
+        return None
 
     def _propose(self, p: Problem, goals: np.ndarray, seed: int):
         """K rollouts of the policy on ``p`` in one batch -> RolloutResult."""
@@ -154,14 +203,16 @@ class HybridPlanner(Planner):
                           planner=self.name, extras={"success": True, "reason": "ok", "has_trajectory": True,
                                                      **extras})  # fmt: skip
 
-    def _refine(self, p: Problem, init: np.ndarray, budget: float, seed: int, checker):
+    def _refine(self, p: Problem, init: np.ndarray, budget: float, seed: int, checker, approach=None):
         from elmp.evaluation.baselines.optimizer import OptimizerConfig, plan
 
         cfg = OptimizerConfig(iterations=self.cfg.refine_iterations, time_budget_s=max(budget, 0.1))
-        out = plan(p, cfg, seed, init=init)
+        target = p if approach is None else approach[0]
+        out = plan(target, cfg, seed, init=init)
         if not out.extras.get("success"):
             return None, out.extras.get("reason")
-        tr, _ = verify(p, self._trajectory(p, out.configurations, out.dt), checker)
+        q = out.configurations if approach is None else np.concatenate([out.configurations, approach[1]])
+        tr, _ = verify(p, self._trajectory(p, q, out.dt, approach=approach is not None), checker)
         return (tr if tr.extras["status"] == PlanStatus.OK.value else None), tr.extras["status"]
 
     # ------------------------------------------------------------------ planning
@@ -180,6 +231,7 @@ class HybridPlanner(Planner):
         stage_t = [dict.fromkeys(("checks", "policy", "refine", "fallback"), 0.0) for _ in problems]
         info = [{} for _ in problems]
         pending: list[int] = []  # problems left for the fallback
+        approach: dict = {}  # near-contact problems: (pre-goal problem, tail)
         done = 0
         with torch_threads(self.threads):
             for j, (p, s) in enumerate(zip(problems, seeds)):
@@ -189,7 +241,8 @@ class HybridPlanner(Planner):
                 goals = self._goals(p) if not (env[0] or slf[0]) else None
                 stage_t[j]["checks"] = time.perf_counter() - t0
                 if goals is None or not len(goals):
-                    reason = "start_invalid" if goals is None else "unreachable_target"
+                    reason = "start_invalid" if goals is None else (
+                        "goal_invalid" if p.goal_configuration is not None else "unreachable_target")  # fmt: skip
                     spent[j] = time.perf_counter() - t0
                     out[j] = no_trajectory(p, self.name, reason, spent[j], **info[j])
                 else:
@@ -201,10 +254,13 @@ class HybridPlanner(Planner):
                     if k is not None:
                         info[j]["stage"] = "policy" if k == 0 else "selection"
                         out[j] = sel
-                    elif self.cfg.refine and time.perf_counter() - t0 < self.cfg.time_limit:
+                    else:
+                        approach[j] = self._approach(p, goals[0])
+                        info[j]["near_contact"] = approach[j] is not None
+                    if out[j] is None and self.cfg.refine and time.perf_counter() - t0 < self.cfg.time_limit:
                         t2 = time.perf_counter()
                         budget = min(self.cfg.refine_time_s, self.cfg.time_limit - (t2 - t0))
-                        tr, why = self._refine(p, r.configurations[sel], budget, s, checker)
+                        tr, why = self._refine(p, r.configurations[sel], budget, s, checker, approach[j])
                         stage_t[j]["refine"] = time.perf_counter() - t2
                         info[j]["refine_reason"] = why
                         if tr is not None:
@@ -218,7 +274,7 @@ class HybridPlanner(Planner):
                     if progress is not None:
                         progress(done)
         if pending and self.cfg.fallback is not None:
-            self._fallback(problems, idx, pending, spent, stage_t, info, out, seed, workers, checker)
+            self._fallback(problems, idx, pending, spent, stage_t, info, out, seed, workers, checker, approach)
         for j in pending:
             if out[j] is None:
                 reason = info[j].get("fallback_reason") or info[j].get("refine_reason") or "no_solution"
@@ -236,7 +292,7 @@ class HybridPlanner(Planner):
             progress(len(problems))
         return result
 
-    def _fallback(self, problems, idx, pending, spent, stage_t, info, out, seed, workers, checker) -> None:
+    def _fallback(self, problems, idx, pending, spent, stage_t, info, out, seed, workers, checker, approach) -> None:
         from elmp.evaluation.planners import OMPL_TIME_LIMITS, OMPLPlanner
 
         left = [j for j in pending if spent[j] < self.cfg.time_limit]
@@ -247,12 +303,15 @@ class HybridPlanner(Planner):
             return
         budget = min(OMPL_TIME_LIMITS[self.cfg.fallback], max(self.cfg.time_limit - min(spent[j] for j in left), 0.5))
         planner = OMPLPlanner(self.cfg.fallback, time_limit=budget, workers=workers)
-        res = planner.plan_many([problems[j] for j in left], seed=seed, indices=[idx[j] for j in left])
+        targets = [approach[j][0] if approach.get(j) else problems[j] for j in left]
+        res = planner.plan_many(targets, seed=seed, indices=[idx[j] for j in left])
         for j, tr in zip(left, res):
             t0 = time.perf_counter()
             stage_t[j]["fallback"] = float(tr.planning_time_s or 0.0)
             if tr.extras.get("has_trajectory"):
-                v, _ = verify(problems[j], self._trajectory(problems[j], tr.configurations, tr.dt), checker)
+                q = tr.configurations if not approach.get(j) else np.concatenate([tr.configurations, approach[j][1]])
+                v, _ = verify(problems[j], self._trajectory(problems[j], q, tr.dt, approach=bool(approach.get(j))),
+                              checker)  # fmt: skip
                 if v.extras["status"] == PlanStatus.OK.value:
                     info[j]["stage"] = "fallback"
                     out[j] = v
