@@ -148,3 +148,10 @@ def test_a_goal_near_contact_is_reached_through_a_pre_goal(ckpt, h):
     assert tr.extras["approach"] and np.allclose(tr.configurations[-1], h.Q1)
     [tr] = scripted(ckpt, n_rollouts=1, refine=False).plan_many([p])
     assert tr.extras["status"] == "ok" and tr.extras["stage"] == "fallback" and tr.extras["approach"]
+    # RRTConnect alone takes the same way (it refused such goals as goal_invalid)
+    from elmp.evaluation.planners import get_planner
+    from elmp.evaluation.verify import verify
+
+    [tr] = get_planner("rrtconnect").plan_many([p])
+    tr, _ = verify(p, tr)
+    assert tr.extras["status"] == "ok" and tr.extras["approach"] and np.allclose(tr.configurations[-1], h.Q1)

@@ -30,9 +30,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from elmp.errors import InputError
+from elmp.evaluation.approach import approach as near_contact_approach
 from elmp.evaluation.planners import GLOBAL, Planner, _as_problems, _check_workers, _indices, no_trajectory, task_seed
 from elmp.evaluation.verify import verify
 from elmp.types import PlanStatus, Problem, Trajectory
@@ -124,48 +124,10 @@ class HybridPlanner(Planner):
         goals, _ = collision_free_goals(self.policy.model, p.target.matrix, p.start, checker.valid_many,
                                         n_goals=self.cfg.n_goals)  # fmt: skip
         if not len(goals):  # near contact: the sphere model is conservative; the mesh checker decides
-            from elmp.robot.mesh_checker import mesh_checker
+            from elmp.evaluation.approach import mesh_valid_goals
 
-            mesh = mesh_checker()
-
-            def mesh_valid(Q):
-                return np.array([not (r.env or r.self) for r in mesh.check_many(np.asarray(Q), p.scene, p.tool)])
-
-            goals, _ = collision_free_goals(self.policy.model, p.target.matrix, p.start, mesh_valid,
-                                            n_goals=self.cfg.n_goals)  # fmt: skip
+            goals = mesh_valid_goals(p, self.policy.model, self.cfg.n_goals)
         return goals
-
-    def _approach(self, p: Problem, goal: np.ndarray):
-        """A goal near contact (inside the planners' margins) is reached through a pre-goal: the TCP
-        backed off ``approach_m`` along its own z axis (the approach direction of grasps, tool
-        contacts and insertions), by DLS IK from the goal. -> (the problem of reaching the
-        pre-goal, the straight joint-space tail pre-goal → goal (n, dof)), or None when the goal
-        is clear of the margins or no valid pre-goal exists. The joined path is mesh-verified."""
-        from elmp.experts.checker import SphereChecker
-        from elmp.geometry.transforms import matrix_to_pose_np
-        from elmp.robot.ik import dls_ik
-        from elmp.types import Pose
-
-        margin = SphereChecker(p.scene, p.tool)  # the planners' margins
-        if margin.valid(goal):
-            return None
-        T = p.target.matrix.copy()
-        for d in (self.cfg.approach_m, 2 * self.cfg.approach_m):
-            T_pre = T.copy()
-            T_pre[:3, 3] -= d * T[:3, 2]
-            model = self.policy.model
-            t = {"dtype": model.dtype, "device": model.device}
-            q, res = dls_ik(model.kin, torch.as_tensor(T_pre[None], **t), torch.as_tensor(goal[None], **t), iters=60,
-                            damping=1e-3)  # fmt: skip
-            pre = q[0].double().cpu().numpy()
-            if float(res[0]) > 1e-3 or not margin.valid(pre):
-                continue
-            pos, quat = matrix_to_pose_np(T_pre)
-            sub = dataclasses.replace(p, target=Pose(tuple(pos), tuple(quat)), goal_configuration=tuple(pre))
-            n = max(2, int(np.ceil(np.abs(goal - pre).max() / 0.02)) + 1)
-            tail = np.linspace(pre, goal, n)[1:]
-            return sub, tail
-        return None
 
     def _propose(self, p: Problem, goals: np.ndarray, seed: int):
         """K rollouts of the policy on ``p`` in one batch -> RolloutResult."""
@@ -255,7 +217,7 @@ class HybridPlanner(Planner):
                         info[j]["stage"] = "policy" if k == 0 else "selection"
                         out[j] = sel
                     else:
-                        approach[j] = self._approach(p, goals[0])
+                        approach[j] = near_contact_approach(p, goals[0], self.policy.model, self.cfg.approach_m)
                         info[j]["near_contact"] = approach[j] is not None
                     if out[j] is None and self.cfg.refine and time.perf_counter() - t0 < self.cfg.time_limit:
                         t2 = time.perf_counter()

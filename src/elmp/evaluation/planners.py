@@ -292,11 +292,16 @@ class OMPLPlanner(Planner):
             t0 = time.perf_counter()
             checker = SphereChecker(p.scene, p.tool, env_margin=self.cfg.env_margin)
             goals, _ = collision_free_goals(robot_model(), p.target.matrix, p.start, checker.valid_many)
+            src = "ik"
+            if not len(goals):  # near contact: a goal the mesh checker accepts (reached by approach())
+                from elmp.evaluation.approach import mesh_valid_goals
+
+                goals, src = mesh_valid_goals(p, robot_model()), "ik_mesh"
             if len(goals):
                 p = dataclasses.replace(p, goal_configuration=tuple(float(x) for x in goals[0]))
             out.append(p)
             extra_t.append(time.perf_counter() - t0)
-            source.append("ik" if len(goals) else "none")
+            source.append(src if len(goals) else "none")
         return out, extra_t, source
 
     def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
@@ -305,15 +310,29 @@ class OMPLPlanner(Planner):
         problems = _as_problems(problems)
         idx = _indices(indices, len(problems))
         workers = self.workers if workers is None else _check_workers(workers)
+        from elmp.evaluation.approach import approach
+        from elmp.robot.model import robot_model
+
         with_goal, goal_t, goal_src = self._with_goals(problems)
+        # goals inside the margin (near contact): plan to a pre-goal, then a straight tail to the goal
+        tails = {}
+        for k, p in enumerate(with_goal):
+            if p.goal_configuration is not None:
+                t0 = time.perf_counter()
+                app = approach(p, p.goal_configuration, robot_model(), env_margin=self.cfg.env_margin)
+                if app is not None:
+                    with_goal[k], tails[k] = app
+                goal_t[k] += time.perf_counter() - t0
         gen = GenerateConfig(planner=self.cfg, workers=workers, seed=int(seed))
         spec = {"kind": "ompl", "generate": gen}
         tasks = [(i, p.to_dict()) for i, p in zip(idx, with_goal)]
         res = run_in_workers(tasks, spec, workers, progress)
         out = []
-        for p, i, gt, gs in zip(problems, idx, goal_t, goal_src):
+        for k, (p, i, gt, gs) in enumerate(zip(problems, idx, goal_t, goal_src)):
             r = res[i]
             info = {"seed": plan_seed(gen, i), "index": i, "goal_source": gs}
+            if k in tails:
+                info["approach"] = True
             if "error" in r:
                 out.append(no_trajectory(p, self.name, r["error"], gt, **info))
                 continue
@@ -322,10 +341,13 @@ class OMPLPlanner(Planner):
             if not r["success"]:
                 out.append(no_trajectory(p, self.name, r["reason"], t, **info))
                 continue
+            q = np.asarray(r["trajectory"], dtype=np.float64)
+            if k in tails:
+                q = np.concatenate([q, tails[k]])
             out.append(
                 Trajectory(
                     problem_id=p.id,
-                    configurations=np.asarray(r["trajectory"], dtype=np.float64),
+                    configurations=q,
                     dt=float(r["dt"]),
                     planner=self.name,
                     planning_time_s=t,
