@@ -13,19 +13,62 @@ import os as _os
 # job running. Set before torch loads (importing elmp first); an explicit OMP_WAIT_POLICY wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from elmp.api import plan, plan_many  # noqa: E402
-from elmp.errors import InputError  # noqa: E402
-from elmp.geometry.primitives import Box, Cylinder, Sphere  # noqa: E402
-from elmp.geometry.sdf import PackedScenes, pack_scenes, scene_sdf  # noqa: E402
-from elmp.problems.io import ProblemSet, load_problems, save_problems  # noqa: E402
-from elmp.problems.sampling import ProblemSampler, SamplingConfig, sample_problems  # noqa: E402
-from elmp.robot.description import RobotDescription, get_robot, panda  # noqa: E402
-from elmp.robot.kinematics import Kinematics  # noqa: E402
-from elmp.robot.mesh_checker import MeshCollisionChecker, mesh_checker  # noqa: E402
-from elmp.robot.model import RobotModel, pack_tool_spheres  # noqa: E402
-from elmp.scenes import ENVIRONMENTS, TRAINING_ENVS, UNSEEN_ENVS, sample_environment  # noqa: E402
-from elmp.tools import TOOL_FAMILIES, Tool, make_tool, sample_tool  # noqa: E402
-from elmp.types import PlanStatus, Pose, Problem, Scene, Trajectory  # noqa: E402
+#: the public API, imported on first use (PEP 562): `import elmp` and the CLI stay light (no torch
+#: until something needs it; `elmp --help` in well under a second)
+_LAZY = {
+    "Box": "elmp.geometry.primitives",
+    "Cylinder": "elmp.geometry.primitives",
+    "ENVIRONMENTS": "elmp.scenes",
+    "InputError": "elmp.errors",
+    "Kinematics": "elmp.robot.kinematics",
+    "MeshCollisionChecker": "elmp.robot.mesh_checker",
+    "PackedScenes": "elmp.geometry.sdf",
+    "PlanStatus": "elmp.types",
+    "Pose": "elmp.types",
+    "Problem": "elmp.types",
+    "ProblemSampler": "elmp.problems.sampling",
+    "ProblemSet": "elmp.problems.io",
+    "RobotDescription": "elmp.robot.description",
+    "RobotModel": "elmp.robot.model",
+    "SamplingConfig": "elmp.problems.sampling",
+    "Scene": "elmp.types",
+    "Sphere": "elmp.geometry.primitives",
+    "TOOL_FAMILIES": "elmp.tools",
+    "TRAINING_ENVS": "elmp.scenes",
+    "Tool": "elmp.tools",
+    "Trajectory": "elmp.types",
+    "UNSEEN_ENVS": "elmp.scenes",
+    "get_robot": "elmp.robot.description",
+    "load_problems": "elmp.problems.io",
+    "make_tool": "elmp.tools",
+    "mesh_checker": "elmp.robot.mesh_checker",
+    "pack_scenes": "elmp.geometry.sdf",
+    "pack_tool_spheres": "elmp.robot.model",
+    "panda": "elmp.robot.description",
+    "plan": "elmp.api",
+    "plan_many": "elmp.api",
+    "sample_environment": "elmp.scenes",
+    "sample_problems": "elmp.problems.sampling",
+    "sample_tool": "elmp.tools",
+    "save_problems": "elmp.problems.io",
+    "scene_sdf": "elmp.geometry.sdf",
+}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'elmp' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __version__ = "0.1.0"
 

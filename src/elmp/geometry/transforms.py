@@ -1,17 +1,14 @@
-"""Rigid transforms, in numpy (file boundary, sampling) and torch (batched, differentiable).
+"""Rigid transforms in numpy (file boundary, sampling); the batched torch ones live with FK.
 
 Conventions, stated once for the whole package:
 - quaternions are ``(w, x, y, z)`` and unit-norm;
 - a homogeneous transform ``T_a_b`` maps coordinates in frame ``b`` to frame ``a``;
-- batched torch functions take leading batch dimensions ``(..., )`` and never reshape them.
+- functions take leading batch dimensions ``(..., )`` and never reshape them.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-# ----------------------------------------------------------------------------- numpy
-
 
 def quat_to_matrix_np(q) -> np.ndarray:
     """(4,) or (N,4) wxyz quaternion -> (3,3) or (N,3,3) rotation matrix. Normalises the input."""
@@ -100,6 +97,3 @@ def rotation_angle_between_np(R_a, R_b) -> np.ndarray:
     R = np.einsum("...ji,...jk->...ik", R_a, R_b)
     c = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
     return np.arccos(np.clip(c, -1.0, 1.0))
-
-
-# ----------------------------------------------------------------------------- torch
