@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 def quat_to_matrix_np(q) -> np.ndarray:
     """(4,) or (N,4) wxyz quaternion -> (3,3) or (N,3,3) rotation matrix. Normalises the input."""
     q = np.asarray(q, dtype=np.float64)
