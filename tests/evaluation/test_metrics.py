@@ -249,7 +249,8 @@ def test_aggregate_has_exactly_the_interface_keys():
         TrajectoryRecord("tabletop-y", "tabletop", has_trajectory=False, solution_time_s=3.0),
     ]
     m = aggregate(recs)
-    extras = {"by_env", "ci95", "tool_collision_rate", "n_with_trajectory", "n_success"}
+    extras = {"by_env", "ci95", "tool_collision_rate", "n_with_trajectory", "n_success", "solution_time_median_s",
+              "solution_time_p95_s"}
     assert set(m) - extras == set(METRIC_KEYS)
     assert set(m["by_env"]) == {"cubby", "tabletop"}
     for group in [m, *m["by_env"].values()]:
