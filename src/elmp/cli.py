@@ -73,6 +73,9 @@ def cmd_import_problems(args) -> int:
     from elmp.problems.io import save_problems
 
     ps = import_problem_files(args.paths, args.format)
+    for p in ps.problems:
+        for w in p.extras.get("import_warnings", []):
+            print(f"warning: {p.id}: {w}", file=sys.stderr)
     summary = None
     if not args.no_check:
         from elmp.problems.importers import check_imported, summarize_checks

@@ -25,6 +25,7 @@ SHARED_FORMATS = HERE.parents[3] / "shared" / "formats"
 ROBOMETRICS = FORMATS / "robometrics_demo_set.yaml"
 SCENE = FORMATS / "moveit_scene_example.yaml"
 REQUEST = FORMATS / "moveit_request_example.yaml"
+ATTACHED = FORMATS / "moveit_scene_attached_example.yaml"
 SET = "bookshelf_small_panda"
 
 
@@ -48,7 +49,7 @@ def _R(pose) -> np.ndarray:
 
 
 @pytest.mark.skipif(not SHARED_FORMATS.is_dir(), reason="no shared/ checkout next to the repo")
-@pytest.mark.parametrize("name", [ROBOMETRICS.name, SCENE.name, REQUEST.name])
+@pytest.mark.parametrize("name", [ROBOMETRICS.name, SCENE.name, REQUEST.name, ATTACHED.name])
 def test_fixture_copies_match_shared_files(name):
     assert (FORMATS / name).read_bytes() == (SHARED_FORMATS / name).read_bytes()
 
@@ -393,10 +394,11 @@ MOVEIT_BAD_SCENE = {
         "missing",
     ),
     "mesh": (
-        lambda s: _objs(s)[0].update(meshes=[{"vertices": []}]),
-        "world.collision_objects[0].meshes",
-        "not supported",
+        lambda s: _objs(s)[0].update(meshes=[{"vertices": []}], mesh_poses=[{"position": [0, 0, 0]}]),
+        "world.collision_objects[0].meshes[0].vertices",
+        "expected a non-empty list",
     ),
+    "no_world": (lambda s: s.pop("world"), "world", "not a MoveIt planning scene"),
     "remove_operation": (
         lambda s: _objs(s)[0].update(operation="remove"),
         "world.collision_objects[0].operation",
@@ -680,3 +682,40 @@ def test_yaml_aliases_are_refused_before_anything_expands(tmp_path, fmt, capsys)
     out = tmp_path / "out.json"
     assert main(["import-problems", *paths, "--format", fmt, "--out", str(out)]) == 2
     assert "anchors and aliases" in capsys.readouterr().err and not out.exists()
+
+
+def test_moveit_attached_tool_in_the_tcp_frame(capsys, tmp_path):
+    """robot_state.attached_collision_objects on panda_hand becomes the problem's tool, moved
+    from the hand frame into the TCP frame (hand + 0.1034 m on z); what elmp cannot honour
+    (touch_links other than its own set) is a warning, never silent."""
+    from elmp.cli import main
+
+    p = import_moveit(ATTACHED, REQUEST)
+    assert p.tool is not None and p.tool.name == "screwdriver"
+    cyl, box = p.tool.primitives
+    assert isinstance(cyl, Cylinder) and np.allclose(cyl.center, 0, atol=1e-9) and cyl.radius == 0.014
+    assert isinstance(box, Box) and np.allclose(box.center, [0, 0, 0.065], atol=1e-9)
+    assert np.allclose(box.half_extents, [0.004, 0.004, 0.03])
+    assert any("touch_links" in w for w in p.extras["import_warnings"])
+    assert main(["import-problems", str(ATTACHED), str(REQUEST), "--format", "moveit", "--out", str(tmp_path / "a.json"),
+                 "--no-check"]) == 0  # fmt: skip
+    assert "warning:" in capsys.readouterr().err
+    assert load_problems(tmp_path / "a.json").problems[0].tool.name == "screwdriver"
+
+
+def test_moveit_meshes_and_objects_on_other_links(tmp_path):
+    scene = _yaml(ATTACHED)
+    cube = [{"x": x, "y": y, "z": z} for x in (0, 0.1) for y in (0, 0.2) for z in (0, 0.04)]
+    scene["world"]["collision_objects"].append({"id": "crate", "meshes": [{"vertices": cube, "triangles": []}],
+                                                "mesh_poses": [{"position": [0.5, 0.0, 0.3]}]})  # fmt: skip
+    scene["robot_state"]["attached_collision_objects"].append(
+        {"link_name": "panda_link5", "object": {"id": "cable", "primitives": [{"type": "sphere", "dimensions": [0.02]}],
+                                                "primitive_poses": [{"position": [0, 0, 0]}]}})  # fmt: skip
+    p = import_moveit(_dump(tmp_path / "s.yaml", scene), REQUEST)
+    crate = next(o for o in p.scene.obstacles if o.name == "crate")
+    assert isinstance(crate, Box) and np.allclose(sorted(crate.half_extents), [0.02, 0.05, 0.1], atol=1e-6)
+    assert np.allclose(crate.center, [0.55, 0.1, 0.32], atol=1e-6)
+    w = p.extras["import_warnings"]
+    assert any("crate" in x and "bounding box" in x for x in w)
+    assert any("cable" in x and "panda_link5" in x and "ignored" in x for x in w)
+    assert p.tool.name == "screwdriver"  # the object on link5 is not part of the tool

@@ -383,10 +383,130 @@ def _identity_fixed_frames(scene: Mapping) -> set[str]:
     return out
 
 
-def _moveit_obstacles(scene: Mapping, where: str) -> tuple:
+def _object_primitives(o: Mapping, ow: str, oid: str, T_frame: np.ndarray, warnings: list) -> list:
+    """The primitives of one moveit_msgs/CollisionObject, posed by ``T_frame`` @ object pose @
+    primitive pose. Meshes (shape_msgs/Mesh: vertices, triangles) become their oriented bounding
+    box — conservative for collision — with a warning naming them."""
+    T_obj = T_frame @ (_ros_pose(o["pose"], f"{ow}.pose") if o.get("pose") is not None else np.eye(4))
+    shapes = _require_list(o.get("primitives") or [], f"{ow}.primitives")
+    poses = _require_list(o.get("primitive_poses") or [], f"{ow}.primitive_poses")
+    if len(poses) != len(shapes):
+        raise InputError(f"{len(shapes)} primitives but {len(poses)} primitive_poses", f"{ow}.primitive_poses")
+    meshes = _require_list(o.get("meshes") or [], f"{ow}.meshes")
+    mesh_poses = _require_list(o.get("mesh_poses") or [], f"{ow}.mesh_poses")
+    if meshes and len(mesh_poses) != len(meshes):
+        raise InputError(f"{len(meshes)} meshes but {len(mesh_poses)} mesh_poses", f"{ow}.mesh_poses")
+    n = len(shapes) + len(meshes)
+    prims: list = []
+    for k, (sh, ps) in enumerate(zip(shapes, poses, strict=True)):
+        sw = f"{ow}.primitives[{k}]"
+        sh = require_mapping(sh, sw)
+        kind_raw = require_key(sh, "type", sw)
+        kind = _SHAPES.get(str(kind_raw).strip().lower())
+        if kind is None or kind == "cone":
+            raise InputError(f"unsupported primitive type {kind_raw!r} (supported: box, cylinder, sphere)",
+                             f"{sw}.type")  # fmt: skip
+        dims = require_key(sh, "dimensions", sw)
+        dw = f"{sw}.dimensions"
+        c, q = matrix_to_pose_np(T_obj @ _ros_pose(ps, f"{ow}.primitive_poses[{k}]"))
+        c, q = tuple(c.tolist()), tuple(q.tolist())
+        name = oid if n == 1 else f"{oid}/{k}"
+        if kind == "box":
+            v = as_vector(dims, 3, dw)
+            prims.append(Box(c, q, tuple(0.5 * as_positive(x, f"{dw}[{j}]") for j, x in enumerate(v)), name))
+        elif kind == "cylinder":  # [height, radius]
+            v = as_vector(dims, 2, dw)
+            prims.append(Cylinder(c, q, as_positive(v[1], f"{dw}[1]"), as_positive(v[0], f"{dw}[0]"), name))
+        else:
+            v = as_vector(dims, 1, dw)
+            prims.append(Sphere(c, (1.0, 0.0, 0.0, 0.0), as_positive(v[0], f"{dw}[0]"), name))
+    for k, (m, mp) in enumerate(zip(meshes, mesh_poses)):
+        mw = f"{ow}.meshes[{k}]"
+        box = _mesh_box(require_mapping(m, mw), mw)
+        T = T_obj @ _ros_pose(mp, f"{ow}.mesh_poses[{k}]") @ box[0]
+        c, q = matrix_to_pose_np(T)
+        name = oid if n == 1 else f"{oid}/mesh{k}"
+        prims.append(Box(tuple(c.tolist()), tuple(q.tolist()), box[1], name))
+        size = np.round(2 * np.array(box[1]), 3).tolist()
+        warnings.append(f"{mw} ({oid}): a mesh, imported as its oriented bounding box {size} m")
+    return prims
+
+
+def _clean(T: np.ndarray) -> np.ndarray:
+    """Round away the 1e-17 noise of composed transforms (files stay readable)."""
+    return np.where(np.abs(T) < 1e-12, 0.0, T)
+
+
+def _mesh_box(m: Mapping, where: str) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """(T_mesh_box, half extents) of a shape_msgs/Mesh's oriented bounding box (trimesh)."""
+    import trimesh
+
+    verts = _require_list(require_key(m, "vertices", where), f"{where}.vertices", nonempty=True)
+    V = np.array([_vec_or_mapping(v, "xyz", f"{where}.vertices[{i}]") for i, v in enumerate(verts)], dtype=np.float64)
+    if len(V) < 4:
+        raise InputError(f"a mesh needs at least 4 vertices, got {len(V)}", f"{where}.vertices")
+    obb = trimesh.PointCloud(V).bounding_box_oriented
+    he = tuple(float(max(x / 2, 1e-4)) for x in obb.primitive.extents)
+    return np.asarray(obb.primitive.transform, dtype=np.float64), he
+
+
+def _attached_tool(scene: Mapping, robot, fk, warnings: list):
+    """robot_state.attached_collision_objects on links rigidly held at the TCP (the hand, fingers,
+    flange) -> one Tool in the TCP frame; objects on other links are ignored with a warning, and so
+    is a touch_links list that differs from the links elmp lets a tool touch."""
+    from elmp.tools.tool import Tool
+
+    rs = scene.get("robot_state")
+    atts = rs.get("attached_collision_objects") if isinstance(rs, Mapping) else None
+    if not atts:
+        return None
+    aw = "robot_state.attached_collision_objects"
+    atts = _require_list(atts, aw)
+    q0 = robot.neutral
+    T_tcp = fk.frames([q0], robot.tcp)[0]
+    q1 = np.clip(q0 + 0.3, robot.lower, robot.upper)
+
+    def rigid(link: str) -> bool:  # the link's pose relative to the TCP is the same at any q
+        a = np.linalg.inv(T_tcp) @ fk.frames([q0], link)[0]
+        b = np.linalg.inv(fk.frames([q1], robot.tcp)[0]) @ fk.frames([q1], link)[0]
+        return bool(np.abs(a - b).max() < 1e-9)
+
+    prims: list = []
+    names = []
+    for i, a in enumerate(atts):
+        w = f"{aw}[{i}]"
+        a = require_mapping(a, w)
+        link = str(require_key(a, "link_name", w)).lstrip("/")
+        obj = require_mapping(require_key(a, "object", w), f"{w}.object")
+        oid = str(obj.get("id", f"attached{i}"))
+        if link not in robot.frame_names or not rigid(link):
+            warnings.append(f"{w} ({oid}): attached to {link!r}, which does not move rigidly with the TCP; ignored")
+            continue
+        header = obj.get("header")
+        frame = (header.get("frame_id") if isinstance(header, Mapping) else None) or link
+        frame = str(frame).lstrip("/")
+        try:
+            T_frame = np.linalg.inv(T_tcp) @ fk.frames([q0], frame)[0]  # T_tcp_frame, fixed for a rigid link
+        except KeyError:
+            raise InputError(f"unknown frame {frame!r}", f"{w}.object.header.frame_id") from None
+        prims.extend(_object_primitives(obj, f"{w}.object", oid, _clean(T_frame), warnings))
+        names.append(oid)
+        touch = set(str(t).lstrip("/") for t in (a.get("touch_links") or []))
+        allowed = set(robot.tool_allowed_links)
+        if touch and touch != allowed:
+            warnings.append(f"{w}.touch_links ({oid}): {sorted(touch)}; elmp lets a tool touch {sorted(allowed)} "
+                            "and no other link")  # fmt: skip
+    if not prims:
+        return None
+    return Tool("+".join(names), tuple(prims), family="moveit", extras={"attached_to": "tcp"})
+
+
+def _moveit_obstacles(scene: Mapping, where: str, warnings: list | None = None) -> tuple:
+    warnings = [] if warnings is None else warnings
     world = scene.get("world")
-    if world is None:
-        return ()
+    if world is None:  # every planning scene has one (maybe empty): a truncated file, or another format
+        raise InputError("the scene has no 'world': not a MoveIt planning scene (truncated, or another format?)",
+                         _join(where, "world"))  # fmt: skip
     world = require_mapping(world, _join(where, "world"))
     objs = world.get("collision_objects")
     if objs is None:
@@ -417,40 +537,9 @@ def _moveit_obstacles(scene: Mapping, where: str) -> tuple:
                 "identity transform for it in fixed_frame_transforms",
                 f"{ow}.header.frame_id",
             )
-        for key in ("meshes", "planes"):
-            if o.get(key):
-                raise InputError(f"{key} are not supported (only box, cylinder and sphere primitives)", f"{ow}.{key}")
-        T_obj = _ros_pose(o["pose"], f"{ow}.pose") if o.get("pose") is not None else np.eye(4)
-        shapes = _require_list(o.get("primitives") or [], f"{ow}.primitives")
-        poses = _require_list(o.get("primitive_poses") or [], f"{ow}.primitive_poses")
-        if len(poses) != len(shapes):
-            raise InputError(f"{len(shapes)} primitives but {len(poses)} primitive_poses", f"{ow}.primitive_poses")
-        for k, (s, ps) in enumerate(zip(shapes, poses, strict=True)):
-            sw = f"{ow}.primitives[{k}]"
-            s = require_mapping(s, sw)
-            kind_raw = require_key(s, "type", sw)
-            kind = _SHAPES.get(str(kind_raw).strip().lower())
-            if kind is None or kind == "cone":
-                raise InputError(
-                    f"unsupported primitive type {kind_raw!r} (supported: box, cylinder, sphere)", f"{sw}.type"
-                )
-            dims = require_key(s, "dimensions", sw)
-            dw = f"{sw}.dimensions"
-            T = T_obj @ _ros_pose(ps, f"{ow}.primitive_poses[{k}]")
-            c, q = matrix_to_pose_np(T)
-            c, q = tuple(c.tolist()), tuple(q.tolist())
-            name = oid if len(shapes) == 1 else f"{oid}/{k}"
-            if kind == "box":
-                v = as_vector(dims, 3, dw)
-                he = tuple(0.5 * as_positive(x, f"{dw}[{j}]") for j, x in enumerate(v))
-                prims.append(Box(c, q, he, name))
-            elif kind == "cylinder":  # [height, radius]
-                v = as_vector(dims, 2, dw)
-                h, r = as_positive(v[0], f"{dw}[0]"), as_positive(v[1], f"{dw}[1]")
-                prims.append(Cylinder(c, q, r, h, name))
-            else:
-                v = as_vector(dims, 1, dw)
-                prims.append(Sphere(c, (1.0, 0.0, 0.0, 0.0), as_positive(v[0], f"{dw}[0]"), name))
+        if o.get("planes"):
+            raise InputError("planes are not supported (box, cylinder and sphere primitives, meshes)", f"{ow}.planes")
+        prims.extend(_object_primitives(o, ow, oid, np.eye(4), warnings))
     return tuple(prims)
 
 
@@ -516,10 +605,13 @@ def import_moveit(
     if not env.startswith("external/") or env == "external/":
         raise InputError(f"an imported problem's env must be 'external/<name>', got {env!r}", "env")
     scene_src, req_src = str(scene_path), str(request_path)
+    warnings: list[str] = []
+    fk = _FK(robot)
     try:
         scene = require_mapping(_load_yaml(scene_path), "")
         _check_robot_name(scene, "robot_model_name", robot, "")
-        obstacles = _moveit_obstacles(scene, "")
+        obstacles = _moveit_obstacles(scene, "", warnings)
+        tool = _attached_tool(scene, robot, fk, warnings)
     except InputError as e:
         raise e.with_source(scene_src) from None
     clipped: list[str] = []
@@ -560,6 +652,8 @@ def import_moveit(
         extras["moveit"]["goal_constraints_ignored"] = n_goals - 1
     if clipped:
         extras["clipped_to_limits"] = clipped
+    if warnings:
+        extras["import_warnings"] = warnings
     pid = problem_id if problem_id is not None else Path(req_src).stem
     if not isinstance(pid, str) or not pid:
         raise InputError(f"expected a non-empty problem id, got {pid!r}", "problem_id")
@@ -567,9 +661,9 @@ def import_moveit(
         id=pid,
         env=env,
         scene=Scene(obstacles),
-        tool=None,
+        tool=tool,
         start=start,
-        target=_FK(robot).tcp_pose(goal),
+        target=fk.tcp_pose(goal),
         hard=False,
         goal_configuration=goal,
         extras=extras,
