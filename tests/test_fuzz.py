@@ -1,0 +1,194 @@
+"""Fuzzing every loader of user files (Hypothesis): problem files, trajectory files, robometrics and
+MoveIt YAML, checkpoints, HDF5 expert files — random structure, random numbers (NaN, huge,
+negative), random truncation. Property: a valid value, or an InputError naming the field / file
+(the CLI's exit 2 and one line); never another exception, never an output much larger than the
+input. CI runs a bounded number of examples; ``ELMP_FUZZ_EXAMPLES=2000 pytest tests/test_fuzz.py``
+runs longer."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from elmp.errors import InputError
+
+FIXTURES = Path(__file__).parent / "fixtures"
+EXAMPLES = int(os.environ.get("ELMP_FUZZ_EXAMPLES", "40"))
+FUZZ = settings(max_examples=EXAMPLES, deadline=None,
+                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])  # fmt: skip
+
+numbers = st.one_of(
+    st.integers(-(10**12), 10**12),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, -1, 1e308, -1e308, 1e-320, math.nan, math.inf, -math.inf]),
+)
+scalars = st.one_of(st.none(), st.booleans(), numbers, st.text(max_size=12))
+junk = st.recursive(
+    scalars, lambda c: st.one_of(st.lists(c, max_size=6), st.dictionaries(st.text(max_size=8), c, max_size=6)),
+    max_leaves=30,
+)
+
+
+def paths_of(doc, prefix=()):
+    """Every (path) into a JSON-like document."""
+    yield prefix
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from paths_of(v, (*prefix, k))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from paths_of(v, (*prefix, i))
+
+
+def mutate(doc, data):
+    """Replace a random subtree by junk, delete it, or leave the document whole."""
+    doc = copy.deepcopy(doc)
+    paths = list(paths_of(doc))[1:]
+    if not paths:
+        return data.draw(junk)
+    path = data.draw(st.sampled_from(paths))
+    parent = doc
+    for k in path[:-1]:
+        parent = parent[k]
+    how = data.draw(st.sampled_from(["replace", "delete", "number"]))
+    if how == "delete":
+        del parent[path[-1]]
+    elif how == "number":
+        parent[path[-1]] = data.draw(numbers)
+    else:
+        parent[path[-1]] = data.draw(junk)
+    return doc
+
+
+def as_text(doc, data) -> str:
+    """The document as JSON text, sometimes truncated at a random place."""
+    text = json.dumps(doc, allow_nan=True)
+    if data.draw(st.booleans()):
+        text = text[: data.draw(st.integers(0, max(0, len(text) - 1)))]
+    return text
+
+
+def only_input_errors(fn, *args):
+    try:
+        return fn(*args)
+    except InputError as e:
+        assert str(e) and "\n" not in e.message.strip(), e
+        return None
+
+
+PROBLEMS = json.loads((FIXTURES / "interfaces_example.json").read_text())
+
+
+@FUZZ
+@given(data=st.data())
+def test_problem_files(tmp_path, data):
+    from elmp.problems.io import load_problems
+
+    path = tmp_path / "p.json"
+    path.write_text(as_text(mutate(PROBLEMS, data), data))
+    ps = only_input_errors(load_problems, path)
+    if ps is not None:
+        for p in ps.problems:  # what loads is finite and well-formed
+            assert np.isfinite(p.start).all() and np.isfinite(p.target.position).all()
+
+
+@FUZZ
+@given(data=st.data())
+def test_trajectory_files(tmp_path, data):
+    from elmp.viz.scene_data import load_trajectories
+
+    good = {"format": "elmp.trajectory/1", "problem_id": "p", "dt": 0.08, "configurations": [[0.0] * 7, [0.1] * 7],
+            "success": True, "status": "ok", "planning_time_s": 0.1}  # fmt: skip
+    path = tmp_path / "t.json"
+    path.write_text(as_text(mutate([good, good], data), data))
+    out = only_input_errors(load_trajectories, path)
+    if out is not None:
+        assert all(np.isfinite(t.configurations).all() and t.configurations.shape[1] == 7 for t in out)
+
+
+def yaml_text(doc, data) -> str:
+    text = yaml.safe_dump(doc, sort_keys=False)
+    if data.draw(st.booleans()):
+        text = text[: data.draw(st.integers(0, max(0, len(text) - 1)))]
+    return text
+
+
+@FUZZ
+@given(data=st.data())
+def test_robometrics_files(tmp_path, data):
+    from elmp.problems.importers import import_robometrics
+
+    doc = yaml.safe_load((FIXTURES / "formats" / "robometrics_demo_set.yaml").read_text())
+    first = next(iter(doc))
+    small = {first: doc[first][:2]}  # two problems keep each example fast
+    path = tmp_path / "r.yaml"
+    path.write_text(yaml_text(mutate(small, data), data))
+    out = only_input_errors(import_robometrics, path)
+    if out is not None:
+        assert len(json.dumps([p.to_dict() for p in out])) < 50 * max(1, path.stat().st_size) + 10_000
+
+
+@FUZZ
+@given(data=st.data())
+def test_moveit_files(tmp_path, data):
+    from elmp.problems.importers import import_moveit
+
+    which = data.draw(st.sampled_from(["scene", "request"]))
+    scene = yaml.safe_load((FIXTURES / "formats" / "moveit_scene_attached_example.yaml").read_text())
+    req = yaml.safe_load((FIXTURES / "formats" / "moveit_request_example.yaml").read_text())
+    (tmp_path / "s.yaml").write_text(yaml_text(mutate(scene, data) if which == "scene" else scene, data))
+    (tmp_path / "q.yaml").write_text(yaml_text(mutate(req, data) if which == "request" else req, data))
+    only_input_errors(import_moveit, tmp_path / "s.yaml", tmp_path / "q.yaml")
+
+
+@pytest.fixture(scope="module")
+def checkpoint_bytes(tmp_path_factory):
+    from elmp.policy.checkpoint import fresh_checkpoint, save_checkpoint
+
+    tiny = __import__("elmp.presets", fromlist=["get_preset"]).get_preset("tiny")
+    path = tmp_path_factory.mktemp("ck") / "c.pt"
+    save_checkpoint(str(path), fresh_checkpoint(tiny.network("elmp"), tiny.observation))
+    return path.read_bytes()
+
+
+@FUZZ
+@given(data=st.data())
+def test_checkpoints(tmp_path, checkpoint_bytes, data):
+    from elmp.policy.checkpoint import load_policy
+
+    b = bytearray(checkpoint_bytes)
+    how = data.draw(st.sampled_from(["truncate", "flip", "garbage"]))
+    if how == "truncate":
+        b = b[: data.draw(st.integers(0, len(b) - 1))]
+    elif how == "flip":
+        for _ in range(data.draw(st.integers(1, 20))):
+            b[data.draw(st.integers(0, len(b) - 1))] ^= 0xFF
+    else:
+        b = bytearray(data.draw(st.binary(max_size=2000)))
+    path = tmp_path / "c.pt"
+    path.write_bytes(bytes(b))
+    try:
+        only_input_errors(load_policy, str(path))
+    except RuntimeError as e:  # a corrupted tensor payload whose structure survived
+        pytest.fail(f"corrupted checkpoint gave {type(e).__name__}: {e}")
+
+
+@FUZZ
+@given(data=st.data())
+def test_hdf5_expert_files(tmp_path, data):
+    from elmp.data.dataset import ExpertDataset
+
+    src = (Path(__file__).parents[1] / "artifacts" / "expert-cpu.h5").read_bytes()[:200_000]
+    cut = data.draw(st.integers(0, len(src)))
+    path = tmp_path / "d.h5"
+    path.write_bytes(src[:cut] if data.draw(st.booleans()) else data.draw(st.binary(max_size=4000)))
+    only_input_errors(ExpertDataset, str(path))
