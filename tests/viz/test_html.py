@@ -238,3 +238,35 @@ def test_hostile_text_in_the_data_cannot_break_the_page(problem, tmp_path):
     assert "<" not in data and ">" not in data and "&" not in data
     assert read_page_data(page)["views"][0]["problem_id"] == evil.id
     assert page.count("<script") == render_html([problem], title="t").count("<script")  # nothing injected
+
+
+def test_the_page_shows_the_verdict_the_path_and_the_first_collision(problem, path, tmp_path):
+    """A verified colliding path: the verdict (status, waypoint, pair) is in the page data, the
+    obstacle hit is drawn in the collision colour, and the TCP path is drawn; a path without
+    verification says so."""
+    from dataclasses import replace
+
+    from elmp.evaluation.verify import verify
+    from elmp.geometry.primitives import Box
+
+    robot = __import__("elmp").panda()
+    F = Kinematics(robot, torch.float64).forward(torch.as_tensor(path[-1:]))
+    tcp = F[0, robot.frame_index(robot.tcp), :3, 3].numpy()
+    block = Box(tuple(tcp), (1.0, 0.0, 0.0, 0.0), (0.03, 0.03, 0.03), "block")  # where the path ends
+    hit = replace(problem, scene=Scene((block,)))
+    claimed = Trajectory(problem.id, path, planner="test", extras={"success": True, "reason": "ok",
+                                                                    "has_trajectory": True})  # fmt: skip
+    tr, _ = verify(hit, claimed)
+    html = export_html([hit], [tr, claimed], tmp_path / "v.html")
+    views = read_page_data(html)["views"]
+    vd = views[0]["verdict"]
+    assert vd["status"] == "env_collision" and vd["success"] is False and vd["collision"]["pair"][1] == "block"
+    assert vd["collision"]["obstacle"] == 0 and vd["collision"]["waypoint"] > 0
+    assert views[1]["verdict"] is None  # never verified: the page says "not verified"
+    img = _screenshot(html, tmp_path / "v.png", tmp_path, fragment="frame=last")
+    assert _fraction(img, "collision") > 0.001  # the obstacle hit, and the marker
+    assert _fraction(img, "scene") == 0.0  # the only obstacle is the one hit
+
+    no_path = _screenshot(html, tmp_path / "np.png", tmp_path, fragment="frame=last&path=0")  # the same view
+    changed = np.abs(img - no_path).max(-1) > 0.1
+    assert changed.sum() > 20 and img[changed].max(-1).mean() < no_path[changed].max(-1).mean()  # a dark line

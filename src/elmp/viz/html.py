@@ -40,6 +40,8 @@ COLOURS = {
     "axis_x": (0.90, 0.10, 0.10),
     "axis_y": (0.10, 0.75, 0.10),
     "axis_z": (0.00, 0.00, 1.00),
+    "path": (0.10, 0.10, 0.10),  # the TCP path
+    "collision": (0.90, 0.05, 0.05),  # the first colliding waypoint and the obstacle it hits
 }
 #: default camera direction from the look-at point (radians; azimuth from +x towards +y)
 CAMERA = {"azimuth": math.radians(-125.0), "elevation": math.radians(28.0)}
@@ -93,6 +95,7 @@ def _view_dict(v: ViewData, visual: RobotVisual) -> dict:
         "ghost": ghost,
         "tool_spheres": [[round(float(x), 6) for x in s] for s in v.tool_spheres],
         "bounds": [*(round(float(x), 6) for x in v.centre), round(float(v.radius), 6)],
+        "verdict": v.verdict,
     }
 
 
@@ -149,11 +152,18 @@ html, body {{ margin: 0; height: 100%; overflow: hidden; background: {bg}; font:
 #elmp-head {{ position: absolute; left: 10px; top: 8px; color: #333; }}
 #elmp-head b {{ font-size: 14px; }}
 #elmp-error {{ position: absolute; left: 10px; top: 48px; color: #a00; }}
+#elmp-verdict {{ font-weight: 600; }}
+#elmp-verdict.ok {{ color: #1a7f37; }}
+#elmp-verdict.bad {{ color: #b00; }}
+#elmp-legend {{ position: absolute; right: 10px; top: 8px; background: rgba(255, 255, 255, 0.82); padding: 4px 8px;
+  border-radius: 6px; line-height: 1.5; }}
+#elmp-legend i {{ display: inline-block; width: 10px; height: 10px; margin-right: 5px; border-radius: 2px; }}
 </style>
 </head>
 <body>
 <canvas id="elmp-canvas"></canvas>
-<div id="elmp-head"><b>{title}</b><br><span id="elmp-info"></span></div>
+<div id="elmp-head"><b>{title}</b><br><span id="elmp-info"></span><br><span id="elmp-verdict"></span></div>
+<div id="elmp-legend">{legend}</div>
 <div id="elmp-error"></div>
 <div id="elmp-ui">
 <select id="elmp-problem" title="problem ([ and ])"></select>
@@ -171,6 +181,12 @@ html, body {{ margin: 0; height: 100%; overflow: hidden; background: {bg}; font:
 """
 
 
+def _legend() -> str:
+    items = [("robot", "robot"), ("tool", "tool"), ("scene", "obstacles"), ("target", "target (gripper + tool)"),
+             ("path", "TCP path"), ("collision", "first collision")]  # fmt: skip
+    return "<br>".join(f'<i style="background:{_hex(COLOURS[k])}"></i>{name}' for k, name in items)
+
+
 def _hex(c) -> str:
     return "#" + "".join(f"{round(255 * x):02x}" for x in c)
 
@@ -181,6 +197,7 @@ def render_html(problems, trajectories=None, spheres: bool = False, title: str =
     data = json.dumps(page_data(visual, views, title), separators=(",", ":"), allow_nan=False)
     return _PAGE.format(
         title=_html.escape(title),
+        legend=_legend(),
         bg=_hex(COLOURS["background"]),
         # every <, > and & as a JSON escape: no text in the data (an id such as "<!--<script>")
         # can end the script element or open a comment inside it

@@ -222,6 +222,7 @@ class ViewData:
     tool_spheres: np.ndarray  # (S,4) TCP frame; empty without spheres or tool
     centre: np.ndarray  # (3,) of a sphere around everything shown
     radius: float
+    verdict: dict | None = None  # the trajectory's verified outcome: status, success, collision, errors
 
     @property
     def n_frames(self) -> int:
@@ -260,6 +261,7 @@ def view_data(
     label: str | None = None,
     spheres: bool = False,
     where: str = "configurations",
+    verdict: dict | None = None,
 ) -> ViewData:
     """One problem (None: the robot alone) with a path ``configurations`` (T, dof); without a
     path, the problem's start configuration (one waypoint)."""
@@ -309,6 +311,7 @@ def view_data(
         tool_spheres=tool_spheres,
         centre=centre,
         radius=radius,
+        verdict=verdict,
     )
 
 
@@ -368,6 +371,7 @@ def build_views(
                     label=None if problem is not None else f"{tr.problem_id} (no problem file)",
                     spheres=spheres,
                     where=f"{where}.configurations",
+                    verdict=verdict_of(tr, problem),
                 )
             )
         else:
@@ -379,6 +383,27 @@ def build_views(
                 )
             views.append(view_data(plist[i], tr, visual=visual, spheres=spheres, where=where))
     return visual, views
+
+
+def verdict_of(tr: Trajectory, problem: Problem | None) -> dict | None:
+    """What the page says of a trajectory: its verified status, the first collision (waypoint,
+    pair, and the index of the obstacle hit among the problem's shown obstacles) and the final
+    errors; None when the trajectory was never verified."""
+    ex = tr.extras
+    if "status" not in ex:
+        return None
+    out = {"status": str(ex["status"]), "success": bool(ex.get("success")),
+           "position_error": ex.get("position_error"), "rotation_error_deg": ex.get("rotation_error_deg"),
+           "has_trajectory": bool(ex.get("has_trajectory", True)), "stage": ex.get("stage")}  # fmt: skip
+    col = ex.get("collision")
+    if isinstance(col, dict) and "waypoint" in col:
+        out["collision"] = {"waypoint": int(col["waypoint"]), "pair": [str(x) for x in col.get("pair", [])],
+                            "kind": str(col.get("kind", ""))}  # fmt: skip
+        if problem is not None and col.get("kind") == "env" and len(col.get("pair", [])) == 2:
+            shown = [o for o in problem.scene.obstacles if shape_of(o) is not None]
+            hit = [i for i, o in enumerate(shown) if (o.name or "") == col["pair"][1]]
+            out["collision"]["obstacle"] = hit[0] if hit else None
+    return out
 
 
 # ----------------------------------------------------------------------------- trajectory files

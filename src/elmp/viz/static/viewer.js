@@ -193,9 +193,23 @@
       items.push({ geom: UNIT[s.type], colour: rgba(COL.tool), frame: TCP, local: scaledPose(s.m, s.s), lit: 1,
         group: 'tool' });
     }
-    for (const s of v.obstacles) {
-      items.push({ geom: UNIT[s.type], colour: rgba(COL.scene), frame: -1, local: scaledPose(s.m, s.s), lit: 1,
-        group: 'scene' });
+    const col = v.verdict && v.verdict.collision ? v.verdict.collision : null;
+    v.obstacles.forEach(function (s, i) {
+      const hit = col && col.obstacle === i;
+      items.push({ geom: UNIT[s.type], colour: hit ? rgba(COL.collision, 0.85) : rgba(COL.scene), frame: -1,
+        local: scaledPose(s.m, s.s), lit: 1, group: hit ? 'hit' : 'scene' });
+    });
+    // the TCP path (the last frame is the TCP), and a marker at the first colliding waypoint
+    const tcpAt = function (t) { const o = (t * K + K - 1) * 12; return [frames[o + 3], frames[o + 7], frames[o + 11]]; };
+    if (v.n > 1) {
+      const segs = [];
+      for (let t = 0; t + 1 < v.n; t++) segs.push(tcpAt(t).concat(tcpAt(t + 1)));
+      items.push({ geom: lines(segs), colour: rgba(COL.path), frame: -1, local: IDENTITY, lit: 0, group: 'path' });
+    }
+    if (col && col.waypoint < v.n) {
+      const p = tcpAt(col.waypoint);
+      items.push({ geom: LOW_SPHERE, colour: rgba(COL.collision), frame: -1, local: sphereAt(p[0], p[1], p[2], 0.025),
+        lit: 1, group: 'collision' });
     }
     if (v.target) {
       const T = rows12(v.target, 0);
@@ -241,7 +255,20 @@
   const cam = { az: DATA.camera.azimuth, el: DATA.camera.elevation, dist: 2, target: [0, 0, 0], fov: 0.7 };
   const el = function (id) { return document.getElementById(id); };
   const ui = { sel: el('elmp-problem'), play: el('elmp-play'), slider: el('elmp-slider'), time: el('elmp-time'),
-    info: el('elmp-info'), spheres: el('elmp-spheres'), spheresLabel: el('elmp-spheres-label') };
+    info: el('elmp-info'), verdict: el('elmp-verdict'), spheres: el('elmp-spheres'),
+    spheresLabel: el('elmp-spheres-label') };
+  function verdictText(vd) {
+    if (!vd) return ['not verified', ''];
+    const cm = vd.position_error === null || vd.position_error === undefined ? '' :
+      (100 * vd.position_error).toFixed(1) + ' cm, ' + (vd.rotation_error_deg || 0).toFixed(1) + ' deg';
+    if (vd.success) return ['verified: reached (' + cm + '), collision-free' + (vd.stage ? ' · stage ' + vd.stage : ''), 'ok'];
+    if (vd.collision) {
+      return [vd.status.replace('_', ' ') + ' at waypoint ' + vd.collision.waypoint + ': ' + vd.collision.pair.join(' / '),
+        'bad'];
+    }
+    if (vd.status === 'not_reached') return ['not reached (' + cm + ')', 'bad'];
+    return [vd.status.replace(/_/g, ' ') + (vd.has_trajectory ? '' : ' (no path)'), 'bad'];
+  }
 
   function frameCamera() {
     const b = VIEWS[state.view].data.bounds;
@@ -257,6 +284,9 @@
     const d = v.data;
     ui.info.textContent = [d.problem_id || d.label, d.env, d.tool_name ? 'tool ' + d.tool_name : 'no tool',
       d.planner ? 'planner ' + d.planner : '', v.n + ' waypoints'].filter(Boolean).join(' · ');
+    const vt = verdictText(d.verdict);
+    ui.verdict.textContent = vt[0];
+    ui.verdict.className = vt[1];
     setFrame(0);
     state.t0 = null;
   }
@@ -343,6 +373,7 @@
     const opaque = [], clear = [];
     for (const it of view.items) {
       if (it.group === 'spheres' && !state.showSpheres) continue;
+      if (it.group === 'path' && hash.path === '0') continue;
       (it.colour[3] < 1 ? clear : opaque).push(it);
     }
     function drawItem(it) {
@@ -377,7 +408,7 @@
     requestAnimationFrame(tick);
   }
 
-  if (hash.ui === '0') el('elmp-ui').style.display = 'none';
+  if (hash.ui === '0') { el('elmp-ui').style.display = 'none'; el('elmp-legend').style.display = 'none'; }
   if (hash.az !== undefined) cam.az = parseFloat(hash.az) * Math.PI / 180 || 0;
   if (hash.el !== undefined) cam.el = parseFloat(hash.el) * Math.PI / 180 || 0;
   if (hash.spheres === '1' && anySpheres) { ui.spheres.checked = true; state.showSpheres = true; }
