@@ -192,3 +192,37 @@ def test_hdf5_expert_files(tmp_path, data):
     path = tmp_path / "d.h5"
     path.write_bytes(src[:cut] if data.draw(st.booleans()) else data.draw(st.binary(max_size=4000)))
     only_input_errors(ExpertDataset, str(path))
+
+
+# ----------------------------------------------------------------------------- what the fuzzer found
+def test_found_a_trajectory_status_that_is_not_a_string():
+    from elmp.types import Trajectory
+
+    with pytest.raises(InputError) as e:
+        Trajectory.from_dict({"problem_id": "p", "configurations": [[0.0] * 7], "status": []})
+    assert e.value.field == "trajectory.status"
+
+
+def test_found_touch_links_that_are_not_a_list(tmp_path):
+    from elmp.problems.importers import import_moveit
+
+    scene = yaml.safe_load((FIXTURES / "formats" / "moveit_scene_attached_example.yaml").read_text())
+    scene["robot_state"]["attached_collision_objects"][0]["touch_links"] = 1
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(scene))
+    with pytest.raises(InputError) as e:
+        import_moveit(tmp_path / "s.yaml", FIXTURES / "formats" / "moveit_request_example.yaml")
+    assert e.value.field.endswith("touch_links")
+
+
+def test_found_a_checkpoint_whose_sizes_do_not_build(tmp_path, checkpoint_bytes):
+    import io
+
+    import torch
+
+    from elmp.policy.checkpoint import load_policy, save_checkpoint
+
+    ck = torch.load(io.BytesIO(checkpoint_bytes), weights_only=True)
+    ck["observation"]["n_scene"] = 2  # fewer points than the network's centres
+    save_checkpoint(str(tmp_path / "c.pt"), ck)
+    with pytest.raises(InputError, match="cannot be built"):
+        load_policy(str(tmp_path / "c.pt"))

@@ -239,7 +239,7 @@ class Trajectory:
             v = d.get(k)
             times[k] = None if v is None else as_float(v, f"{prefix}{k}")
         status = d.get("status")
-        if status is not None and status not in {s.value for s in PlanStatus}:
+        if status is not None and (not isinstance(status, str) or status not in {s.value for s in PlanStatus}):
             raise InputError(f"unknown status {status!r}; known: {[s.value for s in PlanStatus]}", f"{prefix}status")
         known = ("format", "problem_id", "dt", "configurations", "planner", "planning_time_s", "first_action_time_s")
         extras = {k: v for k, v in d.items() if k not in known}

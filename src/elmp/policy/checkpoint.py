@@ -115,10 +115,15 @@ class Checkpoint:
         model = RobotModel(get_robot(self.robot), dtype=dtype, device=device)
         cfg = self.network_config()
         limits = (np.asarray(self.normalisation["lower"]), np.asarray(self.normalisation["upper"]))
-        builder = ObservationBuilder(model, ObservationPreset(**self.observation), tool_points=self.tool_points,
-                                     goal_q=cfg.goal_q, limits=limits)  # fmt: skip
-        net = build_network(cfg, builder).to(device=device, dtype=dtype)
-        net.load_state_dict(self.model)
+        try:
+            builder = ObservationBuilder(model, ObservationPreset(**self.observation), tool_points=self.tool_points,
+                                         goal_q=cfg.goal_q, limits=limits)  # fmt: skip
+            net = build_network(cfg, builder).to(device=device, dtype=dtype)
+            net.load_state_dict(self.model)
+        except (ValueError, RuntimeError, KeyError, TypeError, IndexError) as e:  # sizes or weights that do not fit
+            msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
+            raise InputError(f"the checkpoint's network cannot be built from it ({type(e).__name__}: {msg})",
+                             "checkpoint") from None  # fmt: skip
         net.eval()
         return Policy(net, builder)
 

@@ -491,7 +491,8 @@ def _attached_tool(scene: Mapping, robot, fk, warnings: list):
             raise InputError(f"unknown frame {frame!r}", f"{w}.object.header.frame_id") from None
         prims.extend(_object_primitives(obj, f"{w}.object", oid, _clean(T_frame), warnings))
         names.append(oid)
-        touch = set(str(t).lstrip("/") for t in (a.get("touch_links") or []))
+        touch_raw = _require_list(a.get("touch_links") or [], f"{w}.touch_links")
+        touch = {str(t).lstrip("/") for t in touch_raw}
         allowed = set(robot.tool_allowed_links)
         if touch and touch != allowed:
             warnings.append(f"{w}.touch_links ({oid}): {sorted(touch)}; elmp lets a tool touch {sorted(allowed)} "
