@@ -222,7 +222,7 @@ def test_found_a_checkpoint_whose_sizes_do_not_build(tmp_path, checkpoint_bytes)
     from elmp.policy.checkpoint import load_policy, save_checkpoint
 
     ck = torch.load(io.BytesIO(checkpoint_bytes), weights_only=True)
-    ck["observation"]["n_scene"] = 2  # fewer points than the network's centres
+    ck["observation"].update(n_robot=2, n_scene=2, n_target=2)  # fewer points than the network's centres
     save_checkpoint(str(tmp_path / "c.pt"), ck)
     with pytest.raises(InputError, match="cannot be built"):
         load_policy(str(tmp_path / "c.pt"))
