@@ -113,14 +113,15 @@ def test_cli_train_bc(generated, tmp_path, capsys):
     assert main(["train-bc", "--data", str(tmp_path / "nope.h5"), "--out", str(out)]) == 2
 
 
-def test_ddp_two_ranks_hold_identical_weights(generated, tmp_path):
+def _two_ranks(tmp_path, bc_args: str) -> dict:
+    """train_bc(BCConfig(<bc_args>, out=ddp.pt)) on 2 ranks under torchrun -> rank 0's weights,
+    after checking that both ranks hold identical weights."""
     script = tmp_path / "ddp.py"
     script.write_text(
         textwrap.dedent(f"""
         import os, torch
         from elmp.training.bc import BCConfig, train_bc
-        ck = train_bc(BCConfig(data={str(generated[0])!r}, out={str(tmp_path / "ddp.pt")!r}, max_steps=3,
-                               batch_size=8, val_n=0, progress=False, lr=1e-3))
+        ck = train_bc(BCConfig({bc_args}, out={str(tmp_path / "ddp.pt")!r}, val_n=0, progress=False, lr=1e-3))
         torch.save(ck["model"], {str(tmp_path)!r} + f"/rank{{os.environ['RANK']}}.pt")
     """)
     )
@@ -132,6 +133,11 @@ def test_ddp_two_ranks_hold_identical_weights(generated, tmp_path):
     w0, w1 = (torch.load(tmp_path / f"rank{i}.pt", weights_only=True) for i in range(2))
     for k in w0:
         assert torch.equal(w0[k], w1[k]), k
+    return w0
+
+
+def test_ddp_two_ranks_hold_identical_weights(generated, tmp_path):
+    w0 = _two_ranks(tmp_path, f"data={str(generated[0])!r}, max_steps=3, batch_size=8")
     ck = load_checkpoint(str(tmp_path / "ddp.pt"))
     assert ck["step"] == 3 and ck["data"]["trajectories"] >= 5
     torch.manual_seed(0)  # train_bc's init under seed 0: training moved the weights
@@ -189,21 +195,4 @@ def test_trajectory_steps_are_a_seeded_subset():
 def test_ddp_local_kind_averages_gradients(generated, tmp_path):
     """The local kind is called through context/step, not forward: its gradients are averaged by
     hand, so the two ranks still hold identical weights."""
-    script = tmp_path / "ddp_local.py"
-    script.write_text(
-        textwrap.dedent(f"""
-        import os, torch
-        from elmp.training.bc import BCConfig, train_bc
-        ck = train_bc(BCConfig(data={str(generated[0])!r}, out={str(tmp_path / "ddp.pt")!r}, max_steps=2,
-                               val_n=0, progress=False, lr=1e-3, **{LOCAL!r}))
-        torch.save(ck["model"], {str(tmp_path)!r} + f"/rank{{os.environ['RANK']}}.pt")
-    """)
-    )
-    env = {k: v for k, v in os.environ.items() if k not in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_PORT")}
-    env["OMP_NUM_THREADS"] = "1"
-    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
-    r = subprocess.run([*torchrun, str(script)], env=env, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    w0, w1 = (torch.load(tmp_path / f"rank{i}.pt", weights_only=True) for i in range(2))
-    for k in w0:
-        assert torch.equal(w0[k], w1[k]), k
+    _two_ranks(tmp_path, f"data={str(generated[0])!r}, max_steps=2, **{LOCAL!r}")
