@@ -33,16 +33,25 @@ def test_plan_a_problem_and_its_parts(problem):
     assert "start" in e.value.field
 
 
-def test_a_plain_script_without_a_main_guard(tmp_path):
-    """The README's example, as a user would run it: no ``if __name__ == "__main__":``; the
-    classical planner's spawn workers used to re-run the script and die."""
+def readme_example() -> str:
+    """The README's Python example: the ```python block after ``<!-- example: api -->``."""
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    block = text.split("<!-- example: api -->", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    return textwrap.dedent(block)
+
+
+def test_the_readme_example_runs_as_a_plain_script(tmp_path):
+    """The README's example, as a user would run it: a plain script, no ``if __name__ ==
+    "__main__":`` (the classical planners' spawn workers used to re-run such a script and die)."""
     script = tmp_path / "plan_it.py"
-    script.write_text(textwrap.dedent("""
-        import elmp
-        [problem] = elmp.sample_problems("tabletop", 1, seed=9000)
-        traj = elmp.plan(problem, planner="rrtconnect")
-        print("RESULT", traj.status.value, traj.extras["success"], len(traj.configurations))
+    script.write_text(readme_example() + textwrap.dedent("""
+        assert traj.status is elmp.PlanStatus.OK, traj.extras["status"]
+        print("RESULT", traj.status.value, len(traj.extras["time_from_start"]) == len(traj.configurations))
+        fallback = elmp.plan(problem, planner="rrtconnect")  # spawn workers from a plain script
+        print("RRT", fallback.status.value)
     """))
-    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert r.stdout.count("RESULT") == 1 and "RESULT ok True" in r.stdout
+    assert r.stdout.count("RESULT") == 1 and "RESULT ok True" in r.stdout and "RRT ok" in r.stdout

@@ -1,0 +1,48 @@
+"""Start-up cost of the CLI: `elmp --help` and `elmp problems --n 1`, beside a bare `python -c pass`
+and `python -c "import torch"` measured in the same run (medians of --repeats runs; ratios are the
+point, the machine is noisy).
+
+    python benchmarks/bench_startup.py [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def median_s(cmd: list[str], repeats: int) -> float:
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    elmp = [sys.executable, "-m", "elmp.cli"]
+    out = os.path.join(tempfile.mkdtemp(), "p.json")
+    rows = {
+        "python -c pass": [sys.executable, "-c", "pass"],
+        "python -c 'import torch'": [sys.executable, "-c", "import torch"],
+        "elmp --help": [*elmp, "--help"],
+        "elmp problems --n 1": [*elmp, "problems", "--env", "cubby", "--n", "1", "--seed", "1", "--out", out],
+    }
+    base = None
+    for name, cmd in rows.items():
+        t = median_s(cmd, args.repeats)
+        base = base or t
+        print(f"{name:28s} {t:7.2f} s   ({t / base:5.1f}x python -c pass)")
+
+
+if __name__ == "__main__":
+    main()
