@@ -51,7 +51,10 @@ def main():
             rows = [r for r in rows if r["t"] <= 60 * args.max_minutes]
         val = [r for r in rows if "val_success" in r]
         tm = [r["t"] / 60 for r in rows]
-        axes[0].plot(tm, [r["action"] for r in rows], label=label, alpha=0.6, lw=0.8)
+        act = [r["action"] for r in rows]
+        w = 50  # a running mean over 50 steps: one batch's loss depends on which trajectories it holds
+        smooth = [sum(act[max(0, i - w + 1) : i + 1]) / len(act[max(0, i - w + 1) : i + 1]) for i in range(len(act))]
+        axes[0].plot(tm, smooth, label=f"{label} (mean of 50 steps)", lw=1.2)
         axes[1].plot([r["t"] / 60 for r in val], [r["val_reached"] for r in val], "o-", label=f"{label} reached")
         axes[1].plot([r["t"] / 60 for r in val], [r["val_success"] for r in val], "s--", label=f"{label} success")
         axes[2].plot([r["t"] / 60 for r in val], [100 * r["val_position_error"] for r in val], "o-", label=label)
