@@ -233,6 +233,8 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
         raise InputError(f"plots need matplotlib ({e}); pip install matplotlib", "matplotlib") from e
     import numpy as np
 
+    from elmp.problems.io import atomic_write
+
     written = []
 
     def bars(fname, title, ylabel, groups_x, series, log=False):
@@ -251,7 +253,7 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
         ax.grid(axis="y", alpha=0.3)
         fig.tight_layout()
         path = os.path.join(out_dir, fname)
-        fig.savefig(path, dpi=120)
+        atomic_write(path, lambda f: fig.savefig(f, dpi=120, format="png"), binary=True)
         plt.close(fig)
         written.append(path)
 

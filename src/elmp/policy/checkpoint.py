@@ -205,24 +205,9 @@ def save_checkpoint(path: str, payload: dict) -> None:
     payload.setdefault("code_version", code_version())
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
-    tmp = f"{path}.{os.getpid()}.tmp"
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())  # on disk before the rename makes it the checkpoint
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    try:  # the rename itself, durable
-        fd = os.open(d, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # pragma: no cover - a filesystem without directory fsync
-        pass
+    from elmp.problems.io import atomic_write
+
+    atomic_write(path, lambda f: torch.save(payload, f), binary=True)  # fsynced, then renamed
 
 
 def load_checkpoint(path: str, map_location="cpu") -> dict:

@@ -266,10 +266,11 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write(path, lambda f: f.write(text))
 
 
-def atomic_write(path, write) -> None:
-    """Write a UTF-8 text file atomically: ``write(f)`` fills a temporary file in the target's
-    folder, which is flushed and fsynced, given the old file's mode, then moved over the target
-    with ``os.replace``; on any failure the old file is untouched and the temporary file removed."""
+def atomic_write(path, write, binary: bool = False) -> None:
+    """Write a file atomically (UTF-8 text, or bytes with ``binary``): ``write(f)`` fills a
+    temporary file in the target's folder, which is flushed and fsynced, given the old file's
+    mode, then moved over the target with ``os.replace``; on any failure the old file is untouched
+    and the temporary file removed."""
     target = os.path.realpath(os.fspath(path))
     folder = os.path.dirname(target) or "."
     os.makedirs(folder, exist_ok=True)
@@ -279,7 +280,7 @@ def atomic_write(path, write) -> None:
         mode = 0o666 & ~_current_umask()
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(target)}.", suffix=".tmp", dir=folder)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8") as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())

@@ -220,7 +220,9 @@ def plot_curve(curve: dict, path: str) -> None:
         ax.legend()
     fig.suptitle(f"transfer to {curve['env']} ({curve['n_eval']} held-out problems, mesh-checked)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    from elmp.problems.io import atomic_write
+
+    atomic_write(path, lambda f: fig.savefig(f, dpi=120, format="png"), binary=True)
     plt.close(fig)
 
 
