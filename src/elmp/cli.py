@@ -438,6 +438,11 @@ def cmd_report(args) -> int:
         if not os.path.exists(path):
             raise InputError(f"{path}: no such file", "metrics")
     written = write_report(args.metrics, args.out, labels=args.labels, plots=not args.no_plots)
+    from elmp.evaluation.report import comparability_warnings, load_metrics
+
+    docs = [load_metrics(p) for p in args.metrics]
+    for w in comparability_warnings(args.labels or [os.path.basename(p) for p in args.metrics], docs):
+        print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {written[0]} and {len(written) - 1} plot(s) to {args.out} from {len(args.metrics)} metrics file(s)")
     return 0
 

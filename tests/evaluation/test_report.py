@@ -141,3 +141,13 @@ def test_bad_metrics_files_exit_2(metrics_files, tmp_path, capsys):
 
         write_report([str(metrics_files[0])], str(out), labels=["a", "b"])
     assert load_metrics(str(metrics_files[1]))["planner"] == "elmp-apg"
+
+
+def test_files_of_different_sizes_are_flagged(metrics_files, tmp_path, capsys):
+    """10 problems beside 3: the report and the command say so (they looked alike)."""
+    out = tmp_path / "rep"
+    assert main(["report", *map(str, metrics_files), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "different numbers of problems" in err and "opt.json: 10" in err and "pol.json: 3" in err
+    assert "> **Warning:** the inputs hold different numbers of problems" in (out / "report.md").read_text()
+    assert (out / "success_by_env.png").stat().st_size > 0  # drawn with error bars and value labels

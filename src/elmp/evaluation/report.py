@@ -241,9 +241,15 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
         fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(groups_x) * max(1, len(series)) / 2), 4.0))
         x = np.arange(len(groups_x))
         w = 0.8 / max(1, len(series))
-        for k, (name, vals) in enumerate(series):
+        for k, (name, vals, *ci) in enumerate(series):
             v = [np.nan if a is None else a for a in vals]
-            ax.bar(x + (k - (len(series) - 1) / 2) * w, v, w, label=name)
+            err = None
+            if ci and ci[0] is not None:  # 95 % intervals (lo, hi) per bar, as error bars
+                lo = [np.nan if c is None or a is None else a - c[0] for a, c in zip(vals, ci[0])]
+                hi = [np.nan if c is None or a is None else c[1] - a for a, c in zip(vals, ci[0])]
+                err = [lo, hi]
+            bs = ax.bar(x + (k - (len(series) - 1) / 2) * w, v, w, label=name, yerr=err, capsize=3)
+            ax.bar_label(bs, fmt="%.3g", fontsize=7, padding=2)
         ax.set_xticks(x, groups_x)
         ax.set_ylabel(ylabel)
         ax.set_title(title)
@@ -260,6 +266,10 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
     def pct(v):
         return None if v is None else 100 * v
 
+    def ci(group, key):
+        c = ((group or {}).get("ci95") or {}).get(key)
+        return None if not c else (100 * c[0], 100 * c[1])
+
     cols = envs + ["average"]
     bars(
         "success_by_env.png",
@@ -271,6 +281,7 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
                 lab,
                 [pct((d.get("by_env") or {}).get(e, {}).get("success_rate")) for e in envs]
                 + [pct(average_success(d, envs))],
+                [ci((d.get("by_env") or {}).get(e), "success_rate") for e in envs] + [None],
             )
             for lab, d in zip(labels, docs)
         ],
@@ -281,7 +292,8 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
         "Collision rates",
         "collision (%)",
         [k for k, _ in kinds],
-        [(lab, [pct(d.get(key)) for _, key in kinds]) for lab, d in zip(labels, docs)],
+        [(lab, [pct(d.get(key)) for _, key in kinds], [ci(d, key) for _, key in kinds])
+         for lab, d in zip(labels, docs)],  # fmt: skip
     )
     bars(
         "times.png",
@@ -304,6 +316,20 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
             ],
         )
     return written
+
+
+def comparability_warnings(names, docs) -> list[str]:
+    """What makes rows of one table hard to compare: different problem counts or problem files
+    (beside each other, a 3-problem run and a 300-problem one look alike)."""
+    out = []
+    ns = {n: d.get("n") for n, d in zip(names, docs)}
+    if len(set(ns.values())) > 1:
+        out.append("the inputs hold different numbers of problems (" + ", ".join(f"{k}: {v}" for k, v in ns.items())
+                   + "): compare rates with their intervals (ci95 in the metrics files)")  # fmt: skip
+    files = {d.get("problems") for d in docs if d.get("problems")}
+    if len(files) > 1:
+        out.append("the inputs were measured on different problem files (" + ", ".join(sorted(map(str, files))) + ")")
+    return out
 
 
 def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[str]:
@@ -337,9 +363,12 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
     # Table III's methods: the user's labels (they name methods), else the planner names
     methods = list(labels) if labels is not None else [d.get("planner") or n for n, d in zip(names, docs)]
     groups = hardness_groups(methods, docs)
+    warns = comparability_warnings(names, docs)
     parts = [
         "# Evaluation report",
         "",
+        *[f"> **Warning:** {w}" for w in warns],
+        *([""] if warns else []),
         "Inputs: " + ", ".join(f"`{os.path.basename(p)}` ({n})" for p, n in zip(paths, names)) + ".",
         "Success = final position error < 1 cm, orientation error < 15° and no collision (env or self, tool "
         "included), mesh-checked at every waypoint after 3× interpolation. Rates in %; collision, smoothness and "
