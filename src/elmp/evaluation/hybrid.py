@@ -151,6 +151,9 @@ class HybridPlanner(Planner):
             if len(reached) else np.zeros(0, bool)  # fmt: skip
         lengths = [len(r.configurations[k]) for k in reached]
         order = [reached[i] for i in np.lexsort((lengths, col))]  # sphere-free first, then shorter
+        if 0 in order:  # the policy's own answer (the clean rollout to the first goal) is judged first
+            order.remove(0)
+            order.insert(0, 0)
         for k in order[: self.cfg.max_verified]:
             tr = self._trajectory(p, r.configurations[k], self.cfg.dt)
             tr, _ = verify(p, tr, checker)
