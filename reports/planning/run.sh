@@ -9,6 +9,7 @@
 # reports/planning/README.md come from `python reports/planning/stage_table.py ...` on them.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
+command -v elmp >/dev/null 2>&1 || PATH="$PWD/.venv/bin:$PATH"  # the README's venv, when not activated
 CK=${1:-src/elmp/checkpoints/elmp-cpu.pt}
 R=runs/planning
 S=runs/sets

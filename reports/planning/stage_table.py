@@ -46,7 +46,7 @@ def rows(label: str, doc: dict) -> list[str]:
             f"| {label}: {LABEL[s]} | {pct(cum / n)} | {pct(st['share'])} | {sec(st['median_time_s'])} | "
             f"{sec(st['p95_time_s'])} | |"
         )
-    out[-1] = out[-1][:-2] + f"{sec(doc['solution_time_s'])} |"
+    out[-1] = out[-1][:-1] + f"{sec(doc['solution_time_s'])} |"
     return out
 
 
