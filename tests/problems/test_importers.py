@@ -697,8 +697,8 @@ def test_moveit_attached_tool_in_the_tcp_frame(capsys, tmp_path):
     assert isinstance(box, Box) and np.allclose(box.center, [0, 0, 0.065], atol=1e-9)
     assert np.allclose(box.half_extents, [0.004, 0.004, 0.03])
     assert any("touch_links" in w for w in p.extras["import_warnings"])
-    assert main(["import-problems", str(ATTACHED), str(REQUEST), "--format", "moveit", "--out", str(tmp_path / "a.json"),
-                 "--no-check"]) == 0  # fmt: skip
+    out = str(tmp_path / "a.json")
+    assert main(["import-problems", str(ATTACHED), str(REQUEST), "--format", "moveit", "--out", out, "--no-check"]) == 0
     assert "warning:" in capsys.readouterr().err
     assert load_problems(tmp_path / "a.json").problems[0].tool.name == "screwdriver"
 
