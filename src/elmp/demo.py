@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 from elmp.errors import InputError
+from elmp.protocol import MAX_STEPS
 
 DEMO_SEED = 9900
 FAMILIES = ("tabletop", "cubby", "dresser", "cabinet", "bin")
@@ -67,7 +68,7 @@ def run_demo(
     n_per_env: int = 2,
     envs=FAMILIES,
     html: str | None = "elmp-demo.html",
-    max_steps: int = 150,
+    max_steps: int = MAX_STEPS,
     seed: int = DEMO_SEED,
     threads: int | None = None,
     progress=None,

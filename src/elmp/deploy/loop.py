@@ -56,6 +56,7 @@ from elmp.deploy.obstacles import MovingObstacle
 from elmp.deploy.safety import OK, SafetyConfig, SafetyFilter
 from elmp.deploy.self_filter import DEFAULT_MARGIN, SelfFilter, as_cloud
 from elmp.errors import InputError
+from elmp.protocol import MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 
 log = logging.getLogger("elmp.deploy")
 
@@ -362,15 +363,15 @@ def run_closed_loop(
     obstacles: list[MovingObstacle] | tuple | None = None,
     policy_hz: float = 30.0,
     perception_hz: float = 10.0,
-    max_steps: int = 150,
+    max_steps: int = MAX_STEPS,
     seed: int = 0,
     safety: SafetyConfig | None = None,
     self_filter_margin: float = DEFAULT_MARGIN,
     voxel: float = DEFAULT_VOXEL,
     edge_threshold: float | None = DEFAULT_EDGE_THRESHOLD,
     waypoints_per_step: int = 3,
-    pos_tol: float = 0.01,
-    rot_tol_deg: float = 15.0,
+    pos_tol: float = POSITION_TOLERANCE_M,
+    rot_tol_deg: float = ORIENTATION_TOLERANCE_DEG,
     controller: PositionController | None = None,
     world: SimWorld | None = None,
     checker=None,

@@ -24,9 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from elmp.errors import InputError
-
-#: the MπNets protocol: every waypoint after this many-fold interpolation is checked
-INTERPOLATION_FACTOR = 3
+from elmp.protocol import INTERPOLATION_FACTOR  # noqa: F401 (re-exported): every path is checked after it
 
 
 # --------------------------------------------------------------------------- input validation

@@ -35,6 +35,7 @@ from elmp.errors import InputError
 from elmp.evaluation.approach import approach as near_contact_approach
 from elmp.evaluation.planners import GLOBAL, Planner, _as_problems, _check_workers, _indices, no_trajectory, task_seed
 from elmp.evaluation.verify import verify
+from elmp.protocol import DT, MAX_STEPS
 from elmp.types import PlanStatus, Problem, Trajectory
 
 STAGES = ("policy", "selection", "refine", "fallback")
@@ -45,7 +46,7 @@ class HybridConfig:
     n_rollouts: int = 8  # policy proposals per problem, rolled out as one batch
     n_goals: int = 4  # distinct IK goal configurations the clean rollouts head for
     action_noise: float = 0.5  # std of the perturbed rollouts' action noise, in units of the action scale
-    max_steps: int = 150  # rollout step cap (MπNets)
+    max_steps: int = MAX_STEPS  # rollout step cap
     max_verified: int = 3  # rollouts mesh-checked per problem, best first
     refine: bool = True
     refine_iterations: int = 100
@@ -53,7 +54,7 @@ class HybridConfig:
     fallback: str | None = "rrtconnect"  # an OMPL planner, or None
     time_limit: float = 20.0  # s per problem, all stages
     approach_m: float = 0.05  # near-contact goals: the pre-goal backs the TCP off this far along its z axis
-    dt: float = 0.08  # time step of the rollouts' waypoints
+    dt: float = DT  # time step of the rollouts' waypoints
 
     def __post_init__(self):
         for k in ("n_rollouts", "n_goals", "max_steps", "max_verified", "refine_iterations"):

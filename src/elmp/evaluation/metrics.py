@@ -49,11 +49,8 @@ from elmp.evaluation.collision import (
     as_configurations,
     check_trajectory,
 )
+from elmp.protocol import DT, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M  # noqa: F401 (re-exported)
 
-#: SPEC §6 time step of trajectories (s), used for SPARC's sampling rate
-DT = 0.08
-POSITION_TOLERANCE_M = 0.01
-ORIENTATION_TOLERANCE_DEG = 15.0
 SMOOTH_THRESHOLD = -1.6
 SMOOTH_CONVENTIONS = ("mpinets", "sparc")
 

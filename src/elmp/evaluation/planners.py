@@ -55,6 +55,7 @@ from collections.abc import Callable
 import numpy as np
 
 from elmp.errors import InputError
+from elmp.protocol import DT, MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 from elmp.types import Problem, Trajectory
 
 #: per-problem budget (s) of the OMPL planners; AIT* and BIT* use all of it
@@ -483,13 +484,13 @@ class PolicyPlanner(Planner):
         self,
         checkpoint,
         batch_size: int = 1,
-        max_steps: int = 150,
-        pos_tol: float = 0.01,
-        rot_tol_deg: float = 15.0,
+        max_steps: int = MAX_STEPS,
+        pos_tol: float = POSITION_TOLERANCE_M,
+        rot_tol_deg: float = ORIENTATION_TOLERANCE_DEG,
         device: str = "cpu",
         threads: int | None = None,
         warmup: bool = True,
-        dt: float = 0.08,
+        dt: float = DT,
         name: str | None = None,
     ):
         from elmp.policy.checkpoint import load_checkpoint, policy_from_checkpoint

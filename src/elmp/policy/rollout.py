@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from elmp.protocol import MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
+
 
 @dataclass
 class RolloutResult:
@@ -42,9 +44,9 @@ def rollout(
     net,
     builder,
     problems,
-    max_steps: int = 150,
-    pos_tol: float = 0.01,
-    rot_tol_deg: float = 15.0,
+    max_steps: int = MAX_STEPS,
+    pos_tol: float = POSITION_TOLERANCE_M,
+    rot_tol_deg: float = ORIENTATION_TOLERANCE_DEG,
     seed: int = 0,
     statics: dict[str, torch.Tensor] | None = None,
     action_noise=None,

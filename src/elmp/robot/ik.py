@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from elmp.geometry.transforms import rotation_angle_between_np
+from elmp.protocol import ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 from elmp.robot.description import REVOLUTE, RobotDescription
 from elmp.robot.kinematics import Kinematics
 
@@ -117,8 +118,8 @@ def collision_free_goals(
     n_goals: int = 1,
     n_q7: int = 16,
     separation: float = 0.2,
-    position_tolerance: float = 0.01,
-    rotation_tolerance_deg: float = 15.0,
+    position_tolerance: float = POSITION_TOLERANCE_M,
+    rotation_tolerance_deg: float = ORIENTATION_TOLERANCE_DEG,
     rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, str]:
     """Up to ``n_goals`` collision-free configurations (G,dof) whose TCP reaches ``T_target``,

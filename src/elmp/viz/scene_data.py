@@ -30,6 +30,7 @@ import numpy as np
 from elmp.errors import InputError, as_positive
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.transforms import invert_transform_np, matrix_to_quat_np
+from elmp.protocol import DT
 from elmp.robot.description import RobotDescription, panda
 from elmp.types import TRAJECTORY_FORMAT, Problem, Trajectory, as_configurations
 
@@ -256,7 +257,7 @@ def view_data(
     configurations=None,
     *,
     visual: RobotVisual | None = None,
-    dt: float = 0.08,
+    dt: float = DT,
     planner: str = "",
     label: str | None = None,
     spheres: bool = False,

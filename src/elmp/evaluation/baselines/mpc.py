@@ -35,6 +35,7 @@ import torch
 from elmp.evaluation.baselines.optimizer import Objective, validate_problem
 from elmp.experts.checker import SphereChecker
 from elmp.experts.postprocess import PostprocessConfig, time_parametrize
+from elmp.protocol import MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 from elmp.robot.ik import tcp_pose_errors
 from elmp.robot.model import robot_model
 from elmp.runtime import torch_threads
@@ -45,7 +46,7 @@ from elmp.types import Problem, Trajectory
 class MPCConfig:
     """Settings of :func:`plan`; the weights multiply the terms of :func:`step_cost`."""
 
-    max_steps: int = 150
+    max_steps: int = MAX_STEPS
     horizon: int = 3
     max_step: float = 0.05  # rad per joint per control step
     inner_iterations: int = 5  # L-BFGS iterations per control step
@@ -63,8 +64,8 @@ class MPCConfig:
     w_vel: float = 1.0e-3
     w_acc: float = 1.0e-2
     w_step: float = 1.0e3  # penalty on increments beyond ±max_step
-    position_tolerance: float = 0.01  # m
-    rotation_tolerance_deg: float = 15.0
+    position_tolerance: float = POSITION_TOLERANCE_M
+    rotation_tolerance_deg: float = ORIENTATION_TOLERANCE_DEG
     check_margin: float = 0.005  # SphereChecker env margin of the final validity check (m)
     dtype: torch.dtype = torch.float32
     device: str = "cpu"

@@ -47,6 +47,7 @@ from elmp.experts.checker import SphereChecker
 from elmp.experts.postprocess import PostprocessConfig, time_parametrize
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.sdf import box_sdf, cylinder_sdf, sphere_sdf
+from elmp.protocol import ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 from elmp.robot.description import RobotDescription
 from elmp.robot.ik import collision_free_goals, dls_ik, tcp_pose_errors
 from elmp.robot.model import RobotModel, pack_tool_spheres, robot_model
@@ -82,8 +83,8 @@ class OptimizerConfig:
     w_rot: float = 1.0e3
     w_limit: float = 1.0e3
     check_margin: float = 0.005  # SphereChecker env margin of the final validity check (m)
-    position_tolerance: float = 0.01  # m
-    rotation_tolerance_deg: float = 15.0
+    position_tolerance: float = POSITION_TOLERANCE_M
+    rotation_tolerance_deg: float = ORIENTATION_TOLERANCE_DEG
     dtype: torch.dtype = torch.float32
     device: str = "cpu"
     # torch intra-op threads while planning (restored afterwards); None leaves torch's setting.
