@@ -266,6 +266,26 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write(path, lambda f: f.write(text))
 
 
+def _remove_stale_temporaries(folder: str, base: str) -> None:
+    """Temporary files of ``base`` left by writers that were killed mid-write (their pid, in the
+    name, no longer runs): removed, so that a killed and resumed run leaves no litter."""
+    import glob
+
+    for path in glob.glob(os.path.join(glob.escape(folder), f".{glob.escape(base)}.*.tmp")):
+        parts = os.path.basename(path)[len(base) + 2 :].split(".")
+        if not parts or not parts[0].isdigit() or int(parts[0]) == os.getpid():
+            continue
+        try:
+            os.kill(int(parts[0]), 0)
+        except ProcessLookupError:  # the writer is gone
+            try:
+                os.unlink(path)
+            except FileNotFoundError:
+                pass
+        except PermissionError:  # another user's live process
+            pass
+
+
 def atomic_write(path, write, binary: bool = False) -> None:
     """Write a file atomically (UTF-8 text, or bytes with ``binary``): ``write(f)`` fills a
     temporary file in the target's folder, which is flushed and fsynced, given the old file's
@@ -278,7 +298,8 @@ def atomic_write(path, write, binary: bool = False) -> None:
         mode = os.stat(target).st_mode & 0o777
     except FileNotFoundError:
         mode = 0o666 & ~_current_umask()
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(target)}.", suffix=".tmp", dir=folder)
+    base = os.path.basename(target)
+    fd, tmp = tempfile.mkstemp(prefix=f".{base}.{os.getpid()}.", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8") as f:
             write(f)
@@ -292,6 +313,7 @@ def atomic_write(path, write, binary: bool = False) -> None:
         except FileNotFoundError:
             pass
         raise
+    _remove_stale_temporaries(folder, base)
     try:  # make the rename itself durable (POSIX); best effort elsewhere
         dfd = os.open(folder, os.O_RDONLY)
         try:
