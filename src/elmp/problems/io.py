@@ -266,24 +266,27 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write(path, lambda f: f.write(text))
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: alive
+        return True
+    return True
+
+
 def _remove_stale_temporaries(folder: str, base: str) -> None:
     """Temporary files of ``base`` left by writers that were killed mid-write (their pid, in the
     name, no longer runs): removed, so that a killed and resumed run leaves no litter."""
+    import contextlib
     import glob
 
     for path in glob.glob(os.path.join(glob.escape(folder), f".{glob.escape(base)}.*.tmp")):
-        parts = os.path.basename(path)[len(base) + 2 :].split(".")
-        if not parts or not parts[0].isdigit() or int(parts[0]) == os.getpid():
-            continue
-        try:
-            os.kill(int(parts[0]), 0)
-        except ProcessLookupError:  # the writer is gone
-            try:
+        pid = os.path.basename(path)[len(base) + 2 :].split(".")[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            with contextlib.suppress(FileNotFoundError):  # (another writer may have removed it first)
                 os.unlink(path)
-            except FileNotFoundError:
-                pass
-        except PermissionError:  # another user's live process
-            pass
 
 
 def atomic_write(path, write, binary: bool = False) -> None:
