@@ -72,10 +72,10 @@ def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: 
     s /= s[-1]
     path = toppra.SplineInterpolator(s, u, bc_type="clamped")  # zero path velocity at both ends
     a_lim = acc.copy()
+    grid = np.unique(np.concatenate([s, np.linspace(0, 1, 200)]))
     for _ in range(max_rounds):
         cons = [constraint.JointVelocityConstraint(np.stack([-vel, vel], 1)),
                 constraint.JointAccelerationConstraint(np.stack([-a_lim, a_lim], 1))]  # fmt: skip
-        grid = np.unique(np.concatenate([s, np.linspace(0, 1, 200)]))
         inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
         traj = inst.compute_trajectory(0, 0)
         if traj is None:
@@ -90,6 +90,9 @@ def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: 
         if excess <= 1.0:
             break
         a_lim = a_lim / np.sqrt(2.0)  # jerk ~ acceleration / switching time, which grows as accelerations fall
+    else:  # never a silent limit violation
+        raise InputError(f"the path cannot be timed within the jerk limits ({excess:.2f}x after {max_rounds} rounds)",
+                         "configurations")  # fmt: skip
     return TimedPath(t_u[owner], v_u[owner], a_u[owner])
 
 
