@@ -25,6 +25,11 @@ def paths():
     yield "sharp corner", np.concatenate([np.linspace(ROBOT.neutral, ROBOT.neutral + [1, 0, 0, 0, 0, 0, 0], 20),
                                           np.linspace(ROBOT.neutral + [1, 0, 0, 0, 0, 0, 0],
                                                       ROBOT.neutral + [1, 0, 0, 0.6, 0, 0, 0], 20)[1:]])  # fmt: skip
+    # a step-capped closed-loop policy's: steps shrinking towards the goal, then dithering around
+    # it (TOPP-RA's jerk between such waypoints stays above the limit however low the accelerations)
+    conv = ROBOT.neutral + np.outer(0.9 ** np.arange(100), [0.8, -0.5, 0.4, 0.9, -0.3, 0.6, 0.7])
+    dither = conv[-1] + 2e-3 * np.outer((-1.0) ** np.arange(50), [1, -1, 1, 1, -1, 1, 1])
+    yield "dithering", np.concatenate([conv, dither])
     yield "repeats", np.repeat(np.linspace(ROBOT.neutral, ROBOT.neutral + 0.3, 10), 3, axis=0)
 
 

@@ -6,8 +6,11 @@ TOPP-RA (``toppra``) finds the time-optimal parameterisation of a cubic spline t
 waypoints (it passes through every waypoint) under the velocity and acceleration limits, scaled
 by ``fraction``. TOPP-RA bounds acceleration, not jerk; the result is sampled at the waypoints
 and, where the finite-difference jerk between waypoints exceeds the limit, the acceleration
-bounds are lowered and the path parameterised again (each round halves the excess).
-:func:`check_limits` is the independent check: finite differences of the returned samples.
+bounds are lowered and the path parameterised again (each round halves the excess). A path
+whose excess survives those rounds (waypoints crowded near a stop, as a closed-loop policy's are)
+is slowed uniformly: scaling time by k divides velocities by k, accelerations by k² and the
+finite-difference jerk by k³, so k = excess^(1/3) meets every limit exactly and any path can be
+timed. :func:`check_limits` is the independent check: finite differences of the returned samples.
 """
 
 from __future__ import annotations
@@ -53,9 +56,10 @@ def _dedupe(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q[keep], np.cumsum(keep) - 1
 
 
-def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: int = 8) -> TimedPath:
+def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: int = 4) -> TimedPath:
     """configurations (T, dof) -> TimedPath within ``fraction`` of the robot's datasheet limits
-    (see the module docstring); one waypoint (or none that differ) is at rest at time 0."""
+    (see the module docstring); one waypoint (or none that differ) is at rest at time 0.
+    ``max_rounds`` rounds of lowered acceleration bounds, then uniform slowing if still needed."""
     import toppra
     import toppra.algorithm as algo
     import toppra.constraint as constraint
@@ -84,16 +88,20 @@ def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: 
         v_u, a_u = traj(t_u, 1), traj(t_u, 2)
         v_u[[0, -1]] = 0.0
         a_u[[0, -1]] = 0.0
-        dt = np.diff(t_u)
-        j = np.abs(np.diff(a_u, axis=0)) / np.maximum(dt, 1e-9)[:, None]
-        excess = float((j / jerk).max(initial=0.0))
+        excess = _jerk_excess(t_u, a_u, jerk)
         if excess <= 1.0:
             break
         a_lim = a_lim / np.sqrt(2.0)  # jerk ~ acceleration / switching time, which grows as accelerations fall
-    else:  # never a silent limit violation
-        raise InputError(f"the path cannot be timed within the jerk limits ({excess:.2f}x after {max_rounds} rounds)",
-                         "configurations")  # fmt: skip
+    if excess > 1.0:  # uniform slowing (module docstring); the margin absorbs rounding
+        k = excess ** (1.0 / 3.0) * (1.0 + 1e-6)
+        t_u, v_u, a_u = t_u * k, v_u / k, a_u / k**2
     return TimedPath(t_u[owner], v_u[owner], a_u[owner])
+
+
+def _jerk_excess(t: np.ndarray, a: np.ndarray, jerk: np.ndarray) -> float:
+    """The largest ratio of the finite-difference jerk between samples to the limit."""
+    j = np.abs(np.diff(a, axis=0)) / np.maximum(np.diff(t), 1e-9)[:, None]
+    return float((j / jerk).max(initial=0.0))
 
 
 def _times_at(inst, s: np.ndarray) -> np.ndarray:
