@@ -159,6 +159,7 @@ def cmd_train_bc(args) -> int:
         val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
         checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
         progress=not args.quiet, resume=not args.restart, init=args.init, command=invocation(), goal_q=args.goal_q,
+        exact_clearance=args.exact_clearance,
         data_limit=args.data_limit, traj_steps=args.traj_steps,
     )  # fmt: skip
     t0 = time.perf_counter()
@@ -670,6 +671,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--goal-q", action="store_true", help="condition the network on the goal configuration as "
                    "well (the problem's, or the nearest collision-free IK solution of the target pose); not in the "
                    "paper")  # fmt: skip
+    s.add_argument("--exact-clearance", action="store_true", help="kind local: each keypoint also sees its nearest "
+                   "raw scene point (--init from a network without it widens that network: same actions at step 0)")  # fmt: skip
     s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--data-seed", type=int, default=0, help="seed of the observation point samples")

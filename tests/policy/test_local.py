@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from elmp.policy.local import flat_gather, nearest_tokens
+from elmp.policy.local import flat_gather, nearest_points, nearest_tokens, token_cells, widen_state
 from elmp.policy.networks import NetworkConfig, Policy, build_network
 from elmp.policy.observation import ObservationBuilder, stack_statics
 from elmp.presets import get_preset
@@ -20,14 +20,21 @@ LOCAL = dataclasses.replace(
 )  # fmt: skip
 
 
-@pytest.fixture(scope="module")
-def setup(model):
-    torch.manual_seed(0)
-    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
-    net = build_network(LOCAL, builder).double()
+def _problems_statics(builder):
     problems = sample_problems("cubby", 2, seed=3) + sample_problems("tabletop", 1, seed=4, tool="none")
     st = stack_statics([builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)])
     st = {k: (v.double() if v.is_floating_point() else v) for k, v in st.items()}
+    return problems, st
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["tokens", "exact-clearance"])
+def setup(model, request):
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
+    net = build_network(dataclasses.replace(LOCAL, exact_clearance=request.param), builder).double()
+    if request.param:  # it starts at zero (widen_state); the tests need it to act
+        torch.nn.init.normal_(net.exact_proj.weight, std=0.5)
+    problems, st = _problems_statics(builder)
     q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
     return Policy(net, builder), st, q
 
@@ -51,6 +58,63 @@ def test_nearest_tokens_are_the_nearest():
     for b in range(2):
         for i in range(5):
             assert set(idx[b, i].tolist()) == set(d[b, i].argsort()[:3].tolist())
+
+
+def test_token_cells_partition_the_cloud():
+    g = torch.Generator().manual_seed(4)
+    pts = torch.randn(2, 60, 3, generator=g)
+    cells = token_cells(pts, 8)
+    d = torch.cdist(pts, pts[:, :8])
+    for r in range(2):
+        for t in range(8):
+            members = set(cells[r, t].tolist())
+            owned = {i for i in range(60) if d[r, i].argmin() == t} | {t}
+            assert members == owned
+
+
+def test_nearest_points_match_a_whole_cloud_search(model):
+    """Against brute force on real scenes: exact for every keypoint within 3 cm of the cloud (the
+    APG hinge's ε), at least 99 % exact within 10 cm (measured: 99.5 % with 4 tokens)."""
+    builder = ObservationBuilder(model, get_preset("cpu").observation, goal_q=True)
+    net = build_network(dataclasses.replace(get_preset("cpu").network("local"), goal_q=True), builder)
+    problems = sample_problems("cubby", 3, seed=1) + sample_problems("dresser", 3, seed=2)
+    st = stack_statics([builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)])
+    scene = st["scene"].float()
+    cells = token_cells(scene, net.cfg.n_tokens)
+    q0 = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float32)
+    g = torch.Generator().manual_seed(0)
+    rows = torch.tensor([0, 1, 2, 3, 4, 5, 5, 0])
+    n_near, n_mid, n_mid_exact = 0, 0, 0
+    for _ in range(10):
+        q = q0[rows] + 0.2 * torch.randn(len(rows), 7, generator=g)
+        kp = net.keypoints(model.frames(q.to(model.dtype)), {"tool_tcp": st["tool_tcp"][rows]})[0].float()
+        tok = nearest_tokens(kp, scene[:, : net.cfg.n_tokens].index_select(0, rows), net.cfg.neighbours)
+        got = flat_gather(scene, nearest_points(kp, scene, cells, tok, rows)[..., None], rows)[:, :, 0]
+        d_got = (got - kp).norm(dim=-1)
+        d_all = (kp[:, :, None] - scene.index_select(0, rows)[:, None]).norm(dim=-1).amin(-1)  # no mm shortcut
+        near, mid = d_all < 0.03, d_all < 0.10
+        n_near += int(near.sum())
+        n_mid, n_mid_exact = n_mid + int(mid.sum()), n_mid_exact + int(((d_got - d_all).abs() < 1e-6)[mid].sum())
+        assert torch.allclose(d_got[near], d_all[near], atol=1e-6)
+        assert (d_got >= d_all - 1e-6).all()  # never nearer than the true nearest
+    assert n_near > 100  # the check saw contact-range keypoints
+    assert n_mid_exact >= 0.99 * n_mid
+
+
+def test_widening_keeps_the_actions(model):
+    """--exact-clearance --init from a network without it: the same actions before any training."""
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
+    narrow = build_network(LOCAL, builder).double()
+    wide = build_network(dataclasses.replace(LOCAL, exact_clearance=True), builder).double()
+    wide.load_state_dict(widen_state(narrow.state_dict(), wide))
+    problems, st = _problems_statics(builder)
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
+    a, b = Policy(narrow, builder), Policy(wide, builder)
+    frames = model.frames(q)
+    assert torch.equal(a.step(q, frames, a.context(st)), b.step(q, frames, b.context(st)))
+    with pytest.raises(ValueError, match="not a widening"):
+        widen_state(wide.state_dict(), narrow)
 
 
 def test_shapes_and_keypoints(setup, model):

@@ -22,6 +22,12 @@ points a robot pose that q and FK state exactly. This network splits the work:
   expanded tensor), with the relative position and the clearance ``|rel| − r`` (one linear
   layer, whose token terms are precomputed per problem) → max over the neighbours → a small
   per-keypoint feature, plus its nearest clearance;
+- with ``exact_clearance``, each keypoint also finds its nearest point of the raw scene cloud
+  (the tokens are a farthest-point sample some centimetres apart; contact is decided at the
+  millimetre) among the Voronoi cells of its nearest tokens (:func:`token_cells`, once per
+  problem; a whole-cloud search costs ~20x more per BC step) and adds a linear map of ``[|rel| − r, rel / |rel|]`` to its feature before the
+  neighbour max's nonlinearity; the map starts at zero, so a network trained without it can be
+  widened (:func:`widen_state`) and starts from exactly the same actions;
 - the keypoint features are concatenated in their fixed order (the decoder knows which link is
   near what), with encodings of ``[q, q_goal, q_goal − q]`` and of the target pose and the
   current TCP error → MLP decoder (GroupNorm) → Δq × ``action_scale``.
@@ -58,6 +64,59 @@ def flat_gather(x: torch.Tensor, idx: torch.Tensor, rows: torch.Tensor | None = 
     return x.reshape(R * S, C).index_select(0, flat).reshape(*idx.shape, C)
 
 
+def token_cells(points: torch.Tensor, n_tokens: int) -> torch.Tensor:
+    """points (R,N,3) whose first ``n_tokens`` are the tokens -> (R,S,M) long: the points of each
+    token's Voronoi cell (the points nearer to it than to any other token), padded with the
+    token's own index (a token is a point of its own cell). Once per problem (no grad)."""
+    with torch.no_grad():
+        R, N, _ = points.shape
+        S = min(int(n_tokens), N)
+        owner = torch.cdist(points, points[:, :S]).argmin(-1)  # (R,N)
+        owner[:, :S] = torch.arange(S, device=points.device)  # ties: a token owns itself
+        order = torch.argsort(owner * N + torch.arange(N, device=points.device), dim=-1)  # by cell, stable
+        cell = owner.gather(1, order)
+        counts = torch.zeros(R, S, dtype=torch.long, device=points.device).scatter_add_(1, owner, torch.ones_like(owner))
+        starts = torch.cumsum(counts, 1) - counts
+        rank = torch.arange(N, device=points.device)[None] - starts.gather(1, cell)
+        M = int(counts.max())
+        out = torch.arange(S, device=points.device).expand(R, S).clone()[..., None].repeat(1, 1, M)
+        out[torch.arange(R, device=points.device)[:, None].expand(R, N), cell, rank] = order
+        return out
+
+
+def nearest_points(keys: torch.Tensor, points: torch.Tensor, cells: torch.Tensor, token_idx: torch.Tensor,
+                   rows: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+    """keys (B,K,3), points (R,N,3), cells (R,S,M) from :func:`token_cells`, token_idx (B,K,k)
+    each key's k nearest tokens, rows (B,) into R -> (B,K) index of each key's nearest point among
+    the cells of its k nearest tokens (no grad). That is the nearest point of the whole cloud
+    unless it lies in the cell of a farther token, which needs the key to be farther from it
+    than from k tokens (tested against a whole-cloud search on the benchmark scenes, k = 4:
+    exact within 3 cm of the cloud, 99.5 % within 10 cm)."""
+    with torch.no_grad():
+        B, K, k = token_idx.shape
+        R, N, _ = points.shape
+        rows = torch.arange(B, device=keys.device) if rows is None else rows
+        cand = flat_gather(cells, token_idx, rows).reshape(B, K, -1)  # (B,K,k·M) into N
+        # coordinates gathered plane by plane: a (…,3) difference-square-sum is ~5x slower
+        planes = points.detach().reshape(R * N, 3).t().to(keys.dtype)
+        xyz = planes.index_select(1, (cand + (rows * N).view(B, 1, 1)).reshape(-1)).reshape(3, B, K, -1)
+        kd = keys.detach()
+        d = (xyz[0] - kd[..., 0, None]).square() + (xyz[1] - kd[..., 1, None]).square() + \
+            (xyz[2] - kd[..., 2, None]).square()  # fmt: skip
+        return cand.gather(2, d.argmin(-1)[..., None])[..., 0]
+
+
+def widen_state(state: dict, net: nn.Module) -> dict:
+    """A state dict of a ``local`` network without ``exact_clearance`` -> one for ``net`` (which has
+    it): the clearance map's zero initial weights are added, nothing else may differ."""
+    own = net.state_dict()
+    missing = [k for k in own if k not in state]
+    extra = [k for k in state if k not in own]
+    if extra or any(not k.startswith("exact_proj.") for k in missing):
+        raise ValueError(f"not a widening: missing {missing}, unexpected {extra}")
+    return {**state, **{k: own[k] for k in missing}}
+
+
 class LocalPolicyNet(nn.Module):
     """See the module docstring. ``model`` is the :class:`elmp.robot.model.RobotModel` whose
     spheres give the keypoints (their link frames and radii are buffers, not weights)."""
@@ -82,6 +141,10 @@ class LocalPolicyNet(nn.Module):
         self.xyz_proj = nn.Linear(3, H, bias=False)
         self.clear_w = nn.Parameter(torch.randn(H) * 0.5)
         self.kp_embed = nn.Parameter(torch.zeros(self.n_kp, H))  # which keypoint (link / tool point)
+        if cfg.exact_clearance:
+            self.exact_proj = nn.Linear(4, H)
+            nn.init.zeros_(self.exact_proj.weight)
+            nn.init.zeros_(self.exact_proj.bias)
         self.kp_out = nn.Sequential(nn.LeakyReLU(0.01), nn.Linear(H, C), nn.LeakyReLU(0.01))
         self.tool_encoder = mlp([3, *cfg.tool_encoder])
         dof = cfg.dof
@@ -109,6 +172,8 @@ class LocalPolicyNet(nn.Module):
             scene_feat=tfeat.max(1).values,
             tool_feat=torch.cat([tool_f, st["tool_box"].to(scene.dtype)], -1),
         )
+        if self.cfg.exact_clearance:
+            out["cells"] = token_cells(scene, S)
         return out
 
     # ------------------------------------------------------------------ per step
@@ -143,6 +208,12 @@ class LocalPolicyNet(nn.Module):
         h = flat_gather(ctx["token_feat"].to(dt), idx, rows) + clear * self.clear_w.to(dt)  # (B,K,k,H)
         # max over the neighbours, then the keypoint's own term (constant over them)
         h = h.max(2).values - self.xyz_proj(kp) + self.kp_embed.to(dt)  # (B,K,H)
+        if self.cfg.exact_clearance:
+            scene = ctx["scene"].to(dt)
+            near = flat_gather(scene, nearest_points(kp, scene, ctx["cells"], idx, rows)[..., None], rows)[:, :, 0]
+            rel_n = near - kp
+            dist = rel_n.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
+            h = h + self.exact_proj(torch.cat([dist - rad[..., None], rel_n / dist], -1))
         f = self.kp_out(h)  # (B,K,C)
         if self.n_tool_kp:
             has = pick(ctx["has_tool"]).to(dt)

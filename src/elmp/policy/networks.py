@@ -66,6 +66,7 @@ class NetworkConfig:
     kp_hidden: int = 64
     kp_out: int = 16
     n_tool_keypoints: int = 16
+    exact_clearance: bool = False  # also the nearest raw scene point of each keypoint (elmp.policy.local)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

@@ -70,6 +70,7 @@ class BCConfig:
     init: str | None = None  # start from another checkpoint's weights
     data_limit: int | None = None  # only the trajectories of the data file's first N tasks
     goal_q: bool = False  # condition the network on the goal configuration (NetworkConfig.goal_q)
+    exact_clearance: bool = False  # kind local: nearest raw scene point per keypoint (NetworkConfig)
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
@@ -81,6 +82,8 @@ class BCConfig:
         for name in ("lr", "epochs", "grad_clip"):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise InputError(f"{name} must be a positive number, got {getattr(self, name)!r}", name)
+        if self.exact_clearance and self.kind != "local":
+            raise InputError(f"exact_clearance is a feature of the local network, not of {self.kind!r}", "exact_clearance")
         if self.traj_steps is not None and int(self.traj_steps) < 1:
             raise InputError(f"must be >= 1 (waypoints per trajectory), got {self.traj_steps!r}", "traj_steps")
         if self.data_limit is not None and int(self.data_limit) < 1:
@@ -163,6 +166,7 @@ def train_bc(cfg: BCConfig) -> dict:
     """Train (or resume) a policy by behaviour cloning; returns the final checkpoint dict."""
     from elmp.data.dataset import ExpertDataset
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
+    from elmp.policy.local import widen_state
     from elmp.policy.networks import NetworkConfig, Policy, build_network, set_action_scale
     from elmp.presets import get_preset
     from elmp.robot.model import RobotModel
@@ -176,7 +180,8 @@ def train_bc(cfg: BCConfig) -> dict:
     d = setup(cfg.device)
     device = cfg.device if not str(cfg.device).startswith("cuda") or d.world == 1 else f"cuda:{d.local_rank}"
     preset = get_preset(cfg.preset)
-    net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q))
+    net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q),
+                                  exact_clearance=bool(cfg.exact_clearance))  # fmt: skip
     model = RobotModel(dtype=torch.float32, device=device)
     ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=cfg.kind != "bbox", model=model,
                        limit=cfg.data_limit, goal_q=net_cfg.goal_q)  # fmt: skip
@@ -211,13 +216,14 @@ def train_bc(cfg: BCConfig) -> dict:
     elif cfg.init:
         ck = load_checkpoint(cfg.init, map_location=device)
         theirs = ck.get("network") or {}
-        if not theirs or NetworkConfig.from_dict(theirs) != net_cfg:
+        widen = bool(theirs) and dataclasses.replace(NetworkConfig.from_dict(theirs), exact_clearance=True) == net_cfg
+        if not theirs or (NetworkConfig.from_dict(theirs) != net_cfg and not widen):
             raise InputError(
                 f"{cfg.init} holds a {theirs.get('kind')} network (goal_q={theirs.get('goal_q', False)}, preset "
                 f"{ck.get('preset')}), not the {net_cfg.kind} network (goal_q={net_cfg.goal_q}, preset {preset.name}) "
                 "this run builds; match --kind / --goal-q / --preset", "init",
             )  # fmt: skip
-        net.load_state_dict(ck["model"])
+        net.load_state_dict(widen_state(ck["model"], net) if widen else ck["model"])
     ddp, sync = data_parallel(net, d, device)
 
     by_traj = net_cfg.kind == "local"
