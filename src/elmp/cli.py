@@ -19,6 +19,7 @@ EXIT_INPUT = 2
 OUTPUT_FILES = {
     "problems": ("out",), "import-problems": ("out",), "generate-data": ("out",), "train-bc": ("out",),
     "finetune": ("out",), "plan": ("out",), "evaluate": ("json", "records", "trajectories"), "export": ("out",),
+    "depth-cloud": ("out",),
     "demo": ("json", "html"), "ship": ("out",), "compare": ("json",), "deploy": ("json",), "view": ("html",),
 }  # fmt: skip
 
@@ -200,6 +201,60 @@ def cmd_finetune(args) -> int:
     return 0
 
 
+def cmd_depth_cloud(args) -> int:
+    import io
+
+    import numpy as np
+
+    from elmp.geometry.cloud import cloud_points, depth_to_cloud, voxel_downsample
+    from elmp.geometry.transforms import pose_to_matrix_np
+    from elmp.problems.io import atomic_write
+
+    path = args.depth
+    if not os.path.isfile(path):
+        raise InputError("no such depth image", source=path)
+    suffix = os.path.splitext(path)[1].lower()
+    try:
+        if suffix == ".npy":
+            depth = np.load(path, allow_pickle=False)
+            scale = 1.0 if args.depth_scale is None else args.depth_scale
+        elif suffix == ".png":
+            from PIL import Image
+
+            depth = np.asarray(Image.open(path))
+            scale = 0.001 if args.depth_scale is None else args.depth_scale  # 16-bit millimetres
+        else:
+            raise InputError(f"unknown depth-image format {suffix or '(none)'!r}; known: .npy (metres), .png "
+                             "(16-bit, millimetres)", source=path)  # fmt: skip
+    except InputError:
+        raise
+    except Exception as e:  # the readers' own errors: one line naming the file
+        raise InputError(f"not a readable {suffix} depth image: {str(e).splitlines()[0] if str(e) else e!r}",
+                         source=path) from None  # fmt: skip
+    if depth.dtype.kind not in "fiu":
+        raise InputError(f"pixels of dtype {depth.dtype}, expected numbers", source=path)
+    if not (np.isfinite(scale) and scale > 0):
+        raise InputError(f"must be a positive number of metres per unit, got {scale!r}", "--depth-scale")
+    T = None
+    if args.camera_pose is not None:
+        from elmp.errors import as_unit_quaternion, as_vector
+
+        p = as_vector(args.camera_pose[:3], 3, "--camera-pose")
+        T = pose_to_matrix_np(p, as_unit_quaternion(args.camera_pose[3:], "--camera-pose"))
+    pts = depth_to_cloud(depth.astype(np.float64) * scale, args.fx, args.fy, args.cx, args.cy, T,
+                         max_depth=args.max_depth)  # fmt: skip
+    n_valid = len(pts)
+    if args.voxel:
+        pts = voxel_downsample(pts, args.voxel)
+    pts = cloud_points(pts, "depth")  # the limits of a scene cloud, checked before anything is written
+    buf = io.BytesIO()
+    np.save(buf, pts.astype(np.float32 if args.float32 else np.float64))
+    atomic_write(args.out, lambda f: f.write(buf.getvalue()), binary=True)
+    print(f"wrote {args.out}: {len(pts)} points (of {n_valid} valid pixels of {depth.size}); "
+          f"use it with elmp plan --scene-cloud {args.out}")  # fmt: skip
+    return 0
+
+
 def cmd_export(args) -> int:
     from elmp.problems.io import atomic_write_text
     from elmp.timing import export_text
@@ -317,10 +372,39 @@ def _load_eval_problems(path: str):
     return ps.problems
 
 
+def _add_cloud_options(s) -> None:
+    g = s.add_argument_group("point-cloud scene")
+    g.add_argument("--scene-cloud", metavar="CLOUD", help="replace every problem's scene with this point cloud "
+                   "(.npy N x 3, .ply, .pcd; metres, robot base frame, without the robot itself)")  # fmt: skip
+    g.add_argument("--point-radius", type=float, metavar="M", help="radius (m) of each cloud point's ball, the margin "
+                   "for the gaps between points (default: half the median spacing, 2 mm - 5 cm)")  # fmt: skip
+
+
+def _with_scene_cloud(args, problems):
+    """The problems with their scenes replaced by --scene-cloud (unchanged without it)."""
+    if getattr(args, "scene_cloud", None) is None:
+        if getattr(args, "point_radius", None) is not None:
+            raise InputError("--point-radius needs --scene-cloud", "--point-radius")
+        return problems
+    import dataclasses
+
+    from elmp.geometry.cloud import PointCloud, load_cloud
+    from elmp.types import Scene
+
+    path = os.path.abspath(args.scene_cloud)
+    try:
+        cloud = PointCloud(load_cloud(path), args.point_radius, path=path)
+    except InputError as e:
+        if e.field == "point_cloud.point_radius":
+            raise InputError(e.message, "--point-radius") from None
+        raise
+    return [dataclasses.replace(p, scene=Scene((), dict(p.scene.extras), cloud)) for p in problems]
+
+
 def cmd_plan(args) -> int:
     from elmp.evaluation.runner import write_trajectories
 
-    problems = _load_eval_problems(args.problems)
+    problems = _with_scene_cloud(args, _load_eval_problems(args.problems))
     if args.index is not None:
         if not 0 <= args.index < len(problems):
             raise InputError(f"out of range: {args.problems} holds {len(problems)} problems (0-{len(problems) - 1})",
@@ -343,7 +427,8 @@ def cmd_plan(args) -> int:
     ok = sum(bool(t.extras.get("success")) for t in trajs)
     times = [t.planning_time_s for t in trajs if t.planning_time_s is not None]
     mean_t = f", mean solution time {sum(times) / len(times):.3f} s" if times else ""
-    print(f"{planner.name}: planned {len(trajs)} problem(s), {ok} verified success(es) (mesh checker){mean_t}; "
+    by = sorted({str(t.extras.get("verified_by", "mesh")) for t in trajs})
+    print(f"{planner.name}: planned {len(trajs)} problem(s), {ok} verified success(es) ({', '.join(by)}){mean_t}; "
           f"{wall:.1f} s wall; wrote {args.out}")  # fmt: skip
     for t in trajs:
         if not t.extras.get("success"):
@@ -410,7 +495,7 @@ def cmd_transfer(args) -> int:
 def cmd_evaluate(args) -> int:
     from elmp.evaluation.runner import evaluate, metrics_document, summary_table, write_metrics, write_records
 
-    problems = _load_eval_problems(args.problems)
+    problems = _with_scene_cloud(args, _load_eval_problems(args.problems))
     planner = _eval_planner(args)
     ctx, tick = _eval_progress(args.quiet, len(problems), f"evaluating {planner.name}")
     with ctx:
@@ -672,7 +757,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "well (the problem's, or the nearest collision-free IK solution of the target pose); not in the "
                    "paper")  # fmt: skip
     s.add_argument("--exact-clearance", action="store_true", help="kind local: each keypoint also sees its nearest "
-                   "raw scene point (--init from a network without it widens that network: same actions at step 0)")  # fmt: skip
+                   "raw scene point (--init from a network without it widens that network: same actions at "
+                   "step 0)")  # fmt: skip
     s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--data-seed", type=int, default=0, help="seed of the observation point samples")
@@ -735,6 +821,29 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--index", type=int, help="which trajectory of a file with several (0-based)")
     s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_export)
+
+    s = sub.add_parser(
+        "depth-cloud",
+        help="a depth image -> a point-cloud scene (.npy) in the robot base frame",
+        description="Back-project a depth image with OpenCV pinhole intrinsics (x = (u - cx) z / fx, y = (v - cy) z "
+        "/ fy, z forward) and the camera's pose in the robot base frame into an N x 3 .npy cloud for elmp plan "
+        "--scene-cloud. Pixels with 0, negative or non-finite depth, or beyond --max-depth, give no point. The cloud "
+        "must not contain the robot: crop it, or point the camera away from the arm.",
+    )
+    s.add_argument("depth", help="depth image: .npy (metres, unless --depth-scale) or 16-bit .png (millimetres)")
+    s.add_argument("--fx", type=float, required=True)
+    s.add_argument("--fy", type=float, required=True)
+    s.add_argument("--cx", type=float, required=True)
+    s.add_argument("--cy", type=float, required=True)
+    s.add_argument("--camera-pose", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"),
+                   help="the camera (OpenCV optical frame) in panda_link0 (default: identity)")  # fmt: skip
+    s.add_argument("--depth-scale", type=float, help="metres per pixel unit (default: 1 for .npy, 0.001 for .png)")
+    s.add_argument("--max-depth", type=float, default=float("inf"), help="drop returns beyond this (m)")
+    s.add_argument("--voxel", type=float, default=0.0, help="keep one point per voxel of this edge (m); 0: all")
+    s.add_argument("--float32", action="store_true", help="store float32 (half the file)")
+    s.add_argument("--out", required=True, help="the .npy cloud to write")
+    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.set_defaults(func=cmd_depth_cloud)
 
     s = sub.add_parser(
         "view",
@@ -827,6 +936,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1)")
     s.add_argument("--index", type=int, help="plan only this problem (0-based position in the file)")
     s.add_argument("--out", required=True, help="trajectory file to write")
+    _add_cloud_options(s)
     _add_planner_options(s)
     s.set_defaults(func=cmd_plan)
 
@@ -842,6 +952,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", required=True, help="metrics file to write")
     s.add_argument("--records", help="also write one record per problem (JSONL)")
     s.add_argument("--trajectories", help="also write every trajectory (a trajectory file)")
+    _add_cloud_options(s)
     _add_planner_options(s)
     s.set_defaults(func=cmd_evaluate)
 

@@ -22,6 +22,7 @@ from elmp.errors import (
     require_key,
     require_mapping,
 )
+from elmp.geometry.cloud import PointCloud
 from elmp.geometry.primitives import Primitive, primitive_from_dict, sample_union_surface, union_sdf
 from elmp.geometry.transforms import matrix_to_pose_np, pose_to_matrix_np
 from elmp.tools.tool import Tool
@@ -55,18 +56,34 @@ class Pose:
 
 @dataclass(frozen=True)
 class Scene:
-    """A static environment: a union of posed primitives in the robot base frame."""
+    """A static environment in the robot base frame: a union of posed primitives, and/or a point
+    cloud (:class:`elmp.geometry.cloud.PointCloud`, each point a ball of its ``radius``)."""
 
     obstacles: tuple[Primitive, ...]
     extras: dict = field(default_factory=dict, compare=False)
+    cloud: PointCloud | None = field(default=None, hash=False)
+
+    @property
+    def has_primitives(self) -> bool:
+        return any(not o.is_padding for o in self.obstacles)
 
     def sdf(self, points) -> np.ndarray:
-        """Exact signed distance of world points (N,3) to the scene (numpy; +inf if empty)."""
-        return union_sdf(self.obstacles, points)
+        """Distance of world points (N,3) to the scene: exact signed distance to the primitives,
+        ``‖x − p‖ − radius`` to the cloud (numpy; +inf if empty)."""
+        d = union_sdf(self.obstacles, points)
+        if self.cloud is not None:
+            d = np.minimum(d, self.cloud.distance(points))
+        return d
 
     def sample_surface(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """n visible surface points (n,3), uniform by area."""
-        return sample_union_surface(self.obstacles, n, rng)
+        """n visible surface points (n,3): uniform by area on the primitives; a cloud's own points
+        (with primitives too, in proportion to the cloud's share of an equal-density sampling)."""
+        if self.cloud is None:
+            return sample_union_surface(self.obstacles, n, rng)
+        if not self.has_primitives:
+            return self.cloud.sample(n, rng)
+        n_cloud = n // 2
+        return np.concatenate([self.cloud.sample(n_cloud, rng), sample_union_surface(self.obstacles, n - n_cloud, rng)])
 
     def mesh(self):
         import trimesh
@@ -74,16 +91,26 @@ class Scene:
         return trimesh.util.concatenate([o.mesh() for o in self.obstacles if not o.is_padding])
 
     def to_dict(self) -> dict:
-        return {**self.extras, "obstacles": [o.to_dict() for o in self.obstacles]}
+        d = {**self.extras, "obstacles": [o.to_dict() for o in self.obstacles]}
+        if self.cloud is not None:
+            d["point_cloud"] = self.cloud.to_dict()
+        return d
 
     @staticmethod
-    def from_dict(d, where: str = "scene") -> Scene:
+    def from_dict(d, where: str = "scene", base_dir: str | None = None) -> Scene:
+        """``{"obstacles": [...]}``, ``{"point_cloud": {...}}`` or both; a relative cloud path is
+        resolved against ``base_dir`` (the problem file's folder)."""
         d = require_mapping(d, where)
-        obs = require_key(d, "obstacles", where)
+        cloud = None
+        if "point_cloud" in d:
+            cloud = PointCloud.from_dict(d["point_cloud"], f"{where}.point_cloud", base_dir)
+            obs = d.get("obstacles", [])
+        else:
+            obs = require_key(d, "obstacles", where)
         if not isinstance(obs, list):
             raise InputError("expected a list of obstacles", f"{where}.obstacles")
         prims = tuple(primitive_from_dict(o, f"{where}.obstacles[{i}]") for i, o in enumerate(obs))
-        return Scene(prims, {k: v for k, v in d.items() if k != "obstacles"})
+        return Scene(prims, {k: v for k, v in d.items() if k not in ("obstacles", "point_cloud")}, cloud)
 
 
 PROBLEM_KEYS = ("id", "env", "scene", "tool", "start", "target", "hard", "goal_configuration")
@@ -119,8 +146,9 @@ class Problem:
         return d
 
     @staticmethod
-    def from_dict(d, where: str = "problem", robot=None) -> Problem:
-        """Parse and validate; with ``robot`` (a RobotDescription) joints are checked against limits."""
+    def from_dict(d, where: str = "problem", robot=None, base_dir: str | None = None) -> Problem:
+        """Parse and validate; with ``robot`` (a RobotDescription) joints are checked against limits;
+        ``base_dir``: the folder a point cloud's relative ``path`` is relative to."""
         d = require_mapping(d, where)
         pid = require_key(d, "id", where)
         if not isinstance(pid, str) or not pid:
@@ -128,7 +156,7 @@ class Problem:
         env = require_key(d, "env", where)
         if not isinstance(env, str) or not env:
             raise InputError(f"expected a non-empty string, got {env!r}", f"{where}.env")
-        scene = Scene.from_dict(require_key(d, "scene", where), f"{where}.scene")
+        scene = Scene.from_dict(require_key(d, "scene", where), f"{where}.scene", base_dir)
         tool_d = require_key(d, "tool", where)
         tool = None if tool_d is None else Tool.from_dict(tool_d, f"{where}.tool")
         ndof = 7 if robot is None else robot.dof

@@ -270,3 +270,24 @@ def test_the_page_shows_the_verdict_the_path_and_the_first_collision(problem, pa
     no_path = _screenshot(html, tmp_path / "np.png", tmp_path, fragment="frame=last&path=0")  # the same view
     changed = np.abs(img - no_path).max(-1) > 0.1
     assert changed.sum() > 20 and img[changed].max(-1).mean() < no_path[changed].max(-1).mean()  # a dark line
+
+
+def test_a_point_cloud_scene_is_drawn_as_points(problem, path, tmp_path):
+    """A cloud sampled on the problem's primitives: the page carries (a sample of) its points and
+    Chromium draws them in the scene colour; a collision with the cloud turns them red."""
+    from dataclasses import replace
+
+    from elmp.geometry.cloud import PointCloud
+    from elmp.viz.scene_data import MAX_SHOWN_POINTS
+
+    pts = problem.scene.sample_surface(MAX_SHOWN_POINTS + 5000, np.random.default_rng(0))
+    cloudy = replace(problem, scene=Scene((), {}, PointCloud(pts)))
+    html = export_html([cloudy], [path], tmp_path / "c.html")
+    v = read_page_data(html)["views"][0]
+    shown = np.frombuffer(base64.b64decode(v["cloud"]["points"]), dtype="<f4").reshape(-1, 3)
+    assert v["cloud"]["n"] == MAX_SHOWN_POINTS == len(shown) and v["obstacles"] == []
+    from scipy.spatial import cKDTree
+
+    assert cKDTree(pts).query(shown)[0].max() < 1e-6  # its own points (float32)
+    img = _screenshot(html, tmp_path / "c.png", tmp_path)
+    assert _fraction(img, "scene") > 0.01 and _fraction(img, "collision") < 1e-4  # a few blended pixels at most

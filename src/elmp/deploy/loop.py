@@ -54,8 +54,9 @@ import torch
 from elmp.deploy.camera import ROBOT_LABEL, CameraConfig, SimWorld, capture, default_cameras
 from elmp.deploy.obstacles import MovingObstacle
 from elmp.deploy.safety import OK, SafetyConfig, SafetyFilter
-from elmp.deploy.self_filter import DEFAULT_MARGIN, SelfFilter, as_cloud
+from elmp.deploy.self_filter import DEFAULT_MARGIN, SelfFilter
 from elmp.errors import InputError
+from elmp.geometry.cloud import as_cloud, voxel_downsample
 from elmp.protocol import MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 
 log = logging.getLogger("elmp.deploy")
@@ -69,22 +70,6 @@ LATENCY_STAGES = ("render", "self_filter", "resample", "perception", "observatio
 
 
 # --------------------------------------------------------------------------- clouds
-def voxel_downsample(points, voxel: float, rng: np.random.Generator | None = None) -> np.ndarray:
-    """One point per occupied voxel of edge ``voxel`` (m) — a random one with ``rng``, else the first.
-    points (N, 3) -> (M, 3), M <= N; ``voxel`` <= 0 returns the points unchanged."""
-    p = as_cloud(points)
-    if voxel <= 0 or len(p) == 0:
-        return p
-    if rng is not None:
-        p = p[rng.permutation(len(p))]
-    keys = np.floor(p / voxel).astype(np.int64)
-    keys -= keys.min(0)
-    span = keys.max(0) + 1
-    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]  # one int64 per voxel (1-D unique)
-    _, first = np.unique(flat, return_index=True)
-    return p[np.sort(first)]
-
-
 def scene_cloud(points, n: int, rng: np.random.Generator) -> np.ndarray:
     """Resample a cloud (N, 3) to exactly ``n`` points (n, 3) float32 in the layout of
     :attr:`elmp.policy.observation.Statics.scene`, as :func:`elmp.policy.observation.problem_statics`
@@ -388,7 +373,8 @@ def run_closed_loop(
     own), so an arm allowed closer than that to a seen obstacle would stop seeing it at the next frame.
 
     Raises :class:`InputError` for bad input: a start that is not finite or outside the joint
-    limits (``problem.start[i]``), non-positive rates, an empty first cloud (``cloud``)."""
+    limits (``problem.start[i]``), non-positive rates, an empty first cloud (``cloud``), a scene that
+    is a point cloud (the cameras need primitives to render)."""
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import pose_errors
     from elmp.types import Scene
@@ -408,6 +394,9 @@ def run_closed_loop(
     obstacles = tuple(obstacles or ())
     if not all(isinstance(m, MovingObstacle) for m in obstacles):
         raise InputError("expected MovingObstacle values", "obstacles")
+    if problem.scene.cloud is not None:  # the simulated cameras render primitives; a cloud would render as nothing
+        raise InputError("deploy simulates depth cameras on a scene of primitives; a point-cloud scene cannot be "
+                         "rendered (plan on it with elmp plan --scene-cloud)", "problem.scene.point_cloud")  # fmt: skip
     q0 = np.asarray(problem.start, dtype=np.float64)
     robot.check_within_limits(q0, "problem.start")
 

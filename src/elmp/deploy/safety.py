@@ -32,8 +32,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from elmp.deploy.self_filter import as_cloud, as_joint_vector
+from elmp.deploy.self_filter import as_joint_vector
 from elmp.errors import InputError
+from elmp.geometry.cloud import as_cloud
 
 OK = "ok"
 NON_FINITE = "non_finite"

@@ -18,28 +18,13 @@ import numpy as np
 import torch
 
 from elmp.errors import InputError
+from elmp.geometry.cloud import as_cloud
 
 #: default margin (m) around the spheres: clean renders of the Panda lie within 5 mm of its spheres,
 #: so 1.5 cm also absorbs a few mm of depth noise (``tests/deploy/test_self_filter.py``: >= 99 % of
 #: the robot's points removed, >= 95 % of the scene's kept)
 DEFAULT_MARGIN = 0.015
 _CHUNK = 16384  # points per distance block (bounds the (chunk, S) matrix)
-
-
-def as_cloud(points, where: str = "cloud", allow_empty: bool = True) -> np.ndarray:
-    """Validate a point cloud: array-like (N, 3), finite -> float64 (N, 3)."""
-    try:
-        p = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise InputError(f"expected an (N, 3) array of numbers ({e})", where) from None
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise InputError(f"expected an (N, 3) array, got shape {p.shape}", where)
-    if not allow_empty and len(p) == 0:
-        raise InputError("the point cloud is empty", where)
-    if len(p) and not np.all(np.isfinite(p)):
-        i = int(np.argmax(~np.all(np.isfinite(p), axis=1)))
-        raise InputError(f"point {i} is not finite: {p[i].tolist()}", f"{where}[{i}]")
-    return p
 
 
 def as_joint_vector(q, model, where: str = "q") -> np.ndarray:

@@ -178,7 +178,7 @@ def check_configurations(problem, qs, checker=None) -> tuple[np.ndarray, np.ndar
     :class:`~elmp.robot.mesh_checker.CollisionReport` list, with obstacle indices translated to
     indices into ``problem.scene.obstacles`` (the checker itself skips padding obstacles and
     numbers the rest). Exact repeats of the previous row are checked once."""
-    from elmp.robot.mesh_checker import CollisionReport, mesh_checker
+    from elmp.robot.mesh_checker import CLOUD_OBSTACLE, CollisionReport, mesh_checker
 
     checker = checker or mesh_checker()
     qs = as_configurations(qs, checker.robot.dof, "qs")
@@ -188,7 +188,8 @@ def check_configurations(problem, qs, checker=None) -> tuple[np.ndarray, np.ndar
     reports = checker.check_many(qs[keep], problem.scene, problem.tool, stop_at_first=False)
     scene_index = [i for i, o in enumerate(problem.scene.obstacles) if not o.is_padding]
     fixed = [
-        CollisionReport(r.env, r.self, [(b, scene_index[o]) for b, o in r.env_pairs], list(r.self_pairs))
+        CollisionReport(r.env, r.self, [(b, o if o == CLOUD_OBSTACLE else scene_index[o]) for b, o in r.env_pairs],
+                        list(r.self_pairs))  # fmt: skip
         for r in reports
     ]
     env_u = np.array([r.env for r in fixed], dtype=bool)

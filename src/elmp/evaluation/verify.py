@@ -1,5 +1,9 @@
 """Verification: every result is judged by the mesh checker before anyone calls it a success.
 
+(A point-cloud scene is judged by the same checker: the link hulls and tool primitives against
+the cloud's points, each a ball of the cloud's radius; see
+:meth:`~elmp.robot.mesh_checker.MeshCollisionChecker.check_many`.)
+
 A planner's own opinion (a policy that reached, a classical planner valid under its sphere model)
 is kept as ``planner_success`` / ``planner_reason``; :func:`verify` replaces ``success`` with the
 verdict of the evaluation protocol — the mesh checker after 3x interpolation, environment and
@@ -14,9 +18,17 @@ from __future__ import annotations
 import dataclasses
 
 from elmp.evaluation.metrics import TrajectoryRecord, evaluate_trajectory
+from elmp.robot.mesh_checker import CLOUD_OBSTACLE
 from elmp.types import PlanStatus, Problem, Trajectory
 
 VERIFIED_BY = "mesh"
+
+
+def verified_by(scene) -> str:
+    """``mesh`` (primitives), ``point_cloud`` (a cloud) or ``mesh+point_cloud`` (both)."""
+    if getattr(scene, "cloud", None) is None:
+        return VERIFIED_BY
+    return "mesh+point_cloud" if scene.has_primitives else "point_cloud"
 
 #: planners' failure reasons (no path) -> status
 _REASONS = {
@@ -47,7 +59,10 @@ def first_collision(problem: Problem, record: TrajectoryRecord) -> dict | None:
     pair = col.get(f"first_{kind}_pair") or []
     if kind == "env" and pair:
         body, obstacle = pair
-        pair = [body, problem.scene.obstacles[int(obstacle)].name or f"obstacle[{obstacle}]"]
+        if int(obstacle) == CLOUD_OBSTACLE:
+            pair = [body, "point_cloud"]
+        else:
+            pair = [body, problem.scene.obstacles[int(obstacle)].name or f"obstacle[{obstacle}]"]
     return {"waypoint": index // int(col.get("factor", 3)), "pair": list(pair), "kind": kind}
 
 
@@ -77,7 +92,7 @@ def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRec
         status = status_of_record(record)
         collision = first_collision(problem, record) if status in (
             PlanStatus.ENV_COLLISION, PlanStatus.SELF_COLLISION) else None  # fmt: skip
-    ex.update(success=status is PlanStatus.OK, status=status.value, verified_by=VERIFIED_BY)
+    ex.update(success=status is PlanStatus.OK, status=status.value, verified_by=verified_by(problem.scene))
     ex["position_error"] = record.position_error_m
     ex["rotation_error_deg"] = record.orientation_error_deg
     if collision is not None:

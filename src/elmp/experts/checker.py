@@ -31,7 +31,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from elmp.geometry.compiled import _NJ, _box_dist, _cyl_dist
+from elmp.geometry.compiled import _NJ, _box_dist, _cyl_dist, cloud_min
 from elmp.geometry.compiled import scene_arrays as _scene_arrays
 from elmp.robot.description import FIXED, PRISMATIC, RobotDescription, panda
 from elmp.robot.spheres import SphereModel, sphere_model
@@ -132,8 +132,8 @@ def _env_min(c, rad, box_R, box_c, box_h, box_b, cyl_R, cyl_c, cyl_rh, cyl_b, sp
 
 @_NJ
 def _scene_min(c, rad, scene, stop_below):
-    """_env_min over a scene tuple of _scene_arrays."""
-    return _env_min(
+    """_env_min over a scene tuple of _scene_arrays: its primitives, then its cloud."""
+    e = _env_min(
         c,
         rad,
         scene[0],
@@ -148,6 +148,10 @@ def _scene_min(c, rad, scene, stop_below):
         scene[9],
         stop_below,
     )
+    if e < stop_below or scene[14].shape[0] == 0:
+        return e
+    return min(e, cloud_min(c, rad, scene[10], scene[11], scene[12], scene[13], scene[14], scene[15], scene[16],
+                            stop_below))  # fmt: skip
 
 
 @_NJ

@@ -57,7 +57,10 @@ def _cyl_dist(j, dx, dy, dz, cyl_R, cyl_rh):
 
 def scene_arrays(scene):
     """A scene (or a list of primitives) as the tuple of arrays the kernels take:
-    (box_R, box_c, box_h, box_bound, cyl_R, cyl_c, cyl_rh, cyl_bound, sph_c, sph_r)."""
+    (box_R, box_c, box_h, box_bound, cyl_R, cyl_c, cyl_rh, cyl_bound, sph_c, sph_r, *cloud), the
+    cloud part being :func:`grid_arrays` of the scene's point cloud (no points when it has none)."""
+    cloud = getattr(scene, "cloud", None)
+    grid = empty_grid() if cloud is None else cloud.grid
     obstacles = () if scene is None else tuple(scene.obstacles if hasattr(scene, "obstacles") else scene)
     boxes = [o for o in obstacles if isinstance(o, Box) and not o.is_padding] if obstacles else []
     cyls = [o for o in obstacles if isinstance(o, Cylinder) and not o.is_padding] if obstacles else []
@@ -77,6 +80,7 @@ def scene_arrays(scene):
         stack([o.bounding_radius for o in cyls], ()),
         stack([o.center for o in sphs], (3,)),
         stack([o.radius for o in sphs], ()),
+        *grid,
     )
 
 
@@ -113,4 +117,106 @@ def _hidden_free(pts, box_R, box_c, box_h, box_b, cyl_R, cyl_c, cyl_rh, cyl_b, s
 
 def hidden_free(points, arrays, depth: float = 1e-3) -> np.ndarray:
     """(N,) bool: point n lies inside no primitive by ``depth`` or more."""
-    return _hidden_free(np.ascontiguousarray(points, dtype=np.float64), *arrays, float(depth))
+    return _hidden_free(np.ascontiguousarray(points, dtype=np.float64), *arrays[:10], float(depth))
+
+
+# ---------------------------------------------------------------------------- point clouds
+#: cloud clearances beyond this (m) are reported as this lower bound (elmp.geometry.cloud)
+CLOUD_CAP = 0.10
+
+def grid_arrays(points: np.ndarray, radius: float, max_cells: int = 4_000_000) -> tuple:
+    """points (N, 3), point radius -> (lo (3,), h (1,), dims (3,) int64, start (C+1,) int64,
+    sorted points (N, 3), free (C,) lower bound per cell on the distance to any point, radius (1,)).
+    Cells of 3 cm (larger when the cloud's box would need more than ``max_cells``)."""
+    from scipy.ndimage import distance_transform_edt
+
+    lo = points.min(0) - 1e-6
+    ext = points.max(0) + 1e-6 - lo
+    h = max(0.03, float(np.cbrt(np.prod(np.maximum(ext, 0.03)) / max_cells)))
+    dims = np.maximum(np.ceil(ext / h).astype(np.int64), 1)
+    ijk = np.minimum(((points - lo) / h).astype(np.int64), dims - 1)
+    cell = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(cell, kind="stable")
+    C = int(np.prod(dims))
+    counts = np.bincount(cell, minlength=C)
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    occ = (counts > 0).reshape(tuple(dims))
+    edt = distance_transform_edt(~occ) if (~occ).any() else np.zeros(occ.shape)
+    free = np.maximum(edt - math.sqrt(3.0), 0.0).reshape(-1) * h
+    return (lo.astype(np.float64), np.array([h]), dims, start, np.ascontiguousarray(points[order]),
+            free.astype(np.float64), np.array([float(radius)]))  # fmt: skip
+
+
+def empty_grid() -> tuple:
+    """The lookup arrays of a scene without a cloud (no points: the kernels skip it)."""
+    return (np.zeros(3), np.array([1.0]), np.ones(3, dtype=np.int64), np.zeros(2, dtype=np.int64),
+            np.zeros((0, 3)), np.zeros(1), np.zeros(1))  # fmt: skip
+
+
+@_NJ
+def _box_gap(x, lo, hi):
+    """Distance from x to the axis-aligned box [lo, hi] along one axis (0 inside)."""
+    if x < lo:
+        return lo - x
+    if x > hi:
+        return x - hi
+    return 0.0
+
+
+@_NJ
+def cloud_min(c, rad, lo, h_arr, dims, start, pts, free, prad_arr, stop_below):
+    """min over spheres (centres c (M,3), radii rad (M,)) of (distance to the cloud − radius −
+    point radius), exact below CLOUD_CAP, else the lower bound CLOUD_CAP; returns early below stop_below."""
+    best = CLOUD_CAP
+    if pts.shape[0] == 0:
+        return 1e9
+    h, prad = h_arr[0], prad_arr[0]
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    for m in range(c.shape[0]):
+        x, y, z, r = c[m, 0], c[m, 1], c[m, 2], rad[m]
+        # a lower bound first: outside the grid, the distance to its box; inside, the cell's bound
+        gx = _box_gap(x, lo[0], lo[0] + nx * h)
+        gy = _box_gap(y, lo[1], lo[1] + ny * h)
+        gz = _box_gap(z, lo[2], lo[2] + nz * h)
+        ix = min(max(int(math.floor((x - lo[0]) / h)), 0), nx - 1)
+        iy = min(max(int(math.floor((y - lo[1]) / h)), 0), ny - 1)
+        iz = min(max(int(math.floor((z - lo[2]) / h)), 0), nz - 1)
+        outside = math.sqrt(gx * gx + gy * gy + gz * gz)
+        low = outside if outside > 0.0 else free[(ix * ny + iy) * nz + iz]
+        if low - r - prad >= best:
+            continue
+        lim = best + r + prad  # a point farther than this cannot lower best
+        d2 = lim * lim
+        K = int(math.ceil(lim / h)) + 1
+        for k in range(K + 1):
+            # every cell at Chebyshev index distance k from (ix, iy, iz)
+            for i in range(max(ix - k, 0), min(ix + k, nx - 1) + 1):
+                for j in range(max(iy - k, 0), min(iy + k, ny - 1) + 1):
+                    on_face = abs(i - ix) == k or abs(j - iy) == k
+                    kz = 1 if on_face else 2 * k
+                    for kk in range(-k, k + 1, max(kz, 1)):
+                        kzc = iz + kk
+                        if kzc < 0 or kzc >= nz:
+                            continue
+                        # distance from (x, y, z) to the cell's box: skip cells that cannot help
+                        bx = _box_gap(x, lo[0] + i * h, lo[0] + (i + 1) * h)
+                        by = _box_gap(y, lo[1] + j * h, lo[1] + (j + 1) * h)
+                        bz = _box_gap(z, lo[2] + kzc * h, lo[2] + (kzc + 1) * h)
+                        if bx * bx + by * by + bz * bz >= d2:
+                            continue
+                        cell = (i * ny + j) * nz + kzc
+                        for p in range(start[cell], start[cell + 1]):
+                            dx, dy, dz = pts[p, 0] - x, pts[p, 1] - y, pts[p, 2] - z
+                            e = dx * dx + dy * dy + dz * dz
+                            if e < d2:
+                                d2 = e
+            # a cell beyond shell k differs from the home cell by more than k along some axis, and
+            # the query lies in the home cell's slab of that axis (or beyond the grid's face): ≥ k·h away
+            if math.sqrt(d2) <= k * h:
+                break
+        d = math.sqrt(d2) - r - prad
+        if d < best:
+            best = d
+            if best < stop_below:
+                return best
+    return best

@@ -10,7 +10,8 @@ scene; padding entries are masked and never count. ``scene_sdf(points, packed)``
 - sphere, radius r:           ‖x‖ − r
 
 The norms are written so their gradient is finite everywhere (0 where the norm is 0), and
-|∇Φ| = 1 outside every obstacle.
+|∇Φ| = 1 outside every obstacle. A scene with a point cloud adds ``‖x − p(x)‖ − radius`` for the
+nearest point p(x) (found by the cloud's KD-tree, without gradient; :mod:`elmp.geometry.cloud`).
 """
 
 from __future__ import annotations
@@ -70,20 +71,29 @@ class PackedScenes:
     sph_c: torch.Tensor
     sph_r: torch.Tensor
     sph_mask: torch.Tensor
+    #: per row, the scene's PointCloud or None (``()``: no row has one)
+    clouds: tuple = ()
 
     @property
     def batch_size(self) -> int:
         return self.box_c.shape[0]
 
+    def _tensors(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "clouds"}
+
     def to(self, dtype=None, device=None) -> PackedScenes:
         out = {}
-        for k, v in self.__dict__.items():
+        for k, v in self._tensors().items():
             out[k] = v.to(device=device) if v.dtype == torch.bool else v.to(dtype=dtype, device=device)
-        return PackedScenes(**out)
+        return PackedScenes(**out, clouds=self.clouds)
 
     def index(self, idx) -> PackedScenes:
         """Select / repeat scenes: idx is a LongTensor or slice over the batch."""
-        return PackedScenes(**{k: v[idx] for k, v in self.__dict__.items()})
+        clouds = self.clouds
+        if clouds:
+            rows = range(len(clouds))[idx] if isinstance(idx, slice) else torch.as_tensor(idx).reshape(-1).tolist()
+            clouds = tuple(clouds[i] for i in rows)
+        return PackedScenes(**{k: v[idx] for k, v in self._tensors().items()}, clouds=clouds)
 
 
 def pack_scenes(
@@ -132,6 +142,7 @@ def pack_scenes(
     def t(x):
         return torch.as_tensor(x, device=device, dtype=torch.bool if x.dtype == bool else dtype)
 
+    clouds = tuple(getattr(sc, "cloud", None) for sc in scenes)
     return PackedScenes(
         t(box_R),
         t(box_c),
@@ -145,6 +156,7 @@ def pack_scenes(
         t(sph_c),
         t(sph_r),
         t(sph_m),
+        clouds if any(c is not None for c in clouds) else (),
     )
 
 
@@ -183,4 +195,15 @@ def scene_sdf(points: torch.Tensor, packed: PackedScenes) -> torch.Tensor:
         raise ValueError(f"points must be (B, K, 3), got {tuple(points.shape)}")
     if points.shape[0] != packed.batch_size:
         raise ValueError(f"{points.shape[0]} point rows for {packed.batch_size} scenes")
-    return primitive_distances(points, packed).amin(dim=-1)
+    d = primitive_distances(points, packed).amin(dim=-1)
+    if not packed.clouds:
+        return d
+    rows = []
+    for b, cloud in enumerate(packed.clouds):
+        if cloud is None:
+            rows.append(d[b])
+            continue
+        x = points[b]
+        near = torch.as_tensor(cloud.points[cloud.nearest(x.detach().cpu().numpy())], dtype=x.dtype, device=x.device)
+        rows.append(torch.minimum(d[b], _safe_norm(x - near) - cloud.radius))
+    return torch.stack(rows)

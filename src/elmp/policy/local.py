@@ -25,9 +25,9 @@ points a robot pose that q and FK state exactly. This network splits the work:
 - with ``exact_clearance``, each keypoint also finds its nearest point of the raw scene cloud
   (the tokens are a farthest-point sample some centimetres apart; contact is decided at the
   millimetre) among the Voronoi cells of its nearest tokens (:func:`token_cells`, once per
-  problem; a whole-cloud search costs ~20x more per BC step) and adds a linear map of ``[|rel| − r, rel / |rel|]`` to its feature before the
-  neighbour max's nonlinearity; the map starts at zero, so a network trained without it can be
-  widened (:func:`widen_state`) and starts from exactly the same actions;
+  problem; a whole-cloud search costs ~5x more per BC step) and adds a linear map of
+  ``[|rel| − r, rel / |rel|]`` to its feature after the max over the neighbours (before the
+  nonlinearity); the map starts at zero, so a network trained without it can be widened (:func:`widen_state`) and starts from exactly the same actions;
 - the keypoint features are concatenated in their fixed order (the decoder knows which link is
   near what), with encodings of ``[q, q_goal, q_goal − q]`` and of the target pose and the
   current TCP error → MLP decoder (GroupNorm) → Δq × ``action_scale``.
@@ -75,7 +75,8 @@ def token_cells(points: torch.Tensor, n_tokens: int) -> torch.Tensor:
         owner[:, :S] = torch.arange(S, device=points.device)  # ties: a token owns itself
         order = torch.argsort(owner * N + torch.arange(N, device=points.device), dim=-1)  # by cell, stable
         cell = owner.gather(1, order)
-        counts = torch.zeros(R, S, dtype=torch.long, device=points.device).scatter_add_(1, owner, torch.ones_like(owner))
+        counts = torch.zeros(R, S, dtype=torch.long, device=points.device)
+        counts.scatter_add_(1, owner, torch.ones_like(owner))
         starts = torch.cumsum(counts, 1) - counts
         rank = torch.arange(N, device=points.device)[None] - starts.gather(1, cell)
         M = int(counts.max())

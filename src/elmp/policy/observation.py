@@ -119,7 +119,7 @@ def problem_statics(
     from elmp.geometry.sdf import FAR
 
     scene = problem.scene
-    if scene.obstacles:
+    if scene.obstacles or scene.cloud is not None:
         pts = fps_order(scene.sample_surface(SCENE_OVERSAMPLE * obs.n_scene, rng), obs.n_scene, rng)
     else:
         pts = np.zeros((obs.n_scene, 3))

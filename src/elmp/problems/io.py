@@ -106,12 +106,12 @@ def _make_named_tool(name: str, where: str):
     return tool
 
 
-def _problem_from_dict(d, where: str, robot) -> Problem:
+def _problem_from_dict(d, where: str, robot, base_dir: str | None = None) -> Problem:
     d = require_mapping(d, where)
     tool_name = d.get("tool")
     by_name = isinstance(tool_name, str)
     try:
-        p = Problem.from_dict({**d, "tool": None} if by_name else d, where=where, robot=robot)
+        p = Problem.from_dict({**d, "tool": None} if by_name else d, where=where, robot=robot, base_dir=base_dir)
     except InputError:
         raise
     except (TypeError, ValueError, AttributeError) as e:  # a validator that slipped: still name the problem
@@ -130,6 +130,7 @@ def problems_from_dict(d, source: str | None = None) -> ProblemSet:
     """Validate a parsed problem-set document; errors name ``source`` (a file) and the field."""
     from elmp.robot.description import get_robot
 
+    base_dir = os.path.dirname(os.path.abspath(source)) if source else None  # point-cloud paths are relative to it
     try:
         d = require_mapping(d, "")
         fmt = require_key(d, "format", "")
@@ -145,7 +146,7 @@ def problems_from_dict(d, source: str | None = None) -> ProblemSet:
         problems: list[Problem] = []
         first_index: dict[str, int] = {}
         for i, item in enumerate(items):
-            p = _problem_from_dict(item, f"problems[{i}]", robot)
+            p = _problem_from_dict(item, f"problems[{i}]", robot, base_dir)
             if p.id in first_index:
                 raise InputError(
                     f"duplicate problem id {p.id!r} (also problems[{first_index[p.id]}])", f"problems[{i}].id"

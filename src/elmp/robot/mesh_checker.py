@@ -50,6 +50,10 @@ def _tf(T: np.ndarray):
     return _coal().Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 
+#: the obstacle index of a collision with a scene's point cloud (primitives count from 0)
+CLOUD_OBSTACLE = -1
+
+
 @dataclass
 class CollisionReport:
     env: bool = False
@@ -71,7 +75,7 @@ class MeshCollisionChecker:
         self.kin = Kinematics(self.robot, torch.float64)
         self.links = self.robot.collision_links
         self.frame_idx = np.array([self.robot.frame_index(n) for n in self.links])
-        self.hulls, self.hull_centre, self.hull_radius = [], [], []
+        self.hulls, self.hull_centre, self.hull_radius, self.hull_planes = [], [], [], []
         for name in self.links:
             hull = load_link_mesh(self.robot, name).convex_hull
             pts = coal.StdVec_Vec3s()
@@ -80,6 +84,9 @@ class MeshCollisionChecker:
             c = hull.bounds.mean(axis=0)
             self.hull_centre.append(c)
             self.hull_radius.append(float(np.linalg.norm(hull.vertices - c, axis=1).max()))
+            # the hull as half-spaces n·x <= d (for the point-cloud check)
+            n = np.asarray(hull.face_normals, dtype=np.float64)
+            self.hull_planes.append((n, np.einsum("fi,fi->f", n, hull.vertices[hull.faces[:, 0]])))
         self.hull_centre = np.asarray(self.hull_centre)
         self.hull_radius = np.asarray(self.hull_radius)
         self.tool_links = [i for i, n in enumerate(self.links) if n not in self.robot.tool_allowed_links]
@@ -160,9 +167,14 @@ class MeshCollisionChecker:
         pa = np.array([a for a, _ in pairs], dtype=int)
         pb = np.array([b for _, b in pairs], dtype=int)
         pnear = np.linalg.norm(centre[:, pa] - centre[:, pb], axis=-1) <= rad[pa] + rad[pb]
+        cloud = getattr(scene, "cloud", None) if scene is not None else None
+        cloud_hits = self._cloud_hits(cloud, T_body, centre, rad, nl, tool_prims) if cloud is not None else None
         reports = []
         for k in range(N):
             rep = CollisionReport()
+            if cloud_hits is not None and cloud_hits[k]:
+                rep.env = True
+                rep.env_pairs.extend((names[b], CLOUD_OBSTACLE) for b in cloud_hits[k])
             tfs: dict[int, object] = {}
 
             def tf(b, k=k, tfs=tfs):
@@ -186,6 +198,32 @@ class MeshCollisionChecker:
                             break
             reports.append(rep)
         return reports
+
+    def _cloud_hits(self, cloud, T_body, centre, rad, n_links: int, tool_prims) -> list[list[int]]:
+        """Per configuration, the bodies that touch the cloud: a point within ``cloud.radius`` of a
+        link's convex hull (its farthest face plane: exact against faces, conservative near edges
+        and corners, where it may call a point up to the radius closer than it is) or of a tool
+        primitive (exact SDF). Candidates come from the KD-tree, within each body's bounding
+        sphere plus the radius."""
+        N, nb = centre.shape[:2]
+        moving = [b for b in range(nb) if b not in self.static_links]
+        out = [[] for _ in range(N)]
+        rho = cloud.radius
+        for k in range(N):
+            balls = cloud.tree.query_ball_point(centre[k, moving], rad[moving] + rho)
+            for b, idx in zip(moving, balls):
+                if not idx:
+                    continue
+                T = T_body[k, b]
+                local = (cloud.points[idx] - T[:3, 3]) @ T[:3, :3]  # Rᵀ (p − t) as rows
+                if b < n_links:
+                    nrm, d = self.hull_planes[b]
+                    inside = (local @ nrm.T - d).max(axis=1) < rho
+                else:
+                    inside = tool_prims[b - n_links].sdf(local) < rho
+                if inside.any():
+                    out[k].append(b)
+        return out
 
     def free(self, qs, scene=None, tool=None) -> np.ndarray:
         """(N,) bool: True where configuration i is free of env and self collision."""

@@ -83,7 +83,8 @@ class BCConfig:
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise InputError(f"{name} must be a positive number, got {getattr(self, name)!r}", name)
         if self.exact_clearance and self.kind != "local":
-            raise InputError(f"exact_clearance is a feature of the local network, not of {self.kind!r}", "exact_clearance")
+            raise InputError(f"exact_clearance is a feature of the local network, not of {self.kind!r}",
+                             "exact_clearance")  # fmt: skip
         if self.traj_steps is not None and int(self.traj_steps) < 1:
             raise InputError(f"must be >= 1 (waypoints per trajectory), got {self.traj_steps!r}", "traj_steps")
         if self.data_limit is not None and int(self.data_limit) < 1:

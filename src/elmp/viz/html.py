@@ -90,6 +90,7 @@ def _view_dict(v: ViewData, visual: RobotVisual) -> dict:
         "n": int(T),
         "frames": _b64(v.frames[:, :, :3, :4].reshape(T, K, 12), "<f4"),
         "obstacles": [_shape(s) for s in v.obstacles],
+        "cloud": None if v.cloud is None else {"n": len(v.cloud), "points": _b64(v.cloud, "<f4")},
         "tool": [_shape(s) for s in v.tool],
         "target": target,
         "ghost": ghost,

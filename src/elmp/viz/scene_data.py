@@ -224,6 +224,7 @@ class ViewData:
     centre: np.ndarray  # (3,) of a sphere around everything shown
     radius: float
     verdict: dict | None = None  # the trajectory's verified outcome: status, success, collision, errors
+    cloud: np.ndarray | None = None  # (P,3) world frame: the scene's point cloud (at most MAX_SHOWN_POINTS)
 
     @property
     def n_frames(self) -> int:
@@ -239,11 +240,18 @@ def _corners(s: Shape, T_parent: np.ndarray | None = None) -> np.ndarray:
     return (_CUBE @ M.T)[:, :3]
 
 
-def _bounds(frames: np.ndarray, obstacles, tool: tuple[Shape, ...], target) -> tuple[np.ndarray, float]:
+#: a scene cloud is shown through a uniform sample of at most this many points
+MAX_SHOWN_POINTS = 30_000
+
+
+def _bounds(frames: np.ndarray, obstacles, tool: tuple[Shape, ...], target, cloud=None) -> tuple[np.ndarray, float]:
     """Centre and radius of the axis-aligned box around the robot along the path (padded by
-    10 cm), the scene, and the target with its tool."""
+    10 cm), the scene (its cloud's 1st-99th percentile box: stray far returns do not shrink the
+    view), and the target with its tool."""
     pts = [frames[:, :, :3, 3].reshape(-1, 3) + d for d in (-0.1, 0.1)]
     pts += [_corners(s) for s in obstacles]
+    if cloud is not None and len(cloud):
+        pts += [np.percentile(cloud, [1, 99], axis=0)]
     if target is not None:
         pts += [target[:3, 3][None] + d for d in (-0.1, 0.1)]
         pts += [_corners(s, target) for s in tool]
@@ -285,15 +293,21 @@ def view_data(
     target = None
     tool_spheres = np.zeros((0, 4))
     tool_name = ""
+    cloud = None
     if problem is not None:
         obstacles = tuple(s for s in map(shape_of, problem.scene.obstacles) if s is not None)
+        if problem.scene.cloud is not None:
+            pts = problem.scene.cloud.points
+            if len(pts) > MAX_SHOWN_POINTS:
+                pts = pts[np.random.default_rng(0).choice(len(pts), MAX_SHOWN_POINTS, replace=False)]
+            cloud = np.asarray(pts, dtype=np.float64)
         if problem.tool is not None:
             tool = tuple(s for s in map(shape_of, problem.tool.primitives) if s is not None)
             tool_name = problem.tool.name
             if spheres:
                 tool_spheres = np.asarray(problem.tool.spheres, dtype=np.float64)
         target = problem.target.matrix
-    centre, radius = _bounds(frames, obstacles, tool, target)
+    centre, radius = _bounds(frames, obstacles, tool, target, cloud)
     pid = None if problem is None else problem.id
     if label is None:
         label = (pid or "robot") + (f" · {planner}" if planner else "")
@@ -313,6 +327,7 @@ def view_data(
         centre=centre,
         radius=radius,
         verdict=verdict,
+        cloud=cloud,
     )
 
 
@@ -404,6 +419,7 @@ def verdict_of(tr: Trajectory, problem: Problem | None) -> dict | None:
             shown = [o for o in problem.scene.obstacles if shape_of(o) is not None]
             hit = [i for i, o in enumerate(shown) if (o.name or "") == col["pair"][1]]
             out["collision"]["obstacle"] = hit[0] if hit else None
+            out["collision"]["cloud"] = col["pair"][1] == "point_cloud" and problem.scene.cloud is not None
     return out
 
 

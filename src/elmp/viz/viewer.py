@@ -170,6 +170,10 @@ class Viewer:
         nodes = self._view_nodes
         for i, s in enumerate(v.obstacles):
             nodes.append(self._add_shape(f"/scene/{i}_{s.type}", s, _rgb("scene")))
+        if v.cloud is not None:
+            colours = np.tile(np.asarray(_rgb("scene"), dtype=np.uint8), (len(v.cloud), 1))
+            nodes.append(scene.add_point_cloud("/scene/cloud", points=v.cloud.astype(np.float32), colors=colours,
+                                               point_size=0.006))  # fmt: skip
         for i, s in enumerate(v.tool):
             nodes.append(self._add_shape(f"{tcp}/tool_{i}", s, _rgb("tool")))
         show = self.spheres_box is not None and bool(self.spheres_box.value)

@@ -159,14 +159,22 @@ class EnvHinge:
         self.par = torch.as_tensor(par, **t)
         self.bound = torch.as_tensor(bound, **t)
         self.kind = torch.as_tensor(np.repeat([0, 1, 2], self.kinds), dtype=torch.long, device=t["device"])
+        self.cloud = getattr(scene, "cloud", None)  # ‖x − p(x)‖ − radius to its nearest point (KD-tree)
 
     def __call__(self, centres: torch.Tensor, radii: torch.Tensor) -> torch.Tensor:
         """centres (B,K,3) world, radii (B,K) -> hinge (B,K) ≥ 0 (0 for padding rows with r = −FAR)."""
         B, K, _ = centres.shape
         x = centres.reshape(B * K, 3)
         r = radii.reshape(B * K)
+        cloud_d = None
+        if self.cloud is not None:
+            near = self.cloud.points[self.cloud.nearest(x.detach().cpu().numpy())]
+            diff = x - torch.as_tensor(near, dtype=x.dtype, device=x.device)
+            cloud_d = diff.square().sum(-1).clamp_min(1e-18).sqrt() - self.cloud.radius - r
         if self.n == 0:
-            return x.new_zeros(B, K)
+            if cloud_d is None:
+                return x.new_zeros(B, K)
+            return torch.relu(self.eps - cloud_d).view(B, K)
         with torch.no_grad():
             near = torch.cdist(x, self.c) - self.bound - r[:, None] < self.eps  # (BK,N)
             k, j = torch.nonzero(near, as_tuple=True)
@@ -189,7 +197,9 @@ class EnvHinge:
             ds.append(d - r[kk])
         if ks:
             out = out.scatter_reduce(0, torch.cat(ks), torch.cat(ds), "amin", include_self=True)
-        return (self.eps - out).view(B, K)
+        if cloud_d is not None:
+            out = torch.minimum(out, cloud_d)
+        return torch.relu(self.eps - out).view(B, K)
 
 
 class Objective:

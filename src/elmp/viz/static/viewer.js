@@ -62,7 +62,7 @@
   const VS = `#version 300 es
   uniform mat4 uMVP; uniform mat4 uMV;
   in vec3 aPos; out vec3 vView;
-  void main() { vec4 p = vec4(aPos, 1.0); vView = (uMV * p).xyz; gl_Position = uMVP * p; }`;
+  void main() { vec4 p = vec4(aPos, 1.0); vView = (uMV * p).xyz; gl_Position = uMVP * p; gl_PointSize = 3.0; }`;
   // flat shading from screen-space derivatives: no normals needed, any scale works
   const FS = `#version 300 es
   precision highp float;
@@ -151,6 +151,11 @@
     for (let i = 0; i < idx.length; i++) idx[i] = i;
     return geometry(p, idx, gl.LINES);
   }
+  function points(p) {  // Float32Array of x, y, z
+    const idx = new Uint32Array(p.length / 3);
+    for (let i = 0; i < idx.length; i++) idx[i] = i;
+    return geometry(p, idx, gl.POINTS);
+  }
   const UNIT = { box: unitBox(), cylinder: unitCylinder(40), sphere: unitSphere(28, 16) };
   const LOW_SPHERE = unitSphere(16, 10);
   function gridGeometry(lo, hi, step) {
@@ -199,6 +204,11 @@
       items.push({ geom: UNIT[s.type], colour: hit ? rgba(COL.collision, 0.85) : rgba(COL.scene), frame: -1,
         local: scaledPose(s.m, s.s), lit: 1, group: hit ? 'hit' : 'scene' });
     });
+    if (v.cloud) {  // a point-cloud scene: flat-coloured points, red when the collision is with them
+      const hit = col && col.cloud;
+      items.push({ geom: points(b64(v.cloud.points, Float32Array)), colour: hit ? rgba(COL.collision) : rgba(COL.scene),
+        frame: -1, local: IDENTITY, lit: 0, group: hit ? 'hit' : 'scene' });
+    }
     // the TCP path (the last frame is the TCP), and a marker at the first colliding waypoint
     const tcpAt = function (t) { const o = (t * K + K - 1) * 12; return [frames[o + 3], frames[o + 7], frames[o + 11]]; };
     if (v.n > 1) {

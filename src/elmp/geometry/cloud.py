@@ -1,0 +1,275 @@
+"""Point-cloud scenes: loading, the distances every checker uses, and the compiled lookup.
+
+A cloud scene is a set of points (metres, robot base frame) that stand for obstacle surfaces. A
+camera samples surfaces with gaps between the points, so every point is treated as a small ball
+of radius ``radius`` (the stated margin for those gaps): the distance of a query point x to the
+cloud is ``min_p ‖x − p‖ − radius``. Every consumer uses that one definition — the compiled
+planning checker (robot and tool spheres, :func:`elmp.geometry.compiled.cloud_min` through
+:func:`elmp.geometry.compiled.scene_arrays`), the differentiable SDF of the optimizer, MPC and
+policy metrics (:mod:`elmp.geometry.sdf`), and verification (:mod:`elmp.evaluation.verify`) — so
+a path that one accepts the others accept.
+
+The default radius is half the cloud's median nearest-neighbour spacing (clipped to
+[2 mm, 5 cm]): a sphere smaller than the gaps could otherwise pass "between" the points of a
+surface. A sparse cloud therefore gets fat points and the planners keep their distance; pass
+``point_radius`` to state it yourself.
+
+The compiled lookup bins the points into cubic cells and keeps, per cell, a lower bound on the
+distance from anywhere in the cell to any point (a Euclidean distance transform of the occupied
+cells, less √3 cells). A sphere in free space is accepted from that bound in O(1); near the cloud
+the cells around it are searched shell by shell until no nearer point can remain, so the
+distance it returns is exact (not an approximation of the grid) up to ``compiled.CLOUD_CAP``, beyond which it
+returns a lower bound (enough for the planners, who only need to know how far they may move).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from elmp.errors import InputError
+
+#: the most points a cloud scene may have (a 1280x720 depth image is 0.9 M)
+MAX_CLOUD_POINTS = 2_000_000
+RADIUS_RANGE = (0.002, 0.05)
+CLOUD_SUFFIXES = (".npy", ".ply", ".pcd")
+
+
+def as_cloud(points, where: str = "cloud", allow_empty: bool = True) -> np.ndarray:
+    """Validate a point cloud: array-like (N, 3), finite -> float64 (N, 3)."""
+    try:
+        p = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"expected an (N, 3) array of numbers ({e})", where) from None
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"expected an (N, 3) array of points, got shape {p.shape}", where)
+    if not allow_empty and len(p) == 0:
+        raise InputError("the point cloud is empty", where)
+    if len(p) and not np.all(np.isfinite(p)):
+        i = int(np.argmax(~np.all(np.isfinite(p), axis=1)))
+        raise InputError(f"point {i} is not finite: {p[i].tolist()} ({int((~np.isfinite(p)).any(1).sum())} such; "
+                         "drop a camera's invalid returns first)", f"{where}[{i}]")  # fmt: skip
+    return p
+
+
+def cloud_points(x, where: str = "point_cloud.points") -> np.ndarray:
+    """A scene cloud: :func:`as_cloud`, non-empty, at most MAX_CLOUD_POINTS, in metres -> a
+    read-only float64 copy."""
+    a = np.array(as_cloud(x, where, allow_empty=False), dtype=np.float64)
+    if len(a) > MAX_CLOUD_POINTS:
+        raise InputError(f"{len(a)} points, more than the {MAX_CLOUD_POINTS} a scene may have "
+                         "(downsample it, e.g. to a 5 mm voxel grid)", where)  # fmt: skip
+    if np.abs(a).max() > 100.0:
+        raise InputError("coordinates beyond 100 m: the cloud must be in metres, in the robot base frame", where)
+    a.setflags(write=False)
+    return a
+
+
+def voxel_downsample(points, voxel: float, rng: np.random.Generator | None = None) -> np.ndarray:
+    """One point per occupied voxel of edge ``voxel`` (m) — a random one with ``rng``, else the first.
+    points (N, 3) -> (M, 3), M <= N; ``voxel`` <= 0 returns the points unchanged."""
+    p = as_cloud(points)
+    if voxel <= 0 or len(p) == 0:
+        return p
+    if rng is not None:
+        p = p[rng.permutation(len(p))]
+    keys = np.floor(p / voxel).astype(np.int64)
+    keys -= keys.min(0)
+    span = keys.max(0) + 1
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]  # one int64 per voxel (1-D unique)
+    _, first = np.unique(flat, return_index=True)
+    return p[np.sort(first)]
+
+
+def depth_to_cloud(depth, fx: float, fy: float, cx: float, cy: float, T_world_camera=None,
+                   max_depth: float = np.inf) -> np.ndarray:  # fmt: skip
+    """A depth image -> its points in the world (robot base) frame.
+
+    depth (H, W) metres along the optical axis (0, negative, non-finite or beyond ``max_depth``:
+    no return); OpenCV pinhole intrinsics (pixel (u, v) at x = (u − cx) z / fx, y = (v − cy) z / fy,
+    z forward, y down); ``T_world_camera`` (4, 4) the camera's pose in the base frame (default:
+    identity) -> (N, 3) float64, one point per valid pixel, row-major."""
+    d = np.asarray(depth, dtype=np.float64)
+    if d.ndim != 2 or d.size == 0:
+        raise InputError(f"expected an (H, W) depth image, got shape {d.shape}", "depth")
+    for name, v in (("fx", fx), ("fy", fy)):
+        if not (math.isfinite(float(v)) and float(v) > 0):
+            raise InputError(f"must be a positive focal length in pixels, got {v!r}", name)
+    for name, v in (("cx", cx), ("cy", cy)):
+        if not math.isfinite(float(v)):
+            raise InputError(f"must be a finite principal point in pixels, got {v!r}", name)
+    T = np.eye(4) if T_world_camera is None else np.asarray(T_world_camera, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all() or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
+        raise InputError("expected a finite rigid (4, 4) transform", "T_world_camera")
+    flat = d.reshape(-1)
+    pix = np.flatnonzero(np.isfinite(flat) & (flat > 0) & (flat <= max_depth))
+    z = flat[pix]
+    v, u = np.divmod(pix, d.shape[1])
+    cam = np.stack([(u - float(cx)) / float(fx) * z, (v - float(cy)) / float(fy) * z, z], axis=1)
+    return cam @ T[:3, :3].T + T[:3, 3]
+
+
+def load_cloud(path) -> np.ndarray:
+    """A cloud file -> (N, 3) float64 points: ``.npy`` (N x 3), ``.ply`` (vertices, via trimesh),
+    ``.pcd`` (fields x y z, via pypcd4). Errors name the file."""
+    path = os.fspath(path)
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in CLOUD_SUFFIXES:
+        raise InputError(f"unknown point-cloud format {suffix or '(none)'!r}; known: {', '.join(CLOUD_SUFFIXES)}",
+                         source=path)  # fmt: skip
+    if not os.path.isfile(path):
+        raise InputError("no such point-cloud file", source=path)
+    try:
+        if suffix == ".npy":
+            pts = np.load(path, allow_pickle=False)
+        elif suffix == ".ply":
+            import trimesh
+
+            geom = trimesh.load(path, process=False)
+            pts = getattr(geom, "vertices", None)
+            if pts is None:
+                raise ValueError("no vertices")
+        else:
+            from pypcd4 import PointCloud as PCD
+
+            pc = PCD.from_path(path)
+            missing = [f for f in ("x", "y", "z") if f not in pc.fields]
+            if missing:
+                raise ValueError(f"no field(s) {', '.join(missing)} (fields: {', '.join(pc.fields)})")
+            pts = pc.numpy(("x", "y", "z"))
+    except InputError:
+        raise
+    except Exception as e:  # every reader's own error type: one line naming the file
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise InputError(f"not a readable {suffix} point cloud: {first}", source=path) from None
+    pts = np.asarray(pts)
+    if pts.dtype.kind not in "fiu":
+        raise InputError(f"points of dtype {pts.dtype}, expected numbers", source=path)
+    if suffix == ".pcd" and pts.ndim == 2:  # organised / invalid returns are NaN in PCD files
+        pts = pts[np.isfinite(pts).all(1)]
+    try:
+        return cloud_points(pts, "points")
+    except InputError as e:
+        raise InputError(e.message, source=path) from None
+
+
+def default_radius(points: np.ndarray) -> float:
+    """Half the median nearest-neighbour spacing (of at most 20,000 of the points), clipped to
+    RADIUS_RANGE."""
+    from scipy.spatial import cKDTree
+
+    if len(points) < 2:
+        return RADIUS_RANGE[1]
+    sub = points if len(points) <= 20_000 else points[np.random.default_rng(0).choice(len(points), 20_000, False)]
+    d, _ = cKDTree(points).query(sub, k=2)
+    spacing = float(np.median(d[:, 1]))
+    return float(np.clip(0.5 * spacing, *RADIUS_RANGE))
+
+
+class PointCloud:
+    """An obstacle cloud: ``points`` (N, 3) read-only, ``radius`` (m) of each point's ball, and the
+    ``path`` it was read from (None when given inline). Equality compares the points."""
+
+    __slots__ = ("points", "radius", "path", "radius_given", "_tree", "_grid")
+
+    def __init__(self, points, radius: float | None = None, path: str | None = None):
+        self.points = cloud_points(points)
+        self.radius_given = radius is not None
+        r = default_radius(self.points) if radius is None else float(radius)
+        if not (math.isfinite(r) and 0.0 <= r <= 0.5):
+            raise InputError(f"must be a number of metres in [0, 0.5], got {radius!r}", "point_cloud.point_radius")
+        self.radius, self.path = r, path
+        self._tree = self._grid = None
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, PointCloud) and self.radius == other.radius and \
+            self.points.shape == other.points.shape and bool(np.array_equal(self.points, other.points))  # fmt: skip
+
+    __hash__ = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def __repr__(self) -> str:
+        return f"PointCloud({len(self.points)} points, radius {self.radius * 1000:.1f} mm)"
+
+    @property
+    def tree(self):
+        """scipy ``cKDTree`` of the points (built on first use)."""
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self.points)
+        return self._tree
+
+    @property
+    def grid(self) -> tuple:
+        """The compiled lookup's arrays (:func:`grid_arrays`, built on first use)."""
+        if self._grid is None:
+            from elmp.geometry.compiled import grid_arrays
+
+            self._grid = grid_arrays(self.points, self.radius)
+        return self._grid
+
+    def distance(self, x) -> np.ndarray:
+        """x (K, 3) -> (K,) exact ``min_p ‖x − p‖ − radius`` (KD-tree)."""
+        d, _ = self.tree.query(np.asarray(x, dtype=np.float64).reshape(-1, 3))
+        return d - self.radius
+
+    def nearest(self, x) -> np.ndarray:
+        """x (K, 3) -> (K,) index of each query's nearest point."""
+        return self.tree.query(np.asarray(x, dtype=np.float64).reshape(-1, 3))[1]
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n of the points (n, 3), uniformly without replacement (with it when the cloud is smaller)."""
+        idx = rng.choice(len(self.points), n, replace=len(self.points) < n)
+        return self.points[idx]
+
+    def to_dict(self) -> dict:
+        d = {"path": self.path} if self.path is not None else {"points": self.points.tolist()}
+        if self.radius_given:
+            d["point_radius"] = self.radius
+        return d
+
+    @staticmethod
+    def from_dict(d, where: str = "scene.point_cloud", base_dir: str | None = None) -> PointCloud:
+        """``{"path": FILE}`` (relative to ``base_dir``, the problem file's folder) or
+        ``{"points": [[x, y, z], ...]}``, optionally ``"point_radius"`` (m)."""
+        if not isinstance(d, dict):
+            raise InputError("expected an object with 'path' or 'points'", where)
+        unknown = sorted(set(d) - {"path", "points", "point_radius"})
+        if unknown:
+            raise InputError(f"unknown key(s) {', '.join(map(repr, unknown))}; known: path, points, point_radius",
+                             where)  # fmt: skip
+        if ("path" in d) == ("points" in d):
+            raise InputError("give exactly one of 'path' and 'points'", where)
+        radius = d.get("point_radius")
+        if radius is not None and (isinstance(radius, bool) or not isinstance(radius, (int, float))):
+            raise InputError(f"expected a number of metres, got {radius!r}", f"{where}.point_radius")
+        if "points" in d:
+            return PointCloud(cloud_points(d["points"], f"{where}.points"), radius)
+        p = d["path"]
+        if not isinstance(p, str) or not p:
+            raise InputError(f"expected a file name, got {p!r}", f"{where}.path")
+        full = p if os.path.isabs(p) or base_dir is None else os.path.join(base_dir, p)
+        return PointCloud(_cached_load(os.path.abspath(full)), radius, os.path.abspath(full))
+
+
+_CACHE: dict = {}
+
+
+def _cached_load(path: str) -> np.ndarray:
+    """load_cloud, once per (file, modification time, size) in this process: the problems of a
+    set usually share one cloud file."""
+    try:
+        st = os.stat(path)
+        key = (path, st.st_mtime_ns, st.st_size)
+    except OSError:
+        return load_cloud(path)
+    if key not in _CACHE:
+        if len(_CACHE) > 8:
+            _CACHE.clear()
+        _CACHE[key] = load_cloud(path)
+    return _CACHE[key]
