@@ -165,3 +165,11 @@ def test_compare_verb_pairs_two_record_files(tmp_path, capsys):
     assert "none.jsonl" in capsys.readouterr().err
     assert main(["compare", str(a), str(b), "--keys", "reached"]) == 2
     assert "key" in capsys.readouterr().err
+
+
+def test_progress_bars_go_to_stderr_results_to_stdout(tmp_path, capsys):
+    """``elmp … > results.txt`` gets the summary only; the bar is on stderr."""
+    assert main(["problems", "--env", "tabletop", "--n", "1", "--seed", "5", "--out", str(tmp_path / "p.json")]) == 0
+    cap = capsys.readouterr()
+    assert "sampling tabletop" in cap.err and "sampling tabletop" not in cap.out
+    assert "wrote 1 tabletop problems" in cap.out

@@ -437,15 +437,9 @@ class _Bar:
     def __init__(self, total: int, enabled: bool):
         self.enabled = enabled and total > 0
         if self.enabled:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+            from elmp.progress import progress_bar
 
-            self.p = Progress(
-                TextColumn("expert data"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn("{task.fields[info]}"),
-                TimeRemainingColumn(),
-            )
+            self.p = progress_bar("expert data")
             self.p.start()
             self.t = self.p.add_task("plan", total=total, info="")
 

@@ -27,7 +27,8 @@ points a robot pose that q and FK state exactly. This network splits the work:
   millimetre) among the Voronoi cells of its nearest tokens (:func:`token_cells`, once per
   problem; a whole-cloud search costs ~5x more per BC step) and adds a linear map of
   ``[|rel| − r, rel / |rel|]`` to its feature after the max over the neighbours (before the
-  nonlinearity); the map starts at zero, so a network trained without it can be widened (:func:`widen_state`) and starts from exactly the same actions;
+  nonlinearity); the map starts at zero, so a network trained without it can be widened
+  (:func:`widen_state`) and starts from exactly the same actions;
 - the keypoint features are concatenated in their fixed order (the decoder knows which link is
   near what), with encodings of ``[q, q_goal, q_goal − q]`` and of the target pose and the
   current TCP error → MLP decoder (GroupNorm) → Δq × ``action_scale``.

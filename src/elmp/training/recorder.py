@@ -60,10 +60,9 @@ class Recorder:
         self.log = CsvLog(log_dir or stem(out) + ".logs", start_step, fields)
         self.bar = None
         if progress:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+            from elmp.progress import progress_bar
 
-            self.bar = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(),
-                                TextColumn("{task.fields[info]}"), TimeRemainingColumn())  # fmt: skip
+            self.bar = progress_bar(label)
             self.bar.start()
             self.task = self.bar.add_task(label, total=total, completed=start_step, info="")
 
