@@ -1,0 +1,64 @@
+"""Near-contact goals: the pre-goal back-offs (exact displacements), and a goal whose approach axis
+is blocked behind the gripper is reached by backing off another way, with a tail the mesh checker
+finds free."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from elmp.evaluation.approach import BACKOFFS, _backoff, approach
+from elmp.evaluation.collision import check_configurations
+from elmp.experts.checker import SphereChecker
+from elmp.robot.model import robot_model
+
+
+@pytest.mark.parametrize("how", BACKOFFS)
+def test_backoffs_move_the_tcp_exactly(how):
+    rng = np.random.default_rng(0)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    T = np.eye(4)
+    T[:3, :3] = q * np.sign(np.linalg.det(q))
+    T[:3, 3] = [0.4, -0.1, 0.5]
+    out = _backoff(T, how, 0.07)
+    assert np.array_equal(out[:3, :3], T[:3, :3])
+    want = {"world+z": np.array([0, 0, 0.07])}.get(how)
+    if want is None:
+        axis = "xyz".index(how[-1])
+        want = (-0.07 if how[-2] == "-" else 0.07) * T[:3, axis]
+    assert np.allclose(out[:3, 3] - T[:3, 3], want)
+
+
+@pytest.mark.parametrize("how", ["tcp-z", "tcp+x", "world+z"])
+def test_a_near_contact_goal_is_reached_from_a_pre_goal_in_each_direction(h, how):
+    """A surface just beyond the fingertips: the goal is free for the mesh checker, inside the
+    planners' margin. Backing off in the direction asked gives a pre-goal the planners accept,
+    displaced that way, and a tail to the goal that the mesh checker finds free."""
+    from elmp.geometry.transforms import matrix_to_quat_np
+    from elmp.robot.mesh_checker import mesh_checker
+
+    m = robot_model(torch.float64)
+    T = m.tcp(m.frames(torch.as_tensor(h.Q1[None]))).numpy()[0]
+    quat = matrix_to_quat_np(T[:3, :3]).tolist()
+    c = mesh_checker()
+    for gap in np.arange(0.001, 0.02, 0.001):
+        surface = {"type": "box", "name": "surface", "center": (T[:3, 3] + (gap + 0.02) * T[:3, 2]).tolist(),
+                   "quaternion": quat, "half_extents": [0.06, 0.06, 0.02]}  # fmt: skip
+        p = h.problem([surface], goal_configuration=True)
+        if not c.check(h.Q1, p.scene, None).env:
+            break
+    assert not SphereChecker(p.scene, None).valid(h.Q1)
+    res = approach(p, h.Q1, robot_model(), backoffs=(how,))
+    assert res is not None
+    sub, tail = res
+    pre = np.asarray(sub.goal_configuration)
+    assert SphereChecker(p.scene, None).valid(pre) and np.allclose(tail[-1], h.Q1)
+    env, slf, _ = check_configurations(p, np.concatenate([pre[None], tail]))
+    assert not env.any() and not slf.any()
+    moved = np.asarray(sub.target.position) - T[:3, 3]
+    unit = moved / np.linalg.norm(moved)
+    want = {"tcp-z": -T[:3, 2], "tcp+x": T[:3, 0], "world+z": np.array([0.0, 0.0, 1.0])}[how]
+    assert unit @ want > 0.999
+    with pytest.raises(ValueError, match="unknown back-off"):
+        approach(p, h.Q1, robot_model(), backoffs=("sideways",))
