@@ -38,11 +38,13 @@ def cmd_problems(args) -> int:
         raise InputError(f"must be positive, got {args.n}", "--n")
     t0 = time.perf_counter()
     with _progress(args.n, f"sampling {args.env}") as bar:
-        task = bar.add_task("sample", total=args.n, rate="")
+        task = []  # the bar appears with the first problem, after the arguments were checked
 
         def tick(i):
+            if not task:
+                task.append(bar.add_task("sample", total=args.n, rate=""))
             dt = time.perf_counter() - t0
-            bar.update(task, completed=i, rate=f"{1000 * dt / i:.1f} ms/problem")
+            bar.update(task[0], completed=i, rate=f"{1000 * dt / i:.1f} ms/problem")
 
         problems = sample_problems(args.env, args.n, args.seed, tool=args.tool, hard=args.hard, progress=tick)
     dt = time.perf_counter() - t0
@@ -478,13 +480,24 @@ def cmd_transfer(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from elmp.evaluation.runner import evaluate, metrics_document, summary_table, write_metrics, write_records
+    from elmp.evaluation.runner import (
+        evaluate_resumable,
+        journal_path,
+        metrics_document,
+        summary_table,
+        write_metrics,
+        write_records,
+    )
 
     problems = _with_scene_cloud(args, _load_eval_problems(args.problems))
     planner = _eval_planner(args)
+    journal = journal_path(args.json)
     ctx, tick = _eval_progress(args.quiet, len(problems), f"evaluating {planner.name}")
     with ctx:
-        ev = evaluate(problems, planner, seed=args.seed, workers=args.workers, progress=tick)
+        ev = evaluate_resumable(problems, planner, journal, seed=args.seed, workers=args.workers, progress=tick,
+                                restart=args.restart, chunk=args.chunk)  # fmt: skip
+    if ev.timing.get("resumed"):
+        print(f"resumed: {ev.timing['resumed']} of {len(problems)} problems from {journal}", file=sys.stderr)
     doc = metrics_document(ev, problems_path=args.problems, seed=args.seed)
     write_metrics(args.json, doc)
     if args.records:
@@ -494,6 +507,7 @@ def cmd_evaluate(args) -> int:
         from elmp.timing import with_timing
 
         write_trajectories(args.trajectories, [with_timing(t) for t in ev.trajectories])  # (verified by evaluate)
+    os.remove(journal)  # every output is written: nothing left to resume
     print(summary_table(doc))
     if doc["n_training_seed_problems"]:
         print(f"note: {doc['n_training_seed_problems']} of {doc['n']} problems are sampled from seeds outside the "
@@ -931,12 +945,18 @@ def build_parser() -> argparse.ArgumentParser:
         description="Plan every problem of a problem file and judge each trajectory by the mesh-based checker (robot + "
         "tool, every waypoint after 3x interpolation): success (< 1 cm, < 15 deg, no collision), collision, "
         "smoothness (SPARC), accuracy, path lengths, solution and cold-start time, overall and per environment. "
-        "Prints a short table and writes the metrics file (INTERFACES.md keys + extras such as throughput).",
+        "Prints a short table and writes the metrics file (INTERFACES.md keys + extras such as throughput). Progress "
+        "is journalled beside the metrics file: rerun the same command after an interruption to plan only what is "
+        "left.",
     )
     s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1), e.g. from benchmark-sets")
     s.add_argument("--json", required=True, help="metrics file to write")
     s.add_argument("--records", help="also write one record per problem (JSONL)")
     s.add_argument("--trajectories", help="also write every trajectory (a trajectory file)")
+    s.add_argument("--restart", action="store_true", help="ignore the journal of an interrupted run of this "
+                   "evaluation (JSON.partial.jsonl) instead of resuming it")  # fmt: skip
+    s.add_argument("--chunk", type=int, default=32, help="problems planned between journal writes (default 32): an "
+                   "interruption loses at most one chunk")  # fmt: skip
     _add_cloud_options(s)
     _add_planner_options(s)
     s.set_defaults(func=cmd_evaluate)

@@ -1,12 +1,14 @@
 """The one progress bar of every long command: on stderr, so stdout carries only results (a
-summary line, a table) and ``elmp plan … > summary.txt`` or a pipe gets no bar in it."""
+summary line, a table) and ``elmp plan … > summary.txt`` or a pipe gets no bar in it. It
+appears with its first task: a command that fails on its arguments prints its one-line error
+and nothing else."""
 
 from __future__ import annotations
 
 
 def progress_bar(label: str, field: str = "info"):
-    """A started-on-demand ``rich`` Progress on stderr: label, bar, done/total, the task's
-    ``field`` (free text: a rate, a loss), elapsed and remaining time."""
+    """A ``rich`` Progress on stderr, shown from its first ``add_task`` on: label, bar,
+    done/total, the task's ``field`` (free text: a rate, a loss), elapsed and remaining time."""
     from rich.console import Console
     from rich.progress import (
         BarColumn,
@@ -17,7 +19,30 @@ def progress_bar(label: str, field: str = "info"):
         TimeRemainingColumn,
     )
 
-    return Progress(
+    class LazyProgress(Progress):
+        _shown = False
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            if self._shown:
+                self.stop()
+
+        def start(self) -> None:  # Recorder / generate-data call start() themselves: wait for a task
+            pass
+
+        def add_task(self, *a, **kw):
+            if not self._shown:
+                self._shown = True
+                Progress.start(self)
+            return super().add_task(*a, **kw)
+
+        def stop(self) -> None:
+            if self._shown:
+                super().stop()
+
+    return LazyProgress(
         TextColumn(label), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[" + field + "]}"),
         TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=False,
     )  # fmt: skip

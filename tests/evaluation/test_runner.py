@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from elmp.cli import main
+from elmp.errors import InputError
 from elmp.evaluation.metrics import METRIC_KEYS, RATE_KEYS, aggregate
 from elmp.evaluation.planners import PLANNER_NAMES, OMPLPlanner, Planner, PolicyPlanner, get_planner, task_seed
 from elmp.evaluation.runner import evaluate, read_records, record_for
@@ -310,3 +311,83 @@ def test_subset_document_rescores_some_problems_from_the_records():
     assert "throughput" not in doc  # per-batch timing does not survive re-scoring
     with pytest.raises(InputError, match="no record"):
         subset_document(full, recs, ["dresser-9000-000000"])
+
+
+# ----------------------------------------------------------------------------- resumable evaluation
+def _outcome(ev):
+    return [(r.problem_id, r.success, r.env_collision, round(r.position_error_m or 0, 9)) for r in ev.records]
+
+
+def test_a_resumed_evaluation_equals_an_uninterrupted_one(files, tmp_path):
+    """Chunks of one problem, the journal cut after the first entry (and a torn half line after
+    it): the rerun plans only the second problem, and every record is the uninterrupted run's."""
+    from elmp.evaluation.runner import evaluate, evaluate_resumable
+
+    problems = load_problems(str(files / "p.json")).problems
+    planner = get_planner("policy", checkpoint=str(files / "tiny.pt"), max_steps=8, threads=1)
+    ref = evaluate(problems, planner, seed=3)
+    journal = tmp_path / "m.json.partial.jsonl"
+    full = evaluate_resumable(problems, planner, str(journal), seed=3, chunk=1)
+    assert _outcome(full) == _outcome(ref) and full.timing["resumed"] == 0
+    lines = journal.read_bytes().split(b"\n")
+    assert len(lines) == 4 and lines[-1] == b""  # header + 2 entries
+    journal.write_bytes(b"\n".join(lines[:2]) + b"\n" + lines[2][: len(lines[2]) // 2])  # killed mid-write
+    calls = []
+    orig = planner.plan_many
+
+    def spy(ps, **kw):
+        calls.append([p.id for p in ps])
+        return orig(ps, **kw)
+
+    planner.plan_many = spy
+    resumed = evaluate_resumable(problems, planner, str(journal), seed=3, chunk=1)
+    assert calls == [[problems[1].id]] and resumed.timing["resumed"] == 1
+    assert _outcome(resumed) == _outcome(ref)
+    assert [t.extras["status"] for t in resumed.trajectories] == [t.extras["status"] for t in ref.trajectories]
+
+
+def test_a_journal_of_another_evaluation_is_refused(files, tmp_path):
+    from elmp.evaluation.runner import evaluate_resumable
+
+    problems = load_problems(str(files / "p.json")).problems
+    planner = get_planner("policy", checkpoint=str(files / "tiny.pt"), max_steps=4, threads=1)
+    journal = tmp_path / "j.jsonl"
+    evaluate_resumable(problems[:1], planner, str(journal), seed=0)
+    with pytest.raises(InputError, match="another planner, configuration, seed or problem set") as e:
+        evaluate_resumable(problems[:1], planner, str(journal), seed=1)
+    assert str(journal) in str(e.value)
+    ev = evaluate_resumable(problems[:1], planner, str(journal), seed=1, restart=True)  # --restart
+    assert ev.timing["resumed"] == 0
+
+
+def test_evaluate_killed_then_rerun_resumes_and_cleans_up(files, tmp_path):
+    """kill -9 an `elmp evaluate` once its journal holds an entry; the same command again plans
+    only the rest, writes every output, and removes the journal."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from elmp.problems.sampling import sample_problems
+
+    save_problems(sample_problems("tabletop", 6, seed=9003), str(tmp_path / "p6.json"))
+    m = tmp_path / "m.json"
+    cmd = [sys.executable, "-m", "elmp.cli", "evaluate", "--problems", str(tmp_path / "p6.json"), "--planner",
+           "policy", "--checkpoint", str(files / "tiny.pt"), "--max-steps", "40", "--batch-size", "1", "--threads",
+           "1", "--json", str(m), "--records", str(tmp_path / "r.jsonl"), "--chunk", "1", "--quiet"]  # fmt: skip
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    journal = tmp_path / "m.json.partial.jsonl"
+    t0 = time.time()
+    while time.time() - t0 < 300 and (not journal.exists() or journal.read_bytes().count(b"\n") < 2):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    n_before = journal.read_bytes().count(b"\n") - 1
+    assert 1 <= n_before < 6 and not m.exists()
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 3, r.stderr  # written; an untrained policy solves nothing
+    assert f"resumed: {n_before} of 6" in r.stderr
+    assert json.loads(m.read_text())["n"] == 6 and len((tmp_path / "r.jsonl").read_text().splitlines()) == 6
+    assert not journal.exists()

@@ -16,6 +16,12 @@ planners' own outcome counts), ``statuses`` (the verified statuses), ``stages`` 
 each stage solved and how fast), ``heldout_fraction`` (share of problems whose ids carry a
 held-out seed) and ``n_training_seed_problems`` (sampled problems whose seed is *not* held out;
 imported problems carry no seed and count in neither).
+
+:func:`evaluate_resumable` is :func:`evaluate` in chunks with a journal: each finished chunk's
+records and verified trajectories are appended (flushed, fsynced) to a JSONL file, and a rerun of
+the same evaluation plans only the problems the journal lacks — a killed evaluation of hundreds
+of problems loses at most one chunk. ``elmp evaluate`` keeps its journal beside ``--json`` and
+removes it once every output is written.
 """
 
 from __future__ import annotations
@@ -176,6 +182,112 @@ def evaluate(
         "workers": workers if workers is not None else getattr(planner, "workers", 1),
         "batch_size": getattr(planner, "batch_size", None),
     }
+    return Evaluation(records, trajectories, planner.name, planner.kind, planner.config(), timing)
+
+
+JOURNAL_FORMAT = "elmp.evaluation-journal/1"
+
+
+def journal_path(json_path: str) -> str:
+    """Where ``elmp evaluate --json PATH`` journals its progress."""
+    return str(json_path) + ".partial.jsonl"
+
+
+def _journal_header(planner, problems, seed: int) -> dict:
+    return {"format": JOURNAL_FORMAT, "planner": planner.name, "planner_config": json.loads(dumps(planner.config())),
+            "seed": int(seed), "problems": [p.id for p in problems]}  # fmt: skip
+
+
+def _read_journal(path: str, header: dict) -> tuple[dict, int]:
+    """-> ({problem id: (record, trajectory)}, byte length of its complete lines). Entries are
+    appended as whole lines, so only a fragment after the last newline (a write cut short by a
+    kill) can be incomplete: it is ignored (and truncated away). A journal of another evaluation
+    is refused."""
+    with open(path, "rb") as f:
+        data = f.read()
+    complete = data[: data.rfind(b"\n") + 1]
+    done: dict = {}
+    for n, raw in enumerate(complete.splitlines()):
+        try:
+            d = json.loads(raw)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise InputError(f"line {n + 1} is not JSON (remove the file, or pass --restart)", source=path) from None
+        if n == 0:
+            if d != header:
+                raise InputError("holds a partial evaluation of another planner, configuration, seed or problem "
+                                 "set; remove it (or pass --restart) to start over", source=path)  # fmt: skip
+            continue
+        try:
+            rec = TrajectoryRecord.from_dict(d["record"], f"line {n + 1}.record")
+            tr = Trajectory.from_dict(d["trajectory"], f"line {n + 1}.trajectory")
+        except (KeyError, TypeError) as e:
+            raise InputError(f"line {n + 1}: not a journal entry ({e})", source=path) from None
+        done[rec.problem_id] = (rec, tr)
+    return done, len(complete)
+
+
+def evaluate_resumable(problems, planner, journal: str, seed: int = 0, workers: int | None = None, progress=None,
+                       chunk: int = 32, restart: bool = False, **kw) -> Evaluation:  # fmt: skip
+    """:func:`evaluate` in chunks of ``chunk`` problems, appending each chunk's records and
+    verified trajectories to ``journal`` (JSONL: a header naming the planner, its configuration,
+    the seed and the problem ids, then one entry per problem). Problems already in the journal are
+    not planned again; ``restart`` discards it. Seeds are per problem index, so a resumed run
+    plans each problem as an uninterrupted one would. The journal is left in place (the caller
+    removes it once its outputs are written)."""
+    import os
+
+    from elmp.evaluation.planners import Planner, _as_problems, get_planner
+
+    problems = _as_problems(problems)
+    if not problems:
+        raise InputError("no problems to evaluate", "problems")
+    if not isinstance(planner, Planner):
+        planner = get_planner(planner)
+    header = _journal_header(planner, problems, seed)
+    done: dict = {}
+    good = 0
+    if os.path.exists(journal) and not restart:
+        done, good = _read_journal(journal, header)
+        with open(journal, "r+b") as f:  # drop a torn last line
+            f.truncate(good)
+    if not good:  # no journal (or not even its header): a new one
+        with open(journal, "w", encoding="utf-8") as f:
+            f.write(dumps(header, indent=None) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise InputError(f"expected an integer >= 1, got {chunk!r}", "chunk")
+    todo = [i for i, p in enumerate(problems) if p.id not in done]
+    n = len(problems)
+    timing: dict = {}
+    base = n - len(todo)
+    for c in range(0, len(todo), chunk):
+        idx = todo[c : c + chunk]
+        off = base + c
+
+        def tick(stage, k, total, off=off):
+            if progress is not None:
+                progress(stage, off + k, n)
+
+        ev = evaluate([problems[i] for i in idx], planner, seed=seed, workers=workers, progress=tick, indices=idx, **kw)
+        with open(journal, "a", encoding="utf-8") as f:
+            for r, t in zip(ev.records, ev.trajectories):
+                f.write(dumps({"record": r.to_dict(), "trajectory": t.to_dict()}, indent=None) + "\n")
+                done[r.problem_id] = (r, t)
+            f.flush()
+            os.fsync(f.fileno())
+        for k, v in ev.timing.items():
+            if k.endswith("_s") or k == "n":
+                timing[k] = timing.get(k, 0) + v
+            else:
+                timing.setdefault(k, v)
+    records = [done[p.id][0] for p in problems]
+    trajectories = [done[p.id][1] for p in problems]
+    m = timing.get("n", 0)
+    timing.update(resumed=n - len(todo), n=m)
+    for k, num in (("problems_per_s", "wall_s"), ("planning_problems_per_s", "plan_wall_s"),
+                   ("checking_problems_per_s", "check_wall_s")):  # fmt: skip
+        timing[k] = _rate(m, timing.get(num, 0.0)) if m else None
     return Evaluation(records, trajectories, planner.name, planner.kind, planner.config(), timing)
 
 
