@@ -69,3 +69,34 @@ def generated(tmp_path_factory):
     env, n, seed = GENERATED_SPEC
     summary = generate(SampleSpec(env, n, seed=seed), str(out), GenerateConfig(workers=2, shard_size=3), progress=False)
     return out, summary
+
+
+def kill_and_rerun(cmd, out, seed: int, timeout: float = 600) -> int:
+    """Run ``cmd`` (argv) to completion after SIGKILLing a first run of it at a random moment
+    (``seed``) once ``out`` exists — mid-step or mid-write — and return the step that first
+    run's checkpoint had reached (the caller asserts it was really interrupted)."""
+    import random
+    import signal
+    import subprocess
+    import time
+
+    from elmp.policy.checkpoint import load_checkpoint
+
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # fmt: skip
+    t0 = time.time()
+    while not os.path.exists(out) and time.time() - t0 < timeout / 2:  # it has started writing checkpoints
+        time.sleep(0.02)
+    time.sleep(random.Random(seed).uniform(0.0, 0.3))
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = load_checkpoint(str(out))["step"]
+    subprocess.run(cmd, env=env, check=True, capture_output=True, timeout=timeout)
+    return killed_at
+
+
+@pytest.fixture(scope="session")
+def killed_run():
+    """:func:`kill_and_rerun`, for the crash tests of train-bc and finetune."""
+    return kill_and_rerun

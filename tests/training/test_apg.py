@@ -265,15 +265,12 @@ def test_fp16_uses_a_gradient_scaler(problem_file, tmp_path, monkeypatch):
     assert e.value.field == "amp"
 
 
-def test_killed_anywhere_then_rerun_gives_the_uninterrupted_result(problem_file, tmp_path):
+def test_killed_anywhere_then_rerun_gives_the_uninterrupted_result(problem_file, tmp_path, killed_run):
     """SIGKILL a finetune run at a random moment (checkpoints every iteration, written
     atomically), rerun the same command: the final weights equal an uninterrupted run's, bit for bit."""
     import os
-    import random
-    import signal
     import subprocess
     import sys
-    import time
 
     from elmp.policy.checkpoint import save_checkpoint
 
@@ -285,20 +282,10 @@ def test_killed_anywhere_then_rerun_gives_the_uninterrupted_result(problem_file,
                 "--out", str(out), "--horizon", "3", "--batch-size", "1", "--max-steps", "12", "--val-n", "0",
                 "--lr", "1e-3", "--checkpoint-every", "1", "--threads", "1", "--quiet"]  # fmt: skip
 
-    env = dict(os.environ, OMP_NUM_THREADS="1")
     ref = tmp_path / "ref.pt"
-    subprocess.run(cmd(ref), env=env, check=True, capture_output=True, timeout=600)
+    subprocess.run(cmd(ref), env=dict(os.environ, OMP_NUM_THREADS="1"), check=True, capture_output=True, timeout=600)
     out = tmp_path / "k.pt"
-    proc = subprocess.Popen(cmd(out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)  # fmt: skip
-    t0 = time.time()
-    while not out.exists() and time.time() - t0 < 300:  # fine-tuning has started writing checkpoints
-        time.sleep(0.02)
-    time.sleep(random.Random(11).uniform(0.0, 0.3))  # then anywhere: mid-iteration or mid-write
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    killed_at = load_checkpoint(str(out))["step"]
-    subprocess.run(cmd(out), env=env, check=True, capture_output=True, timeout=600)
+    killed_at = killed_run(cmd(out), out, seed=11)
     a, b = load_checkpoint(str(ref)), load_checkpoint(str(out))
     assert b["step"] == 12 and killed_at < 12, killed_at  # really interrupted
     for k, v in a["model"].items():

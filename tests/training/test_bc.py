@@ -198,12 +198,9 @@ def test_ddp_local_kind_averages_gradients(generated, tmp_path):
     _two_ranks(tmp_path, f"data={str(generated[0])!r}, max_steps=2, **{LOCAL!r}")
 
 
-def test_killed_anywhere_then_rerun_gives_the_uninterrupted_result(generated, tmp_path):
+def test_killed_anywhere_then_rerun_gives_the_uninterrupted_result(generated, tmp_path, killed_run):
     """SIGKILL a train-bc run at a random moment (checkpoints every step, written atomically),
     rerun the same command: the final weights equal an uninterrupted run's, bit for bit."""
-    import random
-    import signal
-    import time
 
     def cmd(out):
         return [sys.executable, "-m", "elmp.cli", "train-bc", "--data", str(generated[0]), "--out", str(out),
@@ -214,16 +211,7 @@ def test_killed_anywhere_then_rerun_gives_the_uninterrupted_result(generated, tm
     ref = tmp_path / "ref.pt"
     subprocess.run(cmd(ref), env=env, check=True, capture_output=True, timeout=600)
     out = tmp_path / "k.pt"
-    proc = subprocess.Popen(cmd(out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)  # fmt: skip
-    t0 = time.time()
-    while not out.exists() and time.time() - t0 < 300:  # training has started writing checkpoints
-        time.sleep(0.02)
-    time.sleep(random.Random(7).uniform(0.0, 0.3))  # then anywhere: mid-step or mid-write
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    killed_at = load_checkpoint(str(out))["step"]
-    subprocess.run(cmd(out), env=env, check=True, capture_output=True, timeout=600)
+    killed_at = killed_run(cmd(out), out, seed=7)
     a, b = load_checkpoint(str(ref)), load_checkpoint(str(out))
     assert b["step"] == 30 and killed_at < 30, killed_at  # really interrupted
     for k, v in a["model"].items():
