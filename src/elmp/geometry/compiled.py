@@ -15,7 +15,6 @@ try:  # numba is a hard dependency; the guard only keeps import errors readable
 except ImportError as e:  # pragma: no cover
     raise ImportError("elmp needs numba: pip install numba") from e
 
-from elmp.geometry.primitives import Box, Cylinder, Sphere
 
 _NJ = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -62,9 +61,10 @@ def scene_arrays(scene):
     cloud = getattr(scene, "cloud", None)
     grid = empty_grid() if cloud is None else cloud.grid
     obstacles = () if scene is None else tuple(scene.obstacles if hasattr(scene, "obstacles") else scene)
-    boxes = [o for o in obstacles if isinstance(o, Box) and not o.is_padding] if obstacles else []
-    cyls = [o for o in obstacles if isinstance(o, Cylinder) and not o.is_padding] if obstacles else []
-    sphs = [o for o in obstacles if isinstance(o, Sphere) and not o.is_padding] if obstacles else []
+    # by the primitives' ``type`` tags (this module sits below elmp.geometry.primitives, which imports it)
+    boxes = [o for o in obstacles if o.type == "box" and not o.is_padding]
+    cyls = [o for o in obstacles if o.type == "cylinder" and not o.is_padding]
+    sphs = [o for o in obstacles if o.type == "sphere" and not o.is_padding]
 
     def stack(xs, shape):
         return np.array(xs, dtype=np.float64).reshape((-1,) + shape)
