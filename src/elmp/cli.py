@@ -23,6 +23,63 @@ OUTPUT_FILES = {
     "demo": ("json", "html"), "ship": ("out",), "compare": ("json",), "deploy": ("json",), "view": ("html",),
 }  # fmt: skip
 
+TRAIN_PRESETS = ("cpu", "paper")
+
+#: the train-bc flags: every BCConfig field named here is a flag with the field's type and default
+BC_FLAGS = {
+    "data": "expert HDF5 from generate-data",
+    "out": "checkpoint path (.pt); <stem>.best.pt and <stem>.logs/ beside it",
+    "preset": "network and observation sizes",
+    "kind": "network: elmp (the paper's PointNet++), mpinets, bbox, or local (scene encoded once per problem, FK "
+            "keypoints per step; trains by trajectory)",
+    "epochs": "passes over the data",
+    "max_steps": "stop after this many steps (overrides --epochs)",
+    "batch_size": "per process (kind local: trajectories); default: the preset's",
+    "traj_steps": "kind local: waypoints per trajectory and step (default: all)",
+    "lr": "learning rate", "lr_decay": "factor per --lr-decay-steps", "lr_decay_steps": "steps per --lr-decay",
+    "grad_clip": "gradient-norm clip", "lambda_action": "weight of the action term",
+    "lambda_fk": "weight of the FK sphere-centre term",
+    "amp": "mixed precision: auto is bf16 on CUDA, off on CPU",
+    "seed": "initialisation and batch order", "data_seed": "seed of the observation point samples",
+    "val_every": "steps between validations", "val_n": "held-out validation problems (0: none)",
+    "val_steps": "rollout steps of a validation problem",
+    "val_problems": "a problem file for validation instead of sampled problems",
+    "checkpoint_every": "steps between checkpoints", "log_dir": "CSV / TensorBoard logs (default: <stem>.logs)",
+    "device": "torch device", "threads": "torch threads",
+    "init": "start from this checkpoint's weights",
+    "data_limit": "use only the trajectories of the data file's first N tasks (data-size ablations)",
+    "goal_q": "condition the network on the goal configuration as well (the problem's, or the nearest collision-free "
+              "IK solution of the target pose); not in the paper",
+    "exact_clearance": "kind local: each keypoint also sees its nearest raw scene point (--init from a network "
+                       "without it widens that network: same actions at step 0)",
+}  # fmt: skip
+
+#: the finetune flags (APGConfig; --env, the loss weights and the switches are added beside them)
+APG_FLAGS = {
+    "problems": "or a problem file to draw from", "out": "the fine-tuned checkpoint (.pt)",
+    "horizon": "rollout steps per problem", "batch_size": "problems per iteration and process (default: the "
+    "preset's)", "max_steps": "iterations (one batch of problems each)",
+    "lr": "learning rate", "lr_decay": "factor per --lr-decay-steps", "lr_decay_steps": "iterations per --lr-decay",
+    "grad_clip": "gradient-norm clip", "preset": "sets the default batch size",
+    "seed": "problem seed (>= 20000: never an evaluation seed)", "tool": "random, none, or a tool name",
+    "hard_fraction": "share of hard problems sampled", "amp": "mixed precision: auto is bf16 on CUDA, off on CPU",
+    "val_every": "iterations between validations", "val_n": "validation problems (0: none)",
+    "val_steps": "rollout steps of a validation problem", "val_problems": "a problem file for validation",
+    "checkpoint_every": "iterations between checkpoints", "log_dir": "CSV / TensorBoard logs (default: <stem>.logs)",
+    "device": "torch device", "threads": "torch threads",
+}  # fmt: skip
+
+APG_WEIGHT_FLAGS = {
+    "w_target": "weight of the target term", "lambda_rot": "rotation share of the target term",
+    "w_col": "weight of the collision hinges", "epsilon": "collision hinge margin (m)",
+    "w_smooth": "weight of the smoothness term", "lambda_vel": "velocity share of the smoothness term",
+    "lambda_acc": "acceleration share of the smoothness term",
+    "w_cartesian": "> 0: APG-Cartesian (TCP path length term)",
+    "self_margins": "per-pair self-collision margins (pairs that are structurally near keep their own)",
+    "target_form": "target term: squared errors (paper) or distances (a gradient that keeps its size near the "
+                   "target)",
+}  # fmt: skip
+
 
 def _progress(total: int, label: str):
     from elmp.progress import progress_bar
@@ -137,19 +194,13 @@ def cmd_robot(args) -> int:
 
 
 def cmd_train_bc(args) -> int:
+    from elmp.config_args import config_kwargs
     from elmp.policy.checkpoint import invocation
-    from elmp.training.bc import BCConfig, train_bc
+    from elmp.training.bc import train_bc
+    from elmp.training.config import BCConfig
 
-    cfg = BCConfig(
-        data=args.data, out=args.out, preset=args.preset, kind=args.kind, epochs=args.epochs,
-        max_steps=args.max_steps, batch_size=args.batch_size, lr=args.lr, lr_decay=args.lr_decay,
-        lr_decay_steps=args.lr_decay_steps, amp=args.amp, seed=args.seed, data_seed=args.data_seed,
-        val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
-        checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
-        progress=not args.quiet, resume=not args.restart, init=args.init, command=invocation(), goal_q=args.goal_q,
-        exact_clearance=args.exact_clearance,
-        data_limit=args.data_limit, traj_steps=args.traj_steps,
-    )  # fmt: skip
+    cfg = BCConfig(**config_kwargs(BCConfig, args), progress=not args.quiet, resume=not args.restart,
+                   command=invocation())  # fmt: skip
     t0 = time.perf_counter()
     ck = train_bc(cfg)
     if int(os.environ.get("RANK", "0")) == 0:
@@ -161,24 +212,17 @@ def cmd_train_bc(args) -> int:
 
 
 def cmd_finetune(args) -> int:
+    from elmp.config_args import config_kwargs
     from elmp.policy.checkpoint import invocation
-    from elmp.training.apg import APGConfig, APGLossWeights, train_apg
+    from elmp.training.apg import train_apg
+    from elmp.training.config import APGConfig, APGLossWeights
 
     if not args.env and not args.problems:
         raise InputError("give --env FAMILY... or --problems FILE", "env")
-    w = APGLossWeights(
-        w_target=args.w_target, w_col=args.w_col, w_smooth=args.w_smooth, w_cartesian=args.w_cartesian,
-        epsilon=args.epsilon, target_form=args.target_form,
-    )  # fmt: skip
-    cfg = APGConfig(
-        out=args.out, envs=tuple(args.env or ()), problems=args.problems, horizon=args.horizon,
-        batch_size=args.batch_size, max_steps=args.max_steps, lr=args.lr, lr_decay=args.lr_decay,
-        lr_decay_steps=args.lr_decay_steps, weights=w, preset=args.preset, seed=args.seed, tool=args.tool,
-        hard_fraction=args.hard_fraction, amp=args.amp, checkpoint_steps=not args.no_activation_checkpointing,
-        val_every=args.val_every, val_n=args.val_n, val_steps=args.val_steps, val_problems=args.val_problems,
-        checkpoint_every=args.checkpoint_every, log_dir=args.log_dir, device=args.device, threads=args.threads,
-        progress=not args.quiet, resume=not args.restart, command=invocation(),
-    )  # fmt: skip
+    w = APGLossWeights(**config_kwargs(APGLossWeights, args))
+    cfg = APGConfig(**config_kwargs(APGConfig, args), envs=tuple(args.env or ()), weights=w,
+                    checkpoint_steps=not args.no_activation_checkpointing, progress=not args.quiet,
+                    resume=not args.restart, command=invocation())  # fmt: skip
     t0 = time.perf_counter()
     ck = train_apg(cfg, args.checkpoint)
     if int(os.environ.get("RANK", "0")) == 0:
@@ -658,6 +702,10 @@ def _add_planner_options(s) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from elmp.config_args import add_config_flags
+    from elmp.policy.kinds import KINDS
+    from elmp.training.config import AMP_MODES, TARGET_FORMS, APGConfig, APGLossWeights, BCConfig
+
     p = argparse.ArgumentParser(prog="elmp", description="Tool-aware neural motion planning for robot arms.")
     sub = p.add_subparsers(dest="verb", required=True, metavar="VERB")
 
@@ -724,43 +772,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train a policy network on expert trajectories (BC loss: action + FK-sphere term). Rerun the "
         "same command to resume from OUT; under torchrun it trains data-parallel.",
     )
-    s.add_argument("--data", required=True, help="expert HDF5 from generate-data")
-    s.add_argument("--out", required=True, help="checkpoint path (.pt); <stem>.best.pt and <stem>.logs/ beside it")
-    s.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
-    s.add_argument(
-        "--kind",
-        default="elmp",
-        choices=["elmp", "mpinets", "bbox", "local"],
-        help="local: scene encoded once per problem, FK keypoints per step (trains by trajectory)",
-    )
-    s.add_argument("--epochs", type=float, default=1.0)
-    s.add_argument("--max-steps", type=int, help="stop after this many steps (overrides --epochs)")
-    s.add_argument("--batch-size", type=int, help="per process (kind local: trajectories); default: the preset's")
-    s.add_argument("--traj-steps", type=int, help="kind local: waypoints per trajectory and step (default: all)")
-    s.add_argument("--lr", type=float, default=1e-4)
-    s.add_argument("--lr-decay", type=float, default=0.5, help="factor per --lr-decay-steps")
-    s.add_argument("--lr-decay-steps", type=int, default=20_000)
-    s.add_argument("--amp", default="auto", choices=["auto", "none", "bf16", "fp16"])
-    s.add_argument("--val-every", type=int, default=1000)
-    s.add_argument("--val-n", type=int, default=32, help="held-out validation problems (0: none)")
-    s.add_argument("--val-steps", type=int, default=100)
-    s.add_argument("--val-problems", help="a problem file for validation instead of sampled problems")
-    s.add_argument("--checkpoint-every", type=int, default=500)
-    s.add_argument("--log-dir")
-    s.add_argument("--device", default="cpu")
-    s.add_argument("--threads", type=int)
-    s.add_argument("--init", help="start from this checkpoint's weights")
-    s.add_argument("--data-limit", type=int, help="use only the trajectories of the data file's first N tasks "
-                   "(data-size ablations)")  # fmt: skip
-    s.add_argument("--goal-q", action="store_true", help="condition the network on the goal configuration as "
-                   "well (the problem's, or the nearest collision-free IK solution of the target pose); not in the "
-                   "paper")  # fmt: skip
-    s.add_argument("--exact-clearance", action="store_true", help="kind local: each keypoint also sees its nearest "
-                   "raw scene point (--init from a network without it widens that network: same actions at "
-                   "step 0)")  # fmt: skip
+    add_config_flags(s, BCConfig, BC_FLAGS, {"preset": TRAIN_PRESETS, "kind": KINDS, "amp": AMP_MODES})
     s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--data-seed", type=int, default=0, help="seed of the observation point samples")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_train_bc)
 
@@ -773,37 +786,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--checkpoint", required=True, help="the policy to start from (BC or APG checkpoint)")
     s.add_argument("--env", nargs="+", help="scene families to sample problems from")
-    s.add_argument("--problems", help="or a problem file to draw from")
-    s.add_argument("--out", required=True)
-    s.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="sets the default batch size")
-    s.add_argument("--horizon", type=int, default=69)
-    s.add_argument("--batch-size", type=int)
-    s.add_argument("--max-steps", type=int, default=1000, help="iterations (one batch of problems each)")
-    s.add_argument("--lr", type=float, default=1e-4)
-    s.add_argument("--lr-decay", type=float, default=0.5)
-    s.add_argument("--lr-decay-steps", type=int, default=5000)
-    s.add_argument("--w-target", type=float, default=10.0)
-    s.add_argument("--target-form", choices=["squared", "distance"], default="squared",
-                   help="target term: squared errors (paper) or distances (a gradient that keeps its size near the "
-                   "target)")  # fmt: skip
-    s.add_argument("--w-col", type=float, default=1.0)
-    s.add_argument("--w-smooth", type=float, default=1.0)
-    s.add_argument("--w-cartesian", type=float, default=0.0, help="> 0: APG-Cartesian (TCP path length term)")
-    s.add_argument("--epsilon", type=float, default=0.03, help="collision hinge margin (m)")
-    s.add_argument("--tool", default="random")
-    s.add_argument("--hard-fraction", type=float, default=0.0)
-    s.add_argument("--amp", default="auto", choices=["auto", "none", "bf16", "fp16"])
-    s.add_argument("--no-activation-checkpointing", action="store_true")
-    s.add_argument("--val-every", type=int, default=100)
-    s.add_argument("--val-n", type=int, default=32)
-    s.add_argument("--val-steps", type=int, default=100)
-    s.add_argument("--val-problems")
-    s.add_argument("--checkpoint-every", type=int, default=25)
-    s.add_argument("--log-dir")
-    s.add_argument("--device", default="cpu")
-    s.add_argument("--threads", type=int)
+    add_config_flags(s, APGConfig, APG_FLAGS, {"preset": TRAIN_PRESETS, "amp": AMP_MODES})
+    add_config_flags(s, APGLossWeights, APG_WEIGHT_FLAGS, {"target_form": TARGET_FORMS})
+    s.add_argument("--no-activation-checkpointing", action="store_true", help="keep every step's activations "
+                   "(faster, several GB more memory)")  # fmt: skip
     s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
-    s.add_argument("--seed", type=int, default=20_000, help="problem seed (>= 20000: never an evaluation seed)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_finetune)
 

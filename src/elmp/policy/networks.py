@@ -28,10 +28,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from elmp.policy.kinds import KINDS, POINTNET_KINDS  # noqa: F401  (re-exported)
 from elmp.policy.pointnet2 import GlobalSetAbstraction, SetAbstraction, mlp, prefix_centres
 
-POINTNET_KINDS = ("elmp", "mpinets", "bbox")  # PolicyNet: PointNet++ over the whole cloud per step
-KINDS = (*POINTNET_KINDS, "local")  # local: elmp.policy.local.LocalPolicyNet
 N_CLASSES = 3
 
 

@@ -19,51 +19,22 @@ in the backward pass (``checkpoint_steps=False`` turns it off).
 
 from __future__ import annotations
 
-import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 from torch.utils.checkpoint import checkpoint as activation_checkpoint
 
 from elmp.errors import InputError
-from elmp.problems.seeds import APG_BASE
+from elmp.training.config import APG_SEED_BASE, TARGET_FORMS, APGConfig, APGLossWeights  # noqa: F401  (their home)
 
 APG_CSV_FIELDS = (
     "step", "loss", "target", "env", "self", "smooth", "cartesian", "position_error", "rotation_error_deg",
     "collision_fraction", "grad_norm", "lr", "s_per_iteration", "peak_rss_mb",
     "val_success", "val_reached", "val_collision", "val_position_error",
 )  # fmt: skip
-
-#: problem seeds APG samples from: far from the expert data (100…), validation (8000…) and the
-#: held-out benchmark sets (9000…), so fine-tuning never sees an evaluation problem
-APG_SEED_BASE = APG_BASE
-
-
-TARGET_FORMS = ("squared", "distance")
-
-
-@dataclass
-class APGLossWeights:
-    # the hinges sum over H steps x (M + S) spheres; a unit target weight lets them drown the
-    # target term (a policy then learns to stay clear and stop short), hence 10
-    w_target: float = 10.0
-    lambda_rot: float = 0.1
-    w_col: float = 1.0
-    epsilon: float = 0.03
-    w_smooth: float = 1.0
-    lambda_vel: float = 1.0
-    lambda_acc: float = 1.0
-    w_cartesian: float = 0.0  # > 0: APG-Cartesian
-    self_margins: bool = True  # per-pair self-collision margins (self_margins), not one ε for all
-    target_form: str = "squared"  # or "distance" (see target_loss)
-
-    def __post_init__(self):
-        if self.target_form not in TARGET_FORMS:
-            raise InputError(f"unknown target loss form {self.target_form!r}; use squared or distance", "target_form")
-
 
 _MARGINS: dict = {}
 
@@ -98,63 +69,6 @@ def self_margins(model, epsilon: float, n: int = 20_000, quantile: float = 0.01,
         near = torch.quantile(d, quantile, dim=0).clamp(0.0, float(epsilon))
         eps = torch.where(structural, near, eps)
     return eps.to(dtype=model.dtype, device=model.device)
-
-
-@dataclass
-class APGConfig:
-    out: str
-    envs: tuple[str, ...] = ("tabletop", "cubby", "dresser")
-    problems: str | None = None  # a problem file to draw from instead of sampling
-    horizon: int = 69
-    batch_size: int | None = None  # per rank; None: the preset's
-    max_steps: int = 1000
-    lr: float = 1e-4
-    lr_decay: float = 0.5
-    lr_decay_steps: int = 5000
-    grad_clip: float = 1.0
-    weights: APGLossWeights = field(default_factory=APGLossWeights)
-    preset: str = "cpu"
-    seed: int = APG_SEED_BASE
-    tool: str = "random"
-    hard_fraction: float = 0.0
-    amp: str = "auto"
-    checkpoint_steps: bool = True
-    val_every: int = 100
-    val_n: int = 32
-    val_seed: int = 8000
-    val_envs: tuple[str, ...] | None = None  # default: envs
-    val_steps: int = 100
-    val_problems: str | None = None
-    checkpoint_every: int = 25
-    log_dir: str | None = None
-    device: str = "cpu"
-    threads: int | None = None
-    progress: bool = True
-    resume: bool = True
-    command: str | None = None  # the CLI command line, recorded in the checkpoint
-
-    def __post_init__(self):
-        from elmp.problems.sampling import check_env
-        from elmp.training.bc import check_amp
-
-        check_amp(self.amp)
-        if isinstance(self.weights, dict):
-            self.weights = APGLossWeights(**self.weights)
-        self.envs = tuple(self.envs)
-        if not self.problems:
-            if not self.envs:
-                raise InputError("give --env (one or more scene families) or --problems FILE", "envs")
-            for e in self.envs:
-                check_env(e)
-        if self.seed < APG_SEED_BASE:
-            raise InputError(f"APG problem seeds start at {APG_SEED_BASE} (below are expert/validation/benchmark "
-                             f"seeds); got {self.seed}", "seed")  # fmt: skip
-        for name in ("lr", "grad_clip"):
-            v = getattr(self, name)
-            if not (v > 0 and math.isfinite(v)):
-                raise InputError(f"{name} must be a positive number, got {v!r}", name)
-        if self.horizon < 1 or self.max_steps < 0:
-            raise InputError("horizon must be >= 1 and max_steps >= 0", "horizon")
 
 
 def target_loss(T: torch.Tensor, T_target: torch.Tensor, lambda_rot: float, form: str = "squared") -> torch.Tensor:

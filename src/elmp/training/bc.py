@@ -20,84 +20,19 @@ import math
 import os
 import time
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 import torch
 
 from elmp.errors import InputError
+from elmp.training.config import AMP_MODES, BCConfig, check_amp  # noqa: F401  (their home)
 from elmp.training.recorder import Recorder
 
 CSV_FIELDS = (
     "step", "epoch", "loss", "action", "fk", "grad_norm", "lr", "samples_per_s",
     "val_success", "val_reached", "val_collision", "val_position_error",
 )  # fmt: skip
-
-
-@dataclass
-class BCConfig:
-    data: str
-    out: str
-    preset: str = "cpu"
-    kind: str = "elmp"  # elmp | mpinets | bbox | local
-    epochs: float = 1.0
-    max_steps: int | None = None  # overrides epochs
-    batch_size: int | None = None  # per rank; None: the preset's
-    # trajectory batches (kind "local" only): each step takes batch_size whole trajectories, encodes
-    # each problem once, and steps traj_steps of its waypoints (None: all of them)
-    traj_steps: int | None = None
-    lr: float = 1e-4
-    lr_decay: float = 0.5  # lr = lr0 · lr_decay^(step / lr_decay_steps)
-    lr_decay_steps: int = 20_000
-    grad_clip: float = 1.0
-    lambda_action: float = 1.0
-    lambda_fk: float = 1.0
-    amp: str = "auto"  # auto (bf16 on CUDA, off on CPU) | none | bf16 | fp16
-    seed: int = 0  # init, batch order
-    data_seed: int = 0  # observation constants (scene / tool point samples)
-    val_every: int = 1000
-    val_n: int = 32
-    val_seed: int = 8000
-    val_envs: tuple[str, ...] = ("tabletop", "cubby", "dresser")
-    val_steps: int = 100
-    val_problems: str | None = None  # a problem file instead of sampled ones
-    checkpoint_every: int = 500
-    log_dir: str | None = None  # default: <out stem>.logs
-    device: str = "cpu"
-    threads: int | None = None
-    progress: bool = True
-    resume: bool = True
-    init: str | None = None  # start from another checkpoint's weights
-    data_limit: int | None = None  # only the trajectories of the data file's first N tasks
-    goal_q: bool = False  # condition the network on the goal configuration (NetworkConfig.goal_q)
-    exact_clearance: bool = False  # kind local: nearest raw scene point per keypoint (NetworkConfig)
-    command: str | None = None  # the CLI command line, recorded in the checkpoint
-
-    def __post_init__(self):
-        from elmp.policy.networks import KINDS
-
-        if self.kind not in KINDS:
-            raise InputError(f"kind {self.kind!r}; known: {KINDS}", "kind")
-        check_amp(self.amp)
-        for name in ("lr", "epochs", "grad_clip"):
-            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
-                raise InputError(f"{name} must be a positive number, got {getattr(self, name)!r}", name)
-        if self.exact_clearance and self.kind != "local":
-            raise InputError(f"exact_clearance is a feature of the local network, not of {self.kind!r}",
-                             "exact_clearance")  # fmt: skip
-        if self.traj_steps is not None and int(self.traj_steps) < 1:
-            raise InputError(f"must be >= 1 (waypoints per trajectory), got {self.traj_steps!r}", "traj_steps")
-        if self.data_limit is not None and int(self.data_limit) < 1:
-            raise InputError(f"must be >= 1 (a number of tasks), got {self.data_limit!r}", "data_limit")
-        self.val_envs = tuple(self.val_envs)
-
-
-AMP_MODES = ("auto", "none", "bf16", "fp16")
-
-
-def check_amp(mode: str) -> None:
-    if mode not in AMP_MODES:
-        raise InputError(f"amp {mode!r}; known: {', '.join(AMP_MODES)}", "amp")
 
 
 def amp_context(mode: str, device: str):
