@@ -4,7 +4,9 @@ Same scene, tool and configurations for every path: the torch RobotModel at batc
 baseline, SPEC §3 measured ≈1.4 ms per state through a Python callback), the numba checker called
 from Python, the numba checker in a batch, and the numba checker as OMPL's validity callback
 (C++ → Python → numba, as the planners use it). Edges: conservative advancement vs the fixed
-resolution it replaces. Ompl crashes at interpreter exit, so the script ends with os._exit. Run:
+resolution it replaces. Then the same scene as a point cloud (points sampled on its primitives,
+:mod:`elmp.geometry.cloud`) beside the primitives, per state and per edge, on the same
+configurations. Ompl crashes at interpreter exit, so the script ends with os._exit. Run:
 
     python benchmarks/bench_checker.py
 """
@@ -90,6 +92,17 @@ def main():
         f"per edge (N(0, 0.6) rad steps): conservative advancement {1e3 * t_ca:.2f} ms, "
         f"fixed resolution {1e3 * t_fixed:.2f} ms ({t_fixed / t_ca:.1f}x)"
     )
+    from elmp.geometry.cloud import PointCloud
+    from elmp.types import Scene
+
+    print("the same scene as a point cloud (points on its primitives; same configurations and edges):")
+    for n in (2_000, 20_000, 200_000):
+        cloud = PointCloud(p.scene.sample_surface(n, np.random.default_rng(1)))
+        cc = SphereChecker(Scene((), {}, cloud), p.tool)
+        t_state = per_call(cc.valid_in_bounds, free)
+        t_edge = per_call(lambda e, cc=cc: cc.motion_valid(*e), edges)
+        print(f"  {n:7d} points (radius {1e3 * cloud.radius:4.1f} mm): {1e6 * t_state:7.1f} µs per state "
+              f"({t_state / t_py:4.2f}x the primitives'), {1e3 * t_edge:6.2f} ms per edge ({t_edge / t_ca:4.2f}x)")
 
 
 if __name__ == "__main__":
