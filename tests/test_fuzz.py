@@ -1,9 +1,10 @@
 """Fuzzing every loader of user files (Hypothesis): problem files, trajectory files, robometrics and
-MoveIt YAML, checkpoints, HDF5 expert files — random structure, random numbers (NaN, huge,
-negative), random truncation. Property: a valid value, or an InputError naming the field / file
-(the CLI's exit 2 and one line); never another exception, never an output much larger than the
-input. CI runs a bounded number of examples; ``ELMP_FUZZ_EXAMPLES=2000 pytest tests/test_fuzz.py``
-runs longer."""
+MoveIt YAML, checkpoints, HDF5 expert files, point clouds (.npy / .ply / .pcd) — random structure,
+random numbers (NaN, huge, negative), random truncation and flipped bytes. Property: a valid
+value, or an InputError naming the field / file (the CLI's exit 2 and one line); never another
+exception, never an output much larger than the input, and never more memory at the peak
+(tracemalloc, numpy included) than a bounded multiple of the input's size. CI runs a bounded
+number of examples; ``ELMP_FUZZ_EXAMPLES=2000 pytest tests/test_fuzz.py`` runs longer."""
 
 from __future__ import annotations
 
@@ -77,12 +78,46 @@ def as_text(doc, data) -> str:
     return text
 
 
-def only_input_errors(fn, *args):
+#: peak memory a loader may take: this multiple of its input's size, plus a constant for the
+#: loader's own working set (a parsed document, the robot model it validates against)
+MEMORY_FACTOR, MEMORY_BASE = 200, 48 * 2**20
+
+
+def only_input_errors(fn, *args, size: int | None = None):
+    """fn(*args): its value, or None after an InputError of one line. With ``size`` (the input's
+    bytes), also the memory bound: the traced peak stays under MEMORY_FACTOR · size + MEMORY_BASE."""
+    import tracemalloc
+
+    if size is not None:
+        tracemalloc.start()
     try:
         return fn(*args)
     except InputError as e:
         assert str(e) and "\n" not in e.message.strip(), e
         return None
+    finally:
+        if size is not None:
+            _, peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            assert peak <= MEMORY_FACTOR * size + MEMORY_BASE, f"peak {peak / 2**20:.1f} MiB for {size} input bytes"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _loaders_imported():
+    """Import every loader (and what each imports lazily) once, so an example's traced memory
+    is its work, not a first import."""
+    import pypcd4  # noqa: F401
+    import trimesh  # noqa: F401
+
+    import elmp.data.dataset  # noqa: F401
+    import elmp.geometry.cloud  # noqa: F401
+    import elmp.policy.checkpoint  # noqa: F401
+    import elmp.problems.importers  # noqa: F401
+    import elmp.problems.io  # noqa: F401
+    import elmp.viz.scene_data  # noqa: F401
+    from elmp.robot.description import panda
+
+    panda()  # the robot description problem files are validated against (built once, cached)
 
 
 PROBLEMS = json.loads((FIXTURES / "interfaces_example.json").read_text())
@@ -95,7 +130,7 @@ def test_problem_files(tmp_path, data):
 
     path = tmp_path / "p.json"
     path.write_text(as_text(mutate(PROBLEMS, data), data))
-    ps = only_input_errors(load_problems, path)
+    ps = only_input_errors(load_problems, path, size=path.stat().st_size)
     if ps is not None:
         for p in ps.problems:  # what loads is finite and well-formed
             assert np.isfinite(p.start).all() and np.isfinite(p.target.position).all()
@@ -110,7 +145,7 @@ def test_trajectory_files(tmp_path, data):
             "success": True, "status": "ok", "planning_time_s": 0.1}  # fmt: skip
     path = tmp_path / "t.json"
     path.write_text(as_text(mutate([good, good], data), data))
-    out = only_input_errors(load_trajectories, path)
+    out = only_input_errors(load_trajectories, path, size=path.stat().st_size)
     if out is not None:
         assert all(np.isfinite(t.configurations).all() and t.configurations.shape[1] == 7 for t in out)
 
@@ -132,7 +167,7 @@ def test_robometrics_files(tmp_path, data):
     small = {first: doc[first][:2]}  # two problems keep each example fast
     path = tmp_path / "r.yaml"
     path.write_text(yaml_text(mutate(small, data), data))
-    out = only_input_errors(import_robometrics, path)
+    out = only_input_errors(import_robometrics, path, size=path.stat().st_size)
     if out is not None:
         assert len(json.dumps([p.to_dict() for p in out])) < 50 * max(1, path.stat().st_size) + 10_000
 
@@ -147,7 +182,8 @@ def test_moveit_files(tmp_path, data):
     req = yaml.safe_load((FIXTURES / "formats" / "moveit_request_example.yaml").read_text())
     (tmp_path / "s.yaml").write_text(yaml_text(mutate(scene, data) if which == "scene" else scene, data))
     (tmp_path / "q.yaml").write_text(yaml_text(mutate(req, data) if which == "request" else req, data))
-    only_input_errors(import_moveit, tmp_path / "s.yaml", tmp_path / "q.yaml")
+    size = (tmp_path / "s.yaml").stat().st_size + (tmp_path / "q.yaml").stat().st_size
+    only_input_errors(import_moveit, tmp_path / "s.yaml", tmp_path / "q.yaml", size=size)
 
 
 @pytest.fixture(scope="module")
@@ -192,6 +228,57 @@ def test_hdf5_expert_files(tmp_path, data):
     path = tmp_path / "d.h5"
     path.write_bytes(src[:cut] if data.draw(st.booleans()) else data.draw(st.binary(max_size=4000)))
     only_input_errors(ExpertDataset, str(path))
+
+
+@pytest.fixture(scope="module")
+def cloud_files(tmp_path_factory):
+    """A small cloud as the bytes of each format elmp reads."""
+    import trimesh
+    from pypcd4 import PointCloud as PCD
+
+    d = tmp_path_factory.mktemp("clouds")
+    pts = np.random.default_rng(0).uniform(-0.5, 0.5, (300, 3))
+    np.save(d / "c.npy", pts)
+    trimesh.PointCloud(pts).export(d / "c.ply")
+    PCD.from_xyz_points(pts.astype(np.float32)).save(str(d / "c.pcd"))
+    return {s: (d / f"c{s}").read_bytes() for s in (".npy", ".ply", ".pcd")}
+
+
+@FUZZ
+@given(data=st.data())
+def test_point_cloud_files(tmp_path, cloud_files, data):
+    from elmp.geometry.cloud import load_cloud
+
+    suffix = data.draw(st.sampled_from(sorted(cloud_files)))
+    b = bytearray(cloud_files[suffix])
+    how = data.draw(st.sampled_from(["truncate", "flip", "garbage", "header"]))
+    if how == "truncate":
+        b = b[: data.draw(st.integers(0, len(b) - 1))]
+    elif how == "flip":
+        for _ in range(data.draw(st.integers(1, 20))):
+            b[data.draw(st.integers(0, len(b) - 1))] ^= 0xFF
+    elif how == "header":  # the header's numbers (point counts, shapes) replaced by huge or negative ones
+        import re
+
+        nums = list(re.finditer(rb"\d+", bytes(b[:400])))
+        if nums:
+            m = data.draw(st.sampled_from(nums))
+            new = str(data.draw(st.sampled_from([0, -1, 10**9, 10**18, 3]))).encode()
+            b = b[: m.start()] + new + b[m.end() :]
+    else:
+        b = bytearray(data.draw(st.binary(max_size=2000)))
+    path = tmp_path / f"c{suffix}"
+    path.write_bytes(bytes(b))
+    pts = only_input_errors(load_cloud, path, size=max(1, len(b)))
+    if pts is not None:
+        assert pts.ndim == 2 and pts.shape[1] == 3 and len(pts) >= 1 and np.isfinite(pts).all()
+
+
+def test_the_memory_bound_is_enforced():
+    """The property's memory check sees numpy's allocations (an alias bomb's would fail it)."""
+    with pytest.raises(AssertionError, match="peak"):
+        only_input_errors(lambda: np.ones(2 * MEMORY_BASE // 8 + 1), size=1)
+    assert only_input_errors(lambda: np.ones(1000).sum(), size=1) == 1000.0
 
 
 # ----------------------------------------------------------------------------- what the fuzzer found
