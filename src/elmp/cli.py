@@ -408,7 +408,7 @@ def _add_cloud_options(s) -> None:
     g.add_argument("--scene-cloud", metavar="CLOUD", help="replace every problem's scene with this point cloud "
                    "(.npy N x 3, .ply, .pcd; metres, robot base frame, without the robot itself)")  # fmt: skip
     g.add_argument("--point-radius", type=float, metavar="M", help="radius (m) of each cloud point's ball, the margin "
-                   "for the gaps between points (default: half the median spacing, 2 mm - 5 cm)")  # fmt: skip
+                   "for the gaps between points (default: the median spacing, 2 mm - 5 cm)")  # fmt: skip
 
 
 def _with_scene_cloud(args, problems):

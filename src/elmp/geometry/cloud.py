@@ -9,10 +9,11 @@ planning checker (robot and tool spheres, :func:`elmp.geometry.compiled.cloud_mi
 policy metrics (:mod:`elmp.geometry.sdf`), and verification (:mod:`elmp.evaluation.verify`) — so
 a path that one accepts the others accept.
 
-The default radius is half the cloud's median nearest-neighbour spacing (clipped to
-[2 mm, 5 cm]): a sphere smaller than the gaps could otherwise pass "between" the points of a
-surface. A sparse cloud therefore gets fat points and the planners keep their distance; pass
-``point_radius`` to state it yourself.
+The default radius is the cloud's median nearest-neighbour spacing (clipped to [2 mm, 5 cm]): a
+body could otherwise graze a sampled surface "between" its points. A sparse cloud therefore gets
+fat points and the planners keep their distance; pass ``point_radius`` to state it yourself. No
+radius makes a cloud exact: a contact shallower than the gaps it leaves can go unseen, which is
+why the measured rate of such misses is reported (reports/planning/cloud_scenes.py).
 
 The compiled lookup bins the points into cubic cells and keeps, per cell, a lower bound on the
 distance from anywhere in the cell to any point (a Euclidean distance transform of the occupied
@@ -156,8 +157,10 @@ def load_cloud(path) -> np.ndarray:
 
 
 def default_radius(points: np.ndarray) -> float:
-    """Half the median nearest-neighbour spacing (of at most 20,000 of the points), clipped to
-    RADIUS_RANGE."""
+    """The median nearest-neighbour spacing (of at most 20,000 of the points), clipped to
+    RADIUS_RANGE. Half of it left bodies free to graze sampled surfaces between their points: 7 of
+    60 hybrid paths verified on 20,000-point clouds of fresh problems collided with the true
+    primitives (reports/planning/README.md has the measurement at this default)."""
     from scipy.spatial import cKDTree
 
     if len(points) < 2:
@@ -165,7 +168,7 @@ def default_radius(points: np.ndarray) -> float:
     sub = points if len(points) <= 20_000 else points[np.random.default_rng(0).choice(len(points), 20_000, False)]
     d, _ = cKDTree(points).query(sub, k=2)
     spacing = float(np.median(d[:, 1]))
-    return float(np.clip(0.5 * spacing, *RADIUS_RANGE))
+    return float(np.clip(spacing, *RADIUS_RANGE))
 
 
 class PointCloud:
