@@ -313,3 +313,22 @@ def test_found_a_checkpoint_whose_sizes_do_not_build(tmp_path, checkpoint_bytes)
     save_checkpoint(str(tmp_path / "c.pt"), ck)
     with pytest.raises(InputError, match="cannot be built"):
         load_policy(str(tmp_path / "c.pt"))
+
+
+def test_found_a_pcd_whose_header_makes_the_reader_allocate_a_gigabyte(tmp_path, cloud_files):
+    """Two flipped bytes in 'DATA binary' (3.7 KB file): pypcd4 allocated 993 MiB. Now the header
+    is checked first: a DATA line that is not a known mode, or more points than the file holds."""
+    from elmp.geometry.cloud import load_cloud
+
+    b = bytearray(cloud_files[".pcd"])
+    i = b.index(b"DATA binary") + 5
+    b[i] ^= 0xFF
+    b[i + 1] ^= 0xFF
+    (tmp_path / "a.pcd").write_bytes(bytes(b))
+    with pytest.raises(InputError, match="DATA must be"):
+        load_cloud(tmp_path / "a.pcd")
+    assert only_input_errors(load_cloud, tmp_path / "a.pcd", size=len(b)) is None  # and within the memory bound
+    huge = bytes(cloud_files[".pcd"]).replace(b"POINTS 300", b"POINTS 1999999").replace(b"WIDTH 300", b"WIDTH 1999999")
+    (tmp_path / "b.pcd").write_bytes(huge)
+    with pytest.raises(InputError, match="more than the file"):
+        load_cloud(tmp_path / "b.pcd")

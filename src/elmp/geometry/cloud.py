@@ -122,9 +122,10 @@ def load_cloud(path) -> np.ndarray:
                          source=path)  # fmt: skip
     if not os.path.isfile(path):
         raise InputError("no such point-cloud file", source=path)
+    _check_declared_size(path, suffix)
     try:
         if suffix == ".npy":
-            pts = np.load(path, allow_pickle=False)
+            pts = np.array(np.load(path, allow_pickle=False, mmap_mode="r"))  # the header's shape must fit the file
         elif suffix == ".ply":
             import trimesh
 
@@ -154,6 +155,59 @@ def load_cloud(path) -> np.ndarray:
         return cloud_points(pts, "points")
     except InputError as e:
         raise InputError(e.message, source=path) from None
+
+
+def _header_lines(path: str, end: bytes, limit: int = 64 * 1024) -> tuple[list[bytes], int]:
+    """The header lines of a PLY / PCD file up to and including the one starting with ``end``,
+    and the byte offset of the data after it (ValueError without such a line in ``limit`` bytes)."""
+    with open(path, "rb") as f:
+        head = f.read(limit)
+    lines, off = [], 0
+    for raw in head.splitlines(keepends=True):
+        off += len(raw)
+        lines.append(raw.strip())
+        if raw.strip().upper().startswith(end):
+            return lines, off
+    raise ValueError(f"no {end.decode()} line in the header")
+
+
+def _check_declared_size(path: str, suffix: str) -> None:
+    """Refuse a PLY / PCD file whose header declares more points than the file can hold (or than
+    a scene may have) before a reader allocates for them: a 200-byte file claiming 10^9 points
+    made pypcd4 allocate a gigabyte (found by the fuzz suite). A .npy is read memory-mapped, so
+    numpy checks its header's shape against the file size itself."""
+    if suffix == ".npy":
+        return
+    size = os.path.getsize(path)
+    try:
+        if suffix == ".ply":
+            lines, off = _header_lines(path, b"END_HEADER")
+            fmt = next((ln.split()[1] for ln in lines if ln.lower().startswith(b"format ")), b"")
+            if fmt.lower() not in (b"ascii", b"binary_little_endian", b"binary_big_endian"):
+                raise ValueError(f"no valid format line (got {fmt[:40]!r})")
+            counts = [int(ln.split()[2]) for ln in lines if ln.lower().startswith(b"element")]
+            n = max(counts, default=0)
+            per = 1 if fmt.lower().startswith(b"ascii") else 3  # at least a byte per ascii vertex, 3 per binary
+        else:
+            lines, off = _header_lines(path, b"DATA")
+            kv = {ln.split()[0].upper(): ln.split()[1:] for ln in lines if ln.split()}
+            n = int(kv.get(b"POINTS", [0])[0]) if b"POINTS" in kv else \
+                int(kv.get(b"WIDTH", [0])[0]) * int(kv.get(b"HEIGHT", [1])[0])  # fmt: skip
+            sizes = [int(x) for x in kv.get(b"SIZE", [])]
+            counts = [int(x) for x in kv.get(b"COUNT", [])] or [1] * len(sizes)
+            row = sum(a * b for a, b in zip(sizes, counts)) or 1
+            data = lines[-1].split()
+            mode = data[1].lower() if len(data) == 2 and data[0].upper() == b"DATA" else b""
+            if mode not in (b"ascii", b"binary", b"binary_compressed"):
+                raise ValueError(f"DATA must be ascii, binary or binary_compressed, not {lines[-1][:40]!r}")
+            per = 1 if mode == b"ascii" else (row if mode == b"binary" else 0)
+    except (ValueError, IndexError) as e:
+        raise InputError(f"not a readable {suffix} point cloud: {e}", source=path) from None
+    if n < 0 or n > MAX_CLOUD_POINTS:
+        raise InputError(f"the header declares {n} points (a scene may have 1 to {MAX_CLOUD_POINTS})", source=path)
+    if per and n * per > size - off:
+        raise InputError(f"the header declares {n} points, more than the file's {size - off} data bytes can hold",
+                         source=path)  # fmt: skip
 
 
 def default_radius(points: np.ndarray) -> float:
