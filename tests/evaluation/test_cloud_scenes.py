@@ -55,8 +55,9 @@ def test_cloud_and_primitive_checkers_agree(problems):
     near = ea < 0.05
     assert near.sum() > 100
     diff = (eb - ea)[near]
-    assert diff.min() >= -cloud.scene.cloud.radius - 1e-9  # never farther than the primitive by more than the radius
-    assert np.median(np.abs(diff)) < 0.005
+    rho = cloud.scene.cloud.radius
+    assert diff.min() >= -rho - 1e-9  # the cloud is never nearer than the surface by more than the radius
+    assert np.median(np.abs(diff + rho)) < 0.005  # and otherwise off by the gaps between its points
 
 
 def test_mesh_checker_sees_a_cloud_point_inside_a_link_or_the_tool(problems):
