@@ -213,7 +213,7 @@ def test_checkpoints(tmp_path, checkpoint_bytes, data):
     path = tmp_path / "c.pt"
     path.write_bytes(bytes(b))
     try:
-        only_input_errors(load_policy, str(path))
+        only_input_errors(load_policy, str(path), size=max(1, len(b)))
     except RuntimeError as e:  # a corrupted tensor payload whose structure survived
         pytest.fail(f"corrupted checkpoint gave {type(e).__name__}: {e}")
 
@@ -227,7 +227,7 @@ def test_hdf5_expert_files(tmp_path, data):
     cut = data.draw(st.integers(0, len(src)))
     path = tmp_path / "d.h5"
     path.write_bytes(src[:cut] if data.draw(st.booleans()) else data.draw(st.binary(max_size=4000)))
-    only_input_errors(ExpertDataset, str(path))
+    only_input_errors(ExpertDataset, str(path), size=max(1, path.stat().st_size))
 
 
 @pytest.fixture(scope="module")
