@@ -213,3 +213,20 @@ def test_depth_cloud_cli_png_in_millimetres(tmp_path):
     assert main(["depth-cloud", str(tmp_path / "bad.png"), "--fx", "1", "--fy", "1", "--cx", "0", "--cy", "0",
                  "--out", str(tmp_path / "c2.npy")]) == 2  # fmt: skip
     assert not (tmp_path / "c2.npy").exists()
+
+
+def test_a_compressed_pcd_loads_and_its_sizes_are_checked(tmp_path):
+    """binary_compressed PCD (LZF, column-major): loads; sizes that disagree with the header
+    (an uncompressed size of 10^9 bytes for 300 points) are refused before pypcd4 allocates."""
+    import lzf
+
+    pts = np.round(RNG.uniform(-0.5, 0.5, (300, 3)), 2).astype(np.float32)
+    raw = np.ascontiguousarray(pts.T).tobytes()
+    comp = lzf.compress(raw, 2 * len(raw) + 16)
+    head = (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 300\nHEIGHT 1\n"
+            b"VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 300\nDATA binary_compressed\n")  # fmt: skip
+    (tmp_path / "c.pcd").write_bytes(head + np.array([len(comp), len(raw)], dtype="<u4").tobytes() + comp)
+    assert np.allclose(load_cloud(tmp_path / "c.pcd"), pts)
+    (tmp_path / "b.pcd").write_bytes(head + np.array([len(comp), 10**9], dtype="<u4").tobytes() + comp)
+    with pytest.raises(InputError, match="sizes do not match"):
+        load_cloud(tmp_path / "b.pcd")

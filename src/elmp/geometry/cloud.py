@@ -208,6 +208,12 @@ def _check_declared_size(path: str, suffix: str) -> None:
     if per and n * per > size - off:
         raise InputError(f"the header declares {n} points, more than the file's {size - off} data bytes can hold",
                          source=path)  # fmt: skip
+    if suffix == ".pcd" and not per:  # binary_compressed: two uint32 sizes lead the data
+        with open(path, "rb") as f:
+            f.seek(off)
+            sizes = np.frombuffer(f.read(8), dtype="<u4")
+        if len(sizes) < 2 or int(sizes[0]) > size - off - 8 or int(sizes[1]) != n * row:
+            raise InputError("the compressed data's sizes do not match its header", source=path)
 
 
 def default_radius(points: np.ndarray) -> float:
