@@ -145,6 +145,7 @@ class HybridPlanner(Planner):
 
     def _select(self, p: Problem, r, checker):
         """Mesh-verify the reached rollouts, best first -> (index, verified Trajectory) or (None, best index)."""
+        from elmp.experts.checker import SphereChecker
         from elmp.policy.rollout import sphere_collisions
 
         reached = np.flatnonzero(r.reached)
@@ -155,7 +156,13 @@ class HybridPlanner(Planner):
         if 0 in order:  # the policy's own answer (the clean rollout to the first goal) is judged first
             order.remove(0)
             order.insert(0, 0)
+        cloud = p.scene.cloud
+        margin = None if cloud is None else SphereChecker(p.scene, p.tool, env_margin=cloud.radius)
         for k in order[: self.cfg.max_verified]:
+            # on a cloud, a rollout must also keep one point radius more than the cloud check asks:
+            # a policy grazes surfaces, and a graze shallower than the cloud's gaps is unseen by it
+            if margin is not None and not margin.path_valid(r.configurations[k]):
+                continue
             tr = self._trajectory(p, r.configurations[k], self.cfg.dt)
             tr, _ = verify(p, tr, checker)
             if tr.extras["status"] == PlanStatus.OK.value:
