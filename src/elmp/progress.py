@@ -29,8 +29,8 @@ def progress_bar(label: str, field: str = "info"):
             if self._shown:
                 self.stop()
 
-        def start(self) -> None:  # Recorder / generate-data call start() themselves: wait for a task
-            pass
+        def start(self) -> None:
+            """Recorder and generate-data call start() themselves: the bar is shown by add_task."""
 
         def add_task(self, *a, **kw):
             if not self._shown:
