@@ -48,10 +48,18 @@ def _R(pose) -> np.ndarray:
     return quat_to_matrix_np(pose.quaternion)
 
 
-@pytest.mark.skipif(not SHARED_FORMATS.is_dir(), reason="no shared/ checkout next to the repo")
 @pytest.mark.parametrize("name", [ROBOMETRICS.name, SCENE.name, REQUEST.name, ATTACHED.name])
-def test_fixture_copies_match_shared_files(name):
-    assert (FORMATS / name).read_bytes() == (SHARED_FORMATS / name).read_bytes()
+def test_fixture_copies_are_the_shared_files(name):
+    """The copies carry the SHA-256 of the shared files they were copied from (SHA256SUMS, written
+    beside them): the copy must match it on every checkout, and where the shared/ folder sits next
+    to the repository (the developers' workspace) the shared file must too — a drift either way
+    fails instead of being skipped on a fresh clone."""
+    import hashlib
+
+    sums = dict(line.split()[::-1] for line in (FORMATS / "SHA256SUMS").read_text().splitlines() if line.strip())
+    assert hashlib.sha256((FORMATS / name).read_bytes()).hexdigest() == sums[name]
+    if SHARED_FORMATS.is_dir():
+        assert hashlib.sha256((SHARED_FORMATS / name).read_bytes()).hexdigest() == sums[name], "shared/ changed"
 
 
 # ----------------------------------------------------------------------------- robometrics
