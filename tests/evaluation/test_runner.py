@@ -358,6 +358,9 @@ def test_a_journal_of_another_evaluation_is_refused(files, tmp_path):
     assert str(journal) in str(e.value)
     ev = evaluate_resumable(problems[:1], planner, str(journal), seed=1, restart=True)  # --restart
     assert ev.timing["resumed"] == 0
+    with pytest.raises(InputError, match="integer >= 1"):  # checked before any file is touched
+        evaluate_resumable(problems[:1], planner, str(tmp_path / "none.jsonl"), chunk=0)
+    assert not (tmp_path / "none.jsonl").exists()
 
 
 def test_evaluate_killed_then_rerun_resumes_and_cleans_up(files, tmp_path):

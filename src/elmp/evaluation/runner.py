@@ -238,6 +238,8 @@ def evaluate_resumable(problems, planner, journal: str, seed: int = 0, workers: 
 
     from elmp.evaluation.planners import Planner, _as_problems, get_planner
 
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:  # before any file is touched
+        raise InputError(f"expected an integer >= 1, got {chunk!r}", "chunk")
     problems = _as_problems(problems)
     if not problems:
         raise InputError("no problems to evaluate", "problems")
@@ -255,8 +257,6 @@ def evaluate_resumable(problems, planner, journal: str, seed: int = 0, workers: 
             f.write(dumps(header, indent=None) + "\n")
             f.flush()
             os.fsync(f.fileno())
-    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
-        raise InputError(f"expected an integer >= 1, got {chunk!r}", "chunk")
     todo = [i for i, p in enumerate(problems) if p.id not in done]
     n = len(problems)
     timing: dict = {}
@@ -284,7 +284,7 @@ def evaluate_resumable(problems, planner, journal: str, seed: int = 0, workers: 
     records = [done[p.id][0] for p in problems]
     trajectories = [done[p.id][1] for p in problems]
     m = timing.get("n", 0)
-    timing.update(resumed=n - len(todo), n=m)
+    timing.update(n=m, resumed=n - len(todo))  # n: the problems planned in this run
     for k, num in (("problems_per_s", "wall_s"), ("planning_problems_per_s", "plan_wall_s"),
                    ("checking_problems_per_s", "check_wall_s")):  # fmt: skip
         timing[k] = _rate(m, timing.get(num, 0.0)) if m else None
