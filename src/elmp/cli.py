@@ -19,7 +19,7 @@ EXIT_INPUT = 2
 OUTPUT_FILES = {
     "problems": ("out",), "import-problems": ("out",), "generate-data": ("out",), "train-bc": ("out",),
     "finetune": ("out",), "plan": ("out",), "evaluate": ("json", "records", "trajectories"), "export": ("out",),
-    "depth-cloud": ("out",),
+    "depth-cloud": ("out",), "dagger-problems": ("out",), "merge-data": ("out",),
     "demo": ("json", "html"), "ship": ("out",), "compare": ("json",), "deploy": ("json",), "view": ("html",),
 }  # fmt: skip
 
@@ -171,6 +171,47 @@ def cmd_generate_data(args) -> int:
         f"{args.out}: planned {s.done} new tasks ({s.skipped} already done): {s.succeeded} trajectories, "
         f"rejected: {rej}; {s.wall_s:.1f} s, {s.per_hour:,.0f} trajectories/hour with {args.workers} workers"
     )
+    return 0
+
+
+def cmd_dagger_problems(args) -> int:
+    from collections import Counter
+
+    from elmp.evaluation.planners import get_planner
+    from elmp.evaluation.verify import verify
+    from elmp.problems.io import ProblemSet, save_problems
+    from elmp.training.dagger import expert_problems, relabel_problems
+
+    back = tuple(args.back)
+    if not back or min(back) < 1:
+        raise InputError(f"must be >= 1 waypoints, got {list(back)}", "--back")
+    problems = expert_problems(args.data, args.n, args.seed)
+    planner = get_planner("policy", checkpoint=args.checkpoint, batch_size=args.batch_size, threads=args.threads)
+    t0 = time.perf_counter()
+    with _progress(len(problems), "rolling out") as bar:
+        task = bar.add_task("rollout", total=len(problems), rate="")
+        rollouts = planner.plan_many(problems, seed=args.seed, progress=lambda i: bar.update(task, completed=i))
+    with _progress(len(problems), "verifying") as bar:
+        task = bar.add_task("verify", total=len(problems), rate="")
+        verified = []
+        for i, (p, t) in enumerate(zip(problems, rollouts), 1):
+            verified.append(verify(p, t)[0])
+            bar.update(task, completed=i)
+    statuses = Counter(t.extras["status"] for t in verified)
+    new = relabel_problems(problems, verified, seed=args.seed, back=back, success_fraction=args.success_fraction)
+    save_problems(ProblemSet(new), args.out)
+    shares = ", ".join(f"{k} {v}" for k, v in statuses.most_common())
+    print(f"rolled out {len(problems)} problems of {args.data} ({shares}; {time.perf_counter() - t0:.0f} s); "
+          f"wrote {len(new)} visited states to {args.out} — next: elmp generate-data --problems {args.out} "
+          "--out VISITED.h5")  # fmt: skip
+    return 0
+
+
+def cmd_merge_data(args) -> int:
+    from elmp.data.generate import merge_files
+
+    n_ok, n_rej = merge_files(args.paths, args.out)
+    print(f"wrote {args.out}: {n_ok} trajectories ({n_rej} rejected tasks) from {len(args.paths)} files")
     return 0
 
 
@@ -765,6 +806,37 @@ def build_parser() -> argparse.ArgumentParser:
         help="merge the shards on disk into OUT now (a usable partial dataset) and exit; rerun to resume",
     )
     s.set_defaults(func=cmd_generate_data)
+
+    s = sub.add_parser(
+        "dagger-problems",
+        help="states a policy visits, as problems for the expert (DAgger)",
+        description="Roll a policy out on problems of an expert file, verify each rollout, and write the states "
+        "it reached before it failed (a few waypoints before its first collision; where it hovered when it did not "
+        "reach) as new problems with the same scene, tool, target and goal configuration. Plan them with "
+        "generate-data and join them to the data with merge-data: BC then learns to recover from its own mistakes.",
+    )
+    s.add_argument("--data", required=True, help="the expert file whose problems the policy is rolled out on")
+    s.add_argument("--checkpoint", help="the policy (default: the shipped model)")
+    s.add_argument("--n", type=int, help="roll out on this many of its problems (seeded draw; default all)")
+    s.add_argument("--back", type=int, nargs="+", default=[2, 5], help="take the waypoints this many before the "
+                   "first collision (default 2 5)")  # fmt: skip
+    s.add_argument("--success-fraction", type=float, default=0.25, help="share of successful rollouts that give "
+                   "one state from their first half (default 0.25)")  # fmt: skip
+    s.add_argument("--batch-size", type=int, default=20, help="rollouts per batch")
+    s.add_argument("--threads", type=int, help="torch threads")
+    s.add_argument("--seed", type=int, default=0, help="which problems, and which states of successes")
+    s.add_argument("--out", required=True, help="the problem file to write")
+    s.set_defaults(func=cmd_dagger_problems)
+
+    s = sub.add_parser(
+        "merge-data",
+        help="join expert files into one",
+        description="Join expert HDF5 files (generate-data's) into one file, atomically; task numbers are "
+        "renumbered so that they stay unique.",
+    )
+    s.add_argument("paths", nargs="+", help="expert files, in order")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=cmd_merge_data)
 
     s = sub.add_parser(
         "train-bc",

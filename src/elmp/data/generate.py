@@ -347,6 +347,42 @@ def merge_partial(out: str, cfg: GenerateConfig) -> tuple[int, int]:
         return consolidate(out, attrs)
 
 
+def merge_files(paths: list[str], out: str) -> tuple[int, int]:
+    """Join the expert files ``paths`` into ``out`` (atomically; ``out`` may not be one of them).
+    Task numbers are renumbered (file k's start after file k-1's largest), so ``limit`` subsets
+    take the first files first; every file must have the same waypoints per trajectory."""
+    if len(paths) < 2:
+        raise InputError("give at least two expert files to merge", "paths")
+    if os.path.abspath(out) in {os.path.abspath(p) for p in paths}:
+        raise InputError(f"{out} is one of the inputs; write the merge to a new file", "--out")
+    rows, rejects, configs, shape, base = [], [], [], None, 0
+    for path in paths:
+        if not os.path.isfile(path):
+            raise InputError(f"{path} is not a file", "paths")
+        try:
+            r, j, attrs = read_rows(path)
+        except (OSError, KeyError) as e:
+            raise InputError(f"{path} is not an elmp expert file ({type(e).__name__}: {e})", "paths") from None
+        if attrs.get("format") != FORMAT:
+            raise InputError(f"{path} has format {attrs.get('format')!r}, expected {FORMAT!r}", "paths")
+        for row in r:
+            if shape is None:
+                shape = row["trajectory"].shape
+            elif row["trajectory"].shape != shape:
+                raise InputError(f"{path} has trajectories of shape {row['trajectory'].shape}, the first file "
+                                 f"{shape}", "paths")  # fmt: skip
+        top = max([x["index"] for x in r] + [x["index"] for x in j], default=-1)
+        rows += [{**x, "index": x["index"] + base} for x in r]
+        rejects += [{**x, "index": x["index"] + base} for x in j]
+        configs.append({"path": os.path.abspath(path), "config": attrs.get("config", ""), "offset": base})
+        base += top + 1
+    attrs = {"format": FORMAT, "code_version": code_version(), "config": json.dumps({"merged": configs}),
+             "source": "merged"}  # fmt: skip
+    with writer_lock(out):
+        _write_h5_atomic(out, rows, rejects, attrs)
+    return len(rows), len(rejects)
+
+
 # ----------------------------------------------------------------------------- driver
 
 

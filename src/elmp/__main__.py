@@ -1,0 +1,7 @@
+"""``python -m elmp`` is the ``elmp`` command."""
+
+import sys
+
+from elmp.cli import main
+
+sys.exit(main())
