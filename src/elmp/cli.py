@@ -836,6 +836,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("paths", nargs="+", help="expert files, in order")
     s.add_argument("--out", required=True)
+    s.add_argument("--seed", type=int, default=0, help="unused (a merge is deterministic); accepted for uniformity")
     s.set_defaults(func=cmd_merge_data)
 
     s = sub.add_parser(

@@ -31,10 +31,6 @@ __all__ = ["ExpertDataset", "ROBOT", "SCENE", "TARGET"]
 BANK_VERSION = 1
 
 
-def _cache_dir() -> str:
-    return os.environ.get("ELMP_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "elmp"))
-
-
 class ExpertDataset(torch.utils.data.Dataset):
     def __init__(
         self,
@@ -161,10 +157,12 @@ class ExpertDataset(torch.utils.data.Dataset):
         """Every problem's constants stacked: {field: (K, ...)} tensors, built once and (with
         ``cache``) kept in ``$ELMP_CACHE/banks`` keyed by the file, preset, seed and tool mode.
         Memory: K × (n_scene + n_tool + n_target) × 12 bytes (cpu preset: 27 KB per problem)."""
-        path = os.path.join(_cache_dir(), "banks", f"{self._bank_key()}.npz")
-        if cache and os.path.exists(path):
-            with np.load(path) as z:
-                return {k: torch.from_numpy(z[k]) for k in z.files}
+        from elmp.cache import cache_dir, load_npz, save_npz
+
+        path = os.path.join(cache_dir("banks") if cache else "", f"{self._bank_key()}.npz")
+        cached = load_npz(path) if cache else None
+        if cached is not None:
+            return {k: torch.from_numpy(v) for k, v in cached.items()}
         it = range(self.K)
         if progress:
             from rich.progress import track
@@ -173,8 +171,5 @@ class ExpertDataset(torch.utils.data.Dataset):
         rows = [self.builder.statics(self.problem(k), np.random.default_rng([self.seed, k])) for k in it]
         out = stack_statics(rows)
         if cache:
-            os.makedirs(os.path.dirname(path), exist_ok=True)
-            tmp = f"{path}.{os.getpid()}.tmp.npz"
-            np.savez(tmp, **{k: v.numpy() for k, v in out.items()})
-            os.replace(tmp, path)
+            save_npz(path, {k: v.numpy() for k, v in out.items()})
         return out

@@ -34,13 +34,29 @@ def quat_to_matrix_np(q) -> np.ndarray:
 
 
 def matrix_to_quat_np(R) -> np.ndarray:
-    """(3,3) or (N,3,3) rotation -> wxyz quaternion with w >= 0 (Shepperd's method via scipy)."""
-    from scipy.spatial.transform import Rotation
-
+    """(3,3) or (..., 3,3) rotation -> wxyz quaternion with w >= 0 (Shepperd's method: per matrix,
+    the largest of 4w², 4x², 4y², 4z² is computed from the diagonal and the rest from the
+    off-diagonal sums, so no branch divides by a small number). numpy only: scipy's Rotation
+    gives the same (tested) but costs half a second to import."""
     R = np.asarray(R, dtype=np.float64)
-    xyzw = Rotation.from_matrix(R).as_quat()
-    q = np.concatenate([xyzw[..., 3:], xyzw[..., :3]], axis=-1)
-    return np.where(q[..., :1] < 0, -q, q)
+    m = R.reshape(-1, 3, 3)
+    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)  # Shepperd: the largest picks the case
+    k = np.argmax(cand, axis=1)
+    d21, d02, d10 = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]
+    s21, s02, s10 = m[:, 2, 1] + m[:, 1, 2], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 0] + m[:, 0, 1]
+    r = 2.0 * np.sqrt(np.maximum(1.0 + np.choose(k, [tr, 2 * m[:, 0, 0] - tr, 2 * m[:, 1, 1] - tr,
+                                                      2 * m[:, 2, 2] - tr]), 0.0))  # 4 |largest component|
+    # rows: the quaternion (w, x, y, z) · r for each case of the largest component
+    q = np.choose(k[:, None], [np.stack(c, axis=1) for c in (
+        (r * r / 4, d21, d02, d10),   # w
+        (d21, r * r / 4, s10, s02),   # x
+        (d02, s10, r * r / 4, s21),   # y
+        (d10, s02, s21, r * r / 4),   # z
+    )]) / r[:, None]  # fmt: skip
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q = np.where(q[:, :1] < 0, -q, q)
+    return q.reshape(R.shape[:-2] + (4,))
 
 
 def pose_to_matrix_np(position, quaternion) -> np.ndarray:
@@ -94,7 +110,10 @@ def transform_points_np(T, points) -> np.ndarray:
 
 
 def rotation_angle_between_np(R_a, R_b) -> np.ndarray:
-    """Geodesic angle (rad) between rotations; works batched on (...,3,3)."""
+    """Geodesic angle (rad) between rotations; works batched on (...,3,3). From both the cosine
+    (the trace) and the sine (the skew part) with ``atan2``: accurate to rounding at every angle,
+    where ``arccos`` of the trace alone loses half the digits near 0 (1e-8 rad for equal inputs)."""
     R = np.einsum("...ji,...jk->...ik", R_a, R_b)
     c = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.arccos(np.clip(c, -1.0, 1.0))
+    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    return np.arctan2(0.5 * np.linalg.norm(v, axis=-1), c)

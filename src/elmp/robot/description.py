@@ -131,39 +131,34 @@ def _silence_urdf_parser() -> None:
     core.on_error = lambda message: None
 
 
-def from_urdf(
-    urdf_path: str,
-    *,
-    name: str,
-    joint_names: list[str],
-    lower,
-    upper,
-    velocity_limits,
-    neutral,
-    flange: str,
-    tcp_parent: str,
-    tcp_offset: np.ndarray,
-    tcp_name: str = "tcp",
-    fixed_joint_values: dict[str, float] | None = None,
-    tool_allowed_links: tuple[str, ...] = (),
-    gripper_links: tuple[str, ...] = (),
-    acceleration_limits=None,
-    jerk_limits=None,
-    package_dir: str | None = None,
-) -> RobotDescription:
-    """Compile a serial URDF (with fixed branches, e.g. fingers) into a RobotDescription.
+#: bump when the parse's output changes: cached parses of older versions are not read
+URDF_PARSE_VERSION = 1
 
-    ``joint_names`` are the actuated joints in q order; any other movable joint must appear in
-    ``fixed_joint_values`` (mimic joints included). ``tcp_offset`` (4,4) is T_parent_tcp.
-    ``package://`` mesh paths resolve against ``package_dir`` (default: the URDF's folder).
-    """
+
+def _parsed_urdf(urdf_path: str, joint_names: list[str], fixed_joint_values: dict[str, float],
+                 package_dir: str) -> dict:  # fmt: skip
+    """The frame tree of a URDF as plain lists (JSON), from the cache when this very file (by
+    content) was parsed with the same arguments before: parsing costs the URDF parser's import
+    (~1 s) and the parse, on every process start."""
+    from elmp.cache import cache_dir, digest, load_json, save_json
+
+    with open(urdf_path, "rb") as f:
+        raw = f.read()
+    key = digest(URDF_PARSE_VERSION, raw, os.path.abspath(urdf_path), joint_names, fixed_joint_values, package_dir)
+    path = os.path.join(cache_dir("urdf"), f"{key}.json")
+    d = load_json(path)
+    if d is None:
+        d = _parse_urdf(raw.decode("utf-8"), urdf_path, joint_names, fixed_joint_values, package_dir)
+        save_json(path, d)
+    return d
+
+
+def _parse_urdf(text: str, urdf_path: str, joint_names: list[str], fixed_joint_values: dict[str, float],
+                package_dir: str) -> dict:  # fmt: skip
     from pytorch_kinematics.urdf_parser_py.urdf import URDF
 
     _silence_urdf_parser()
-    with open(urdf_path, encoding="utf-8") as f:
-        urdf = URDF.from_xml_string(f.read())
-    package_dir = package_dir or os.path.dirname(urdf_path)
-    fixed_joint_values = dict(fixed_joint_values or {})
+    urdf = URDF.from_xml_string(text)
 
     children: dict[str, list] = {}
     child_links = set()
@@ -211,12 +206,11 @@ def from_urdf(
                     )
             add(j.child, pi, T, jt, ax / max(np.linalg.norm(ax), 1e-12), ji, fv)
             stack.append(j.child)
-    add(tcp_name, names.index(tcp_parent), np.asarray(tcp_offset, dtype=np.float64), FIXED, np.zeros(3), -1, 0.0)
     missing = [n for n in joint_names if n not in [j.name for j in urdf.joints]]
     if missing:
         raise InputError(f"URDF has no joints {missing}", "robot.joint_names", urdf_path)
 
-    meshes: dict[str, list[CollisionMesh]] = {}
+    meshes: dict[str, list] = {}
     for link in urdf.links:
         for c in link.collisions:
             g = c.geometry
@@ -232,7 +226,56 @@ def from_urdf(
                 T[:3, :3] = rpy_to_matrix_np(*(c.origin.rpy or [0, 0, 0]))
                 T[:3, 3] = c.origin.xyz or [0, 0, 0]
             scale = tuple(g.scale) if getattr(g, "scale", None) else (1.0, 1.0, 1.0)
-            meshes.setdefault(link.name, []).append(CollisionMesh(path, T, scale))
+            meshes.setdefault(link.name, []).append([path, T.tolist(), list(scale)])
+
+    return {"names": names, "parent": parent, "origin": [T.tolist() for T in origin], "jtype": jtype,
+            "axis": [a.tolist() for a in axis], "jidx": jidx, "fval": fval, "meshes": meshes}  # fmt: skip
+
+
+def from_urdf(
+    urdf_path: str,
+    *,
+    name: str,
+    joint_names: list[str],
+    lower,
+    upper,
+    velocity_limits,
+    neutral,
+    flange: str,
+    tcp_parent: str,
+    tcp_offset: np.ndarray,
+    tcp_name: str = "tcp",
+    fixed_joint_values: dict[str, float] | None = None,
+    tool_allowed_links: tuple[str, ...] = (),
+    gripper_links: tuple[str, ...] = (),
+    acceleration_limits=None,
+    jerk_limits=None,
+    package_dir: str | None = None,
+) -> RobotDescription:
+    """Compile a serial URDF (with fixed branches, e.g. fingers) into a RobotDescription.
+
+    ``joint_names`` are the actuated joints in q order; any other movable joint must appear in
+    ``fixed_joint_values`` (mimic joints included). ``tcp_offset`` (4,4) is T_parent_tcp.
+    ``package://`` mesh paths resolve against ``package_dir`` (default: the URDF's folder).
+    """
+    package_dir = package_dir or os.path.dirname(urdf_path)
+    fixed_joint_values = {k: float(v) for k, v in (fixed_joint_values or {}).items()}
+    d = _parsed_urdf(urdf_path, list(joint_names), fixed_joint_values, package_dir)
+    names, parent, jtype, jidx, fval = d["names"], d["parent"], d["jtype"], d["jidx"], d["fval"]
+    origin = [np.asarray(T, dtype=np.float64) for T in d["origin"]]
+    axis = [np.asarray(a, dtype=np.float64) for a in d["axis"]]
+    if tcp_parent not in names:
+        raise InputError(f"URDF has no link {tcp_parent!r} (the TCP's parent)", "robot.tcp_parent", urdf_path)
+    names, parent, jtype, jidx, fval = list(names), list(parent), list(jtype), list(jidx), list(fval)
+    names.append(tcp_name)
+    parent.append(names.index(tcp_parent))
+    origin.append(np.asarray(tcp_offset, dtype=np.float64))
+    jtype.append(FIXED)
+    axis.append(np.zeros(3))
+    jidx.append(-1)
+    fval.append(0.0)
+    meshes = {link: [CollisionMesh(path, np.asarray(T, dtype=np.float64), tuple(scale)) for path, T, scale in parts]
+              for link, parts in d["meshes"].items()}  # fmt: skip
 
     origin_arr = np.stack(origin)
     axis_arr = np.stack(axis)

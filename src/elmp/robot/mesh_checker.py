@@ -66,9 +66,13 @@ class CollisionReport:
         return not (self.env or self.self)
 
 
+#: bump when :meth:`MeshCollisionChecker._self_pairs` changes
+SELF_PAIRS_VERSION = 1
+
+
 class MeshCollisionChecker:
     def __init__(self, robot: RobotDescription | None = None, n_pair_samples: int = 1000, seed: int = 0):
-        from elmp.robot.spheres import load_link_mesh
+        from elmp.robot.spheres import link_hulls
 
         coal = _coal()
         self.robot = robot or panda()
@@ -76,26 +80,43 @@ class MeshCollisionChecker:
         self.links = self.robot.collision_links
         self.frame_idx = np.array([self.robot.frame_index(n) for n in self.links])
         self.hulls, self.hull_centre, self.hull_radius, self.hull_planes = [], [], [], []
+        hulls = link_hulls(self.robot)
         for name in self.links:
-            hull = load_link_mesh(self.robot, name).convex_hull
+            V, F, N = hulls[name]
             pts = coal.StdVec_Vec3s()
-            pts.extend([np.asarray(v, dtype=np.float64) for v in hull.vertices])
+            pts.extend(list(V))
             self.hulls.append(coal.Convex.convexHull(pts, False, ""))
-            c = hull.bounds.mean(axis=0)
+            c = 0.5 * (V.min(axis=0) + V.max(axis=0))
             self.hull_centre.append(c)
-            self.hull_radius.append(float(np.linalg.norm(hull.vertices - c, axis=1).max()))
+            self.hull_radius.append(float(np.linalg.norm(V - c, axis=1).max()))
             # the hull as half-spaces n·x <= d (for the point-cloud check)
-            n = np.asarray(hull.face_normals, dtype=np.float64)
-            self.hull_planes.append((n, np.einsum("fi,fi->f", n, hull.vertices[hull.faces[:, 0]])))
+            self.hull_planes.append((N, np.einsum("fi,fi->f", N, V[F[:, 0]])))
         self.hull_centre = np.asarray(self.hull_centre)
         self.hull_radius = np.asarray(self.hull_radius)
         self.tool_links = [i for i, n in enumerate(self.links) if n not in self.robot.tool_allowed_links]
         # the fixed base (panda_link0) is not checked against the scene, only for self-collision
         self.static_links = [i for i, n in enumerate(self.links) if n in self.robot.static_links]
         self._req = coal.CollisionRequest()
-        self.self_pairs = self._self_pairs(n_pair_samples, seed)
+        self.self_pairs = self._cached_self_pairs(n_pair_samples, seed)
 
     # --------------------------------------------------------------------------- setup
+    def _cached_self_pairs(self, n: int, seed: int) -> list[tuple[int, int]]:
+        """:meth:`_self_pairs`, cached on disk keyed by everything it depends on (the hulls'
+        meshes, the kinematics, the limits, ``n``, ``seed``): 45,000 hull collisions otherwise."""
+        from elmp.cache import cache_dir, digest, load_json, save_json
+        from elmp.robot.spheres import _mesh_hash
+
+        r = self.robot
+        key = digest(SELF_PAIRS_VERSION, _mesh_hash(r), list(self.links), r.origin, r.axis, list(r.parent),
+                     list(r.joint_type), list(r.joint_index), list(r.fixed_value), r.lower, r.upper, r.neutral,
+                     [[r.adjacent(a, b) for b in self.links] for a in self.links], n, seed)  # fmt: skip
+        path = f"{cache_dir()}/self-pairs-{r.name}-{key}.json"
+        pairs = load_json(path)
+        if pairs is None:
+            pairs = self._self_pairs(n, seed)
+            save_json(path, [list(p) for p in pairs])
+        return [(int(a), int(b)) for a, b in pairs]
+
     def _self_pairs(self, n: int, seed: int) -> list[tuple[int, int]]:
         cand = [
             (a, b)

@@ -24,6 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from elmp.cache import cache_dir, load_json, save_json
 from elmp.robot.description import RobotDescription
 
 FIT_VERSION = 2
@@ -40,12 +41,6 @@ class FitParams:
     seed: int = 0
 
 
-def cache_dir() -> str:
-    d = os.environ.get("ELMP_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "elmp")
-    os.makedirs(d, exist_ok=True)
-    return d
-
-
 def load_link_mesh(robot: RobotDescription, link: str):
     """All collision meshes of ``link`` merged into one trimesh, in the link frame."""
     import trimesh
@@ -59,6 +54,31 @@ def load_link_mesh(robot: RobotDescription, link: str):
     m = trimesh.util.concatenate(parts)
     m.merge_vertices()
     return m
+
+
+#: bump when what :func:`link_hulls` stores changes
+HULL_VERSION = 1
+
+
+@lru_cache(maxsize=4)
+def link_hulls(robot: RobotDescription) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Each collision link's convex hull in its link frame: ``{link: (vertices (V,3), faces
+    (F,3) int, outward unit face normals (F,3))}``, from trimesh, cached on disk keyed by the mesh
+    files' content (loading and hulling the meshes is most of a checker's start-up)."""
+    from elmp.cache import digest, load_npz, save_npz
+
+    links = list(robot.collision_links)
+    path = os.path.join(cache_dir(), f"hulls-{robot.name}-{digest(HULL_VERSION, _mesh_hash(robot), links)}.npz")
+    z = load_npz(path)
+    if z is None:
+        z = {}
+        for i, name in enumerate(links):
+            hull = load_link_mesh(robot, name).convex_hull
+            z[f"v{i}"] = np.asarray(hull.vertices, dtype=np.float64)
+            z[f"f{i}"] = np.asarray(hull.faces, dtype=np.int64)
+            z[f"n{i}"] = np.asarray(hull.face_normals, dtype=np.float64)
+        save_npz(path, z)
+    return {name: (z[f"v{i}"], z[f"f{i}"], z[f"n{i}"]) for i, name in enumerate(links)}
 
 
 def _hull_planes(hull) -> tuple[np.ndarray, np.ndarray]:
@@ -301,12 +321,9 @@ def sphere_model(robot: RobotDescription, params: FitParams = FitParams()) -> Sp
         json.dumps([FIT_VERSION, _mesh_hash(robot), robot.name, params.__dict__], sort_keys=True).encode()
     ).hexdigest()[:20]
     path = os.path.join(cache_dir(), f"spheres-{robot.name}-{key}.json")
-    if os.path.exists(path):
-        with open(path, encoding="utf-8") as f:
-            return _from_json(json.load(f))
+    cached = load_json(path)
+    if cached is not None:
+        return _from_json(cached)
     model = build_sphere_model(robot, params)
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(_to_json(model), f)
-    os.replace(tmp, path)
+    save_json(path, _to_json(model))
     return model
