@@ -111,3 +111,13 @@ def test_dagger_cli_end_to_end(generated, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "elmp", "dagger-problems", "--data", str(out), "--back", "0",
                           "--out", str(vis)], capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and "--back" in bad.stderr
+
+
+def test_derived_ids_keep_their_seed_so_held_out_states_are_refused():
+    from elmp.problems.seeds import check_training_ids, seed_of
+
+    assert seed_of("cubby-9001-000004~w12") == 9001 and seed_of("cubby-100-000004~w3") == 100
+    assert seed_of("cubby-100-000004~x3") is None  # only the DAgger suffix
+    check_training_ids(["cubby-100-000004~w3"])
+    with pytest.raises(InputError, match="reserved evaluation seeds"):
+        check_training_ids(["tabletop-100-000000", "cubby-9001-000004~w12"])

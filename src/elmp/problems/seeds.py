@@ -1,7 +1,8 @@
 """Reserved problem-seed ranges: what training may sample, and what only evaluation may.
 
 Sampled problem ids are ``{env}-{seed}-{index:06d}`` (``elmp.problems.sampling``), so the seed of
-any sampled problem is known from its id and the split can be enforced wherever problems enter:
+any sampled problem is known from its id (also of a problem derived from it: ``{id}~w{k}``, a state
+the policy visited on it) and the split can be enforced wherever problems enter:
 
 - expert data / BC training: seeds below 8000;
 - validation during training: 8000–8999;
@@ -20,7 +21,8 @@ from elmp.errors import InputError
 VALIDATION = range(8000, 9000)
 HELDOUT = range(9000, 10_000)
 APG_BASE = 20_000
-_ID = re.compile(r"^(?P<env>[a-z_]+)-(?P<seed>\d+)-(?P<index>\d+)$")
+#: a derived problem keeps its source's id and seed: ``~w<k>`` is a DAgger state (elmp.training.dagger)
+_ID = re.compile(r"^(?P<env>[a-z_]+)-(?P<seed>\d+)-(?P<index>\d+)(?:~w\d+)?$")
 
 
 def seed_of(problem_id: str) -> int | None:
