@@ -51,8 +51,8 @@ def compare(args) -> None:
     from elmp.geometry.sdf import pack_scenes
     from elmp.policy.networks import Policy, build_network
     from elmp.policy.observation import ObservationBuilder, stack_statics
+    from elmp.policy.presets import get_preset
     from elmp.policy.rollout import target_matrices
-    from elmp.presets import get_preset
     from elmp.problems.sampling import sample_problems
     from elmp.robot.model import robot_model
     from elmp.training.apg import APGLossWeights, apg_rollout
@@ -177,7 +177,7 @@ def detail(args):
     from elmp.policy.networks import PolicyNet, ball_query_cost, count_parameters, flops_per_step
     from elmp.policy.observation import ObservationBuilder, stack_statics
     from elmp.policy.pointnet2 import farthest_point_sample
-    from elmp.presets import get_preset
+    from elmp.policy.presets import get_preset
     from elmp.problems.sampling import sample_problems
     from elmp.robot.model import RobotModel
     from elmp.training.losses import bc_loss

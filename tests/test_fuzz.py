@@ -190,7 +190,7 @@ def test_moveit_files(tmp_path, data):
 def checkpoint_bytes(tmp_path_factory):
     from elmp.policy.checkpoint import fresh_checkpoint, save_checkpoint
 
-    tiny = __import__("elmp.presets", fromlist=["get_preset"]).get_preset("tiny")
+    tiny = __import__("elmp.policy.presets", fromlist=["get_preset"]).get_preset("tiny")
     path = tmp_path_factory.mktemp("ck") / "c.pt"
     save_checkpoint(str(path), fresh_checkpoint(tiny.network("elmp"), tiny.observation))
     return path.read_bytes()

@@ -17,13 +17,14 @@ from elmp.types import Pose, Problem, Scene, Trajectory
 
 def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0, **options) -> list[Trajectory]:
     """Plan ``problems`` (Problems or a ProblemSet) with ``planner`` (a name of
-    :data:`elmp.evaluation.planners.PLANNER_NAMES`; ``checkpoint`` the model of ``hybrid`` and
+    :data:`elmp.evaluation.registry.PLANNER_NAMES`; ``checkpoint`` the model of ``hybrid`` and
     ``policy``) -> one verified :class:`~elmp.types.Trajectory` per problem, in order: its
     ``extras["success"]`` / ``status`` are the mesh checker's verdict, and it is timed
     (``time_from_start``, ``velocities``, ``accelerations``, :mod:`elmp.timing`). ``options`` are the
     planner's (e.g. ``time_limit``, ``workers``). An infeasible problem gets its status; it never
     stops the others."""
-    from elmp.evaluation.planners import _as_problems, get_planner
+    from elmp.evaluation.planners import _as_problems
+    from elmp.evaluation.registry import get_planner
 
     problems = _as_problems(problems)
     p = get_planner(planner, checkpoint=checkpoint, **options)

@@ -177,7 +177,7 @@ def cmd_generate_data(args) -> int:
 def cmd_dagger_problems(args) -> int:
     from collections import Counter
 
-    from elmp.evaluation.planners import get_planner
+    from elmp.evaluation.registry import get_planner
     from elmp.evaluation.verify import verify
     from elmp.problems.io import ProblemSet, save_problems
     from elmp.training.dagger import expert_problems, relabel_problems
@@ -363,8 +363,8 @@ _PLANNER_FLAGS = {"--workers": "workers", "--time-limit": "time_limit", "--batch
 
 def _eval_planner(args):
     """The planner of ``plan`` / ``evaluate`` from --planner / --checkpoint and their options
-    (:data:`elmp.evaluation.planners.REGISTRY` says which planner takes which option)."""
-    from elmp.evaluation.planners import DEFAULT_PLANNER, PLANNER_NAMES, REGISTRY, get_planner
+    (:data:`elmp.evaluation.registry.REGISTRY` says which planner takes which option)."""
+    from elmp.evaluation.registry import DEFAULT_PLANNER, PLANNER_NAMES, REGISTRY, get_planner
 
     name = args.planner or DEFAULT_PLANNER
     if name not in REGISTRY:
@@ -722,7 +722,7 @@ def cmd_deploy(args) -> int:
 
 
 def _add_planner_options(s) -> None:
-    from elmp.evaluation.planners import DEFAULT_PLANNER, REGISTRY
+    from elmp.evaluation.registry import DEFAULT_PLANNER, REGISTRY
 
     g = s.add_argument_group("planner")
     names = "; ".join(f"{e.name}: {e.help}" for e in REGISTRY.values())
@@ -744,7 +744,7 @@ def _add_planner_options(s) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from elmp.config_args import add_config_flags
-    from elmp.policy.kinds import KINDS
+    from elmp.policy.config import KINDS
     from elmp.training.config import AMP_MODES, TARGET_FORMS, APGConfig, APGLossWeights, BCConfig
 
     p = argparse.ArgumentParser(prog="elmp", description="Tool-aware neural motion planning for robot arms.")

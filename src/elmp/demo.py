@@ -81,7 +81,7 @@ def run_demo(
     ``policy`` (the model alone, ``max_steps`` per rollout). ``html``: the page to write, None
     for none. ``progress(stage, done, total)`` as in :func:`elmp.evaluation.runner.evaluate`."""
     from elmp.checkpoints import default_checkpoint
-    from elmp.evaluation.planners import get_planner
+    from elmp.evaluation.registry import get_planner
     from elmp.evaluation.runner import evaluate, metrics_document
 
     if planner not in ("hybrid", "policy"):

@@ -8,7 +8,7 @@ import torch
 from elmp.checkpoints import default_checkpoint, describe, shipped_path
 from elmp.errors import InputError
 from elmp.policy.checkpoint import fresh_checkpoint, lineage, load_checkpoint, policy_from_checkpoint, ship_checkpoint
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 
 
 def test_the_default_model_ships_and_restores():

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from elmp.data.dataset import ROBOT, SCENE, TARGET, ExpertDataset
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 
 
 @pytest.fixture(scope="module")

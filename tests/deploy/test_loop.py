@@ -33,7 +33,7 @@ from elmp.geometry.primitives import Box, Sphere
 from elmp.geometry.transforms import matrix_to_quat_np
 from elmp.policy.checkpoint import fresh_checkpoint
 from elmp.policy.networks import Policy
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 from elmp.tools.tool import Tool
 from elmp.types import Problem
 

@@ -14,7 +14,7 @@ from elmp.cli import main
 from elmp.evaluation.hybrid import HybridConfig, HybridPlanner
 from elmp.policy.checkpoint import fresh_checkpoint, save_checkpoint
 from elmp.policy.networks import Policy
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 from elmp.problems.io import save_problems
 
 TINY = get_preset("tiny")
@@ -149,7 +149,7 @@ def test_a_goal_near_contact_is_reached_through_a_pre_goal(ckpt, h):
     [tr] = scripted(ckpt, n_rollouts=1, refine=False).plan_many([p])
     assert tr.extras["status"] == "ok" and tr.extras["stage"] == "fallback" and tr.extras["approach"]
     # RRTConnect alone takes the same way (it refused such goals as goal_invalid)
-    from elmp.evaluation.planners import get_planner
+    from elmp.evaluation.registry import get_planner
     from elmp.evaluation.verify import verify
 
     [tr] = get_planner("rrtconnect").plan_many([p])

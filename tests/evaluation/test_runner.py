@@ -12,11 +12,12 @@ import torch
 from elmp.cli import main
 from elmp.errors import InputError
 from elmp.evaluation.metrics import METRIC_KEYS, RATE_KEYS, aggregate
-from elmp.evaluation.planners import PLANNER_NAMES, OMPLPlanner, Planner, PolicyPlanner, get_planner, task_seed
+from elmp.evaluation.planners import OMPLPlanner, Planner, PolicyPlanner, task_seed
+from elmp.evaluation.registry import PLANNER_NAMES, get_planner
 from elmp.evaluation.runner import evaluate, read_records, record_for
 from elmp.policy.checkpoint import fresh_checkpoint, save_checkpoint
-from elmp.policy.networks import NetworkConfig, SAConfig
-from elmp.presets import ObservationPreset
+from elmp.policy.config import NetworkConfig, SAConfig
+from elmp.policy.presets import ObservationPreset
 from elmp.problems.io import load_problems, save_problems
 from elmp.viz.scene_data import load_trajectories
 

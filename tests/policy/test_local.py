@@ -10,7 +10,7 @@ import torch
 from elmp.policy.local import flat_gather, nearest_points, nearest_tokens, token_cells, widen_state
 from elmp.policy.networks import NetworkConfig, Policy, build_network
 from elmp.policy.observation import ObservationBuilder, stack_statics
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 from elmp.problems.sampling import sample_problems
 
 TINY = get_preset("tiny")

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from elmp.policy.networks import POINTNET_KINDS, NetworkConfig, PolicyNet, count_parameters, flops_per_step
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 
 GOLDEN = Path(__file__).parents[1] / "fixtures" / "golden_policy.json"
 

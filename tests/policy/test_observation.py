@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from elmp.policy.observation import ROBOT, SCENE, TARGET, ObservationBuilder, fps_order, rank_interleave, stack_statics
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 
 
 @pytest.fixture(scope="module")

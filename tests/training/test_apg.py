@@ -8,7 +8,7 @@ import torch
 
 from elmp.errors import InputError
 from elmp.policy.checkpoint import fresh_checkpoint, load_checkpoint, policy_from_checkpoint
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 from elmp.training.apg import APGConfig, APGLossWeights, apg_rollout, train_apg
 
 TINY_OBS = get_preset("tiny").observation

@@ -142,7 +142,7 @@ def test_ddp_two_ranks_hold_identical_weights(generated, tmp_path):
     assert ck["step"] == 3 and ck["data"]["trajectories"] >= 5
     torch.manual_seed(0)  # train_bc's init under seed 0: training moved the weights
     from elmp.policy.networks import PolicyNet
-    from elmp.presets import get_preset
+    from elmp.policy.presets import get_preset
 
     p = get_preset("cpu")
     init = PolicyNet(p.network("elmp"), (p.observation.n_robot, p.observation.n_scene, p.observation.n_target))

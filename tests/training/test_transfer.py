@@ -8,7 +8,7 @@ import os
 import pytest
 
 from elmp.policy.checkpoint import fresh_checkpoint, load_checkpoint
-from elmp.presets import get_preset
+from elmp.policy.presets import get_preset
 from elmp.training.transfer import TransferConfig, run_transfer, stream_problems
 
 

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from elmp.policy.observation import ROBOT, SCENE, TARGET, ObservationBuilder, Statics, stack_statics
-from elmp.presets import ObservationPreset, get_preset
+from elmp.policy.presets import ObservationPreset, get_preset
 
 __all__ = ["ExpertDataset", "ROBOT", "SCENE", "TARGET"]
 BANK_VERSION = 1

@@ -601,107 +601,14 @@ class PolicyPlanner(Planner):
         return out
 
 
-# --------------------------------------------------------------------------- registry
-@dataclasses.dataclass(frozen=True)
-class PlannerEntry:
-    """One planner name: how to build it, which options it takes, whether it is learned (takes
-    a checkpoint), and one line of help (the CLI's ``--planner`` help is made from these)."""
-
-    name: str
-    factory: Callable[..., Planner]
-    options: tuple[str, ...]
-    learned: bool
-    help: str
-
-
-def _hybrid(checkpoint=None, **kw) -> Planner:
-    from elmp.evaluation.hybrid import HybridPlanner
-
-    return HybridPlanner(checkpoint, **kw)
-
-
-def _policy(checkpoint=None, **kw) -> Planner:
-    if checkpoint is None:
-        from elmp.checkpoints import default_checkpoint
-
-        checkpoint = default_checkpoint()
-    return PolicyPlanner(checkpoint, **kw)
-
-
-REGISTRY: dict[str, PlannerEntry] = {
-    e.name: e
-    for e in (
-        PlannerEntry("hybrid", _hybrid, ("cfg", "workers", "threads", "time_limit", "device", "name"), True,
-                     "the policy proposes, verification selects, the optimizer refines, RRTConnect finishes"),
-        PlannerEntry("policy", _policy, ("batch_size", "max_steps", "device", "threads", "warmup", "name"), True,
-                     "the learned policy alone, in closed loop"),
-        *(PlannerEntry(n, lambda n=n, **kw: OMPLPlanner(n, **kw), ("time_limit", "workers"), False,
-                       f"OMPL {n} in worker processes") for n in OMPL_NAMES),
-        PlannerEntry("optimizer", lambda **kw: BaselinePlanner("optimizer", **kw), ("cfg", "workers", "time_limit"),
-                     False, "batched trajectory optimisation"),
-        PlannerEntry("mpc", lambda **kw: BaselinePlanner("mpc", **kw), ("cfg", "workers"), False,
-                     "one-step-lookahead MPC"),
-    )
-}  # fmt: skip
-PLANNER_NAMES = tuple(REGISTRY)
-DEFAULT_PLANNER = "hybrid"
-
-
-def get_planner(name: str | None = None, checkpoint=None, **options) -> Planner:
-    """The planner called ``name`` (default ``hybrid``) from :data:`REGISTRY`.
-
-    Parameters
-    ----------
-    name : str, optional
-        One of :data:`PLANNER_NAMES`, or a checkpoint path (a ``.pt`` name or an existing file),
-        which means ``policy`` with that checkpoint. None: ``policy`` when a checkpoint is given,
-        else ``hybrid``.
-    checkpoint : str or dict, optional
-        The model of a learned planner (``hybrid``, ``policy``); default the one shipped in
-        :mod:`elmp.checkpoints`.
-    **options
-        The planner's options (:attr:`PlannerEntry.options`); options that are None are ignored.
-
-    Raises
-    ------
-    InputError
-        Unknown name (field ``planner``), a checkpoint for a classical planner, a missing or
-        unreadable checkpoint (field ``checkpoint``), an option the planner does not take (named).
-    """
-    if name is not None and name not in REGISTRY:
-        if name.endswith(".pt") or os.path.isfile(name):
-            if checkpoint is not None:
-                raise InputError("give a planner name or a checkpoint, not both", "planner")
-            checkpoint, name = name, "policy"
-        else:
-            raise InputError(
-                f"unknown planner {name!r}; known: {', '.join(PLANNER_NAMES)}, or a checkpoint file", "planner"
-            )
-    if name is None:
-        name = "policy" if checkpoint is not None else DEFAULT_PLANNER
-    entry = REGISTRY[name]
-    if checkpoint is not None and not entry.learned:
-        raise InputError(f"{name} is a classical planner: it takes no checkpoint", "planner")
-    opts = {k: v for k, v in options.items() if v is not None}
-    unknown = sorted(set(opts) - set(entry.options))
-    if unknown:
-        raise InputError(f"option(s) {unknown} do not apply to {name}", unknown[0])
-    return entry.factory(checkpoint=checkpoint, **opts) if entry.learned else entry.factory(**opts)
-
-
 __all__ = [
     "BASELINE_NAMES",
-    "DEFAULT_PLANNER",
-    "REGISTRY",
-    "PlannerEntry",
     "OMPL_NAMES",
     "OMPL_TIME_LIMITS",
-    "PLANNER_NAMES",
     "BaselinePlanner",
     "OMPLPlanner",
     "Planner",
     "PolicyPlanner",
-    "get_planner",
     "no_trajectory",
     "run_in_workers",
     "task_seed",

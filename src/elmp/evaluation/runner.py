@@ -111,7 +111,7 @@ def evaluate(
     problems : sequence of Problem or ProblemSet
     planner : Planner or str
         A :class:`~elmp.evaluation.planners.Planner`, or a name / checkpoint path for
-        :func:`~elmp.evaluation.planners.get_planner`.
+        :func:`~elmp.evaluation.registry.get_planner`.
     seed : int
         Run seed (problem i is planned with ``task_seed(seed, i)``).
     workers : int, optional
@@ -131,7 +131,8 @@ def evaluate(
     -------
     Evaluation
     """
-    from elmp.evaluation.planners import Planner, _as_problems, get_planner
+    from elmp.evaluation.planners import Planner, _as_problems
+    from elmp.evaluation.registry import get_planner
 
     if check_threads is not None and (
         isinstance(check_threads, bool) or not isinstance(check_threads, int) or check_threads < 1
@@ -236,7 +237,8 @@ def evaluate_resumable(problems, planner, journal: str, seed: int = 0, workers: 
     removes it once its outputs are written)."""
     import os
 
-    from elmp.evaluation.planners import Planner, _as_problems, get_planner
+    from elmp.evaluation.planners import Planner, _as_problems
+    from elmp.evaluation.registry import get_planner
 
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:  # before any file is touched
         raise InputError(f"expected an integer >= 1, got {chunk!r}", "chunk")

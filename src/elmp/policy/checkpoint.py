@@ -44,7 +44,7 @@ STAGES = ("init", "bc", "apg")
 @dataclass
 class Checkpoint:
     """One checkpoint, typed. ``network`` / ``observation`` are kept as the dicts of
-    :class:`elmp.policy.networks.NetworkConfig` / :class:`elmp.presets.ObservationPreset`
+    :class:`elmp.policy.networks.NetworkConfig` / :class:`elmp.policy.presets.ObservationPreset`
     (what is on disk); :meth:`from_dict` validates them by building the configs."""
 
     stage: str
@@ -74,8 +74,8 @@ class Checkpoint:
     def from_dict(cls, d: dict, where: str = "checkpoint") -> Checkpoint:
         """Validate a loaded dict: its format, stage, network and observation configs, and the
         normalisation's length against the network's joints. Errors name ``where``."""
-        from elmp.policy.networks import NetworkConfig
-        from elmp.presets import ObservationPreset
+        from elmp.policy.config import NetworkConfig
+        from elmp.policy.presets import ObservationPreset
 
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             fmt = d.get("format") if isinstance(d, dict) else type(d).__name__
@@ -99,7 +99,7 @@ class Checkpoint:
         return cls(**kw)
 
     def network_config(self):
-        from elmp.policy.networks import NetworkConfig
+        from elmp.policy.config import NetworkConfig
 
         return NetworkConfig.from_dict(self.network)
 
@@ -108,7 +108,7 @@ class Checkpoint:
         normalising q with the recorded joint limits."""
         from elmp.policy.networks import Policy, build_network
         from elmp.policy.observation import ObservationBuilder
-        from elmp.presets import ObservationPreset
+        from elmp.policy.presets import ObservationPreset
         from elmp.robot.description import get_robot
         from elmp.robot.model import RobotModel
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from elmp.presets import ObservationPreset
+from elmp.policy.presets import ObservationPreset
 from elmp.tools.tool import MAX_TOOL_SPHERES
 
 ROBOT, SCENE, TARGET = 0, 1, 2

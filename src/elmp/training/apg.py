@@ -229,8 +229,8 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     from elmp.geometry.sdf import pack_scenes
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, policy_from_checkpoint
     from elmp.policy.observation import stack_statics
+    from elmp.policy.presets import get_preset
     from elmp.policy.rollout import target_matrices
-    from elmp.presets import get_preset
     from elmp.training.bc import amp_context, validate, validation_problems
     from elmp.training.distributed import average_gradients, data_parallel, setup
     from elmp.training.recorder import Recorder

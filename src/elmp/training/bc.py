@@ -104,7 +104,7 @@ def train_bc(cfg: BCConfig) -> dict:
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
     from elmp.policy.local import widen_state
     from elmp.policy.networks import NetworkConfig, Policy, build_network, set_action_scale
-    from elmp.presets import get_preset
+    from elmp.policy.presets import get_preset
     from elmp.robot.model import RobotModel
     from elmp.training.distributed import EpochSampler, average_gradients, data_parallel, setup
     from elmp.training.losses import bc_loss

@@ -59,7 +59,7 @@ class BCConfig:
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
-        from elmp.policy.kinds import KINDS
+        from elmp.policy.config import KINDS
 
         if self.kind not in KINDS:
             raise InputError(f"kind {self.kind!r}; known: {KINDS}", "kind")

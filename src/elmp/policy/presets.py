@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from elmp.errors import InputError
-from elmp.policy.networks import NetworkConfig, SAConfig
+from elmp.policy.config import NetworkConfig, SAConfig
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,61 @@
+"""What a policy network is, without torch: its kinds and its sizes (:class:`NetworkConfig`).
+The command line's parser, the presets and the checkpoint format read these; the modules that
+build the networks (:mod:`elmp.policy.networks`, :mod:`elmp.policy.local`) import them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+POINTNET_KINDS = ("elmp", "mpinets", "bbox")  # PolicyNet: PointNet++ over the whole cloud per step
+KINDS = (*POINTNET_KINDS, "local")  # local: elmp.policy.local.LocalPolicyNet
+
+
+@dataclass(frozen=True)
+class SAConfig:
+    n_centres: int
+    radius: float
+    k: int
+    channels: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Sizes of one policy network (see the presets in :mod:`elmp.policy.presets`)."""
+
+    kind: str = "elmp"
+    sa1: SAConfig = SAConfig(512, 0.05, 128, (64, 64, 64))
+    sa2: SAConfig = SAConfig(128, 0.3, 128, (128, 128, 256))
+    sa3: tuple[int, ...] = (512, 512, 1024)
+    q_encoder: tuple[int, ...] = (32, 64, 128, 128, 64)
+    pose_encoder: tuple[int, ...] = (64, 64)
+    tool_encoder: tuple[int, ...] = (32, 64)
+    decoder: tuple[int, ...] = (4096, 2048, 2048)
+    dof: int = 7
+    goal_q: bool = False  # condition on the goal configuration too (see the module docstring)
+    # kind "local" only (elmp.policy.local): scene tokens once per problem, FK keypoints per step
+    n_tokens: int = 256  # scene tokens: the first n_tokens scene points (FPS order) as centres
+    token_radius: float = 0.08
+    token_k: int = 16
+    token_channels: tuple[int, ...] = (32, 64)
+    neighbours: int = 4  # tokens each keypoint gathers
+    kp_hidden: int = 64
+    kp_out: int = 16
+    n_tool_keypoints: int = 16
+    exact_clearance: bool = False  # also the nearest raw scene point of each keypoint (elmp.policy.local)
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> NetworkConfig:
+        d = dict(d)
+        for k in ("sa1", "sa2"):
+            if isinstance(d.get(k), dict):
+                s = dict(d[k])
+                d[k] = SAConfig(int(s["n_centres"]), float(s["radius"]), int(s["k"]), tuple(s["channels"]))
+        for k in ("sa3", "q_encoder", "pose_encoder", "tool_encoder", "decoder", "token_channels"):
+            if k in d:
+                d[k] = tuple(d[k])
+        return cls(**d)
