@@ -113,3 +113,25 @@ def test_collision_free_goals_fall_back_to_dls(model, random_q):
     assert source == "dls" and len(goals) >= 1
     pos, rot = tcp_pose_errors(model, goals, T)
     assert pos.max() < 0.002 and rot.max() < 3.0
+
+
+def test_analytic_ik_is_a_per_robot_hook(robot):
+    """The Panda names its solver; a robot without one gets no analytic solutions (and the goal
+    search falls back to damped least squares), an unknown name is an error naming the field."""
+    import dataclasses
+
+    import pytest
+
+    from elmp.errors import InputError
+    from elmp.robot.ik import analytic_ik, free_joint_samples, panda_ik
+
+    assert (robot.analytic_ik, robot.ik_free_joint) == ("frankik", 6)
+    kin = Kinematics(robot, torch.float64)
+    T = kin(torch.as_tensor(robot.neutral[None]))[0, robot.frame_index("tcp")].numpy()
+    free = free_joint_samples(robot, 5)
+    np.testing.assert_array_equal(free, np.linspace(robot.lower[6], robot.upper[6], 5))
+    np.testing.assert_array_equal(analytic_ik(robot, T, free), panda_ik(robot, T, free))
+    other = dataclasses.replace(robot, name="arm", analytic_ik=None, ik_free_joint=None)
+    assert analytic_ik(other, T, free).shape == (0, 7) and free_joint_samples(other, 5).shape == (0,)
+    with pytest.raises(InputError, match="robot.analytic_ik"):
+        analytic_ik(dataclasses.replace(robot, analytic_ik="ikfast"), T, free)

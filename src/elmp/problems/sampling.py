@@ -25,7 +25,7 @@ import torch
 from elmp.errors import InputError
 from elmp.geometry.sdf import pack_scenes
 from elmp.robot.description import RobotDescription, panda
-from elmp.robot.ik import panda_ik
+from elmp.robot.ik import analytic_ik, free_joint_samples
 from elmp.robot.mesh_checker import mesh_checker
 from elmp.robot.model import RobotModel, pack_tool_spheres
 from elmp.types import Pose, Problem
@@ -128,12 +128,11 @@ class ProblemSampler:
         """poses (P,4,4) -> solutions (K,7) and the pose index (K,) of each."""
         qs, idx = [], []
         for i, T in enumerate(poses):
-            q7 = rng.uniform(self.robot.lower[6], self.robot.upper[6], self.cfg.n_q7)
-            s = panda_ik(self.robot, T, q7)
+            s = analytic_ik(self.robot, T, free_joint_samples(self.robot, self.cfg.n_q7, rng))
             qs.append(s)
             idx.append(np.full(len(s), i))
         if not qs:
-            return np.zeros((0, 7)), np.zeros(0, dtype=int)
+            return np.zeros((0, self.robot.dof)), np.zeros(0, dtype=int)
         return np.concatenate(qs), np.concatenate(idx)
 
     def _tool_tensor(self, tool):

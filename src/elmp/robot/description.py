@@ -59,6 +59,10 @@ class RobotDescription:
     gripper_links: tuple[str, ...] = ()  # the end effector drawn / sampled at the target (hand, fingers)
     acceleration_limits: np.ndarray | None = None  # (dof,) rad/s², the datasheet's
     jerk_limits: np.ndarray | None = None  # (dof,) rad/s³
+    #: the robot's analytic IK, a name in :data:`elmp.robot.ik.ANALYTIC_IK` ("frankik" for the
+    #: Panda), parametrised by the value of joint ``ik_free_joint``; None: numerical IK only
+    analytic_ik: str | None = None
+    ik_free_joint: int | None = None
 
     @property
     def dof(self) -> int:
@@ -251,6 +255,8 @@ def from_urdf(
     acceleration_limits=None,
     jerk_limits=None,
     package_dir: str | None = None,
+    analytic_ik: str | None = None,
+    ik_free_joint: int | None = None,
 ) -> RobotDescription:
     """Compile a serial URDF (with fixed branches, e.g. fingers) into a RobotDescription.
 
@@ -303,6 +309,8 @@ def from_urdf(
         gripper_links=tuple(gripper_links),
         acceleration_limits=None if acceleration_limits is None else np.asarray(acceleration_limits, dtype=np.float64),
         jerk_limits=None if jerk_limits is None else np.asarray(jerk_limits, dtype=np.float64),
+        analytic_ik=analytic_ik,
+        ik_free_joint=ik_free_joint,
     )
 
 
@@ -346,6 +354,8 @@ def panda() -> RobotDescription:
         gripper_links=("panda_hand", "panda_leftfinger", "panda_rightfinger"),
         acceleration_limits=PANDA_ACCELERATION,
         jerk_limits=PANDA_JERK,
+        analytic_ik="frankik",
+        ik_free_joint=6,
     )
 
 

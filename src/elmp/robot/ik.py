@@ -1,8 +1,12 @@
-"""Inverse kinematics: analytic for the Panda (``frankik``), batched damped least squares for any arm.
+"""Inverse kinematics: a robot's analytic solver where it has one (a per-robot hook:
+``RobotDescription.analytic_ik`` names an entry of :data:`ANALYTIC_IK`), batched damped least
+squares for any arm.
 
-``frankik.ik_full`` expects the *flange* pose (``panda_link8``) and returns up to four
-solutions for a given q7; :func:`panda_ik` converts our TCP pose to the flange, sweeps q7 and
-keeps only solutions inside the datasheet limits whose FK reproduces the pose.
+The Panda's is ``frankik``: ``frankik.ik_full`` expects the *flange* pose (``panda_link8``) and
+returns up to four solutions for a given q7; :func:`panda_ik` converts our TCP pose to the
+flange, sweeps q7 and keeps only solutions inside the datasheet limits whose FK reproduces the
+pose. A second arm with an analytic solver adds an entry to :data:`ANALYTIC_IK`; without one it
+gets :func:`dls_ik`.
 """
 
 from __future__ import annotations
@@ -38,6 +42,33 @@ def panda_ik(robot: RobotDescription, T_world_tcp: np.ndarray, q7_values, tol: f
     s = np.concatenate(sols) if sols else np.zeros((0, robot.dof))
     s = s[np.isfinite(s).all(axis=1)]
     return s[robot.within_limits(s, tol)]
+
+
+#: analytic IK solvers by name: ``(robot, T_world_tcp (4,4), free-joint values) -> solutions (K,dof)``
+ANALYTIC_IK: dict[str, Callable[[RobotDescription, np.ndarray, np.ndarray], np.ndarray]] = {"frankik": panda_ik}
+
+
+def analytic_ik(robot: RobotDescription, T_world_tcp: np.ndarray, free_values) -> np.ndarray:
+    """The robot's analytic IK solutions (K,dof) of a TCP pose over values of its free joint
+    (``robot.ik_free_joint``, e.g. q7 of the Panda); (0,dof) when it has no analytic solver."""
+    if robot.analytic_ik is None:
+        return np.zeros((0, robot.dof))
+    if robot.analytic_ik not in ANALYTIC_IK:
+        from elmp.errors import InputError
+
+        raise InputError(f"unknown analytic IK {robot.analytic_ik!r}; known: {sorted(ANALYTIC_IK)}",
+                         "robot.analytic_ik")  # fmt: skip
+    return ANALYTIC_IK[robot.analytic_ik](robot, T_world_tcp, np.atleast_1d(free_values))
+
+
+def free_joint_samples(robot: RobotDescription, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
+    """``n`` values of the robot's IK free joint: uniform random with ``rng``, else evenly
+    spaced over its limits ((0,) without a free joint)."""
+    j = robot.ik_free_joint
+    if j is None:
+        return np.zeros(0)
+    lo, hi = robot.lower[j], robot.upper[j]
+    return rng.uniform(lo, hi, n) if rng is not None else np.linspace(lo, hi, n)
 
 
 def dls_ik(
@@ -126,9 +157,9 @@ def collision_free_goals(
     nearest to ``start`` (L1) first and pairwise more than ``separation`` rad apart (max-abs).
 
     ``valid_many(q (N,dof)) -> bool (N,)`` is the collision test (e.g. a scene's
-    :class:`~elmp.experts.checker.SphereChecker`). The Panda's analytic IK (frankik, a sweep of
-    ``n_q7`` values of q7 plus the start's) comes first; when it yields nothing valid (or the arm
-    is not a Panda), damped least squares from the start and 4·n_goals − 1 random seeds, keeping
+    :class:`~elmp.experts.checker.SphereChecker`). The robot's analytic IK (:func:`analytic_ik`;
+    the Panda's frankik, over ``n_q7`` values of q7 plus the start's) comes first; when it yields
+    nothing valid (or the arm has none), damped least squares from the start and 4·n_goals − 1 random seeds, keeping
     solutions within a fifth of the tolerances. Returns the goals and their source:
     ``"analytic"``, ``"dls"`` or ``"none"`` (G = 0)."""
     robot = model.robot
@@ -137,9 +168,9 @@ def collision_free_goals(
     rng = rng if rng is not None else np.random.default_rng(0)
     source = "analytic"
     sols = np.zeros((0, robot.dof))
-    if robot.name == "panda":
-        q7 = np.concatenate([[start[6]], np.linspace(robot.lower[6], robot.upper[6], n_q7)])
-        sols = panda_ik(robot, T_target, q7)
+    if robot.analytic_ik is not None:
+        free = np.concatenate([[start[robot.ik_free_joint]], free_joint_samples(robot, n_q7)])
+        sols = analytic_ik(robot, T_target, free)
     if len(sols):
         sols = sols[valid_many(sols)]
     if not len(sols):
