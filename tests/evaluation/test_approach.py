@@ -62,3 +62,60 @@ def test_a_near_contact_goal_is_reached_from_a_pre_goal_in_each_direction(h, how
     assert unit @ want > 0.999
     with pytest.raises(ValueError, match="unknown back-off"):
         approach(p, h.Q1, robot_model(), backoffs=("sideways",))
+
+
+def _surface_problem(h, start_at_goal: bool = False, sphere_margin: float | None = None):
+    """h.Q1's fingertips 1-20 mm from a surface: the first gap the mesh checker accepts (and the
+    sphere model at ``sphere_margin``, when given: it covers the meshes, a few mm wider)."""
+    from elmp.geometry.transforms import matrix_to_quat_np
+    from elmp.robot.mesh_checker import mesh_checker
+
+    m = robot_model(torch.float64)
+    T = m.tcp(m.frames(torch.as_tensor(h.Q1[None]))).numpy()[0]
+    quat = matrix_to_quat_np(T[:3, :3]).tolist()
+    for gap in np.arange(0.001, 0.02, 0.001):
+        surface = {"type": "box", "name": "surface", "center": (T[:3, 3] + (gap + 0.02) * T[:3, 2]).tolist(),
+                   "quaternion": quat, "half_extents": [0.06, 0.06, 0.02]}  # fmt: skip
+        p = h.problem([surface], goal_configuration=True)
+        if not mesh_checker().check(h.Q1, p.scene, None).env and (
+                sphere_margin is None or SphereChecker(p.scene, None, env_margin=sphere_margin).valid(h.Q1)):
+            break
+    if start_at_goal:  # the start there instead, the goal elsewhere (clear of the surface)
+        p = h.problem([surface], start=h.Q1, goal=h.Q0, goal_configuration=True)
+    return p
+
+
+def test_near_contact_plan_relaxes_the_margin_only_when_no_pre_goal_clears_it(h, monkeypatch):
+    from elmp.evaluation import approach as approach_mod
+    from elmp.evaluation.planners import MARGIN_LADDER, near_contact_plan
+
+    p = _surface_problem(h, sphere_margin=0.002)
+    assert not SphereChecker(p.scene, None, env_margin=0.01).valid(h.Q1)
+    sub, tail, margin = near_contact_plan(p, 0.01)  # a pre-goal clears 1 cm: the margin stays
+    assert margin == 0.01 and tail is not None and np.allclose(tail[-1], h.Q1) and sub is not p
+    monkeypatch.setattr(approach_mod, "approach", lambda *a, **k: None)  # no pre-goal anywhere
+    sub, tail, margin = near_contact_plan(p, 0.01)
+    assert sub is p and tail is None and margin in MARGIN_LADDER
+    assert SphereChecker(p.scene, None, env_margin=margin).valid(h.Q1)  # the largest that accepts it
+    larger = [m for m in MARGIN_LADDER if m > margin]
+    assert all(not SphereChecker(p.scene, None, env_margin=m).valid(h.Q1) for m in larger)
+
+
+def test_near_contact_plan_relaxes_the_margin_for_a_start_inside_it(h):
+    from elmp.evaluation.planners import MARGIN_LADDER, near_contact_plan
+
+    p = _surface_problem(h, start_at_goal=True, sphere_margin=0.002)
+    assert not SphereChecker(p.scene, None, env_margin=0.01).valid(h.Q1)
+    sub, tail, margin = near_contact_plan(p, 0.01)
+    assert margin in MARGIN_LADDER and SphereChecker(p.scene, None, env_margin=margin).valid(h.Q1)
+    assert sub is p and tail is None
+
+
+def test_rrtconnect_plans_a_start_inside_the_margin_and_the_path_is_verified(h):
+    """The OMPL planner takes the relaxed margin per problem (its workers get it with the task)."""
+    import elmp
+
+    p = _surface_problem(h, start_at_goal=True, sphere_margin=0.002)
+    [t] = elmp.plan_many([p], planner="rrtconnect")
+    assert t.extras["status"] == "ok" and t.extras["planning_env_margin"] in (0.005, 0.002, 0.0)
+    assert np.allclose(t.configurations[0], h.Q1)

@@ -152,6 +152,38 @@ class Planner(abc.ABC):
         """
 
 
+#: planning margins tried, in order, for a problem whose start or goal is inside the planner's own
+#: (1 cm) and has no pre-goal clear of it: the sphere model covers the meshes, so a path valid at
+#: a smaller margin is still collision-free at its states, and every path is mesh-checked after
+MARGIN_LADDER = (0.005, 0.002, 0.0)
+
+
+def near_contact_plan(problem: Problem, env_margin: float) -> tuple[Problem, np.ndarray | None, float]:
+    """How to plan ``problem`` (with a goal configuration) when its start or goal is near contact:
+    -> (the problem to plan, the straight tail to append or None, the planning margin).
+
+    At ``env_margin`` first: the problem as it is when its goal clears it, else a pre-goal and
+    tail (:func:`elmp.evaluation.approach.approach`). Failing both (or when the start is inside the
+    margin), each margin of :data:`MARGIN_LADDER` below ``env_margin`` in turn. Nothing works:
+    the problem unchanged at ``env_margin`` (the planner then says why)."""
+    from elmp.evaluation.approach import approach
+    from elmp.experts.checker import SphereChecker
+    from elmp.robot.model import robot_model
+
+    start = np.asarray(problem.start, dtype=np.float64)[None]
+    goal = np.asarray(problem.goal_configuration, dtype=np.float64)[None]
+    for m in (env_margin, *(x for x in MARGIN_LADDER if x < env_margin)):
+        checker = SphereChecker(problem.scene, problem.tool, env_margin=m)
+        if not checker.valid_many(start)[0]:
+            continue
+        if checker.valid_many(goal)[0]:
+            return problem, None, m
+        app = approach(problem, problem.goal_configuration, robot_model(), env_margin=m)
+        if app is not None:
+            return app[0], app[1], m
+    return problem, None, env_margin
+
+
 # --------------------------------------------------------------------------- worker processes
 def _warm_up(spec: dict, first: dict | None) -> None:
     """Load what a first problem would otherwise pay for (numba cache, OMPL, torch kernels)."""
@@ -185,11 +217,16 @@ def _aitstar_fallback(spec: dict) -> dict:
 
 
 def _run_one(task, spec: dict) -> dict:
-    index, problem_d = task
+    """Plan one task ``(index, problem dict)``, or ``(index, problem dict, env margin)`` for an OMPL
+    problem planned with a margin of its own (:func:`near_contact_plan`)."""
+    index, problem_d, *rest = task
     if spec["kind"] == "ompl":
         from elmp.data.generate import run_task
 
-        r = run_task((index, "problem", problem_d), spec["generate"])
+        gen = spec["generate"]
+        if rest and rest[0] is not None:
+            gen = dataclasses.replace(gen, planner=dataclasses.replace(gen.planner, env_margin=float(rest[0])))
+        r = run_task((index, "problem", problem_d), gen)
         r.pop("problem_json", None)
         return r
     from elmp.evaluation.baselines import PLANNERS
@@ -311,22 +348,22 @@ class OMPLPlanner(Planner):
         problems = _as_problems(problems)
         idx = _indices(indices, len(problems))
         workers = self.workers if workers is None else _check_workers(workers)
-        from elmp.evaluation.approach import approach
-        from elmp.robot.model import robot_model
-
         with_goal, goal_t, goal_src = self._with_goals(problems)
-        # goals inside the margin (near contact): plan to a pre-goal, then a straight tail to the goal
-        tails = {}
+        # goals inside the margin (near contact): plan to a pre-goal, then a straight tail to the
+        # goal; where no pre-goal clears the margin, a smaller one (MARGIN_LADDER) for this problem
+        tails, margins = {}, {}
         for k, p in enumerate(with_goal):
             if p.goal_configuration is not None:
                 t0 = time.perf_counter()
-                app = approach(p, p.goal_configuration, robot_model(), env_margin=self.cfg.env_margin)
-                if app is not None:
-                    with_goal[k], tails[k] = app
+                with_goal[k], tail, margin = near_contact_plan(p, self.cfg.env_margin)
+                if tail is not None:
+                    tails[k] = tail
+                if margin != self.cfg.env_margin:
+                    margins[k] = margin
                 goal_t[k] += time.perf_counter() - t0
         gen = GenerateConfig(planner=self.cfg, workers=workers, seed=int(seed))
         spec = {"kind": "ompl", "generate": gen}
-        tasks = [(i, p.to_dict()) for i, p in zip(idx, with_goal)]
+        tasks = [(i, p.to_dict(), margins.get(k)) for k, (i, p) in enumerate(zip(idx, with_goal))]
         res = run_in_workers(tasks, spec, workers, progress)
         out = []
         for k, (p, i, gt, gs) in enumerate(zip(problems, idx, goal_t, goal_src)):
@@ -334,6 +371,8 @@ class OMPLPlanner(Planner):
             info = {"seed": plan_seed(gen, i), "index": i, "goal_source": gs}
             if k in tails:
                 info["approach"] = True
+            if k in margins:
+                info["planning_env_margin"] = margins[k]
             if "error" in r:
                 out.append(no_trajectory(p, self.name, r["error"], gt, **info))
                 continue
@@ -611,5 +650,7 @@ __all__ = [
     "PolicyPlanner",
     "no_trajectory",
     "run_in_workers",
+    "MARGIN_LADDER",
+    "near_contact_plan",
     "task_seed",
 ]
