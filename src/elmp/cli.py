@@ -57,6 +57,7 @@ BC_FLAGS = {
 #: the finetune flags (APGConfig; --env, the loss weights and the switches are added beside them)
 APG_FLAGS = {
     "problems": "or a problem file to draw from", "out": "the fine-tuned checkpoint (.pt)",
+    "problems_fraction": "with --problems: the share of each batch from the file (the rest sampled from --env)",
     "horizon": "rollout steps per problem", "batch_size": "problems per iteration and process (default: the "
     "preset's)", "max_steps": "iterations (one batch of problems each)",
     "lr": "learning rate", "lr_decay": "factor per --lr-decay-steps", "lr_decay_steps": "iterations per --lr-decay",

@@ -167,6 +167,32 @@ def test_bad_config_is_named():
     assert e.value.field == "envs"
 
 
+def test_problem_stream_mixes_a_file_with_fresh_problems(problem_file):
+    """--problems-fraction: that share of each batch from the file (e.g. DAgger states), the rest
+    sampled as without a file; deterministic in the item number."""
+    from elmp.training.apg import ProblemStream
+
+    [from_file] = ProblemStream(APGConfig(out="x.pt", problems=problem_file)).batch(0, 1)
+    only_file = ProblemStream(APGConfig(out="x.pt", problems=problem_file)).batch(0, 8)
+    assert all(p.id == from_file.id for p in only_file)
+    cfg = APGConfig(out="x.pt", problems=problem_file, problems_fraction=0.5, envs=("cubby",))
+    mixed = ProblemStream(cfg).batch(0, 16)
+    ids = [p.id for p in mixed]
+    assert 0 < ids.count(from_file.id) < 16
+    fresh = ProblemStream(APGConfig(out="x.pt", envs=("cubby",))).batch(0, 16)
+    assert all(a.id == b.id for a, b in zip(mixed, fresh) if a.id != from_file.id)  # the same fresh problems
+    assert [p.id for p in ProblemStream(cfg).batch(0, 16)] == ids
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(InputError, match="problems_fraction|in \\(0, 1\\]"):
+            APGConfig(out="x.pt", problems=problem_file, problems_fraction=bad, envs=("cubby",))
+    with pytest.raises(InputError) as e:
+        APGConfig(out="x.pt", envs=("cubby",), problems_fraction=0.5)  # no file
+    assert e.value.field == "problems_fraction"
+    with pytest.raises(InputError) as e:
+        APGConfig(out="x.pt", problems=problem_file, problems_fraction=0.5, envs=())  # no families for the rest
+    assert e.value.field == "envs"
+
+
 def test_cli_finetune(problem_file, tmp_path, capsys):
     from elmp.cli import main
     from elmp.policy.checkpoint import save_checkpoint

@@ -193,22 +193,26 @@ class ProblemStream:
         self._sampler = None
 
     def batch(self, step: int, size: int, rank: int = 0, world: int = 1) -> list:
+        """Problems of one iteration: item i from the file (a seeded cycle through it) with
+        probability ``problems_fraction``, else problem i sampled fresh (deterministic in i)."""
         ids = [(step * world + rank) * size + j for j in range(size)]
-        if self._file is not None:
-            perm = np.random.default_rng(self.cfg.seed).permutation(len(self._file))
-            return [self._file[perm[i % len(perm)]] for i in ids]
+        if self._file is None:
+            return [self._sampled(i) for i in ids]
+        perm = np.random.default_rng(self.cfg.seed).permutation(len(self._file))
+        frac = self.cfg.problems_fraction
+        return [self._file[perm[i % len(perm)]] if frac >= 1.0 or np.random.default_rng([self.cfg.seed, i, 2]).random()
+                < frac else self._sampled(i) for i in ids]  # fmt: skip
+
+    def _sampled(self, i: int):
         from elmp.problems.sampling import ProblemSampler, sample_problem_at
 
         self._sampler = self._sampler or ProblemSampler()
-        out = []
-        for i in ids:
-            env = self.cfg.envs[i % len(self.cfg.envs)]
-            hard = bool(np.random.default_rng([self.cfg.seed, i, 1]).random() < self.cfg.hard_fraction)
-            # one seed per family so that problem i of a family is the same whatever the family list
-            seed = self.cfg.seed + 1000 * _env_offset(env)
-            out.append(sample_problem_at(env, seed, i // len(self.cfg.envs), tool=self.cfg.tool, hard=hard,
-                                         sampler=self._sampler))  # fmt: skip
-        return out
+        env = self.cfg.envs[i % len(self.cfg.envs)]
+        hard = bool(np.random.default_rng([self.cfg.seed, i, 1]).random() < self.cfg.hard_fraction)
+        # one seed per family so that problem i of a family is the same whatever the family list
+        seed = self.cfg.seed + 1000 * _env_offset(env)
+        return sample_problem_at(env, seed, i // len(self.cfg.envs), tool=self.cfg.tool, hard=hard,
+                                 sampler=self._sampler)  # fmt: skip
 
 
 def _env_offset(env: str) -> int:

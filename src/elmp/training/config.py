@@ -110,6 +110,7 @@ class APGConfig:
     out: str
     envs: tuple[str, ...] = ("tabletop", "cubby", "dresser")
     problems: str | None = None  # a problem file to draw from instead of sampling
+    problems_fraction: float = 1.0  # with problems: the share of each batch from the file, the rest sampled
     horizon: int = 69
     batch_size: int | None = None  # per rank; None: the preset's
     max_steps: int = 1000
@@ -145,7 +146,11 @@ class APGConfig:
         if isinstance(self.weights, dict):
             self.weights = APGLossWeights(**self.weights)
         self.envs = tuple(self.envs)
-        if not self.problems:
+        if not (0.0 < self.problems_fraction <= 1.0):
+            raise InputError(f"must be in (0, 1], got {self.problems_fraction!r}", "problems_fraction")
+        if self.problems_fraction < 1.0 and not self.problems:
+            raise InputError("a share of problems from a file needs --problems FILE", "problems_fraction")
+        if not self.problems or self.problems_fraction < 1.0:
             if not self.envs:
                 raise InputError("give --env (one or more scene families) or --problems FILE", "envs")
             for e in self.envs:
