@@ -117,6 +117,7 @@ def test_derived_ids_keep_their_seed_so_held_out_states_are_refused():
     from elmp.problems.seeds import check_training_ids, seed_of
 
     assert seed_of("cubby-9001-000004~w12") == 9001 and seed_of("cubby-100-000004~w3") == 100
+    assert seed_of("cubby-9001-000004~w12~w3") == 9001  # a state of a state (a second DAgger round)
     assert seed_of("cubby-100-000004~x3") is None  # only the DAgger suffix
     check_training_ids(["cubby-100-000004~w3"])
     with pytest.raises(InputError, match="reserved evaluation seeds"):

@@ -21,8 +21,8 @@ from elmp.errors import InputError
 VALIDATION = range(8000, 9000)
 HELDOUT = range(9000, 10_000)
 APG_BASE = 20_000
-#: a derived problem keeps its source's id and seed: ``~w<k>`` is a DAgger state (elmp.training.dagger)
-_ID = re.compile(r"^(?P<env>[a-z_]+)-(?P<seed>\d+)-(?P<index>\d+)(?:~w\d+)?$")
+#: a derived problem keeps its source's id and seed: each ``~w<k>`` is a DAgger state (elmp.training.dagger)
+_ID = re.compile(r"^(?P<env>[a-z_]+)-(?P<seed>\d+)-(?P<index>\d+)(?:~w\d+)*$")
 
 
 def seed_of(problem_id: str) -> int | None:
