@@ -1006,9 +1006,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Plan every problem of a problem file and judge each trajectory by the mesh-based checker (robot + "
         "tool, every waypoint after 3x interpolation): success (< 1 cm, < 15 deg, no collision), collision, "
         "smoothness (SPARC), accuracy, path lengths, solution and cold-start time, overall and per environment. "
-        "Prints a short table and writes the metrics file (INTERFACES.md keys + extras such as throughput). Progress "
-        "is journalled beside the metrics file: rerun the same command after an interruption to plan only what is "
-        "left.",
+        "Prints a short table and writes the metrics file (the keys of docs/formats.md + extras such as "
+        "throughput). Progress is journalled beside the metrics file: rerun the same command after an "
+        "interruption to plan only what is left.",
     )
     s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1), e.g. from benchmark-sets")
     s.add_argument("--json", required=True, help="metrics file to write")
@@ -1074,11 +1074,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser(
         "deploy",
         help="closed-loop deployment with simulated depth cameras",
-        description="Run a policy in closed loop on each problem (SPEC section 7): two simulated depth cameras at 10 "
-        "Hz (robot points filtered out), the policy at 30 Hz, a safety filter that holds position on non-finite, "
-        "out-of-limit, too-fast or colliding commands, three waypoints per step to a simulated position controller; "
-        "every executed waypoint is judged by the mesh checker against the true scene. With --moving, a 5 cm sphere "
-        "sweeps across each problem's route. Prints success, collision and hold rates and per-stage latencies.",
+        description="Run a policy in closed loop on each problem (the paper's deployment setup): two simulated "
+        "depth cameras at 10 Hz (robot points filtered out), the policy at 30 Hz, a safety filter that holds "
+        "position on non-finite, out-of-limit, too-fast or colliding commands, three waypoints per step to a "
+        "simulated position controller; every executed waypoint is judged by the mesh checker against the true "
+        "scene. With --moving, a 5 cm sphere sweeps across each problem's route. Prints success, collision and "
+        "hold rates and per-stage latencies.",
     )
     s.add_argument("--checkpoint", required=True, help="policy checkpoint (.pt)")
     s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1)")

@@ -2,7 +2,7 @@
 
 Units are metres and radians, quaternions are (w, x, y, z), obstacle poses are in the robot
 base frame (``panda_link0``), tool primitives are in the TCP frame. Each value has a
-``to_dict`` / ``from_dict`` pair matching ``INTERFACES.md``; ``from_dict`` validates and raises
+``to_dict`` / ``from_dict`` pair matching ``docs/formats.md``; ``from_dict`` validates and raises
 :class:`elmp.errors.InputError` naming the offending field. Unknown keys are kept in ``extras``
 and written back, so files round-trip.
 """

@@ -1,4 +1,4 @@
-"""Closed-loop deployment (SPEC §7): a simulated depth camera, robot self-filtering, a safety filter,
+"""Closed-loop deployment (the paper's setup): a simulated depth camera, robot self-filtering, a safety filter,
 scripted moving obstacles and the MPC-style loop that ties them to a policy checkpoint.
 
 Data flow per run (:func:`run_closed_loop`)::

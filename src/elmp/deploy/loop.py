@@ -1,4 +1,4 @@
-"""The closed deployment loop (SPEC §7), in simulated time.
+"""The closed deployment loop, in simulated time.
 
 :func:`run_closed_loop` runs one problem:
 

@@ -1,8 +1,8 @@
-"""The MπNets evaluation protocol (SPEC §6): trajectory collision checks and per-run metrics.
+"""The MπNets evaluation protocol: trajectory collision checks and per-run metrics.
 
 - :mod:`elmp.evaluation.collision`: 3× interpolation and mesh-based collision checking of whole
   trajectories (robot + tool, independent of the sphere model), and the agreement of the mesh
   checker with the sphere model and pybullet;
 - :mod:`elmp.evaluation.metrics`: SPARC smoothness, goal errors, path lengths, per-run records
-  and the aggregated metrics file of ``INTERFACES.md`` (with Wilson confidence intervals).
+  and the aggregated metrics file of ``docs/formats.md`` (with Wilson confidence intervals).
 """

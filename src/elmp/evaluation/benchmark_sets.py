@@ -1,4 +1,4 @@
-"""The held-out benchmark sets (issue 6, item 5), made by one documented command with reserved seeds.
+"""The held-out benchmark sets, made by one documented command with reserved seeds.
 
 ``elmp benchmark-sets --out DIR [--n-per-env 600] [--seed 9000]`` writes, with ``n`` = n-per-env
 and base seed ``b`` (9000 by default):

@@ -1,6 +1,6 @@
 """Collision checking of whole trajectories for evaluation, and checker agreement.
 
-The protocol (SPEC §6, as MπNets): a trajectory's waypoints are linearly interpolated 3× in
+The protocol (MπNets'): a trajectory's waypoints are linearly interpolated 3× in
 joint space (:func:`interpolate`; 50 waypoints become 148 configurations) and *every*
 configuration is checked with the mesh-based checker (:class:`elmp.robot.mesh_checker.
 MeshCollisionChecker`: convex-hull link meshes + the problem's exact tool primitives against
@@ -129,7 +129,7 @@ class TrajectoryCollision:
 
     @property
     def tool(self) -> bool:
-        """Any collision involving the tool (SPEC Table III's tool collision)."""
+        """Any collision involving the tool (the paper's Table III tool collision)."""
         return self.tool_env or self.tool_self
 
     def to_dict(self) -> dict:

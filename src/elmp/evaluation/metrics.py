@@ -1,4 +1,4 @@
-"""Per-run metrics of the MπNets protocol (SPEC §6) and their aggregation into the metrics file.
+"""Per-run metrics of the MπNets protocol and their aggregation into the metrics file.
 
 One run = one problem + the planner's waypoints (T, dof) at ``dt`` (0.08 s) + its timings.
 :func:`evaluate_configurations` / :func:`evaluate_trajectory` turn it into a
@@ -20,15 +20,15 @@ One run = one problem + the planner's waypoints (T, dof) at ``dt`` (0.08 s) + it
   Σ‖q_{t+1} − q_t‖ (rad);
 - solution time (query → complete trajectory) and cold-start time (query → first action), s.
 
-:func:`aggregate` produces exactly the keys of the metrics file in ``INTERFACES.md`` at the top
+:func:`aggregate` produces exactly the keys of the metrics file in ``docs/formats.md`` at the top
 level and per environment under ``"by_env"``, plus Wilson 95 % intervals under ``"ci95"``.
 
 On SPARC's sign: SPARC is minus an arc length, ≈ −1.40 for a minimum-jerk speed profile (the
 smoothest usual movement) and more negative the less smooth a movement is (a trapezoidal
 profile ≈ −1.87, a constant speed with abrupt start and stop ≈ −2.4, noisy profiles −2.5 …
-−6). SPEC §6 — following the MπNets evaluation code — nevertheless calls a trajectory smooth
+−6). The protocol — following the MπNets evaluation code — nevertheless calls a trajectory smooth
 when SPARC < −1.6 in both spaces, so that under that rule a minimum-jerk profile is *not*
-smooth and a noisy one is. :func:`is_smooth` implements the SPEC rule by default
+smooth and a noisy one is. :func:`is_smooth` implements the protocol's rule by default
 (``convention="mpinets"``, needed to compare with published numbers) and the rule in
 Balasubramanian et al.'s sense on request (``convention="sparc"``: smooth when SPARC > −1.6);
 records keep both SPARC values so either can be recomputed.
@@ -54,7 +54,7 @@ from elmp.protocol import DT, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M  #
 SMOOTH_THRESHOLD = -1.6
 SMOOTH_CONVENTIONS = ("mpinets", "sparc")
 
-#: the metrics-file keys of INTERFACES.md, in order
+#: the metrics-file keys (docs/formats.md), in order
 METRIC_KEYS = (
     "n",
     "success_rate",
@@ -176,7 +176,7 @@ def is_smooth(
 ) -> bool:
     """The smoothness verdict on a trajectory's two SPARC values.
 
-    ``convention="mpinets"`` (default, SPEC §6 and the MπNets evaluation code): smooth iff both
+    ``convention="mpinets"`` (default, the protocol's and the MπNets evaluation code's): smooth iff both
     values are < ``threshold``. ``convention="sparc"`` (SPARC's own sense, closer to 0 is
     smoother): smooth iff both are > ``threshold``. See the module docstring."""
     a, b = _finite(sparc_joint, "sparc_joint"), _finite(sparc_ee, "sparc_ee")
@@ -527,7 +527,7 @@ def _group(recs: list[TrajectoryRecord]) -> dict:
 
 
 def aggregate(records, by_env: bool = True) -> dict:
-    """The metrics file of ``INTERFACES.md`` from per-run records.
+    """The metrics file of ``docs/formats.md`` from per-run records.
 
     Parameters
     ----------

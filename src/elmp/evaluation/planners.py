@@ -512,7 +512,7 @@ class PolicyPlanner(Planner):
         Roll the first problem out for a couple of steps before timing anything, so the first
         timed query does not pay for one-off allocations.
     dt : float
-        Time step of the rollout's waypoints (0.08 s, SPEC §6).
+        Time step of the rollout's waypoints (0.08 s, the protocol's).
     name : str, optional
         Default ``"{network kind}-{stage}"`` from the checkpoint, e.g. ``"elmp-apg"``.
     """

@@ -45,7 +45,7 @@ TABLE_I = (
 
 
 def load_metrics(path: str) -> dict:
-    """Read and check a metrics file: every key of ``INTERFACES.md`` at the top level and in each
+    """Read and check a metrics file: every key of the metrics file (``docs/formats.md``) at the top level and in each
     ``by_env`` group (InputError naming the file and the missing field)."""
     from elmp.problems.io import read_text
 

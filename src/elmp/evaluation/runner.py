@@ -9,7 +9,7 @@ without a trajectory. It measures throughput: planning, checking and end-to-end 
 checking stage runs with one torch thread by default and after one untimed warm-up record).
 
 :func:`metrics_document` turns an :class:`Evaluation` into the metrics file of
-``INTERFACES.md`` (every interface key, overall and under ``"by_env"``) plus extras: ``format``,
+``docs/formats.md`` (every interface key, overall and under ``"by_env"``) plus extras: ``format``,
 ``planner``, ``planner_kind``, ``planner_config``, ``problems``, ``seed``, ``throughput``,
 ``by_hardness`` (``"standard"`` / ``"hard"`` groups, for Table III), ``planner_reasons`` (the
 planners' own outcome counts), ``statuses`` (the verified statuses), ``stages`` (hybrid: what
@@ -294,7 +294,7 @@ def evaluate_resumable(problems, planner, journal: str, seed: int = 0, workers: 
 
 
 def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int = 0) -> dict:
-    """The metrics file of ``INTERFACES.md`` for an evaluation (see the module docstring)."""
+    """The metrics file of ``docs/formats.md`` for an evaluation (see the module docstring)."""
     doc = aggregate(ev.records, by_env=True)
     reasons = Counter(str(t.extras.get("planner_reason", t.extras.get("reason", "unknown"))).split(":")[0]
                       for t in ev.trajectories)  # fmt: skip

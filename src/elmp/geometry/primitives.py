@@ -3,7 +3,7 @@
 Scenes and tools are unions of these. Each primitive knows its pose, its exact surface area,
 how to sample its surface uniformly by area, its exact signed distance (numpy, for sampling and
 tests; the batched torch version lives in :mod:`elmp.geometry.sdf`), its mesh (trimesh) and its
-dictionary form of ``INTERFACES.md`` (``center``, ``quaternion`` wxyz, ``half_extents`` /
+dictionary form of ``docs/formats.md`` (``center``, ``quaternion`` wxyz, ``half_extents`` /
 ``radius`` / ``height`` = full height).
 """
 
@@ -211,7 +211,7 @@ PRIMITIVE_TYPES = ("box", "cylinder", "sphere")
 
 
 def primitive_from_dict(d, where: str = "") -> Primitive:
-    """Parse one primitive of INTERFACES.md; raises :class:`InputError` naming the bad field."""
+    """Parse one primitive (docs/formats.md); raises :class:`InputError` naming the bad field."""
     d = require_mapping(d, where)
     kind = require_key(d, "type", where)
     if kind not in PRIMITIVE_TYPES:

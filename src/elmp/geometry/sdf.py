@@ -3,7 +3,7 @@
 Scenes of different sizes are packed into padded tensors (:class:`PackedScenes`), one row per
 scene; padding entries are masked and never count. ``scene_sdf(points, packed)`` maps
 ``points (B, K, 3)`` (world frame, one row of query points per scene) to ``Φ (B, K)``:
-``Φ(x) = min_j φ_j(T_j⁻¹ x)`` with the exact SPEC formulas
+``Φ(x) = min_j φ_j(T_j⁻¹ x)`` with the exact primitive formulas
 
 - box, half extents h:        ‖max(|x|−h, 0)‖ + min(maxᵢ(|xᵢ|−hᵢ), 0)
 - cylinder, radius r, half height h: the same over (√(x₁²+x₂²)−r, |x₃|−h)

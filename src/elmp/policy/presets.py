@@ -1,4 +1,4 @@
-"""Named configurations: ``paper`` (the sizes of SPEC §4), ``cpu`` (what fits 2 cores) and
+"""Named configurations: ``paper`` (the paper's sizes), ``cpu`` (what fits 2 cores) and
 ``tiny`` (smoke runs and tests).
 
 Each stage reads the part it needs: point counts (observation), network sizes, training batch.
@@ -43,7 +43,7 @@ class Preset:
 
 
 PRESETS = {
-    # SPEC §4: MπNets' encoder and head sizes, the paper's point counts and batches
+    # the paper's: MπNets' encoder and head sizes, the paper's point counts and batches
     "paper": Preset(
         "paper",
         ObservationPreset(n_robot=2048, n_tool=256, n_scene=4096, n_target=128),

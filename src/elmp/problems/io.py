@@ -1,4 +1,4 @@
-"""Reading and writing problem-set files (``INTERFACES.md``, format ``elmp.problems/1``).
+"""Reading and writing problem-set files (``docs/formats.md``, format ``elmp.problems/1``).
 
 A problem-set file is UTF-8 JSON::
 
@@ -218,7 +218,7 @@ def read_json(path, kind: str = "file"):
 
 
 def load_problems(path) -> ProblemSet:
-    """Load and validate a problem-set file (see ``INTERFACES.md``)."""
+    """Load and validate a problem-set file (see ``docs/formats.md``)."""
     return problems_from_dict(read_json(path, "problem-set file"), source=str(path))
 
 

@@ -1,6 +1,6 @@
 """Sampling planning problems: a scene, a tool, a collision-free start and an IK-feasible target.
 
-For one problem (SPEC §2):
+For one problem (as MπNets / the paper):
 1. draw a scene of the family and a tool (random family and dimensions, or a given one);
 2. *target*: candidate bare-gripper TCP poses from the family, backed off along their approach
    axis by the tool's reach (so the tool tip, not the TCP, sits where the family aimed); analytic

@@ -1,6 +1,6 @@
 """Cubby (MπNets-style): a 2×2 open-front shelf in front of the robot.
 
-SPEC §2: left y = U(0.7 ± 0.1), right y = U(-0.7 ± 0.1), bottom z = U(0.2 ± 0.1),
+As MπNets / the paper: left y = U(0.7 ± 0.1), right y = U(-0.7 ± 0.1), bottom z = U(0.2 ± 0.1),
 front x = U(0.55 ± 0.1), back = front + U(0.35 ± 0.2), top z = U(0.7 ± 0.1), middle shelf
 z = U(0.45 ± 0.1), middle wall y = U(0 ± 0.1), board thickness U(0.02 ± 0.01), and the whole
 cubby turned by U(±π/18) about the vertical through its centre. Boards are thin boxes centred on

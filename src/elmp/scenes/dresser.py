@@ -1,6 +1,6 @@
 """Dresser (MπNets-style): a chest of drawers with two drawers pulled open.
 
-SPEC §2: width U(1.0 ± 0.2), depth U(0.3 ± 0.1), height U(0.7 ± 0.15), standing on the floor at
+As MπNets / the paper: width U(1.0 ± 0.2), depth U(0.3 ± 0.1), height U(0.7 ± 0.15), standing on the floor at
 x = U(0.65 ± 0.1), y = U(0 ± 0.1), yaw U(π/2 ± π/3). Dresser frame: origin at the floor under
 the body's centre, local x along the width, local +y out of the front (yaw π/2 faces the robot),
 z up. The body is five 1 cm boards (bottom, top, two sides, back). Its front is cut into drawers

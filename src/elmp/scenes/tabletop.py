@@ -1,6 +1,6 @@
 """Tabletop (MπNets-style): a front table, optionally an L-shaped side table, 3–15 objects.
 
-Tables (SPEC §2): height U(0, 0.4) w.p. 0.65 else 0 (a 2 cm slab whose top is at that height);
+Tables (as MπNets / the paper): height U(0, 0.4) w.p. 0.65 else 0 (a 2 cm slab whose top is at that height);
 front table x from U(0.275, 0.375) to U(1.275, 1.375), y from U(-0.75, -0.55) (U(-1.0, -0.75)
 with a side table) to U(1.5, 1.65), of which the first 55–65 % in y (``table_front``) carries
 objects and the rest (``table_front_free``) stays clear; side table (w.p. 0.5) on the robot's

@@ -3,7 +3,7 @@
 No expert data anywhere: each iteration samples fresh problems (or reads them from a problem
 file), unrolls the policy ``horizon`` steps through the differentiable kinematics — observation
 at q_t (robot and tool points from FK) → Δq_t → q_{t+1} = clamp(q_t + Δq_t) — and
-backpropagates the planning objective of SPEC §5 through time into the weights:
+backpropagates the paper's planning objective through time into the weights:
 
     w_target L_target + w_col (L_env + L_self) + w_smooth L_smooth [+ w_cartesian L_cartesian]
 
@@ -72,7 +72,7 @@ def self_margins(model, epsilon: float, n: int = 20_000, quantile: float = 0.01,
 
 
 def target_loss(T: torch.Tensor, T_target: torch.Tensor, lambda_rot: float, form: str = "squared") -> torch.Tensor:
-    """T, T_target (B,4,4) -> (B,): ``"squared"`` (SPEC §5, the paper) ‖p − p*‖² + λ_rot ‖R − R*‖_F²;
+    """T, T_target (B,4,4) -> (B,): ``"squared"`` (the paper's) ‖p − p*‖² + λ_rot ‖R − R*‖_F²;
     ``"distance"`` ‖p − p*‖ + λ_rot ‖R − R*‖_F, whose gradient keeps its size near the target
     (the squared form's vanishes: 2·0.01 per metre at 1 cm, where the hinges still push)."""
     dp = (T[:, :3, 3] - T_target[:, :3, 3]).square().sum(-1)

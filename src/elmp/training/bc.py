@@ -2,7 +2,7 @@
 
 Each step takes a batch of (trajectory k, step t) from an expert file, builds the observations
 in torch from the per-problem constants (``ExpertDataset.bank``) and FK at q_t — the same code
-APG and evaluation use —, and minimises the BC loss of SPEC §5 (:func:`elmp.training.losses.bc_loss`)
+APG and evaluation use —, and minimises the paper's BC loss (:func:`elmp.training.losses.bc_loss`)
 with Adam, exponential learning-rate decay and gradient-norm clipping.
 
 Every ``val_every`` steps rank 0 rolls the policy out in closed loop on a small held-out problem

@@ -1,4 +1,4 @@
-"""Training losses on the differentiable robot model (SPEC §5).
+"""Training losses on the differentiable robot model (the paper's BC and APG objectives).
 
 Shapes: ``B`` batch, ``dof`` joints, ``M`` robot spheres, ``S`` tool spheres (padding rows have
 radius −FAR and are masked out).

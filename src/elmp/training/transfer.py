@@ -1,5 +1,5 @@
 """Transfer to an unseen scene family: APG on sampled problems vs BC on expert data for the same
-problems, against the number of problems (issue 5, item 5; the paper's Cabinet / Bin study).
+problems, against the number of problems (the paper's Cabinet / Bin study).
 
 ``run_transfer(cfg)`` (``elmp transfer``) starts from a checkpoint pre-trained on other families
 and writes into ``cfg.out``:
@@ -41,7 +41,7 @@ class TransferConfig:
     horizon: int = 69
     apg_lr: float = 1e-4
     # APG target weight / form: w_target 100 held the target against the hinges when fine-tuning
-    # the goal-configuration BC model (issue 8 note); the APGLossWeights default of 10 let them win
+    # the goal-configuration BC model; the APGLossWeights default of 10 let them win
     apg_w_target: float = 100.0
     apg_target_form: str = "squared"
     bc_lr: float = 1e-4

@@ -16,7 +16,7 @@ Shapes are unit primitives times a scale so that any renderer can draw them from
 geometries: a box ``[-1, 1]^3`` scaled by its half extents, a cylinder of radius 1 along z over
 ``[-1, 1]`` scaled by ``(r, r, height / 2)``, a unit sphere scaled by ``r``.
 
-Trajectory files (``INTERFACES.md``, format ``elmp.trajectory/1``) are read by
+Trajectory files (``docs/formats.md``, format ``elmp.trajectory/1``) are read by
 :func:`load_trajectories`; bad input raises :class:`elmp.errors.InputError` naming the field.
 """
 

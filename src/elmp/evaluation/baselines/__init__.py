@@ -1,4 +1,4 @@
-"""Classical baselines (issue 6, item 4), judged by the same mesh checker as the learned planners.
+"""Classical baselines, judged by the same mesh checker as the learned planners.
 
 - ``optimizer``: batched trajectory optimisation from analytic-IK goals (cuRobo-trajopt-like),
   :func:`elmp.evaluation.baselines.optimizer.plan`;

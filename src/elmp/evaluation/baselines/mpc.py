@@ -1,4 +1,4 @@
-"""A local reactive MPC baseline in the spirit of cuRobo's MPC (issue 6, item 4).
+"""A local reactive MPC baseline in the spirit of cuRobo's MPC.
 
 At every control step t the planner optimises a short horizon of joint increments ``Δ (H,7)``
 from the current configuration ``q_t`` with L-BFGS (strong-Wolfe line search, a few cost

@@ -1,4 +1,4 @@
-"""Trajectory-optimisation baseline in the spirit of cuRobo's trajopt (issue 6, item 4).
+"""Trajectory-optimisation baseline in the spirit of cuRobo's trajopt.
 
 :func:`plan` turns one :class:`~elmp.types.Problem` into a fixed-length joint trajectory:
 
