@@ -96,3 +96,47 @@ def test_bare_gripper_and_empty_scene(problem, model, random_q):
             np.testing.assert_allclose(ours[:, 0], model.env_distance(f, packed, ts).amin(1).numpy(), atol=1e-12)
         else:
             assert (ours[:, 0] >= 1e8).all()
+
+
+_GRAZE = """
+import numpy as np
+from elmp.experts.checker import SphereChecker
+from elmp.geometry.primitives import primitive_from_dict
+from elmp.types import Scene
+
+q0 = np.array([0.0, 0.3, 0.0, -1.8, 0.0, 2.0, 0.785])
+qa, qb = q0 - [0.5, 0, 0, 0, 0, 0, 0], q0 + [0.5, 0, 0, 0, 0, 0, 0]  # the arm sweeps past a wall
+ts = np.linspace(0, 1, 801)  # the closest approach is at t = 0.5 (joint 1 at 0), on the grid
+
+def checker(x):
+    wall = primitive_from_dict({"type": "box", "center": [x + 0.05, 0.0, 0.5], "quaternion": [1, 0, 0, 0],
+                                "half_extents": [0.05, 1.5, 1.0]}, "wall")
+    return SphereChecker(Scene((wall,)), None, env_margin=0.0)
+
+lo, hi = 0.2, 1.5  # bisection on the wall's x until the edge grazes it within 1e-15 m
+for _ in range(80):
+    x = 0.5 * (lo + hi)
+    c = checker(x)
+    e = min(c.clearances(qa + t * (qb - qa))[0] for t in ts)
+    if e > 0:
+        hi = x
+    else:
+        lo = x
+    if 0 < e < 1e-15:
+        break
+assert 0 < e < 1e-15, e
+print(c.motion_valid(qa, qb) in (True, False), checker(x).motion_valid(qa, qb) == c.motion_valid(qa, qb))
+"""
+
+
+def test_motion_check_at_zero_margin_ends_on_an_edge_that_grazes_an_obstacle():
+    """Conservative advancement steps by the clearance: at margin 0 (near-contact planning) an edge
+    that grazes a wall within 1e-15 m made steps below the resolution of t, and the check never
+    ended (it hung a hybrid run on the hard set). The resolution floor ends it. In a subprocess,
+    so that a regression fails here instead of hanging the suite."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _GRAZE], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "True"]  # it ends, with the same verdict every time

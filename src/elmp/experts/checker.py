@@ -234,6 +234,10 @@ def _valid_many(qs, kin, sph, scene, env_margin, self_margin):
     return out
 
 
+#: the smallest margin the motion check's resolution is derived from (m): see _motion_valid
+MIN_RESOLUTION_MARGIN = 1e-3
+
+
 @_NJ
 def _motion_valid(q1, q2, reach, pair_reach, kin, sph, scene, env_margin, self_margin, fraction):
     """Conservative advancement along q1 → q2 (q1 itself is valid by contract).
@@ -259,7 +263,9 @@ def _motion_valid(q1, q2, reach, pair_reach, kin, sph, scene, env_margin, self_m
         for p in range(start[g], start[g + 1]):
             if Dp[p] > Dg[g]:
                 Dg[g] = Dp[p]
-    min_step = fraction * env_margin / D
+    # the fixed resolution f·m/D; a margin below 1 mm (0 for near-contact planning) would let the
+    # steps shrink with the clearance towards 0 and the loop never end, so it counts as 1 mm here
+    min_step = fraction * max(env_margin, MIN_RESOLUTION_MARGIN) / D
     t = 0.0
     while True:
         q = q1 + dq * t
@@ -271,7 +277,7 @@ def _motion_valid(q1, q2, reach, pair_reach, kin, sph, scene, env_margin, self_m
             return False
         if t >= 1.0:
             return True
-        step_env = max(e - (1.0 - fraction) * env_margin, fraction * env_margin) / D
+        step_env = max(e - (1.0 - fraction) * env_margin, fraction * max(env_margin, MIN_RESOLUTION_MARGIN)) / D
         # the self step is not floored by the env resolution: a pair close to touching is
         # followed closely (down to 5 % of the fixed resolution, so the loop always ends)
         t = min(t + max(min(step_env, s_step), 0.05 * min_step), 1.0)
