@@ -29,6 +29,8 @@ _LAZY = {
     "ProblemSampler": "elmp.problems.sampling",
     "ProblemSet": "elmp.problems.io",
     "RobotDescription": "elmp.robot.description",
+    "default_robot": "elmp.robot.description",
+    "use_robot": "elmp.robot.description",
     "RobotModel": "elmp.robot.model",
     "SamplingConfig": "elmp.problems.sampling",
     "Scene": "elmp.types",
@@ -95,6 +97,7 @@ __all__ = [
     "Tool",
     "Trajectory",
     "UNSEEN_ENVS",
+    "default_robot",
     "get_robot",
     "load_problems",
     "make_tool",
@@ -109,5 +112,6 @@ __all__ = [
     "sample_tool",
     "save_problems",
     "scene_sdf",
+    "use_robot",
     "__version__",
 ]

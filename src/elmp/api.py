@@ -74,6 +74,6 @@ def make_problem(scene, tool, start, target, pid: str = "problem") -> Problem:
     d = {"id": pid, "env": "custom", "scene": scene.to_dict() if isinstance(scene, Scene) else scene,
          "tool": tool.to_dict() if isinstance(tool, Tool) else tool,
          "start": [float(x) for x in np.asarray(start, dtype=np.float64).reshape(-1)], "target": target}  # fmt: skip
-    from elmp.robot.description import panda
+    from elmp.robot.description import default_robot
 
-    return Problem.from_dict(d, robot=panda())
+    return Problem.from_dict(d, robot=default_robot())

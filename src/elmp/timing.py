@@ -144,9 +144,9 @@ def with_timing(trajectory, robot=None):
     ``velocities`` and ``accelerations`` in its extras (a run without a path: the start, at rest)."""
     import dataclasses
 
-    from elmp.robot.description import panda
+    from elmp.robot.description import default_robot
 
-    robot = robot or panda()
+    robot = robot or default_robot()
     q = np.asarray(trajectory.configurations, dtype=np.float64)
     timed = time_parameterize(q, robot) if trajectory.extras.get("has_trajectory", True) else \
         TimedPath(np.zeros(len(q)), np.zeros_like(q), np.zeros_like(q))  # fmt: skip

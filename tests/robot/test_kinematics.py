@@ -131,3 +131,32 @@ def test_another_serial_arm_plugs_in(robot, tmp_path):
     p = Kinematics(arm, torch.float64).frame(q, "tcp")[0, :3, 3].numpy()
     a, b = 0.3, 0.3 - 0.7
     np.testing.assert_allclose(p, [0.5 * np.cos(a) + 0.3 * np.cos(b), 0.5 * np.sin(a) + 0.3 * np.sin(b), 0], atol=1e-12)
+
+
+def test_the_default_robot_is_chosen_in_one_place():
+    """Everything built without a robot takes ``default_robot()``; ``use_robot`` switches it for a
+    block (a second arm is plugged in once, not in every constructor)."""
+    import dataclasses
+
+    import pytest
+
+    from elmp.errors import InputError
+    from elmp.experts.checker import SphereChecker
+    from elmp.robot.description import default_robot, panda, use_robot
+    from elmp.robot.mesh_checker import mesh_checker
+    from elmp.robot.model import RobotModel, robot_model
+    from elmp.types import Scene
+
+    assert default_robot() is panda()
+    other = dataclasses.replace(panda())  # another description (the same arm: its caches are warm)
+    with use_robot(other) as r:
+        assert r is other and default_robot() is other
+        assert RobotModel().robot is other and robot_model().robot is other
+        assert mesh_checker().robot is other and SphereChecker(Scene(()), None).robot is other
+        with use_robot("panda"):
+            assert default_robot() is panda()
+        assert default_robot() is other
+    assert default_robot() is panda() and robot_model().robot is panda() and mesh_checker().robot is panda()
+    with pytest.raises(InputError, match="unknown robot"):
+        with use_robot("ur5"):
+            pass

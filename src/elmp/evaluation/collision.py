@@ -257,11 +257,11 @@ class BulletWorld:
     def __init__(self, robot=None, self_pairs=None, tool_links=None):
         import pybullet as pb
 
-        from elmp.robot.description import FIXED, panda
+        from elmp.robot.description import FIXED, default_robot
         from elmp.robot.mesh_checker import mesh_checker
 
         self.pb = pb
-        self.robot = robot or panda()
+        self.robot = robot or default_robot()
         self.cid = pb.connect(pb.DIRECT)
         self.body = pb.loadURDF(self.robot.urdf_path, useFixedBase=True, physicsClientId=self.cid)
         base = pb.getBodyInfo(self.body, physicsClientId=self.cid)[0].decode()

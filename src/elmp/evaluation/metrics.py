@@ -199,9 +199,9 @@ def _kinematics(robot):
 
 
 def _robot(robot):
-    from elmp.robot.description import panda
+    from elmp.robot.description import default_robot
 
-    return robot or panda()
+    return robot or default_robot()
 
 
 def tcp_poses(configs, robot=None) -> np.ndarray:

@@ -33,7 +33,7 @@ import numpy as np
 
 from elmp.geometry.compiled import _NJ, _box_dist, _cyl_dist, cloud_min
 from elmp.geometry.compiled import scene_arrays as _scene_arrays
-from elmp.robot.description import FIXED, PRISMATIC, RobotDescription, panda
+from elmp.robot.description import FIXED, PRISMATIC, RobotDescription, default_robot
 from elmp.robot.spheres import SphereModel, sphere_model
 
 
@@ -393,7 +393,7 @@ class SphereChecker:
         self_margin: float = 0.0,
         resolution_fraction: float = 0.5,
     ):
-        self.robot = robot or panda()
+        self.robot = robot or default_robot()
         sm = spheres or sphere_model(self.robot)
         self.env_margin, self.self_margin = float(env_margin), float(self_margin)
         self.kin = _kin_arrays(self.robot)

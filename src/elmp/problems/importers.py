@@ -94,10 +94,10 @@ DEFAULT_CLIP_TOL = 1e-6
 
 
 def _robot(robot):
-    from elmp.robot.description import get_robot, panda
+    from elmp.robot.description import default_robot, get_robot
 
     if robot is None:
-        return panda()
+        return default_robot()
     if isinstance(robot, str):
         return get_robot(robot)
     return robot

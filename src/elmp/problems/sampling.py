@@ -24,7 +24,7 @@ import torch
 
 from elmp.errors import InputError
 from elmp.geometry.sdf import pack_scenes
-from elmp.robot.description import RobotDescription, panda
+from elmp.robot.description import RobotDescription, default_robot
 from elmp.robot.ik import analytic_ik, free_joint_samples
 from elmp.robot.mesh_checker import mesh_checker
 from elmp.robot.model import RobotModel, pack_tool_spheres
@@ -51,7 +51,7 @@ class ProblemSampler:
     """Samples problems of any registered family; holds the models it reuses across problems."""
 
     def __init__(self, robot: RobotDescription | None = None, config: SamplingConfig = SamplingConfig()):
-        self.robot = robot or panda()
+        self.robot = robot or default_robot()
         if self.robot.name != "panda":
             raise InputError("problem sampling uses the analytic Panda IK; other arms need an IK solver", "robot")
         self.cfg = config

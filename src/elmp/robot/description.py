@@ -12,6 +12,8 @@ arm is plugged in by calling :func:`from_urdf` with its own names and limits.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -366,3 +368,25 @@ def get_robot(name: str = "panda") -> RobotDescription:
     if name not in ROBOTS:
         raise InputError(f"unknown robot {name!r}; known: {sorted(ROBOTS)}", "robot")
     return ROBOTS[name]()
+
+
+_DEFAULT: contextvars.ContextVar[RobotDescription | None] = contextvars.ContextVar("elmp_robot", default=None)
+
+
+def default_robot() -> RobotDescription:
+    """The robot every function given ``robot=None`` uses: the one place a default robot is
+    chosen. The Panda unless :func:`use_robot` says otherwise (in this context)."""
+    r = _DEFAULT.get()
+    return panda() if r is None else r
+
+
+@contextlib.contextmanager
+def use_robot(robot: RobotDescription | str):
+    """Within the block, ``robot`` (a description or a name of :data:`ROBOTS`) is the default
+    robot of every model, checker, sampler and planner built without one."""
+    r = get_robot(robot) if isinstance(robot, str) else robot
+    token = _DEFAULT.set(r)
+    try:
+        yield r
+    finally:
+        _DEFAULT.reset(token)

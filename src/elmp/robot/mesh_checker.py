@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from elmp.geometry.primitives import Box, Cylinder, Sphere
-from elmp.robot.description import RobotDescription, panda
+from elmp.robot.description import RobotDescription, default_robot
 from elmp.robot.kinematics import Kinematics
 
 
@@ -75,7 +75,7 @@ class MeshCollisionChecker:
         from elmp.robot.spheres import link_hulls
 
         coal = _coal()
-        self.robot = robot or panda()
+        self.robot = robot or default_robot()
         self.kin = Kinematics(self.robot, torch.float64)
         self.links = self.robot.collision_links
         self.frame_idx = np.array([self.robot.frame_index(n) for n in self.links])
@@ -251,7 +251,12 @@ class MeshCollisionChecker:
         return np.array([r.free for r in self.check_many(qs, scene, tool, stop_at_first=True)])
 
 
-@lru_cache(maxsize=2)
 def mesh_checker(robot: RobotDescription | None = None) -> MeshCollisionChecker:
-    """A shared checker per robot (building the hulls and pair list takes about a second)."""
-    return MeshCollisionChecker(robot or panda())
+    """A shared checker per robot (default :func:`~elmp.robot.description.default_robot`;
+    building the hulls and pair list takes about a second)."""
+    return _mesh_checker(robot or default_robot())
+
+
+@lru_cache(maxsize=2)
+def _mesh_checker(robot: RobotDescription) -> MeshCollisionChecker:
+    return MeshCollisionChecker(robot)

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from elmp.geometry.sdf import FAR, PackedScenes, scene_sdf
-from elmp.robot.description import RobotDescription, panda
+from elmp.robot.description import RobotDescription, default_robot
 from elmp.robot.kinematics import Kinematics
 from elmp.robot.spheres import SphereModel, sphere_model
 
@@ -49,7 +49,7 @@ class RobotModel:
         device="cpu",
         spheres: SphereModel | None = None,
     ):
-        self.robot = robot or panda()
+        self.robot = robot or default_robot()
         self.dtype, self.device = dtype, torch.device(device)
         self.kin = Kinematics(self.robot, dtype, device)
         self.spheres = spheres or sphere_model(self.robot)
@@ -170,7 +170,13 @@ class RobotModel:
         return RobotSurface(self)
 
 
+def robot_model(dtype: torch.dtype = torch.float32, device: str = "cpu",
+                robot: RobotDescription | None = None) -> RobotModel:  # fmt: skip
+    """The :class:`RobotModel` of ``robot`` (default :func:`~elmp.robot.description.default_robot`),
+    built once per (robot, dtype, device)."""
+    return _robot_model(robot or default_robot(), dtype, device)
+
+
 @lru_cache(maxsize=4)
-def robot_model(dtype: torch.dtype = torch.float32, device: str = "cpu") -> RobotModel:
-    """The Panda :class:`RobotModel`, built once per (dtype, device)."""
-    return RobotModel(panda(), dtype, device)
+def _robot_model(robot: RobotDescription, dtype: torch.dtype, device: str) -> RobotModel:
+    return RobotModel(robot, dtype, device)

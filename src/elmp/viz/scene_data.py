@@ -31,7 +31,7 @@ from elmp.errors import InputError, as_positive
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.transforms import invert_transform_np, matrix_to_quat_np
 from elmp.protocol import DT
-from elmp.robot.description import RobotDescription, panda
+from elmp.robot.description import RobotDescription, default_robot
 from elmp.types import TRAJECTORY_FORMAT, Problem, Trajectory, as_configurations
 
 #: the whole robot's link meshes are kept below this many triangles (the Panda's have 3,472)
@@ -157,7 +157,7 @@ def robot_visual(
 ) -> RobotVisual:
     """The robot's meshes (collision meshes, decimated to ``max_triangles`` in total if needed),
     the target ghost and, with ``spheres``, its collision spheres. Cached per robot."""
-    robot = robot or panda()
+    robot = robot or default_robot()
     key = (id(robot), bool(spheres), int(max_triangles))
     if key in _VISUALS and _VISUALS[key].robot is robot:
         return _VISUALS[key]
