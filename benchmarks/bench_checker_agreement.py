@@ -67,7 +67,7 @@ def main():
 
     import torch
 
-    from elmp.evaluation.collision import agreement
+    from elmp.evaluation.agreement import agreement
     from elmp.problems.sampling import ProblemSampler, sample_problems
     from elmp.robot.mesh_checker import mesh_checker
     from elmp.robot.model import RobotModel

@@ -156,7 +156,7 @@ def main(argv=None) -> int:
         ("check + metrics (evaluate)", full),
     ]
     if args.bullet:
-        from elmp.evaluation.collision import BulletWorld
+        from elmp.evaluation.bullet import BulletWorld
 
         world = BulletWorld(checker.robot)
 

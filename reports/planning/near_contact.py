@@ -45,7 +45,8 @@ def main() -> None:
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
 
-    from elmp.evaluation.collision import BulletWorld, check_configurations
+    from elmp.evaluation.bullet import BulletWorld
+    from elmp.evaluation.collision import check_configurations
     from elmp.problems.io import ProblemSet, save_problems
     from elmp.problems.sampling import ProblemSampler, sample_problem_at
     from elmp.robot.ik import panda_ik

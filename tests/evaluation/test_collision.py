@@ -6,13 +6,9 @@ import pytest
 import torch
 
 from elmp.errors import InputError
-from elmp.evaluation.collision import (
-    BulletWorld,
-    Confusion,
-    agreement,
-    check_trajectory,
-    interpolate,
-)
+from elmp.evaluation.agreement import Confusion, agreement
+from elmp.evaluation.bullet import BulletWorld
+from elmp.evaluation.collision import check_trajectory, interpolate
 from elmp.geometry.primitives import Box, Sphere
 from elmp.tools.tool import Tool
 from elmp.types import Pose, Problem, Scene
