@@ -159,7 +159,7 @@ class Problem:
         scene = Scene.from_dict(require_key(d, "scene", where), f"{where}.scene", base_dir)
         tool_d = require_key(d, "tool", where)
         tool = None if tool_d is None else Tool.from_dict(tool_d, f"{where}.tool")
-        ndof = 7 if robot is None else robot.dof
+        ndof = _default_dof() if robot is None else robot.dof
         start = as_vector(require_key(d, "start", where), ndof, f"{where}.start")
         target = Pose.from_dict(require_key(d, "target", where), f"{where}.target")
         hard = d.get("hard", False)
@@ -174,6 +174,14 @@ class Problem:
                 robot.check_within_limits(goal, f"{where}.goal_configuration")
         extras = {k: v for k, v in d.items() if k not in PROBLEM_KEYS}
         return Problem(pid, env, scene, tool, start, target, hard, goal, extras)
+
+
+def _default_dof() -> int:
+    """Joints per configuration when no robot is given: the default robot's
+    (:func:`elmp.robot.description.default_robot`)."""
+    from elmp.robot.description import default_robot
+
+    return default_robot().dof
 
 
 TRAJECTORY_FORMAT = "elmp.trajectory/1"
@@ -245,8 +253,9 @@ class Trajectory:
         return d
 
     @staticmethod
-    def from_dict(d, where: str = "trajectory", dof: int = 7) -> Trajectory:
+    def from_dict(d, where: str = "trajectory", dof: int | None = None) -> Trajectory:
         """Validate one ``elmp.trajectory/1`` object; unknown keys go to extras (and back out)."""
+        dof = _default_dof() if dof is None else int(dof)
         d = require_mapping(d, where)
         prefix = f"{where}." if where else ""
         fmt = d.get("format", TRAJECTORY_FORMAT)

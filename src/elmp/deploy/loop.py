@@ -153,8 +153,12 @@ class SimulatedController(PositionController):
     """Tracks perfectly: after :meth:`send` the robot is at the last waypoint; every waypoint sent is
     kept in :attr:`executed` (the path the ground-truth check judges)."""
 
-    def __init__(self, q0, dof: int = 7):
+    def __init__(self, q0, dof: int | None = None):
         q0 = np.asarray(q0, dtype=np.float64).reshape(-1)
+        if dof is None:
+            from elmp.robot.description import default_robot
+
+            dof = default_robot().dof
         if q0.shape != (dof,) or not np.all(np.isfinite(q0)):
             raise InputError(f"expected {dof} finite joint values, got {q0.tolist()}", "q0")
         self.dof = dof

@@ -426,12 +426,12 @@ def verdict_of(tr: Trajectory, problem: Problem | None) -> dict | None:
 # ----------------------------------------------------------------------------- trajectory files
 
 
-def trajectory_from_dict(d, where: str = "trajectory", dof: int = 7) -> Trajectory:
+def trajectory_from_dict(d, where: str = "trajectory", dof: int | None = None) -> Trajectory:
     """:meth:`elmp.types.Trajectory.from_dict` (kept under this name for the viewer's callers)."""
     return Trajectory.from_dict(d, where, dof)
 
 
-def load_trajectories(path, dof: int = 7) -> list[Trajectory]:
+def load_trajectories(path, dof: int | None = None) -> list[Trajectory]:
     """Read a trajectory file: one ``elmp.trajectory/1`` object, or a JSON list of them."""
     from elmp.problems.io import read_json
 
