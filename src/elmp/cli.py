@@ -181,11 +181,9 @@ def cmd_dagger_problems(args) -> int:
     from elmp.evaluation.registry import get_planner
     from elmp.evaluation.verify import verify
     from elmp.problems.io import ProblemSet, save_problems
-    from elmp.training.dagger import expert_problems, relabel_problems
+    from elmp.training.dagger import check_back, expert_problems, relabel_problems
 
-    back = tuple(args.back)
-    if not back or min(back) < 1:
-        raise InputError(f"must be >= 1 waypoints, got {list(back)}", "--back")
+    back = check_back(args.back, "--back")  # before the rollouts, not after them
     problems = expert_problems(args.data, args.n, args.seed)
     planner = get_planner("policy", checkpoint=args.checkpoint, batch_size=args.batch_size, threads=args.threads)
     t0 = time.perf_counter()

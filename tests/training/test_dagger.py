@@ -47,6 +47,9 @@ def test_relabel_problems_keep_all_but_the_start(generated):
     for q in (a, b):
         assert q.goal_configuration == p.goal_configuration
         assert q.target == p.target and q.scene == p.scene and q.tool == p.tool
+    with pytest.raises(InputError, match="must be >= 1") as e:
+        relabel_problems([p], [t], back=(0, 2))  # 0: the colliding state itself
+    assert e.value.field == "back"
     no_goal = p.__class__(**{**p.__dict__, "goal_configuration": None})
     with pytest.raises(InputError, match="goal_configuration"):
         relabel_problems([no_goal], [t])

@@ -27,6 +27,15 @@ from elmp.types import Problem, Trajectory
 DEFAULT_BACK = (2, 5)
 
 
+def check_back(back, field: str = "back") -> tuple[int, ...]:
+    """``back`` as a tuple of ints >= 1 (waypoints before a collision; 0 would be the colliding
+    state itself), else an InputError naming ``field``."""
+    out = tuple(int(b) for b in back)
+    if not out or min(out) < 1:
+        raise InputError(f"must be >= 1 waypoints, got {list(back)}", field)
+    return out
+
+
 def visited_states(trajectory: Trajectory, rng: np.random.Generator, back=DEFAULT_BACK,
                    success_fraction: float = 0.25) -> list[int]:  # fmt: skip
     """Waypoint indices of a verified rollout (``extras["status"]``, ``extras["collision"]``) worth
@@ -64,6 +73,7 @@ def relabel_problems(problems, trajectories, seed: int = 0, back=DEFAULT_BACK,
     ``<problem id>~w<waypoint>``. States outside the joint limits are dropped (the clamp keeps
     rollouts inside, so this only guards hand-made inputs); whether a state is collision-free is
     the expert's to judge (``generate-data`` rejects an invalid start as ``start_invalid``)."""
+    back = check_back(back)
     rng = np.random.default_rng(seed)
     out = []
     for p, t in zip(problems, trajectories, strict=True):
@@ -106,4 +116,4 @@ def expert_problems(path: str, n: int | None, seed: int = 0) -> list[Problem]:
     return [Problem.from_dict(json.loads(buf[off[i] : off[i + 1]].decode("utf-8"))) for i in rows]
 
 
-__all__ = ["DEFAULT_BACK", "expert_problems", "relabel_problems", "visited_states"]
+__all__ = ["DEFAULT_BACK", "check_back", "expert_problems", "relabel_problems", "visited_states"]
