@@ -34,6 +34,26 @@ def test_clearances_equal_the_torch_sphere_model(problem, checker, model, random
     np.testing.assert_array_equal(checker.valid_many(random_q), (env > 0.01) & (selfd > 0))
 
 
+def test_per_sphere_distances_equal_the_torch_sphere_model(problem, checker, model, random_q):
+    """distances_many: every sphere's distance in the torch model's order (base spheres far), the
+    self minimum and the TCP, as RobotModel computes them -- with the tool and without."""
+    q = torch.as_tensor(random_q)
+    f = model.frames(q)
+    n = len(q)
+    packed = pack_scenes([problem.scene], torch.float64).index(torch.zeros(n, dtype=torch.long))
+    for tool in (problem.tool, None):
+        ts = None if tool is None else pack_tool_spheres([tool], torch.float64).expand(n, -1, -1)
+        want = model.env_distance(f, packed, ts).numpy()
+        env, selfd, tcp = SphereChecker(problem.scene, tool).distances_many(random_q)
+        k = model.num_robot_spheres + (0 if tool is None else len(tool.spheres))
+        assert env.shape == (n, k)
+        base = want[:, :k] > 1e3
+        assert base.any() and (env[base] > 1e8).all()
+        np.testing.assert_allclose(env[~base], want[:, :k][~base], atol=1e-12)
+        np.testing.assert_allclose(selfd, model.self_distance(f, ts).amin(1).numpy(), atol=1e-12)
+        np.testing.assert_allclose(tcp, model.tcp(f)[:, :3, 3].numpy(), atol=1e-12)
+
+
 def test_out_of_limits_is_invalid(checker, robot):
     q = robot.neutral.copy()
     q[3] = 0.1  # joint 4 upper limit is -0.0698

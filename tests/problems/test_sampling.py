@@ -94,3 +94,41 @@ def test_hard_problems_put_tool_or_gripper_near_obstacles(sampler, model, checke
 def test_unknown_env_is_an_input_error():
     with pytest.raises(InputError, match="env"):
         sample_problems("kitchen", 1, seed=0)
+
+
+def test_sampling_reproduces_the_golden_problems(sampler):
+    """The problems of fixed seeds do not change (the benchmark sets are regenerated from seeds):
+    these were sampled by the torch float32 sphere model before sampling moved to the compiled one."""
+    import json
+    from pathlib import Path
+
+    golden = json.loads((Path(__file__).parents[1] / "fixtures" / "golden_problems.json").read_text())
+    for s in golden["sets"]:
+        got = sample_problems(s["env"], len(s["problems"]), s["seed"], hard=s["hard"], sampler=sampler)
+        for p, g in zip(got, s["problems"]):
+            d = p.to_dict()
+            assert d["id"] == g["id"] and (p.tool.name if p.tool else None) == g["tool"]
+            for k in ("start", "goal_configuration"):
+                np.testing.assert_allclose(d[k], g[k], atol=1e-9, err_msg=f"{g['id']} {k}")
+            np.testing.assert_allclose(p.target.matrix, type(p.target).from_dict(g["target"]).matrix, atol=1e-9)
+
+
+def test_sampling_does_not_import_torch(tmp_path):
+    """`elmp problems` starts in well under torch's own import time: nothing on its path imports torch."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'torch' or name.startswith('torch.'):\n"
+        "            raise ImportError('torch imported by sampling')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "from elmp.cli import main\n"
+        f"sys.exit(main(['problems', '--env', 'cubby', '--n', '1', '--seed', '3', '--hard',"
+        f" '--out', r'{tmp_path}/p.json']))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "p.json").exists()

@@ -160,3 +160,15 @@ def test_the_default_robot_is_chosen_in_one_place():
     with pytest.raises(InputError, match="unknown robot"):
         with use_robot("ur5"):
             pass
+
+
+def test_compiled_fk_equals_the_torch_fk(robot):
+    """elmp.robot.compiled.fk_frames (numba, for the checkers and sampling) = Kinematics in float64."""
+    from elmp.robot.compiled import fk_frames
+
+    qs = np.random.default_rng(5).uniform(robot.lower, robot.upper, (64, robot.dof))
+    want = Kinematics(robot, torch.float64)(torch.as_tensor(qs)).numpy()
+    np.testing.assert_allclose(fk_frames(robot, qs), want, atol=1e-12)
+    np.testing.assert_allclose(fk_frames(robot, qs[0])[0], want[0], atol=1e-12)
+    with pytest.raises(ValueError, match="configurations"):
+        fk_frames(robot, np.zeros((2, robot.dof + 1)))

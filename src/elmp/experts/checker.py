@@ -33,55 +33,10 @@ import numpy as np
 
 from elmp.geometry.compiled import _NJ, _box_dist, _cyl_dist, cloud_min
 from elmp.geometry.compiled import scene_arrays as _scene_arrays
-from elmp.robot.description import FIXED, PRISMATIC, RobotDescription, default_robot
+from elmp.robot.compiled import _fk
+from elmp.robot.compiled import kin_arrays as _kin_arrays
+from elmp.robot.description import RobotDescription, default_robot
 from elmp.robot.spheres import SphereModel, sphere_model
-
-
-@_NJ
-def _mul4(A, B, out):
-    """out = A @ B for rigid 4x4 transforms (last row 0 0 0 1), without BLAS call overhead."""
-    for r in range(3):
-        a0, a1, a2, a3 = A[r, 0], A[r, 1], A[r, 2], A[r, 3]
-        for k in range(4):
-            out[r, k] = a0 * B[0, k] + a1 * B[1, k] + a2 * B[2, k]
-        out[r, 3] += a3
-    out[3, 0] = 0.0
-    out[3, 1] = 0.0
-    out[3, 2] = 0.0
-    out[3, 3] = 1.0
-
-
-@_NJ
-def _fk(q, origin, parent, jidx, axis, jtype):
-    """q (dof,) -> frames (F,4,4); the compiled chain of RobotDescription (held joints folded)."""
-    F = origin.shape[0]
-    out = np.empty((F, 4, 4))
-    J = np.zeros((4, 4))
-    base = np.empty((4, 4))
-    for i in range(F):
-        if parent[i] < 0:
-            base[:, :] = origin[i]
-        else:
-            _mul4(out[parent[i]], origin[i], base)
-        k = jidx[i]
-        if k < 0:
-            out[i] = base
-            continue
-        th = q[k]
-        ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
-        J[:, :] = 0.0
-        J[3, 3] = 1.0
-        if jtype[i] == 2:  # prismatic
-            J[0, 0] = J[1, 1] = J[2, 2] = 1.0
-            J[0, 3], J[1, 3], J[2, 3] = th * ax, th * ay, th * az
-        else:
-            c, s = math.cos(th), math.sin(th)
-            t = 1.0 - c
-            J[0, 0], J[0, 1], J[0, 2] = t * ax * ax + c, t * ax * ay - s * az, t * ax * az + s * ay
-            J[1, 0], J[1, 1], J[1, 2] = t * ax * ay + s * az, t * ay * ay + c, t * ay * az - s * ax
-            J[2, 0], J[2, 1], J[2, 2] = t * ax * az - s * ay, t * ay * az + s * ax, t * az * az + c
-        _mul4(base, J, out[i])
-    return out
 
 
 @_NJ
@@ -306,29 +261,29 @@ def _motion_valid_fixed(q1, q2, n, kin, sph, scene, env_margin, self_margin):
 
 
 @_NJ
+def _distances_many(qs, kin, sph, scene, tcp):
+    """Per configuration: every sphere's scene distance − radius (static spheres 1e9), the min
+    self pair distance and the TCP position."""
+    S = sph[2].shape[0]
+    env = np.full((qs.shape[0], S), 1e9)
+    selfd = np.empty(qs.shape[0])
+    pos = np.empty((qs.shape[0], 3))
+    for i in range(qs.shape[0]):
+        frames = _fk(qs[i], kin[0], kin[1], kin[2], kin[3], kin[4])
+        c = _centres(frames, sph[0], sph[1])
+        for m in range(sph[6], S):
+            env[i, m] = _scene_min(c[m : m + 1], sph[2][m : m + 1], scene, -1e9)
+        selfd[i] = _self_min_grouped(frames, c, sph[3], sph[4], sph[5], -1e9)
+        pos[i] = frames[tcp, :3, 3]
+    return env, selfd, pos
+
+
+@_NJ
 def _clearances(q, kin, sph, scene):
     frames = _fk(q, kin[0], kin[1], kin[2], kin[3], kin[4])
     c = _centres(frames, sph[0], sph[1])
     e = _scene_min(c[sph[6] :], sph[2][sph[6] :], scene, -1e9)
     return e, _self_min_grouped(frames, c, sph[3], sph[4], sph[5], -1e9)
-
-
-def _kin_arrays(robot: RobotDescription):
-    """The compiled chain as numba-ready arrays, held joints (e.g. fingers) folded into origins."""
-    origin = np.array(robot.origin, dtype=np.float64)
-    jidx = np.array(robot.joint_index, dtype=np.int64)
-    for i, jt in enumerate(robot.joint_type):
-        if jt != FIXED and jidx[i] < 0:
-            J = np.eye(4)
-            if jt == PRISMATIC:
-                J[:3, 3] = robot.fixed_value[i] * robot.axis[i]
-            else:
-                from elmp.geometry.transforms import axis_angle_to_matrix_np
-
-                J[:3, :3] = axis_angle_to_matrix_np(robot.axis[i], robot.fixed_value[i])
-            origin[i] = origin[i] @ J
-    jtype = np.array([2 if t == PRISMATIC else 1 for t in robot.joint_type], dtype=np.int64)
-    return (origin, np.array(robot.parent, dtype=np.int64), jidx, np.array(robot.axis, dtype=np.float64), jtype)
 
 
 def _group_pairs(pairs, frame, local, rad):
@@ -406,6 +361,8 @@ class SphereChecker:
         inv = np.empty(M, dtype=np.int64)
         inv[order] = np.arange(M)
         self.n_static = int(static.sum())
+        self._model_order = np.concatenate([inv, M + np.arange(len(ts))])  # model sphere k -> its slot here
+        self._tcp = tcp
         frame = np.concatenate([sm.frame[order], np.full(len(ts), tcp)]).astype(np.int64)
         local = np.concatenate([sm.centres[order], ts[:, :3]]).astype(np.float64)
         rad = np.concatenate([sm.radii[order], ts[:, 3]]).astype(np.float64)
@@ -483,6 +440,14 @@ class SphereChecker:
     def path_valid(self, path) -> bool:
         path = np.asarray(path, dtype=np.float64)
         return self.valid(path[0]) and all(self.motion_valid(a, b) for a, b in zip(path[:-1], path[1:]))
+
+    def distances_many(self, qs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """qs (N, dof) -> (scene distance − radius of every sphere (N, M + Mt), in the order of
+        :class:`elmp.robot.model.RobotModel` — the robot's spheres, then the tool's —, with the
+        fixed base's spheres at 1e9 as there; min self pair distance (N,); TCP position (N, 3))."""
+        qs = np.ascontiguousarray(np.atleast_2d(qs), dtype=np.float64)
+        env, selfd, pos = _distances_many(qs, self.kin, self.sph, self.scene, self._tcp)
+        return env[:, self._model_order], selfd, pos
 
     def clearances(self, q) -> tuple[float, float]:
         """(min env distance − radius over spheres, min self pair distance) at q."""

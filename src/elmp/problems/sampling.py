@@ -20,14 +20,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from elmp.errors import InputError
-from elmp.geometry.sdf import pack_scenes
+from elmp.experts.checker import SphereChecker
 from elmp.robot.description import RobotDescription, default_robot
 from elmp.robot.ik import analytic_ik, free_joint_samples
 from elmp.robot.mesh_checker import mesh_checker
-from elmp.robot.model import RobotModel, pack_tool_spheres
+from elmp.robot.spheres import sphere_model
 from elmp.types import Pose, Problem
 
 
@@ -55,16 +54,12 @@ class ProblemSampler:
         if self.robot.name != "panda":
             raise InputError("problem sampling uses the analytic Panda IK; other arms need an IK solver", "robot")
         self.cfg = config
-        self.model = RobotModel(self.robot, torch.float32)
         self.checker = mesh_checker(self.robot) if config.mesh_check else None
+        sm = sphere_model(self.robot)
         gripper = self.robot.gripper_links
-        names = self.model.spheres.links
-        self._ee_spheres = torch.as_tensor(
-            [i for i, k in enumerate(self.model.spheres.link) if names[k] in gripper], dtype=torch.long
-        )
-        self._arm_spheres = torch.as_tensor(
-            [i for i, k in enumerate(self.model.spheres.link) if names[k] not in gripper], dtype=torch.long
-        )
+        self._n_spheres = sm.count
+        self._ee_spheres = np.array([i for i, k in enumerate(sm.link) if sm.links[k] in gripper], dtype=np.int64)
+        self._arm_spheres = np.array([i for i, k in enumerate(sm.link) if sm.links[k] not in gripper], dtype=np.int64)
 
     # ------------------------------------------------------------------ public
     def sample(
@@ -77,12 +72,12 @@ class ProblemSampler:
             if tool == "random" and n_scene and n_scene % self.cfg.tool_patience == 0:
                 tool_obj = self._resolve_tool(tool, rng)  # this tool does not fit this family well
             es = sample_environment(env, rng)
-            packed = pack_scenes([es.scene])
-            found = self._target(es, tool_obj, rng, hard, packed)
+            spheres = SphereChecker(es.scene, tool_obj, robot=self.robot)  # the sphere model, compiled
+            found = self._target(es, tool_obj, rng, hard, spheres)
             if found is None:
                 continue
             q_goal, T_goal = found
-            q_start = self._start(es, tool_obj, rng, T_goal, packed)
+            q_start = self._start(es, tool_obj, rng, T_goal, spheres)
             if q_start is None:
                 continue
             return Problem(
@@ -112,18 +107,6 @@ class ProblemSampler:
             return make_tool(tool)
         raise InputError(f"tool must be 'random', 'none', a tool name or a Tool, got {tool!r}", "tool")
 
-    def _distances(self, qs: np.ndarray, scene_packed, tool_sph):
-        """-> env distance per sphere (N, M+Mt), min self distance (N,)."""
-        q = torch.as_tensor(qs, dtype=torch.float32)
-        n = len(q)
-        packed = scene_packed.index(torch.zeros(n, dtype=torch.long))
-        ts = None if tool_sph is None else tool_sph.expand(n, -1, -1)
-        with torch.no_grad():
-            f = self.model.frames(q)
-            env = self.model.env_distance(f, packed, ts)
-            selfd = self.model.self_distance(f, ts).amin(1)
-        return env, selfd
-
     def _ik_all(self, poses: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
         """poses (P,4,4) -> solutions (K,7) and the pose index (K,) of each."""
         qs, idx = [], []
@@ -135,15 +118,11 @@ class ProblemSampler:
             return np.zeros((0, self.robot.dof)), np.zeros(0, dtype=int)
         return np.concatenate(qs), np.concatenate(idx)
 
-    def _tool_tensor(self, tool):
-        return None if tool is None else pack_tool_spheres([tool])
-
-    def _target(self, es, tool, rng, hard, packed):
+    def _target(self, es, tool, rng, hard, spheres: SphereChecker):
         from elmp.tools import tool_reach
 
-        ts = self._tool_tensor(tool)
         reach = 0.0 if tool is None else tool_reach(tool)
-        m = self.model.num_robot_spheres
+        m = self._n_spheres
         for _ in range(self.cfg.max_rounds):
             poses = es.sample_targets(rng, self.cfg.n_target_candidates).copy()
             back = reach
@@ -153,22 +132,21 @@ class ProblemSampler:
             qs, idx = self._ik_all(poses, rng)
             if not len(qs):
                 continue
-            env, selfd = self._distances(qs, packed, ts)
+            env, selfd, _ = spheres.distances_many(qs)
             self_ok = selfd > self.cfg.self_margin
             if hard:
-                arm_ok = env[:, self._arm_spheres].amin(1) > self.cfg.env_margin
-                tip = torch.cat([env[:, self._ee_spheres], env[:, m:]], 1).amin(1)
+                arm_ok = env[:, self._arm_spheres].min(1) > self.cfg.env_margin
+                tip = np.concatenate([env[:, self._ee_spheres], env[:, m:]], 1).min(1)
                 lo, hi = self.cfg.hard_distance
                 ok = arm_ok & self_ok & (tip >= lo) & (tip <= hi)
             else:
-                ok = (env.amin(1) > self.cfg.env_margin) & self_ok
-            for k in torch.nonzero(ok).flatten().tolist():
+                ok = (env.min(1) > self.cfg.env_margin) & self_ok
+            for k in np.flatnonzero(ok).tolist():
                 if self._mesh_ok(qs[k], es.scene, tool, arm_only=hard):
                     return qs[k], poses[idx[k]]
         return None
 
-    def _start(self, es, tool, rng, T_goal, packed):
-        ts = self._tool_tensor(tool)
+    def _start(self, es, tool, rng, T_goal, spheres: SphereChecker):
         for _ in range(self.cfg.max_rounds):
             if es.sample_starts is not None and rng.uniform() < 0.8:
                 poses = es.sample_starts(rng, 8).copy()
@@ -183,12 +161,10 @@ class ProblemSampler:
                 qs = np.clip(qs, self.robot.lower, self.robot.upper)
             if not len(qs):
                 continue
-            env, selfd = self._distances(qs, packed, ts)
-            ok = (env.amin(1) > self.cfg.env_margin) & (selfd > self.cfg.self_margin)
-            with torch.no_grad():
-                tcp = self.model.tcp(self.model.frames(torch.as_tensor(qs, dtype=torch.float32)))[:, :3, 3].numpy()
+            env, selfd, tcp = spheres.distances_many(qs)
+            ok = (env.min(1) > self.cfg.env_margin) & (selfd > self.cfg.self_margin)
             far = np.linalg.norm(tcp - T_goal[:3, 3], axis=1) > self.cfg.min_start_target_distance
-            for k in torch.nonzero(ok & torch.as_tensor(far)).flatten().tolist():
+            for k in np.flatnonzero(ok & far).tolist():
                 if self._mesh_ok(qs[k], es.scene, tool):
                     return qs[k]
         return None

@@ -16,20 +16,23 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from elmp.geometry.transforms import rotation_angle_between_np
 from elmp.protocol import ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 from elmp.robot.description import REVOLUTE, RobotDescription
-from elmp.robot.kinematics import Kinematics
 
 if TYPE_CHECKING:
+    import torch
+
+    from elmp.robot.kinematics import Kinematics
     from elmp.robot.model import RobotModel
 
 
 @lru_cache(maxsize=4)
 def _T_tcp_flange(robot: RobotDescription) -> np.ndarray:
-    F = Kinematics(robot, torch.float64)(torch.as_tensor(robot.neutral[None]))[0].numpy()
+    from elmp.robot.compiled import fk_frames
+
+    F = fk_frames(robot, robot.neutral)[0]
     return np.linalg.inv(F[robot.frame_index(robot.tcp)]) @ F[robot.frame_index(robot.flange)]
 
 
@@ -85,6 +88,8 @@ def dls_ik(
     T_target (B,4,4) of ``frame`` (default the TCP), q0 (B,dof) seeds ->
     (q (B,dof) clamped to limits, residual (B,) = ‖Δp‖ + rot_weight·‖Δθ‖).
     The Jacobian comes from autograd through the same FK everything else uses."""
+    import torch
+
     frame = frame or kin.robot.tcp
     fi = kin.robot.frame_index(frame)
     q = q0.clone().to(kin.dtype)
@@ -132,6 +137,8 @@ def dls_ik(
 
 def tcp_pose_errors(model: RobotModel, q: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """q (N,dof) -> TCP position error (N,) in m and rotation error (N,) in degrees w.r.t. T_target (4,4)."""
+    import torch
+
     with torch.no_grad():
         T = model.tcp(model.frames(torch.as_tensor(np.atleast_2d(q), dtype=torch.float64).to(model.dtype)))
     T = T.double().cpu().numpy()
@@ -162,6 +169,8 @@ def collision_free_goals(
     nothing valid (or the arm has none), damped least squares from the start and 4·n_goals − 1 random seeds, keeping
     solutions within a fifth of the tolerances. Returns the goals and their source:
     ``"analytic"``, ``"dls"`` or ``"none"`` (G = 0)."""
+    import torch
+
     robot = model.robot
     start = np.asarray(start, dtype=np.float64)
     T_target = np.asarray(T_target, dtype=np.float64)

@@ -22,11 +22,10 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-import torch
 
 from elmp.geometry.primitives import Box, Cylinder, Sphere
+from elmp.robot.compiled import fk_frames
 from elmp.robot.description import RobotDescription, default_robot
-from elmp.robot.kinematics import Kinematics
 
 
 def _coal():
@@ -76,7 +75,6 @@ class MeshCollisionChecker:
 
         coal = _coal()
         self.robot = robot or default_robot()
-        self.kin = Kinematics(self.robot, torch.float64)
         self.links = self.robot.collision_links
         self.frame_idx = np.array([self.robot.frame_index(n) for n in self.links])
         self.hulls, self.hull_centre, self.hull_radius, self.hull_planes = [], [], [], []
@@ -138,9 +136,7 @@ class MeshCollisionChecker:
 
     def _link_frames(self, qs: np.ndarray) -> np.ndarray:
         """qs (N,dof) -> T_world_link (N, L, 4, 4)."""
-        with torch.no_grad():
-            F = self.kin(torch.as_tensor(np.atleast_2d(qs), dtype=torch.float64)).numpy()
-        return F[:, self.frame_idx]
+        return fk_frames(self.robot, qs)[:, self.frame_idx]
 
     def _collide(self, g1, T1, g2, T2) -> bool:
         coal = _coal()
@@ -159,8 +155,7 @@ class MeshCollisionChecker:
         coal runs only on the pairs whose bounding spheres overlap."""
         coal = _coal()
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
-        with torch.no_grad():
-            F = self.kin(torch.as_tensor(qs)).numpy()
+        F = fk_frames(self.robot, qs)
         N, nl = len(qs), len(self.links)
         obstacles = [o for o in (scene.obstacles if scene is not None else ()) if not o.is_padding]
         tool_prims = list(tool.primitives) if tool is not None else []

@@ -1,0 +1,103 @@
+"""Forward kinematics compiled with numba: float64, one configuration or a batch, no torch.
+
+The planning checker (:mod:`elmp.experts.checker`), the mesh checker and problem sampling call FK
+per state from numpy; this keeps them free of the torch import (seconds at start-up) and of a
+tensor call's overhead. It computes the chain of :class:`~elmp.robot.description.RobotDescription`
+exactly as :class:`elmp.robot.kinematics.Kinematics` does (held joints folded into the origins;
+tested against it to 1e-12).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from elmp.geometry.compiled import _NJ
+from elmp.robot.description import FIXED, PRISMATIC, RobotDescription
+
+
+@_NJ
+def _mul4(A, B, out):
+    """out = A @ B for rigid 4x4 transforms (last row 0 0 0 1), without BLAS call overhead."""
+    for r in range(3):
+        a0, a1, a2, a3 = A[r, 0], A[r, 1], A[r, 2], A[r, 3]
+        for k in range(4):
+            out[r, k] = a0 * B[0, k] + a1 * B[1, k] + a2 * B[2, k]
+        out[r, 3] += a3
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@_NJ
+def _fk(q, origin, parent, jidx, axis, jtype):
+    """q (dof,) -> frames (F,4,4); the compiled chain of RobotDescription (held joints folded)."""
+    F = origin.shape[0]
+    out = np.empty((F, 4, 4))
+    J = np.zeros((4, 4))
+    base = np.empty((4, 4))
+    for i in range(F):
+        if parent[i] < 0:
+            base[:, :] = origin[i]
+        else:
+            _mul4(out[parent[i]], origin[i], base)
+        k = jidx[i]
+        if k < 0:
+            out[i] = base
+            continue
+        th = q[k]
+        ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
+        J[:, :] = 0.0
+        J[3, 3] = 1.0
+        if jtype[i] == 2:  # prismatic
+            J[0, 0] = J[1, 1] = J[2, 2] = 1.0
+            J[0, 3], J[1, 3], J[2, 3] = th * ax, th * ay, th * az
+        else:
+            c, s = math.cos(th), math.sin(th)
+            t = 1.0 - c
+            J[0, 0], J[0, 1], J[0, 2] = t * ax * ax + c, t * ax * ay - s * az, t * ax * az + s * ay
+            J[1, 0], J[1, 1], J[1, 2] = t * ax * ay + s * az, t * ay * ay + c, t * ay * az - s * ax
+            J[2, 0], J[2, 1], J[2, 2] = t * ax * az - s * ay, t * ay * az + s * ax, t * az * az + c
+        _mul4(base, J, out[i])
+    return out
+
+
+@lru_cache(maxsize=8)
+def kin_arrays(robot: RobotDescription) -> tuple:
+    """The compiled chain as numba-ready arrays, held joints (e.g. fingers) folded into origins."""
+    origin = np.array(robot.origin, dtype=np.float64)
+    jidx = np.array(robot.joint_index, dtype=np.int64)
+    for i, jt in enumerate(robot.joint_type):
+        if jt != FIXED and jidx[i] < 0:
+            J = np.eye(4)
+            if jt == PRISMATIC:
+                J[:3, 3] = robot.fixed_value[i] * robot.axis[i]
+            else:
+                from elmp.geometry.transforms import axis_angle_to_matrix_np
+
+                J[:3, :3] = axis_angle_to_matrix_np(robot.axis[i], robot.fixed_value[i])
+            origin[i] = origin[i] @ J
+    jtype = np.array([2 if t == PRISMATIC else 1 for t in robot.joint_type], dtype=np.int64)
+    return (origin, np.array(robot.parent, dtype=np.int64), jidx, np.array(robot.axis, dtype=np.float64), jtype)
+
+
+@_NJ
+def _fk_many(qs, origin, parent, jidx, axis, jtype):
+    out = np.empty((qs.shape[0], origin.shape[0], 4, 4))
+    for n in range(qs.shape[0]):
+        out[n] = _fk(qs[n], origin, parent, jidx, axis, jtype)
+    return out
+
+
+def fk_frames(robot: RobotDescription, qs) -> np.ndarray:
+    """Configurations (N, dof) or (dof,) -> world transforms of every frame, (N, F, 4, 4) float64."""
+    qs = np.ascontiguousarray(np.atleast_2d(np.asarray(qs, dtype=np.float64)))
+    if qs.ndim != 2 or qs.shape[1] != robot.dof:
+        raise ValueError(f"configurations must be (N, {robot.dof}), got {qs.shape}")
+    return _fk_many(qs, *kin_arrays(robot))
+
+
+__all__ = ["fk_frames", "kin_arrays"]
