@@ -80,7 +80,8 @@ def test_selection_takes_the_first_rollout_that_verifies(ckpt, h):
 
 def test_refinement_and_fallback_when_the_policy_collides(ckpt, h):
     blocked = h.problem([h.wall_at((h.Q0 + h.Q1) / 2, half=0.05)], goal_configuration=True)
-    [tr] = scripted(ckpt, n_rollouts=1).plan_many([blocked])
+    # (a budget far above its 100 iterations' cost: a loaded machine must not turn this into a fallback)
+    [tr] = scripted(ckpt, n_rollouts=1, refine_time_s=120.0, time_limit=240.0).plan_many([blocked])
     assert tr.extras["stage"] == "refine" and tr.extras["status"] == "ok"
     [tr] = scripted(ckpt, n_rollouts=1, refine=False).plan_many([blocked])
     assert tr.extras["stage"] == "fallback" and tr.extras["status"] == "ok"
@@ -155,3 +156,30 @@ def test_a_goal_near_contact_is_reached_through_a_pre_goal(ckpt, h):
     [tr] = get_planner("rrtconnect").plan_many([p])
     tr, _ = verify(p, tr)
     assert tr.extras["status"] == "ok" and tr.extras["approach"] and np.allclose(tr.configurations[-1], h.Q1)
+
+
+def test_fallback_runs_again_with_a_new_seed_while_time_is_left(ckpt, h, monkeypatch):
+    """A fallback run that finds no path is retried (new seed) within the time limit; a problem
+    whose start is invalid is not."""
+    from elmp.evaluation import planners
+
+    seeds = []
+    real = planners.OMPLPlanner.plan_many
+
+    def first_fails(self, problems, seed=0, **kw):
+        seeds.append(seed)
+        if len(seeds) == 1:
+            return [planners.no_trajectory(p, self.name, "no_solution", 0.01) for p in problems]
+        return real(self, problems, seed=seed, **kw)
+
+    monkeypatch.setattr(planners.OMPLPlanner, "plan_many", first_fails)
+    blocked = h.problem([h.wall_at((h.Q0 + h.Q1) / 2, half=0.05)], goal_configuration=True)
+    [tr] = scripted(ckpt, n_rollouts=1, refine=False).plan_many([blocked], seed=3)
+    assert tr.extras["stage"] == "fallback" and tr.extras["status"] == "ok" and tr.extras["fallback_runs"] == 2
+    assert len(seeds) == 2 and seeds[0] != seeds[1]
+    seeds.clear()
+    monkeypatch.setattr(planners.OMPLPlanner, "plan_many",
+                        lambda self, ps, seed=0, **kw: seeds.append(seed) or
+                        [planners.no_trajectory(p, self.name, "start_invalid", 0.01) for p in ps])  # fmt: skip
+    [tr] = scripted(ckpt, n_rollouts=1, refine=False).plan_many([blocked], seed=3)
+    assert len(seeds) == 1 and not tr.extras["success"]

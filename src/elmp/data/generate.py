@@ -144,6 +144,7 @@ def run_task(task, cfg: GenerateConfig, sampler_box=None) -> dict:
         "raw_length": r.raw_length,
         "seed": r.seed,
         "planner": r.planner,
+        "env_margin": r.env_margin,
         "problem_json": json.dumps(_rounded(problem.to_dict()), separators=(",", ":")) if r.success else "",
     }
 

@@ -15,7 +15,9 @@ Per problem, within ``time_limit`` seconds (stages are skipped once it is spent)
 2. *Refinement* (``"refine"``): the trajectory optimizer with the best rollout as one of its
    seeds (:func:`elmp.evaluation.baselines.optimizer.plan` ``init``), a short budget, then verified.
 3. *Fallback* (``"fallback"``): RRTConnect (or ``fallback``) on what is left, all remaining
-   problems in one pool of worker processes, each result verified.
+   problems in one pool of worker processes, each result verified; while time is left, up to
+   :data:`FALLBACK_ROUNDS` runs with new seeds for those it found no path for (each run has its
+   own rescue at a smaller margin, :func:`elmp.evaluation.planners.rescue_margin`).
 
 A problem no stage solved is a run without a trajectory whose status is the last stage's reason.
 Times: ``planning_time_s`` is the problem's own time through every stage it used, verification
@@ -39,6 +41,10 @@ from elmp.protocol import DT, MAX_STEPS
 from elmp.types import PlanStatus, Problem, Trajectory
 
 STAGES = ("policy", "selection", "refine", "fallback")
+#: RRTConnect runs at most per problem in the fallback stage (each up to 5 s, within time_limit),
+#: and the least time a further run is started with
+FALLBACK_ROUNDS = 4
+MIN_FALLBACK_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -266,30 +272,43 @@ class HybridPlanner(Planner):
         return result
 
     def _fallback(self, problems, idx, pending, spent, stage_t, info, out, seed, workers, checker, approach) -> None:
+        """RRTConnect on what the policy stages left, within the time limit: one run per problem
+        (up to its 5 s), then, while time is left, new runs (new seeds) for the problems it found
+        no path for -- a narrow passage is a matter of luck per run."""
         from elmp.evaluation.planners import OMPL_TIME_LIMITS, OMPLPlanner
 
         left = [j for j in pending if spent[j] < self.cfg.time_limit]
         for j in pending:
             if j not in left:
                 info[j]["fallback_reason"] = "timeout"
-        if not left:
-            return
-        budget = min(OMPL_TIME_LIMITS[self.cfg.fallback], max(self.cfg.time_limit - min(spent[j] for j in left), 0.5))
-        planner = OMPLPlanner(self.cfg.fallback, time_limit=budget, workers=workers)
-        targets = [approach[j][0] if approach.get(j) else problems[j] for j in left]
-        res = planner.plan_many(targets, seed=seed, indices=[idx[j] for j in left])
-        for j, tr in zip(left, res):
-            t0 = time.perf_counter()
-            stage_t[j]["fallback"] = float(tr.planning_time_s or 0.0)
-            if tr.extras.get("has_trajectory"):
-                q = tr.configurations if not approach.get(j) else np.concatenate([tr.configurations, approach[j][1]])
-                v, _ = verify(problems[j], self._trajectory(problems[j], q, tr.dt, approach=bool(approach.get(j))),
-                              checker)  # fmt: skip
-                if v.extras["status"] == PlanStatus.OK.value:
-                    info[j]["stage"] = "fallback"
-                    out[j] = v
+        for rnd in range(FALLBACK_ROUNDS):
+            if not left:
+                return
+            budget = min(OMPL_TIME_LIMITS[self.cfg.fallback], self.cfg.time_limit - min(spent[j] for j in left))
+            if rnd and budget < MIN_FALLBACK_S:
+                return
+            planner = OMPLPlanner(self.cfg.fallback, time_limit=max(budget, MIN_FALLBACK_S), workers=workers)
+            targets = [approach[j][0] if approach.get(j) else problems[j] for j in left]
+            res = planner.plan_many(targets, seed=seed + 7919 * rnd, indices=[idx[j] for j in left])
+            for j, tr in zip(left, res):
+                t0 = time.perf_counter()
+                stage_t[j]["fallback"] = stage_t[j].get("fallback", 0.0) + float(tr.planning_time_s or 0.0)
+                info[j]["fallback_runs"] = rnd + 1
+                if tr.extras.get("has_trajectory"):
+                    q = tr.configurations if not approach.get(j) else np.concatenate([tr.configurations, approach[j][1]])
+                    v, _ = verify(problems[j], self._trajectory(problems[j], q, tr.dt, approach=bool(approach.get(j))),
+                                  checker)  # fmt: skip
+                    if v.extras["status"] == PlanStatus.OK.value:
+                        info[j]["stage"] = "fallback"
+                        info[j].pop("fallback_reason", None)
+                        for k in ("planning_env_margin", "rescue"):
+                            if k in tr.extras:
+                                info[j][k] = tr.extras[k]
+                        out[j] = v
+                    else:
+                        info[j]["fallback_reason"] = v.extras["status"]
                 else:
-                    info[j]["fallback_reason"] = v.extras["status"]
-            else:
-                info[j]["fallback_reason"] = tr.extras.get("reason")
-            spent[j] += stage_t[j]["fallback"] + (time.perf_counter() - t0)
+                    info[j]["fallback_reason"] = tr.extras.get("reason")
+                spent[j] += float(tr.planning_time_s or 0.0) + (time.perf_counter() - t0)
+            left = [j for j in left if out[j] is None and info[j].get("fallback_reason") == "no_solution"
+                    and spent[j] < self.cfg.time_limit - MIN_FALLBACK_S]  # fmt: skip

@@ -158,6 +158,17 @@ class Planner(abc.ABC):
 MARGIN_LADDER = (0.005, 0.002, 0.0)
 
 
+def rescue_margin(env_margin: float) -> float | None:
+    """The margin of RRTConnect's rescue run for a problem planned at ``env_margin`` (its first
+    run found no path): the smallest positive margin of :data:`MARGIN_LADDER` below it, else 0;
+    None at 0."""
+    below = [m for m in MARGIN_LADDER if m < env_margin]
+    if not below:
+        return None
+    positive = [m for m in below if m > 0]
+    return min(positive) if positive else 0.0
+
+
 def near_contact_plan(problem: Problem, env_margin: float) -> tuple[Problem, np.ndarray | None, float]:
     """How to plan ``problem`` (with a goal configuration) when its start or goal is near contact:
     -> (the problem to plan, the straight tail to append or None, the planning margin).
@@ -224,9 +235,9 @@ def _run_one(task, spec: dict) -> dict:
         from elmp.data.generate import run_task
 
         gen = spec["generate"]
-        if rest and rest[0] is not None:
-            gen = dataclasses.replace(gen, planner=dataclasses.replace(gen.planner, env_margin=float(rest[0])))
-        r = run_task((index, "problem", problem_d), gen)
+        margin = float(rest[0]) if rest and rest[0] is not None else gen.planner.env_margin
+        planner = dataclasses.replace(gen.planner, env_margin=margin, rescue_margin=rescue_margin(margin))
+        r = run_task((index, "problem", problem_d), dataclasses.replace(gen, planner=planner))
         r.pop("problem_json", None)
         return r
     from elmp.evaluation.baselines import PLANNERS
@@ -311,7 +322,9 @@ class OMPLPlanner(Planner):
 
     def config(self) -> dict:
         d = dataclasses.asdict(self.cfg)
-        d.update(name=self.name, workers=self.workers, goal="goal_configuration, else the nearest analytic IK")
+        d.update(name=self.name, workers=self.workers, goal="goal_configuration, else the nearest analytic IK",
+                 margins=f"goal or start inside env_margin: {list(MARGIN_LADDER)}; no path: one rescue run at "
+                 f"{rescue_margin(self.cfg.env_margin)} (RRTConnect)")  # fmt: skip
         return d
 
     def _with_goals(self, problems: list[Problem]) -> tuple[list[Problem], list[float], list[str]]:
@@ -378,6 +391,9 @@ class OMPLPlanner(Planner):
                 continue
             t = float(r["total_time_s"]) + gt
             info.update(ompl_planner=r["planner"], ompl_plan_time_s=float(r["plan_time_s"]))
+            if r.get("env_margin") is not None and r["env_margin"] != margins.get(k, self.cfg.env_margin):
+                info["planning_env_margin"] = r["env_margin"]  # the rescue run's
+                info["rescue"] = True
             if not r["success"]:
                 out.append(no_trajectory(p, self.name, r["reason"], t, **info))
                 continue

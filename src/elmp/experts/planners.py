@@ -30,6 +30,10 @@ class PlannerConfig:
     range: float = 0.0  # RRTConnect step (rad); 0 = OMPL's default
     restarts: int = 2  # RRTConnect: best of this many runs (each shortcut restart_shortcut_iters times)
     restart_shortcut_iters: int = 30
+    # RRTConnect: when the first run finds no path, its restart budget goes to one rescue run at
+    # this smaller margin instead (a narrow passage at env_margin is wider there; the sphere
+    # model covers the meshes, so states at margin 0 are still collision-free). None: no rescue
+    rescue_margin: float | None = None
     postprocess: PostprocessConfig = PostprocessConfig()
 
 
@@ -46,6 +50,7 @@ class PlanResult:
     raw_length: float
     length: float
     seed: int
+    env_margin: float | None = None  # the margin the path was planned at (cfg's, or the rescue's)
 
 
 def path_length(path) -> float:
@@ -73,9 +78,8 @@ def plan(problem, cfg: PlannerConfig, seed: int) -> PlanResult:
     goal = None if problem.goal_configuration is None else np.asarray(problem.goal_configuration, dtype=np.float64)
 
     def fail(reason, plan_time=0.0, raw=0.0):
-        return PlanResult(
-            problem.id, False, reason, None, 0.0, cfg.planner, plan_time, time.perf_counter() - t0, raw, 0.0, seed
-        )
+        return PlanResult(problem.id, False, reason, None, 0.0, cfg.planner, plan_time, time.perf_counter() - t0,
+                          raw, 0.0, seed, checker.env_margin)  # fmt: skip
 
     if goal is None:
         return fail("no_goal_configuration")
@@ -88,15 +92,23 @@ def plan(problem, cfg: PlannerConfig, seed: int) -> PlanResult:
         plan_time = time.perf_counter() - t0
     else:
         raw, plan_time = _ompl_plan(checker, start, goal, cfg, rng)
+        restarts = cfg.restarts
+        if raw is None and _can_rescue(cfg):
+            rescue = SphereChecker(problem.scene, problem.tool, env_margin=cfg.rescue_margin)
+            raw, t_rescue = _ompl_plan(rescue, start, goal, cfg, rng)
+            plan_time += t_rescue
+            restarts -= 1
+            if raw is not None:
+                checker = rescue
         if raw is None:
             return fail("no_solution", plan_time)
-        if cfg.planner == "rrtconnect" and cfg.restarts > 1:
+        if cfg.planner == "rrtconnect" and restarts > 1:
             # best of k: RRTConnect's first solution can take a long way round (another homotopy
             # class) that shortcutting cannot repair; k cheap runs, each lightly shortcut, pick the shortest
             from elmp.experts.postprocess import shortcut
 
             best = shortcut(raw, checker, rng, cfg.restart_shortcut_iters)
-            for _ in range(cfg.restarts - 1):
+            for _ in range(restarts - 1):
                 other, t_other = _ompl_plan(checker, start, goal, cfg, rng)
                 plan_time += t_other
                 if other is not None:
@@ -120,7 +132,13 @@ def plan(problem, cfg: PlannerConfig, seed: int) -> PlanResult:
         path_length(raw),
         path_length(traj),
         seed,
+        checker.env_margin,
     )
+
+
+def _can_rescue(cfg: PlannerConfig) -> bool:
+    return (cfg.planner == "rrtconnect" and cfg.restarts > 1 and cfg.rescue_margin is not None
+            and cfg.rescue_margin < cfg.env_margin)  # fmt: skip
 
 
 def _ompl_plan(checker: SphereChecker, start, goal, cfg: PlannerConfig, rng):
