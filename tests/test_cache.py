@@ -84,6 +84,7 @@ def test_mesh_checker_from_cache_equals_a_fresh_one(tmp_path, monkeypatch, robot
     from elmp.robot.mesh_checker import MeshCollisionChecker
 
     monkeypatch.setenv("ELMP_CACHE", str(tmp_path))
+    monkeypatch.setattr(cache, "PACKAGED", str(tmp_path / "no-shipped-entries"))  # build, then read back
     spheres.link_hulls.cache_clear()
     fresh = MeshCollisionChecker(robot, n_pair_samples=60)
     assert len(glob.glob(str(tmp_path / "hulls-*.npz"))) == 1
@@ -107,3 +108,40 @@ def test_mesh_checker_from_cache_equals_a_fresh_one(tmp_path, monkeypatch, robot
     other = MeshCollisionChecker(robot, n_pair_samples=61)  # another parameter: another entry
     assert len(glob.glob(str(tmp_path / "self-pairs-*.json"))) == 2 and other.self_pairs is not None
     spheres.link_hulls.cache_clear()
+
+
+def test_a_fresh_install_reads_the_shipped_entries_and_builds_nothing(tmp_path, monkeypatch, robot):
+    """With an empty cache folder the default Panda's hulls, spheres and self pairs come from the
+    package (``elmp/derived``): no mesh is loaded, no sphere fitted, no pair sampled. If this fails
+    after a change to their inputs, ``python -m elmp.cache --refresh`` rewrites them."""
+    from elmp.robot import mesh_checker, spheres
+
+    monkeypatch.setenv("ELMP_CACHE", str(tmp_path))
+
+    def no_build(*a, **k):
+        raise AssertionError("built although the package ships this entry")
+
+    monkeypatch.setattr(spheres, "load_link_mesh", no_build)
+    monkeypatch.setattr(spheres, "build_sphere_model", no_build)
+    monkeypatch.setattr(mesh_checker.MeshCollisionChecker, "_self_pairs", no_build)
+    spheres.link_hulls.cache_clear()
+    spheres.sphere_model.cache_clear()
+    try:
+        sm = spheres.sphere_model(robot)
+        mc = mesh_checker.MeshCollisionChecker(robot)
+        assert sm.count > 0 and len(mc.self_pairs) > 0
+    finally:
+        spheres.link_hulls.cache_clear()
+        spheres.sphere_model.cache_clear()
+
+
+def test_a_folder_entry_comes_before_the_shipped_one(tmp_path, monkeypatch):
+    monkeypatch.setenv("ELMP_CACHE", str(tmp_path))
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    monkeypatch.setattr(cache, "PACKAGED", str(shipped))
+    cache.save_json(str(shipped / "e.json"), {"from": "package"})
+    assert cache.load_json(str(tmp_path / "e.json")) == {"from": "package"}
+    cache.save_json(str(tmp_path / "e.json"), {"from": "folder"})
+    assert cache.load_json(str(tmp_path / "e.json")) == {"from": "folder"}
+    assert cache.load_json(str(tmp_path.parent / "elsewhere.json")) is None  # outside the folder: never shipped

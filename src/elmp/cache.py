@@ -3,7 +3,11 @@ self-collision pairs, observation banks. Everything in it is a deterministic fun
 key (the content of the source files and the parameters), so a stale entry cannot be read, and
 deleting the folder only costs the time to rebuild.
 
-The folder is ``$ELMP_CACHE``, default ``~/.cache/elmp``. Entries are JSON or ``.npz`` (never
+The folder is ``$ELMP_CACHE``, default ``~/.cache/elmp``. The package ships the entries of the
+default Panda (``elmp/derived/``, ~0.2 MB: hulls, fitted spheres, self-collision pairs): an entry
+missing from the folder is read from there when the package has one of that very key, so a fresh
+install does not spend its first run fitting spheres (``python -m elmp.cache --refresh`` rewrites
+them from the folder after a change that alters their keys). Entries are JSON or ``.npz`` (never
 pickles: a cache folder may be shared), written atomically (temporary file + ``os.replace``), so
 two processes building the same entry at once both end with a complete one.
 """
@@ -17,10 +21,28 @@ import zipfile
 
 import numpy as np
 
+#: the entries shipped with the package (same names as in the cache folder)
+PACKAGED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "derived")
+#: the shipped entries' name patterns (the parsed URDF is keyed by its install path: not shipped)
+PACKAGED_PATTERNS = ("hulls-panda-*.npz", "spheres-panda-*.json", "self-pairs-panda-*.json")
+
+
+def _root() -> str:
+    return os.environ.get("ELMP_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "elmp")
+
+
+def _packaged(path: str) -> str | None:
+    """The shipped copy of the cache entry ``path``, if the package has that very entry."""
+    rel = os.path.relpath(os.path.abspath(path), os.path.abspath(_root()))
+    if rel.startswith(".."):
+        return None
+    p = os.path.join(PACKAGED, rel)
+    return p if os.path.isfile(p) else None
+
 
 def cache_dir(sub: str | None = None) -> str:
     """The cache folder (or its subfolder ``sub``), created if needed."""
-    d = os.environ.get("ELMP_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "elmp")
+    d = _root()
     if sub:
         d = os.path.join(d, sub)
     os.makedirs(d, exist_ok=True)
@@ -47,12 +69,17 @@ def _tmp(path: str) -> str:
 
 
 def load_json(path: str):
-    """The JSON entry at ``path``, or None when it is missing or unreadable (then rebuilt)."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
+    """The JSON entry at ``path`` (or its shipped copy), or None when it is missing or
+    unreadable (then rebuilt)."""
+    for p in (path, _packaged(path)):
+        if p is None:
+            continue
+        try:
+            with open(p, encoding="utf-8") as f:
+                return json.load(f)
+        except (OSError, ValueError):
+            continue
+    return None
 
 
 def save_json(path: str, obj) -> None:
@@ -67,12 +94,17 @@ def save_json(path: str, obj) -> None:
 
 
 def load_npz(path: str) -> dict[str, np.ndarray] | None:
-    """The arrays of the ``.npz`` entry at ``path``, or None when missing or unreadable."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
-        return None
+    """The arrays of the ``.npz`` entry at ``path`` (or its shipped copy), or None when missing
+    or unreadable."""
+    for p in (path, _packaged(path)):
+        if p is None:
+            continue
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
+            continue
+    return None
 
 
 def save_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
@@ -83,3 +115,56 @@ def save_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+def refresh_packaged() -> list[str]:
+    """Build the default robot's shipped entries in a fresh folder and copy them into the package
+    (run after a change to the meshes, the sphere fit or the self-pair sampling): -> the files."""
+    import glob
+    import shutil
+    import tempfile
+
+    old = os.environ.get("ELMP_CACHE")
+    tmp = tempfile.mkdtemp()
+    os.environ["ELMP_CACHE"] = tmp
+    try:
+        from elmp.robot.description import default_robot
+        from elmp.robot.mesh_checker import MeshCollisionChecker
+        from elmp.robot.spheres import link_hulls, sphere_model
+
+        global PACKAGED
+        shipped, PACKAGED = PACKAGED, os.path.join(tmp, "none")  # build, never read the shipped ones
+        try:
+            robot = default_robot()
+            link_hulls.cache_clear()
+            sphere_model.cache_clear()
+            link_hulls(robot)
+            sphere_model(robot)
+            MeshCollisionChecker(robot)
+        finally:
+            PACKAGED = shipped
+        os.makedirs(PACKAGED, exist_ok=True)
+        for pat in PACKAGED_PATTERNS:
+            for f in glob.glob(os.path.join(PACKAGED, pat)):
+                os.remove(f)
+        out = []
+        for pat in PACKAGED_PATTERNS:
+            for f in sorted(glob.glob(os.path.join(tmp, pat))):
+                shutil.copy(f, PACKAGED)
+                out.append(os.path.join(PACKAGED, os.path.basename(f)))
+        return out
+    finally:
+        if old is None:
+            os.environ.pop("ELMP_CACHE", None)
+        else:
+            os.environ["ELMP_CACHE"] = old
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--refresh"]:
+        sys.exit("usage: python -m elmp.cache --refresh   (rewrite the shipped cache entries of the default robot)")
+    for f in refresh_packaged():
+        print(f)

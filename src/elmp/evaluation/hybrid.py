@@ -295,7 +295,9 @@ class HybridPlanner(Planner):
                 stage_t[j]["fallback"] = stage_t[j].get("fallback", 0.0) + float(tr.planning_time_s or 0.0)
                 info[j]["fallback_runs"] = rnd + 1
                 if tr.extras.get("has_trajectory"):
-                    q = tr.configurations if not approach.get(j) else np.concatenate([tr.configurations, approach[j][1]])
+                    q = tr.configurations
+                    if approach.get(j):
+                        q = np.concatenate([q, approach[j][1]])
                     v, _ = verify(problems[j], self._trajectory(problems[j], q, tr.dt, approach=bool(approach.get(j))),
                                   checker)  # fmt: skip
                     if v.extras["status"] == PlanStatus.OK.value:
