@@ -123,12 +123,15 @@ class Tool:
 
         return trimesh.util.concatenate([p.mesh() for p in self.primitives])
 
-    @property
+    @cached_property
     def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """(centre (3,), half extents (3,)) of the axis-aligned box around the tool, TCP frame."""
+        """(centre (3,), half extents (3,)) of the axis-aligned box around the tool, TCP frame
+        (computed once per tool: every observation of a problem needs it)."""
         m = self.mesh()
         lo, hi = m.bounds
-        return (lo + hi) / 2, (hi - lo) / 2
+        c, h = (lo + hi) / 2, (hi - lo) / 2
+        c.flags.writeable = h.flags.writeable = False
+        return c, h
 
     def to_dict(self) -> dict:
         d = dict(self.extras)
