@@ -91,10 +91,10 @@ def test_near_contact_plan_relaxes_the_margin_only_when_no_pre_goal_clears_it(h,
 
     p = _surface_problem(h, sphere_margin=0.002)
     assert not SphereChecker(p.scene, None, env_margin=0.01).valid(h.Q1)
-    sub, tail, margin = near_contact_plan(p, 0.01)  # a pre-goal clears 1 cm: the margin stays
+    sub, tail, margin, _ = near_contact_plan(p, 0.01)  # a pre-goal clears 1 cm: the margin stays
     assert margin == 0.01 and tail is not None and np.allclose(tail[-1], h.Q1) and sub is not p
     monkeypatch.setattr(approach_mod, "approach", lambda *a, **k: None)  # no pre-goal anywhere
-    sub, tail, margin = near_contact_plan(p, 0.01)
+    sub, tail, margin, _ = near_contact_plan(p, 0.01)
     assert sub is p and tail is None and margin in MARGIN_LADDER
     assert SphereChecker(p.scene, None, env_margin=margin).valid(h.Q1)  # the largest that accepts it
     larger = [m for m in MARGIN_LADDER if m > margin]
@@ -106,7 +106,7 @@ def test_near_contact_plan_relaxes_the_margin_for_a_start_inside_it(h):
 
     p = _surface_problem(h, start_at_goal=True, sphere_margin=0.002)
     assert not SphereChecker(p.scene, None, env_margin=0.01).valid(h.Q1)
-    sub, tail, margin = near_contact_plan(p, 0.01)
+    sub, tail, margin, _ = near_contact_plan(p, 0.01)
     assert margin in MARGIN_LADDER and SphereChecker(p.scene, None, env_margin=margin).valid(h.Q1)
     assert sub is p and tail is None
 
@@ -119,3 +119,40 @@ def test_rrtconnect_plans_a_start_inside_the_margin_and_the_path_is_verified(h):
     [t] = elmp.plan_many([p], planner="rrtconnect")
     assert t.extras["status"] == "ok" and t.extras["planning_env_margin"] in (0.005, 0.002, 0.0)
     assert np.allclose(t.configurations[0], h.Q1)
+
+
+def test_a_goal_only_the_spheres_call_self_colliding_is_planned_with_those_pairs_left_out():
+    """The sphere model is conservative: a large tool's spheres can overlap the forearm's at a
+    goal the meshes find free. Such pairs are left out of the planning checks for that problem,
+    RRTConnect then plans it, and the mesh-checked path is a verified success."""
+    from pathlib import Path
+
+    import elmp
+    from elmp.evaluation.planners import near_contact_plan, sphere_false_self_collisions
+    from elmp.problems.io import load_problems
+    from elmp.robot.mesh_checker import mesh_checker
+
+    [p] = load_problems(str(Path(__file__).parents[1] / "fixtures" / "false_self_collision.json")).problems
+    goal = np.asarray(p.goal_configuration)
+    assert not mesh_checker().check(goal, p.scene, p.tool).self
+    plain = SphereChecker(p.scene, p.tool, env_margin=0.0)
+    assert plain.clearances(goal)[1] < -0.01  # the spheres overlap by more than a centimetre
+    exempt = sphere_false_self_collisions(p)
+    assert len(exempt) and {tuple(x) for x in exempt} == {tuple(x) for x in plain.self_violations(goal)}
+    assert SphereChecker(p.scene, p.tool, env_margin=0.0, exempt_pairs=exempt).clearances(goal)[1] > 0
+    assert len(near_contact_plan(p, 0.01)[3]) == len(exempt)
+    [t] = elmp.plan_many([p], planner="rrtconnect")
+    assert t.extras["status"] == "ok" and t.extras["success"] and t.extras["sphere_self_pairs_exempt"] == len(exempt)
+    assert not any(r.self or r.env for r in mesh_checker().check_many(t.configurations, p.scene, p.tool))
+
+
+def test_no_exemption_where_the_meshes_collide_too(h):
+    from elmp.evaluation.planners import sphere_false_self_collisions
+    from elmp.robot.mesh_checker import mesh_checker
+
+    p = h.problem(goal_configuration=True)
+    assert len(sphere_false_self_collisions(p)) == 0  # free under both models
+    folded = np.array([0.79, -0.81, -2.66, -3.02, 1.82, 3.42, 0.62])  # the hand in the upper arm
+    p = h.problem(start=folded, goal_configuration=True)
+    assert len(SphereChecker(p.scene, None).self_violations(folded)) and mesh_checker().check(folded).self
+    assert len(sphere_false_self_collisions(p)) == 0

@@ -51,20 +51,22 @@ def _backoff(T: np.ndarray, how: str, d: float) -> np.ndarray:
 
 
 def approach(problem: Problem, goal, model, approach_m: float = 0.05, env_margin: float = 0.01, step: float = 0.02,
-             distances: tuple[float, ...] = (1.0, 2.0, 0.6, 3.0, 4.0),
-             backoffs: tuple[str, ...] = BACKOFFS):  # fmt: skip
+             distances: tuple[float, ...] = (1.0, 2.0, 0.6, 3.0, 4.0, 0.4, 0.2),
+             backoffs: tuple[str, ...] = BACKOFFS, exempt_pairs=None):  # fmt: skip
     """-> (the problem of reaching the pre-goal, the tail (n, dof) from pre-goal to ``goal``), or
     None when ``goal`` is clear of the margin ``env_margin`` (nothing to do) or no pre-goal works.
     Pre-goals: DLS IK from ``goal`` of the target with the TCP moved back ``approach_m`` times each
     of ``distances`` in each of ``backoffs`` (default :data:`BACKOFFS`); the first whose configuration clears the margin
-    and whose tail (joint steps of at most ``step``) the mesh checker finds free is taken."""
+    and whose tail (joint steps of at most ``step``) the mesh checker finds free is taken.
+    ``exempt_pairs``: self pairs the sphere checks leave out (:class:`~elmp.experts.checker.SphereChecker`)."""
     from elmp.evaluation.collision import check_configurations
     from elmp.experts.checker import SphereChecker
     from elmp.geometry.transforms import matrix_to_pose_np
     from elmp.robot.ik import dls_ik
 
     goal = np.asarray(goal, dtype=np.float64)
-    checker = SphereChecker(problem.scene, problem.tool, robot=model.robot, env_margin=env_margin)
+    checker = SphereChecker(problem.scene, problem.tool, robot=model.robot, env_margin=env_margin,
+                            exempt_pairs=exempt_pairs)  # fmt: skip
     if checker.valid(goal):
         return None
     T = problem.target.matrix

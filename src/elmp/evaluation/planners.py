@@ -169,12 +169,38 @@ def rescue_margin(env_margin: float) -> float | None:
     return min(positive) if positive else 0.0
 
 
-def near_contact_plan(problem: Problem, env_margin: float) -> tuple[Problem, np.ndarray | None, float]:
-    """How to plan ``problem`` (with a goal configuration) when its start or goal is near contact:
-    -> (the problem to plan, the straight tail to append or None, the planning margin).
+def sphere_false_self_collisions(problem: Problem, robot=None) -> np.ndarray:
+    """Self pairs (K, 2, model sphere indices) the sphere model finds in collision at the start
+    or the goal configuration where the mesh checker finds that configuration free of self
+    collision: the conservative spheres of a large tool overlap the forearm's in a pose the meshes
+    allow. Left out of the planning checks (``PlannerConfig.self_exempt``), they let such a
+    problem be planned; its path is still mesh-checked."""
+    from elmp.experts.checker import SphereChecker
+    from elmp.robot.mesh_checker import mesh_checker
 
-    At ``env_margin`` first: the problem as it is when its goal clears it, else a pre-goal and
-    tail (:func:`elmp.evaluation.approach.approach`). Failing both (or when the start is inside the
+    checker = SphereChecker(problem.scene, problem.tool, robot=robot)
+    mesh = None
+    out = []
+    for q in (problem.start, problem.goal_configuration):
+        if q is None:
+            continue
+        bad = checker.self_violations(q)
+        if not len(bad):
+            continue
+        mesh = mesh or mesh_checker(robot)
+        if not mesh.check(np.asarray(q, dtype=np.float64), problem.scene, problem.tool).self:
+            out.append(bad)
+    return np.unique(np.concatenate(out), axis=0) if out else np.zeros((0, 2), np.int64)
+
+
+def near_contact_plan(problem: Problem, env_margin: float) -> tuple[Problem, np.ndarray | None, float, np.ndarray]:
+    """How to plan ``problem`` (with a goal configuration) when its start or goal is near contact:
+    -> (the problem to plan, the straight tail to append or None, the planning margin, the self
+    pairs to leave out of the planning checks).
+
+    The self pairs are :func:`sphere_false_self_collisions` (usually none). At ``env_margin``
+    first: the problem as it is when its goal clears it, else a pre-goal and tail
+    (:func:`elmp.evaluation.approach.approach`). Failing both (or when the start is inside the
     margin), each margin of :data:`MARGIN_LADDER` below ``env_margin`` in turn. Nothing works:
     the problem unchanged at ``env_margin`` (the planner then says why)."""
     from elmp.evaluation.approach import approach
@@ -183,16 +209,17 @@ def near_contact_plan(problem: Problem, env_margin: float) -> tuple[Problem, np.
 
     start = np.asarray(problem.start, dtype=np.float64)[None]
     goal = np.asarray(problem.goal_configuration, dtype=np.float64)[None]
+    exempt = sphere_false_self_collisions(problem)
     for m in (env_margin, *(x for x in MARGIN_LADDER if x < env_margin)):
-        checker = SphereChecker(problem.scene, problem.tool, env_margin=m)
+        checker = SphereChecker(problem.scene, problem.tool, env_margin=m, exempt_pairs=exempt)
         if not checker.valid_many(start)[0]:
             continue
         if checker.valid_many(goal)[0]:
-            return problem, None, m
-        app = approach(problem, problem.goal_configuration, robot_model(), env_margin=m)
+            return problem, None, m, exempt
+        app = approach(problem, problem.goal_configuration, robot_model(), env_margin=m, exempt_pairs=exempt)
         if app is not None:
-            return app[0], app[1], m
-    return problem, None, env_margin
+            return app[0], app[1], m, exempt
+    return problem, None, env_margin, exempt
 
 
 # --------------------------------------------------------------------------- worker processes
@@ -228,15 +255,18 @@ def _aitstar_fallback(spec: dict) -> dict:
 
 
 def _run_one(task, spec: dict) -> dict:
-    """Plan one task ``(index, problem dict)``, or ``(index, problem dict, env margin)`` for an OMPL
-    problem planned with a margin of its own (:func:`near_contact_plan`)."""
+    """Plan one task ``(index, problem dict)``, or ``(index, problem dict, env margin, exempt self
+    pairs)`` for an OMPL problem planned with a margin and exemptions of its own
+    (:func:`near_contact_plan`; None: the planner's)."""
     index, problem_d, *rest = task
     if spec["kind"] == "ompl":
         from elmp.data.generate import run_task
 
         gen = spec["generate"]
         margin = float(rest[0]) if rest and rest[0] is not None else gen.planner.env_margin
-        planner = dataclasses.replace(gen.planner, env_margin=margin, rescue_margin=rescue_margin(margin))
+        exempt = tuple(map(tuple, rest[1])) if len(rest) > 1 and rest[1] else ()
+        planner = dataclasses.replace(gen.planner, env_margin=margin, rescue_margin=rescue_margin(margin),
+                                      self_exempt=exempt)  # fmt: skip
         r = run_task((index, "problem", problem_d), dataclasses.replace(gen, planner=planner))
         r.pop("problem_json", None)
         return r
@@ -364,19 +394,22 @@ class OMPLPlanner(Planner):
         with_goal, goal_t, goal_src = self._with_goals(problems)
         # goals inside the margin (near contact): plan to a pre-goal, then a straight tail to the
         # goal; where no pre-goal clears the margin, a smaller one (MARGIN_LADDER) for this problem
-        tails, margins = {}, {}
+        tails, margins, exempts = {}, {}, {}
         for k, p in enumerate(with_goal):
             if p.goal_configuration is not None:
                 t0 = time.perf_counter()
-                with_goal[k], tail, margin = near_contact_plan(p, self.cfg.env_margin)
+                with_goal[k], tail, margin, exempt = near_contact_plan(p, self.cfg.env_margin)
                 if tail is not None:
                     tails[k] = tail
                 if margin != self.cfg.env_margin:
                     margins[k] = margin
+                if len(exempt):
+                    exempts[k] = exempt
                 goal_t[k] += time.perf_counter() - t0
         gen = GenerateConfig(planner=self.cfg, workers=workers, seed=int(seed))
         spec = {"kind": "ompl", "generate": gen}
-        tasks = [(i, p.to_dict(), margins.get(k)) for k, (i, p) in enumerate(zip(idx, with_goal))]
+        tasks = [(i, p.to_dict(), margins.get(k), exempts[k].tolist() if k in exempts else None)
+                 for k, (i, p) in enumerate(zip(idx, with_goal))]  # fmt: skip
         res = run_in_workers(tasks, spec, workers, progress)
         out = []
         for k, (p, i, gt, gs) in enumerate(zip(problems, idx, goal_t, goal_src)):
@@ -386,6 +419,8 @@ class OMPLPlanner(Planner):
                 info["approach"] = True
             if k in margins:
                 info["planning_env_margin"] = margins[k]
+            if k in exempts:
+                info["sphere_self_pairs_exempt"] = len(exempts[k])
             if "error" in r:
                 out.append(no_trajectory(p, self.name, r["error"], gt, **info))
                 continue
@@ -668,5 +703,6 @@ __all__ = [
     "run_in_workers",
     "MARGIN_LADDER",
     "near_contact_plan",
+    "sphere_false_self_collisions",
     "task_seed",
 ]

@@ -347,7 +347,12 @@ class SphereChecker:
         env_margin: float = 0.01,
         self_margin: float = 0.0,
         resolution_fraction: float = 0.5,
+        exempt_pairs=None,
     ):
+        """``exempt_pairs`` (K, 2): self pairs left out of every check, as sphere indices of
+        :class:`elmp.robot.model.RobotModel` (robot spheres, then the tool's) -- for a goal the
+        sphere model calls self-colliding where the meshes are free (:meth:`self_violations`);
+        the path is then mesh-checked like every other."""
         self.robot = robot or default_robot()
         sm = spheres or sphere_model(self.robot)
         self.env_margin, self.self_margin = float(env_margin), float(self_margin)
@@ -361,7 +366,6 @@ class SphereChecker:
         inv = np.empty(M, dtype=np.int64)
         inv[order] = np.arange(M)
         self.n_static = int(static.sum())
-        self._model_order = np.concatenate([inv, M + np.arange(len(ts))])  # model sphere k -> its slot here
         self._tcp = tcp
         frame = np.concatenate([sm.frame[order], np.full(len(ts), tcp)]).astype(np.int64)
         local = np.concatenate([sm.centres[order], ts[:, :3]]).astype(np.float64)
@@ -369,9 +373,20 @@ class SphereChecker:
         hit = inv[sm.tool_pairs_links(self.robot)]
         tool_pairs = np.array([(M + t, h) for t in range(len(ts)) for h in hit], dtype=np.int64).reshape(-1, 2)
         pairs = np.concatenate([inv[sm.self_pairs.astype(np.int64)].reshape(-1, 2), tool_pairs])
+        slot = np.concatenate([inv, M + np.arange(len(ts))])  # model sphere k -> its index here
+        self.exempt_pairs = np.zeros((0, 2), np.int64) if exempt_pairs is None else np.asarray(
+            exempt_pairs, dtype=np.int64).reshape(-1, 2)  # fmt: skip
+        if len(self.exempt_pairs):
+            if self.exempt_pairs.min() < 0 or self.exempt_pairs.max() >= len(slot):
+                raise ValueError(f"exempt_pairs index a sphere outside 0..{len(slot) - 1}")
+            drop = {tuple(sorted(x)) for x in slot[self.exempt_pairs].tolist()}
+            keep = np.array([tuple(sorted(x)) not in drop for x in pairs.tolist()], dtype=bool)
+            pairs = pairs[keep].reshape(-1, 2)
         pairs, groups = _group_pairs(pairs, frame, local, rad)
         pair_r = rad[pairs[:, 0]] + rad[pairs[:, 1]]
         self.sph = (frame, local, rad, pairs, pair_r, groups, np.int64(self.n_static))
+        self._model_order = slot
+        self._model_index = np.argsort(slot)  # index here -> model sphere
         self.scene = _scene_arrays(scene)
         self.lower, self.upper = self.robot.lower, self.robot.upper
         sphere_reach = self._sphere_reach(frame, local)
@@ -448,6 +463,18 @@ class SphereChecker:
         qs = np.ascontiguousarray(np.atleast_2d(qs), dtype=np.float64)
         env, selfd, pos = _distances_many(qs, self.kin, self.sph, self.scene, self._tcp)
         return env[:, self._model_order], selfd, pos
+
+    def self_violations(self, q, margin: float | None = None) -> np.ndarray:
+        """The self pairs (K, 2) closer than ``margin`` (default ``self_margin``) at q, as model
+        sphere indices (see ``exempt_pairs``)."""
+        from elmp.robot.compiled import fk_frames
+
+        frame, local, rad, pairs, pair_r = self.sph[:5]
+        F = fk_frames(self.robot, q)[0]
+        c = np.einsum("mij,mj->mi", F[frame][:, :3, :3], local) + F[frame][:, :3, 3]
+        d = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1) - pair_r
+        bad = pairs[d <= (self.self_margin if margin is None else margin)]
+        return self._model_index[bad].reshape(-1, 2)
 
     def clearances(self, q) -> tuple[float, float]:
         """(min env distance − radius over spheres, min self pair distance) at q."""

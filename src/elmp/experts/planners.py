@@ -34,6 +34,9 @@ class PlannerConfig:
     # this smaller margin instead (a narrow passage at env_margin is wider there; the sphere
     # model covers the meshes, so states at margin 0 are still collision-free). None: no rescue
     rescue_margin: float | None = None
+    # self pairs (model sphere indices) left out of the checks: the sphere model's false self
+    # collisions at a mesh-free start or goal (elmp.evaluation.planners.near_contact_plan)
+    self_exempt: tuple = ()
     postprocess: PostprocessConfig = PostprocessConfig()
 
 
@@ -73,7 +76,8 @@ def plan(problem, cfg: PlannerConfig, seed: int) -> PlanResult:
         raise ValueError(f"unknown planner {cfg.planner!r}; known: {PLANNERS}")
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
-    checker = SphereChecker(problem.scene, problem.tool, env_margin=cfg.env_margin)
+    exempt = np.asarray(cfg.self_exempt, dtype=np.int64).reshape(-1, 2)
+    checker = SphereChecker(problem.scene, problem.tool, env_margin=cfg.env_margin, exempt_pairs=exempt)
     start = np.asarray(problem.start, dtype=np.float64)
     goal = None if problem.goal_configuration is None else np.asarray(problem.goal_configuration, dtype=np.float64)
 
@@ -94,7 +98,7 @@ def plan(problem, cfg: PlannerConfig, seed: int) -> PlanResult:
         raw, plan_time = _ompl_plan(checker, start, goal, cfg, rng)
         restarts = cfg.restarts
         if raw is None and _can_rescue(cfg):
-            rescue = SphereChecker(problem.scene, problem.tool, env_margin=cfg.rescue_margin)
+            rescue = SphereChecker(problem.scene, problem.tool, env_margin=cfg.rescue_margin, exempt_pairs=exempt)
             raw, t_rescue = _ompl_plan(rescue, start, goal, cfg, rng)
             plan_time += t_rescue
             restarts -= 1
