@@ -113,7 +113,7 @@ def test_mesh_checker_from_cache_equals_a_fresh_one(tmp_path, monkeypatch, robot
 def test_a_fresh_install_reads_the_shipped_entries_and_builds_nothing(tmp_path, monkeypatch, robot):
     """With an empty cache folder the default Panda's hulls, spheres and self pairs come from the
     package (``elmp/derived``): no mesh is loaded, no sphere fitted, no pair sampled. If this fails
-    after a change to their inputs, ``python -m elmp.cache --refresh`` rewrites them."""
+    after a change to their inputs, ``python -m elmp.robot.shipped`` rewrites them."""
     from elmp.robot import mesh_checker, spheres
 
     monkeypatch.setenv("ELMP_CACHE", str(tmp_path))

@@ -6,8 +6,8 @@ deleting the folder only costs the time to rebuild.
 The folder is ``$ELMP_CACHE``, default ``~/.cache/elmp``. The package ships the entries of the
 default Panda (``elmp/derived/``, ~0.2 MB: hulls, fitted spheres, self-collision pairs): an entry
 missing from the folder is read from there when the package has one of that very key, so a fresh
-install does not spend its first run fitting spheres (``python -m elmp.cache --refresh`` rewrites
-them from the folder after a change that alters their keys). Entries are JSON or ``.npz`` (never
+install does not spend its first run fitting spheres (``python -m elmp.robot.shipped`` rewrites
+them after a change that alters their keys). Entries are JSON or ``.npz`` (never
 pickles: a cache folder may be shared), written atomically (temporary file + ``os.replace``), so
 two processes building the same entry at once both end with a complete one.
 """
@@ -116,55 +116,3 @@ def save_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
         if os.path.exists(tmp):
             os.remove(tmp)
 
-
-def refresh_packaged() -> list[str]:
-    """Build the default robot's shipped entries in a fresh folder and copy them into the package
-    (run after a change to the meshes, the sphere fit or the self-pair sampling): -> the files."""
-    import glob
-    import shutil
-    import tempfile
-
-    old = os.environ.get("ELMP_CACHE")
-    tmp = tempfile.mkdtemp()
-    os.environ["ELMP_CACHE"] = tmp
-    try:
-        from elmp.robot.description import default_robot
-        from elmp.robot.mesh_checker import MeshCollisionChecker
-        from elmp.robot.spheres import link_hulls, sphere_model
-
-        global PACKAGED
-        shipped, PACKAGED = PACKAGED, os.path.join(tmp, "none")  # build, never read the shipped ones
-        try:
-            robot = default_robot()
-            link_hulls.cache_clear()
-            sphere_model.cache_clear()
-            link_hulls(robot)
-            sphere_model(robot)
-            MeshCollisionChecker(robot)
-        finally:
-            PACKAGED = shipped
-        os.makedirs(PACKAGED, exist_ok=True)
-        for pat in PACKAGED_PATTERNS:
-            for f in glob.glob(os.path.join(PACKAGED, pat)):
-                os.remove(f)
-        out = []
-        for pat in PACKAGED_PATTERNS:
-            for f in sorted(glob.glob(os.path.join(tmp, pat))):
-                shutil.copy(f, PACKAGED)
-                out.append(os.path.join(PACKAGED, os.path.basename(f)))
-        return out
-    finally:
-        if old is None:
-            os.environ.pop("ELMP_CACHE", None)
-        else:
-            os.environ["ELMP_CACHE"] = old
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-if __name__ == "__main__":
-    import sys
-
-    if sys.argv[1:] != ["--refresh"]:
-        sys.exit("usage: python -m elmp.cache --refresh   (rewrite the shipped cache entries of the default robot)")
-    for f in refresh_packaged():
-        print(f)
