@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import csv
 
+from curves import labelled, pyplot, save  # this folder's BC-curve script
+
 
 def read(path: str) -> list[dict]:
     rows, t = [], 0.0
@@ -28,15 +30,10 @@ def main():
     ap.add_argument("--batch", nargs="+", required=True, help="LABEL=problems per iteration")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    batch = {k: int(v) for k, v in (a.split("=") for a in args.batch)}
+    plt = pyplot()
+    batch = labelled(args.batch, int)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for arg in args.runs:
-        label, path = arg.split("=", 1)
+    for label, path in labelled(args.runs).items():
         val = [r for r in read(path) if "val_success" in r]
         for ax, x in ((axes[0], [r["t"] / 60 for r in val]), (axes[1], [r["step"] * batch[label] for r in val])):
             ax.plot(x, [100 * r["val_success"] for r in val], "o-", ms=3, label=f"{label} success")
@@ -46,12 +43,7 @@ def main():
               f"{best['val_success']:.3f} at iteration {best['step']}, last {val[-1]['val_success']:.3f}")  # fmt: skip
     axes[0].set(xlabel="CPU minutes (1 thread, beside other jobs)", ylabel="validation % (mesh-checked)")
     axes[1].set(xlabel="problems rolled out (iterations x batch)", ylabel="validation % (mesh-checked)")
-    for a in axes:
-        a.grid(alpha=0.3)
-        a.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
-    print(f"wrote {args.out}")
+    save(fig, axes, args.out)
 
 
 if __name__ == "__main__":

@@ -30,6 +30,31 @@ def read(path: str, per_step: int) -> list[dict]:
     return rows
 
 
+def labelled(args: list[str], cast=str) -> dict:
+    """``["LABEL=VALUE", …]`` -> {LABEL: cast(VALUE)} (the scripts' run and parameter lists)."""
+    return {k: cast(v) for k, v in (a.split("=", 1) for a in args)}
+
+
+def pyplot():
+    """matplotlib's pyplot on the file-only backend (these scripts never open a window)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig, axes, out: str) -> None:
+    """Grid and legend on every panel, then the PNG."""
+    for a in axes:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", nargs="+", required=True, help="LABEL=metrics.csv")
@@ -37,15 +62,10 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--max-minutes", type=float, default=None, help="cut every run at this CPU time")
     args = ap.parse_args()
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    per = {k: int(v) for k, v in (a.split("=") for a in args.samples_per_step)}
+    plt = pyplot()
+    per = labelled(args.samples_per_step, int)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    for arg in args.runs:
-        label, path = arg.split("=", 1)
+    for label, path in labelled(args.runs).items():
         rows = read(path, per[label])
         if args.max_minutes:
             rows = [r for r in rows if r["t"] <= 60 * args.max_minutes]
@@ -67,12 +87,7 @@ def main():
     axes[0].set(yscale="log", xlabel="CPU minutes (1 thread)", ylabel="BC action loss (batch)")
     axes[1].set(xlabel="CPU minutes (1 thread)", ylabel="validation (32 problems, mesh-checked)")
     axes[2].set(xlabel="CPU minutes (1 thread)", ylabel="median final position error (cm)", yscale="log")
-    for a in axes:
-        a.grid(alpha=0.3)
-        a.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
-    print(f"wrote {args.out}")
+    save(fig, axes, args.out)
 
 
 if __name__ == "__main__":
