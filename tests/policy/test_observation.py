@@ -4,7 +4,17 @@ import numpy as np
 import pytest
 import torch
 
-from elmp.policy.observation import ROBOT, SCENE, TARGET, ObservationBuilder, fps_order, rank_interleave, stack_statics
+from elmp.policy.observation import (
+    BUCKET_FPS_MIN,
+    ROBOT,
+    SCENE,
+    TARGET,
+    ObservationBuilder,
+    fps_indices,
+    fps_order,
+    rank_interleave,
+    stack_statics,
+)
 from elmp.policy.presets import get_preset
 
 
@@ -100,6 +110,39 @@ def test_fps_order_and_rank_interleave():
     assert sorted(order.tolist()) == list(range(40))
     first = order[:8]
     assert (first < 30).sum() == 6 and (first >= 30).sum() == 2  # prefixes keep the 3:1 ratio
+
+
+def greedy_fps(x: np.ndarray, m: int, start: int) -> np.ndarray:
+    """Textbook farthest-point sampling (the oracle): each next point maximises the distance to
+    those already chosen."""
+    chosen = [start]
+    d = np.linalg.norm(x - x[start], axis=1)
+    for _ in range(m - 1):
+        chosen.append(int(np.argmax(d)))
+        d = np.minimum(d, np.linalg.norm(x - x[chosen[-1]], axis=1))
+    return np.array(chosen)
+
+
+@pytest.mark.parametrize("n", [BUCKET_FPS_MIN - 1, BUCKET_FPS_MIN, 4096])
+def test_fps_indices_is_an_exact_farthest_point_sample(n):
+    """Below BUCKET_FPS_MIN the plain FPS from index 0, from it on QuickFPS from a start point of
+    its own; both the greedy sequence of the textbook algorithm from their first point."""
+    x = np.random.default_rng(n).random((n, 3)).astype(np.float32)
+    idx = fps_indices(x, 256)
+    assert len(np.unique(idx)) == 256
+    if n < BUCKET_FPS_MIN:
+        assert idx[0] == 0
+    np.testing.assert_array_equal(idx, greedy_fps(x.astype(np.float64), 256, int(idx[0])))
+    np.testing.assert_array_equal(idx, fps_indices(x, 256))  # deterministic
+
+
+def test_fps_indices_with_duplicate_points():
+    """A cloud of few distinct points repeated (a depth camera's, say) still gives m indices."""
+    x = np.repeat(np.random.default_rng(0).random((40, 3)), 60, axis=0).astype(np.float32)  # 2400 points
+    idx = fps_indices(x, 100)
+    assert len(idx) == 100 and len(np.unique(x[idx], axis=0)) == 40
+    y = fps_order(x, 500, np.random.default_rng(1), n_fps=100)
+    assert y.shape == (500, 3)
 
 
 def test_statics_are_deterministic_under_their_seed(setup):

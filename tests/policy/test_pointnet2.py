@@ -1,5 +1,7 @@
 """PointNet++ ops against brute-force references (python loops over points)."""
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -70,6 +72,25 @@ def test_ball_query_more_neighbours_asked_than_points():
     idx = ball_query(x[:, :2], x, 10.0, 8)
     assert idx.tolist() == [[[0, 1, 2, 3, 4, 0, 0, 0]] * 2]
     assert ball_query_dense(x[:, :2], x, 10.0, 8).tolist() == idx.tolist()
+
+
+def test_ball_query_keeps_the_torch_thread_count():
+    """The first ball query starts numba's OpenMP pool, which resets the OpenMP thread count that
+    torch shares; a ``--threads 1`` job must stay on one thread (fresh process: the pool starts once)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import torch; torch.set_num_threads(1)\n"
+        "import numba\n"
+        "from elmp.policy.pointnet2 import ball_query\n"
+        "x = torch.rand(64, 4096, 3)\n"  # a launch this large starts the pool (a tiny one may not)
+        "ball_query(x[:, :256], x, 0.2, 8)\n"
+        "print(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)\n"
+    )
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.split() == ["1", "2"]
 
 
 def test_group_is_relative_xyz_then_features(cloud):

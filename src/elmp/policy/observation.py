@@ -42,21 +42,43 @@ FPS_PREFIX = 512  # more than any segment's share of SA1 centres in either prese
 def fps_order(
     points: np.ndarray, n: int | None = None, rng: np.random.Generator | None = None, n_fps: int = FPS_PREFIX
 ) -> np.ndarray:
-    """``n`` (default all) of ``points``: the first ``n_fps`` a farthest-point sample from index 0,
-    then others drawn at random (``rng``; in their given order without one).
+    """``n`` (default all) of ``points``: the first ``n_fps`` a farthest-point sample, then others
+    drawn at random (``rng``; in their given order without one).
 
     Only prefixes up to a segment's share of PointNet++ centres need farthest-point spread; an
     exact FPS over all points would cost O(N·n) for nothing (37 ms vs 4 ms for 4096 → 2048)."""
-    import fpsample
-
     n = len(points) if n is None else n
     m = min(n, n_fps, len(points))
     if m == 0:
         return points[:0]
-    head = fpsample.fps_sampling(np.ascontiguousarray(points, dtype=np.float32), m, start_idx=0).astype(np.int64)
-    rest = np.setdiff1d(np.arange(len(points)), head)
+    head = fps_indices(points, m)
+    rest = np.ones(len(points), dtype=bool)
+    rest[head] = False
+    rest = np.flatnonzero(rest)
     rest = (rng.permutation(rest) if rng is not None else rest)[: n - m]
     return points[np.concatenate([head, rest])]
+
+
+#: from this many points on, FPS runs as QuickFPS (fpsample's bucket_fps_kdline_sampling)
+BUCKET_FPS_MIN = 2048
+
+
+def fps_indices(points: np.ndarray, m: int) -> np.ndarray:
+    """Indices of an exact farthest-point sample of ``m`` of ``points`` (in selection order).
+
+    Large clouds use QuickFPS (kd-tree buckets, height 3): the same greedy sequence as the plain
+    O(N·m) FPS from its first point, 7× faster at 4096 → 512 — but fpsample 1.0 does not honour its
+    ``start_idx`` there, so the sample starts from a point of its choosing (deterministic for the
+    same cloud) rather than from index 0. Smaller clouds (and any cloud where QuickFPS repeats
+    an index, which happens with duplicate points) use the plain FPS from index 0."""
+    import fpsample
+
+    pts = np.ascontiguousarray(points, dtype=np.float32)
+    if len(pts) >= BUCKET_FPS_MIN:
+        idx = fpsample.bucket_fps_kdline_sampling(pts, m, h=3, start_idx=0).astype(np.int64)
+        if len(np.unique(idx)) == m:
+            return idx
+    return fpsample.fps_sampling(pts, m, start_idx=0).astype(np.int64)
 
 
 def rank_interleave(counts) -> np.ndarray:
