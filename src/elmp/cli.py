@@ -261,7 +261,7 @@ def cmd_finetune(args) -> int:
         raise InputError("give --env FAMILY... or --problems FILE", "env")
     w = APGLossWeights(**config_kwargs(APGLossWeights, args))
     cfg = APGConfig(**config_kwargs(APGConfig, args), envs=tuple(args.env or ()), weights=w,
-                    checkpoint_steps=not args.no_activation_checkpointing, progress=not args.quiet,
+                    checkpoint_steps=args.activation_checkpointing, progress=not args.quiet,
                     resume=not args.restart, command=invocation())  # fmt: skip
     t0 = time.perf_counter()
     ck = train_apg(cfg, args.checkpoint)
@@ -860,8 +860,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--env", nargs="+", help="scene families to sample problems from")
     add_config_flags(s, APGConfig, APG_FLAGS, {"preset": TRAIN_PRESETS, "amp": AMP_MODES})
     add_config_flags(s, APGLossWeights, APG_WEIGHT_FLAGS, {"target_form": TARGET_FORMS})
-    s.add_argument("--no-activation-checkpointing", action="store_true", help="keep every step's activations "
-                   "(faster, several GB more memory)")  # fmt: skip
+    ck = s.add_mutually_exclusive_group()
+    ck.add_argument("--no-activation-checkpointing", dest="activation_checkpointing", action="store_false",
+                    help="keep every step's activations (faster; with a PointNet++ kind several GB more memory)")
+    ck.add_argument("--activation-checkpointing", dest="activation_checkpointing", action="store_true",
+                    help="recompute each step's activations in the backward pass (less memory, slower)")
+    s.set_defaults(activation_checkpointing=None)  # the network's own choice (local: off, PointNet++: on)
     s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_finetune)

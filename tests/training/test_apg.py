@@ -103,6 +103,33 @@ def test_checkpointed_and_plain_rollouts_give_the_same_gradient():
         torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
 
 
+def test_checkpointing_by_default_only_for_the_pointnet_kinds():
+    """The local net keeps its activations (small), PointNet++ nets recompute them; forced either
+    way, a local rollout's gradient is the same."""
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.checkpoint import policy_from_checkpoint
+    from elmp.policy.observation import stack_statics
+    from elmp.policy.rollout import target_matrices
+    from elmp.training.apg import wants_checkpointing
+
+    local = get_preset("tiny").network("local")
+    net, builder = policy_from_checkpoint(fresh_checkpoint(local, TINY_OBS, seed=4), dtype=torch.float64)
+    pn, _ = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=4))
+    assert not wants_checkpointing(net) and wants_checkpointing(pn)
+    p = fixed_problem(builder.model)
+    st = stack_statics([builder.statics(p, np.random.default_rng(0))])
+    args = (torch.as_tensor(Q0[None]), st, pack_scenes([p.scene], dtype=torch.float64),
+            target_matrices([p], torch.float64), 4, APGLossWeights())  # fmt: skip
+    grads = []
+    for ck in (None, True):
+        net.zero_grad()
+        apg_rollout(net, builder, *args, checkpoint_steps=ck).loss.backward()
+        grads.append([q.grad.clone() for q in net.parameters() if q.grad is not None])
+    assert grads[0]
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
+
+
 def read_rows(out):
     with open(out[:-3] + ".logs/metrics.csv", newline="") as f:
         return list(csv.DictReader(f))

@@ -123,6 +123,10 @@ class LocalPolicyNet(nn.Module):
     """See the module docstring. ``model`` is the :class:`elmp.robot.model.RobotModel` whose
     spheres give the keypoints (their link frames and radii are buffers, not weights)."""
 
+    #: APG keeps each step's activations (no recompute in the backward): they are small — at
+    #: batch 16 × 69 steps the whole iteration peaks under 1 GB — and the recompute cost 1.7×
+    checkpoint_steps = False
+
     def __init__(self, cfg, model, n_tool: int):
         super().__init__()
         self.cfg = cfg

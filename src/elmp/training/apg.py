@@ -12,9 +12,12 @@ over every robot + tool sphere, L_self the same hinge on the self pairs, L_smoot
 1/H Σ_t (λ_vel ‖Δq_t‖² + λ_acc ‖Δq_{t+1} − Δq_t‖²) and, for "APG-Cartesian", L_cartesian =
 Σ_t ‖p_{t+1} − p_t‖ (TCP path length). Every term is averaged over the batch.
 
-Memory over the horizon: each step (observation + network) runs under activation
-checkpointing, so the graph keeps only the per-step inputs and recomputes a step's activations
-in the backward pass (``checkpoint_steps=False`` turns it off).
+Memory over the horizon: with activation checkpointing each step (observation + network) keeps
+only its inputs and recomputes its activations in the backward pass. By default a network says
+whether it needs that (its ``checkpoint_steps`` attribute; PointNet++ kinds do: every step holds
+several set abstractions over the whole cloud; the ``local`` kind does not: at batch 16 × 69
+steps the whole iteration peaks under 1 GB and runs 1.7× faster without the recompute);
+``checkpoint_steps=True/False`` forces it.
 """
 
 from __future__ import annotations
@@ -94,6 +97,12 @@ class RolloutLosses:
     collided: torch.Tensor  # (B,) bool: some sphere penetrated (Φ < 0) at some step
 
 
+def wants_checkpointing(net) -> bool:
+    """Whether APG should checkpoint ``net``'s steps (a DDP wrapper asks the wrapped network):
+    its ``checkpoint_steps`` attribute, True for networks that do not say."""
+    return bool(getattr(getattr(net, "module", net), "checkpoint_steps", True))
+
+
 def apg_rollout(
     net,
     builder,
@@ -103,12 +112,13 @@ def apg_rollout(
     T_target: torch.Tensor,
     horizon: int,
     w: APGLossWeights,
-    checkpoint_steps: bool = True,
+    checkpoint_steps: bool | None = None,
     amp=None,
 ) -> RolloutLosses:
     """Differentiable H-step rollout and the APG objective.
 
-    q0 (B,dof); statics stacked (B,...); scenes PackedScenes (B rows); T_target (B,4,4)."""
+    q0 (B,dof); statics stacked (B,...); scenes PackedScenes (B rows); T_target (B,4,4);
+    ``checkpoint_steps`` None: :func:`wants_checkpointing` of ``net``."""
     from contextlib import nullcontext
 
     from elmp.policy.networks import Policy
@@ -134,6 +144,8 @@ def apg_rollout(
     if tool_spheres.shape[1]:  # tool pairs (every tool sphere x every tool-hit sphere, see self_distance) keep ε
         n_tool = tool_spheres.shape[1] * len(model.tool_hit_spheres)
         eps_self = torch.cat([eps_self, eps_self.new_full((n_tool,), w.epsilon)])
+    if checkpoint_steps is None:
+        checkpoint_steps = wants_checkpointing(net)
     q = q0
     qs, deltas = [q0], []
     env_h, self_h = q0.new_zeros(q0.shape[0]), q0.new_zeros(q0.shape[0])

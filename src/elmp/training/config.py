@@ -124,7 +124,7 @@ class APGConfig:
     tool: str = "random"
     hard_fraction: float = 0.0
     amp: str = "auto"
-    checkpoint_steps: bool = True
+    checkpoint_steps: bool | None = None  # activation checkpointing per step; None: the network's own choice
     val_every: int = 100
     val_n: int = 32
     val_seed: int = 8000
