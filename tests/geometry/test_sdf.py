@@ -4,7 +4,7 @@ import torch
 
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.sdf import FAR, box_sdf, cylinder_sdf, pack_scenes, scene_sdf, sphere_sdf
-from elmp.geometry.transforms import matrix_to_quat_np, rpy_to_matrix_np
+from elmp.geometry.transforms import matrix_to_quat_np, rpy_to_matrix_np, transform_points_np
 from elmp.types import Scene
 
 Q45 = tuple(matrix_to_quat_np(rpy_to_matrix_np(0.3, -0.2, 0.7)).tolist())
@@ -110,6 +110,41 @@ def test_shape_errors():
         scene_sdf(torch.zeros(5, 3), packed)
     with pytest.raises(ValueError, match="2 point rows for 1 scenes"):
         scene_sdf(torch.zeros(2, 5, 3), packed)
+
+
+def test_boxes_are_sampled_at_once_as_each_box_alone_would_be():
+    """The vectorised box draw of a union (``_sample_primitives``) against each box's own sampler:
+    the asked count per box, every point on its box, and the faces hit in proportion to their
+    areas (the same distribution; the random streams differ)."""
+    from scipy.stats import chisquare
+
+    from elmp.geometry.primitives import Box, Cylinder, _sample_primitives
+
+    rng = np.random.default_rng(7)
+    boxes = [Box((0.1, -0.2, 0.3), (0.9238795, 0.0, 0.3826834, 0.0), (0.05, 0.2, 0.01)),
+             Box((0.0, 0.4, 0.1), (1.0, 0.0, 0.0, 0.0), (0.3, 0.1, 0.15))]  # fmt: skip
+    cyl = Cylinder((0.5, 0.0, 0.2), (1.0, 0.0, 0.0, 0.0), 0.05, 0.2)
+    counts = [30_000, 20_000, 500]
+    pts = _sample_primitives([*boxes, cyl], counts, rng)
+    assert pts.shape == (50_500, 3)
+    for k, (b, n) in enumerate(zip(boxes, counts)):
+        mine = pts[sum(counts[:k]) : sum(counts[: k + 1])]
+        assert np.abs(b.sdf(mine)).max() < 1e-12
+        local = transform_points_np(np.linalg.inv(b.T), mine)
+        h = np.asarray(b.half_extents)
+        on = np.abs(np.abs(local) - h) < 1e-12  # (n,3): which face plane each point is on
+        axis = np.argmax(on, 1)
+        sign = np.sign(local[np.arange(n), axis])
+        face = 2 * axis + (sign < 0)
+        area = np.repeat([h[1] * h[2], h[0] * h[2], h[0] * h[1]], 2)
+        observed = np.bincount(face, minlength=6)
+        assert chisquare(observed, area / area.sum() * n).pvalue > 1e-3
+        # uniform on each face: the in-plane coordinates average to the face centre
+        for a in range(3):
+            sel = axis == a
+            other = [i for i in range(3) if i != a]
+            assert np.all(np.abs(local[sel][:, other].mean(0)) < 4 * h[other] / np.sqrt(3 * max(sel.sum(), 1)))
+    assert np.abs(cyl.sdf(pts[-500:])).max() < 1e-12
 
 
 def test_surface_samples_lie_on_the_surface():

@@ -123,7 +123,7 @@ def greedy_fps(x: np.ndarray, m: int, start: int) -> np.ndarray:
     return np.array(chosen)
 
 
-@pytest.mark.parametrize("n", [BUCKET_FPS_MIN - 1, BUCKET_FPS_MIN, 4096])
+@pytest.mark.parametrize("n", [BUCKET_FPS_MIN - 1, BUCKET_FPS_MIN, 4096, 8192])
 def test_fps_indices_is_an_exact_farthest_point_sample(n):
     """Below BUCKET_FPS_MIN the plain FPS from index 0, from it on QuickFPS from a start point of
     its own; both the greedy sequence of the textbook algorithm from their first point."""

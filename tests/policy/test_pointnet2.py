@@ -93,6 +93,19 @@ def test_ball_query_keeps_the_torch_thread_count():
     assert out.stdout.split() == ["1", "2"]
 
 
+def test_max_pool_takes_amax_only_without_a_gradient():
+    from elmp.policy.pointnet2 import max_pool
+
+    x = torch.randn(2, 5, 7, 3, dtype=torch.float64)
+    with torch.no_grad():
+        torch.testing.assert_close(max_pool(x, 2), x.max(2).values, rtol=0, atol=0)
+    xg = x.clone().requires_grad_(True)
+    y = max_pool(xg, 2)
+    assert y.grad_fn is not None and "Max" in type(y.grad_fn).__name__ and "Amax" not in type(y.grad_fn).__name__
+    torch.testing.assert_close(y.detach(), x.max(2).values, rtol=0, atol=0)
+    assert torch.autograd.gradcheck(lambda t: max_pool(t, 1), (xg,))
+
+
 def test_group_is_relative_xyz_then_features(cloud):
     f = torch.randn(2, 300, 5, dtype=torch.float64)
     c = cloud[:, :7]

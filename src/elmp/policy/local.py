@@ -43,7 +43,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from elmp.policy.pointnet2 import SetAbstraction, mlp
+from elmp.policy.pointnet2 import SetAbstraction, max_pool, mlp
 
 
 def nearest_tokens(keys: torch.Tensor, tokens: torch.Tensor, k: int) -> torch.Tensor:
@@ -92,8 +92,8 @@ def nearest_points(keys: torch.Tensor, points: torch.Tensor, cells: torch.Tensor
     each key's k nearest tokens, rows (B,) into R -> (B,K) index of each key's nearest point among
     the cells of its k nearest tokens (no grad). That is the nearest point of the whole cloud
     unless it lies in the cell of a farther token, which needs the key to be farther from it
-    than from k tokens (tested against a whole-cloud search on the benchmark scenes, k = 4:
-    exact within 3 cm of the cloud, 99.5 % within 10 cm)."""
+    than from k tokens (tested against a whole-cloud search on benchmark scenes, k = 4: 249 of 250
+    keypoints within 3 cm of the cloud exact, the other 2.5 mm off; 99.4 % within 10 cm)."""
     with torch.no_grad():
         B, K, k = token_idx.shape
         R, N, _ = points.shape
@@ -170,12 +170,12 @@ class LocalPolicyNet(nn.Module):
         txyz, tfeat = self.tokens(scene, None, centres)
         tool = st["tool_tcp"].to(scene.dtype)
         has = st["has_tool"].to(scene.dtype)[:, None]
-        tool_f = self.tool_encoder(tool).max(1).values * has
+        tool_f = max_pool(self.tool_encoder(tool), 1) * has
         out = dict(st)
         out.update(
             token_xyz=txyz,
             token_feat=self.token_proj(tfeat) + self.xyz_proj(txyz),
-            scene_feat=tfeat.max(1).values,
+            scene_feat=max_pool(tfeat, 1),
             tool_feat=torch.cat([tool_f, st["tool_box"].to(scene.dtype)], -1),
         )
         if self.cfg.exact_clearance:
@@ -213,7 +213,7 @@ class LocalPolicyNet(nn.Module):
         clear = rel.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt() - rad[:, :, None, None]
         h = flat_gather(ctx["token_feat"].to(dt), idx, rows) + clear * self.clear_w.to(dt)  # (B,K,k,H)
         # max over the neighbours, then the keypoint's own term (constant over them)
-        h = h.max(2).values - self.xyz_proj(kp) + self.kp_embed.to(dt)  # (B,K,H)
+        h = max_pool(h, 2) - self.xyz_proj(kp) + self.kp_embed.to(dt)  # (B,K,H)
         if self.cfg.exact_clearance:
             scene = ctx["scene"].to(dt)
             near = flat_gather(scene, nearest_points(kp, scene, ctx["cells"], idx, rows)[..., None], rows)[:, :, 0]

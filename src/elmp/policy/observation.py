@@ -66,8 +66,8 @@ BUCKET_FPS_MIN = 2048
 def fps_indices(points: np.ndarray, m: int) -> np.ndarray:
     """Indices of an exact farthest-point sample of ``m`` of ``points`` (in selection order).
 
-    Large clouds use QuickFPS (kd-tree buckets, height 3): the same greedy sequence as the plain
-    O(N·m) FPS from its first point, 7× faster at 4096 → 512 — but fpsample 1.0 does not honour its
+    Large clouds use QuickFPS (kd-tree buckets): the same greedy sequence as the plain O(N·m) FPS
+    from its first point, 3.5× faster at 4096 → 512 (1.9 vs 6.9 ms on the idle 2-core box) — but fpsample 1.0 does not honour its
     ``start_idx`` there, so the sample starts from a point of its choosing (deterministic for the
     same cloud) rather than from index 0. Smaller clouds (and any cloud where QuickFPS repeats
     an index, which happens with duplicate points) use the plain FPS from index 0."""
@@ -75,7 +75,8 @@ def fps_indices(points: np.ndarray, m: int) -> np.ndarray:
 
     pts = np.ascontiguousarray(points, dtype=np.float32)
     if len(pts) >= BUCKET_FPS_MIN:
-        idx = fpsample.bucket_fps_kdline_sampling(pts, m, h=3, start_idx=0).astype(np.int64)
+        h = min(5, max(3, int(np.log2(len(pts))) - 8))  # bucket height: 3 at 2048 points, 4 at 4096, 5 from 8192
+        idx = fpsample.bucket_fps_kdline_sampling(pts, m, h=h, start_idx=0).astype(np.int64)
         if len(np.unique(idx)) == m:
             return idx
     return fpsample.fps_sampling(pts, m, start_idx=0).astype(np.int64)

@@ -62,6 +62,15 @@ def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return out.reshape(*idx.shape, x.shape[-1])
 
 
+def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """The max of ``x`` over ``dim``. With a gradient to carry, ``max(dim)`` (its backward is an
+    index scatter, ~40× cheaper than ``amax``'s); without, ``amax`` (the same values; on CPU 26×
+    faster than ``max`` over an inner dimension: 45 µs vs 1.2 ms for (1, 256, 16, 64) over dim 2)."""
+    if torch.is_grad_enabled() and x.requires_grad:
+        return x.max(dim).values
+    return x.amax(dim)
+
+
 def ball_query(centres: torch.Tensor, xyz: torch.Tensor, radius: float, k: int) -> torch.Tensor:
     """centres (B,S,3), xyz (B,N,3) -> idx (B,S,k): the first k points within ``radius`` (index
     order), padded with the first found; a centre with none takes its nearest point.
@@ -188,7 +197,7 @@ class SetAbstraction(nn.Module):
             new_xyz = gather(xyz, centres)
         idx = ball_query(new_xyz, xyz, self.radius, self.k)
         g = group(xyz, features, idx, new_xyz)  # (B,S,k,3+C)
-        return new_xyz, self.mlp(g).max(2).values  # max(): index-scatter backward, ~40x cheaper than amax's
+        return new_xyz, max_pool(self.mlp(g), 2)
 
 
 class GlobalSetAbstraction(nn.Module):
@@ -200,7 +209,7 @@ class GlobalSetAbstraction(nn.Module):
         self.out_features = channels[-1]
 
     def forward(self, xyz: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
-        return self.mlp(torch.cat([xyz, features], -1)).max(1).values
+        return max_pool(self.mlp(torch.cat([xyz, features], -1)), 1)
 
 
 def segment_counts(segments: Sequence[int], n: int) -> np.ndarray:
