@@ -220,3 +220,43 @@ def cloud_min(c, rad, lo, h_arr, dims, start, pts, free, prad_arr, stop_below):
             if best < stop_below:
                 return best
     return best
+
+
+@_NJ
+def _box_surface_points(u, counts, box_R, box_c, box_h):  # pragma: no cover - compiled
+    n = u.shape[0]
+    out = np.empty((n, 3))
+    k = 0
+    for j in range(counts.shape[0]):
+        h = box_h[j]
+        a0, a1, a2 = h[1] * h[2], h[0] * h[2], h[0] * h[1]  # each face pair's area / 4
+        tot = a0 + a1 + a2
+        for _ in range(counts[j]):
+            t = u[k, 0] * 2.0 * tot
+            local = np.empty(3)
+            if t < 2.0 * a0:
+                axis, sign = 0, 1.0 if t < a0 else -1.0
+            elif t < 2.0 * (a0 + a1):
+                axis, sign = 1, 1.0 if t < 2.0 * a0 + a1 else -1.0
+            else:
+                axis, sign = 2, 1.0 if t < 2.0 * (a0 + a1) + a2 else -1.0
+            o1, o2 = (axis + 1) % 3, (axis + 2) % 3
+            local[axis] = sign * h[axis]
+            local[o1] = (2.0 * u[k, 1] - 1.0) * h[o1]
+            local[o2] = (2.0 * u[k, 2] - 1.0) * h[o2]
+            R = box_R[j]
+            for i in range(3):
+                out[k, i] = box_c[j, i] + R[i, 0] * local[0] + R[i, 1] * local[1] + R[i, 2] * local[2]
+            k += 1
+    return out
+
+
+def box_surface_points(boxes, counts, rng: np.random.Generator) -> np.ndarray:
+    """``counts[j]`` points uniform by area on the surface of each box (parent frame), box after
+    box: a face with probability ∝ its area, a uniform point on it, the box's pose."""
+    counts = np.asarray(counts, dtype=np.int64)
+    u = rng.random((int(counts.sum()), 3))
+    R = np.array([b.T[:3, :3] for b in boxes], dtype=np.float64).reshape(-1, 3, 3)
+    c = np.array([b.T[:3, 3] for b in boxes], dtype=np.float64).reshape(-1, 3)
+    h = np.array([b.half_extents for b in boxes], dtype=np.float64).reshape(-1, 3)
+    return _box_surface_points(u, counts, R, c, h)

@@ -248,27 +248,15 @@ def union_sdf(primitives, points) -> np.ndarray:
 
 def _sample_primitives(prims, counts, rng: np.random.Generator) -> np.ndarray:
     """``counts[i]`` points uniform by area on each of ``prims`` (parent frame), concatenated:
-    every box at once (one vectorised draw: a face by area, a point on it, the box's pose),
-    the other kinds one primitive at a time. The order is boxes first (callers permute)."""
+    every box in one compiled pass (:func:`elmp.geometry.compiled.box_surface_points`), the other
+    kinds one primitive at a time. The order is boxes first (callers permute)."""
+    from elmp.geometry.compiled import box_surface_points
+
     counts = np.asarray(counts, dtype=np.int64)
     is_box = np.array([isinstance(p, Box) for p in prims]) & (counts > 0)
     parts = []
     if is_box.any():
-        boxes = [p for p, b in zip(prims, is_box) if b]
-        c = counts[is_box]
-        h = np.array([b.half_extents for b in boxes], dtype=np.float64)  # (nb,3)
-        T = np.stack([b.T for b in boxes])  # (nb,4,4)
-        face_area = np.repeat(np.stack([h[:, 1] * h[:, 2], h[:, 0] * h[:, 2], h[:, 0] * h[:, 1]], 1), 2, axis=1)
-        cum = np.cumsum(face_area, 1)
-        cum /= cum[:, -1:]
-        which = np.repeat(np.arange(len(boxes)), c)
-        face = (rng.random(len(which))[:, None] > cum[which]).sum(1).clip(0, 5)  # (n,) in 0..5
-        local = rng.uniform(-1.0, 1.0, size=(len(which), 3)) * h[which]
-        axis = face // 2
-        rows = np.arange(len(which))
-        local[rows, axis] = np.where(face % 2 == 0, 1.0, -1.0) * h[which, axis]
-        R, t = T[which, :3, :3], T[which, :3, 3]
-        parts.append(np.einsum("nij,nj->ni", R, local) + t)
+        parts.append(box_surface_points([p for p, b in zip(prims, is_box) if b], counts[is_box], rng))
     parts += [p.sample_surface(int(k), rng) for p, k, b in zip(prims, counts, is_box) if k > 0 and not b]
     return np.concatenate(parts) if parts else np.zeros((0, 3))
 

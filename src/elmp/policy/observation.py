@@ -67,10 +67,11 @@ def fps_indices(points: np.ndarray, m: int) -> np.ndarray:
     """Indices of an exact farthest-point sample of ``m`` of ``points`` (in selection order).
 
     Large clouds use QuickFPS (kd-tree buckets): the same greedy sequence as the plain O(N·m) FPS
-    from its first point, 3.5× faster at 4096 → 512 (1.9 vs 6.9 ms on the idle 2-core box) — but fpsample 1.0 does not honour its
-    ``start_idx`` there, so the sample starts from a point of its choosing (deterministic for the
-    same cloud) rather than from index 0. Smaller clouds (and any cloud where QuickFPS repeats
-    an index, which happens with duplicate points) use the plain FPS from index 0."""
+    from its first point, 3.5× faster at 4096 → 512 (1.9 vs 6.9 ms on the idle 2-core box) — but
+    fpsample 1.0 does not honour its ``start_idx`` there, so the sample starts from a point of its
+    choosing (deterministic for the same cloud) rather than from index 0. Smaller clouds (and any
+    cloud where QuickFPS repeats an index, which happens with duplicate points) use the plain FPS
+    from index 0."""
     import fpsample
 
     pts = np.ascontiguousarray(points, dtype=np.float32)
