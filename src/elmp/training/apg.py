@@ -132,8 +132,7 @@ def apg_rollout(
     with amp:
         ctx = policy.context(statics)  # once per rollout (the local kind encodes the scene here)
 
-    def step(q: torch.Tensor):
-        frames = model.frames(q)
+    def step(q: torch.Tensor, frames: torch.Tensor):
         with amp:
             delta = policy.step(q, frames, ctx).to(q.dtype)
         return delta
@@ -151,11 +150,12 @@ def apg_rollout(
     env_h, self_h = q0.new_zeros(q0.shape[0]), q0.new_zeros(q0.shape[0])
     collided = torch.zeros(q0.shape[0], dtype=torch.bool, device=q0.device)
     tcp_path = []
+    frames = frames0 = model.frames(q0)  # FK once per configuration: the step's input and the losses'
     for _t in range(horizon):
         if checkpoint_steps and torch.is_grad_enabled():
-            delta = activation_checkpoint(step, q, use_reentrant=False)
+            delta = activation_checkpoint(step, q, frames, use_reentrant=False)
         else:
-            delta = step(q)
+            delta = step(q, frames)
         q = torch.minimum(torch.maximum(q + delta, lo), hi)
         deltas.append(q - qs[-1])  # the increment actually applied (after the clamp)
         qs.append(q)
@@ -167,7 +167,7 @@ def apg_rollout(
         collided |= (d_env.detach().amin(-1) < 0) | (d_self.detach().amin(-1) < 0)
         if w.w_cartesian > 0:
             tcp_path.append(model.tcp(frames)[:, :3, 3])
-    T_H = model.tcp(model.frames(q))
+    T_H = model.tcp(frames)
     tgt = target_loss(T_H, T_target, w.lambda_rot, w.target_form)
     D = torch.stack(deltas, 1)  # (B,H,dof)
     smooth = w.lambda_vel * D.square().sum(-1).mean(1)
@@ -176,7 +176,7 @@ def apg_rollout(
     terms = {"target": tgt.mean(), "env": env_h.mean(), "self": self_h.mean(), "smooth": smooth.mean()}
     loss = w.w_target * terms["target"] + w.w_col * (terms["env"] + terms["self"]) + w.w_smooth * terms["smooth"]
     if w.w_cartesian > 0:
-        p0 = model.tcp(model.frames(q0))[:, :3, 3]
+        p0 = model.tcp(frames0)[:, :3, 3]
         P = torch.stack([p0, *tcp_path], 1)
         cart = (P[:, 1:] - P[:, :-1]).square().sum(-1).clamp_min(1e-12).sqrt().sum(1)
         terms["cartesian"] = cart.mean()
