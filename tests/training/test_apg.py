@@ -83,50 +83,43 @@ def test_rollout_gradient_matches_finite_differences():
     assert checked >= 8
 
 
-def test_checkpointed_and_plain_rollouts_give_the_same_gradient():
+def gradients_by_checkpointing(net_cfg, modes) -> list[list[torch.Tensor]]:
+    """The parameter gradients of one 4-step float64 rollout of a fresh ``net_cfg`` network, once
+    per ``checkpoint_steps`` value in ``modes``."""
     from elmp.geometry.sdf import pack_scenes
     from elmp.policy.checkpoint import policy_from_checkpoint
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import target_matrices
 
-    net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=4), dtype=torch.float64)
+    net, builder = policy_from_checkpoint(fresh_checkpoint(net_cfg, TINY_OBS, seed=4), dtype=torch.float64)
     p = fixed_problem(builder.model)
     st = stack_statics([builder.statics(p, np.random.default_rng(0))])
     args = (torch.as_tensor(Q0[None]), st, pack_scenes([p.scene], dtype=torch.float64),
             target_matrices([p], torch.float64), 4, APGLossWeights())  # fmt: skip
     grads = []
-    for ck in (True, False):
+    for ck in modes:
         net.zero_grad()
         apg_rollout(net, builder, *args, checkpoint_steps=ck).loss.backward()
-        grads.append([q.grad.clone() for q in net.parameters()])
-    for a, b in zip(*grads):
+        grads.append([q.grad.clone() for q in net.parameters() if q.grad is not None])
+    assert grads[0]
+    return grads
+
+
+def test_checkpointed_and_plain_rollouts_give_the_same_gradient():
+    for a, b in zip(*gradients_by_checkpointing(TINY_NET, (True, False))):
         torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
 
 
 def test_checkpointing_by_default_only_for_the_pointnet_kinds():
     """The local net keeps its activations (small), PointNet++ nets recompute them; forced either
     way, a local rollout's gradient is the same."""
-    from elmp.geometry.sdf import pack_scenes
     from elmp.policy.checkpoint import policy_from_checkpoint
-    from elmp.policy.observation import stack_statics
-    from elmp.policy.rollout import target_matrices
     from elmp.training.apg import wants_checkpointing
 
     local = get_preset("tiny").network("local")
-    net, builder = policy_from_checkpoint(fresh_checkpoint(local, TINY_OBS, seed=4), dtype=torch.float64)
-    pn, _ = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=4))
-    assert not wants_checkpointing(net) and wants_checkpointing(pn)
-    p = fixed_problem(builder.model)
-    st = stack_statics([builder.statics(p, np.random.default_rng(0))])
-    args = (torch.as_tensor(Q0[None]), st, pack_scenes([p.scene], dtype=torch.float64),
-            target_matrices([p], torch.float64), 4, APGLossWeights())  # fmt: skip
-    grads = []
-    for ck in (None, True):
-        net.zero_grad()
-        apg_rollout(net, builder, *args, checkpoint_steps=ck).loss.backward()
-        grads.append([q.grad.clone() for q in net.parameters() if q.grad is not None])
-    assert grads[0]
-    for a, b in zip(*grads):
+    assert not wants_checkpointing(policy_from_checkpoint(fresh_checkpoint(local, TINY_OBS))[0])
+    assert wants_checkpointing(policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS))[0])
+    for a, b in zip(*gradients_by_checkpointing(local, (None, True))):
         torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
 
 
