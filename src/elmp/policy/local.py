@@ -125,6 +125,7 @@ class LocalPolicyNet(nn.Module):
 
     #: APG keeps each step's activations (no recompute in the backward): they are small — at
     #: batch 16 × 69 steps the whole iteration peaks under 1 GB — and the recompute cost 1.7×
+    #: there (at batch 64: 2.8 GB, ~7 %)
     checkpoint_steps = False
 
     def __init__(self, cfg, model, n_tool: int):

@@ -16,7 +16,8 @@ Memory over the horizon: with activation checkpointing each step (observation + 
 only its inputs and recomputes its activations in the backward pass. By default a network says
 whether it needs that (its ``checkpoint_steps`` attribute; PointNet++ kinds do: every step holds
 several set abstractions over the whole cloud; the ``local`` kind does not: at batch 16 × 69
-steps the whole iteration peaks under 1 GB and runs 1.7× faster without the recompute);
+steps the whole iteration peaks under 1 GB and runs 1.7× faster without the recompute, at
+batch 64 2.8 GB and ~7 % faster);
 ``checkpoint_steps=True/False`` forces it.
 """
 
