@@ -46,3 +46,14 @@ def test_a_bad_choice_exits_2_and_a_help_text_for_no_field_is_a_bug(capsys):
     assert e.value.code == 2 and "--kind" in capsys.readouterr().err
     with pytest.raises(ValueError, match="no field"):
         add_config_flags(argparse.ArgumentParser(), BCConfig, {"learning_rate": "typo"})
+
+
+def test_activation_checkpointing_flags_default_to_the_networks_choice():
+    """Neither flag: None (the network decides: local off, PointNet++ on); each flag forces it."""
+    base = ["finetune", "--checkpoint", "c.pt", "--out", "o.pt"]
+    p = build_parser()
+    assert p.parse_args(base).activation_checkpointing is None
+    assert p.parse_args([*base, "--activation-checkpointing"]).activation_checkpointing is True
+    assert p.parse_args([*base, "--no-activation-checkpointing"]).activation_checkpointing is False
+    with pytest.raises(SystemExit):
+        p.parse_args([*base, "--activation-checkpointing", "--no-activation-checkpointing"])
