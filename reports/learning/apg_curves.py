@@ -3,8 +3,10 @@
 per iteration). Each run here ran on one thread of the same 2-core box beside other jobs.
 
     python reports/learning/apg_curves.py --runs b16=reports/learning/logs/apg3-local.csv \\
-        b64=reports/learning/logs/apgb64-local.csv --batch b16=16 b64=64 \\
-        --out reports/learning/apg-batch.png
+        b64=reports/learning/logs/apgb64-local.csv+reports/learning/logs/apgb64d-local.csv \\
+        --batch b16=16 b64=64 --out reports/learning/apg-batch.png
+
+(the batch-64 run draws a quarter of each batch from DAgger states from iteration 359 on)
 """
 
 from __future__ import annotations
@@ -16,11 +18,14 @@ from curves import labelled, pyplot, save  # this folder's BC-curve script
 
 
 def read(path: str) -> list[dict]:
+    """``path`` is one metrics.csv, or several joined by ``+`` (a run resumed into a new log: the
+    logs in order, CPU time accumulated across them)."""
     rows, t = [], 0.0
-    with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            t += float(r["s_per_iteration"])
-            rows.append({"step": int(r["step"]), "t": t, **{k: float(v) for k, v in r.items() if v and k != "step"}})
+    for part in path.split("+"):
+        with open(part, newline="") as f:
+            for r in csv.DictReader(f):
+                t += float(r["s_per_iteration"])
+                rows.append({"step": int(r["step"]), "t": t, **{k: float(v) for k, v in r.items() if v and k != "step"}})
     return rows
 
 
