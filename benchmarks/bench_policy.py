@@ -166,7 +166,9 @@ def main():
     ap.add_argument("--apg-iterations", type=int, default=2)
     ap.add_argument("--detail", action="store_true", help="also the per-preset details (part 2)")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    from elmp.runtime import set_threads
+
+    set_threads(args.threads)  # torch and the ball query's numba workers
     compare(args)
     if args.detail:
         detail(args)

@@ -30,3 +30,13 @@ def test_torch_threads_refuses_bad_counts(bad):
     with pytest.raises(ValueError, match="thread count"):
         with torch_threads(bad):
             pass
+
+
+def test_torch_threads_also_sets_and_restores_numbas_workers():
+    """The ball query is a numba prange kernel: a one-thread block must keep it to one worker too."""
+    import numba
+
+    old = numba.get_num_threads()
+    with torch_threads(1):
+        assert numba.get_num_threads() == 1
+    assert numba.get_num_threads() == old

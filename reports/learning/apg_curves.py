@@ -20,12 +20,18 @@ from curves import labelled, pyplot, save  # this folder's BC-curve script
 def read(path: str) -> list[dict]:
     """``path`` is one metrics.csv, or several joined by ``+`` (a run resumed into a new log: the
     logs in order, CPU time accumulated across them)."""
-    rows, t = [], 0.0
+    parts = []
     for part in path.split("+"):
         with open(part, newline="") as f:
-            for r in csv.DictReader(f):
-                t += float(r["s_per_iteration"])
-                rows.append({"step": int(r["step"]), "t": t, **{k: float(v) for k, v in r.items() if v and k != "step"}})
+            parts.append(list(csv.DictReader(f)))
+    rows, t = [], 0.0
+    for k, part in enumerate(parts):
+        nxt = int(parts[k + 1][0]["step"]) if k + 1 < len(parts) and parts[k + 1] else None
+        for r in part:
+            if nxt is not None and int(r["step"]) >= nxt:  # the resumed log redid this iteration
+                break
+            t += float(r["s_per_iteration"])
+            rows.append({"step": int(r["step"]), "t": t, **{k: float(v) for k, v in r.items() if v and k != "step"}})
     return rows
 
 

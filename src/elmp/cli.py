@@ -667,9 +667,7 @@ def cmd_benchmark_sets(args) -> int:
 def cmd_deploy(args) -> int:
     import json
 
-    import numba
     import numpy as np
-    import torch
 
     from elmp.deploy.camera import default_cameras
     from elmp.deploy.loop import bare_policy_latency, deploy_problems, deployment_summary, resolve_policy, summary_text
@@ -685,8 +683,9 @@ def cmd_deploy(args) -> int:
         if not v >= 0:
             raise InputError(f"must be >= 0, got {v}", flag)
     problems = _load_eval_problems(args.problems)[: args.n]
-    torch.set_num_threads(args.threads)
-    numba.set_num_threads(max(1, min(args.threads, numba.config.NUMBA_NUM_THREADS)))  # the ball query's workers
+    from elmp.runtime import set_threads
+
+    set_threads(args.threads)  # torch's and the ball query's workers
     policy = resolve_policy(args.checkpoint)
     cams = default_cameras(noise_std=args.noise, dropout=0.01 if args.noise else 0.0)
     name = "moving" if args.moving else "static"

@@ -229,7 +229,7 @@ def _box_surface_points(u, counts, box_R, box_c, box_h):  # pragma: no cover - c
     k = 0
     for j in range(counts.shape[0]):
         h = box_h[j]
-        a0, a1, a2 = h[1] * h[2], h[0] * h[2], h[0] * h[1]  # each face pair's area / 4
+        a0, a1, a2 = h[1] * h[2], h[0] * h[2], h[0] * h[1]  # one face's area / 4, normal to x, y, z
         tot = a0 + a1 + a2
         for _ in range(counts[j]):
             t = u[k, 0] * 2.0 * tot

@@ -83,12 +83,15 @@ def ball_query(centres: torch.Tensor, xyz: torch.Tensor, radius: float, k: int) 
         x = xyz.detach().to(torch.float32).contiguous().numpy()
         out = np.empty((*c.shape[:2], int(k)), dtype=np.int64)
         n_threads = torch.get_num_threads()
-        _ball_query_nb(c, x, np.float32(radius * radius), out)
-        if torch.get_num_threads() != n_threads:
-            # the first parallel launch starts numba's OpenMP pool, which sets the process's OpenMP
-            # thread count (shared with torch's libgomp) to NUMBA_NUM_THREADS: a job asked to run on
-            # one thread would otherwise run on all cores from its first ball query on
-            torch.set_num_threads(n_threads)
+        try:
+            _ball_query_nb(c, x, np.float32(radius * radius), out)
+        finally:
+            if torch.get_num_threads() != n_threads:
+                # the first parallel launch starts numba's OpenMP pool, which sets the process's
+                # OpenMP thread count (shared with torch's libgomp) to NUMBA_NUM_THREADS: torch
+                # would otherwise run on all cores from the first ball query on (numba's own workers
+                # follow numba.set_num_threads: elmp.runtime.set_threads sets both)
+                torch.set_num_threads(n_threads)
         return torch.from_numpy(out)
     return ball_query_dense(centres, xyz, radius, k)
 

@@ -253,7 +253,9 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     from elmp.training.recorder import Recorder
 
     if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+        from elmp.runtime import set_threads
+
+        set_threads(cfg.threads)
     d = setup(cfg.device)
     device = cfg.device if not str(cfg.device).startswith("cuda") or d.world == 1 else f"cuda:{d.local_rank}"
     resuming = cfg.resume and os.path.exists(cfg.out)

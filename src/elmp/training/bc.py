@@ -112,7 +112,9 @@ def train_bc(cfg: BCConfig) -> dict:
     if not os.path.exists(cfg.data):
         raise InputError(f"expert data {cfg.data} does not exist", "data")
     if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+        from elmp.runtime import set_threads
+
+        set_threads(cfg.threads)
     d = setup(cfg.device)
     device = cfg.device if not str(cfg.device).startswith("cuda") or d.world == 1 else f"cuda:{d.local_rank}"
     preset = get_preset(cfg.preset)
