@@ -113,9 +113,9 @@ def test_shape_errors():
 
 
 def test_boxes_are_sampled_at_once_as_each_box_alone_would_be():
-    """The vectorised box draw of a union (``_sample_primitives``) against each box's own sampler:
-    the asked count per box, every point on its box, and the faces hit in proportion to their
-    areas (the same distribution; the random streams differ)."""
+    """The compiled box draw of a union (``_sample_primitives``, also ``Box.sample_surface``): the
+    asked count per box, every point on its box, the faces hit in proportion to their areas (χ²)
+    and each face covered uniformly."""
     from scipy.stats import chisquare
 
     from elmp.geometry.primitives import Box, Cylinder, _sample_primitives

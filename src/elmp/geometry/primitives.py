@@ -82,15 +82,12 @@ class Box(_Posed):
     def _sdf_local(self, p):
         return _box_sdf_local(p, np.asarray(self.half_extents))
 
-    def _sample_local(self, n, rng):
-        h = np.asarray(self.half_extents)
-        face_areas = np.array([h[1] * h[2], h[1] * h[2], h[0] * h[2], h[0] * h[2], h[0] * h[1], h[0] * h[1]])
-        face = rng.choice(6, size=n, p=face_areas / face_areas.sum())
-        p = rng.uniform(-1.0, 1.0, size=(n, 3)) * h
-        axis = face // 2
-        sign = np.where(face % 2 == 0, 1.0, -1.0)
-        p[np.arange(n), axis] = sign * h[axis]
-        return p
+    def sample_surface(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n points (n,3), uniform by area on the surface, in the parent frame (the compiled
+        sampler that also serves unions of boxes, :func:`elmp.geometry.compiled.box_surface_points`)."""
+        from elmp.geometry.compiled import box_surface_points
+
+        return box_surface_points([self], [int(n)], rng)
 
     def mesh(self):
         import trimesh
