@@ -157,3 +157,17 @@ def test_a_second_writer_is_refused_and_the_first_completes(tmp_path, capsys):
     with h5py.File(out) as f:
         idx = f["index"][:].tolist() + f["rejected/index"][:].tolist()
     assert sorted(idx) == [0, 1]
+
+
+def test_consolidate_removes_a_killed_writers_temporary_shard(tmp_path):
+    """A writer killed while writing a shard leaves ``shard-….h5.<id>.tmp`` in OUT.parts; the
+    resumed run's consolidation must not fail on it (it did: "Directory not empty")."""
+    from elmp.data.generate import consolidate
+
+    out = tmp_path / "c.h5"
+    parts = tmp_path / "c.h5.parts"
+    parts.mkdir()
+    (parts / "shard-000001.h5.0123abcd.tmp").write_bytes(b"half a shard")
+    consolidate(str(out), {})
+    assert not parts.exists() and out.exists()
+    assert read_rows(str(out))[0] == []

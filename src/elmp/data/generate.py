@@ -304,6 +304,10 @@ def consolidate(out: str, attrs: dict) -> tuple[int, int]:
     for p in paths:
         if p != out:
             os.remove(p)
+    # a writer killed mid-shard leaves its temporary file (never a complete shard: shards appear
+    # only by os.replace); the lock keeps any other writer out while this runs
+    for p in glob.glob(os.path.join(_parts_dir(out), "*.tmp")):
+        os.remove(p)
     if os.path.isdir(_parts_dir(out)):
         os.rmdir(_parts_dir(out))
     return len(uniq), len(rej)
