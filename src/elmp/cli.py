@@ -384,6 +384,12 @@ def _eval_planner(args):
         opts[key] = v
     if "device" in entry.options:
         opts["device"] = args.device
+    clear = _clearance_from_args(args)
+    if clear is not None:
+        if "clearance" not in entry.options:
+            flag = next(f for f in _CLEARANCE_FLAGS if getattr(args, f[2:].replace("-", "_"), None) is not None)
+            raise InputError(f"{name} takes no {flag} (the clearance projection is the learned planners')", flag)
+        opts["clearance"] = clear
     if args.checkpoint:
         if not entry.learned:
             raise InputError(f"{name} is a classical planner: it takes no checkpoint (learned: hybrid, policy)",
@@ -683,6 +689,9 @@ def cmd_deploy(args) -> int:
         if not v >= 0:
             raise InputError(f"must be >= 0, got {v}", flag)
     problems = _load_eval_problems(args.problems)[: args.n]
+    from elmp.policy.clearance import ClearanceConfig
+
+    clearance = _clearance_from_args(args) or ClearanceConfig()
     from elmp.runtime import set_threads
 
     set_threads(args.threads)  # torch's and the ball query's workers
@@ -692,7 +701,7 @@ def cmd_deploy(args) -> int:
     t0 = time.perf_counter()
     if args.quiet:
         results = deploy_problems(policy, problems, args.moving, cams, args.seed, max_steps=args.max_steps,
-                                  speed=args.speed)  # fmt: skip
+                                  speed=args.speed, clearance=clearance)  # fmt: skip
     else:
         with _progress(len(problems), f"deploying ({name})") as bar:
             task = bar.add_task("deploy", total=len(problems), rate="")
@@ -701,7 +710,7 @@ def cmd_deploy(args) -> int:
                 bar.update(task, completed=i, rate=f"{(time.perf_counter() - t0) / i:.1f} s/problem")
 
             results = deploy_problems(policy, problems, args.moving, cams, args.seed, tick, max_steps=args.max_steps,
-                                      speed=args.speed)  # fmt: skip
+                                      speed=args.speed, clearance=clearance)  # fmt: skip
     wall = time.perf_counter() - t0
     base = np.concatenate([bare_policy_latency(policy, p, n=10) for p in problems[:4]])
     doc = deployment_summary(results, base)
@@ -710,13 +719,45 @@ def cmd_deploy(args) -> int:
           f"perception 10 Hz, {len(cams)} cameras, step cap {args.max_steps}")  # fmt: skip
     if args.json:
         out = {"format": "elmp.deploy/1", "checkpoint": args.checkpoint, "problems": args.problems,
-               "moving": bool(args.moving), "seed": args.seed, "summary": doc,
+               "moving": bool(args.moving), "seed": args.seed, "clearance": clearance.to_dict() if clearance.active
+               else None, "summary": doc,
                "runs": [r.to_dict() for r in results]}  # fmt: skip
         from elmp.problems.io import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(out, indent=1))
         print(f"wrote {args.json}")
     return 0
+
+
+_CLEARANCE_FLAGS = ("--clearance-iterations", "--clearance-margin", "--clearance-step", "--clearance-taper")
+
+
+def _add_clearance_options(g, who: str) -> None:
+    from elmp.policy.clearance import ClearanceConfig
+
+    d = ClearanceConfig()
+    g.add_argument("--clearance-iterations", type=int, help=f"{who}gradient steps per policy step of the clearance "
+                   f"projection away from the observed scene cloud (default {d.iterations}; 0: the network alone)")
+    g.add_argument("--clearance-margin", type=float, help=f"{who}clearance the projection keeps from the cloud, m "
+                   f"(default {d.margin:g})")  # fmt: skip
+    g.add_argument("--clearance-step", type=float, help=f"{who}projection step size (default {d.step:g})")
+    g.add_argument("--clearance-taper", type=float, help=f"{who}within this distance of the target (m) the margin "
+                   f"shrinks to 0 (default {d.taper:g}; 0: never)")  # fmt: skip
+
+
+def _clearance_from_args(args):
+    """The ClearanceConfig the --clearance-* flags ask for (the defaults for those not given), or
+    None when no such flag is given (the planner's own default)."""
+    given = {f[12:]: getattr(args, f[2:].replace("-", "_"), None) for f in _CLEARANCE_FLAGS}
+    given = {k: v for k, v in given.items() if v is not None}
+    if not given:
+        return None
+    from elmp.policy.clearance import ClearanceConfig
+
+    try:
+        return ClearanceConfig(**given)
+    except InputError as e:
+        raise InputError(e.message, "--" + e.field.replace(".", "-").replace("_", "-")) from e
 
 
 def _add_planner_options(s) -> None:
@@ -736,6 +777,7 @@ def _add_planner_options(s) -> None:
     g.add_argument("--max-steps", type=int, help="policies: rollout step cap (default 150)")
     g.add_argument("--device", default="cpu", help="policies: torch device")
     g.add_argument("--threads", type=int, help="policies: torch threads while planning")
+    _add_clearance_options(g, "policy, hybrid: ")
     s.add_argument("--seed", type=int, default=0, help="run seed; problem i is planned with a seed from (seed, i)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -1090,6 +1132,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", type=float, default=0.002, help="depth noise std (m, default 0.002; 0: ideal cameras)")
     s.add_argument("--max-steps", type=int, default=150, help="policy steps per problem (default 150 = 5 s)")
     s.add_argument("--threads", type=int, default=1, help="torch / numba threads (default 1)")
+    _add_clearance_options(s, "")
     s.add_argument("--json", help="write the summary and every run here")
     s.add_argument("--seed", type=int, default=0, help="run seed (sensor noise, resampling, obstacle paths)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -225,6 +225,29 @@ def test_the_safety_filter_stops_the_arm_before_a_seen_obstacle(policy, problem,
     assert free.n_holds == 0 and (free.configurations[-1] - Q0) @ D / (D @ D) > 2.2
 
 
+def test_the_clearance_projection_steers_the_arm_off_a_seen_obstacle(policy, problem, world):
+    """The same ball on the route: with the clearance projection the commands are bent away from its
+    points before the safety filter sees them, so it has fewer commands to refuse; without a ball
+    the projection changes nothing on this free route."""
+    from elmp.policy.clearance import ClearanceConfig
+
+    model = policy.builder.model
+    D = Q_GOAL - Q0
+    Tb = tcp(model, Q0 + 2.0 * D)
+    at = Tb[:3, 3] - 0.06 * Tb[:3, 2]
+    ball = MovingObstacle(Sphere((0.0, 0.0, 0.0), (1, 0, 0, 0), 0.04),
+                          LinearMotion(at, at + [0.0, 0.0, 0.05], speed=0.02))  # fmt: skip
+    onward = Policy(GoalNet(model, Q0 + 2.5 * D, step=0.05), policy.builder)
+    cfg = ClearanceConfig(margin=0.05, iterations=5, step=2.0)
+    plain = run_closed_loop(onward, problem, default_cameras(), [ball], max_steps=18, world=world)
+    steered = run_closed_loop(onward, problem, default_cameras(), [ball], max_steps=18, world=world, clearance=cfg)
+    assert steered.hold_reasons.get("collision", 0) < plain.hold_reasons.get("collision", 0), (
+        steered.hold_reasons, plain.hold_reasons)
+    free = run_closed_loop(onward, problem, default_cameras(), max_steps=6, world=world)
+    free_c = run_closed_loop(onward, problem, default_cameras(), max_steps=6, world=world, clearance=cfg)
+    np.testing.assert_allclose(free_c.configurations, free.configurations, atol=1e-6)
+
+
 def test_scripted_motions():
     lin = LinearMotion((0.0, 0.0, 0.5), (0.4, 0.0, 0.5), speed=0.2)  # 2 s per leg
     np.testing.assert_allclose(lin.positions([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])[:, 0], [0.0, 0.2, 0.4, 0.2, 0.0, 0.2])
@@ -318,6 +341,7 @@ def test_cli_deploy_prints_the_summary_and_writes_json(problem, tmp_path, capsys
     assert "moving" in text and "holds/step" in text and "bare step" in text and "x bare step" in text
     doc = json.loads(open(out).read())
     assert doc["format"] == "elmp.deploy/1" and doc["moving"] and doc["summary"]["n"] == 1
+    assert doc["clearance"] is not None and doc["clearance"]["iterations"] > 0  # on by default
     assert doc["runs"][0]["problem_id"] == "deploy-0" and doc["runs"][0]["n_steps"] == 3
     assert doc["summary"]["latency"]["policy"]["n"] == 3
     assert main(["deploy", "--checkpoint", str(tmp_path / "none.pt"), "--problems", pf]) == 2

@@ -120,6 +120,32 @@ def test_policy_plan_and_evaluate(files, capsys):
     assert "elmp-init" in capsys.readouterr().out
 
 
+def test_policy_with_the_clearance_projection(files, capsys):
+    """--clearance-* flags: the planner is named for it, its configuration is in the metrics, and
+    the network-alone run (0 iterations) is the plain policy's."""
+    d = files
+    base = ["evaluate", "--problems", str(d / "p.json"), "--planner", "policy", "--checkpoint", str(d / "tiny.pt"),
+            "--max-steps", "6", "--quiet", "--threads", "1"]  # fmt: skip
+    runs = {}
+    for label, extra in (("plain", []), ("off", ["--clearance-iterations", "0"]),
+                         ("on", ["--clearance-margin", "0.5", "--clearance-step", "2", "--clearance-taper", "0.1"])):
+        m = d / f"clear-{label}.json"
+        assert main([*base, *extra, "--json", str(m), "--records", str(d / f"clear-{label}.jsonl")]) == 3
+        runs[label] = (json.loads(m.read_text()), [json.loads(x) for x in (d / f"clear-{label}.jsonl").open()])
+    on = runs["on"][0]["planner_config"]
+    assert on["name"] == "elmp-init+clearance"
+    assert on["clearance"] == {"margin": 0.5, "iterations": 3, "step": 2.0, "taper": 0.1}
+    assert runs["off"][0]["planner_config"]["clearance"] is None and runs["off"][0]["planner_config"]["name"] == "elmp-init"
+    key = ("problem_id", "position_error_m", "n_waypoints")
+    assert [[r[k] for k in key] for r in runs["off"][1]] == [[r[k] for k in key] for r in runs["plain"][1]]
+    assert [[r[k] for k in key] for r in runs["on"][1]] != [[r[k] for k in key] for r in runs["plain"][1]]
+    # bad values and the wrong planner name the flag
+    classical = ["evaluate", "--problems", str(d / "p.json"), "--planner", "rrtconnect", "--clearance-iterations", "2"]
+    for argv, flag in (([*base, "--clearance-step", "-1"], "--clearance-step"), (classical, "--clearance-iterations")):
+        assert main([*argv, "--json", str(d / "x.json")]) == 2
+        assert flag in capsys.readouterr().err
+
+
 def test_policy_batched_rollout_matches_one_at_a_time(files):
     problems = load_problems(files / "p.json").problems
     ck = fresh_checkpoint(TINY_NET, TINY_OBS, seed=1)

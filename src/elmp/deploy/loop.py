@@ -366,12 +366,16 @@ def run_closed_loop(
     checker=None,
     device="cpu",
     dtype=torch.float32,
+    clearance=None,
 ) -> DeployResult:
     """Deploy a policy on ``problem`` (an :class:`elmp.types.Problem`) in closed loop; see the module
     docstring. ``camera_cfg``: one CameraConfig, several, or None (:func:`default_cameras`);
     ``obstacles``: scripted :class:`MovingObstacle` s added to the problem's scene; ``controller``: a
     PositionController whose ``q`` starts at ``problem.start`` (default a SimulatedController);
-    ``world``: a :class:`SimWorld` to reuse (its problem is replaced); ``checker``: the mesh checker.
+    ``world``: a :class:`SimWorld` to reuse (its problem is replaced); ``checker``: the mesh checker;
+    ``clearance``: a :class:`~elmp.policy.clearance.ClearanceConfig` — each command is projected
+    away from the latest camera cloud before the safety filter sees it (its time counts in the
+    ``policy`` latency); None: the network's command as it is.
     ``safety`` defaults to :class:`SafetyConfig` with ``collision_margin = self_filter_margin``: the
     self filter drops every point within its margin of the arm (it cannot tell them from the arm's
     own), so an arm allowed closer than that to a seen obstacle would stop seeing it at the next frame.
@@ -409,6 +413,9 @@ def run_closed_loop(
     # the observation's constant parts, with no scene: its points come from the camera only
     st = stack_statics([builder.statics(replace(problem, scene=Scene(())), rng)], device=model.device)
     ctx = None  # the policy's per-problem context, encoded again after each perception frame
+    proj = None  # the clearance projection on the latest cloud
+    if clearance is not None and not clearance.active:
+        clearance = None
     T_target = torch.as_tensor(problem.target.matrix[None], **t_)
     lo, hi = model.lower.to(model.dtype), model.upper.to(model.dtype)
     dt = 1.0 / policy_hz
@@ -459,7 +466,13 @@ def run_closed_loop(
                     log.warning("t=%.3f s: no scene points; keeping the last cloud", t)
                 if per is not None:
                     st["scene"] = torch.as_tensor(per.scene[None], device=model.device)
+                    st["has_scene"][:] = True
                     ctx = None  # a new cloud: the policy encodes it again (once per frame, not per step)
+                    if clearance is not None:
+                        from elmp.policy.clearance import CloudClearance
+
+                        proj = CloudClearance(model, st["scene"], st["tool_spheres"], st["has_scene"], clearance,
+                                              T_target[:, :3, 3])  # fmt: skip
                     guard.set_cloud(per.cloud)
                     frames_t.append(t)
                     sizes.append((per.n_raw, per.n_filtered, len(per.cloud)))
@@ -475,7 +488,10 @@ def run_closed_loop(
                 ctx = policy.context(st)
             t1 = time.perf_counter()
             delta = policy.step(qt, frames, ctx)
-            q_next = torch.clamp(qt + delta.to(model.dtype), lo, hi)[0].cpu().numpy().astype(np.float64)
+            q_next = torch.clamp(qt + delta.to(model.dtype), lo, hi)
+            if proj is not None:
+                q_next = proj.project(q_next)
+            q_next = q_next[0].cpu().numpy().astype(np.float64)
             t2 = time.perf_counter()
             decision = guard.check(q, q_next)
             t3 = time.perf_counter()

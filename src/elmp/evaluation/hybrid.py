@@ -61,6 +61,7 @@ class HybridConfig:
     time_limit: float = 20.0  # s per problem, all stages
     approach_m: float = 0.05  # near-contact goals: the pre-goal backs the TCP off this far along its z axis
     dt: float = DT  # time step of the rollouts' waypoints
+    clearance: object = None  # ClearanceConfig: the rollouts' clearance projection (None: off)
 
     def __post_init__(self):
         for k in ("n_rollouts", "n_goals", "max_steps", "max_verified", "refine_iterations"):
@@ -75,6 +76,10 @@ class HybridConfig:
             raise InputError(f"must be >= 0, got {self.action_noise!r}", "action_noise")
         from elmp.evaluation.planners import OMPL_NAMES
 
+        from elmp.policy.clearance import ClearanceConfig
+
+        if self.clearance is not None and not isinstance(self.clearance, ClearanceConfig):
+            raise InputError(f"expected a ClearanceConfig or None, got {type(self.clearance).__name__}", "clearance")
         if self.fallback is not None and self.fallback not in OMPL_NAMES:
             raise InputError(f"unknown fallback {self.fallback!r}; known: {list(OMPL_NAMES)} or none", "fallback")
 
@@ -86,12 +91,14 @@ class HybridPlanner(Planner):
 
     def __init__(self, checkpoint=None, cfg: HybridConfig | None = None, workers: int = 1,
                  threads: int | None = None, time_limit: float | None = None, device: str = "cpu",
-                 name: str = "hybrid"):  # fmt: skip
+                 name: str = "hybrid", clearance=None):  # fmt: skip
         from elmp.policy.checkpoint import load_checkpoint, load_policy
 
         cfg = cfg or HybridConfig()
         if time_limit is not None:
             cfg = dataclasses.replace(cfg, time_limit=time_limit)
+        if clearance is not None:
+            cfg = dataclasses.replace(cfg, clearance=clearance)
         self.cfg, self.name = cfg, name
         self.workers = _check_workers(workers)
         if threads is not None:
@@ -111,7 +118,7 @@ class HybridPlanner(Planner):
                      "network_kind": ck.get("network", {}).get("kind")}  # fmt: skip
 
     def config(self) -> dict:
-        d = dataclasses.asdict(self.cfg)
+        d = dataclasses.asdict(self.cfg)  # (a ClearanceConfig inside becomes its dict)
         d.update(name=self.name, workers=self.workers, threads=self.threads, policy=self.info)
         return d
 
@@ -147,7 +154,7 @@ class HybridPlanner(Planner):
         noise = np.array([0.0 if k < min(len(goals), K) else self.cfg.action_noise for k in range(K)])
         st = stack_statics(rows, device=self.policy.model.device)
         return rollout(self.policy.net, builder, [p] * K, self.cfg.max_steps, statics=st, action_noise=noise,
-                       noise_seed=seed)  # fmt: skip
+                       noise_seed=seed, clearance=self.cfg.clearance)  # fmt: skip
 
     def _select(self, p: Problem, r, checker):
         """Mesh-verify the reached rollouts, best first -> (index, verified Trajectory) or (None, best index)."""

@@ -565,7 +565,11 @@ class PolicyPlanner(Planner):
     dt : float
         Time step of the rollout's waypoints (0.08 s, the protocol's).
     name : str, optional
-        Default ``"{network kind}-{stage}"`` from the checkpoint, e.g. ``"elmp-apg"``.
+        Default ``"{network kind}-{stage}"`` from the checkpoint, e.g. ``"elmp-apg"``, with
+        ``"+clearance"`` when the projection is on.
+    clearance : ClearanceConfig, optional
+        After each step, project the configuration away from the observed scene cloud
+        (:mod:`elmp.policy.clearance`); None (default) or 0 iterations: the network alone.
     """
 
     kind = REACTIVE
@@ -582,8 +586,10 @@ class PolicyPlanner(Planner):
         warmup: bool = True,
         dt: float = DT,
         name: str | None = None,
+        clearance=None,
     ):
         from elmp.policy.checkpoint import load_checkpoint, policy_from_checkpoint
+        from elmp.policy.clearance import ClearanceConfig
 
         for key, v in (("batch_size", batch_size), ("max_steps", max_steps)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -597,7 +603,10 @@ class PolicyPlanner(Planner):
         except (KeyError, TypeError, RuntimeError) as e:
             raise InputError(f"cannot restore a policy from it ({type(e).__name__}: {e})", "checkpoint") from e
         net_kind = ck.get("network", {}).get("kind", "elmp")
-        self.name = name or f"{net_kind}-{ck.get('stage', 'policy')}"
+        if clearance is not None and not isinstance(clearance, ClearanceConfig):
+            raise InputError(f"expected a ClearanceConfig or None, got {type(clearance).__name__}", "clearance")
+        self.clearance = clearance if clearance is not None and clearance.active else None
+        self.name = name or f"{net_kind}-{ck.get('stage', 'policy')}" + ("+clearance" if self.clearance else "")
         self.info = {
             "checkpoint": self.path,
             "stage": ck.get("stage"),
@@ -621,6 +630,7 @@ class PolicyPlanner(Planner):
             "device": self.device,
             "threads": self.threads,
             "dt": self.dt,
+            "clearance": None if self.clearance is None else self.clearance.to_dict(),
         }
 
     def _statics(self, p: Problem, seed: int):
@@ -663,7 +673,7 @@ class PolicyPlanner(Planner):
                 if live:
                     statics = stack_statics([prepared[k][0] for k in live], device=self.builder.model.device)
                     r = rollout(self.net, self.builder, [batch[k] for k in live], self.max_steps, self.pos_tol,
-                                self.rot_tol_deg, statics=statics)  # fmt: skip
+                                self.rot_tol_deg, statics=statics, clearance=self.clearance)  # fmt: skip
                 solution = t_st + (r.total_time_s if r else 0.0)
                 cold = t_st + (r.first_action_time_s if r else 0.0)
                 for k, p in enumerate(batch):

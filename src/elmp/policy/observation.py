@@ -102,6 +102,7 @@ class Statics:
     tool_box: np.ndarray  # (7,) [has tool, centre, half extents] TCP frame
     tool_spheres: np.ndarray  # (MAX_TOOL_SPHERES, 4) TCP frame, padding radius -FAR
     goal_q: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(7, np.float32))  # (dof,) rad
+    has_scene: bool = True  # False: no obstacles and no cloud (``scene`` is then zeros, not points)
 
 
 def target_tool_count(obs: ObservationPreset) -> int:
@@ -143,7 +144,8 @@ def problem_statics(
     from elmp.geometry.sdf import FAR
 
     scene = problem.scene
-    if scene.obstacles or scene.cloud is not None:
+    has_scene = bool(scene.obstacles) or scene.cloud is not None
+    if has_scene:
         pts = fps_order(scene.sample_surface(SCENE_OVERSAMPLE * obs.n_scene, rng), obs.n_scene, rng)
     else:
         pts = np.zeros((obs.n_scene, 3))
@@ -171,8 +173,11 @@ def problem_statics(
     goal = goal_configuration(problem) if goal_q else np.zeros(len(problem.start))
     return Statics(
         pts.astype(f32), tool_tcp.astype(f32), tool is not None, target.astype(f32), pose.astype(f32),
-        box.astype(f32), spheres.astype(f32), goal.astype(f32),
+        box.astype(f32), spheres.astype(f32), goal.astype(f32), has_scene,
     )  # fmt: skip
+
+
+_FLAGS = ("has_tool", "has_scene")
 
 
 def stack_statics(statics: list[Statics], device="cpu") -> dict[str, torch.Tensor]:
@@ -180,7 +185,7 @@ def stack_statics(statics: list[Statics], device="cpu") -> dict[str, torch.Tenso
     out = {}
     for name in Statics.__dataclass_fields__:
         vals = [getattr(s, name) for s in statics]
-        out[name] = torch.as_tensor(np.stack(vals) if name != "has_tool" else np.array(vals), device=device)
+        out[name] = torch.as_tensor(np.array(vals) if name in _FLAGS else np.stack(vals), device=device)
     return out
 
 

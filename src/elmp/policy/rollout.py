@@ -1,6 +1,7 @@
 """Closed-loop rollout of a policy network on a batch of problems (no gradients).
 
-Each step: observation at q (robot points from FK) → Δq → q ← clamp(q + Δq, limits). A problem
+Each step: observation at q (robot points from FK) → Δq → q ← clamp(q + Δq, limits) (then,
+optionally, the clearance projection of :mod:`elmp.policy.clearance`). A problem
 stops (its q is held) once its TCP is within ``pos_tol`` and ``rot_tol_deg`` of the target, or at
 ``max_steps``. Used by BC validation here; the evaluation protocol (mesh checker, metrics) and
 APG's differentiable rollout build on the same step.
@@ -51,13 +52,18 @@ def rollout(
     statics: dict[str, torch.Tensor] | None = None,
     action_noise=None,
     noise_seed: int = 0,
+    clearance=None,
 ) -> RolloutResult:
     """Roll ``net`` (a policy network of any kind) out on ``problems`` with ``builder`` (its
     ObservationBuilder): the problems are encoded once (:meth:`Policy.context`), then stepped.
 
     ``action_noise`` (B,) (optional): per-row standard deviation of a Gaussian perturbation of
     every action, in units of the network's per-joint ``action_scale`` (0 = the policy's own
-    action), drawn from ``noise_seed``: diverse proposals for test-time selection."""
+    action), drawn from ``noise_seed``: diverse proposals for test-time selection.
+
+    ``clearance`` (a :class:`~elmp.policy.clearance.ClearanceConfig`, optional): after each step,
+    project the proposed configuration away from the observed scene cloud
+    (:class:`~elmp.policy.clearance.CloudClearance`); None or 0 iterations: the network alone."""
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
 
@@ -80,6 +86,12 @@ def rollout(
     net.eval()
     policy = Policy(net, builder)
     ctx = policy.context(statics)
+    guard = None
+    if clearance is not None and clearance.active:
+        from elmp.policy.clearance import CloudClearance
+
+        guard = CloudClearance(model, statics["scene"], statics["tool_spheres"], statics.get("has_scene"), clearance,
+                               T_target[:, :3, 3])  # fmt: skip
     noise = None
     if action_noise is not None:
         noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)
@@ -99,7 +111,10 @@ def rollout(
             delta = delta + noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)
         if first_action is None:
             first_action = time.perf_counter() - t0
-        q = torch.where(active[:, None], torch.clamp(q + delta.to(dt), lo, hi), q)
+        q_next = torch.clamp(q + delta.to(dt), lo, hi)
+        if guard is not None:
+            q_next = guard.project(q_next)
+        q = torch.where(active[:, None], q_next, q)
         history.append(q.clone())
     net.train(was_training)
     H = torch.stack(history, 1).cpu().numpy()  # (B, steps+1, dof)

@@ -1,0 +1,127 @@
+"""The clearance projection: distances against a brute-force oracle, their gradient in q (finite
+differences, float64), that a projection moves spheres out of the cloud and leaves clear or
+scene-less rows alone, bad configurations, and that rollout without it is unchanged."""
+
+import numpy as np
+import pytest
+import torch
+
+from elmp.errors import InputError
+from elmp.policy.clearance import ClearanceConfig, CloudClearance
+from elmp.problems.sampling import sample_problems
+
+
+def _oracle(model, q, cloud, tool):
+    """min over cloud points of ‖c − p‖ − r for each sphere, numpy, base spheres left out."""
+    frames = model.frames(torch.as_tensor(q[None], dtype=torch.float64))
+    ts = None if tool is None else torch.as_tensor(np.asarray(tool.spheres)[None], dtype=torch.float64)
+    c, r = model.all_spheres(frames, ts)
+    c, r = c[0].numpy(), r[0].numpy()
+    d = np.linalg.norm(c[:, None] - cloud[None], axis=-1).min(1) - r
+    M = model.num_robot_spheres
+    keep = np.ones(len(d), bool)
+    keep[:M] = ~model.static_spheres.numpy()
+    return d, keep
+
+
+@pytest.fixture(scope="module")
+def cloud_case(model):
+    rng = np.random.default_rng(0)
+    tool = next(p.tool for p in sample_problems("cubby", 8, seed=3) if p.tool is not None)
+    q = np.asarray(model.robot.neutral, float)
+    frames = model.frames(torch.as_tensor(q[None], dtype=torch.float64))
+    tcp = model.tcp(frames)[0].numpy()
+    # a cloud around the TCP (the tool sits in it) and a wall further off
+    near = tcp[:3, 3] + rng.normal(scale=0.06, size=(300, 3))
+    wall = np.c_[np.full(200, 0.9), rng.uniform(-0.5, 0.5, 200), rng.uniform(0, 1, 200)]
+    return q, np.vstack([near, wall]), tool
+
+
+def test_distances_match_a_brute_force_oracle(model, cloud_case):
+    q, cloud, tool = cloud_case
+    cc = CloudClearance(model, torch.as_tensor(cloud[None]), torch.as_tensor(np.asarray(tool.spheres)[None]))
+    d = cc.distances(model.frames(torch.as_tensor(q[None], dtype=torch.float64)))[0].numpy()
+    ref, keep = _oracle(model, q, cloud, tool)
+    np.testing.assert_allclose(d[keep], ref[keep], atol=1e-12)
+    assert (d[~keep] > 1e3).all()  # the fixed base is left out
+
+
+def test_gradient_in_q_matches_finite_differences(model, cloud_case):
+    q, cloud, tool = cloud_case
+    cc = CloudClearance(model, torch.as_tensor(cloud[None]), torch.as_tensor(np.asarray(tool.spheres)[None]))
+    M = model.num_robot_spheres
+
+    def f(x):
+        return cc.distances(model.frames(x))[0, M:].clamp_max(1.0).sum()  # the tool's spheres
+
+    x = torch.as_tensor(q[None], dtype=torch.float64).requires_grad_(True)
+    (g,) = torch.autograd.grad(f(x), x)
+    eps = 1e-6
+    fd = np.array([(f(x.detach() + eps * e) - f(x.detach() - eps * e)).item() / (2 * eps)
+                   for e in torch.eye(7, dtype=torch.float64)[:, None]])  # fmt: skip
+    np.testing.assert_allclose(g[0].numpy(), fd, rtol=1e-5, atol=1e-7)
+
+
+def test_projection_moves_spheres_out_and_keeps_the_rest(model, cloud_case):
+    q, cloud, tool = cloud_case
+    B = 3
+    scene = torch.as_tensor(np.stack([cloud, cloud, cloud + 5.0]))  # row 2: the cloud is far away
+    ts = torch.as_tensor(np.stack([np.asarray(tool.spheres)] * B))
+    has = torch.tensor([True, False, True])
+    cfg = ClearanceConfig(margin=0.03, iterations=20, step=1.0)
+    cc = CloudClearance(model, scene, ts, has, cfg)
+    q0 = torch.as_tensor(np.stack([q] * B), dtype=torch.float64)
+    q1 = cc.project(q0)
+
+    def energy(qq):
+        return torch.relu(cfg.margin - cc.distances(model.frames(qq))).square().sum(-1)
+
+    e0, e1 = energy(q0), energy(q1)
+    assert e0[0] > 0 and e1[0] < 0.5 * e0[0]  # row 0: the tool starts inside the cloud
+    assert torch.equal(q1[1], q0[1])  # no scene: never moved
+    assert e0[2] == 0 and torch.equal(q1[2], q0[2])  # clear by the margin: unchanged
+    lo, hi = model.lower, model.upper
+    assert bool(((q1 >= lo) & (q1 <= hi)).all())
+
+
+def test_an_empty_cloud_moves_nothing(model):
+    q = torch.zeros(2, 7, dtype=torch.float64)
+    cc = CloudClearance(model, torch.zeros(2, 0, 3, dtype=torch.float64))
+    assert torch.equal(cc.project(q), q)
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [({"margin": float("nan")}, "clearance.margin"), ({"margin": -0.1}, "clearance.margin"),
+     ({"step": float("inf")}, "clearance.step"), ({"iterations": 1.5}, "clearance.iterations"),
+     ({"iterations": -1}, "clearance.iterations"), ({"iterations": True}, "clearance.iterations")],
+)  # fmt: skip
+def test_bad_configurations_name_the_field(kw, field):
+    with pytest.raises(InputError) as e:
+        ClearanceConfig(**kw)
+    assert e.value.field == field
+
+
+def test_bad_cloud_shape_names_the_field(model):
+    with pytest.raises(InputError) as e:
+        CloudClearance(model, torch.zeros(5, 3))
+    assert e.value.field == "scene"
+
+
+def test_rollout_with_zero_iterations_is_the_network_alone(model):
+    from dataclasses import replace
+
+    from elmp.policy.checkpoint import fresh_checkpoint, policy_from_checkpoint
+    from elmp.policy.presets import get_preset
+    from elmp.policy.rollout import rollout
+
+    tiny = get_preset("tiny")
+    ck = fresh_checkpoint(replace(tiny.network("local"), goal_q=True), tiny.observation, seed=1)
+    net, builder = policy_from_checkpoint(ck)
+    problems = sample_problems("cubby", 2, seed=5)
+    a = rollout(net, builder, problems, max_steps=6, seed=3)
+    b = rollout(net, builder, problems, max_steps=6, seed=3, clearance=ClearanceConfig(iterations=0))
+    c = rollout(net, builder, problems, max_steps=6, seed=3, clearance=ClearanceConfig(margin=0.2, iterations=3))
+    for x, y in zip(a.configurations, b.configurations):
+        np.testing.assert_array_equal(x, y)
+    assert any(not np.array_equal(x, y) for x, y in zip(a.configurations, c.configurations))
