@@ -135,7 +135,8 @@ def test_policy_with_the_clearance_projection(files, capsys):
     on = runs["on"][0]["planner_config"]
     assert on["name"] == "elmp-init+clearance"
     assert on["clearance"] == {"margin": 0.5, "iterations": 3, "step": 2.0, "taper": 0.1}
-    assert runs["off"][0]["planner_config"]["clearance"] is None and runs["off"][0]["planner_config"]["name"] == "elmp-init"
+    off = runs["off"][0]["planner_config"]
+    assert off["clearance"] is None and off["name"] == "elmp-init"
     key = ("problem_id", "position_error_m", "n_waypoints")
     assert [[r[k] for k in key] for r in runs["off"][1]] == [[r[k] for k in key] for r in runs["plain"][1]]
     assert [[r[k] for k in key] for r in runs["on"][1]] != [[r[k] for k in key] for r in runs["plain"][1]]

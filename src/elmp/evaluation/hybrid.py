@@ -75,7 +75,6 @@ class HybridConfig:
         if not (np.isfinite(self.action_noise) and self.action_noise >= 0):
             raise InputError(f"must be >= 0, got {self.action_noise!r}", "action_noise")
         from elmp.evaluation.planners import OMPL_NAMES
-
         from elmp.policy.clearance import ClearanceConfig
 
         if self.clearance is not None and not isinstance(self.clearance, ClearanceConfig):

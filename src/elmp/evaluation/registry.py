@@ -45,8 +45,8 @@ def _policy(checkpoint=None, **kw) -> Planner:
 REGISTRY: dict[str, PlannerEntry] = {
     e.name: e
     for e in (
-        PlannerEntry("hybrid", _hybrid, ("cfg", "workers", "threads", "time_limit", "device", "name", "clearance"), True,
-                     "the policy proposes, verification selects, the optimizer refines, RRTConnect finishes"),
+        PlannerEntry("hybrid", _hybrid, ("cfg", "workers", "threads", "time_limit", "device", "name", "clearance"),
+                     True, "the policy proposes, verification selects, the optimizer refines, RRTConnect finishes"),
         PlannerEntry("policy", _policy, ("batch_size", "max_steps", "device", "threads", "warmup", "name", "clearance"),
                      True,
                      "the learned policy alone, in closed loop"),
