@@ -5,7 +5,9 @@ BC training samples/s (the ``train_bc`` step: observation / context, forward, BC
 Adam; ``elmp`` on batches of 64 random waypoints, ``local`` on batches of 8 whole 50-waypoint
 trajectories), APG seconds per iteration (the ``apg_rollout`` of ``train_apg``: batch 16,
 horizon 69, backward), the batch-1 policy step (FK + step) and the cold start (query → first
-action: observation constants, encoding, first step), each as a ratio local / elmp.
+action: observation constants, encoding, first step), each as a ratio local / elmp; for the
+``local`` kind also the step followed by the clearance projection (``elmp.policy.clearance``):
+when no sphere is within the margin (one check) and when every iteration runs.
 
 Part 2 (``--detail``): per preset, the batch-1 step beside a dense matmul of the same FLOP count,
 training samples/s (fp32 vs bf16 autocast), and what precomputed FPS prefixes save.
@@ -139,9 +141,19 @@ def compare(args) -> None:
             t_cold = timeit(cold, args.repeats)
             t_statics = timeit(lambda: builder.statics(problems[0], np.random.default_rng(1)), args.repeats)
             t_ctx = timeit(lambda: policy.context(st1), args.repeats)
+            clear = {}
+            if kind == "local":  # the step followed by the clearance projection (elmp.policy.clearance)
+                from elmp.policy.clearance import ClearanceConfig, CloudClearance
+
+                for name, cfg in (("check", ClearanceConfig(margin=0.0, taper=0.0)),  # nothing within the margin
+                                  ("full", ClearanceConfig(margin=1.0, taper=0.0, step=1e-9))):  # every iteration
+                    cc = CloudClearance(model, st1["scene"], st1["tool_spheres"], st1["has_scene"], cfg)
+                    clear[name] = timeit(lambda cc=cc: cc.project(q1 + policy.step(q1, model.frames(q1), ctx1)),
+                                         args.repeats)  # fmt: skip
         rows[kind] = {"bc": samples / t_bc, "apg": t_apg, "step": t_step, "cold": t_cold, "statics": t_statics,
-                      "context": t_ctx, "params": sum(x.numel() for x in net.parameters())}  # fmt: skip
+                      "context": t_ctx, "params": sum(x.numel() for x in net.parameters()), "clear": clear}  # fmt: skip
     a, b = rows["elmp"], rows["local"]
+    from elmp.policy.clearance import ClearanceConfig
 
     def ms(key):
         return f"{1e3 * a[key]:20.2f}{1e3 * b[key]:14.2f}{a[key] / b[key]:15.1f}x faster"
@@ -155,6 +167,10 @@ def compare(args) -> None:
     print(f"{'cold start (ms)':28s}{ms('cold')}")
     print(f"{'  of which constants (ms)':28s}{1e3 * a['statics']:20.2f}{1e3 * b['statics']:14.2f}")
     print(f"{'  of which encoding (ms)':28s}{'-':>20s}{1e3 * b['context']:14.2f}")
+    c, it = b["clear"], ClearanceConfig().iterations
+    print(f"{'step + clearance (ms)':28s}{'-':>20s}{1e3 * c['check']:14.2f}   nothing within the margin "
+          f"({c['check'] / b['step']:.1f}x the step)")  # fmt: skip
+    print(f"{'':28s}{'-':>20s}{1e3 * c['full']:14.2f}   all {it} projection iterations ({c['full'] / b['step']:.1f}x)")
 
 
 def main():

@@ -64,6 +64,8 @@ APG_FLAGS = {
     "grad_clip": "gradient-norm clip", "preset": "sets the default batch size",
     "seed": "problem seed (>= 20000: never an evaluation seed)", "tool": "random, none, or a tool name",
     "hard_fraction": "share of hard problems sampled", "amp": "mixed precision: auto is bf16 on CUDA, off on CPU",
+    "clearance": "roll out and validate with the planners' clearance projection after each step (elmp.policy."
+                 "clearance, default settings; its correction is not differentiated)",
     "val_every": "iterations between validations", "val_n": "validation problems (0: none)",
     "val_steps": "rollout steps of a validation problem", "val_problems": "a problem file for validation",
     "checkpoint_every": "iterations between checkpoints", "log_dir": "CSV / TensorBoard logs (default: <stem>.logs)",
@@ -729,7 +731,8 @@ def cmd_deploy(args) -> int:
     return 0
 
 
-_CLEARANCE_FLAGS = ("--clearance-iterations", "--clearance-margin", "--clearance-step", "--clearance-taper")
+_CLEARANCE_FLAGS = ("--clearance-iterations", "--clearance-margin", "--clearance-step", "--clearance-taper",
+                    "--clearance-cloud-points")
 
 
 def _add_clearance_options(g, who: str) -> None:
@@ -743,12 +746,14 @@ def _add_clearance_options(g, who: str) -> None:
     g.add_argument("--clearance-step", type=float, help=f"{who}projection step size (default {d.step:g})")
     g.add_argument("--clearance-taper", type=float, help=f"{who}within this distance of the target (m) the margin "
                    f"shrinks to 0 (default {d.taper:g}; 0: never)")  # fmt: skip
+    g.add_argument("--clearance-cloud-points", type=int, help=f"{who}points of each scene the projection keeps clear "
+                   f"of (default {d.cloud_points}; 0: the network's observation cloud)")  # fmt: skip
 
 
 def _clearance_from_args(args):
     """The ClearanceConfig the --clearance-* flags ask for (the defaults for those not given), or
     None when no such flag is given (the planner's own default)."""
-    given = {f[12:]: getattr(args, f[2:].replace("-", "_"), None) for f in _CLEARANCE_FLAGS}
+    given = {f[12:].replace("-", "_"): getattr(args, f[2:].replace("-", "_"), None) for f in _CLEARANCE_FLAGS}
     given = {k: v for k, v in given.items() if v is not None}
     if not given:
         return None

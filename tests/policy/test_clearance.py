@@ -39,7 +39,8 @@ def cloud_case(model):
 
 def test_distances_match_a_brute_force_oracle(model, cloud_case):
     q, cloud, tool = cloud_case
-    cc = CloudClearance(model, torch.as_tensor(cloud[None]), torch.as_tensor(np.asarray(tool.spheres)[None]))
+    cc = CloudClearance(model, torch.as_tensor(cloud[None]), torch.as_tensor(np.asarray(tool.spheres)[None]),
+                        config=ClearanceConfig(taper=0.0))  # fmt: skip
     d = cc.distances(model.frames(torch.as_tensor(q[None], dtype=torch.float64)))[0].numpy()
     ref, keep = _oracle(model, q, cloud, tool)
     np.testing.assert_allclose(d[keep], ref[keep], atol=1e-12)
@@ -48,7 +49,8 @@ def test_distances_match_a_brute_force_oracle(model, cloud_case):
 
 def test_gradient_in_q_matches_finite_differences(model, cloud_case):
     q, cloud, tool = cloud_case
-    cc = CloudClearance(model, torch.as_tensor(cloud[None]), torch.as_tensor(np.asarray(tool.spheres)[None]))
+    cc = CloudClearance(model, torch.as_tensor(cloud[None]), torch.as_tensor(np.asarray(tool.spheres)[None]),
+                        config=ClearanceConfig(taper=0.0))  # fmt: skip
     M = model.num_robot_spheres
 
     def f(x):
@@ -68,7 +70,7 @@ def test_projection_moves_spheres_out_and_keeps_the_rest(model, cloud_case):
     scene = torch.as_tensor(np.stack([cloud, cloud, cloud + 5.0]))  # row 2: the cloud is far away
     ts = torch.as_tensor(np.stack([np.asarray(tool.spheres)] * B))
     has = torch.tensor([True, False, True])
-    cfg = ClearanceConfig(margin=0.03, iterations=20, step=1.0)
+    cfg = ClearanceConfig(margin=0.03, iterations=20, step=1.0, taper=0.0)
     cc = CloudClearance(model, scene, ts, has, cfg)
     q0 = torch.as_tensor(np.stack([q] * B), dtype=torch.float64)
     q1 = cc.project(q0)
@@ -86,7 +88,7 @@ def test_projection_moves_spheres_out_and_keeps_the_rest(model, cloud_case):
 
 def test_an_empty_cloud_moves_nothing(model):
     q = torch.zeros(2, 7, dtype=torch.float64)
-    cc = CloudClearance(model, torch.zeros(2, 0, 3, dtype=torch.float64))
+    cc = CloudClearance(model, torch.zeros(2, 0, 3, dtype=torch.float64), config=ClearanceConfig(taper=0.0))
     assert torch.equal(cc.project(q), q)
 
 
@@ -106,6 +108,20 @@ def test_bad_cloud_shape_names_the_field(model):
     with pytest.raises(InputError) as e:
         CloudClearance(model, torch.zeros(5, 3))
     assert e.value.field == "scene"
+    with pytest.raises(InputError) as e:  # a tapered margin (the default) needs the targets
+        CloudClearance(model, torch.zeros(1, 5, 3))
+    assert e.value.field == "target"
+
+
+def test_the_margin_tapers_to_zero_at_the_target(model, cloud_case):
+    q, cloud, tool = cloud_case
+    frames = model.frames(torch.as_tensor(q[None], dtype=torch.float64))
+    tcp = model.tcp(frames)[0, :3, 3]
+    cfg = ClearanceConfig(margin=0.04, taper=0.2)
+    for dist, want in ((0.0, 0.0), (0.05, 0.01), (0.1, 0.02), (0.3, 0.04)):
+        target = (tcp + torch.tensor([dist, 0.0, 0.0], dtype=torch.float64))[None]
+        cc = CloudClearance(model, torch.as_tensor(cloud[None]), config=cfg, target=target)
+        assert cc.margins(frames).item() == pytest.approx(want)
 
 
 def test_rollout_with_zero_iterations_is_the_network_alone(model):
@@ -125,3 +141,38 @@ def test_rollout_with_zero_iterations_is_the_network_alone(model):
     for x, y in zip(a.configurations, b.configurations):
         np.testing.assert_array_equal(x, y)
     assert any(not np.array_equal(x, y) for x, y in zip(a.configurations, c.configurations))
+
+
+def test_clearance_clouds_are_per_problem_and_seeded(model):
+    from dataclasses import replace
+
+    from elmp.geometry.cloud import PointCloud
+    from elmp.policy.clearance import clearance_clouds
+    from elmp.types import Scene
+
+    ps = sample_problems("cubby", 2, seed=4)
+    pts = np.random.default_rng(0).uniform(-1, 1, (500, 3))
+    cloud_scene = replace(ps[0], scene=Scene((), cloud=PointCloud(pts, radius=0.01)))
+    empty = replace(ps[0], scene=Scene(()))
+    c = clearance_clouds([ps[0], ps[1], cloud_scene, empty], 1000, [5, 6, 7, 8])
+    assert c["scene"].shape == (4, 1000, 3)
+    assert c["has_scene"].tolist() == [True, True, True, False]
+    assert c["point_radius"].tolist() == [0.0, 0.0, 0.01, 0.0]
+    # on the obstacles' surfaces (exact SDF ~ 0), a point-cloud scene's own points
+    assert np.abs(ps[0].scene.sdf(c["scene"][0].numpy())).max() < 2e-3  # (the sampler works in float32)
+    assert {tuple(x) for x in c["scene"][2].numpy().round(12)} <= {tuple(x) for x in pts.round(12)}
+    # a problem's cloud depends on its own seed, not on its place in the batch
+    alone = clearance_clouds([ps[1]], 1000, [6])
+    assert torch.equal(alone["scene"][0], c["scene"][1])
+    assert not torch.equal(clearance_clouds([ps[1]], 1000, [9])["scene"][0], c["scene"][1])
+
+
+def test_point_radius_is_subtracted(model, cloud_case):
+    q, cloud, tool = cloud_case
+    frames = model.frames(torch.as_tensor(q[None], dtype=torch.float64))
+    cfg = ClearanceConfig(taper=0.0)
+    a = CloudClearance(model, torch.as_tensor(cloud[None]), config=cfg).distances(frames)
+    b = CloudClearance(model, torch.as_tensor(cloud[None]), config=cfg, point_radius=torch.tensor([0.02])).distances(
+        frames)
+    keep = a < 1e3
+    torch.testing.assert_close(b[keep], a[keep] - 0.02)

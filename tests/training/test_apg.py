@@ -337,3 +337,37 @@ def test_killed_anywhere_then_rerun_gives_the_uninterrupted_result(problem_file,
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
     assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp")]  # no half-written file left
+
+
+def test_rollout_with_the_clearance_projection():
+    """Straight-through: the states are the projected ones (clearer of the block than the network's
+    own), the gradient still reaches the network, and 0 iterations is the plain rollout."""
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.clearance import ClearanceConfig, CloudClearance
+    from elmp.policy.observation import stack_statics
+    from elmp.policy.rollout import target_matrices
+
+    net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    net.action_scale.fill_(0.1)
+    model = builder.model
+    p = fixed_problem(model)
+    st = stack_statics([builder.statics(p, np.random.default_rng(0))])
+    args = (torch.as_tensor(Q0[None]), st, pack_scenes([p.scene], dtype=torch.float64),
+            target_matrices([p], torch.float64), 4, APGLossWeights())  # fmt: skip
+    cfg = ClearanceConfig(margin=0.15, iterations=3, step=2.0, taper=0.0, cloud_points=0)  # the observation cloud
+    plain = apg_rollout(net, builder, *args)
+    off = apg_rollout(net, builder, *args, clearance=ClearanceConfig(iterations=0))
+    torch.testing.assert_close(off.q, plain.q, rtol=0, atol=0)
+    net.zero_grad()
+    proj = apg_rollout(net, builder, *args, clearance=cfg)
+    proj.loss.backward()
+    grads = [q.grad for q in net.parameters() if q.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads) and any(g.abs().sum() > 0 for g in grads)
+    cc = CloudClearance(model, st["scene"], st["tool_spheres"], st["has_scene"], cfg)
+
+    def worst(Q):
+        with torch.no_grad():
+            return float(cc.distances(model.frames(Q[0, 1:]), torch.zeros(len(Q[0]) - 1, dtype=torch.long)).amin())
+
+    assert not torch.equal(proj.q, plain.q)
+    assert worst(proj.q) > worst(plain.q)

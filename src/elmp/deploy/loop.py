@@ -416,6 +416,9 @@ def run_closed_loop(
     proj = None  # the clearance projection on the latest cloud
     if clearance is not None and not clearance.active:
         clearance = None
+    from elmp.policy.clearance import CLOUD_STREAM
+
+    cloud_rng = np.random.default_rng([seed, CLOUD_STREAM])  # its own stream: the cameras' noise stays the same
     T_target = torch.as_tensor(problem.target.matrix[None], **t_)
     lo, hi = model.lower.to(model.dtype), model.upper.to(model.dtype)
     dt = 1.0 / policy_hz
@@ -468,11 +471,16 @@ def run_closed_loop(
                     st["scene"] = torch.as_tensor(per.scene[None], device=model.device)
                     st["has_scene"][:] = True
                     ctx = None  # a new cloud: the policy encodes it again (once per frame, not per step)
-                    if clearance is not None:
+                    if clearance is not None:  # on the camera's whole cloud (up to cloud_points of it)
                         from elmp.policy.clearance import CloudClearance
 
-                        proj = CloudClearance(model, st["scene"], st["tool_spheres"], st["has_scene"], clearance,
-                                              T_target[:, :3, 3])  # fmt: skip
+                        pts = per.cloud
+                        if clearance.cloud_points and len(pts) > clearance.cloud_points:
+                            pts = pts[cloud_rng.choice(len(pts), clearance.cloud_points, replace=False)]
+                        if clearance.cloud_points == 0:
+                            pts = per.scene
+                        proj = CloudClearance(model, torch.as_tensor(np.asarray(pts)[None]), st["tool_spheres"],
+                                              None, clearance, T_target[:, :3, 3])  # fmt: skip
                     guard.set_cloud(per.cloud)
                     frames_t.append(t)
                     sizes.append((per.n_raw, per.n_filtered, len(per.cloud)))

@@ -152,8 +152,14 @@ class HybridPlanner(Planner):
         rows = [dataclasses.replace(base, goal_q=goals[k % len(goals)].astype(np.float32)) for k in range(K)]
         noise = np.array([0.0 if k < min(len(goals), K) else self.cfg.action_noise for k in range(K)])
         st = stack_statics(rows, device=self.policy.model.device)
+        clouds, clear = None, self.cfg.clearance
+        if clear is not None and clear.active and clear.cloud_points > 0:  # one cloud, shared by the K rollouts
+            from elmp.policy.clearance import clearance_clouds
+
+            one = clearance_clouds([p], clear.cloud_points, [seed])
+            clouds = {k: v.expand(K, *v.shape[1:]) for k, v in one.items()}
         return rollout(self.policy.net, builder, [p] * K, self.cfg.max_steps, statics=st, action_noise=noise,
-                       noise_seed=seed, clearance=self.cfg.clearance)  # fmt: skip
+                       noise_seed=seed, clearance=clear, clearance_clouds=clouds)  # fmt: skip
 
     def _select(self, p: Problem, r, checker):
         """Mesh-verify the reached rollouts, best first -> (index, verified Trajectory) or (None, best index)."""

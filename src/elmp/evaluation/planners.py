@@ -673,7 +673,8 @@ class PolicyPlanner(Planner):
                 if live:
                     statics = stack_statics([prepared[k][0] for k in live], device=self.builder.model.device)
                     r = rollout(self.net, self.builder, [batch[k] for k in live], self.max_steps, self.pos_tol,
-                                self.rot_tol_deg, statics=statics, clearance=self.clearance)  # fmt: skip
+                                self.rot_tol_deg, statics=statics, clearance=self.clearance,
+                                clearance_seeds=[bseeds[k] for k in live])  # fmt: skip
                 solution = t_st + (r.total_time_s if r else 0.0)
                 cold = t_st + (r.first_action_time_s if r else 0.0)
                 for k, p in enumerate(batch):

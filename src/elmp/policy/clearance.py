@@ -27,9 +27,13 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 
 from elmp.errors import InputError
+
+#: metres between the rows' clouds in the shared KD-tree (scenes are a few metres across)
+ROW_OFFSET = 1000.0
 
 
 @dataclass(frozen=True)
@@ -38,21 +42,26 @@ class ClearanceConfig:
     steps per policy step (0 turns the projection off); ``step``: their size (rad per m² of
     ``E``'s gradient); ``taper`` (m, 0: off): within this distance of the target position the
     TCP's margin shrinks linearly to 0 (a target may lie closer to an obstacle than ``margin``:
-    near it the projection only resolves penetration)."""
+    near it the projection only resolves penetration); ``cloud_points``: the size of the cloud
+    it keeps clear of, sampled from each problem's scene like the network's observation but
+    denser (a point-cloud scene: that many of its points) — the network's own 4,096 leave gaps of
+    several centimetres on large surfaces; 0: the network's observation cloud."""
 
-    margin: float = 0.03
+    margin: float = 0.05
     iterations: int = 3
-    step: float = 1.0
-    taper: float = 0.0
+    step: float = 2.0
+    taper: float = 0.25
+    cloud_points: int = 16384
 
     def __post_init__(self):
         for key in ("margin", "step", "taper"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InputError(f"must be a finite number >= 0, got {v!r}", f"clearance.{key}")
-        it = self.iterations
-        if isinstance(it, bool) or not isinstance(it, int) or it < 0:
-            raise InputError(f"must be an integer >= 0, got {it!r}", "clearance.iterations")
+        for key in ("iterations", "cloud_points"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise InputError(f"must be an integer >= 0, got {v!r}", f"clearance.{key}")
 
     @property
     def active(self) -> bool:
@@ -74,11 +83,13 @@ class CloudClearance:
         a scene is never moved.
     config : ClearanceConfig
     target : (B, 3) tensor or None — target TCP positions (for ``config.taper``; needed when it is > 0).
+    point_radius : (B,) tensor or None — the radius of each row's cloud points (a point-cloud
+        scene's ``point_radius``; default 0).
     """
 
     def __init__(self, model, scene: torch.Tensor, tool_spheres: torch.Tensor | None = None,
                  has_scene: torch.Tensor | None = None, config: ClearanceConfig | None = None,
-                 target: torch.Tensor | None = None):  # fmt: skip
+                 target: torch.Tensor | None = None, point_radius: torch.Tensor | None = None):  # fmt: skip
         self.model = model
         self.config = config or ClearanceConfig()
         dt, dev = model.dtype, model.device
@@ -89,9 +100,29 @@ class CloudClearance:
         self.tool_spheres = None if tool_spheres is None else tool_spheres.to(dtype=dt, device=dev)
         hs = torch.ones(B, dtype=torch.bool, device=dev) if has_scene is None else has_scene.to(dev).bool()
         self.has_scene = hs & (self.scene.shape[1] > 0)
+        self._tree = None
+        if self.scene.shape[1] > 0:
+            from scipy.spatial import cKDTree
+
+            # one KD-tree over every row's cloud, row b shifted by b * ROW_OFFSET along x: a query
+            # shifted the same way finds its nearest point in its own row (the rows lie farther
+            # apart than any scene is wide); 20 rows × 4096 points: ~1 ms per query of all spheres
+            # against ~24 ms for a dense cdist
+            pts = self.scene.detach().cpu().double().numpy() + self._offsets(B)[:, None]
+            self._tree = cKDTree(pts.reshape(-1, 3))
         if self.config.taper > 0 and target is None:
             raise InputError("a tapered margin needs the target positions", "target")
         self.target = None if target is None else target.to(dtype=dt, device=dev).reshape(B, 3)
+        self.point_radius = torch.zeros(B, dtype=dt, device=dev) if point_radius is None else \
+            torch.as_tensor(point_radius, dtype=dt, device=dev).reshape(B)  # fmt: skip
+
+    @staticmethod
+    def _offsets(rows) -> np.ndarray:
+        """(len(rows), 3) the shift of each row's cloud in the shared KD-tree."""
+        rows = np.arange(rows) if np.isscalar(rows) else np.asarray(rows)
+        out = np.zeros((len(rows), 3))
+        out[:, 0] = rows * ROW_OFFSET
+        return out
 
     def distances(self, frames: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
         """frames (B,F,4,4) = FK(q) -> (B, M[+Mt]) ``‖c − p‖ − r`` per sphere (differentiable in
@@ -99,16 +130,18 @@ class CloudClearance:
         from elmp.geometry.sdf import FAR
 
         pick = (lambda v: v) if rows is None else (lambda v: v.index_select(0, rows))
-        scene = pick(self.scene)
         ts = None if self.tool_spheres is None else pick(self.tool_spheres)
         c, r = self.model.all_spheres(frames, ts)
         r = self.model.env_radii(r)
-        if scene.shape[1] == 0:
+        if self._tree is None:
             return torch.full_like(r, FAR)
-        with torch.no_grad():
-            j = torch.cdist(c.detach(), scene).argmin(-1)  # (B, M)
-        p = scene.gather(1, j[..., None].expand(-1, -1, 3))
-        d = (c - p).square().sum(-1).clamp_min(1e-18).sqrt() - r
+        B, M, _ = c.shape
+        row = np.arange(B) if rows is None else rows.cpu().numpy()
+        keys = c.detach().cpu().double().numpy() + self._offsets(row)[:, None]
+        _, flat = self._tree.query(keys.reshape(-1, 3), k=1)
+        flat = torch.as_tensor(flat, dtype=torch.long, device=c.device)
+        p = self.scene.reshape(-1, 3).index_select(0, flat).reshape(B, M, 3)
+        d = (c - p).square().sum(-1).clamp_min(1e-18).sqrt() - r - pick(self.point_radius)[:, None]
         return torch.where(pick(self.has_scene)[:, None], d, torch.full_like(d, FAR))
 
     def margins(self, frames: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
@@ -129,15 +162,54 @@ class CloudClearance:
             return q
         lo, hi = self.model.lower.to(q.dtype), self.model.upper.to(q.dtype)
         for _ in range(cfg.iterations):
+            with torch.no_grad():  # the check alone (most steps stop here) builds no graph
+                frames = self.model.frames(q)
+                if not bool((self.distances(frames, rows) < self.margins(frames, rows)).any()):
+                    break
             with torch.enable_grad():
                 qq = q.clone().requires_grad_(True)
                 frames = self.model.frames(qq)
                 pen = torch.relu(self.margins(frames, rows) - self.distances(frames, rows))
-                if not bool((pen > 0).any()):
-                    break
                 (g,) = torch.autograd.grad(pen.square().sum(), qq)
             q = torch.clamp(q - cfg.step * g, lo, hi)
         return q
 
 
-__all__ = ["ClearanceConfig", "CloudClearance"]
+def clearance_clouds(problems, n: int, seeds) -> dict[str, torch.Tensor]:
+    """The clouds the projection keeps clear of, one per problem: ``n`` points sampled from its
+    scene (``Scene.sample_surface``: by area on primitives, a cloud's own points) with the generator
+    ``default_rng([seed, CLOUD_STREAM])`` of its own seed (so batching does not change them) ->
+    ``scene`` (B, n, 3) float64, ``has_scene`` (B,) bool, ``point_radius`` (B,) float64."""
+    pts = np.zeros((len(problems), n, 3))
+    has = np.zeros(len(problems), dtype=bool)
+    rad = np.zeros(len(problems))
+    for b, (p, seed) in enumerate(zip(problems, seeds)):
+        scene = p.scene
+        if not (scene.has_primitives or scene.cloud is not None) or n == 0:
+            continue
+        pts[b] = scene.sample_surface(n, np.random.default_rng([int(seed), CLOUD_STREAM]))
+        has[b] = True
+        rad[b] = scene.cloud.radius if scene.cloud is not None else 0.0
+    return {"scene": torch.as_tensor(pts), "has_scene": torch.as_tensor(has), "point_radius": torch.as_tensor(rad)}
+
+
+#: the random stream of :func:`clearance_clouds` beside a problem's observation stream
+CLOUD_STREAM = 7
+
+
+def clearance_for(model, config: ClearanceConfig, statics: dict, target: torch.Tensor, clouds: dict | None = None):
+    """The :class:`CloudClearance` of a batch: on ``clouds`` (from :func:`clearance_clouds`) when
+    ``config.cloud_points`` > 0, else on the observation cloud of ``statics``; None when the
+    projection is off."""
+    if config is None or not config.active:
+        return None
+    tool = statics["tool_spheres"]
+    if config.cloud_points > 0:
+        if clouds is None:
+            raise ValueError("the projection's clouds (clearance_clouds) are needed when cloud_points > 0")
+        return CloudClearance(model, clouds["scene"], tool, clouds["has_scene"], config, target,
+                              clouds["point_radius"])  # fmt: skip
+    return CloudClearance(model, statics["scene"], tool, statics.get("has_scene"), config, target)
+
+
+__all__ = ["ClearanceConfig", "CloudClearance", "clearance_clouds", "clearance_for", "CLOUD_STREAM"]

@@ -53,6 +53,8 @@ def rollout(
     action_noise=None,
     noise_seed: int = 0,
     clearance=None,
+    clearance_clouds: dict | None = None,
+    clearance_seeds=None,
 ) -> RolloutResult:
     """Roll ``net`` (a policy network of any kind) out on ``problems`` with ``builder`` (its
     ObservationBuilder): the problems are encoded once (:meth:`Policy.context`), then stepped.
@@ -63,7 +65,10 @@ def rollout(
 
     ``clearance`` (a :class:`~elmp.policy.clearance.ClearanceConfig`, optional): after each step,
     project the proposed configuration away from the observed scene cloud
-    (:class:`~elmp.policy.clearance.CloudClearance`); None or 0 iterations: the network alone."""
+    (:class:`~elmp.policy.clearance.CloudClearance`); None or 0 iterations: the network alone.
+    ``clearance_clouds``: its clouds (:func:`~elmp.policy.clearance.clearance_clouds`), or else
+    sampled here (their time counts) from each problem's scene with ``clearance_seeds`` (B,)
+    (default: seeds from ``(seed, b)``)."""
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
 
@@ -88,10 +93,14 @@ def rollout(
     ctx = policy.context(statics)
     guard = None
     if clearance is not None and clearance.active:
-        from elmp.policy.clearance import CloudClearance
+        from elmp.policy.clearance import clearance_clouds as sample_clouds
+        from elmp.policy.clearance import clearance_for
 
-        guard = CloudClearance(model, statics["scene"], statics["tool_spheres"], statics.get("has_scene"), clearance,
-                               T_target[:, :3, 3])  # fmt: skip
+        if clearance.cloud_points > 0 and clearance_clouds is None:
+            if clearance_seeds is None:
+                clearance_seeds = [int(np.random.SeedSequence([seed, b]).generate_state(1)[0]) for b in range(B)]
+            clearance_clouds = sample_clouds(problems, clearance.cloud_points, clearance_seeds)
+        guard = clearance_for(model, clearance, statics, T_target[:, :3, 3], clearance_clouds)
     noise = None
     if action_noise is not None:
         noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)

@@ -115,11 +115,19 @@ def apg_rollout(
     w: APGLossWeights,
     checkpoint_steps: bool | None = None,
     amp=None,
+    clearance=None,
+    clearance_clouds: dict | None = None,
 ) -> RolloutLosses:
     """Differentiable H-step rollout and the APG objective.
 
     q0 (B,dof); statics stacked (B,...); scenes PackedScenes (B rows); T_target (B,4,4);
-    ``checkpoint_steps`` None: :func:`wants_checkpointing` of ``net``."""
+    ``checkpoint_steps`` None: :func:`wants_checkpointing` of ``net``; ``clearance`` (a
+    :class:`~elmp.policy.clearance.ClearanceConfig`, optional): roll out as the planners do, with
+    the clearance projection after each step — its correction enters the state but not the
+    gradient (straight-through: the projection's own Jacobian would need second derivatives of
+    the kinematics), so the network learns from the states it meets when deployed with it;
+    ``clearance_clouds`` its clouds (:func:`~elmp.policy.clearance.clearance_clouds`) when its
+    ``cloud_points`` > 0."""
     from contextlib import nullcontext
 
     from elmp.policy.networks import Policy
@@ -146,6 +154,9 @@ def apg_rollout(
         eps_self = torch.cat([eps_self, eps_self.new_full((n_tool,), w.epsilon)])
     if checkpoint_steps is None:
         checkpoint_steps = wants_checkpointing(net)
+    from elmp.policy.clearance import clearance_for
+
+    guard = clearance_for(model, clearance, statics, T_target[:, :3, 3], clearance_clouds)
     q = q0
     qs, deltas = [q0], []
     env_h, self_h = q0.new_zeros(q0.shape[0]), q0.new_zeros(q0.shape[0])
@@ -158,6 +169,8 @@ def apg_rollout(
         else:
             delta = step(q, frames)
         q = torch.minimum(torch.maximum(q + delta, lo), hi)
+        if guard is not None:
+            q = q + (guard.project(q) - q).detach()
         deltas.append(q - qs[-1])  # the increment actually applied (after the clamp)
         qs.append(q)
         frames = model.frames(q)
@@ -281,6 +294,11 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     bs = cfg.batch_size or preset.apg_batch_size
     stream = ProblemStream(cfg)
     amp, scaler = amp_context(cfg.amp, device)
+    clearance = None
+    if cfg.clearance:
+        from elmp.policy.clearance import ClearanceConfig
+
+        clearance = ClearanceConfig()
     vcfg = cfg
     if cfg.val_envs is None:
         from dataclasses import replace
@@ -312,8 +330,13 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
             lr = cfg.lr * cfg.lr_decay ** (step / cfg.lr_decay_steps)
             for g in opt.param_groups:
                 g["lr"] = lr
+            clouds = None
+            if clearance is not None and clearance.cloud_points > 0:
+                from elmp.policy.clearance import clearance_clouds
+
+                clouds = clearance_clouds(problems, clearance.cloud_points, rng.integers(2**31, size=len(problems)))
             r = apg_rollout(ddp, builder, q0, st, scenes, target_matrices(problems, model.dtype, device), cfg.horizon,
-                            cfg.weights, cfg.checkpoint_steps, amp)  # fmt: skip
+                            cfg.weights, cfg.checkpoint_steps, amp, clearance, clouds)  # fmt: skip
             opt.zero_grad(set_to_none=True)
             if scaler is not None:  # fp16: scale the loss, unscale before clipping
                 scaler.scale(r.loss).backward()
@@ -339,7 +362,7 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
                    "s_per_iteration": time.perf_counter() - t0, "peak_rss_mb": _peak_rss_mb()}  # fmt: skip
             last = step == cfg.max_steps
             if cfg.val_n > 0 and (step % cfg.val_every == 0 or last):
-                metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed)
+                metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed, clearance=clearance)
                 net.train()
                 row.update(metrics)
                 rec.validated(metrics, payload)

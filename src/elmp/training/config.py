@@ -125,6 +125,7 @@ class APGConfig:
     hard_fraction: float = 0.0
     amp: str = "auto"
     checkpoint_steps: bool | None = None  # activation checkpointing per step; None: the network's own choice
+    clearance: bool = False  # roll out (and validate) with the default clearance projection, straight-through
     val_every: int = 100
     val_n: int = 32
     val_seed: int = 8000
