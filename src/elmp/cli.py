@@ -691,7 +691,7 @@ def cmd_deploy(args) -> int:
         if not v >= 0:
             raise InputError(f"must be >= 0, got {v}", flag)
     problems = _load_eval_problems(args.problems)[: args.n]
-    from elmp.policy.clearance import ClearanceConfig
+    from elmp.policy.config import ClearanceConfig
 
     clearance = _clearance_from_args(args) or ClearanceConfig()
     from elmp.runtime import set_threads
@@ -736,7 +736,7 @@ _CLEARANCE_FLAGS = ("--clearance-iterations", "--clearance-margin", "--clearance
 
 
 def _add_clearance_options(g, who: str) -> None:
-    from elmp.policy.clearance import ClearanceConfig
+    from elmp.policy.config import ClearanceConfig
 
     d = ClearanceConfig()
     g.add_argument("--clearance-iterations", type=int, help=f"{who}gradient steps per policy step of the clearance "
@@ -757,7 +757,7 @@ def _clearance_from_args(args):
     given = {k: v for k, v in given.items() if v is not None}
     if not given:
         return None
-    from elmp.policy.clearance import ClearanceConfig
+    from elmp.policy.config import ClearanceConfig
 
     try:
         return ClearanceConfig(**given)

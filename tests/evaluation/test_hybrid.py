@@ -46,6 +46,9 @@ def ckpt(tmp_path_factory):
 
 
 def scripted(ckpt, **cfg) -> HybridPlanner:
+    """The hybrid planner around the StraightNet (without the clearance projection unless asked:
+    these tests are about the stages)."""
+    cfg.setdefault("clearance", None)
     planner = HybridPlanner(ckpt, HybridConfig(**cfg))
     b = planner.policy.builder
     planner.policy = Policy(StraightNet(b).to(b.model.dtype), b)
@@ -89,6 +92,16 @@ def test_refinement_and_fallback_when_the_policy_collides(ckpt, h):
     [tr] = scripted(ckpt, n_rollouts=1, refine=False, fallback=None).plan_many([blocked])
     assert tr.extras["stage"] is None and tr.extras["status"] == "no_solution" and not tr.extras["success"]
     assert not tr.extras["has_trajectory"]
+
+
+def test_the_clearance_projection_takes_the_policy_around_a_wall(ckpt, h):
+    """The straight-line policy runs into the wall; with the projection (the default) its rollout
+    bends around it and verifies, so no later stage is needed."""
+    from elmp.policy.config import ClearanceConfig
+
+    blocked = h.problem([h.wall_at((h.Q0 + h.Q1) / 2, half=0.05)], goal_configuration=True)
+    [tr] = scripted(ckpt, n_rollouts=1, refine=False, fallback=None, clearance=ClearanceConfig()).plan_many([blocked])
+    assert tr.extras["stage"] == "policy" and tr.extras["status"] == "ok" and tr.extras["verified_by"] == "mesh"
 
 
 def test_one_infeasible_problem_never_stops_the_others(ckpt, h):

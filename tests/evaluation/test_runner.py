@@ -106,7 +106,7 @@ def test_policy_plan_and_evaluate(files, capsys):
     for t, raw in zip(trajs, docs):
         assert raw["success"] is False and raw["status"] in ("not_reached", "env_collision", "self_collision")
         assert raw["verified_by"] == "mesh" and raw["planner_success"] is False and raw["planner_reason"] == "step_cap"
-        assert t.planner == "elmp-init" and t.dt == 0.08
+        assert t.planner == "elmp-init+clearance" and t.dt == 0.08  # the projection is on by default
         assert len(t.configurations) == t.extras["steps"] + 1 <= 9
         np.testing.assert_array_equal(t.configurations, np.asarray(raw["configurations"]))
         # per problem: query → first action (observation included) is part of the rollout
@@ -204,7 +204,7 @@ def test_get_planner_names_and_errors(files):
     with pytest.raises(InputError, match="takes no checkpoint"):
         get_planner("mpc", checkpoint=str(files / "tiny.pt"))
     assert get_planner().name == "hybrid" and get_planner().kind == "global"  # the default, on the shipped model
-    assert get_planner(checkpoint=str(files / "tiny.pt")).name == "elmp-init"  # a checkpoint alone: the policy
+    assert get_planner(checkpoint=str(files / "tiny.pt")).name == "elmp-init+clearance"  # a checkpoint: the policy
     assert set(PLANNER_NAMES) >= {"hybrid", "policy"} and get_planner("policy").kind == "reactive"
     with pytest.raises(InputError, match="workers"):
         get_planner("rrtconnect", workers=0)

@@ -7,8 +7,9 @@ Per problem, within ``time_limit`` seconds (stages are skipped once it is spent)
    configurations are the collision-free IK solutions of the target nearest the start (none:
    ``unreachable_target``).
 1. *Policy* (``stage = "policy"`` / ``"selection"``): ``n_rollouts`` closed-loop rollouts in one
-   batch — one clean rollout towards each of up to ``n_goals`` goal configurations (a goal-q
-   network is conditioned on it), the rest with Gaussian action noise (Neural MP's test-time
+   batch (each step followed by the clearance projection of :mod:`elmp.policy.clearance`) — one
+   clean rollout towards each of up to ``n_goals`` goal configurations (a goal-q network is
+   conditioned on it), the rest with Gaussian action noise (Neural MP's test-time
    selection). Rollouts that reached the target are screened by the sphere model, then up to
    ``max_verified`` of them are mesh-verified, best first; the first that passes is returned
    ("policy" when it is the first clean rollout, "selection" otherwise).
@@ -37,6 +38,7 @@ from elmp.errors import InputError
 from elmp.evaluation.approach import approach as near_contact_approach
 from elmp.evaluation.planners import GLOBAL, Planner, _as_problems, _check_workers, _indices, no_trajectory, task_seed
 from elmp.evaluation.verify import verify
+from elmp.policy.config import ClearanceConfig
 from elmp.protocol import DT, MAX_STEPS
 from elmp.types import PlanStatus, Problem, Trajectory
 
@@ -61,7 +63,7 @@ class HybridConfig:
     time_limit: float = 20.0  # s per problem, all stages
     approach_m: float = 0.05  # near-contact goals: the pre-goal backs the TCP off this far along its z axis
     dt: float = DT  # time step of the rollouts' waypoints
-    clearance: object = None  # ClearanceConfig: the rollouts' clearance projection (None: off)
+    clearance: ClearanceConfig | None = ClearanceConfig()  # the rollouts' clearance projection (None: off)
 
     def __post_init__(self):
         for k in ("n_rollouts", "n_goals", "max_steps", "max_verified", "refine_iterations"):
@@ -75,8 +77,6 @@ class HybridConfig:
         if not (np.isfinite(self.action_noise) and self.action_noise >= 0):
             raise InputError(f"must be >= 0, got {self.action_noise!r}", "action_noise")
         from elmp.evaluation.planners import OMPL_NAMES
-        from elmp.policy.clearance import ClearanceConfig
-
         if self.clearance is not None and not isinstance(self.clearance, ClearanceConfig):
             raise InputError(f"expected a ClearanceConfig or None, got {type(self.clearance).__name__}", "clearance")
         if self.fallback is not None and self.fallback not in OMPL_NAMES:

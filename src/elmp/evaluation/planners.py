@@ -55,6 +55,7 @@ from collections.abc import Callable
 import numpy as np
 
 from elmp.errors import InputError
+from elmp.policy.config import ClearanceConfig
 from elmp.protocol import DT, MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 from elmp.types import Problem, Trajectory
 
@@ -542,6 +543,10 @@ class BaselinePlanner(Planner):
 
 
 # --------------------------------------------------------------------------- learned policies
+#: the learned planners' clearance projection unless told otherwise (elmp.policy.clearance)
+DEFAULT_CLEARANCE = ClearanceConfig()
+
+
 class PolicyPlanner(Planner):
     """A learned policy (any checkpoint kind: elmp, mpinets, bbox) rolled out in closed loop.
 
@@ -567,9 +572,10 @@ class PolicyPlanner(Planner):
     name : str, optional
         Default ``"{network kind}-{stage}"`` from the checkpoint, e.g. ``"elmp-apg"``, with
         ``"+clearance"`` when the projection is on.
-    clearance : ClearanceConfig, optional
+    clearance : ClearanceConfig or None
         After each step, project the configuration away from the observed scene cloud
-        (:mod:`elmp.policy.clearance`); None (default) or 0 iterations: the network alone.
+        (:mod:`elmp.policy.clearance`; default: its default settings); None or 0 iterations: the
+        network alone.
     """
 
     kind = REACTIVE
@@ -586,10 +592,9 @@ class PolicyPlanner(Planner):
         warmup: bool = True,
         dt: float = DT,
         name: str | None = None,
-        clearance=None,
+        clearance=DEFAULT_CLEARANCE,
     ):
         from elmp.policy.checkpoint import load_checkpoint, policy_from_checkpoint
-        from elmp.policy.clearance import ClearanceConfig
 
         for key, v in (("batch_size", batch_size), ("max_steps", max_steps)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:

@@ -1,10 +1,15 @@
-"""What a policy network is, without torch: its kinds and its sizes (:class:`NetworkConfig`).
+"""What a policy network is, without torch: its kinds and its sizes (:class:`NetworkConfig`), and
+the settings of the clearance projection that follows its steps (:class:`ClearanceConfig`, used
+by :mod:`elmp.policy.clearance`).
 The command line's parser, the presets and the checkpoint format read these; the modules that
 build the networks (:mod:`elmp.policy.networks`, :mod:`elmp.policy.local`) import them."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import asdict, dataclass
+
+from elmp.errors import InputError
 
 POINTNET_KINDS = ("elmp", "mpinets", "bbox")  # PolicyNet: PointNet++ over the whole cloud per step
 KINDS = (*POINTNET_KINDS, "local")  # local: elmp.policy.local.LocalPolicyNet
@@ -59,3 +64,38 @@ class NetworkConfig:
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)
+
+
+@dataclass(frozen=True)
+class ClearanceConfig:
+    """``margin`` (m): the clearance each sphere should keep from the cloud; ``iterations``: gradient
+    steps per policy step (0 turns the projection off); ``step``: their size (rad per m² of
+    ``E``'s gradient); ``taper`` (m, 0: off): within this distance of the target position the
+    TCP's margin shrinks linearly to 0 (a target may lie closer to an obstacle than ``margin``:
+    near it the projection only resolves penetration); ``cloud_points``: the size of the cloud
+    it keeps clear of, sampled from each problem's scene like the network's observation but
+    denser (a point-cloud scene: that many of its points) — the network's own 4,096 leave gaps of
+    several centimetres on large surfaces; 0: the network's observation cloud."""
+
+    margin: float = 0.05
+    iterations: int = 3
+    step: float = 2.0
+    taper: float = 0.25
+    cloud_points: int = 16384
+
+    def __post_init__(self):
+        for key in ("margin", "step", "taper"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise InputError(f"must be a finite number >= 0, got {v!r}", f"clearance.{key}")
+        for key in ("iterations", "cloud_points"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise InputError(f"must be an integer >= 0, got {v!r}", f"clearance.{key}")
+
+    @property
+    def active(self) -> bool:
+        return self.iterations > 0 and self.step > 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)

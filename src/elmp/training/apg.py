@@ -296,7 +296,7 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     amp, scaler = amp_context(cfg.amp, device)
     clearance = None
     if cfg.clearance:
-        from elmp.policy.clearance import ClearanceConfig
+        from elmp.policy.config import ClearanceConfig
 
         clearance = ClearanceConfig()
     vcfg = cfg
