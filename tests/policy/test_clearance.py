@@ -41,10 +41,27 @@ def test_distances_match_a_brute_force_oracle(model, cloud_case):
     q, cloud, tool = cloud_case
     cc = CloudClearance(model, torch.as_tensor(cloud[None]), torch.as_tensor(np.asarray(tool.spheres)[None]),
                         config=ClearanceConfig(taper=0.0))  # fmt: skip
-    d = cc.distances(model.frames(torch.as_tensor(q[None], dtype=torch.float64)))[0].numpy()
+    d = cc.distances(model.frames(torch.as_tensor(q[None], dtype=torch.float64)))[0][0].numpy()
     ref, keep = _oracle(model, q, cloud, tool)
     np.testing.assert_allclose(d[keep], ref[keep], atol=1e-12)
     assert (d[~keep] > 1e3).all()  # the fixed base is left out
+
+
+def test_a_bound_changes_only_the_far_spheres(model, cloud_case):
+    q, cloud, tool = cloud_case
+    cc = CloudClearance(model, torch.as_tensor(cloud[None]), torch.as_tensor(np.asarray(tool.spheres)[None]),
+                        config=ClearanceConfig(taper=0.0))  # fmt: skip
+    frames = model.frames(torch.as_tensor(q[None], dtype=torch.float64))
+    full, _ = cc.distances(frames)
+    _, r = model.all_spheres(frames, cc.tool_spheres)
+    bound = 0.1
+    near, idx = cc.distances(frames, bound=bound)
+    within = (full + r) < bound  # the nearest point lies within the bound of the centre
+    assert within.any() and (~within & (full < 1e3)).any()
+    torch.testing.assert_close(near[within], full[within])
+    assert (near[~within] > 1e3).all() and (idx[~within] == -1).all()
+    again, _ = cc.distances(frames, nearest=idx)  # reusing the indices gives the same distances
+    torch.testing.assert_close(again, near)
 
 
 def test_gradient_in_q_matches_finite_differences(model, cloud_case):
@@ -54,7 +71,7 @@ def test_gradient_in_q_matches_finite_differences(model, cloud_case):
     M = model.num_robot_spheres
 
     def f(x):
-        return cc.distances(model.frames(x))[0, M:].clamp_max(1.0).sum()  # the tool's spheres
+        return cc.distances(model.frames(x))[0][0, M:].clamp_max(1.0).sum()  # the tool's spheres
 
     x = torch.as_tensor(q[None], dtype=torch.float64).requires_grad_(True)
     (g,) = torch.autograd.grad(f(x), x)
@@ -76,7 +93,7 @@ def test_projection_moves_spheres_out_and_keeps_the_rest(model, cloud_case):
     q1 = cc.project(q0)
 
     def energy(qq):
-        return torch.relu(cfg.margin - cc.distances(model.frames(qq))).square().sum(-1)
+        return torch.relu(cfg.margin - cc.distances(model.frames(qq))[0]).square().sum(-1)
 
     e0, e1 = energy(q0), energy(q1)
     assert e0[0] > 0 and e1[0] < 0.5 * e0[0]  # row 0: the tool starts inside the cloud
@@ -171,8 +188,8 @@ def test_point_radius_is_subtracted(model, cloud_case):
     q, cloud, tool = cloud_case
     frames = model.frames(torch.as_tensor(q[None], dtype=torch.float64))
     cfg = ClearanceConfig(taper=0.0)
-    a = CloudClearance(model, torch.as_tensor(cloud[None]), config=cfg).distances(frames)
+    a = CloudClearance(model, torch.as_tensor(cloud[None]), config=cfg).distances(frames)[0]
     b = CloudClearance(model, torch.as_tensor(cloud[None]), config=cfg, point_radius=torch.tensor([0.02])).distances(
-        frames)
+        frames)[0]
     keep = a < 1e3
     torch.testing.assert_close(b[keep], a[keep] - 0.02)

@@ -367,7 +367,7 @@ def test_rollout_with_the_clearance_projection():
 
     def worst(Q):
         with torch.no_grad():
-            return float(cc.distances(model.frames(Q[0, 1:]), torch.zeros(len(Q[0]) - 1, dtype=torch.long)).amin())
+            return float(cc.distances(model.frames(Q[0, 1:]), torch.zeros(len(Q[0]) - 1, dtype=torch.long))[0].amin())
 
     assert not torch.equal(proj.q, plain.q)
     assert worst(proj.q) > worst(plain.q)

@@ -72,10 +72,15 @@ class CloudClearance:
             # apart than any scene is wide); 20 rows × 4096 points: ~1 ms per query of all spheres
             # against ~24 ms for a dense cdist
             pts = self.scene.detach().cpu().double().numpy() + self._offsets(B)[:, None]
-            self._tree = cKDTree(pts.reshape(-1, 3))
+            # (a sliding-midpoint tree without compaction: 4x faster to build, queries as fast)
+            self._tree = cKDTree(pts.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
         if self.config.taper > 0 and target is None:
             raise InputError("a tapered margin needs the target positions", "target")
         self.target = None if target is None else target.to(dtype=dt, device=dev).reshape(B, 3)
+        radii = [float(model.sphere_radii.max())]
+        if self.tool_spheres is not None and self.tool_spheres.numel():
+            radii.append(float(self.tool_spheres[..., 3].max()))
+        self._max_radius = max(radii)
         self.point_radius = torch.zeros(B, dtype=dt, device=dev) if point_radius is None else \
             torch.as_tensor(point_radius, dtype=dt, device=dev).reshape(B)  # fmt: skip
 
@@ -87,9 +92,23 @@ class CloudClearance:
         out[:, 0] = rows * ROW_OFFSET
         return out
 
-    def distances(self, frames: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+    def nearest(self, centres: torch.Tensor, rows: torch.Tensor | None = None, bound: float = np.inf) -> torch.Tensor:
+        """centres (B, M, 3) -> (B, M) long: each centre's nearest point of its row's cloud, as an
+        index into the flattened clouds, or -1 where none lies within ``bound`` (m) (no grad; a
+        bound lets the KD-tree give up early on the many spheres far from everything)."""
+        B, M, _ = centres.shape
+        row = np.arange(B) if rows is None else rows.cpu().numpy()
+        keys = centres.detach().cpu().double().numpy() + self._offsets(row)[:, None]
+        _, flat = self._tree.query(keys.reshape(-1, 3), k=1, distance_upper_bound=bound)
+        flat = np.where(flat >= self._tree.n, -1, flat)  # beyond the bound: no point
+        return torch.as_tensor(flat, dtype=torch.long, device=centres.device).reshape(B, M)
+
+    def distances(self, frames: torch.Tensor, rows: torch.Tensor | None = None, bound: float = np.inf,
+                  nearest: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
         """frames (B,F,4,4) = FK(q) -> (B, M[+Mt]) ``‖c − p‖ − r`` per sphere (differentiable in
-        the frames; ``+inf``-like for left-out spheres and rows without a scene)."""
+        the frames; ``FAR`` for left-out spheres, rows without a scene and centres with no cloud
+        point within ``bound``), and the nearest-point indices used (:meth:`nearest`; pass them
+        back as ``nearest`` to reuse them at the same frames)."""
         from elmp.geometry.sdf import FAR
 
         pick = (lambda v: v) if rows is None else (lambda v: v.index_select(0, rows))
@@ -97,15 +116,12 @@ class CloudClearance:
         c, r = self.model.all_spheres(frames, ts)
         r = self.model.env_radii(r)
         if self._tree is None:
-            return torch.full_like(r, FAR)
-        B, M, _ = c.shape
-        row = np.arange(B) if rows is None else rows.cpu().numpy()
-        keys = c.detach().cpu().double().numpy() + self._offsets(row)[:, None]
-        _, flat = self._tree.query(keys.reshape(-1, 3), k=1)
-        flat = torch.as_tensor(flat, dtype=torch.long, device=c.device)
-        p = self.scene.reshape(-1, 3).index_select(0, flat).reshape(B, M, 3)
+            return torch.full_like(r, FAR), torch.full(r.shape, -1, dtype=torch.long, device=r.device)
+        idx = self.nearest(c, rows, bound) if nearest is None else nearest
+        p = self.scene.reshape(-1, 3).index_select(0, idx.clamp_min(0).reshape(-1)).reshape(c.shape)
         d = (c - p).square().sum(-1).clamp_min(1e-18).sqrt() - r - pick(self.point_radius)[:, None]
-        return torch.where(pick(self.has_scene)[:, None], d, torch.full_like(d, FAR))
+        keep = pick(self.has_scene)[:, None] & (idx >= 0) & (r > -FAR / 2)
+        return torch.where(keep, d, torch.full_like(d, FAR)), idx
 
     def margins(self, frames: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
         """(B, 1) the margin of each row at these frames: ``margin``, tapered near the target."""
@@ -124,15 +140,19 @@ class CloudClearance:
         if not cfg.active:
             return q
         lo, hi = self.model.lower.to(q.dtype), self.model.upper.to(q.dtype)
+        # only points within the margin of a sphere's surface matter (the largest radius is the tool's or the arm's)
+        bound = cfg.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
         for _ in range(cfg.iterations):
             with torch.no_grad():  # the check alone (most steps stop here) builds no graph
                 frames = self.model.frames(q)
-                if not bool((self.distances(frames, rows) < self.margins(frames, rows)).any()):
+                d, idx = self.distances(frames, rows, bound)
+                if not bool((d < self.margins(frames, rows)).any()):
                     break
             with torch.enable_grad():
                 qq = q.clone().requires_grad_(True)
                 frames = self.model.frames(qq)
-                pen = torch.relu(self.margins(frames, rows) - self.distances(frames, rows))
+                d, _ = self.distances(frames, rows, nearest=idx)  # the same q: the same nearest points
+                pen = torch.relu(self.margins(frames, rows) - d)
                 (g,) = torch.autograd.grad(pen.square().sum(), qq)
             q = torch.clamp(q - cfg.step * g, lo, hi)
         return q
