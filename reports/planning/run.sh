@@ -29,7 +29,8 @@ ev() {  # name problems planner [options...]: exit 3 (some problem failed) is a 
 }
 
 chain_a() {
-  ev policy-heldout "$S/heldout.json" policy --checkpoint "$CK" --batch-size 16 --threads 1
+  ev policy-heldout "$S/heldout.json" policy --checkpoint "$CK" --batch-size 16 --threads 1  # + clearance projection
+  ev network-heldout "$S/heldout.json" policy --checkpoint "$CK" --batch-size 16 --threads 1 --clearance-iterations 0
   ev hybrid-heldout "$S/heldout.json" hybrid --checkpoint "$CK" --threads 1
   ev hybrid-cabinet "$S/cabinet.json" hybrid --checkpoint "$CK" --threads 1
   ev hybrid-bin "$S/bin.json" hybrid --checkpoint "$CK" --threads 1
@@ -46,6 +47,7 @@ chain_a > "$R/chain_a.log" 2>&1 &
 chain_b > "$R/chain_b.log" 2>&1 &
 wait
 python reports/planning/stage_table.py "hybrid held-out=$R/hybrid-heldout.json" "policy alone=$R/policy-heldout.json" \
+  "network alone=$R/network-heldout.json" \
   "RRTConnect=$R/rrtconnect-heldout.json" "hybrid hard=$R/hybrid-hard.json" "RRTConnect hard=$R/rrtconnect-hard.json" \
   "hybrid cabinet=$R/hybrid-cabinet.json" "hybrid bin=$R/hybrid-bin.json" \
   "hybrid robometrics=$R/hybrid-robometrics.json" "RRTConnect robometrics=$R/rrtconnect-robometrics.json"

@@ -703,7 +703,7 @@ def cmd_deploy(args) -> int:
     t0 = time.perf_counter()
     if args.quiet:
         results = deploy_problems(policy, problems, args.moving, cams, args.seed, max_steps=args.max_steps,
-                                  speed=args.speed, clearance=clearance)  # fmt: skip
+                                  speed=args.speed, clearance=clearance, rate_limit=args.rate_limit)  # fmt: skip
     else:
         with _progress(len(problems), f"deploying ({name})") as bar:
             task = bar.add_task("deploy", total=len(problems), rate="")
@@ -712,7 +712,7 @@ def cmd_deploy(args) -> int:
                 bar.update(task, completed=i, rate=f"{(time.perf_counter() - t0) / i:.1f} s/problem")
 
             results = deploy_problems(policy, problems, args.moving, cams, args.seed, tick, max_steps=args.max_steps,
-                                      speed=args.speed, clearance=clearance)  # fmt: skip
+                                      speed=args.speed, clearance=clearance, rate_limit=args.rate_limit)  # fmt: skip
     wall = time.perf_counter() - t0
     base = np.concatenate([bare_policy_latency(policy, p, n=10) for p in problems[:4]])
     doc = deployment_summary(results, base)
@@ -722,7 +722,7 @@ def cmd_deploy(args) -> int:
     if args.json:
         out = {"format": "elmp.deploy/1", "checkpoint": args.checkpoint, "problems": args.problems,
                "moving": bool(args.moving), "seed": args.seed, "clearance": clearance.to_dict() if clearance.active
-               else None, "summary": doc,
+               else None, "rate_limit": bool(args.rate_limit), "summary": doc,
                "runs": [r.to_dict() for r in results]}  # fmt: skip
         from elmp.problems.io import atomic_write_text
 
@@ -1138,6 +1138,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-steps", type=int, default=150, help="policy steps per problem (default 150 = 5 s)")
     s.add_argument("--threads", type=int, default=1, help="torch / numba threads (default 1)")
     _add_clearance_options(s, "")
+    s.add_argument("--no-rate-limit", dest="rate_limit", action="store_false", help="send the network's steps as "
+                   "they are (the safety filter then holds those faster than the velocity limits allow at 30 Hz) "
+                   "instead of scaling them down to the limits")  # fmt: skip
     s.add_argument("--json", help="write the summary and every run here")
     s.add_argument("--seed", type=int, default=0, help="run seed (sensor noise, resampling, obstacle paths)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -157,9 +157,27 @@ def test_the_safety_filter_engages_on_bad_commands(policy, problem, world, caplo
     assert any("non_finite" in m for m in caplog.messages)
 
     fast = Policy(GoalNet(model, Q_GOAL, step=0.3), policy.builder)  # 9 rad/s
-    r = run_closed_loop(fast, problem, CAMS, max_steps=4, world=world)
+    r = run_closed_loop(fast, problem, CAMS, max_steps=4, world=world, rate_limit=False)
     assert r.hold_reasons == {"velocity": 4} and not r.reached
     assert np.all(r.configurations == Q0) and "rad/s" in r.events[0].detail
+
+
+def test_the_rate_limit_scales_fast_steps_to_the_velocity_limits(policy, problem, world):
+    """The same 9 rad/s policy with the rate limit (the default): no holds, each step as fast as the
+    datasheet limits allow along the commanded direction."""
+    from elmp.deploy.safety import SafetyFilter
+
+    model = policy.builder.model
+    fast = Policy(GoalNet(model, Q_GOAL, step=0.3), policy.builder)
+    r = run_closed_loop(fast, problem, CAMS, max_steps=4, world=world)
+    assert r.n_holds == 0
+    steps = np.abs(np.diff(r.configurations, axis=0))
+    limit = SafetyFilter(model, 1 / 30.0).max_step
+    assert (steps <= limit + 1e-9).all()
+    assert np.allclose((steps / limit).max(1), 1.0)  # the fastest joint at its limit
+    D = np.clip(Q_GOAL - Q0, -0.3, 0.3)  # what the network commanded first
+    d1 = r.configurations[1] - Q0
+    np.testing.assert_allclose(d1 / np.linalg.norm(d1), D / np.linalg.norm(D), atol=1e-5)  # the same direction
 
 
 def test_a_moving_obstacle_is_seen_where_it_is(policy, problem, world):

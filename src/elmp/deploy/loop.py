@@ -11,7 +11,13 @@
   a static snapshot used until the next;
 - **policy** at ``policy_hz`` (30 Hz): the observation is built by the checkpoint's
   :class:`~elmp.policy.observation.ObservationBuilder` — robot and target points from the model,
-  scene points from the latest cloud — the network predicts Δq, ``q_next = clamp(q + Δq)``;
+  scene points from the latest cloud — the network predicts Δq, ``q_next = clamp(q + Δq)``, then
+  (by default) the clearance projection of :mod:`elmp.policy.clearance` on the camera's cloud;
+- **rate limit** (``rate_limit``, default on): the network was trained on steps 0.08 s apart
+  (the protocol's waypoints), so at 30 Hz its step often asks for more than the joints' velocity
+  limits allow in one period; the step is scaled down along its direction to what
+  ``safety.velocity_scale`` × the datasheet limits allow (the next step re-plans from there).
+  Without it the safety filter refuses such commands and the arm stalls on most steps;
 - **safety** (:mod:`.safety`) approves ``q_next`` or holds position (the reason is logged on the
   ``elmp.deploy`` logger and kept in the result);
 - **control**: ``waypoints_per_step`` (3) waypoints evenly interpolated from q to the command are sent
@@ -367,6 +373,7 @@ def run_closed_loop(
     device="cpu",
     dtype=torch.float32,
     clearance=None,
+    rate_limit: bool = True,
 ) -> DeployResult:
     """Deploy a policy on ``problem`` (an :class:`elmp.types.Problem`) in closed loop; see the module
     docstring. ``camera_cfg``: one CameraConfig, several, or None (:func:`default_cameras`);
@@ -375,7 +382,9 @@ def run_closed_loop(
     ``world``: a :class:`SimWorld` to reuse (its problem is replaced); ``checker``: the mesh checker;
     ``clearance``: a :class:`~elmp.policy.clearance.ClearanceConfig` — each command is projected
     away from the latest camera cloud before the safety filter sees it (its time counts in the
-    ``policy`` latency); None: the network's command as it is.
+    ``policy`` latency); None: the network's command as it is; ``rate_limit``: scale each step
+    down to the velocity limits (see the module docstring; False: the safety filter holds such
+    commands).
     ``safety`` defaults to :class:`SafetyConfig` with ``collision_margin = self_filter_margin``: the
     self filter drops every point within its margin of the arm (it cannot tell them from the arm's
     own), so an arm allowed closer than that to a seen obstacle would stop seeing it at the next frame.
@@ -497,9 +506,13 @@ def run_closed_loop(
             t1 = time.perf_counter()
             delta = policy.step(qt, frames, ctx)
             q_next = torch.clamp(qt + delta.to(model.dtype), lo, hi)
-            if proj is not None:
+            if proj is not None and bool(torch.isfinite(q_next).all()):  # (a bad command goes to the filter as it is)
                 q_next = proj.project(q_next)
             q_next = q_next[0].cpu().numpy().astype(np.float64)
+            if rate_limit:  # the joints' velocity limits over one period, along the step's direction
+                over = float(np.max(np.abs(q_next - q) / guard.max_step))
+                if over > 1.0 and np.isfinite(over):
+                    q_next = q + (q_next - q) / (over * (1 + 1e-9))
             t2 = time.perf_counter()
             decision = guard.check(q, q_next)
             t3 = time.perf_counter()
