@@ -386,12 +386,14 @@ def _eval_planner(args):
         opts[key] = v
     if "device" in entry.options:
         opts["device"] = args.device
-    clear = _clearance_from_args(args)
-    if clear is not None:
-        if "clearance" not in entry.options:
-            flag = next(f for f in _CLEARANCE_FLAGS if getattr(args, f[2:].replace("-", "_"), None) is not None)
-            raise InputError(f"{name} takes no {flag} (the clearance projection is the learned planners')", flag)
-        opts["clearance"] = clear
+    for key, value, flags in (("clearance", _clearance_from_args(args), _CLEARANCE_FLAGS),
+                              ("homing", _homing_from_args(args), _HOMING_FLAGS)):  # fmt: skip
+        if value is None:
+            continue
+        if key not in entry.options:
+            flag = next(f for f in flags if getattr(args, f[2:].replace("-", "_"), None) is not None)
+            raise InputError(f"{name} takes no {flag} (it is the learned planners')", flag)
+        opts[key] = value
     if args.checkpoint:
         if not entry.learned:
             raise InputError(f"{name} is a classical planner: it takes no checkpoint (learned: hybrid, policy)",
@@ -694,6 +696,9 @@ def cmd_deploy(args) -> int:
     from elmp.policy.config import ClearanceConfig
 
     clearance = _clearance_from_args(args) or ClearanceConfig()
+    from elmp.policy.config import HomingConfig
+
+    homing = _homing_from_args(args) or HomingConfig()
     from elmp.runtime import set_threads
 
     set_threads(args.threads)  # torch's and the ball query's workers
@@ -703,7 +708,8 @@ def cmd_deploy(args) -> int:
     t0 = time.perf_counter()
     if args.quiet:
         results = deploy_problems(policy, problems, args.moving, cams, args.seed, max_steps=args.max_steps,
-                                  speed=args.speed, clearance=clearance, rate_limit=args.rate_limit)  # fmt: skip
+                                  speed=args.speed, clearance=clearance, rate_limit=args.rate_limit,
+                                  homing=homing)  # fmt: skip
     else:
         with _progress(len(problems), f"deploying ({name})") as bar:
             task = bar.add_task("deploy", total=len(problems), rate="")
@@ -712,7 +718,8 @@ def cmd_deploy(args) -> int:
                 bar.update(task, completed=i, rate=f"{(time.perf_counter() - t0) / i:.1f} s/problem")
 
             results = deploy_problems(policy, problems, args.moving, cams, args.seed, tick, max_steps=args.max_steps,
-                                      speed=args.speed, clearance=clearance, rate_limit=args.rate_limit)  # fmt: skip
+                                      speed=args.speed, clearance=clearance, rate_limit=args.rate_limit,
+                                      homing=homing)  # fmt: skip
     wall = time.perf_counter() - t0
     base = np.concatenate([bare_policy_latency(policy, p, n=10) for p in problems[:4]])
     doc = deployment_summary(results, base)
@@ -722,7 +729,8 @@ def cmd_deploy(args) -> int:
     if args.json:
         out = {"format": "elmp.deploy/1", "checkpoint": args.checkpoint, "problems": args.problems,
                "moving": bool(args.moving), "seed": args.seed, "clearance": clearance.to_dict() if clearance.active
-               else None, "rate_limit": bool(args.rate_limit), "summary": doc,
+               else None, "homing": homing.to_dict() if homing.active else None, "rate_limit": bool(args.rate_limit),
+               "summary": doc,
                "runs": [r.to_dict() for r in results]}  # fmt: skip
         from elmp.problems.io import atomic_write_text
 
@@ -748,6 +756,34 @@ def _add_clearance_options(g, who: str) -> None:
                    f"shrinks to 0 (default {d.taper:g}; 0: never)")  # fmt: skip
     g.add_argument("--clearance-cloud-points", type=int, help=f"{who}points of each scene the projection keeps clear "
                    f"of (default {d.cloud_points}; 0: the network's observation cloud)")  # fmt: skip
+
+
+_HOMING_FLAGS = ("--homing-radius", "--homing-step")
+
+
+def _add_homing_options(g, who: str) -> None:
+    from elmp.policy.config import HomingConfig
+
+    d = HomingConfig()
+    g.add_argument("--homing-radius", type=float, help=f"{who}within this distance of the target (m) step straight "
+                   f"to the goal configuration instead of asking the network (default {d.radius:g}; 0: never)")
+    g.add_argument("--homing-step", type=float, help=f"{who}the largest such step per joint, rad (default "
+                   f"{d.max_step:g})")  # fmt: skip
+
+
+def _homing_from_args(args):
+    """The HomingConfig of the --homing-* flags (defaults for those not given), or None without any."""
+    given = {"radius": getattr(args, "homing_radius", None), "max_step": getattr(args, "homing_step", None)}
+    given = {k: v for k, v in given.items() if v is not None}
+    if not given:
+        return None
+    from elmp.policy.config import HomingConfig
+
+    try:
+        return HomingConfig(**given)
+    except InputError as e:
+        flag = {"homing.radius": "--homing-radius", "homing.max_step": "--homing-step"}[e.field]
+        raise InputError(e.message, flag) from e
 
 
 def _clearance_from_args(args):
@@ -783,6 +819,7 @@ def _add_planner_options(s) -> None:
     g.add_argument("--device", default="cpu", help="policies: torch device")
     g.add_argument("--threads", type=int, help="policies: torch threads while planning")
     _add_clearance_options(g, "policy, hybrid: ")
+    _add_homing_options(g, "policy, hybrid: ")
     s.add_argument("--seed", type=int, default=0, help="run seed; problem i is planned with a seed from (seed, i)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -1138,6 +1175,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-steps", type=int, default=150, help="policy steps per problem (default 150 = 5 s)")
     s.add_argument("--threads", type=int, default=1, help="torch / numba threads (default 1)")
     _add_clearance_options(s, "")
+    _add_homing_options(s, "")
     s.add_argument("--no-rate-limit", dest="rate_limit", action="store_false", help="send the network's steps as "
                    "they are (the safety filter then holds those faster than the velocity limits allow at 30 Hz) "
                    "instead of scaling them down to the limits")  # fmt: skip

@@ -142,7 +142,8 @@ def test_policy_with_the_clearance_projection(files, capsys):
     assert [[r[k] for k in key] for r in runs["on"][1]] != [[r[k] for k in key] for r in runs["plain"][1]]
     # bad values and the wrong planner name the flag
     classical = ["evaluate", "--problems", str(d / "p.json"), "--planner", "rrtconnect", "--clearance-iterations", "2"]
-    for argv, flag in (([*base, "--clearance-step", "-1"], "--clearance-step"), (classical, "--clearance-iterations")):
+    for argv, flag in (([*base, "--clearance-step", "-1"], "--clearance-step"), (classical, "--clearance-iterations"),
+                       ([*base, "--homing-radius", "nan"], "--homing-radius")):
         assert main([*argv, "--json", str(d / "x.json")]) == 2
         assert flag in capsys.readouterr().err
 

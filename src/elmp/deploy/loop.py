@@ -374,6 +374,7 @@ def run_closed_loop(
     dtype=torch.float32,
     clearance=None,
     rate_limit: bool = True,
+    homing=None,
 ) -> DeployResult:
     """Deploy a policy on ``problem`` (an :class:`elmp.types.Problem`) in closed loop; see the module
     docstring. ``camera_cfg``: one CameraConfig, several, or None (:func:`default_cameras`);
@@ -382,7 +383,10 @@ def run_closed_loop(
     ``world``: a :class:`SimWorld` to reuse (its problem is replaced); ``checker``: the mesh checker;
     ``clearance``: a :class:`~elmp.policy.clearance.ClearanceConfig` — each command is projected
     away from the latest camera cloud before the safety filter sees it (its time counts in the
-    ``policy`` latency); None: the network's command as it is; ``rate_limit``: scale each step
+    ``policy`` latency); None: the network's command as it is; ``homing``: a
+    :class:`~elmp.policy.config.HomingConfig` — within its radius of the target the step goes
+    straight to the goal configuration instead of the network's (goal-configuration networks);
+    ``rate_limit``: scale each step
     down to the velocity limits (see the module docstring; False: the safety filter holds such
     commands).
     ``safety`` defaults to :class:`SafetyConfig` with ``collision_margin = self_filter_margin``: the
@@ -423,6 +427,9 @@ def run_closed_loop(
     st = stack_statics([builder.statics(replace(problem, scene=Scene(())), rng)], device=model.device)
     ctx = None  # the policy's per-problem context, encoded again after each perception frame
     proj = None  # the clearance projection on the latest cloud
+    home_goal = None
+    if homing is not None and homing.active and builder.goal_q:
+        home_goal = st["goal_q"].to(**t_)
     if clearance is not None and not clearance.active:
         clearance = None
     from elmp.policy.clearance import CLOUD_STREAM
@@ -505,6 +512,8 @@ def run_closed_loop(
                 ctx = policy.context(st)
             t1 = time.perf_counter()
             delta = policy.step(qt, frames, ctx)
+            if home_goal is not None and float(dp[0]) < homing.radius:  # the final approach
+                delta = torch.clamp(home_goal - qt, -homing.max_step, homing.max_step)
             q_next = torch.clamp(qt + delta.to(model.dtype), lo, hi)
             if proj is not None and bool(torch.isfinite(q_next).all()):  # (a bad command goes to the filter as it is)
                 q_next = proj.project(q_next)

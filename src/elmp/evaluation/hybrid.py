@@ -7,7 +7,8 @@ Per problem, within ``time_limit`` seconds (stages are skipped once it is spent)
    configurations are the collision-free IK solutions of the target nearest the start (none:
    ``unreachable_target``).
 1. *Policy* (``stage = "policy"`` / ``"selection"``): ``n_rollouts`` closed-loop rollouts in one
-   batch (each step followed by the clearance projection of :mod:`elmp.policy.clearance`) — one
+   batch (each step followed by the clearance projection of :mod:`elmp.policy.clearance`; the
+   last centimetres a straight approach to the goal configuration) — one
    clean rollout towards each of up to ``n_goals`` goal configurations (a goal-q network is
    conditioned on it), the rest with Gaussian action noise (Neural MP's test-time
    selection). Rollouts that reached the target are screened by the sphere model, then up to
@@ -38,7 +39,7 @@ from elmp.errors import InputError
 from elmp.evaluation.approach import approach as near_contact_approach
 from elmp.evaluation.planners import GLOBAL, Planner, _as_problems, _check_workers, _indices, no_trajectory, task_seed
 from elmp.evaluation.verify import verify
-from elmp.policy.config import ClearanceConfig
+from elmp.policy.config import ClearanceConfig, HomingConfig
 from elmp.protocol import DT, MAX_STEPS
 from elmp.types import PlanStatus, Problem, Trajectory
 
@@ -64,6 +65,7 @@ class HybridConfig:
     approach_m: float = 0.05  # near-contact goals: the pre-goal backs the TCP off this far along its z axis
     dt: float = DT  # time step of the rollouts' waypoints
     clearance: ClearanceConfig | None = ClearanceConfig()  # the rollouts' clearance projection (None: off)
+    homing: HomingConfig | None = HomingConfig()  # the rollouts' final approach to their goal (None: off)
 
     def __post_init__(self):
         for k in ("n_rollouts", "n_goals", "max_steps", "max_verified", "refine_iterations"):
@@ -79,6 +81,8 @@ class HybridConfig:
         from elmp.evaluation.planners import OMPL_NAMES
         if self.clearance is not None and not isinstance(self.clearance, ClearanceConfig):
             raise InputError(f"expected a ClearanceConfig or None, got {type(self.clearance).__name__}", "clearance")
+        if self.homing is not None and not isinstance(self.homing, HomingConfig):
+            raise InputError(f"expected a HomingConfig or None, got {type(self.homing).__name__}", "homing")
         if self.fallback is not None and self.fallback not in OMPL_NAMES:
             raise InputError(f"unknown fallback {self.fallback!r}; known: {list(OMPL_NAMES)} or none", "fallback")
 
@@ -90,7 +94,7 @@ class HybridPlanner(Planner):
 
     def __init__(self, checkpoint=None, cfg: HybridConfig | None = None, workers: int = 1,
                  threads: int | None = None, time_limit: float | None = None, device: str = "cpu",
-                 name: str = "hybrid", clearance=None):  # fmt: skip
+                 name: str = "hybrid", clearance=None, homing=None):  # fmt: skip
         from elmp.policy.checkpoint import load_checkpoint, load_policy
 
         cfg = cfg or HybridConfig()
@@ -98,6 +102,8 @@ class HybridPlanner(Planner):
             cfg = dataclasses.replace(cfg, time_limit=time_limit)
         if clearance is not None:
             cfg = dataclasses.replace(cfg, clearance=clearance)
+        if homing is not None:
+            cfg = dataclasses.replace(cfg, homing=homing)
         self.cfg, self.name = cfg, name
         self.workers = _check_workers(workers)
         if threads is not None:
@@ -159,7 +165,7 @@ class HybridPlanner(Planner):
             one = clearance_clouds([p], clear.cloud_points, [seed])
             clouds = {k: v.expand(K, *v.shape[1:]) for k, v in one.items()}
         return rollout(self.policy.net, builder, [p] * K, self.cfg.max_steps, statics=st, action_noise=noise,
-                       noise_seed=seed, clearance=clear, clearance_clouds=clouds)  # fmt: skip
+                       noise_seed=seed, clearance=clear, clearance_clouds=clouds, homing=self.cfg.homing)  # fmt: skip
 
     def _select(self, p: Problem, r, checker):
         """Mesh-verify the reached rollouts, best first -> (index, verified Trajectory) or (None, best index)."""

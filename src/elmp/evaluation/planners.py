@@ -55,7 +55,7 @@ from collections.abc import Callable
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.policy.config import ClearanceConfig
+from elmp.policy.config import ClearanceConfig, HomingConfig
 from elmp.protocol import DT, MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 from elmp.types import Problem, Trajectory
 
@@ -545,6 +545,8 @@ class BaselinePlanner(Planner):
 # --------------------------------------------------------------------------- learned policies
 #: the learned planners' clearance projection unless told otherwise (elmp.policy.clearance)
 DEFAULT_CLEARANCE = ClearanceConfig()
+#: and their final approach to the goal configuration (elmp.policy.config.HomingConfig)
+DEFAULT_HOMING = HomingConfig()
 
 
 class PolicyPlanner(Planner):
@@ -576,6 +578,9 @@ class PolicyPlanner(Planner):
         After each step, project the configuration away from the observed scene cloud
         (:mod:`elmp.policy.clearance`; default: its default settings); None or 0 iterations: the
         network alone.
+    homing : HomingConfig or None
+        Near the target, step straight to the goal configuration (default: its default settings;
+        goal-configuration networks); None or radius 0: the network to the end.
     """
 
     kind = REACTIVE
@@ -593,6 +598,7 @@ class PolicyPlanner(Planner):
         dt: float = DT,
         name: str | None = None,
         clearance=DEFAULT_CLEARANCE,
+        homing=DEFAULT_HOMING,
     ):
         from elmp.policy.checkpoint import load_checkpoint, policy_from_checkpoint
 
@@ -611,7 +617,11 @@ class PolicyPlanner(Planner):
         if clearance is not None and not isinstance(clearance, ClearanceConfig):
             raise InputError(f"expected a ClearanceConfig or None, got {type(clearance).__name__}", "clearance")
         self.clearance = clearance if clearance is not None and clearance.active else None
-        self.name = name or f"{net_kind}-{ck.get('stage', 'policy')}" + ("+clearance" if self.clearance else "")
+        if homing is not None and not isinstance(homing, HomingConfig):
+            raise InputError(f"expected a HomingConfig or None, got {type(homing).__name__}", "homing")
+        self.homing = homing if homing is not None and homing.active and self.builder.goal_q else None
+        self.name = name or f"{net_kind}-{ck.get('stage', 'policy')}" + ("+clearance" if self.clearance else "") + (
+            "+homing" if self.homing else "")  # fmt: skip
         self.info = {
             "checkpoint": self.path,
             "stage": ck.get("stage"),
@@ -636,6 +646,7 @@ class PolicyPlanner(Planner):
             "threads": self.threads,
             "dt": self.dt,
             "clearance": None if self.clearance is None else self.clearance.to_dict(),
+            "homing": None if self.homing is None else self.homing.to_dict(),
         }
 
     def _statics(self, p: Problem, seed: int):
@@ -679,7 +690,7 @@ class PolicyPlanner(Planner):
                     statics = stack_statics([prepared[k][0] for k in live], device=self.builder.model.device)
                     r = rollout(self.net, self.builder, [batch[k] for k in live], self.max_steps, self.pos_tol,
                                 self.rot_tol_deg, statics=statics, clearance=self.clearance,
-                                clearance_seeds=[bseeds[k] for k in live])  # fmt: skip
+                                clearance_seeds=[bseeds[k] for k in live], homing=self.homing)  # fmt: skip
                 solution = t_st + (r.total_time_s if r else 0.0)
                 cold = t_st + (r.first_action_time_s if r else 0.0)
                 for k, p in enumerate(batch):

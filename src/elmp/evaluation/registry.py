@@ -45,9 +45,11 @@ def _policy(checkpoint=None, **kw) -> Planner:
 REGISTRY: dict[str, PlannerEntry] = {
     e.name: e
     for e in (
-        PlannerEntry("hybrid", _hybrid, ("cfg", "workers", "threads", "time_limit", "device", "name", "clearance"),
+        PlannerEntry("hybrid", _hybrid, ("cfg", "workers", "threads", "time_limit", "device", "name", "clearance",
+                                          "homing"),
                      True, "the policy proposes, verification selects, the optimizer refines, RRTConnect finishes"),
-        PlannerEntry("policy", _policy, ("batch_size", "max_steps", "device", "threads", "warmup", "name", "clearance"),
+        PlannerEntry("policy", _policy, ("batch_size", "max_steps", "device", "threads", "warmup", "name", "clearance",
+                                          "homing"),
                      True,
                      "the learned policy alone, in closed loop"),
         *(PlannerEntry(n, lambda n=n, **kw: OMPLPlanner(n, **kw), ("time_limit", "workers"), False,

@@ -99,3 +99,29 @@ class ClearanceConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class HomingConfig:
+    """The rollout's final approach: within ``radius`` (m) of the target position the rollout stops
+    asking the network and steps straight towards the goal configuration in joint space, at most
+    ``max_step`` rad per joint per step (the network's own steps are ~0.05), the clearance
+    projection still after each step. The network hovers 1–2 cm short of many targets; the goal
+    configuration is an input it already has (goal-configuration networks only; others never
+    home). ``radius`` 0: never."""
+
+    radius: float = 0.03
+    max_step: float = 0.05
+
+    def __post_init__(self):
+        for key in ("radius", "max_step"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise InputError(f"must be a finite number >= 0, got {v!r}", f"homing.{key}")
+
+    @property
+    def active(self) -> bool:
+        return self.radius > 0 and self.max_step > 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,7 +1,9 @@
 """Closed-loop rollout of a policy network on a batch of problems (no gradients).
 
 Each step: observation at q (robot points from FK) → Δq → q ← clamp(q + Δq, limits) (then,
-optionally, the clearance projection of :mod:`elmp.policy.clearance`). A problem
+optionally, the clearance projection of :mod:`elmp.policy.clearance`, and near the target a
+straight step to the goal configuration instead of the network's,
+:class:`~elmp.policy.config.HomingConfig`). A problem
 stops (its q is held) once its TCP is within ``pos_tol`` and ``rot_tol_deg`` of the target, or at
 ``max_steps``. Used by BC validation here; the evaluation protocol (mesh checker, metrics) and
 APG's differentiable rollout build on the same step.
@@ -55,6 +57,7 @@ def rollout(
     clearance=None,
     clearance_clouds: dict | None = None,
     clearance_seeds=None,
+    homing=None,
 ) -> RolloutResult:
     """Roll ``net`` (a policy network of any kind) out on ``problems`` with ``builder`` (its
     ObservationBuilder): the problems are encoded once (:meth:`Policy.context`), then stepped.
@@ -68,7 +71,9 @@ def rollout(
     (:class:`~elmp.policy.clearance.CloudClearance`); None or 0 iterations: the network alone.
     ``clearance_clouds``: its clouds (:func:`~elmp.policy.clearance.clearance_clouds`), or else
     sampled here (their time counts) from each problem's scene with ``clearance_seeds`` (B,)
-    (default: seeds from ``(seed, b)``)."""
+    (default: seeds from ``(seed, b)``). ``homing`` (a :class:`~elmp.policy.config.HomingConfig`,
+    optional): near the target, step straight towards the goal configuration instead of asking
+    the network (goal-configuration networks only)."""
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
 
@@ -101,6 +106,9 @@ def rollout(
                 clearance_seeds = [int(np.random.SeedSequence([seed, b]).generate_state(1)[0]) for b in range(B)]
             clearance_clouds = sample_clouds(problems, clearance.cloud_points, clearance_seeds)
         guard = clearance_for(model, clearance, statics, T_target[:, :3, 3], clearance_clouds)
+    home_goal = None
+    if homing is not None and homing.active and getattr(builder, "goal_q", False):
+        home_goal = statics["goal_q"].to(dtype=dt, device=dev)
     noise = None
     if action_noise is not None:
         noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)
@@ -118,6 +126,10 @@ def rollout(
         delta = policy.step(q, frames, ctx).to(dt)
         if noise is not None:
             delta = delta + noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)
+        if home_goal is not None:  # the final approach: straight to the goal configuration
+            near = (dp < homing.radius)[:, None]
+            if bool(near.any()):
+                delta = torch.where(near, torch.clamp(home_goal - q, -homing.max_step, homing.max_step), delta)
         if first_action is None:
             first_action = time.perf_counter() - t0
         q_next = torch.clamp(q + delta.to(dt), lo, hi)
