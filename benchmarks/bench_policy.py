@@ -143,11 +143,20 @@ def compare(args) -> None:
             t_ctx = timeit(lambda: policy.context(st1), args.repeats)
             clear = {}
             if kind == "local":  # the step followed by the clearance projection (elmp.policy.clearance)
-                from elmp.policy.clearance import ClearanceConfig, CloudClearance
+                from elmp.policy.clearance import ClearanceConfig, CloudClearance, clearance_clouds
 
+                n_cloud = ClearanceConfig().cloud_points
+                dense = clearance_clouds(problems[:1], n_cloud, [1])  # the planners' cloud: sampled per problem
+
+                def cloud_setup():  # per problem: sample the projection's cloud, build its KD-tree
+                    c = clearance_clouds(problems[:1], n_cloud, [1])
+                    return CloudClearance(model, c["scene"], st1["tool_spheres"], c["has_scene"],
+                                          ClearanceConfig(taper=0.0))  # fmt: skip
+
+                clear["setup"] = timeit(cloud_setup, args.repeats)
                 for name, cfg in (("check", ClearanceConfig(margin=0.0, taper=0.0)),  # nothing within the margin
                                   ("full", ClearanceConfig(margin=1.0, taper=0.0, step=1e-9))):  # every iteration
-                    cc = CloudClearance(model, st1["scene"], st1["tool_spheres"], st1["has_scene"], cfg)
+                    cc = CloudClearance(model, dense["scene"], st1["tool_spheres"], dense["has_scene"], cfg)
                     clear[name] = timeit(lambda cc=cc: cc.project(q1 + policy.step(q1, model.frames(q1), ctx1)),
                                          args.repeats)  # fmt: skip
         rows[kind] = {"bc": samples / t_bc, "apg": t_apg, "step": t_step, "cold": t_cold, "statics": t_statics,
@@ -171,6 +180,8 @@ def compare(args) -> None:
     print(f"{'step + clearance (ms)':28s}{'-':>20s}{1e3 * c['check']:14.2f}   nothing within the margin "
           f"({c['check'] / b['step']:.1f}x the step)")  # fmt: skip
     print(f"{'':28s}{'-':>20s}{1e3 * c['full']:14.2f}   all {it} projection iterations ({c['full'] / b['step']:.1f}x)")
+    print(f"{'  + its cloud, per problem':28s}{'-':>20s}{1e3 * c['setup']:14.2f}   {ClearanceConfig().cloud_points} "
+          "points sampled + KD-tree (before the first projection)")  # fmt: skip
 
 
 def main():
