@@ -193,3 +193,17 @@ def test_point_radius_is_subtracted(model, cloud_case):
         frames)[0]
     keep = a < 1e3
     torch.testing.assert_close(b[keep], a[keep] - 0.02)
+
+
+def test_rows_never_see_each_others_clouds(model, cloud_case):
+    """Row 1's cloud lies 3 km away: its spheres' nearest points are still its own (the rows'
+    shift in the shared KD-tree follows the clouds' extent)."""
+    q, cloud, _ = cloud_case
+    far = cloud + np.array([3000.0, 0.0, 0.0])
+    cc = CloudClearance(model, torch.as_tensor(np.stack([cloud, far])), config=ClearanceConfig(taper=0.0))
+    frames = model.frames(torch.as_tensor(np.stack([q, q]), dtype=torch.float64))
+    d, _ = cc.distances(frames)
+    ref0, keep = _oracle(model, q, cloud, None)
+    ref1, _ = _oracle(model, q, far, None)
+    np.testing.assert_allclose(d[0].numpy()[keep], ref0[keep], atol=1e-9)
+    np.testing.assert_allclose(d[1].numpy()[keep], ref1[keep], rtol=1e-12)

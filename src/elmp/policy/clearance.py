@@ -7,10 +7,12 @@ moves ``q'`` by a few gradient steps on
     E(q) = Σ_i relu(margin − d_i(q))²,   d_i(q) = ‖c_i(q) − p_i‖ − r_i,
 
 where ``c_i(q)`` are the robot's and the tool's collision-sphere centres (FK), ``r_i`` their radii
-and ``p_i`` each centre's nearest point of the **scene cloud the policy observes** (found without
-gradient; the gradient of ``d_i`` is the sphere's outward normal pulled back through the
-kinematic Jacobian). It uses nothing the policy does not see — the same cloud, the same FK — so it
-runs on a depth camera's cloud as the network does, and it is deterministic.
+and ``p_i`` each centre's nearest point of a **scene cloud** (found without gradient; the
+gradient of ``d_i`` is the sphere's outward normal pulled back through the kinematic Jacobian):
+points only, as the policy sees the scene — a denser sample of the same surfaces than the
+network's observation (:func:`clearance_clouds`), a point-cloud scene's own points, or in
+``deploy`` the camera's whole cloud — so it runs wherever the network runs, and it is
+deterministic.
 
 It is a reactive correction, not a planner: it never looks ahead, cannot get the arm out of a
 dead end, and a sphere between two cloud points farther apart than its margin allows is not
@@ -30,8 +32,8 @@ import torch
 from elmp.errors import InputError
 from elmp.policy.config import ClearanceConfig
 
-#: metres between the rows' clouds in the shared KD-tree (scenes are a few metres across)
-ROW_OFFSET = 1000.0
+#: the rows' clouds lie this many times their largest coordinate (+ ROW_GAP m) apart in the shared KD-tree
+ROW_SPREAD, ROW_GAP = 4.0, 10.0
 
 
 class CloudClearance:
@@ -67,11 +69,14 @@ class CloudClearance:
         if self.scene.shape[1] > 0:
             from scipy.spatial import cKDTree
 
-            # one KD-tree over every row's cloud, row b shifted by b * ROW_OFFSET along x: a query
+            # one KD-tree over every row's cloud, row b shifted by b * offset along x: a query
             # shifted the same way finds its nearest point in its own row (the rows lie farther
             # apart than any scene is wide); 20 rows × 4096 points: ~1 ms per query of all spheres
             # against ~24 ms for a dense cdist
-            pts = self.scene.detach().cpu().double().numpy() + self._offsets(B)[:, None]
+            raw = self.scene.detach().cpu().double().numpy()
+            # farther apart than any cloud point and any sphere centre (within the arm's reach) are from the origin
+            self._row_offset = ROW_SPREAD * max(float(np.abs(raw).max()), 2.0) + ROW_GAP
+            pts = raw + self._offsets(B)[:, None]
             # (a sliding-midpoint tree without compaction: 4x faster to build, queries as fast)
             self._tree = cKDTree(pts.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
         if self.config.taper > 0 and target is None:
@@ -84,12 +89,11 @@ class CloudClearance:
         self.point_radius = torch.zeros(B, dtype=dt, device=dev) if point_radius is None else \
             torch.as_tensor(point_radius, dtype=dt, device=dev).reshape(B)  # fmt: skip
 
-    @staticmethod
-    def _offsets(rows) -> np.ndarray:
+    def _offsets(self, rows) -> np.ndarray:
         """(len(rows), 3) the shift of each row's cloud in the shared KD-tree."""
         rows = np.arange(rows) if np.isscalar(rows) else np.asarray(rows)
         out = np.zeros((len(rows), 3))
-        out[:, 0] = rows * ROW_OFFSET
+        out[:, 0] = rows * self._row_offset
         return out
 
     def nearest(self, centres: torch.Tensor, rows: torch.Tensor | None = None, bound: float = np.inf) -> torch.Tensor:
