@@ -104,6 +104,14 @@ def test_the_clearance_projection_takes_the_policy_around_a_wall(ckpt, h):
     assert tr.extras["stage"] == "policy" and tr.extras["status"] == "ok" and tr.extras["verified_by"] == "mesh"
 
 
+def test_none_turns_the_projection_and_homing_off_as_for_the_policy_planner(ckpt):
+    from elmp.policy.config import ClearanceConfig, HomingConfig
+
+    assert HybridPlanner(ckpt).cfg.clearance == ClearanceConfig() and HybridPlanner(ckpt).cfg.homing == HomingConfig()
+    off = HybridPlanner(ckpt, clearance=None, homing=None)
+    assert off.cfg.clearance is None and off.cfg.homing is None
+
+
 def test_one_infeasible_problem_never_stops_the_others(ckpt, h):
     from elmp.robot.mesh_checker import mesh_checker
 

@@ -134,7 +134,8 @@ def test_policy_with_the_clearance_projection(files, capsys):
         runs[label] = (json.loads(m.read_text()), [json.loads(x) for x in (d / f"clear-{label}.jsonl").open()])
     on = runs["on"][0]["planner_config"]
     assert on["name"] == "elmp-init+clearance"
-    assert on["clearance"] == {"margin": 0.5, "iterations": 3, "step": 2.0, "taper": 0.1, "cloud_points": 16384}
+    assert on["clearance"] == {"margin": 0.5, "iterations": 3, "step": 2.0, "taper": 0.1, "cloud_points": 16384,
+                              "max_correction": 0.0}
     off = runs["off"][0]["planner_config"]
     assert off["clearance"] is None and off["name"] == "elmp-init"
     key = ("problem_id", "position_error_m", "n_waypoints")

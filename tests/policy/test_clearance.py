@@ -207,3 +207,16 @@ def test_rows_never_see_each_others_clouds(model, cloud_case):
     ref1, _ = _oracle(model, q, far, None)
     np.testing.assert_allclose(d[0].numpy()[keep], ref0[keep], atol=1e-9)
     np.testing.assert_allclose(d[1].numpy()[keep], ref1[keep], rtol=1e-12)
+
+
+def test_a_non_finite_row_is_left_alone_and_corrections_are_bounded(model, cloud_case):
+    q, cloud, tool = cloud_case
+    ts = torch.as_tensor(np.stack([np.asarray(tool.spheres)] * 2))
+    cfg = ClearanceConfig(margin=0.3, iterations=1, step=50.0, taper=0.0, max_correction=0.02)  # a huge step
+    cc = CloudClearance(model, torch.as_tensor(np.stack([cloud, cloud])), ts, config=cfg)
+    q0 = torch.as_tensor(np.stack([q, q]), dtype=torch.float64)
+    q0[1, 3] = float("nan")  # a bad network output in row 1
+    q1 = cc.project(q0)
+    assert torch.isnan(q1[1, 3]) and torch.equal(q1[1, :3], q0[1, :3])  # not moved, no crash
+    moved = (q1[0] - q0[0]).abs()
+    assert moved.max() > 0 and moved.max() <= 0.02 + 1e-12  # bounded per joint

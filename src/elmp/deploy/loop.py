@@ -382,8 +382,9 @@ def run_closed_loop(
     PositionController whose ``q`` starts at ``problem.start`` (default a SimulatedController);
     ``world``: a :class:`SimWorld` to reuse (its problem is replaced); ``checker``: the mesh checker;
     ``clearance``: a :class:`~elmp.policy.clearance.ClearanceConfig` — each command is projected
-    away from the latest camera cloud before the safety filter sees it (its time counts in the
-    ``policy`` latency); None: the network's command as it is; ``homing``: a
+    away from the latest camera cloud before the safety filter sees it (the projection's time
+    counts in the ``policy`` latency; building its KD-tree once per frame is not timed); None: the
+    network's command as it is; ``homing``: a
     :class:`~elmp.policy.config.HomingConfig` — within its radius of the target the step goes
     straight to the goal configuration instead of the network's (goal-configuration networks);
     ``rate_limit``: scale each step
@@ -397,7 +398,7 @@ def run_closed_loop(
     limits (``problem.start[i]``), non-positive rates, an empty first cloud (``cloud``), a scene that
     is a point cloud (the cameras need primitives to render)."""
     from elmp.policy.observation import stack_statics
-    from elmp.policy.rollout import pose_errors
+    from elmp.policy.rollout import home, pose_errors
     from elmp.types import Scene
 
     policy = resolve_policy(checkpoint_or_policy, device, dtype)
@@ -427,6 +428,14 @@ def run_closed_loop(
     st = stack_statics([builder.statics(replace(problem, scene=Scene(())), rng)], device=model.device)
     ctx = None  # the policy's per-problem context, encoded again after each perception frame
     proj = None  # the clearance projection on the latest cloud
+    if builder.goal_q:  # the goal configuration of the real scene (the statics above know no obstacles)
+        from elmp.policy.observation import goal_configuration
+
+        try:
+            st["goal_q"] = torch.as_tensor(goal_configuration(problem)[None], dtype=st["goal_q"].dtype)
+        except InputError:  # no collision-free IK solution: the obstacle-free one, as before
+            log.warning("problem %s: no collision-free IK solution reaches the target; the policy heads for one "
+                        "that ignores the obstacles", problem.id)  # fmt: skip
     home_goal = None
     if homing is not None and homing.active and builder.goal_q:
         home_goal = st["goal_q"].to(**t_)
@@ -512,8 +521,8 @@ def run_closed_loop(
                 ctx = policy.context(st)
             t1 = time.perf_counter()
             delta = policy.step(qt, frames, ctx)
-            if home_goal is not None and float(dp[0]) < homing.radius:  # the final approach
-                delta = torch.clamp(home_goal - qt, -homing.max_step, homing.max_step)
+            if home_goal is not None:  # the final approach
+                delta = home(delta, qt, dp, homing, home_goal)
             q_next = torch.clamp(qt + delta.to(model.dtype), lo, hi)
             if proj is not None and bool(torch.isfinite(q_next).all()):  # (a bad command goes to the filter as it is)
                 q_next = proj.project(q_next)

@@ -87,6 +87,9 @@ class HybridConfig:
             raise InputError(f"unknown fallback {self.fallback!r}; known: {list(OMPL_NAMES)} or none", "fallback")
 
 
+_FROM_CFG = object()  # HybridPlanner's clearance / homing: take them from its HybridConfig
+
+
 class HybridPlanner(Planner):
     """See the module docstring. ``checkpoint``: the policy (default: the shipped model)."""
 
@@ -94,15 +97,15 @@ class HybridPlanner(Planner):
 
     def __init__(self, checkpoint=None, cfg: HybridConfig | None = None, workers: int = 1,
                  threads: int | None = None, time_limit: float | None = None, device: str = "cpu",
-                 name: str = "hybrid", clearance=None, homing=None):  # fmt: skip
+                 name: str = "hybrid", clearance=_FROM_CFG, homing=_FROM_CFG):  # fmt: skip
         from elmp.policy.checkpoint import load_checkpoint, load_policy
 
         cfg = cfg or HybridConfig()
         if time_limit is not None:
             cfg = dataclasses.replace(cfg, time_limit=time_limit)
-        if clearance is not None:
+        if clearance is not _FROM_CFG:  # None: off, as for the policy planner
             cfg = dataclasses.replace(cfg, clearance=clearance)
-        if homing is not None:
+        if homing is not _FROM_CFG:
             cfg = dataclasses.replace(cfg, homing=homing)
         self.cfg, self.name = cfg, name
         self.workers = _check_workers(workers)

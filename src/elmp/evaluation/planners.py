@@ -619,6 +619,11 @@ class PolicyPlanner(Planner):
         self.clearance = clearance if clearance is not None and clearance.active else None
         if homing is not None and not isinstance(homing, HomingConfig):
             raise InputError(f"expected a HomingConfig or None, got {type(homing).__name__}", "homing")
+        if homing is not None and homing.active and not self.builder.goal_q and homing is not DEFAULT_HOMING:
+            import logging
+
+            logging.getLogger("elmp.evaluation").warning(
+                "homing needs a goal-configuration network; %s has none, so its rollouts do not home", net_kind)
         self.homing = homing if homing is not None and homing.active and self.builder.goal_q else None
         self.name = name or f"{net_kind}-{ck.get('stage', 'policy')}" + ("+clearance" if self.clearance else "") + (
             "+homing" if self.homing else "")  # fmt: skip

@@ -102,9 +102,11 @@ class CloudClearance:
         bound lets the KD-tree give up early on the many spheres far from everything)."""
         B, M, _ = centres.shape
         row = np.arange(B) if rows is None else rows.cpu().numpy()
-        keys = centres.detach().cpu().double().numpy() + self._offsets(row)[:, None]
-        _, flat = self._tree.query(keys.reshape(-1, 3), k=1, distance_upper_bound=bound)
-        flat = np.where(flat >= self._tree.n, -1, flat)  # beyond the bound: no point
+        keys = (centres.detach().cpu().double().numpy() + self._offsets(row)[:, None]).reshape(-1, 3)
+        finite = np.isfinite(keys).all(-1)  # a non-finite configuration (a bad network output) has no nearest point
+        keys[~finite] = 0.0
+        _, flat = self._tree.query(keys, k=1, distance_upper_bound=bound)
+        flat = np.where((flat >= self._tree.n) | ~finite, -1, flat)  # beyond the bound: no point
         return torch.as_tensor(flat, dtype=torch.long, device=centres.device).reshape(B, M)
 
     def distances(self, frames: torch.Tensor, rows: torch.Tensor | None = None, bound: float = np.inf,
@@ -144,6 +146,7 @@ class CloudClearance:
         if not cfg.active:
             return q
         lo, hi = self.model.lower.to(q.dtype), self.model.upper.to(q.dtype)
+        cap = cfg.max_correction
         # only points within the margin of a sphere's surface matter (the largest radius is the tool's or the arm's)
         bound = cfg.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
         for _ in range(cfg.iterations):
@@ -158,7 +161,12 @@ class CloudClearance:
                 d, _ = self.distances(frames, rows, nearest=idx)  # the same q: the same nearest points
                 pen = torch.relu(self.margins(frames, rows) - d)
                 (g,) = torch.autograd.grad(pen.square().sum(), qq)
-            q = torch.clamp(q - cfg.step * g, lo, hi)
+            # bounded per joint and iteration (a deep penetration must not fling the arm), rows with a
+            # non-finite gradient (a non-finite q) left as they are
+            corr = torch.nan_to_num(cfg.step * g, nan=0.0, posinf=0.0, neginf=0.0)
+            if cap > 0:
+                corr = corr.clamp(-cap, cap)
+            q = torch.clamp(q - corr, lo, hi)
         return q
 
 
@@ -176,7 +184,7 @@ def clearance_clouds(problems, n: int, seeds) -> dict[str, torch.Tensor]:
             continue
         pts[b] = scene.sample_surface(n, np.random.default_rng([int(seed), CLOUD_STREAM]))
         has[b] = True
-        rad[b] = scene.cloud.radius if scene.cloud is not None else 0.0
+        rad[b] = cloud_radii([p])[0]
     return {"scene": torch.as_tensor(pts), "has_scene": torch.as_tensor(has), "point_radius": torch.as_tensor(rad)}
 
 
@@ -184,19 +192,26 @@ def clearance_clouds(problems, n: int, seeds) -> dict[str, torch.Tensor]:
 CLOUD_STREAM = 7
 
 
-def clearance_for(model, config: ClearanceConfig, statics: dict, target: torch.Tensor, clouds: dict | None = None):
+def clearance_for(model, config: ClearanceConfig, statics: dict, target: torch.Tensor, clouds: dict | None = None,
+                  point_radius=None):  # fmt: skip
     """The :class:`CloudClearance` of a batch: on ``clouds`` (from :func:`clearance_clouds`) when
-    ``config.cloud_points`` > 0, else on the observation cloud of ``statics``; None when the
-    projection is off."""
+    ``config.cloud_points`` > 0, else on the observation cloud of ``statics`` (``point_radius``
+    (B,): the radius of its points, a point-cloud scene's); None when the projection is off."""
     if config is None or not config.active:
         return None
     tool = statics["tool_spheres"]
     if config.cloud_points > 0:
         if clouds is None:
-            raise ValueError("the projection's clouds (clearance_clouds) are needed when cloud_points > 0")
+            raise InputError("the projection's clouds (clearance_clouds) are needed when cloud_points > 0",
+                             "clearance_clouds")  # fmt: skip
         return CloudClearance(model, clouds["scene"], tool, clouds["has_scene"], config, target,
                               clouds["point_radius"])  # fmt: skip
-    return CloudClearance(model, statics["scene"], tool, statics.get("has_scene"), config, target)
+    return CloudClearance(model, statics["scene"], tool, statics.get("has_scene"), config, target, point_radius)
 
 
-__all__ = ["ClearanceConfig", "CloudClearance", "clearance_clouds", "clearance_for", "CLOUD_STREAM"]
+def cloud_radii(problems) -> list[float]:
+    """Each problem's scene-cloud point radius (0 for primitives only)."""
+    return [p.scene.cloud.radius if p.scene.cloud is not None else 0.0 for p in problems]
+
+
+__all__ = ["ClearanceConfig", "CloudClearance", "clearance_clouds", "clearance_for", "cloud_radii", "CLOUD_STREAM"]

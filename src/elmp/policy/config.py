@@ -70,11 +70,16 @@ class NetworkConfig:
 class ClearanceConfig:
     """``margin`` (m): the clearance each sphere should keep from the cloud; ``iterations``: gradient
     steps per policy step (0 turns the projection off); ``step``: their size (rad per m² of
-    ``E``'s gradient); ``taper`` (m, 0: off): within this distance of the target position the
-    TCP's margin shrinks linearly to 0 (a target may lie closer to an obstacle than ``margin``:
-    near it the projection only resolves penetration); ``cloud_points``: the size of the cloud
-    it keeps clear of, sampled from each problem's scene like the network's observation but
-    denser (a point-cloud scene: that many of its points) — the network's own 4,096 leave gaps of
+    ``E``'s gradient); ``max_correction`` (rad, 0: unbounded, the default): the largest change
+    of a joint in one iteration — bounded, a straight-line policy stalls against a wall that the
+    unbounded projection takes it around (`tests/evaluation/test_hybrid.py`; the detour verified
+    collision-free at 30× interpolation, not only the protocol's 3×), and the timed trajectory
+    (TOPP-RA) or deploy's rate limit keeps the joint speeds within the limits either way;
+    ``taper`` (m, 0: off): while the TCP is within this distance of the target position the
+    margin of every sphere shrinks linearly to 0 (a target may lie closer to an obstacle than
+    ``margin``: near it the projection only resolves penetration); ``cloud_points``: the size of
+    the cloud it keeps clear of, sampled from each problem's scene like the network's observation
+    but denser (a point-cloud scene: that many of its points) — the network's own 4,096 leave gaps of
     several centimetres on large surfaces; 0: the network's observation cloud."""
 
     margin: float = 0.05
@@ -82,9 +87,10 @@ class ClearanceConfig:
     step: float = 2.0
     taper: float = 0.25
     cloud_points: int = 16384
+    max_correction: float = 0.0
 
     def __post_init__(self):
-        for key in ("margin", "step", "taper"):
+        for key in ("margin", "step", "taper", "max_correction"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InputError(f"must be a finite number >= 0, got {v!r}", f"clearance.{key}")

@@ -42,6 +42,16 @@ def target_matrices(problems, dtype=torch.float32, device="cpu") -> torch.Tensor
     return torch.as_tensor(np.stack([p.target.matrix for p in problems]), dtype=dtype, device=device)
 
 
+def home(delta: torch.Tensor, q: torch.Tensor, dist: torch.Tensor, homing, goal: torch.Tensor) -> torch.Tensor:
+    """The final approach of :class:`~elmp.policy.config.HomingConfig`: rows whose TCP is within
+    ``homing.radius`` of the target (``dist`` (B,) m) step straight to ``goal`` (B, dof), at most
+    ``homing.max_step`` rad per joint, instead of ``delta`` (B, dof)."""
+    near = (dist < homing.radius)[:, None]
+    if not bool(near.any()):
+        return delta
+    return torch.where(near, torch.clamp(goal.to(q.dtype) - q, -homing.max_step, homing.max_step), delta)
+
+
 @torch.no_grad()
 def rollout(
     net,
@@ -105,7 +115,10 @@ def rollout(
             if clearance_seeds is None:
                 clearance_seeds = [int(np.random.SeedSequence([seed, b]).generate_state(1)[0]) for b in range(B)]
             clearance_clouds = sample_clouds(problems, clearance.cloud_points, clearance_seeds)
-        guard = clearance_for(model, clearance, statics, T_target[:, :3, 3], clearance_clouds)
+        from elmp.policy.clearance import cloud_radii
+
+        guard = clearance_for(model, clearance, statics, T_target[:, :3, 3], clearance_clouds,
+                              torch.as_tensor(cloud_radii(problems)))  # fmt: skip
     home_goal = None
     if homing is not None and homing.active and getattr(builder, "goal_q", False):
         home_goal = statics["goal_q"].to(dtype=dt, device=dev)
@@ -126,15 +139,14 @@ def rollout(
         delta = policy.step(q, frames, ctx).to(dt)
         if noise is not None:
             delta = delta + noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)
-        if home_goal is not None:  # the final approach: straight to the goal configuration
-            near = (dp < homing.radius)[:, None]
-            if bool(near.any()):
-                delta = torch.where(near, torch.clamp(home_goal - q, -homing.max_step, homing.max_step), delta)
+        if home_goal is not None:
+            delta = home(delta, q, dp, homing, home_goal)
         if first_action is None:
             first_action = time.perf_counter() - t0
         q_next = torch.clamp(q + delta.to(dt), lo, hi)
-        if guard is not None:
-            q_next = guard.project(q_next)
+        if guard is not None:  # the rows still moving only
+            live = torch.nonzero(active).flatten()
+            q_next = q_next.index_copy(0, live, guard.project(q_next.index_select(0, live), live))
         q = torch.where(active[:, None], q_next, q)
         history.append(q.clone())
     net.train(was_training)

@@ -169,9 +169,10 @@ def apg_rollout(
         else:
             delta = step(q, frames)
         q = torch.minimum(torch.maximum(q + delta, lo), hi)
+        deltas.append(q - qs[-1])  # the network's increment as applied (after the clamp, before any projection:
+        # smoothing the projected one would pull the network's step against the correction)
         if guard is not None:
             q = q + (guard.project(q) - q).detach()
-        deltas.append(q - qs[-1])  # the increment actually applied (after the clamp)
         qs.append(q)
         frames = model.frames(q)
         d_env = model.env_distance(frames, scenes, tool_spheres)
