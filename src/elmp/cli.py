@@ -772,33 +772,32 @@ def _add_homing_options(g, who: str) -> None:
 
 
 def _homing_from_args(args):
-    """The HomingConfig of the --homing-* flags (defaults for those not given), or None without any."""
-    given = {"radius": getattr(args, "homing_radius", None), "max_step": getattr(args, "homing_step", None)}
-    given = {k: v for k, v in given.items() if v is not None}
-    if not given:
-        return None
+    """The HomingConfig the --homing-* flags ask for (defaults for those not given), or None."""
     from elmp.policy.config import HomingConfig
 
-    try:
-        return HomingConfig(**given)
-    except InputError as e:
-        flag = {"homing.radius": "--homing-radius", "homing.max_step": "--homing-step"}[e.field]
-        raise InputError(e.message, flag) from e
+    return _config_from_flags(args, HomingConfig, {"--homing-radius": "radius", "--homing-step": "max_step"})
 
 
 def _clearance_from_args(args):
-    """The ClearanceConfig the --clearance-* flags ask for (the defaults for those not given), or
-    None when no such flag is given (the planner's own default)."""
-    given = {f[12:].replace("-", "_"): getattr(args, f[2:].replace("-", "_"), None) for f in _CLEARANCE_FLAGS}
-    given = {k: v for k, v in given.items() if v is not None}
-    if not given:
-        return None
+    """The ClearanceConfig the --clearance-* flags ask for (defaults for those not given), or None
+    when no such flag is given (the planner's own default)."""
     from elmp.policy.config import ClearanceConfig
 
+    return _config_from_flags(args, ClearanceConfig, {f: f[12:].replace("-", "_") for f in _CLEARANCE_FLAGS})
+
+
+def _config_from_flags(args, cls, fields: dict):
+    """``cls(**{field: value})`` of the flags (``{"--flag-name": "field"}``) given on the command
+    line, None when none is; a bad value is an InputError naming its flag."""
+    given = {f: getattr(args, flag[2:].replace("-", "_"), None) for flag, f in fields.items()}
+    given = {f: v for f, v in given.items() if v is not None}
+    if not given:
+        return None
     try:
-        return ClearanceConfig(**given)
+        return cls(**given)
     except InputError as e:
-        raise InputError(e.message, "--" + e.field.replace(".", "-").replace("_", "-")) from e
+        flag = next((fl for fl, f in fields.items() if e.field and e.field.endswith("." + f)), None)
+        raise InputError(e.message, flag or e.field) from e
 
 
 def _add_planner_options(s) -> None:

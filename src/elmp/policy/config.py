@@ -66,6 +66,19 @@ class NetworkConfig:
         return cls(**d)
 
 
+def _check_non_negative(cfg, prefix: str, numbers=(), integers=()) -> None:
+    """InputError naming ``prefix.field`` unless each of ``numbers`` is a finite number >= 0 and
+    each of ``integers`` an integer >= 0."""
+    for key in numbers:
+        v = getattr(cfg, key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise InputError(f"must be a finite number >= 0, got {v!r}", f"{prefix}.{key}")
+    for key in integers:
+        v = getattr(cfg, key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise InputError(f"must be an integer >= 0, got {v!r}", f"{prefix}.{key}")
+
+
 @dataclass(frozen=True)
 class ClearanceConfig:
     """``margin`` (m): the clearance each sphere should keep from the cloud; ``iterations``: gradient
@@ -90,14 +103,8 @@ class ClearanceConfig:
     max_correction: float = 0.0
 
     def __post_init__(self):
-        for key in ("margin", "step", "taper", "max_correction"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise InputError(f"must be a finite number >= 0, got {v!r}", f"clearance.{key}")
-        for key in ("iterations", "cloud_points"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InputError(f"must be an integer >= 0, got {v!r}", f"clearance.{key}")
+        _check_non_negative(self, "clearance", ("margin", "step", "taper", "max_correction"),
+                            ("iterations", "cloud_points"))
 
     @property
     def active(self) -> bool:
@@ -120,10 +127,7 @@ class HomingConfig:
     max_step: float = 0.05
 
     def __post_init__(self):
-        for key in ("radius", "max_step"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise InputError(f"must be a finite number >= 0, got {v!r}", f"homing.{key}")
+        _check_non_negative(self, "homing", ("radius", "max_step"))
 
     @property
     def active(self) -> bool:
