@@ -384,10 +384,9 @@ def run_closed_loop(
     ``clearance``: a :class:`~elmp.policy.clearance.ClearanceConfig` — each command is projected
     away from the latest camera cloud before the safety filter sees it (the projection's time
     counts in the ``policy`` latency; building its KD-tree once per frame is not timed); None: the
-    network's command as it is; ``homing``: a
-    :class:`~elmp.policy.config.HomingConfig` — within its radius of the target the step goes
-    straight to the goal configuration instead of the network's (goal-configuration networks);
-    ``rate_limit``: scale each step
+    network's command as it is. ``homing``: a :class:`~elmp.policy.config.HomingConfig` — within
+    its radius of the target the step goes straight to the goal configuration (that of the real
+    scene) instead of the network's (goal-configuration networks). ``rate_limit``: scale each step
     down to the velocity limits (see the module docstring; False: the safety filter holds such
     commands).
     ``safety`` defaults to :class:`SafetyConfig` with ``collision_margin = self_filter_margin``: the
