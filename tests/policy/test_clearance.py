@@ -220,3 +220,19 @@ def test_a_non_finite_row_is_left_alone_and_corrections_are_bounded(model, cloud
     assert torch.isnan(q1[1, 3]) and torch.equal(q1[1, :3], q0[1, :3])  # not moved, no crash
     moved = (q1[0] - q0[0]).abs()
     assert moved.max() > 0 and moved.max() <= 0.02 + 1e-12  # bounded per joint
+
+
+def test_an_expanded_batch_shares_one_tree_and_gives_the_same_distances(model, cloud_case):
+    q, cloud, tool = cloud_case
+    one = torch.as_tensor(cloud[None])
+    K = 4
+    cfg = ClearanceConfig(taper=0.0)
+    shared = CloudClearance(model, one.expand(K, -1, -1), config=cfg)
+    copied = CloudClearance(model, one.repeat(K, 1, 1), config=cfg)
+    assert shared._tree.n == len(cloud) and copied._tree.n == K * len(cloud)
+    rng = np.random.default_rng(2)
+    qs = torch.as_tensor(q + rng.normal(scale=0.2, size=(K, 7)), dtype=torch.float64)
+    frames = model.frames(qs)
+    torch.testing.assert_close(shared.distances(frames)[0], copied.distances(frames)[0], rtol=0, atol=0)
+    rows = torch.tensor([2, 0])
+    torch.testing.assert_close(shared.project(qs[rows], rows), copied.project(qs[rows], rows), rtol=0, atol=0)

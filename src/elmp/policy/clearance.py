@@ -58,7 +58,11 @@ class CloudClearance:
         self.model = model
         self.config = config or ClearanceConfig()
         dt, dev = model.dtype, model.device
+        # an expanded batch (stride 0: the hybrid's K rollouts of one problem) shares one cloud: one
+        # tree over it, not over K copies
+        self._shared = scene.dim() == 3 and scene.shape[0] > 1 and scene.stride(0) == 0
         self.scene = scene.to(dtype=dt, device=dev)
+        self._points = (self.scene[0] if self._shared else self.scene).reshape(-1, 3)  # what the tree's indices index
         if self.scene.dim() != 3 or self.scene.shape[-1] != 3:
             raise InputError(f"expected a (B, N, 3) cloud, got shape {tuple(self.scene.shape)}", "scene")
         B = self.scene.shape[0]
@@ -73,10 +77,11 @@ class CloudClearance:
             # shifted the same way finds its nearest point in its own row (the rows lie farther
             # apart than any scene is wide); 20 rows × 4096 points: ~1 ms per query of all spheres
             # against ~24 ms for a dense cdist
-            raw = self.scene.detach().cpu().double().numpy()
+            raw = self.scene[:1] if self._shared else self.scene
+            raw = raw.detach().cpu().double().numpy()
             # farther apart than any cloud point and any sphere centre (within the arm's reach) are from the origin
             self._row_offset = ROW_SPREAD * max(float(np.abs(raw).max()), 2.0) + ROW_GAP
-            pts = raw + self._offsets(B)[:, None]
+            pts = raw + self._offsets(len(raw))[:, None]
             # (a sliding-midpoint tree without compaction: 4x faster to build, queries as fast)
             self._tree = cKDTree(pts.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
         if self.config.taper > 0 and target is None:
@@ -93,7 +98,8 @@ class CloudClearance:
         """(len(rows), 3) the shift of each row's cloud in the shared KD-tree."""
         rows = np.arange(rows) if np.isscalar(rows) else np.asarray(rows)
         out = np.zeros((len(rows), 3))
-        out[:, 0] = rows * self._row_offset
+        if not self._shared:  # (a shared cloud is row 0's for every row)
+            out[:, 0] = rows * self._row_offset
         return out
 
     def nearest(self, centres: torch.Tensor, rows: torch.Tensor | None = None, bound: float = np.inf) -> torch.Tensor:
@@ -124,7 +130,7 @@ class CloudClearance:
         if self._tree is None:
             return torch.full_like(r, FAR), torch.full(r.shape, -1, dtype=torch.long, device=r.device)
         idx = self.nearest(c, rows, bound) if nearest is None else nearest
-        p = self.scene.reshape(-1, 3).index_select(0, idx.clamp_min(0).reshape(-1)).reshape(c.shape)
+        p = self._points.index_select(0, idx.clamp_min(0).reshape(-1)).reshape(c.shape)
         d = (c - p).square().sum(-1).clamp_min(1e-18).sqrt() - r - pick(self.point_radius)[:, None]
         keep = pick(self.has_scene)[:, None] & (idx >= 0) & (r > -FAR / 2)
         return torch.where(keep, d, torch.full_like(d, FAR)), idx
