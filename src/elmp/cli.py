@@ -740,7 +740,7 @@ def cmd_deploy(args) -> int:
 
 
 _CLEARANCE_FLAGS = ("--clearance-iterations", "--clearance-margin", "--clearance-step", "--clearance-taper",
-                    "--clearance-cloud-points")
+                    "--clearance-cloud-points", "--clearance-max-correction")
 
 
 def _add_clearance_options(g, who: str) -> None:
@@ -756,6 +756,8 @@ def _add_clearance_options(g, who: str) -> None:
                    f"shrinks to 0 (default {d.taper:g}; 0: never)")  # fmt: skip
     g.add_argument("--clearance-cloud-points", type=int, help=f"{who}points of each scene the projection keeps clear "
                    f"of (default {d.cloud_points}; 0: the network's observation cloud)")  # fmt: skip
+    g.add_argument("--clearance-max-correction", type=float, help=f"{who}the largest change of a joint per projection "
+                   f"iteration, rad (default {d.max_correction:g}; 0: unbounded)")  # fmt: skip
 
 
 _HOMING_FLAGS = ("--homing-radius", "--homing-step")

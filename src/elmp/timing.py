@@ -2,8 +2,9 @@
 controller can run, within the robot's datasheet velocity, acceleration and jerk limits, at rest
 at both ends.
 
-TOPP-RA (``toppra``) finds the time-optimal parameterisation of a cubic spline through the
-waypoints (it passes through every waypoint) under the velocity and acceleration limits, scaled
+TOPP-RA (``toppra``) finds the time-optimal parameterisation of the clamped cubic spline through
+the waypoints at their chord-length parameter (it passes through every waypoint; it is the path
+:class:`~elmp.robot.joint_path.JointPath` describes and the verification checks continuously) under the velocity and acceleration limits, scaled
 by ``fraction``. TOPP-RA bounds acceleration, not jerk; the result is sampled at the waypoints
 and, where the finite-difference jerk between waypoints exceeds the limit, the acceleration
 bounds are lowered and the path parameterised again (each round halves the excess). A path
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from elmp.errors import InputError
+from elmp.robot.joint_path import chord_parameter, dedupe
 
 
 @dataclass(frozen=True)
@@ -48,14 +50,6 @@ def _limits(robot, fraction: float):
     return fraction * robot.velocity_limits, fraction * robot.acceleration_limits, fraction * robot.jerk_limits
 
 
-def _dedupe(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Waypoints without exact repeats (a spline needs a strictly increasing parameter) and, for
-    every original waypoint, the index of the kept one it equals."""
-    keep = np.ones(len(q), dtype=bool)
-    keep[1:] = np.abs(np.diff(q, axis=0)).max(axis=1) > 1e-9
-    return q[keep], np.cumsum(keep) - 1
-
-
 def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: int = 4) -> TimedPath:
     """configurations (T, dof) -> TimedPath within ``fraction`` of the robot's datasheet limits
     (see the module docstring); one waypoint (or none that differ) is at rest at time 0.
@@ -67,13 +61,13 @@ def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: 
     q = np.asarray(configurations, dtype=np.float64)
     T, dof = q.shape
     vel, acc, jerk = _limits(robot, fraction)
-    u, owner = _dedupe(q)
+    u, owner = dedupe(q)
     if len(u) < 2:
         z = np.zeros((T, dof))
         return TimedPath(np.zeros(T), z, z.copy())
     toppra.setup_logging("WARNING")
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(u, axis=0), axis=1))])
-    s /= s[-1]
+    s = chord_parameter(u)
+    # the path JointPath(q, "spline") describes and the verification checks (elmp.robot.joint_path)
     path = toppra.SplineInterpolator(s, u, bc_type="clamped")  # zero path velocity at both ends
     a_lim = acc.copy()
     grid = np.unique(np.concatenate([s, np.linspace(0, 1, 200)]))

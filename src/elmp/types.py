@@ -190,9 +190,10 @@ TRAJECTORY_FORMAT = "elmp.trajectory/1"
 class PlanStatus(str, Enum):
     """The verified outcome of planning one problem: the trajectory file's ``status``.
 
-    ``OK`` only when the path was checked (mesh checker after 3x interpolation) and reaches the
-    target within 1 cm / 15° with no collision; otherwise why not. The first three are verdicts
-    on a path; the rest say why there is none."""
+    ``OK`` only when the whole executed path was checked continuously (mesh bodies, tool and
+    self pairs) and reaches the target within 1 cm / 15° with no collision; otherwise why not.
+    The first three are verdicts on a path, ``UNVERIFIED`` a path the check could not finish
+    within its budget; the rest say why there is none."""
 
     OK = "ok"
     ENV_COLLISION = "env_collision"
@@ -203,6 +204,7 @@ class PlanStatus(str, Enum):
     START_INVALID = "start_invalid"
     GOAL_INVALID = "goal_invalid"
     UNREACHABLE_TARGET = "unreachable_target"
+    UNVERIFIED = "unverified"
 
     def __str__(self) -> str:
         return self.value

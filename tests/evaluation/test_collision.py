@@ -1,5 +1,5 @@
-"""Trajectory collision checks of the evaluation protocol: interpolation, env / self / tool
-collisions found by the mesh checker along a trajectory, and the checker-agreement helper."""
+"""Trajectory collision checks: interpolation, env / self / tool collisions found by the
+continuous check of a trajectory's executed path, and the checker-agreement helper."""
 
 import numpy as np
 import pytest
@@ -8,7 +8,7 @@ import torch
 from elmp.errors import InputError
 from elmp.evaluation.agreement import Confusion, agreement
 from elmp.evaluation.bullet import BulletWorld
-from elmp.evaluation.collision import check_trajectory, interpolate
+from elmp.evaluation.collision import check_configurations, check_trajectory, interpolate
 from elmp.geometry.primitives import Box, Sphere
 from elmp.tools.tool import Tool
 from elmp.types import Pose, Problem, Scene
@@ -75,7 +75,7 @@ def test_check_trajectory_rejects_wrong_joint_count(robot, checker):
 def test_free_trajectory(robot, checker):
     q = np.stack([robot.neutral, with_joint(robot.neutral, 0, 0.5)])
     col = check_trajectory(problem(robot), q, checker)
-    assert col.free and col.n_checked == 4
+    assert col.free and col.certified and col.method == "continuous-spline" and col.n_checked >= 1
     assert col.first_env_index is None and col.first_self_index is None
     assert col.env_pairs == () and col.self_pairs == ()
 
@@ -89,8 +89,9 @@ def test_box_around_link4_is_an_env_collision_from_the_waypoint_it_reaches(robot
     col = check_trajectory(problem(robot, obstacles), q, checker)
     assert col.env and not col.self
     assert "panda_link4" in col.env_bodies and col.env_obstacles == (1,)
-    assert col.n_checked == 7 and col.n_env_configurations >= 1
-    assert 3 < col.first_env_index <= 6  # somewhere on the second segment, the last one at the latest
+    assert col.n_env_configurations >= 1 and col.factor == 1
+    assert col.first_env_index == 1  # on the segment that follows waypoint 1 (0 and 1 are the same)
+    assert 0.0 < col.first_env_s <= 1.0
     assert not col.tool
 
 
@@ -104,14 +105,14 @@ def test_tool_stuck_into_an_obstacle_collides_only_with_the_tool(robot, model, c
     held = check_trajectory(problem(robot, ball, ROD), q, checker)
     assert held.env and not held.self
     assert held.env_bodies == ("tool[0]",) and held.env_obstacles == (0,)
-    assert held.tool_env and held.tool and held.first_env_index == 3
+    assert held.tool_env and held.tool and held.first_env_index == 0
 
 
 def test_self_colliding_configuration(robot, checker):
     q = np.stack([robot.neutral, SELF_COLLIDING])
     col = check_trajectory(problem(robot), q, checker)
     assert col.self and not col.env
-    assert 0 < col.first_self_index <= 3
+    assert col.first_self_index == 0
     assert any("panda_hand" in pair for pair in col.self_pairs)
     with BulletWorld(robot) as world:  # an independent opinion
         world.set_problem(None, None)
@@ -119,30 +120,34 @@ def test_self_colliding_configuration(robot, checker):
     assert s[0] < -0.02
 
 
-def test_interpolation_catches_a_collision_between_waypoints(robot, model, checker):
+def test_continuous_check_catches_what_3x_interpolation_misses(robot, model, checker):
     a, b = with_joint(robot.neutral, 0, -0.9), with_joint(robot.neutral, 0, 0.9)
-    # a ball between the fingers where the TCP passes a third of the way along: 0.6 rad (18 cm
-    # of TCP travel) from both waypoints and from the other interpolated configuration
-    mid = frames(model, with_joint(robot.neutral, 0, -0.3))[robot.frame_index(robot.tcp), :3, 3]
-    pr = problem(robot, (Sphere(tuple(mid), I4, 0.05),))
-    raw = check_trajectory(pr, np.stack([a, b]), checker, factor=1)
-    assert raw.free and raw.n_checked == 2
+    # a small ball where the TCP passes a sixth of the way along: 0.3 rad (about 9 cm of TCP
+    # travel) from every configuration of the 3x interpolation
+    mid = frames(model, with_joint(robot.neutral, 0, -0.6))[robot.frame_index(robot.tcp), :3, 3]
+    pr = problem(robot, (Sphere(tuple(mid), I4, 0.03),))
+    env3, self3, _ = check_configurations(pr, interpolate(np.stack([a, b]), 3), checker)
+    assert not env3.any() and not self3.any()
     col = check_trajectory(pr, np.stack([a, b]), checker)
-    assert col.env and col.first_env_index == 1 and col.n_checked == 4 and col.n_env_configurations == 1
+    assert col.env and col.first_env_index == 0 and col.first_env_pair[1] == 0
+    assert 0.0 < col.first_env_s < 0.5
+    # the same path on both sides of the ball misses nothing either way
+    assert check_trajectory(pr, np.stack([b, with_joint(robot.neutral, 0, 0.2)]), checker).free
 
 
-def test_repeated_waypoints_are_checked_once(robot, checker, monkeypatch):
-    seen = []
-    original = checker.check_many
-
-    def counting(qs, *a, **k):
-        seen.append(len(qs))
-        return original(qs, *a, **k)
-
-    monkeypatch.setattr(checker, "check_many", counting)
+def test_repeated_waypoints_are_one_piece(robot, checker):
     q = np.stack([with_joint(robot.neutral, 0, 0.4)] + [robot.neutral] * 10)
     col = check_trajectory(problem(robot), q, checker)
-    assert col.free and col.n_checked == 31 and seen == [4]
+    assert col.free and col.certified
+
+
+def test_an_exhausted_budget_is_not_a_verdict(robot, model, checker):
+    p4 = frames(model, robot.neutral)[robot.frame_index("panda_link4"), :3, 3]
+    pr = problem(robot, (Box(tuple(p4 + [0.2, 0, 0]), I4, (0.05, 0.05, 0.05)),))
+    q = np.stack([with_joint(robot.neutral, 0, -1.0), with_joint(robot.neutral, 0, 1.0)])
+    col = check_trajectory(pr, q, checker, max_queries=1)
+    assert not col.certified and not col.free
+    assert check_trajectory(pr, q, checker, deadline=0.0).certified is False
 
 
 # --------------------------------------------------------------------------- agreement

@@ -1,12 +1,14 @@
-"""Collision checking of whole trajectories for evaluation (the protocol's checker).
+"""Collision checking of whole trajectories for evaluation and verification.
 
-The protocol (MπNets'): a trajectory's waypoints are linearly interpolated 3× in
-joint space (:func:`interpolate`; 50 waypoints become 148 configurations) and *every*
-configuration is checked with the mesh-based checker (:class:`elmp.robot.mesh_checker.
-MeshCollisionChecker`: convex-hull link meshes + the problem's exact tool primitives against
-the scene's exact primitives), which is independent of the sphere model the planners optimise
-against. :func:`check_trajectory` reports env and self collisions separately, where along the
-trajectory they first happen and which bodies and obstacles were involved (tool included).
+:func:`check_trajectory` checks the path a controller executes — the cubic spline through the
+waypoints that the time parameterisation follows — *continuously* (:mod:`elmp.robot.swept`:
+conservative advancement on exact mesh distances, no sampling gap) with the mesh-based bodies of
+:class:`elmp.robot.mesh_checker.MeshCollisionChecker` (convex-hull link meshes + the problem's
+exact tool primitives against the scene's exact primitives or its cloud), independent of the
+sphere model the planners optimise against. (MπNets' protocol checks the waypoints after 3×
+linear interpolation, :func:`interpolate`; that misses sweeps between distant waypoints, so no
+verdict here uses it.) It reports env and self collisions separately, the waypoint after which
+each first happens and the bodies and obstacles involved (tool included).
 
 An independent pybullet world is in :mod:`elmp.evaluation.bullet` (the deploy camera renders
 it), the study of how often the checkers agree in :mod:`elmp.evaluation.agreement`.
@@ -19,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.protocol import INTERPOLATION_FACTOR  # noqa: F401 (re-exported): every path is checked after it
+from elmp.protocol import INTERPOLATION_FACTOR
 
 
 # --------------------------------------------------------------------------- input validation
@@ -79,11 +81,11 @@ def interpolate(configs, factor: int = INTERPOLATION_FACTOR) -> np.ndarray:
 # --------------------------------------------------------------------------- trajectories
 @dataclass(frozen=True)
 class TrajectoryCollision:
-    """Mesh-checker verdict on one interpolated trajectory.
+    """The mesh checker's verdict on one trajectory's path.
 
-    Indices are into the interpolated sequence (``factor * (T - 1) + 1`` configurations):
-    configuration ``i`` lies ``i / factor`` of the way along the waypoints, so it is between
-    waypoints ``i // factor`` and ``i // factor + 1``. Bodies are link names or ``tool[j]``
+    Indices ``first_*_index`` count configurations of the checked sequence: ``i // factor`` is
+    the waypoint the collision follows (the continuous check reports waypoints, ``factor`` 1;
+    records of the old 3x-interpolated check have ``factor`` 3). Bodies are link names or ``tool[j]``
     (primitive j of the problem's tool); obstacles are indices into ``problem.scene.obstacles``.
     """
 
@@ -99,10 +101,17 @@ class TrajectoryCollision:
     n_self_configurations: int = 0
     first_env_pair: tuple[str, int] | None = None  # (body, obstacle index) at first_env_index
     first_self_pair: tuple[str, str] | None = None  # (body, body) at first_self_index
+    #: ``interpolated-3x`` (the discrete check of earlier records) or ``continuous-spline`` /
+    #: ``continuous-linear`` (:func:`check_trajectory`)
+    method: str = "interpolated-3x"
+    certified: bool = True  # False: the continuous check ran out of budget (not verified)
+    first_env_s: float | None = None  # path parameter of the first collision, in [0, 1]
+    first_self_s: float | None = None
+    n_queries: int = 0  # exact distance queries the continuous check made
 
     @property
     def free(self) -> bool:
-        return not (self.env or self.self)
+        return self.certified and not (self.env or self.self)
 
     @property
     def env_bodies(self) -> tuple[str, ...]:
@@ -142,6 +151,11 @@ class TrajectoryCollision:
             "first_env_pair": None if (fe := self.first_env_pair) is None else [fe[0], int(fe[1])],
             "first_self_pair": None if self.first_self_pair is None else list(self.first_self_pair),
             "tool_collision": bool(self.tool),
+            "method": self.method,
+            "certified": bool(self.certified),
+            "first_env_s": self.first_env_s,
+            "first_self_s": self.first_self_s,
+            "n_queries": int(self.n_queries),
         }
 
     @staticmethod
@@ -163,6 +177,11 @@ class TrajectoryCollision:
             first_env_pair=None if d.get("first_env_pair") is None else (str(d["first_env_pair"][0]),
                                                                          int(d["first_env_pair"][1])),
             first_self_pair=None if d.get("first_self_pair") is None else tuple(map(str, d["first_self_pair"])),
+            method=str(d.get("method", "interpolated-3x")),
+            certified=bool(d.get("certified", True)),
+            first_env_s=None if d.get("first_env_s") is None else float(d["first_env_s"]),
+            first_self_s=None if d.get("first_self_s") is None else float(d["first_self_s"]),
+            n_queries=int(d.get("n_queries", 0)),
         )  # fmt: skip
 
 
@@ -192,8 +211,10 @@ def check_configurations(problem, qs, checker=None) -> tuple[np.ndarray, np.ndar
     return env_u[owner], self_u[owner], [fixed[k] for k in owner]
 
 
-def check_trajectory(problem, configs, checker=None, factor: int = INTERPOLATION_FACTOR) -> TrajectoryCollision:
-    """Check a trajectory of ``problem`` (robot holding ``problem.tool`` in ``problem.scene``).
+def check_trajectory(problem, configs, checker=None, path_kind: str = "spline", deadline: float | None = None,
+                     max_queries: int | None = None) -> TrajectoryCollision:
+    """Check the whole path of a trajectory of ``problem`` continuously (robot holding
+    ``problem.tool`` in ``problem.scene``, self pairs included).
 
     Parameters
     ----------
@@ -202,36 +223,48 @@ def check_trajectory(problem, configs, checker=None, factor: int = INTERPOLATION
         The trajectory's waypoints, T >= 1, finite.
     checker : MeshCollisionChecker, optional
         Defaults to the shared :func:`elmp.robot.mesh_checker.mesh_checker`.
-    factor : int
-        Interpolation factor (the protocol uses 3).
+    path_kind : str
+        ``spline`` (the executed path: the cubic spline the time parameterisation follows,
+        :mod:`elmp.robot.joint_path`) or ``linear`` (the polyline through the waypoints).
+    deadline, max_queries
+        Bounds on the check's work (``time.monotonic()`` deadline, distance queries); past
+        either the verdict is not certified.
 
     Returns
     -------
     TrajectoryCollision
-        Over all ``factor * (T - 1) + 1`` interpolated configurations, checked as one batch.
+        Indices are waypoint indices: the collision lies on the path between waypoint ``i`` and
+        the next (``factor`` 1); ``certified`` is False when the check ran out of budget.
     """
+    from elmp.robot.joint_path import JointPath
     from elmp.robot.mesh_checker import mesh_checker
+    from elmp.robot.swept import MAX_QUERIES, swept_checker
 
     checker = checker or mesh_checker()
     q = as_configurations(configs, checker.robot.dof)
-    qi = interpolate(q, factor)
-    env, slf, reports = check_configurations(problem, qi, checker)
-    env_pairs = sorted({p for r in reports for p in r.env_pairs})
-    self_pairs = sorted({tuple(p) for r in reports for p in r.self_pairs})
-    i_env = int(np.argmax(env)) if env.any() else None
-    i_self = int(np.argmax(slf)) if slf.any() else None
+    path = JointPath(q, path_kind)
+    rep = swept_checker(checker).check(path, problem.scene, problem.tool, deadline=deadline,
+                                       max_queries=MAX_QUERIES if max_queries is None else max_queries)
+
+    def waypoint(first):
+        return None if first is None else int(path.waypoint_of_piece[first[1]]) if path.n_pieces else 0
+
     return TrajectoryCollision(
-        env=bool(env.any()),
-        self=bool(slf.any()),
-        first_env_index=int(np.argmax(env)) if env.any() else None,
-        first_self_index=int(np.argmax(slf)) if slf.any() else None,
-        n_checked=len(qi),
-        factor=_as_factor(factor),
-        env_pairs=tuple(env_pairs),
-        self_pairs=tuple(self_pairs),
-        n_env_configurations=int(env.sum()),
-        n_self_configurations=int(slf.sum()),
-        first_env_pair=tuple(reports[i_env].env_pairs[0]) if i_env is not None and reports[i_env].env_pairs else None,
-        first_self_pair=tuple(reports[i_self].self_pairs[0]) if i_self is not None and reports[i_self].self_pairs
-        else None,
-    )  # fmt: skip
+        env=rep.env,
+        self=rep.self,
+        first_env_index=waypoint(rep.env_first),
+        first_self_index=waypoint(rep.self_first),
+        n_checked=rep.n_configurations,
+        factor=1,
+        env_pairs=tuple(sorted(rep.env_pairs)),
+        self_pairs=tuple(sorted(rep.self_pairs)),
+        n_env_configurations=len(rep.env_pairs),
+        n_self_configurations=len(rep.self_pairs),
+        first_env_pair=None if rep.env_first is None else (rep.env_first[2][0], int(rep.env_first[2][1])),
+        first_self_pair=None if rep.self_first is None else tuple(rep.self_first[2]),
+        method=f"continuous-{path_kind}",
+        certified=rep.certified,
+        first_env_s=None if rep.env_first is None else rep.env_first[0],
+        first_self_s=None if rep.self_first is None else rep.self_first[0],
+        n_queries=rep.n_queries,
+    )

@@ -8,15 +8,14 @@ One run = one problem + the planner's waypoints (T, dof) at ``dt`` (0.08 s) + it
   position error (m, Euclidean) and orientation error (degrees, geodesic angle
   ``arccos((tr(R_finalᵀ R_target) − 1) / 2)``);
 - collisions from :func:`elmp.evaluation.collision.check_trajectory` (mesh checker, robot +
-  the problem's tool, every configuration after 3× interpolation);
+  the problem's tool, the whole executed path checked continuously; a check that ran out of
+  budget is no success);
 - ``success`` = position error < 1 cm AND orientation error < 15° AND no env and no self
   collision;
 - smoothness: SPARC (:func:`sparc`, padlevel 4, cut-off 10 Hz, amplitude threshold 0.05,
   fs = 1/dt) of the joint-space speed profile ‖Δq‖/dt and of the TCP speed profile ‖Δp‖/dt,
   both from finite differences of the *raw* waypoints; ``smooth`` per :func:`is_smooth`;
-- path lengths over the *raw* waypoints (as MπNets / robometrics do; the interpolated points
-  lie on the same joint-space segments, so the joint path length is identical and the TCP path
-  length only slightly longer): TCP path length Σ‖p_{t+1} − p_t‖ (m) and joint path length
+- path lengths over the *raw* waypoints (as MπNets / robometrics do): TCP path length Σ‖p_{t+1} − p_t‖ (m) and joint path length
   Σ‖q_{t+1} − q_t‖ (rad);
 - solution time (query → complete trajectory) and cold-start time (query → first action), s.
 
@@ -44,7 +43,6 @@ import numpy as np
 
 from elmp.errors import InputError, require_mapping
 from elmp.evaluation.collision import (
-    INTERPOLATION_FACTOR,
     TrajectoryCollision,
     as_configurations,
     check_trajectory,
@@ -331,8 +329,8 @@ def evaluate_configurations(
     cold_start_time_s: float | None = None,
     planner: str = "",
     checker=None,
-    factor: int = INTERPOLATION_FACTOR,
     smooth_convention: str = "mpinets",
+    deadline: float | None = None,
 ) -> TrajectoryRecord:
     """Evaluate one run: ``problem`` solved by waypoints ``configs`` (T, dof) every ``dt`` s.
 
@@ -349,10 +347,10 @@ def evaluate_configurations(
         Stored in the record.
     checker : MeshCollisionChecker, optional
         Defaults to the shared instance; its robot is the robot evaluated.
-    factor : int
-        Collision-check interpolation factor (3 in the protocol).
     smooth_convention : str
         See :func:`is_smooth`.
+    deadline : float, optional
+        ``time.monotonic()`` after which the collision check stops (the record then fails).
 
     Returns
     -------
@@ -370,7 +368,7 @@ def evaluate_configurations(
     checker = checker or mesh_checker()
     robot = checker.robot
     q = as_configurations(configs, robot.dof)
-    col: TrajectoryCollision = check_trajectory(problem, q, checker, factor)
+    col: TrajectoryCollision = check_trajectory(problem, q, checker, deadline=deadline)
     P = tcp_poses(q, robot)
     pos, ang = goal_errors(P[-1], problem.target)
     sj, se = smoothness(q, dt, robot)
@@ -402,13 +400,13 @@ def evaluate_configurations(
 
 
 def evaluate_trajectory(
-    problem, trajectory, checker=None, factor: int = INTERPOLATION_FACTOR, smooth_convention: str = "mpinets"
+    problem, trajectory, checker=None, smooth_convention: str = "mpinets", deadline: float | None = None
 ) -> TrajectoryRecord:
     """:func:`evaluate_configurations` of an :class:`elmp.types.Trajectory` (its waypoints, dt,
     planner, ``planning_time_s`` as solution time and ``first_action_time_s`` as cold-start
     time); ``trajectory=None`` is a run without a solution."""
     if trajectory is None:
-        return evaluate_configurations(problem, None, checker=checker, factor=factor)
+        return evaluate_configurations(problem, None, checker=checker)
     if trajectory.problem_id != problem.id:
         raise InputError(
             f"trajectory is for problem {trajectory.problem_id!r}, not {problem.id!r}", "trajectory.problem_id"
@@ -421,8 +419,8 @@ def evaluate_trajectory(
         cold_start_time_s=trajectory.first_action_time_s,
         planner=trajectory.planner,
         checker=checker,
-        factor=factor,
         smooth_convention=smooth_convention,
+        deadline=deadline,
     )
 
 

@@ -159,6 +159,9 @@ def evaluate(
         checker = mesh_checker()
     from elmp.runtime import torch_threads
 
+    from elmp.evaluation.verify import bounded
+
+    trajectories = [bounded(t) for t in trajectories]  # as verify does: no step longer than the bound
     with torch_threads(check_threads):
         record_for(problems[0], trajectories[0], checker)  # warm-up (lazily built kinematics), not timed
         t1 = time.perf_counter()

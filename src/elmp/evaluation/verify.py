@@ -5,11 +5,14 @@ the cloud's points, each a ball of the cloud's radius; see
 :meth:`~elmp.robot.mesh_checker.MeshCollisionChecker.check_many`.)
 
 A planner's own opinion (a policy that reached, a classical planner valid under its sphere model)
-is kept as ``planner_success`` / ``planner_reason``; :func:`verify` replaces ``success`` with the
-verdict of the evaluation protocol — the mesh checker after 3x interpolation, environment and
-self collisions, the final TCP within 1 cm and 15° — and adds ``status``
-(:class:`~elmp.types.PlanStatus`), ``verified_by`` and, for a collision, the first colliding
-waypoint and pair. :func:`evaluate` in :mod:`elmp.evaluation.runner` scores with the same
+is kept as ``planner_success`` / ``planner_reason``; :func:`verify` first bounds every joint
+step between waypoints by :data:`~elmp.protocol.MAX_JOINT_STEP_RAD` (a longer step is split by
+linear points, so no stage returns a jump), then replaces ``success`` with the verdict of the
+continuous check of the path a controller executes (:func:`~elmp.evaluation.collision.
+check_trajectory`: the spline the time parameterisation follows, swept without a sampling gap,
+environment, tool and self pairs) and the final TCP within 1 cm and 15°, and adds ``status``
+(:class:`~elmp.types.PlanStatus`), ``verified_by``, ``verifier``, ``max_joint_step_rad`` and,
+for a collision, the first colliding waypoint and pair. :func:`evaluate` in :mod:`elmp.evaluation.runner` scores with the same
 record, so ``plan`` and ``evaluate`` can never disagree.
 """
 
@@ -17,11 +20,16 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from elmp.evaluation.metrics import TrajectoryRecord, evaluate_trajectory
+from elmp.protocol import MAX_JOINT_STEP_RAD
 from elmp.robot.mesh_checker import CLOUD_OBSTACLE
 from elmp.types import PlanStatus, Problem, Trajectory
 
 VERIFIED_BY = "mesh"
+#: the check behind every verdict (``verifier`` in a trajectory file)
+VERIFIER = "continuous-spline"
 
 
 def verified_by(scene) -> str:
@@ -69,6 +77,8 @@ def first_collision(problem: Problem, record: TrajectoryRecord) -> dict | None:
 def status_of_record(record: TrajectoryRecord) -> PlanStatus:
     if record.success:
         return PlanStatus.OK
+    if record.has_trajectory and not (record.collision or {}).get("certified", True):
+        return PlanStatus.UNVERIFIED
     if record.env_collision:
         return PlanStatus.ENV_COLLISION
     if record.self_collision:
@@ -92,7 +102,10 @@ def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRec
         status = status_of_record(record)
         collision = first_collision(problem, record) if status in (
             PlanStatus.ENV_COLLISION, PlanStatus.SELF_COLLISION) else None  # fmt: skip
-    ex.update(success=status is PlanStatus.OK, status=status.value, verified_by=verified_by(problem.scene))
+    ex.update(success=status is PlanStatus.OK, status=status.value, verified_by=verified_by(problem.scene),
+              verifier=str((record.collision or {}).get("method", VERIFIER)))
+    q = np.asarray(trajectory.configurations, dtype=np.float64)
+    ex["max_joint_step_rad"] = round(float(np.abs(np.diff(q, axis=0)).max(initial=0.0)), 6) if q.ndim == 2 else 0.0
     ex["position_error"] = record.position_error_m
     ex["rotation_error_deg"] = record.orientation_error_deg
     if collision is not None:
@@ -102,8 +115,32 @@ def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRec
     return dataclasses.replace(trajectory, extras=ex)
 
 
-def verify(problem: Problem, trajectory: Trajectory, checker=None) -> tuple[Trajectory, TrajectoryRecord]:
-    """Mesh-check ``trajectory`` of ``problem`` -> (the trajectory with its verdict, the record)."""
+def bounded(trajectory: Trajectory, max_step: float = MAX_JOINT_STEP_RAD) -> Trajectory:
+    """``trajectory`` with linear points inserted wherever a joint moves more than ``max_step``
+    between consecutive waypoints (``extras["densified_from"]``: the planner's waypoint count);
+    unchanged when every step is within the bound. ``dt`` is divided by the largest split so the
+    nominal timing never asks for more speed than the planner's did."""
+    from elmp.robot.joint_path import bound_steps
+
+    q = np.asarray(trajectory.configurations, dtype=np.float64)
+    if q.ndim != 2 or len(q) < 2 or not trajectory.extras.get("has_trajectory", True):
+        return trajectory
+    q2, index = bound_steps(q, max_step)
+    if len(q2) == len(q):
+        return trajectory
+    ex = dict(trajectory.extras)
+    ex.setdefault("densified_from", len(q))
+    split = int(np.diff(index).max())
+    return dataclasses.replace(trajectory, configurations=q2, dt=float(trajectory.dt) / split, extras=ex)
+
+
+def verify(problem: Problem, trajectory: Trajectory, checker=None,
+           deadline: float | None = None) -> tuple[Trajectory, TrajectoryRecord]:
+    """Bound the steps of ``trajectory`` of ``problem`` (:func:`bounded`) and check it
+    continuously -> (the trajectory with its verdict, the record). ``deadline``
+    (``time.monotonic()``): past it the check stops and the verdict is ``unverified``."""
     planned = trajectory.extras.get("has_trajectory", True)
-    record = evaluate_trajectory(problem, trajectory if planned else None, checker)
+    if planned:
+        trajectory = bounded(trajectory)
+    record = evaluate_trajectory(problem, trajectory if planned else None, checker, deadline=deadline)
     return with_verdict(problem, trajectory, record), record
