@@ -14,6 +14,7 @@ import time
 from elmp.errors import InputError
 
 EXIT_INPUT = 2
+MAX_DEPTH_PIXELS = 4096 * 4096  # a depth image larger than any camera's is refused before it is decoded
 #: the output *files* of each verb (folders, such as report --out, are not listed): checked before
 #: any work starts, so a bad path is found at once, not after minutes of planning
 OUTPUT_FILES = {
@@ -289,12 +290,23 @@ def cmd_depth_cloud(args) -> int:
     suffix = os.path.splitext(path)[1].lower()
     try:
         if suffix == ".npy":
+            from elmp.geometry.cloud import npy_shape
+
+            shape = npy_shape(path)
+            if len(shape) != 2 or shape[0] * shape[1] > MAX_DEPTH_PIXELS:
+                raise InputError(f"an array of shape {shape}; a depth image is H x W with at most "
+                                 f"{MAX_DEPTH_PIXELS:,} pixels", source=path)  # fmt: skip
             depth = np.load(path, allow_pickle=False)
             scale = 1.0 if args.depth_scale is None else args.depth_scale
         elif suffix == ".png":
             from PIL import Image
 
-            depth = np.asarray(Image.open(path))
+            with Image.open(path) as im:
+                w, h = im.size
+                if w * h > MAX_DEPTH_PIXELS:
+                    raise InputError(f"{w} x {h} pixels; a depth image may have at most {MAX_DEPTH_PIXELS:,}",
+                                     source=path)  # fmt: skip
+                depth = np.asarray(im)
             scale = 0.001 if args.depth_scale is None else args.depth_scale  # 16-bit millimetres
         else:
             raise InputError(f"unknown depth-image format {suffix or '(none)'!r}; known: .npy (metres), .png "
@@ -317,8 +329,10 @@ def cmd_depth_cloud(args) -> int:
     pts = depth_to_cloud(depth.astype(np.float64) * scale, args.fx, args.fy, args.cx, args.cy, T,
                          max_depth=args.max_depth)  # fmt: skip
     n_valid = len(pts)
-    if args.voxel:
+    try:
         pts = voxel_downsample(pts, args.voxel)
+    except InputError as e:
+        raise InputError(e.message, "--voxel") from None
     pts = cloud_points(pts, "depth")  # the limits of a scene cloud, checked before anything is written
     buf = io.BytesIO()
     np.save(buf, pts.astype(np.float32 if args.float32 else np.float64))
@@ -330,7 +344,7 @@ def cmd_depth_cloud(args) -> int:
 
 def cmd_export(args) -> int:
     from elmp.problems.io import atomic_write_text
-    from elmp.timing import export_text
+    from elmp.timing import export_text, reverified_for_export
     from elmp.viz.scene_data import load_trajectories
 
     trajs = load_trajectories(args.trajectory)
@@ -340,13 +354,31 @@ def cmd_export(args) -> int:
     if not 0 <= i < len(trajs):
         raise InputError(f"out of range: {args.trajectory} holds {len(trajs)} trajectories", "--index")
     t = trajs[i]
+    if args.problems is None and not args.trust_file:
+        raise InputError("give the problem file the trajectory was planned for (--problems FILE): the path is "
+                         "verified again before a controller gets it, or pass --trust-file to export it unchecked",
+                         "--problems")  # fmt: skip
+    problem = None
+    if args.problems is not None:
+        ps = _load_eval_problems(args.problems)
+        match = [p for p in ps if p.id == t.problem_id]
+        if not match:
+            raise InputError(f"no problem with id {printable(t.problem_id)!r} in {args.problems}", "--problems")
+        problem = match[0]
+    t, note = reverified_for_export(t, problem)
+    pid = printable(t.problem_id)
+    if problem is not None and not t.extras.get("success"):
+        where = t.extras.get("collision")
+        at = f" at waypoint {where['waypoint']} ({' / '.join(where['pair'])})" if where else ""
+        print(printable(f"elmp export: {pid} failed verification: {t.extras.get('status')}{at}; nothing written"),
+              file=sys.stderr)  # fmt: skip
+        return 3
     atomic_write_text(args.out, export_text(t, args.format))
-    dur = t.extras.get("time_from_start", [0.0])[-1]
-    status = t.extras.get("status", "unverified")
-    print(f"wrote {args.out}: {t.problem_id}, {len(t.configurations)} points over {dur:.2f} s ({args.format}); "
-          f"status {status}")  # fmt: skip
-    if status != "ok":
-        print(f"  warning: {t.problem_id} is not a verified success ({status}): do not run it on a robot",
+    dur = float(t.extras["time_from_start"][-1])
+    print(printable(f"wrote {args.out}: {pid}, {len(t.configurations)} points over {dur:.2f} s ({args.format}); "
+                    f"{note}"))  # fmt: skip
+    if problem is None:
+        print(f"  warning: {pid} was not verified here (--trust-file): check it before running it on a robot",
               file=sys.stderr)  # fmt: skip
     return 0
 
@@ -404,10 +436,15 @@ def _eval_planner(args):
 
 
 def check_output_path(path: str, flag: str) -> None:
-    """Refuse, before any work, an output path that cannot be written: a directory, a parent
-    that is a file, a parent that cannot be created or written."""
+    """Refuse, before any work, an output path that cannot be written: a directory, a device, a
+    FIFO or socket (an atomic write would replace it with a regular file), a parent that is a
+    file, a parent that cannot be created or written."""
+    import stat
+
     if os.path.isdir(path):
         raise InputError(f"{path} is a directory, not a file", flag)
+    if os.path.exists(path) and not stat.S_ISREG(os.stat(path).st_mode):
+        raise InputError(f"{path} is not a regular file (a device, FIFO or socket): write to a file", flag)
     parent = os.path.dirname(os.path.abspath(path))
     probe = parent
     while not os.path.exists(probe):
@@ -962,6 +999,10 @@ def build_parser() -> argparse.ArgumentParser:
         "positions, velocities, accelerations, time_from_start) or a CSV.",
     )
     s.add_argument("trajectory", help="a trajectory file (elmp.trajectory/1)")
+    s.add_argument("--problems", help="the problem file it was planned for: the path is verified again (continuous "
+                   "check) and timed within the limits before it is written; exit 3 and nothing written if it fails")
+    s.add_argument("--trust-file", action="store_true", help="without --problems: export the file's path unverified "
+                   "(its arrays, joint limits and times are still checked)")
     s.add_argument("--format", required=True, choices=["moveit", "csv"])
     s.add_argument("--out", required=True)
     s.add_argument("--index", type=int, help="which trajectory of a file with several (0-based)")
@@ -1196,26 +1237,101 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def printable(text) -> str:
+    """``text`` with control characters (terminal escapes among them) and lone surrogates
+    escaped, so that a name from a file can never drive the terminal it is printed on."""
+    out = []
+    for ch in str(text):
+        o = ord(ch)
+        if ch in "\n\t" or (32 <= o < 127) or (o >= 160 and not 0xD800 <= o <= 0xDFFF):
+            out.append(ch)
+        else:
+            out.append(ch.encode("unicode_escape", "backslashreplace").decode("ascii"))
+    return "".join(out)
+
+
+def _input_paths(args) -> list[str]:
+    """Existing files named by any argument that is not an output: what an output may not replace."""
+    outputs = set(OUTPUT_FILES.get(args.verb, ()))
+    found = []
+    for key, value in vars(args).items():
+        if key in outputs or key == "func":
+            continue
+        for v in value if isinstance(value, (list, tuple)) else [value]:
+            if isinstance(v, str) and v and os.path.isfile(v):
+                found.append(v)
+    return found
+
+
+def _check_outputs(args) -> None:
+    inputs = _input_paths(args)
+    for key in OUTPUT_FILES.get(args.verb, ()):
+        path = getattr(args, key, None)
+        if not path:
+            continue
+        flag = f"--{key.replace('_', '-')}"
+        check_output_path(path, flag)
+        for src in inputs:
+            if os.path.exists(path) and os.path.samefile(path, src):
+                raise InputError(f"{path} is an input of this command ({src}); write the output elsewhere", flag)
+
+
+class _Terminated(Exception):
+    """SIGTERM, raised in the main thread so that every ``finally`` and atomic writer cleans up."""
+
+
+def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess test
+    raise _Terminated()
+
+
 def main(argv=None) -> int:
+    import signal
+
     args = build_parser().parse_args(argv)
+    verb = args.verb
     try:
-        for key in OUTPUT_FILES.get(args.verb, ()):
-            if getattr(args, key, None):
-                check_output_path(getattr(args, key), f"--{key}")
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (a library caller): leave signals alone
+        previous = None
+    try:
+        _check_outputs(args)
         return args.func(args)
     except InputError as e:
-        print(f"elmp {args.verb}: error: {e}", file=sys.stderr)
+        print(printable(f"elmp {verb}: error: {e}"), file=sys.stderr)
         return EXIT_INPUT
     except FileNotFoundError as e:
-        print(f"elmp {args.verb}: error: {e.filename}: no such file", file=sys.stderr)
+        print(printable(f"elmp {verb}: error: {e.filename}: no such file"), file=sys.stderr)
         return EXIT_INPUT
     except (IsADirectoryError, NotADirectoryError, PermissionError) as e:
-        print(f"elmp {args.verb}: error: {e.filename}: {e.strerror.lower()}", file=sys.stderr)
+        print(printable(f"elmp {verb}: error: {e.filename}: {e.strerror.lower()}"), file=sys.stderr)
         return EXIT_INPUT
     except OSError as e:  # a file that is not what it claims (truncated HDF5, a foreign format), a full disk
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        print(f"elmp {args.verb}: error: {msg}", file=sys.stderr)
+        print(printable(f"elmp {verb}: error: {msg}"), file=sys.stderr)
         return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"elmp {verb}: interrupted; nothing half-written was left (rerun a resumable verb to resume)",
+              file=sys.stderr)  # fmt: skip
+        return 130
+    except _Terminated:
+        print(f"elmp {verb}: terminated; nothing half-written was left (rerun a resumable verb to resume)",
+              file=sys.stderr)  # fmt: skip
+        return 143
+    except (RecursionError, OverflowError, UnicodeError, MemoryError) as e:  # input too deep, large or malformed
+        what = {RecursionError: "nested too deeply", OverflowError: "a number out of range",
+                MemoryError: "too large for memory"}.get(type(e), "not valid text")  # fmt: skip
+        print(printable(f"elmp {verb}: error: the input is {what} ({type(e).__name__})"), file=sys.stderr)
+        return EXIT_INPUT
+    except Exception as e:
+        if os.environ.get("ELMP_DEBUG"):
+            raise
+        msg = (str(e).splitlines() or [""])[0][:300]
+        print(printable(f"elmp {verb}: internal error: {type(e).__name__}: {msg} (ELMP_DEBUG=1 shows the traceback; "
+                        "please report it)"), file=sys.stderr)  # fmt: skip
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -149,14 +149,57 @@ def with_timing(trajectory, robot=None):
 
 
 def timed_path_of(trajectory) -> TimedPath:
-    """The TimedPath stored in a trajectory's extras (InputError naming the field when absent)."""
+    """The TimedPath stored in a trajectory's extras, checked against its configurations: one
+    time, velocity and acceleration row per waypoint, finite, times from 0 and never decreasing
+    (InputError naming the field otherwise)."""
     ex = trajectory.extras
-    for k in ("time_from_start", "velocities", "accelerations"):
+    q = np.asarray(trajectory.configurations, dtype=np.float64)
+    T, dof = q.shape
+    arrays = {}
+    for k, shape in (("time_from_start", (T,)), ("velocities", (T, dof)), ("accelerations", (T, dof))):
         if k not in ex:
             raise InputError(f"the trajectory of {trajectory.problem_id} has no {k!r} (plan it with elmp plan)", k)
-    return TimedPath(np.asarray(ex["time_from_start"], dtype=np.float64),
-                     np.asarray(ex["velocities"], dtype=np.float64),
-                     np.asarray(ex["accelerations"], dtype=np.float64))  # fmt: skip
+        try:
+            a = np.asarray(ex[k], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError("expected an array of numbers", k) from None
+        if a.shape != shape:
+            raise InputError(f"expected shape {shape} (one row per configuration), got {a.shape}", k)
+        if not np.isfinite(a).all():
+            raise InputError("must be finite", k)
+        arrays[k] = a
+    t = arrays["time_from_start"]
+    if T and abs(t[0]) > 1e-9:
+        raise InputError(f"must start at 0, got {t[0]}", "time_from_start")
+    if (np.diff(t) < 0).any():
+        i = int(np.argmax(np.diff(t) < 0)) + 1
+        raise InputError(f"must never decrease, got {t[i - 1]} then {t[i]}", f"time_from_start[{i}]")
+    return TimedPath(t, arrays["velocities"], arrays["accelerations"])
+
+
+def reverified_for_export(trajectory, problem=None, robot=None):
+    """What ``elmp export`` writes -> (trajectory, a note for the user).
+
+    With ``problem``: the path is verified again from scratch (:func:`elmp.evaluation.verify.
+    verify`: steps bounded, the executed path checked continuously) and timed anew from the
+    verified configurations — the file's own verdict and timing are not trusted. Without it (the
+    caller's ``--trust-file``): the file's configurations must lie within the joint limits and its
+    timing arrays must match them (:func:`timed_path_of`); a path without timing is timed."""
+    from elmp.robot.description import default_robot
+
+    robot = robot or default_robot()
+    if problem is not None:
+        from elmp.evaluation.verify import verify
+
+        v, _ = verify(problem, trajectory)
+        if not v.extras.get("success"):
+            return v, f"status {v.extras.get('status')}"
+        return with_timing(v, robot), f"verified again here ({v.extras.get('verifier')}), timed within the limits"
+    robot.check_within_limits(trajectory.configurations, "configurations")
+    if "time_from_start" not in trajectory.extras:
+        return with_timing(trajectory, robot), "not verified (--trust-file); timed here"
+    timed_path_of(trajectory)
+    return trajectory, "not verified (--trust-file); the file's own timing"
 
 
 EXPORT_FORMATS = ("moveit", "csv")

@@ -31,6 +31,35 @@ __all__ = ["ExpertDataset", "ROBOT", "SCENE", "TARGET"]
 BANK_VERSION = 1
 
 
+def _check_expert_arrays(path, traj, offsets, n_json, ids, task_index, robot=None) -> None:
+    """Refuse an expert file whose arrays disagree or hold what no expert writes: lengths that
+    differ, offsets outside the problem text, a non-finite joint value, a configuration outside
+    the robot's limits (InputError naming the file and the array)."""
+    from elmp.errors import InputError
+    from elmp.robot.description import default_robot
+
+    robot = robot or default_robot()
+    K = len(traj)
+    if traj.shape[2] != robot.dof:
+        raise InputError(f"{path}: trajectories have {traj.shape[2]} joints, robot {robot.name!r} {robot.dof}",
+                         "trajectories")  # fmt: skip
+    for name, n in (("problem_id", len(ids)), ("index", len(task_index)), ("problem_offsets", len(offsets) - 1)):
+        if n != K:
+            raise InputError(f"{path}: {n} entries for {K} trajectories", name)
+    if len(offsets) and (offsets[0] != 0 or offsets[-1] != n_json or (np.diff(offsets) < 0).any()):
+        raise InputError(f"{path}: offsets must rise from 0 to the problem text's {n_json} bytes", "problem_offsets")
+    bad = ~np.isfinite(traj)
+    if bad.any():
+        k, t, j = np.argwhere(bad)[0]
+        raise InputError(f"{path}: trajectory {k} step {t} joint {j} is {traj[k, t, j]}", "trajectories")
+    lo, hi = robot.lower - 1e-6, robot.upper + 1e-6
+    out = (traj < lo) | (traj > hi)
+    if out.any():
+        k, t, j = np.argwhere(out)[0]
+        raise InputError(f"{path}: trajectory {k} step {t} joint {j} = {traj[k, t, j]:.4g} outside its limits "
+                         f"[{robot.lower[j]:.4g}, {robot.upper[j]:.4g}]", "trajectories")  # fmt: skip
+
+
 class ExpertDataset(torch.utils.data.Dataset):
     def __init__(
         self,
@@ -64,13 +93,21 @@ class ExpertDataset(torch.utils.data.Dataset):
             why = str(e).splitlines()[0].split("(")[-1].rstrip(")") if str(e) else type(e).__name__
             raise InputError(f"{path} is not a readable HDF5 file ({why})", "data") from None
         with f:
-            if "trajectories" not in f:
-                raise InputError(f"{path} holds no 'trajectories' (not an elmp expert file)", "data")
-            self.trajectories = f["trajectories"][:].astype(np.float64)  # (K, T, dof)
+            missing = [k for k in ("trajectories", "problem_json", "problem_offsets", "problem_id", "index")
+                       if k not in f]  # fmt: skip
+            if missing:
+                raise InputError(f"{path} holds no {', '.join(map(repr, missing))} (not an elmp expert file)", "data")
+            ds = f["trajectories"]
+            if ds.ndim != 3 or ds.dtype.kind != "f":
+                raise InputError(f"{path}: 'trajectories' must be a (K, T, dof) float array, got {ds.shape} "
+                                 f"{ds.dtype}", "data")  # fmt: skip
+            self.trajectories = ds[:].astype(np.float64)  # (K, T, dof)
             self._json = f["problem_json"][:].tobytes()
-            self._offsets = f["problem_offsets"][:]
+            self._offsets = f["problem_offsets"][:].astype(np.int64)
             self.problem_ids = [s.decode() if isinstance(s, bytes) else s for s in f["problem_id"][:]]
             task_index = f["index"][:]
+        _check_expert_arrays(path, self.trajectories, self._offsets, len(self._json), self.problem_ids, task_index,
+                             model.robot if model is not None else None)  # fmt: skip
         self.limit = None if limit is None else int(limit)
         if self.limit is not None:
             if self.limit < 1:

@@ -42,6 +42,15 @@ def _policy(checkpoint=None, **kw) -> Planner:
     return PolicyPlanner(checkpoint, **kw)
 
 
+def _network(checkpoint=None, **kw) -> Planner:
+    """The network alone (the paper's protocol): ``policy`` without the clearance projection and
+    without homing; the metrics record it as planner ``network``."""
+    from elmp.policy.config import ClearanceConfig, HomingConfig
+
+    kw.setdefault("name", "network")
+    return _policy(checkpoint, clearance=ClearanceConfig(iterations=0), homing=HomingConfig(radius=0.0), **kw)
+
+
 REGISTRY: dict[str, PlannerEntry] = {
     e.name: e
     for e in (
@@ -51,7 +60,10 @@ REGISTRY: dict[str, PlannerEntry] = {
         PlannerEntry("policy", _policy, ("batch_size", "max_steps", "device", "threads", "warmup", "name", "clearance",
                                           "homing"),
                      True,
-                     "the learned policy alone, in closed loop"),
+                     "the learned policy in closed loop: each network step followed by the clearance projection, "
+                     "homing near the goal"),
+        PlannerEntry("network", _network, ("batch_size", "max_steps", "device", "threads", "warmup", "name"), True,
+                     "the network alone, nothing after its steps (the paper's protocol)"),
         *(PlannerEntry(n, lambda n=n, **kw: OMPLPlanner(n, **kw), ("time_limit", "workers"), False,
                        f"OMPL {n} in worker processes") for n in OMPL_NAMES),
         PlannerEntry("optimizer", lambda **kw: BaselinePlanner("optimizer", **kw), ("cfg", "workers", "time_limit"),

@@ -68,12 +68,19 @@ def cloud_points(x, where: str = "point_cloud.points") -> np.ndarray:
     return a
 
 
+MIN_VOXEL_M = 1e-4  # a finer voxel keeps every point of any real sensor, and overflows the voxel keys
+
+
 def voxel_downsample(points, voxel: float, rng: np.random.Generator | None = None) -> np.ndarray:
     """One point per occupied voxel of edge ``voxel`` (m) — a random one with ``rng``, else the first.
     points (N, 3) -> (M, 3), M <= N; ``voxel`` <= 0 returns the points unchanged."""
     p = as_cloud(points)
-    if voxel <= 0 or len(p) == 0:
+    if not np.isfinite(voxel) or voxel < 0:
+        raise InputError(f"must be 0 (keep every point) or a positive number of metres, got {voxel!r}", "voxel")
+    if voxel == 0 or len(p) == 0:
         return p
+    if voxel < MIN_VOXEL_M:
+        raise InputError(f"must be at least {MIN_VOXEL_M:g} m (or 0: keep every point), got {voxel!r}", "voxel")
     if rng is not None:
         p = p[rng.permutation(len(p))]
     keys = np.floor(p / voxel).astype(np.int64)
@@ -177,6 +184,10 @@ def _check_declared_size(path: str, suffix: str) -> None:
     made pypcd4 allocate a gigabyte (found by the fuzz suite). A .npy is read memory-mapped, so
     numpy checks its header's shape against the file size itself."""
     if suffix == ".npy":
+        shape = npy_shape(path)
+        if len(shape) != 2 or shape[0] > MAX_CLOUD_POINTS:
+            raise InputError(f"the header declares an array of shape {shape} (a scene cloud is N x 3, N <= "
+                             f"{MAX_CLOUD_POINTS})", source=path)  # fmt: skip
         return
     size = os.path.getsize(path)
     try:
@@ -195,6 +206,8 @@ def _check_declared_size(path: str, suffix: str) -> None:
                 int(kv.get(b"WIDTH", [0])[0]) * int(kv.get(b"HEIGHT", [1])[0])  # fmt: skip
             sizes = [int(x) for x in kv.get(b"SIZE", [])]
             counts = [int(x) for x in kv.get(b"COUNT", [])] or [1] * len(sizes)
+            if any(c < 1 or c > 64 for c in counts) or any(z not in (1, 2, 4, 8) for z in sizes):
+                raise ValueError(f"SIZE must be 1, 2, 4 or 8 and COUNT 1 to 64 per field, got {sizes} / {counts}")
             row = sum(a * b for a, b in zip(sizes, counts)) or 1
             data = lines[-1].split()
             mode = data[1].lower() if len(data) == 2 and data[0].upper() == b"DATA" else b""
@@ -214,6 +227,21 @@ def _check_declared_size(path: str, suffix: str) -> None:
             sizes = np.frombuffer(f.read(8), dtype="<u4")
         if len(sizes) < 2 or int(sizes[0]) > size - off - 8 or int(sizes[1]) != n * row:
             raise InputError("the compressed data's sizes do not match its header", source=path)
+
+
+def npy_shape(path: str) -> tuple:
+    """The shape a ``.npy`` file's header declares, read without loading (or mapping) the data
+    (InputError naming the file when it is not a .npy file)."""
+    try:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, _, _ = np.lib.format.read_array_header_1_0(f)
+            else:
+                shape, _, _ = np.lib.format.read_array_header_2_0(f)
+    except (ValueError, OSError) as e:
+        raise InputError(f"not a readable .npy file: {str(e).splitlines()[0] if str(e) else e!r}", source=path) from None
+    return tuple(int(x) for x in shape)
 
 
 def default_radius(points: np.ndarray) -> float:

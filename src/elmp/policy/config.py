@@ -83,11 +83,11 @@ def _check_non_negative(cfg, prefix: str, numbers=(), integers=()) -> None:
 class ClearanceConfig:
     """``margin`` (m): the clearance each sphere should keep from the cloud; ``iterations``: gradient
     steps per policy step (0 turns the projection off); ``step``: their size (rad per m² of
-    ``E``'s gradient); ``max_correction`` (rad, 0: unbounded, the default): the largest change
-    of a joint in one iteration — bounded, a straight-line policy stalls against a wall that the
-    unbounded projection takes it around (`tests/evaluation/test_hybrid.py`; the detour verified
-    collision-free at 30× interpolation, not only the protocol's 3×), and the timed trajectory
-    (TOPP-RA) or deploy's rate limit keeps the joint speeds within the limits either way;
+    ``E``'s gradient); ``max_correction`` (rad, 0: unbounded): the largest change of a joint in
+    one iteration, so one policy step's correction is at most ``iterations × max_correction`` —
+    unbounded, the projection jumps the arm up to a radian between waypoints, through obstacles
+    that only a continuous check of the swept path sees (the default was chosen on selection
+    problems under that check: ``reports/verification/README.md``);
     ``taper`` (m, 0: off): while the TCP is within this distance of the target position the
     margin of every sphere shrinks linearly to 0 (a target may lie closer to an obstacle than
     ``margin``: near it the projection only resolves penetration); ``cloud_points``: the size of
@@ -100,7 +100,7 @@ class ClearanceConfig:
     step: float = 2.0
     taper: float = 0.25
     cloud_points: int = 16384
-    max_correction: float = 0.0
+    max_correction: float = 0.02
 
     def __post_init__(self):
         _check_non_negative(self, "clearance", ("margin", "step", "taper", "max_correction"),

@@ -295,7 +295,11 @@ def atomic_write(path, write, binary: bool = False) -> None:
     temporary file in the target's folder, which is flushed and fsynced, given the old file's
     mode, then moved over the target with ``os.replace``; on any failure the old file is untouched
     and the temporary file removed."""
+    import stat
+
     target = os.path.realpath(os.fspath(path))
+    if os.path.exists(target) and not stat.S_ISREG(os.stat(target).st_mode):
+        raise InputError(f"{path} is not a regular file (a device, FIFO or socket): write to a file", "out")
     folder = os.path.dirname(target) or "."
     os.makedirs(folder, exist_ok=True)
     try:

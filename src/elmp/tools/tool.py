@@ -81,6 +81,11 @@ def fit_primitive_spheres(prim: Primitive, k: float = 1.25, tol: float = SPHERE_
     return np.concatenate([centres, local[:, 3:]], axis=1)
 
 
+#: a held tool's primitives lie within this distance of the TCP (m), and there are at most so many
+MAX_TOOL_REACH_M = 2.0
+MAX_TOOL_PRIMITIVES = 64
+
+
 @dataclass(frozen=True)
 class Tool:
     """A tool: ``primitives`` in the TCP frame, plus where it came from (family, parameters)."""
@@ -151,7 +156,14 @@ class Tool:
         prims = require_key(d, "primitives", where)
         if not isinstance(prims, list) or not prims:
             raise InputError("expected a non-empty list of primitives", f"{where}.primitives")
+        if len(prims) > MAX_TOOL_PRIMITIVES:
+            raise InputError(f"at most {MAX_TOOL_PRIMITIVES} primitives, got {len(prims)}", f"{where}.primitives")
         parsed = tuple(primitive_from_dict(p, f"{where}.primitives[{i}]") for i, p in enumerate(prims))
+        for i, p in enumerate(parsed):
+            reach = float(np.linalg.norm(p.center)) + p.bounding_radius
+            if not reach <= MAX_TOOL_REACH_M:
+                raise InputError(f"reaches {reach:.3g} m from the TCP; a held tool lies within {MAX_TOOL_REACH_M:g} m "
+                                 "(primitives are in the TCP frame, metres)", f"{where}.primitives[{i}]")  # fmt: skip
         extras = {k: v for k, v in d.items() if k not in ("name", "primitives", "family", "params")}
         params = d.get("params") or {}
         require_mapping(params, f"{where}.params")

@@ -338,6 +338,11 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
                 clouds = clearance_clouds(problems, clearance.cloud_points, rng.integers(2**31, size=len(problems)))
             r = apg_rollout(ddp, builder, q0, st, scenes, target_matrices(problems, model.dtype, device), cfg.horizon,
                             cfg.weights, cfg.checkpoint_steps, amp, clearance, clouds)  # fmt: skip
+            if scaler is None and not torch.isfinite(r.loss):
+                from elmp.errors import InputError
+
+                raise InputError(f"the loss became {float(r.loss)} at iteration {step}: the problems or the learning "
+                                 "rate (--lr) is bad; the last good checkpoint is kept", "finetune")  # fmt: skip
             opt.zero_grad(set_to_none=True)
             if scaler is not None:  # fp16: scale the loss, unscale before clipping
                 scaler.scale(r.loss).backward()

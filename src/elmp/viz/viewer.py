@@ -280,6 +280,26 @@ def view(problems, trajectories=None, host: str = "127.0.0.1", port: int = 8080,
         viewer.stop()
 
 
+def reverified(trajectories, problems=None) -> list:
+    """The verdict a page may draw: each trajectory verified again against its problem (the
+    file's own ``success`` / ``status`` are never shown as they are); without a problem file no
+    verdict at all (the page shows the path, unjudged)."""
+    import dataclasses
+
+    from elmp.evaluation.verify import verify
+
+    by_id = {p.id: p for p in problems} if problems is not None else {}
+    out = []
+    for tr in trajectories:
+        p = by_id.get(tr.problem_id)
+        if p is not None:
+            out.append(verify(p, tr)[0])
+        else:
+            ex = {k: v for k, v in tr.extras.items() if k not in ("success", "status", "collision", "verified_by")}
+            out.append(dataclasses.replace(tr, extras=ex))
+    return out
+
+
 def main_view(
     traj_paths: list[str],
     problems_path: str | None = None,
@@ -309,6 +329,7 @@ def main_view(
             trajectories.append(tr)
     if not trajectories and ps is None:
         raise InputError("nothing to show: give trajectory files and/or --problems FILE", "TRAJ")
+    trajectories = reverified(trajectories, ps)
     if html:
         title = "elmp · " + (", ".join(Path(p).name for p in traj_paths[:3]) or Path(problems_path).name)
         if len(traj_paths) > 3:
@@ -322,4 +343,4 @@ def main_view(
     return 0
 
 
-__all__ = ["Viewer", "main_view", "start_viewer", "view"]
+__all__ = ["Viewer", "main_view", "reverified", "start_viewer", "view"]
