@@ -332,3 +332,76 @@ def test_found_a_pcd_whose_header_makes_the_reader_allocate_a_gigabyte(tmp_path,
     (tmp_path / "b.pcd").write_bytes(huge)
     with pytest.raises(InputError, match="more than the file"):
         load_cloud(tmp_path / "b.pcd")
+
+
+# --------------------------------------------------------------------------- timed trajectory files, numeric flags
+@pytest.fixture(scope="module")
+def timed_trajectory():
+    """A real timed trajectory (a straight joint path, timed by TOPP-RA) as its JSON dict."""
+    from elmp.robot.description import panda
+    from elmp.timing import with_timing
+    from elmp.types import Trajectory
+
+    robot = panda()
+    q = np.linspace(robot.neutral, robot.neutral + 0.3, 12)
+    return with_timing(Trajectory("p", q, extras={"success": True, "status": "ok"}), robot).to_dict()
+
+
+@FUZZ
+@given(data=st.data())
+def test_trajectory_files_on_their_way_to_a_controller(tmp_path, timed_trajectory, data):
+    """export --trust-file: the file's arrays, limits and times are checked; a written export has
+    exactly one row per configuration."""
+    from elmp.timing import export_text, reverified_for_export
+    from elmp.viz.scene_data import load_trajectories
+
+    path = tmp_path / "t.json"
+    path.write_text(as_text(mutate(timed_trajectory, data), data))
+
+    def run(p):
+        [t] = load_trajectories(p)
+        t, _ = reverified_for_export(t, None)
+        return t, export_text(t, "csv")
+
+    out = only_input_errors(run, path, size=path.stat().st_size)
+    if out is not None:
+        t, text = out
+        assert len(text.strip().splitlines()) == len(t.configurations) + 1
+
+
+flag_values = st.one_of(numbers.map(str), st.text(max_size=8), st.sampled_from(["1e-30", "nan", "-inf", "1e400", "0x10"]))
+
+
+@FUZZ
+@given(data=st.data())
+def test_numeric_flags(tmp_path, data, capsys):
+    """Random values for the numeric flags of depth-cloud and problems: exit 0 or 2, one line on
+    an error, never a traceback or an internal error."""
+    from elmp.cli import main
+
+    depth = tmp_path / "d.npy"
+    if not depth.exists():
+        np.save(depth, np.full((16, 16), 1.0))
+    verb = data.draw(st.sampled_from(["depth-cloud", "problems"]))
+    if verb == "depth-cloud":
+        argv = ["depth-cloud", str(depth), "--out", str(tmp_path / "c.npy")]
+        given_flags = {"--fx": "20", "--fy": "20", "--cx": "8", "--cy": "8"}
+        for flag in data.draw(st.lists(st.sampled_from(["--fx", "--fy", "--cx", "--cy", "--voxel", "--max-depth",
+                                                         "--depth-scale"]), max_size=3)):  # fmt: skip
+            given_flags[flag] = data.draw(flag_values)
+    else:
+        argv = ["problems", "--env", "tabletop", "--out", str(tmp_path / "p.json")]
+        given_flags = {"--n": "1"}
+        for flag in data.draw(st.lists(st.sampled_from(["--n", "--seed"]), max_size=2)):
+            given_flags[flag] = data.draw(flag_values)
+        if given_flags["--n"].strip().lstrip("+").isdigit() and int(given_flags["--n"]) > 2:
+            given_flags["--n"] = "2"  # (valid but slow: sampling is not what is fuzzed)
+    for k, v in given_flags.items():
+        argv += [f"{k}={v}"]
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse's own refusal of a malformed value: exit 2 with usage
+        code = e.code
+    err = capsys.readouterr().err
+    assert code in (0, 2), (argv, code, err)
+    assert "Traceback" not in err and "internal error" not in err, (argv, err)

@@ -2,6 +2,7 @@
 
     python reports/verification/audit.py PROBLEMS.json --planner policy [--n 20] [--start 0]
         [--checkpoint CKPT] [--json OUT.json]
+    python reports/verification/audit.py PROBLEMS.json --trajectories TRAJS.json   # audit saved results
 
 Each planned path goes through what `elmp plan` does (verification with step bounding, timing);
 every path whose `success` is true is then re-checked by :mod:`elmp.evaluation.audit` (pybullet's
@@ -29,6 +30,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json")
     ap.add_argument("--all", action="store_true", help="audit failed paths too")
+    ap.add_argument("--trajectories", help="audit the results in this file (evaluate --trajectories) instead of "
+                    "planning")
     args = ap.parse_args(argv)
 
     import elmp
@@ -38,7 +41,15 @@ def main(argv=None) -> int:
     problems = elmp.load_problems(args.problems)
     problems = list(problems)[args.start: None if args.n is None else args.start + args.n]
     t0 = time.perf_counter()
-    trajs = elmp.plan_many(problems, planner=args.planner, checkpoint=args.checkpoint, seed=args.seed)
+    if args.trajectories:
+        from elmp.viz.scene_data import load_trajectories
+
+        by_id = {t.problem_id: t for t in load_trajectories(args.trajectories)}
+        problems = [p for p in problems if p.id in by_id]
+        trajs = [by_id[p.id] for p in problems]
+        args.planner = trajs[0].planner if trajs else args.planner
+    else:
+        trajs = elmp.plan_many(problems, planner=args.planner, checkpoint=args.checkpoint, seed=args.seed)
     wall = time.perf_counter() - t0
     rows = []
     with BulletWorld() as world:
@@ -54,7 +65,8 @@ def main(argv=None) -> int:
     ok = [r for r in rows if r["success"]]
     false = [r for r in ok if r.get("audit_collides")]
     print(f"{args.planner} on {len(rows)} problems of {args.problems}: {len(ok)} verified successes, "
-          f"{len(false)} found colliding by the audit; plan + verify + time {wall:.1f} s")
+          f"{len(false)} found colliding by the audit (pybullet, <= 0.005 rad per joint); "
+          f"{'read' if args.trajectories else 'plan + verify + time'} {wall:.1f} s, audit {time.perf_counter() - t0 - wall:.0f} s")
     for r in false:
         print(f"  FALSE SUCCESS {r['id']}: env {r['audit_env_m'] * 1000:.2f} mm, self {r['audit_self_m'] * 1000:.2f} mm")
     if args.all:

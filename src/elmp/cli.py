@@ -14,6 +14,18 @@ import time
 from elmp.errors import InputError
 
 EXIT_INPUT = 2
+MAX_PROBLEMS = 1_000_000  # --n: more problems than any benchmark set, and still bounded memory
+
+
+def _seed(text: str) -> int:
+    """argparse type of every --seed: an integer in [0, 2^63)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 0 <= v < 2**63:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2^63), got {text}")
+    return v
 MAX_DEPTH_PIXELS = 4096 * 4096  # a depth image larger than any camera's is refused before it is decoded
 #: the output *files* of each verb (folders, such as report --out, are not listed): checked before
 #: any work starts, so a bad path is found at once, not after minutes of planning
@@ -97,6 +109,8 @@ def cmd_problems(args) -> int:
 
     if args.n <= 0:
         raise InputError(f"must be positive, got {args.n}", "--n")
+    if args.n > MAX_PROBLEMS:
+        raise InputError(f"at most {MAX_PROBLEMS:,} problems per file, got {args.n:,}", "--n")
     t0 = time.perf_counter()
     with _progress(args.n, f"sampling {args.env}") as bar:
         task = []  # the bar appears with the first problem, after the arguments were checked
@@ -124,7 +138,7 @@ def cmd_import_problems(args) -> int:
     ps = import_problem_files(args.paths, args.format)
     for p in ps.problems:
         for w in p.extras.get("import_warnings", []):
-            print(f"warning: {p.id}: {w}", file=sys.stderr)
+            print(printable(f"warning: {p.id}: {w}"), file=sys.stderr)
     summary = None
     if not args.no_check:
         from elmp.problems.importers import check_imported, summarize_checks
@@ -153,6 +167,8 @@ def cmd_generate_data(args) -> int:
     elif args.env:
         if args.n is None:
             raise InputError("--n is required with --env", "--n")
+        if not 1 <= args.n <= MAX_PROBLEMS:
+            raise InputError(f"must be 1 to {MAX_PROBLEMS:,}, got {args.n:,}", "--n")
         source = SampleSpec(args.env, args.n, args.seed, args.tool, args.hard)
     else:
         raise InputError("give --problems FILE or --env ENV --n N", "--problems")
@@ -552,7 +568,7 @@ def cmd_plan(args) -> int:
         if not t.extras.get("success"):
             where = t.extras.get("collision")
             at = f" at waypoint {where['waypoint']} ({' / '.join(where['pair'])})" if where else ""
-            print(f"  {t.problem_id}: {t.extras.get('status')}{at}")
+            print(printable(f"  {t.problem_id}: {t.extras.get('status')}{at}"))
     return _exit_status(trajs)
 
 
@@ -639,7 +655,7 @@ def cmd_evaluate(args) -> int:
 
         write_trajectories(args.trajectories, [with_timing(t) for t in ev.trajectories])  # (verified by evaluate)
     os.remove(journal)  # every output is written: nothing left to resume
-    print(summary_table(doc))
+    print(printable(summary_table(doc)))
     if doc["n_training_seed_problems"]:
         print(f"note: {doc['n_training_seed_problems']} of {doc['n']} problems are sampled from seeds outside the "
               "held-out range 9000-9999 (see elmp benchmark-sets)")  # fmt: skip
@@ -724,8 +740,8 @@ def cmd_deploy(args) -> int:
     for flag, v in (("--max-steps", args.max_steps), ("--threads", args.threads)):
         if v < 1:
             raise InputError(f"must be >= 1, got {v}", flag)
-    if args.n is not None and args.n < 1:
-        raise InputError(f"must be >= 1, got {args.n}", "--n")
+    if args.n is not None and not 1 <= args.n <= MAX_PROBLEMS:
+        raise InputError(f"must be 1 to {MAX_PROBLEMS:,}, got {args.n}", "--n")
     for flag, v in (("--speed", args.speed), ("--noise", args.noise)):
         if not v >= 0:
             raise InputError(f"must be >= 0, got {v}", flag)
@@ -858,7 +874,7 @@ def _add_planner_options(s) -> None:
     g.add_argument("--threads", type=int, help="policies: torch threads while planning")
     _add_clearance_options(g, "policy, hybrid: ")
     _add_homing_options(g, "policy, hybrid: ")
-    s.add_argument("--seed", type=int, default=0, help="run seed; problem i is planned with a seed from (seed, i)")
+    s.add_argument("--seed", type=_seed, default=0, help="run seed; problem i is planned with a seed from (seed, i)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -878,7 +894,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--env", required=True)
     s.add_argument("--n", type=int, required=True, help="number of problems")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--tool", default="random", help="random (default), none, or a tool name such as wrench-3")
     s.add_argument("--hard", action="store_true", help="targets with the tool/EE -3..10 cm from obstacles")
     s.add_argument("--out", required=True)
@@ -892,7 +908,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("paths", nargs="+")
     s.add_argument("--format", required=True, choices=["robometrics", "moveit"])
     s.add_argument("--out", required=True)
-    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.add_argument(
         "--no-check",
         action="store_true",
@@ -918,7 +934,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     s.add_argument("--shard-size", type=int, default=64)
     s.add_argument("--backend", default="local", choices=["local", "ray"])
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument(
         "--merge",
@@ -944,7 +960,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "one state from their first half (default 0.25)")  # fmt: skip
     s.add_argument("--batch-size", type=int, default=20, help="rollouts per batch")
     s.add_argument("--threads", type=int, help="torch threads")
-    s.add_argument("--seed", type=int, default=0, help="which problems, and which states of successes")
+    s.add_argument("--seed", type=_seed, default=0, help="which problems, and which states of successes")
     s.add_argument("--out", required=True, help="the problem file to write")
     s.set_defaults(func=cmd_dagger_problems)
 
@@ -956,7 +972,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("paths", nargs="+", help="expert files, in order")
     s.add_argument("--out", required=True)
-    s.add_argument("--seed", type=int, default=0, help="unused (a merge is deterministic); accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused (a merge is deterministic); accepted for uniformity")
     s.set_defaults(func=cmd_merge_data)
 
     s = sub.add_parser(
@@ -1006,7 +1022,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--format", required=True, choices=["moveit", "csv"])
     s.add_argument("--out", required=True)
     s.add_argument("--index", type=int, help="which trajectory of a file with several (0-based)")
-    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_export)
 
     s = sub.add_parser(
@@ -1029,7 +1045,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--voxel", type=float, default=0.0, help="keep one point per voxel of this edge (m); 0: all")
     s.add_argument("--float32", action="store_true", help="store float32 (half the file)")
     s.add_argument("--out", required=True, help="the .npy cloud to write")
-    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_depth_cloud)
 
     s = sub.add_parser(
@@ -1044,7 +1060,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int, default=8080)
     s.add_argument("--spheres", action="store_true", help="draw the collision spheres")
-    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_view)
 
     s = sub.add_parser(
@@ -1066,7 +1082,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", help="also write the metrics file")
     s.add_argument("--max-steps", type=int, default=150, help="rollout step cap (default 150)")
     s.add_argument("--threads", type=int, help="torch threads")
-    s.add_argument("--seed", type=int, default=9900, help="first seed of the held-out demo problems (default 9900)")
+    s.add_argument("--seed", type=_seed, default=9900, help="first seed of the held-out demo problems (default 9900)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_demo)
 
@@ -1079,7 +1095,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", required=True, help="a trained checkpoint (stage bc or apg)")
     s.add_argument("--out", help="where to write (default: the package's default model)")
     s.add_argument("--note", help="a line recorded in the checkpoint's provenance")
-    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_ship)
 
     s = sub.add_parser(
@@ -1108,7 +1124,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--n-eval", type=int, default=48, help="held-out problems (default 48)")
     s.add_argument("--eval-steps", type=int, default=150)
     s.add_argument("--threads", type=int, help="torch threads")
-    s.add_argument("--seed", type=int, default=0, help="unused: every stage has its own fixed seeds")
+    s.add_argument("--seed", type=_seed, default=0, help="unused: every stage has its own fixed seeds")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=cmd_transfer)
 
@@ -1131,7 +1147,7 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluate",
         help="the MpiNets-protocol metrics",
         description="Plan every problem of a problem file and judge each trajectory by the mesh-based checker (robot + "
-        "tool, every waypoint after 3x interpolation): success (< 1 cm, < 15 deg, no collision), collision, "
+        "tool, the whole executed path checked continuously): success (< 1 cm, < 15 deg, no collision), collision, "
         "smoothness (SPARC), accuracy, path lengths, solution and cold-start time, overall and per environment. "
         "Prints a short table and writes the metrics file (the keys of docs/formats.md + extras such as "
         "throughput). Progress is journalled beside the metrics file: rerun the same command after an "
@@ -1161,7 +1177,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--labels", nargs="+", help="row names, one per metrics file (default: the planner names); "
                    "in Table III, files with one label are one method (its standard and hard sets)")  # fmt: skip
     s.add_argument("--no-plots", action="store_true", help="tables only")
-    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_report)
 
     s = sub.add_parser(
@@ -1179,7 +1195,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "tool_collision; also self_collision, smooth)")  # fmt: skip
     s.add_argument("--labels", nargs=2, metavar=("A", "B"), help="names for the two planners")
     s.add_argument("--json", help="also write the comparisons to this file")
-    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_compare)
 
     s = sub.add_parser(
@@ -1192,7 +1208,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--n-per-env", type=int, default=600, help="problems per environment of each set (default 600)")
-    s.add_argument("--seed", type=int, default=9000, help="base seed B, 9000-9697 (default 9000)")
+    s.add_argument("--seed", type=_seed, default=9000, help="base seed B, 9000-9697 (default 9000)")
     s.add_argument("--sets", nargs="+", choices=["heldout", "hard", "cabinet", "bin"], help="only these sets")
     s.add_argument("--workers", type=int, default=1, help="sampling processes (the sets do not depend on it)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -1222,7 +1238,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "they are (the safety filter then holds those faster than the velocity limits allow at 30 Hz) "
                    "instead of scaling them down to the limits")  # fmt: skip
     s.add_argument("--json", help="write the summary and every run here")
-    s.add_argument("--seed", type=int, default=0, help="run seed (sensor noise, resampling, obstacle paths)")
+    s.add_argument("--seed", type=_seed, default=0, help="run seed (sensor noise, resampling, obstacle paths)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_deploy)
 
@@ -1232,7 +1248,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Print the robot's frames, its fitted collision spheres and their coverage.",
     )
     s.add_argument("--robot", default="panda")
-    s.add_argument("--seed", type=int, default=0, help="unused; accepted for uniformity")
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_robot)
     return p
 

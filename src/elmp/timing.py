@@ -212,7 +212,10 @@ def export_text(trajectory, fmt: str, frame_id: str = "panda_link0") -> str:
     if fmt not in EXPORT_FORMATS:
         raise InputError(f"unknown format {fmt!r}; known: {', '.join(EXPORT_FORMATS)}", "format")
     timed = timed_path_of(trajectory)
-    names = list(trajectory.extras.get("joint_names") or [f"joint{i + 1}" for i in range(timed.velocities.shape[1])])
+    dof = timed.velocities.shape[1]
+    names = trajectory.extras.get("joint_names") or [f"joint{i + 1}" for i in range(dof)]
+    if not isinstance(names, list) or len(names) != dof or not all(isinstance(n, str) and n for n in names):
+        raise InputError(f"expected {dof} joint names (strings), got {str(names)[:80]}", "joint_names")
     q = np.asarray(trajectory.configurations, dtype=np.float64)
     if fmt == "csv":
         head = ["time_from_start"] + names + [f"{n}_velocity" for n in names] + [f"{n}_acceleration" for n in names]

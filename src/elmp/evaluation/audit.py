@@ -21,8 +21,8 @@ AUDIT_STEP_RAD = 0.005
 
 @dataclass(frozen=True)
 class Audit:
-    """``env`` / ``self``: the most negative signed distance found (m; +inf: nothing within the
-    margin), at path parameter ``env_s`` / ``self_s``; ``n`` samples."""
+    """``env`` / ``self``: the most negative signed distance found (m; +inf: no contact), at path
+    parameter ``env_s`` / ``self_s``; ``n`` samples."""
 
     env: float
     self: float
@@ -62,7 +62,7 @@ def audit_path(world, problem, configurations, max_step: float = AUDIT_STEP_RAD)
     """Audit one path of ``problem`` in a :class:`BulletWorld` (its scene and tool are set here)."""
     world.set_problem(problem.scene, problem.tool)
     s, qs = executed_samples(configurations, max_step)
-    env, slf = world.distances(qs)
+    env, slf = world.distances(qs, margin=0.0)  # contacts only: a collision is a negative distance
     ie, is_ = int(np.argmin(env)), int(np.argmin(slf))
     return Audit(float(env[ie]), float(slf[is_]), float(s[ie]) if env[ie] < 0 else None,
                  float(s[is_]) if slf[is_] < 0 else None, len(qs))  # fmt: skip

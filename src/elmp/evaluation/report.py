@@ -371,7 +371,7 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
         *([""] if warns else []),
         "Inputs: " + ", ".join(f"`{os.path.basename(p)}` ({n})" for p, n in zip(paths, names)) + ".",
         "Success = final position error < 1 cm, orientation error < 15° and no collision (env or self, tool "
-        "included), mesh-checked at every waypoint after 3× interpolation. Rates in %; collision, smoothness and "
+        "included), mesh-checked over the whole executed path, continuously. Rates in %; collision, smoothness and "
         "accuracy rates over runs that produced a trajectory; path lengths over successful runs.",
         "",
         "## Table I — metrics (all problems)",

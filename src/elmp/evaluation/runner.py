@@ -2,7 +2,7 @@
 
 :func:`evaluate` plans all problems with a :class:`~elmp.evaluation.planners.Planner`, then
 scores each trajectory with :func:`elmp.evaluation.metrics.evaluate_configurations` (mesh-based
-collision check of robot + tool after 3× interpolation, goal errors, SPARC, path lengths) —
+continuous collision check of robot + tool over the executed path, goal errors, SPARC, path lengths) —
 the planner's own verdict (``extras["success"]``) plays no part in the score, except that a
 run flagged ``has_trajectory = False`` (a global planner that found nothing) is scored as a run
 without a trajectory. It measures throughput: planning, checking and end-to-end problems/s (the

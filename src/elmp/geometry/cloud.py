@@ -83,6 +83,10 @@ def voxel_downsample(points, voxel: float, rng: np.random.Generator | None = Non
         raise InputError(f"must be at least {MIN_VOXEL_M:g} m (or 0: keep every point), got {voxel!r}", "voxel")
     if rng is not None:
         p = p[rng.permutation(len(p))]
+    extent = float((p.max(0) - p.min(0)).max())
+    if extent / voxel > 2.0**20:  # keys of three axes must fit one int64
+        raise InputError(f"{voxel:g} m is too fine for a cloud {extent:.3g} m across (at most 2^20 voxels per axis)",
+                         "voxel")  # fmt: skip
     keys = np.floor(p / voxel).astype(np.int64)
     keys -= keys.min(0)
     span = keys.max(0) + 1
@@ -115,8 +119,9 @@ def depth_to_cloud(depth, fx: float, fy: float, cx: float, cy: float, T_world_ca
     pix = np.flatnonzero(np.isfinite(flat) & (flat > 0) & (flat <= max_depth))
     z = flat[pix]
     v, u = np.divmod(pix, d.shape[1])
-    cam = np.stack([(u - float(cx)) / float(fx) * z, (v - float(cy)) / float(fy) * z, z], axis=1)
-    return cam @ T[:3, :3].T + T[:3, 3]
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd intrinsics: non-finite points, refused by the caller
+        cam = np.stack([(u - float(cx)) / float(fx) * z, (v - float(cy)) / float(fy) * z, z], axis=1)
+        return cam @ T[:3, :3].T + T[:3, 3]
 
 
 def load_cloud(path) -> np.ndarray:

@@ -63,8 +63,8 @@ def validation_problems(cfg) -> list:
 
 def validate(net, builder, problems, max_steps: int, seed: int = 0, checker: str = "mesh", clearance=None) -> dict:
     """Closed-loop rollouts on ``problems``: success = reached (1 cm, 15°) and collision-free.
-    ``checker``: ``"mesh"`` (default: the evaluation protocol's mesh checker after 3x
-    interpolation, environment and self) or ``"spheres"`` (the training sphere model: faster,
+    ``checker``: ``"mesh"`` (default: the continuous mesh check of the
+    verification, environment and self) or ``"spheres"`` (the training sphere model: faster,
     but over-conservative at the wrist, so it understates success); ``clearance``: the rollouts'
     clearance projection (:mod:`elmp.policy.clearance`; None: the network alone)."""
     from elmp.policy.rollout import rollout, sphere_collisions
