@@ -185,7 +185,7 @@ def cmd_generate_data(args) -> int:
         n_ok, n_rej = merge_partial(args.out, cfg)
         print(f"{args.out}: merged what was on disk: {n_ok} trajectories, {n_rej} rejected tasks; rerun to resume")
         return 0
-    s = generate(source, args.out, cfg, progress=not args.quiet)
+    s = generate(source, args.out, cfg, progress=not args.quiet, force_new=args.force_new)
     rej = ", ".join(f"{k} {v}" for k, v in s.rejected.most_common()) or "none"
     print(
         f"{args.out}: planned {s.done} new tasks ({s.skipped} already done): {s.succeeded} trajectories, "
@@ -935,6 +935,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--shard-size", type=int, default=64)
     s.add_argument("--backend", default="local", choices=["local", "ray"])
     s.add_argument("--seed", type=_seed, default=0)
+    s.add_argument("--force-new", action="store_true", help="start OUT over (by default a rerun resumes it, and a run "
+                   "with other problems, planner or seed is refused)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument(
         "--merge",

@@ -171,3 +171,27 @@ def test_consolidate_removes_a_killed_writers_temporary_shard(tmp_path):
     consolidate(str(out), {})
     assert not parts.exists() and out.exists()
     assert read_rows(str(out))[0] == []
+
+
+def test_a_resume_with_other_arguments_is_refused_and_force_new_starts_over(tmp_path):
+    """A file made with other problems or seed is never relabelled by a resume (it named the new
+    run's env and seed over the old run's problems)."""
+    import h5py
+
+    from elmp.data.generate import GenerateConfig, SampleSpec, generate
+    from elmp.errors import InputError
+
+    out = str(tmp_path / "ex.h5")
+    cfg = GenerateConfig(workers=1, seed=123)
+    generate(SampleSpec("tabletop", 2, seed=123), out, cfg, progress=False)
+    with pytest.raises(InputError) as e:
+        generate(SampleSpec("cubby", 2, seed=999), out, GenerateConfig(workers=1, seed=999), progress=False)
+    assert e.value.field == "out" and "'tabletop' on disk, 'cubby' now" in str(e.value) and "--force-new" in str(e.value)
+    assert generate(SampleSpec("tabletop", 2, seed=123), out, GenerateConfig(workers=2, seed=123),
+                    progress=False).skipped == 2  # the same run, other workers: resumes  # fmt: skip
+    s = generate(SampleSpec("cubby", 2, seed=999), out, GenerateConfig(workers=1, seed=999), progress=False,
+                 force_new=True)  # fmt: skip
+    assert s.skipped == 0
+    with h5py.File(out, "r") as f:
+        ids = [x.decode() if isinstance(x, bytes) else x for x in f["problem_id"][:]]
+    assert all(i.startswith("cubby-999") for i in ids)

@@ -348,6 +348,13 @@ def merge_partial(out: str, cfg: GenerateConfig) -> tuple[int, int]:
     }
     if not os.path.exists(out) and not glob.glob(os.path.join(_parts_dir(out), "*.h5")):
         raise InputError("nothing to merge: no output file and no shards", "--out")
+    import h5py
+
+    for path in sorted(glob.glob(os.path.join(_parts_dir(out), "*.h5")))[:1] + ([out] if os.path.exists(out) else []):
+        with h5py.File(path, "r") as f:  # keep the run's identity, so that it resumes only by the same command
+            if "identity" in f.attrs:
+                attrs["identity"] = f.attrs["identity"]
+                break
     with writer_lock(out):
         return consolidate(out, attrs)
 
@@ -409,11 +416,68 @@ def _tasks_for(source) -> list[tuple]:
     return [(i, "problem", p.to_dict()) for i, p in enumerate(problems)]
 
 
+def _identity(source, cfg: GenerateConfig, tasks) -> dict:
+    """What decides an expert file's content: the problems (a SampleSpec's arguments, or a digest
+    of a problem set's tasks), the planner and its budget, the planning seed — not the workers,
+    shard size or backend, which only decide how fast it is written."""
+    import hashlib
+
+    ident = {"planner": dataclasses.asdict(cfg.planner), "seed": int(cfg.seed)}
+    if isinstance(source, SampleSpec):
+        ident["source"] = dataclasses.asdict(source)
+    else:
+        text = json.dumps([t[2] for t in tasks], sort_keys=True, default=str).encode()
+        ident["source"] = {"problem_set_sha1": hashlib.sha1(text).hexdigest(), "n": len(tasks)}
+    return json.loads(json.dumps(ident, default=str))
+
+
+def _differences(old: dict, new: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _differences(a, b, f"{prefix}{k}.")
+        elif a != b:
+            out.append(f"{prefix}{k}: {a!r} on disk, {b!r} now")
+    return out
+
+
+def _check_same_run(out: str, ident: dict) -> None:
+    """Refuse to resume OUT (or its shards) written by a run with other arguments: its rows
+    would be labelled with this run's attributes (InputError naming the differences)."""
+    import h5py
+
+    paths = ([out] if os.path.exists(out) else []) + sorted(glob.glob(os.path.join(_parts_dir(out), "*.h5")))
+    for path in paths[:1] + paths[-1:]:
+        with h5py.File(path, "r") as f:
+            attrs = dict(f.attrs)
+        old = attrs.get("identity")
+        if old is not None:
+            diff = _differences(json.loads(old), ident)
+        else:  # files written before identities: compare what they recorded
+            src = attrs.get("source")
+            diff = []
+            try:
+                recorded = json.loads(src) if src not in (None, "problem-set", "partial") else None
+            except (TypeError, ValueError):
+                recorded = None
+            if isinstance(recorded, dict) and "env" in ident["source"]:
+                diff = _differences({"source": recorded}, {"source": ident["source"]})
+            elif src in ("problem-set", None) and (src == "problem-set") != ("problem_set_sha1" in ident["source"]):
+                diff = ["source: a problem set and sampled problems"]
+        if diff:
+            raise InputError(f"{out} was made with other arguments ({'; '.join(diff[:4])}): rerun with the same "
+                             "arguments to resume it, or pass --force-new to start it over", "out")  # fmt: skip
+
+
 def generate(
-    source, out: str, cfg: GenerateConfig = GenerateConfig(), progress: bool = True, max_tasks: int | None = None
+    source, out: str, cfg: GenerateConfig = GenerateConfig(), progress: bool = True, max_tasks: int | None = None,
+    force_new: bool = False,
 ) -> Summary:
     """Plan every task of ``source`` (a ProblemSet, a list of Problems or a SampleSpec) not yet in
-    ``out``; resumable. ``max_tasks`` stops after that many new tasks (tests, partial runs)."""
+    ``out``; resumable — only by a run with the same problems, planner and seed (another is
+    refused, naming the difference; ``force_new`` removes OUT and its shards first). ``max_tasks``
+    stops after that many new tasks (tests, partial runs)."""
     if cfg.planner.planner not in PLANNERS:
         raise InputError(f"unknown planner {cfg.planner.planner!r}; known: {list(PLANNERS)}", "planner")
     if cfg.workers < 1:
@@ -422,11 +486,21 @@ def generate(
         raise InputError(f"unknown backend {cfg.backend!r}; use local or ray", "backend")
     tasks = _tasks_for(source)  # validates the source before anything is written
     out = os.path.abspath(out)
+    ident = _identity(source, cfg, tasks)
     with writer_lock(out):
-        return _generate(tasks, source, out, cfg, progress, max_tasks)
+        if force_new:
+            import shutil
+
+            if os.path.exists(out):
+                os.unlink(out)
+            shutil.rmtree(_parts_dir(out), ignore_errors=True)
+        else:
+            _check_same_run(out, ident)
+        return _generate(tasks, source, out, cfg, progress, max_tasks, ident)
 
 
-def _generate(tasks, source, out: str, cfg: GenerateConfig, progress: bool, max_tasks: int | None) -> Summary:
+def _generate(tasks, source, out: str, cfg: GenerateConfig, progress: bool, max_tasks: int | None,
+              ident: dict) -> Summary:
     os.makedirs(_parts_dir(out), exist_ok=True)
     done = done_indices(out)
     todo = [t for t in tasks if t[0] not in done]
@@ -437,6 +511,7 @@ def _generate(tasks, source, out: str, cfg: GenerateConfig, progress: bool, max_
         "code_version": code_version(),
         "config": json.dumps(dataclasses.asdict(cfg), default=str),
         "source": json.dumps(dataclasses.asdict(source)) if isinstance(source, SampleSpec) else "problem-set",
+        "identity": json.dumps(ident, sort_keys=True),
     }
     summary = Summary(skipped=sum(1 for t in tasks if t[0] in done))
     t0 = time.perf_counter()
