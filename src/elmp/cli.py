@@ -79,6 +79,8 @@ APG_FLAGS = {
     "hard_fraction": "share of hard problems sampled", "amp": "mixed precision: auto is bf16 on CUDA, off on CPU",
     "clearance": "roll out and validate with the planners' clearance projection after each step (elmp.policy."
                  "clearance, default settings; its correction is not differentiated)",
+    "teacher": "teacher-student: the clearance projection labels every state the network alone visits (see "
+               "--w-teacher); validation judges the network alone",
     "val_every": "iterations between validations", "val_n": "validation problems (0: none)",
     "val_steps": "rollout steps of a validation problem", "val_problems": "a problem file for validation",
     "checkpoint_every": "iterations between checkpoints", "log_dir": "CSV / TensorBoard logs (default: <stem>.logs)",
@@ -91,6 +93,8 @@ APG_WEIGHT_FLAGS = {
     "w_smooth": "weight of the smoothness term", "lambda_vel": "velocity share of the smoothness term",
     "lambda_acc": "acceleration share of the smoothness term",
     "w_cartesian": "> 0: APG-Cartesian (TCP path length term)",
+    "w_teacher": "> 0 (with --teacher): weight of the teacher term, the squared correction the clearance projection "
+                 "makes to the network's step at the state the network reached",
     "self_margins": "per-pair self-collision margins (pairs that are structurally near keep their own)",
     "target_form": "target term: squared errors (paper) or distances (a gradient that keeps its size near the "
                    "target)",

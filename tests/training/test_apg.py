@@ -371,3 +371,39 @@ def test_rollout_with_the_clearance_projection():
 
     assert not torch.equal(proj.q, plain.q)
     assert worst(proj.q) > worst(plain.q)
+
+
+def test_teacher_labels_are_the_projected_step_on_the_networks_own_states():
+    """Teacher-student: the rollout follows the network (the same states as without a teacher),
+    the teacher term is exactly Σ_t ‖q_t − project(q_t)‖² / H with the planners' projection at
+    each of those states, and its gradient reaches the network."""
+    from dataclasses import replace
+
+    from elmp.geometry.sdf import pack_scenes
+    from elmp.policy.clearance import ClearanceConfig, clearance_for
+    from elmp.policy.observation import stack_statics
+    from elmp.policy.rollout import target_matrices
+    from elmp.training.apg import teacher_step
+
+    net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    net.action_scale.fill_(0.1)
+    model = builder.model
+    p = fixed_problem(model)
+    st = stack_statics([builder.statics(p, np.random.default_rng(0))])
+    T = target_matrices([p], torch.float64)
+    w = APGLossWeights()
+    args = (torch.as_tensor(Q0[None]), st, pack_scenes([p.scene], dtype=torch.float64), T, 4)
+    cfg = ClearanceConfig(margin=0.15, iterations=3, step=2.0, taper=0.0, cloud_points=0)
+    plain = apg_rollout(net, builder, *args, w)
+    taught = apg_rollout(net, builder, *args, replace(w, w_teacher=2.0), clearance=cfg, follow_projection=False)
+    torch.testing.assert_close(taught.q, plain.q, rtol=0, atol=0)  # the network's own states
+    guard = clearance_for(model, cfg, st, T[:, :3, 3])
+    expected = sum(float((q - guard.project(q)).square().sum()) for q in taught.q[0, 1:, None]) / 4
+    assert expected > 0
+    assert taught.terms["teacher"].item() == pytest.approx(expected, rel=1e-12)
+    for q in taught.q[0, 1:, None]:
+        torch.testing.assert_close(teacher_step(guard, q), guard.project(q), rtol=0, atol=0)
+    assert taught.loss.item() == pytest.approx(plain.loss.item() + 2.0 * expected, rel=1e-9)
+    net.zero_grad()
+    taught.loss.backward()
+    assert any(q.grad is not None and q.grad.abs().sum() > 0 for q in net.parameters())

@@ -35,7 +35,7 @@ from elmp.errors import InputError
 from elmp.training.config import APG_SEED_BASE, TARGET_FORMS, APGConfig, APGLossWeights  # noqa: F401  (their home)
 
 APG_CSV_FIELDS = (
-    "step", "loss", "target", "env", "self", "smooth", "cartesian", "position_error", "rotation_error_deg",
+    "step", "loss", "target", "env", "self", "smooth", "cartesian", "teacher", "position_error", "rotation_error_deg",
     "collision_fraction", "grad_norm", "lr", "s_per_iteration", "peak_rss_mb",
     "val_success", "val_reached", "val_collision", "val_position_error",
 )  # fmt: skip
@@ -104,6 +104,14 @@ def wants_checkpointing(net) -> bool:
     return bool(getattr(getattr(net, "module", net), "checkpoint_steps", True))
 
 
+def teacher_step(guard, q_student: torch.Tensor) -> torch.Tensor:
+    """The teacher's configuration after a step: the clearance projection of the configuration
+    the network's step reached (exactly what ``--planner policy`` executes there, before homing),
+    without gradient."""
+    with torch.no_grad():
+        return guard.project(q_student.detach())
+
+
 def apg_rollout(
     net,
     builder,
@@ -117,6 +125,7 @@ def apg_rollout(
     amp=None,
     clearance=None,
     clearance_clouds: dict | None = None,
+    follow_projection: bool = True,
 ) -> RolloutLosses:
     """Differentiable H-step rollout and the APG objective.
 
@@ -127,7 +136,9 @@ def apg_rollout(
     gradient (straight-through: the projection's own Jacobian would need second derivatives of
     the kinematics), so the network learns from the states it meets when deployed with it;
     ``clearance_clouds`` its clouds (:func:`~elmp.policy.clearance.clearance_clouds`) when its
-    ``cloud_points`` > 0."""
+    ``cloud_points`` > 0. ``follow_projection`` False: the projection only labels (the teacher of
+    ``w.w_teacher``: ``Σ_t ‖q_t − teacher_step(q_t)‖² / H`` on the states the network alone
+    reaches, DAgger's on-policy labels), the rollout follows the network."""
     from contextlib import nullcontext
 
     from elmp.policy.networks import Policy
@@ -161,6 +172,7 @@ def apg_rollout(
     qs, deltas = [q0], []
     env_h, self_h = q0.new_zeros(q0.shape[0]), q0.new_zeros(q0.shape[0])
     collided = torch.zeros(q0.shape[0], dtype=torch.bool, device=q0.device)
+    teach = q0.new_zeros(q0.shape[0])
     tcp_path = []
     frames = frames0 = model.frames(q0)  # FK once per configuration: the step's input and the losses'
     for _t in range(horizon):
@@ -171,7 +183,9 @@ def apg_rollout(
         q = torch.minimum(torch.maximum(q + delta, lo), hi)
         deltas.append(q - qs[-1])  # the network's increment as applied (after the clamp, before any projection:
         # smoothing the projected one would pull the network's step against the correction)
-        if guard is not None:
+        if guard is not None and w.w_teacher > 0:
+            teach = teach + (q - teacher_step(guard, q)).square().sum(-1)
+        if guard is not None and follow_projection:
             q = q + (guard.project(q) - q).detach()
         qs.append(q)
         frames = model.frames(q)
@@ -190,6 +204,9 @@ def apg_rollout(
         smooth = smooth + w.lambda_acc * (D[:, 1:] - D[:, :-1]).square().sum(-1).sum(1) / horizon
     terms = {"target": tgt.mean(), "env": env_h.mean(), "self": self_h.mean(), "smooth": smooth.mean()}
     loss = w.w_target * terms["target"] + w.w_col * (terms["env"] + terms["self"]) + w.w_smooth * terms["smooth"]
+    if guard is not None and w.w_teacher > 0:
+        terms["teacher"] = (teach / horizon).mean()
+        loss = loss + w.w_teacher * terms["teacher"]
     if w.w_cartesian > 0:
         p0 = model.tcp(frames0)[:, :3, 3]
         P = torch.stack([p0, *tcp_path], 1)
@@ -296,10 +313,11 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     stream = ProblemStream(cfg)
     amp, scaler = amp_context(cfg.amp, device)
     clearance = None
-    if cfg.clearance:
+    if cfg.clearance or cfg.teacher:
         from elmp.policy.config import ClearanceConfig
 
         clearance = ClearanceConfig()
+    follow = bool(cfg.clearance)
     vcfg = cfg
     if cfg.val_envs is None:
         from dataclasses import replace
@@ -337,7 +355,7 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
 
                 clouds = clearance_clouds(problems, clearance.cloud_points, rng.integers(2**31, size=len(problems)))
             r = apg_rollout(ddp, builder, q0, st, scenes, target_matrices(problems, model.dtype, device), cfg.horizon,
-                            cfg.weights, cfg.checkpoint_steps, amp, clearance, clouds)  # fmt: skip
+                            cfg.weights, cfg.checkpoint_steps, amp, clearance, clouds, follow)  # fmt: skip
             if scaler is None and not torch.isfinite(r.loss):
                 from elmp.errors import InputError
 
@@ -368,7 +386,8 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
                    "s_per_iteration": time.perf_counter() - t0, "peak_rss_mb": _peak_rss_mb()}  # fmt: skip
             last = step == cfg.max_steps
             if cfg.val_n > 0 and (step % cfg.val_every == 0 or last):
-                metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed, clearance=clearance)
+                metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed,
+                                   clearance=clearance if follow else None)
                 net.train()
                 row.update(metrics)
                 rec.validated(metrics, payload)

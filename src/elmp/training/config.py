@@ -97,6 +97,10 @@ class APGLossWeights:
     lambda_vel: float = 1.0
     lambda_acc: float = 1.0
     w_cartesian: float = 0.0  # > 0: APG-Cartesian
+    #: > 0: teacher-student — the network's step is pulled toward what the clearance projection
+    #: makes of it at the same state (elmp.training.apg.teacher_step), on the states the network
+    #: itself visits
+    w_teacher: float = 0.0
     self_margins: bool = True  # per-pair self-collision margins (self_margins), not one ε for all
     target_form: str = "squared"  # or "distance" (see target_loss)
 
@@ -126,6 +130,9 @@ class APGConfig:
     amp: str = "auto"
     checkpoint_steps: bool | None = None  # activation checkpointing per step; None: the network's own choice
     clearance: bool = False  # roll out (and validate) with the default clearance projection, straight-through
+    #: the teacher of ``weights.w_teacher``: the default clearance projection (its margin, clouds);
+    #: the rollout follows the network alone (validation too) unless ``clearance`` is also set
+    teacher: bool = False
     val_every: int = 100
     val_n: int = 32
     val_seed: int = 8000
@@ -163,5 +170,9 @@ class APGConfig:
             v = getattr(self, name)
             if not (v > 0 and math.isfinite(v)):
                 raise InputError(f"{name} must be a positive number, got {v!r}", name)
+        if self.weights.w_teacher > 0 and not self.teacher:
+            raise InputError("w_teacher needs the teacher (--teacher)", "w_teacher")
+        if self.teacher and not self.weights.w_teacher > 0:
+            raise InputError("--teacher needs a positive --w-teacher", "w_teacher")
         if self.horizon < 1 or self.max_steps < 0:
             raise InputError("horizon must be >= 1 and max_steps >= 0", "horizon")
