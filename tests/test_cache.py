@@ -126,13 +126,41 @@ def test_a_fresh_install_reads_the_shipped_entries_and_builds_nothing(tmp_path, 
     monkeypatch.setattr(mesh_checker.MeshCollisionChecker, "_self_pairs", no_build)
     spheres.link_hulls.cache_clear()
     spheres.sphere_model.cache_clear()
+    from elmp.robot import surface
+
+    saved = dict(surface._DENSE)
+    surface._DENSE.clear()
     try:
         sm = spheres.sphere_model(robot)
         mc = mesh_checker.MeshCollisionChecker(robot)
-        assert sm.count > 0 and len(mc.self_pairs) > 0
+        local, area = surface._dense_samples(robot, robot.collision_links, surface.DENSE_PER_LINK, 0)
+        assert sm.count > 0 and len(mc.self_pairs) > 0 and len(local) == len(robot.collision_links)
     finally:
         spheres.link_hulls.cache_clear()
         spheres.sphere_model.cache_clear()
+        surface._DENSE.clear()
+        surface._DENSE.update(saved)
+
+
+def test_surface_samples_from_the_cache_equal_fresh_ones(tmp_path, monkeypatch, robot):
+    from elmp.robot import surface
+
+    monkeypatch.setenv("ELMP_CACHE", str(tmp_path))
+    monkeypatch.setattr(cache, "PACKAGED", str(tmp_path / "no-shipped-entries"))
+    links = robot.collision_links[:3]
+    saved = dict(surface._DENSE)
+    surface._DENSE.clear()
+    try:
+        fresh = surface._dense_samples(robot, links, 256, 0)
+        assert len(glob.glob(str(tmp_path / "surface-*.npz"))) == 1
+        surface._DENSE.clear()
+        warm = surface._dense_samples(robot, links, 256, 0)
+        for n in links:
+            np.testing.assert_array_equal(warm[0][n], fresh[0][n])
+            assert warm[1][n] == fresh[1][n]
+    finally:
+        surface._DENSE.clear()
+        surface._DENSE.update(saved)
 
 
 def test_a_folder_entry_comes_before_the_shipped_one(tmp_path, monkeypatch):

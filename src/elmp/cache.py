@@ -24,7 +24,7 @@ import numpy as np
 #: the entries shipped with the package (same names as in the cache folder)
 PACKAGED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "derived")
 #: the shipped entries' name patterns (the parsed URDF is keyed by its install path: not shipped)
-PACKAGED_PATTERNS = ("hulls-panda-*.npz", "spheres-panda-*.json", "self-pairs-panda-*.json")
+PACKAGED_PATTERNS = ("hulls-panda-*.npz", "spheres-panda-*.json", "self-pairs-panda-*.json", "surface-panda-*.npz")
 
 
 def _root() -> str:

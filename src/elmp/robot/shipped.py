@@ -1,6 +1,6 @@
 """The default robot's derived data shipped in the package (``elmp/derived``, see
-:mod:`elmp.cache`): rebuild it after a change to the meshes, the sphere fit or the self-pair
-sampling alters their cache keys (``tests/test_cache.py`` fails until then)::
+:mod:`elmp.cache`): rebuild it after a change to the meshes, the sphere fit, the self-pair
+sampling or the surface sampling alters their cache keys (``tests/test_cache.py`` fails until then)::
 
     python -m elmp.robot.shipped
 """
@@ -35,6 +35,10 @@ def refresh_packaged() -> list[str]:
             link_hulls(robot)
             sphere_model(robot)
             MeshCollisionChecker(robot)
+            from elmp.robot import surface
+
+            surface._DENSE.clear()
+            surface._dense_samples(robot, robot.collision_links, surface.DENSE_PER_LINK, 0)
         finally:
             cache.PACKAGED = shipped
         os.makedirs(cache.PACKAGED, exist_ok=True)

@@ -37,21 +37,39 @@ def allocate(total: int, weights: np.ndarray) -> np.ndarray:
 _DENSE: dict = {}
 
 
+SURFACE_VERSION = 1  # bump when the sampling below changes
+
+
 def _dense_samples(robot, links: tuple[str, ...], dense_per_link: int, seed: int):
-    """FPS-ordered samples and areas per link, computed once per process and robot (~5 s: every
-    RobotModel of the same robot shares them)."""
+    """FPS-ordered samples and areas per link: computed once per robot (seconds: sampling and
+    FPS of every link mesh) and kept in the derived-data cache (:mod:`elmp.cache`, shipped for the
+    default Panda), keyed by the meshes' content, the links, the sample count and the seed."""
     key = (robot.urdf_path, tuple(links), dense_per_link, seed)
     if key not in _DENSE:
-        import trimesh
+        import os
 
-        from elmp.robot.spheres import load_link_mesh
+        from elmp.cache import cache_dir, digest, load_npz, save_npz
+        from elmp.robot.spheres import _mesh_hash
 
-        local, area = {}, {}
-        for i, name in enumerate(links):
-            mesh = load_link_mesh(robot, name)
-            pts = trimesh.sample.sample_surface(mesh, 4 * dense_per_link, seed=seed + i)[0]
-            local[name] = _fps_order(pts, dense_per_link)
-            area[name] = float(mesh.area)
+        path = os.path.join(cache_dir(), f"surface-{robot.name}-"
+                            f"{digest(SURFACE_VERSION, _mesh_hash(robot), list(links), dense_per_link, seed)}.npz")
+        cached = load_npz(path)
+        if cached is not None and all(f"local/{n}" in cached for n in links):
+            local = {n: cached[f"local/{n}"] for n in links}
+            area = {n: float(cached[f"area/{n}"]) for n in links}
+        else:
+            import trimesh
+
+            from elmp.robot.spheres import load_link_mesh
+
+            local, area = {}, {}
+            for i, name in enumerate(links):
+                mesh = load_link_mesh(robot, name)
+                pts = trimesh.sample.sample_surface(mesh, 4 * dense_per_link, seed=seed + i)[0]
+                local[name] = _fps_order(pts, dense_per_link)
+                area[name] = float(mesh.area)
+            save_npz(path, {**{f"local/{n}": local[n] for n in links},
+                            **{f"area/{n}": np.array(area[n]) for n in links}})  # fmt: skip
         _DENSE[key] = (local, area)
     return _DENSE[key]
 
