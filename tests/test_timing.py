@@ -69,6 +69,52 @@ def test_export_moveit_and_csv(tmp_path):
 
     path = tmp_path / "t.json"
     path.write_text(json.dumps([t.to_dict(), t.to_dict()]))
-    assert main(["export", str(path), "--format", "moveit", "--out", str(tmp_path / "a.yaml")]) == 2  # which one?
-    assert main(["export", str(path), "--index", "1", "--format", "csv", "--out", str(tmp_path / "a.csv")]) == 0
+    assert main(["export", str(path), "--format", "moveit", "--trust-file", "--out", str(tmp_path / "a.yaml")]) == 2
+    assert main(["export", str(path), "--index", "1", "--format", "csv", "--out", str(tmp_path / "a.csv")]) == 2
+    assert main(["export", str(path), "--index", "1", "--format", "csv", "--trust-file",
+                 "--out", str(tmp_path / "a.csv")]) == 0  # fmt: skip
     assert (tmp_path / "a.csv").read_text().count("\n") == 31
+
+
+def test_velocity_scale_slows_the_path_within_the_scaled_limits(robot):
+    from elmp.errors import InputError
+    from elmp.timing import check_limits, time_parameterize
+
+    q = np.linspace(robot.neutral, robot.neutral + np.array([0.8, -0.4, 0.5, 0.6, -0.7, 0.3, 1.0]), 30)
+    full = time_parameterize(q, robot)
+    half = time_parameterize(q, robot, velocity_scale=0.5, acceleration_scale=0.5)
+    # at half the velocity and half the acceleration and jerk limits: slower by 2 where velocity
+    # limits the path, by sqrt(2) / cbrt(2) where acceleration / jerk do
+    assert half.duration >= 1.5 * full.duration
+    lim = check_limits(half, q, robot)
+    assert lim["velocity"] <= 0.5 * 0.9 * 1.001 and lim["acceleration"] <= 0.5 * 0.9 * 1.001 and lim["at_rest"]
+    for bad in (0.0, 1.5, float("nan"), "x"):
+        with pytest.raises(InputError) as e:
+            time_parameterize(q, robot, velocity_scale=bad)
+        assert e.value.field == "velocity_scale"
+
+
+def test_plan_and_export_take_the_scales(tmp_path, capsys):
+    import json
+
+    import elmp
+    from elmp.cli import main
+
+    [p] = elmp.sample_problems("tabletop", 1, seed=9000)
+    p = type(p).from_dict({**p.to_dict(), "scene": {"obstacles": []}})
+    elmp.save_problems([p], tmp_path / "p.json")
+    assert main(["plan", "--problems", str(tmp_path / "p.json"), "--planner", "optimizer", "--out",
+                 str(tmp_path / "t.json"), "--quiet"]) == 0  # fmt: skip
+    assert main(["plan", "--problems", str(tmp_path / "p.json"), "--planner", "optimizer", "--velocity-scale", "0.5",
+                 "--acceleration-scale", "0.5", "--out", str(tmp_path / "t5.json"), "--quiet"]) == 0  # fmt: skip
+    full, half = (json.loads((tmp_path / n).read_text()) for n in ("t.json", "t5.json"))
+    assert half["velocity_scale"] == 0.5 and half["time_from_start"][-1] >= 1.5 * full["time_from_start"][-1]
+    out = tmp_path / "o.csv"
+    assert main(["export", str(tmp_path / "t.json"), "--problems", str(tmp_path / "p.json"), "--format", "csv",
+                 "--velocity-scale", "0.5", "--acceleration-scale", "0.5", "--out", str(out)]) == 0  # fmt: skip
+    last = out.read_text().strip().splitlines()[-1].split(",")
+    assert float(last[0]) >= 1.5 * full["time_from_start"][-1]
+    capsys.readouterr()
+    assert main(["plan", "--problems", str(tmp_path / "p.json"), "--planner", "optimizer", "--velocity-scale", "2",
+                 "--out", str(tmp_path / "t2.json")]) == 2  # fmt: skip
+    assert "velocity_scale" in capsys.readouterr().err

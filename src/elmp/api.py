@@ -15,30 +15,46 @@ from elmp.errors import InputError
 from elmp.types import Pose, Problem, Scene, Trajectory
 
 
-def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0, **options) -> list[Trajectory]:
+def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0, velocity_scale: float | None = None,
+              acceleration_scale: float | None = None, **options) -> list[Trajectory]:  # fmt: skip
     """Plan ``problems`` (Problems or a ProblemSet) with ``planner`` (a name of
     :data:`elmp.evaluation.registry.PLANNER_NAMES`; ``checkpoint`` the model of ``hybrid`` and
     ``policy``) -> one verified :class:`~elmp.types.Trajectory` per problem, in order: its
     ``extras["success"]`` / ``status`` are the mesh checker's verdict, and it is timed
-    (``time_from_start``, ``velocities``, ``accelerations``, :mod:`elmp.timing`). ``options`` are the
-    planner's (e.g. ``time_limit``, ``workers``). An infeasible problem gets its status; it never
-    stops the others."""
+    (``time_from_start``, ``velocities``, ``accelerations``, :mod:`elmp.timing`) at
+    ``velocity_scale`` / ``acceleration_scale`` of the limits (in (0, 1]; None: the problem's own
+    ``velocity_scale`` / ``acceleration_scale`` keys, else 1). ``options`` are the planner's (e.g.
+    ``time_limit``, ``workers``). An infeasible problem gets its status; it never stops the others."""
     from elmp.evaluation.planners import _as_problems
     from elmp.evaluation.registry import get_planner
 
     problems = _as_problems(problems)
+    from elmp.timing import check_scale
+
+    for name, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
+        if v is not None:
+            check_scale(v, name)
     p = get_planner(planner, checkpoint=checkpoint, **options)
-    return finish(problems, p.plan_many(problems, seed=seed))
+    return finish(problems, p.plan_many(problems, seed=seed), velocity_scale, acceleration_scale)
 
 
-def finish(problems, trajectories) -> list[Trajectory]:
+def finish(problems, trajectories, velocity_scale: float | None = None,
+           acceleration_scale: float | None = None) -> list[Trajectory]:  # fmt: skip
     """What every planned result goes through before a user sees it: verification (unless the
-    planner verified it with the same check: hybrid) and a time parameterisation."""
+    planner verified it with the same check: hybrid) and a time parameterisation (at the given
+    scales, else each problem's own ``velocity_scale`` / ``acceleration_scale``, else 1)."""
     from elmp.evaluation.verify import verify
-    from elmp.timing import with_timing
+    from elmp.timing import check_scale, with_timing
 
-    out = [t if "verified_by" in t.extras else verify(p, t)[0] for p, t in zip(problems, trajectories)]
-    return [with_timing(t) for t in out]
+    out = []
+    for p, t in zip(problems, trajectories):
+        v = t if "verified_by" in t.extras else verify(p, t)[0]
+        scales = {}
+        for name, given in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
+            own = (getattr(p, "extras", None) or {}).get(name, 1.0)
+            scales[name] = check_scale(own if given is None else given, f"{p.id}.{name}" if given is None else name)
+        out.append(with_timing(v, **scales))
+    return out
 
 
 def plan(problem=None, *, scene=None, tool=None, start=None, target=None, planner: str = "hybrid", checkpoint=None,

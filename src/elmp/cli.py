@@ -385,7 +385,8 @@ def cmd_export(args) -> int:
         if not match:
             raise InputError(f"no problem with id {printable(t.problem_id)!r} in {args.problems}", "--problems")
         problem = match[0]
-    t, note = reverified_for_export(t, problem)
+    t, note = reverified_for_export(t, problem, velocity_scale=args.velocity_scale,
+                                    acceleration_scale=args.acceleration_scale)
     pid = printable(t.problem_id)
     if problem is not None and not t.extras.get("success"):
         where = t.extras.get("collision")
@@ -510,6 +511,12 @@ def _load_eval_problems(path: str):
     return ps.problems
 
 
+def _add_scale_options(s) -> None:
+    s.add_argument("--velocity-scale", type=float, help="time the path at this share of the velocity limits, (0, 1] "
+                   "(default: the problem's own velocity_scale, else 1)")
+    s.add_argument("--acceleration-scale", type=float, help="the same for the acceleration and jerk limits")
+
+
 def _add_cloud_options(s) -> None:
     g = s.add_argument_group("point-cloud scene")
     g.add_argument("--scene-cloud", metavar="CLOUD", help="replace every problem's scene with this point cloud "
@@ -559,7 +566,7 @@ def cmd_plan(args) -> int:
                                   (lambda k: tick("plan", k, len(problems))), indices=indices)  # fmt: skip
     from elmp.api import finish
 
-    trajs = finish(problems, trajs)  # every result verified and timed
+    trajs = finish(problems, trajs, args.velocity_scale, args.acceleration_scale)  # every result verified and timed
     wall = time.perf_counter() - t0
     write_trajectories(args.out, trajs)
     ok = sum(bool(t.extras.get("success")) for t in trajs)
@@ -1026,6 +1033,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--trust-file", action="store_true", help="without --problems: export the file's path unverified "
                    "(its arrays, joint limits and times are still checked)")
     s.add_argument("--format", required=True, choices=["moveit", "csv"])
+    _add_scale_options(s)
     s.add_argument("--out", required=True)
     s.add_argument("--index", type=int, help="which trajectory of a file with several (0-based)")
     s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
@@ -1139,12 +1147,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="plan one or more problems",
         description="Plan the problems of a problem file (or only --index I, 0-based) and write a trajectory file "
         "(elmp.trajectory/1): one object for one problem, a JSON list for several. Every result is verified by the "
-        "mesh checker: 'success' and 'status' are its verdict (the planner's own opinion is 'planner_success'). Exit "
+        "continuous mesh check of the executed path: 'success' and 'status' are its verdict (the planner's own opinion is 'planner_success'). Exit "
         "status 0: all succeeded; 3: written, some did not; 2: malformed input (nothing written).",
     )
     s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1)")
     s.add_argument("--index", type=int, help="plan only this problem (0-based position in the file)")
     s.add_argument("--out", required=True, help="trajectory file to write")
+    _add_scale_options(s)
     _add_cloud_options(s)
     _add_planner_options(s)
     s.set_defaults(func=cmd_plan)

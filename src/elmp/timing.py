@@ -44,23 +44,40 @@ class TimedPath:
         }
 
 
-def _limits(robot, fraction: float):
+def _limits(robot, fraction: float, velocity_scale: float = 1.0, acceleration_scale: float = 1.0):
     if robot.acceleration_limits is None or robot.jerk_limits is None:
         raise InputError(f"robot {robot.name!r} has no acceleration / jerk limits to time a path with", "robot")
-    return fraction * robot.velocity_limits, fraction * robot.acceleration_limits, fraction * robot.jerk_limits
+    for name, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
+        check_scale(v, name)
+    return (fraction * velocity_scale * robot.velocity_limits, fraction * acceleration_scale * robot.acceleration_limits,
+            fraction * acceleration_scale * robot.jerk_limits)  # fmt: skip
 
 
-def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: int = 4) -> TimedPath:
+def check_scale(value, name: str) -> float:
+    """A velocity / acceleration scaling factor: a number in (0, 1] (MoveIt's convention)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"must be a number in (0, 1], got {value!r}", name) from None
+    if not 0.0 < v <= 1.0:
+        raise InputError(f"must be in (0, 1], got {value!r}", name)
+    return v
+
+
+def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: int = 4, velocity_scale: float = 1.0,
+                      acceleration_scale: float = 1.0) -> TimedPath:  # fmt: skip
     """configurations (T, dof) -> TimedPath within ``fraction`` of the robot's datasheet limits
-    (see the module docstring); one waypoint (or none that differ) is at rest at time 0.
-    ``max_rounds`` rounds of lowered acceleration bounds, then uniform slowing if still needed."""
+    (see the module docstring), the velocity limits times ``velocity_scale`` and the acceleration
+    and jerk limits times ``acceleration_scale`` (both in (0, 1], as MoveIt's scaling factors);
+    one waypoint (or none that differ) is at rest at time 0. ``max_rounds`` rounds of lowered
+    acceleration bounds, then uniform slowing if still needed."""
     import toppra
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
     q = np.asarray(configurations, dtype=np.float64)
     T, dof = q.shape
-    vel, acc, jerk = _limits(robot, fraction)
+    vel, acc, jerk = _limits(robot, fraction, velocity_scale, acceleration_scale)
     u, owner = dedupe(q)
     if len(u) < 2:
         z = np.zeros((T, dof))
@@ -133,18 +150,26 @@ def check_limits(timed: TimedPath, configurations, robot, tol: float = 1e-6) -> 
     }  # fmt: skip
 
 
-def with_timing(trajectory, robot=None):
+def with_timing(trajectory, robot=None, velocity_scale: float = 1.0, acceleration_scale: float = 1.0):
     """``trajectory`` (:class:`elmp.types.Trajectory`) with ``joint_names``, ``time_from_start``,
-    ``velocities`` and ``accelerations`` in its extras (a run without a path: the start, at rest)."""
+    ``velocities`` and ``accelerations`` in its extras (a run without a path: the start, at rest),
+    timed at ``velocity_scale`` / ``acceleration_scale`` of the limits (recorded beside them when
+    not 1)."""
     import dataclasses
 
     from elmp.robot.description import default_robot
 
     robot = robot or default_robot()
     q = np.asarray(trajectory.configurations, dtype=np.float64)
-    timed = time_parameterize(q, robot) if trajectory.extras.get("has_trajectory", True) else \
+    timed = time_parameterize(q, robot, velocity_scale=velocity_scale, acceleration_scale=acceleration_scale) \
+        if trajectory.extras.get("has_trajectory", True) else \
         TimedPath(np.zeros(len(q)), np.zeros_like(q), np.zeros_like(q))  # fmt: skip
     ex = dict(trajectory.extras, joint_names=list(robot.joint_names), **timed.to_dict())
+    for key, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
+        if v != 1.0:
+            ex[key] = float(v)
+        else:
+            ex.pop(key, None)
     return dataclasses.replace(trajectory, extras=ex)
 
 
@@ -177,29 +202,45 @@ def timed_path_of(trajectory) -> TimedPath:
     return TimedPath(t, arrays["velocities"], arrays["accelerations"])
 
 
-def reverified_for_export(trajectory, problem=None, robot=None):
+def reverified_for_export(trajectory, problem=None, robot=None, velocity_scale: float | None = None,
+                          acceleration_scale: float | None = None):  # fmt: skip
     """What ``elmp export`` writes -> (trajectory, a note for the user).
 
     With ``problem``: the path is verified again from scratch (:func:`elmp.evaluation.verify.
     verify`: steps bounded, the executed path checked continuously) and timed anew from the
     verified configurations — the file's own verdict and timing are not trusted. Without it (the
     caller's ``--trust-file``): the file's configurations must lie within the joint limits and its
-    timing arrays must match them (:func:`timed_path_of`); a path without timing is timed."""
+    timing arrays must match them (:func:`timed_path_of`); a path without timing is timed.
+    ``velocity_scale`` / ``acceleration_scale`` (None: the file's own, else 1) retime the path."""
     from elmp.robot.description import default_robot
 
     robot = robot or default_robot()
+    scales = {"velocity_scale": trajectory.extras.get("velocity_scale", 1.0) if velocity_scale is None
+              else velocity_scale,
+              "acceleration_scale": trajectory.extras.get("acceleration_scale", 1.0) if acceleration_scale is None
+              else acceleration_scale}  # fmt: skip
+    for k, v in scales.items():
+        scales[k] = check_scale(v, k)
+    retime = velocity_scale is not None or acceleration_scale is not None
     if problem is not None:
         from elmp.evaluation.verify import verify
 
         v, _ = verify(problem, trajectory)
         if not v.extras.get("success"):
             return v, f"status {v.extras.get('status')}"
-        return with_timing(v, robot), f"verified again here ({v.extras.get('verifier')}), timed within the limits"
+        return with_timing(v, robot, **scales), (f"verified again here ({v.extras.get('verifier')}), timed within "
+                                                  f"the limits{_scaled(scales)}")  # fmt: skip
     robot.check_within_limits(trajectory.configurations, "configurations")
-    if "time_from_start" not in trajectory.extras:
-        return with_timing(trajectory, robot), "not verified (--trust-file); timed here"
+    if "time_from_start" not in trajectory.extras or retime:
+        return with_timing(trajectory, robot, **scales), f"not verified (--trust-file); timed here{_scaled(scales)}"
     timed_path_of(trajectory)
     return trajectory, "not verified (--trust-file); the file's own timing"
+
+
+def _scaled(scales: dict) -> str:
+    if scales["velocity_scale"] == 1.0 and scales["acceleration_scale"] == 1.0:
+        return ""
+    return f" x {scales['velocity_scale']:g} velocity, x {scales['acceleration_scale']:g} acceleration"
 
 
 EXPORT_FORMATS = ("moveit", "csv")
