@@ -369,7 +369,8 @@ def test_trajectory_files_on_their_way_to_a_controller(tmp_path, timed_trajector
         assert len(text.strip().splitlines()) == len(t.configurations) + 1
 
 
-flag_values = st.one_of(numbers.map(str), st.text(max_size=8), st.sampled_from(["1e-30", "nan", "-inf", "1e400", "0x10"]))
+flag_values = st.one_of(numbers.map(str), st.text(max_size=8),
+                        st.sampled_from(["1e-30", "nan", "-inf", "1e400", "0x10"]))
 
 
 @FUZZ

@@ -209,7 +209,8 @@ def test_sigterm_ends_a_running_verb_with_143(tmp_path):
     code = ("import time, elmp.cli as c\n"
             "def slow(args):\n    time.sleep(30)\n"
             "p = c.build_parser\n"
-            "def bp():\n    q = p(); q._subparsers._group_actions[0].choices['robot'].set_defaults(func=slow); return q\n"
+            "def bp():\n    q = p()\n    q._subparsers._group_actions[0].choices['robot'].set_defaults(func=slow)\n"
+            "    return q\n"
             "c.build_parser = bp\nimport sys; sys.exit(c.main(['robot']))\n")  # fmt: skip
     proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
     import time

@@ -362,6 +362,17 @@ def cmd_depth_cloud(args) -> int:
     return 0
 
 
+def _where(t) -> str:
+    """Where and why a result failed, for one line of output."""
+    col = t.extras.get("collision") or {}
+    reason = t.extras.get("failure_reason")
+    if reason:
+        return f": {reason}"
+    if "waypoint" in col:
+        return f" at waypoint {col['waypoint']} ({' / '.join(map(str, col.get('pair', [])))})"
+    return ""
+
+
 def cmd_export(args) -> int:
     from elmp.problems.io import atomic_write_text
     from elmp.timing import export_text, reverified_for_export
@@ -389,10 +400,8 @@ def cmd_export(args) -> int:
                                     acceleration_scale=args.acceleration_scale)
     pid = printable(t.problem_id)
     if problem is not None and not t.extras.get("success"):
-        where = t.extras.get("collision")
-        at = f" at waypoint {where['waypoint']} ({' / '.join(where['pair'])})" if where else ""
-        print(printable(f"elmp export: {pid} failed verification: {t.extras.get('status')}{at}; nothing written"),
-              file=sys.stderr)  # fmt: skip
+        why = f"{t.extras.get('status')}{_where(t)}"
+        print(printable(f"elmp export: {pid} failed verification: {why}; nothing written"), file=sys.stderr)
         return 3
     atomic_write_text(args.out, export_text(t, args.format))
     dur = float(t.extras["time_from_start"][-1])
@@ -577,9 +586,7 @@ def cmd_plan(args) -> int:
           f"{wall:.1f} s wall; wrote {args.out}")  # fmt: skip
     for t in trajs:
         if not t.extras.get("success"):
-            where = t.extras.get("collision")
-            at = f" at waypoint {where['waypoint']} ({' / '.join(where['pair'])})" if where else ""
-            print(printable(f"  {t.problem_id}: {t.extras.get('status')}{at}"))
+            print(printable(f"  {t.problem_id}: {t.extras.get('status')}{_where(t)}"))
     return _exit_status(trajs)
 
 
@@ -1147,7 +1154,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="plan one or more problems",
         description="Plan the problems of a problem file (or only --index I, 0-based) and write a trajectory file "
         "(elmp.trajectory/1): one object for one problem, a JSON list for several. Every result is verified by the "
-        "continuous mesh check of the executed path: 'success' and 'status' are its verdict (the planner's own opinion is 'planner_success'). Exit "
+        "continuous mesh check of the executed path: 'success' and 'status' are its verdict (the planner's own "
+        "opinion is 'planner_success'). Exit "
         "status 0: all succeeded; 3: written, some did not; 2: malformed input (nothing written).",
     )
     s.add_argument("--problems", required=True, help="a problem file (elmp.problems/1)")

@@ -4,7 +4,8 @@ at both ends.
 
 TOPP-RA (``toppra``) finds the time-optimal parameterisation of the clamped cubic spline through
 the waypoints at their chord-length parameter (it passes through every waypoint; it is the path
-:class:`~elmp.robot.joint_path.JointPath` describes and the verification checks continuously) under the velocity and acceleration limits, scaled
+:class:`~elmp.robot.joint_path.JointPath` describes and the verification checks continuously)
+under the velocity and acceleration limits, scaled
 by ``fraction``. TOPP-RA bounds acceleration, not jerk; the result is sampled at the waypoints
 and, where the finite-difference jerk between waypoints exceeds the limit, the acceleration
 bounds are lowered and the path parameterised again (each round halves the excess). A path
@@ -49,8 +50,8 @@ def _limits(robot, fraction: float, velocity_scale: float = 1.0, acceleration_sc
         raise InputError(f"robot {robot.name!r} has no acceleration / jerk limits to time a path with", "robot")
     for name, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
         check_scale(v, name)
-    return (fraction * velocity_scale * robot.velocity_limits, fraction * acceleration_scale * robot.acceleration_limits,
-            fraction * acceleration_scale * robot.jerk_limits)  # fmt: skip
+    a = fraction * acceleration_scale
+    return fraction * velocity_scale * robot.velocity_limits, a * robot.acceleration_limits, a * robot.jerk_limits
 
 
 def check_scale(value, name: str) -> float:

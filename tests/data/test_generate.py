@@ -186,7 +186,8 @@ def test_a_resume_with_other_arguments_is_refused_and_force_new_starts_over(tmp_
     generate(SampleSpec("tabletop", 2, seed=123), out, cfg, progress=False)
     with pytest.raises(InputError) as e:
         generate(SampleSpec("cubby", 2, seed=999), out, GenerateConfig(workers=1, seed=999), progress=False)
-    assert e.value.field == "out" and "'tabletop' on disk, 'cubby' now" in str(e.value) and "--force-new" in str(e.value)
+    assert e.value.field == "out" and "'tabletop' on disk, 'cubby' now" in str(e.value)
+    assert "--force-new" in str(e.value)
     assert generate(SampleSpec("tabletop", 2, seed=123), out, GenerateConfig(workers=2, seed=123),
                     progress=False).skipped == 2  # the same run, other workers: resumes  # fmt: skip
     s = generate(SampleSpec("cubby", 2, seed=999), out, GenerateConfig(workers=1, seed=999), progress=False,

@@ -73,3 +73,30 @@ def test_trajectory_round_trip_and_bad_status(h):
     with pytest.raises(InputError) as e:
         Trajectory.from_dict(d)
     assert e.value.field == "trajectory.status"
+
+
+def test_failures_say_why_with_the_pair():
+    """start_invalid names the colliding pair; unreachable_target says out of reach or colliding."""
+    import dataclasses
+
+    import numpy as np
+
+    import elmp
+    from elmp.evaluation.verify import explain_failure
+    from elmp.geometry.primitives import Sphere
+    from elmp.robot.compiled import fk_frames
+    from elmp.robot.description import default_robot
+    from elmp.types import PlanStatus, Pose, Scene
+
+    robot = default_robot()
+    [p] = elmp.sample_problems("tabletop", 1, seed=9000)
+    c = fk_frames(robot, np.asarray(p.start))[0, robot.frame_index("panda_link4"), :3, 3]
+    bad = dataclasses.replace(p, scene=Scene((Sphere(tuple(c), (1.0, 0, 0, 0), 0.05, name="ball"),)))
+    reason, col = explain_failure(bad, PlanStatus.START_INVALID)
+    assert "the start collides" in reason and col["pair"][1] == "ball" and col["waypoint"] == 0
+    far = dataclasses.replace(p, target=Pose((5.0, 0.0, 0.5), (0.0, 1.0, 0.0, 0.0)))
+    reason, col = explain_failure(far, PlanStatus.UNREACHABLE_TARGET)
+    assert "out of the arm's reach" in reason and col is None
+    t = elmp.plan(bad, planner="rrtconnect")
+    assert t.extras["status"] == "start_invalid" and "ball" in t.extras["failure_reason"]
+    assert t.extras["collision"]["pair"][1] == "ball"

@@ -15,8 +15,8 @@ One run = one problem + the planner's waypoints (T, dof) at ``dt`` (0.08 s) + it
 - smoothness: SPARC (:func:`sparc`, padlevel 4, cut-off 10 Hz, amplitude threshold 0.05,
   fs = 1/dt) of the joint-space speed profile ‖Δq‖/dt and of the TCP speed profile ‖Δp‖/dt,
   both from finite differences of the *raw* waypoints; ``smooth`` per :func:`is_smooth`;
-- path lengths over the *raw* waypoints (as MπNets / robometrics do): TCP path length Σ‖p_{t+1} − p_t‖ (m) and joint path length
-  Σ‖q_{t+1} − q_t‖ (rad);
+- path lengths over the *raw* waypoints (as MπNets / robometrics do): TCP path length
+  Σ‖p_{t+1} − p_t‖ (m) and joint path length Σ‖q_{t+1} − q_t‖ (rad);
 - solution time (query → complete trajectory) and cold-start time (query → first action), s.
 
 :func:`aggregate` produces exactly the keys of the metrics file in ``docs/formats.md`` at the top

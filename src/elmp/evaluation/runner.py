@@ -157,9 +157,8 @@ def evaluate(
         from elmp.robot.mesh_checker import mesh_checker
 
         checker = mesh_checker()
-    from elmp.runtime import torch_threads
-
     from elmp.evaluation.verify import bounded
+    from elmp.runtime import torch_threads
 
     trajectories = [bounded(t) for t in trajectories]  # as verify does: no step longer than the bound
     with torch_threads(check_threads):

@@ -12,8 +12,8 @@ continuous check of the path a controller executes (:func:`~elmp.evaluation.coll
 check_trajectory`: the spline the time parameterisation follows, swept without a sampling gap,
 environment, tool and self pairs) and the final TCP within 1 cm and 15°, and adds ``status``
 (:class:`~elmp.types.PlanStatus`), ``verified_by``, ``verifier``, ``max_joint_step_rad`` and,
-for a collision, the first colliding waypoint and pair. :func:`evaluate` in :mod:`elmp.evaluation.runner` scores with the same
-record, so ``plan`` and ``evaluate`` can never disagree.
+for a collision, the first colliding waypoint and pair. :func:`evaluate` in
+:mod:`elmp.evaluation.runner` scores with the same record, so ``plan`` and ``evaluate`` can never disagree.
 """
 
 from __future__ import annotations
@@ -74,6 +74,62 @@ def first_collision(problem: Problem, record: TrajectoryRecord) -> dict | None:
     return {"waypoint": index // int(col.get("factor", 3)), "pair": list(pair), "kind": kind}
 
 
+def _pair_names(problem: Problem, rep) -> tuple[list, str] | None:
+    """The first colliding pair of a mesh-checker report, named, and its kind; None when free."""
+    if rep.env_pairs:
+        body, o = rep.env_pairs[0]
+        if int(o) == CLOUD_OBSTACLE:
+            return [body, "point_cloud"], "env"
+        scene_index = [i for i, ob in enumerate(problem.scene.obstacles) if not ob.is_padding]
+        ob = problem.scene.obstacles[scene_index[int(o)]]
+        return [body, ob.name or f"obstacle[{scene_index[int(o)]}]"], "env"
+    if rep.self_pairs:
+        return list(rep.self_pairs[0]), "self"
+    return None
+
+
+def explain_failure(problem: Problem, status: PlanStatus, checker=None) -> tuple[str | None, dict | None]:
+    """Why a problem has no path, in words and (where a configuration collides) as the pair:
+    -> (``failure_reason``, ``collision`` dict or None). ``start_invalid``: the start's colliding
+    pair; ``goal_invalid``: the given goal configuration's; ``unreachable_target``: whether the
+    pose is out of the arm's reach (no IK solution at all) or every IK solution found collides
+    (with the nearest one's pair)."""
+    from elmp.robot.mesh_checker import mesh_checker
+
+    mc = checker or mesh_checker()
+    if status is PlanStatus.START_INVALID:
+        named = _pair_names(problem, mc.check(np.asarray(problem.start), problem.scene, problem.tool))
+        if named is None:
+            return "the start is refused by the planner's sphere model (the mesh checker finds it free)", None
+        pair, kind = named
+        return f"the start collides: {pair[0]} with {pair[1]}", {"waypoint": 0, "pair": pair, "kind": kind}
+    if status is PlanStatus.GOAL_INVALID and problem.goal_configuration is not None:
+        named = _pair_names(problem, mc.check(np.asarray(problem.goal_configuration), problem.scene, problem.tool))
+        if named is None:
+            return "the planner's sphere model refuses the goal configuration (the mesh checker finds it free)", None
+        pair, kind = named
+        return f"the goal configuration collides: {pair[0]} with {pair[1]}", {"at": "goal", "pair": pair, "kind": kind}
+    if status in (PlanStatus.UNREACHABLE_TARGET, PlanStatus.GOAL_INVALID):
+        import torch
+
+        from elmp.robot.ik import collision_free_goals
+        from elmp.robot.model import RobotModel
+
+        model = RobotModel(mc.robot, torch.float64)
+        any_ik, _ = collision_free_goals(model, problem.target.matrix, np.asarray(problem.start),
+                                         lambda Q: np.ones(len(Q), dtype=bool), n_goals=1)  # fmt: skip
+        if not len(any_ik):
+            return "the target pose is out of the arm's reach: no IK solution within its joint limits", None
+        named = _pair_names(problem, mc.check(any_ik[0], problem.scene, problem.tool))
+        if named is None:
+            return "IK solutions exist and the nearest is free for the mesh checker: the planner's margin refused it", \
+                None
+        pair, kind = named
+        return (f"every IK solution found collides (the nearest: {pair[0]} with {pair[1]})",
+                {"at": "goal", "pair": pair, "kind": kind})  # fmt: skip
+    return None, None
+
+
 def status_of_record(record: TrajectoryRecord) -> PlanStatus:
     if record.success:
         return PlanStatus.OK
@@ -97,7 +153,10 @@ def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRec
     else:
         ex.pop("success", None), ex.pop("reason", None)
     if not ex.get("has_trajectory", True):
-        status, collision = status_of_reason(ex["planner_reason"]), None
+        status = status_of_reason(ex["planner_reason"])
+        reason, collision = explain_failure(problem, status)
+        if reason is not None:
+            ex["failure_reason"] = reason
     else:
         status = status_of_record(record)
         collision = first_collision(problem, record) if status in (

@@ -245,7 +245,8 @@ def npy_shape(path: str) -> tuple:
             else:
                 shape, _, _ = np.lib.format.read_array_header_2_0(f)
     except (ValueError, OSError) as e:
-        raise InputError(f"not a readable .npy file: {str(e).splitlines()[0] if str(e) else e!r}", source=path) from None
+        why = str(e).splitlines()[0] if str(e) else repr(e)
+        raise InputError(f"not a readable .npy file: {why}", source=path) from None
     return tuple(int(x) for x in shape)
 
 

@@ -241,7 +241,7 @@ class SweptChecker:
             dist = np.full(len(item_pair), np.inf)
             tfs: dict = {}
 
-            def tf(n, body):
+            def tf(n, body, T=T, tfs=tfs):
                 key = (n, body)
                 if key not in tfs:
                     M = T[n, body]

@@ -357,8 +357,6 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
             r = apg_rollout(ddp, builder, q0, st, scenes, target_matrices(problems, model.dtype, device), cfg.horizon,
                             cfg.weights, cfg.checkpoint_steps, amp, clearance, clouds, follow)  # fmt: skip
             if scaler is None and not torch.isfinite(r.loss):
-                from elmp.errors import InputError
-
                 raise InputError(f"the loss became {float(r.loss)} at iteration {step}: the problems or the learning "
                                  "rate (--lr) is bad; the last good checkpoint is kept", "finetune")  # fmt: skip
             opt.zero_grad(set_to_none=True)

@@ -221,8 +221,6 @@ def train_bc(cfg: BCConfig) -> dict:
                 tool_spheres = st["tool_spheres"]
             losses = bc_loss(model, q, delta.float(), q_next, tool_spheres, cfg.lambda_action, cfg.lambda_fk)
             if scaler is None and not torch.isfinite(losses["loss"]):
-                from elmp.errors import InputError
-
                 raise InputError(f"the loss became {float(losses['loss'])} at step {step}: the data or the learning "
                                  "rate (--lr) is bad; the last good checkpoint is kept", "train-bc")  # fmt: skip
             opt.zero_grad(set_to_none=True)
