@@ -104,13 +104,22 @@ def test_outputs_never_replace_a_fifo_or_an_input(planned, tmp_path, capsys):
     assert p.read_bytes() == before
 
 
-def test_the_atomic_writer_refuses_a_device(tmp_path):
+def test_the_atomic_writer_refuses_what_is_not_a_regular_file(tmp_path):
+    """(A FIFO stands for devices and sockets: the same check, and a failing run of this test
+    cannot replace the machine's /dev/null.)"""
     from elmp.errors import InputError
     from elmp.problems.io import atomic_write_text
 
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
     with pytest.raises(InputError, match="not a regular file"):
-        atomic_write_text("/dev/null", "x")
-    assert os.path.exists("/dev/null") and not os.path.isfile("/dev/null")
+        atomic_write_text(fifo, "x")
+    assert fifo.is_fifo()
+    link = tmp_path / "link"
+    link.symlink_to(fifo)
+    with pytest.raises(InputError, match="not a regular file"):
+        atomic_write_text(link, "x")
+    assert fifo.is_fifo() and link.is_symlink()
 
 
 # ------------------------------------------------------------------------------------- sizes

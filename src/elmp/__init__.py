@@ -17,6 +17,7 @@ _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 #: until something needs it; `elmp --help` in well under a second)
 _LAZY = {
     "Box": "elmp.geometry.primitives",
+    "Client": "elmp.serve",
     "Cylinder": "elmp.geometry.primitives",
     "ENVIRONMENTS": "elmp.scenes",
     "InputError": "elmp.errors",

@@ -373,6 +373,24 @@ def _where(t) -> str:
     return ""
 
 
+def cmd_serve(args) -> int:
+    from elmp.serve import serve
+
+    if args.host not in ("127.0.0.1", "localhost", "::1") and not args.allow_remote:
+        raise InputError(f"{args.host} is not a loopback address: the server has no authentication; pass "
+                         "--allow-remote to listen there anyway", "--host")  # fmt: skip
+    if not 1 <= args.port <= 65535:
+        raise InputError(f"must be 1 to 65535, got {args.port}", "--port")
+    if not args.max_body_mb > 0:
+        raise InputError(f"must be positive, got {args.max_body_mb}", "--max-body-mb")
+    try:
+        serve(args.host, args.port, args.planner, args.checkpoint, int(args.max_body_mb * 2**20))
+    except (_Terminated, KeyboardInterrupt):  # uvicorn re-raises the signal after its graceful shutdown
+        pass
+    print("elmp serve: stopped (every request answered)", file=sys.stderr)
+    return 0
+
+
 def cmd_export(args) -> int:
     from elmp.problems.io import atomic_write_text
     from elmp.timing import export_text, reverified_for_export
@@ -1264,6 +1282,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=0, help="run seed (sensor noise, resampling, obstacle paths)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_deploy)
+
+    s = sub.add_parser(
+        "serve",
+        help="a warm planning server on loopback (POST /plan, GET /health)",
+        description="Keep the model, checkers and workers warm and answer POST /plan (a problem-set JSON body -> a "
+        "JSON list of verified, timed trajectories, as elmp plan writes them) and GET /health. Requests are planned "
+        "one at a time; SIGTERM answers the request in flight, then exits.",
+    )
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8765)
+    s.add_argument("--planner", default="hybrid", help="any planner of elmp plan (default hybrid)")
+    s.add_argument("--checkpoint", help="the model of the learned planners (default: the shipped one)")
+    s.add_argument("--max-body-mb", type=float, default=16.0, help="larger request bodies are refused (413)")
+    s.add_argument("--allow-remote", action="store_true", help="listen on a non-loopback address (no authentication)")
+    s.add_argument("--seed", type=_seed, default=0, help="unused (each request has its own ?seed=)")
+    s.set_defaults(func=cmd_serve)
 
     s = sub.add_parser(
         "robot",

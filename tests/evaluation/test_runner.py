@@ -135,7 +135,7 @@ def test_policy_with_the_clearance_projection(files, capsys):
     on = runs["on"][0]["planner_config"]
     assert on["name"] == "elmp-init+clearance"
     assert on["clearance"] == {"margin": 0.5, "iterations": 3, "step": 2.0, "taper": 0.1, "cloud_points": 16384,
-                              "max_correction": 0.0}
+                              "max_correction": 0.02}
     off = runs["off"][0]["planner_config"]
     assert off["clearance"] is None and off["name"] == "elmp-init"
     key = ("problem_id", "position_error_m", "n_waypoints")
@@ -272,28 +272,29 @@ class _StraightLine(Planner):
         ]
 
 
-def test_checking_stage_runs_with_one_torch_thread_and_restores(files, checker):
-    """The checking stage's small tensors run with ``check_threads`` torch threads (2 threads on a
-    loaded 2-core machine made it ~8x slower); the caller's setting is restored afterwards."""
+def test_checking_stage_runs_with_one_torch_thread_and_restores(files, checker, monkeypatch):
+    """The checking stage runs with ``check_threads`` torch threads (2 threads on a loaded 2-core
+    machine made its small tensors ~8x slower); the caller's setting is restored afterwards."""
+    from elmp.robot.swept import SweptChecker
+
     seen = []
+    original = SweptChecker.check
 
-    class Spy:
-        robot = checker.robot
+    def spy(self, *a, **k):
+        seen.append(torch.get_num_threads())
+        return original(self, *a, **k)
 
-        def check_many(self, *a, **k):
-            seen.append(torch.get_num_threads())
-            return checker.check_many(*a, **k)
-
+    monkeypatch.setattr(SweptChecker, "check", spy)
     problems = load_problems(files / "p.json").problems
     old = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        ev = evaluate(problems, _StraightLine(), checker=Spy())
+        ev = evaluate(problems, _StraightLine(), checker=checker)
         assert seen and set(seen) == {1} and torch.get_num_threads() == 2
         assert [r.problem_id for r in ev.records] == [p.id for p in problems]
         assert len(seen) == len(problems) + 1  # one untimed warm-up record
         seen.clear()
-        evaluate(problems, _StraightLine(), checker=Spy(), check_threads=None)
+        evaluate(problems, _StraightLine(), checker=checker, check_threads=None)
         assert set(seen) == {2}
     finally:
         torch.set_num_threads(old)

@@ -100,3 +100,41 @@ def test_failures_say_why_with_the_pair():
     t = elmp.plan(bad, planner="rrtconnect")
     assert t.extras["status"] == "start_invalid" and "ball" in t.extras["failure_reason"]
     assert t.extras["collision"]["pair"][1] == "ball"
+
+
+def test_the_false_successes_of_the_3x_check_are_refused_or_made_safe():
+    """Real planner paths (the policy's and the hybrid's, code ff74739) that the 3x-interpolated
+    mesh check called successes and pybullet finds colliding at <= 0.005 rad per joint (1.4 to
+    77 mm deep). Verified now, each is refused with a collision — or, where bounding its jumps
+    changed the executed curve, the curve now verified is clean for the same independent audit."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from elmp.evaluation.audit import audit_path
+    from elmp.evaluation.bullet import BulletWorld
+    from elmp.evaluation.collision import check_configurations, interpolate
+    from elmp.evaluation.verify import verify
+    from elmp.problems.io import problems_from_dict
+    from elmp.types import Trajectory
+
+    doc = json.loads((Path(__file__).parents[1] / "fixtures" / "false_successes.json").read_text())
+    problems = {p.id: p for p in problems_from_dict({"format": "elmp.problems/1", "problems": doc["problems"]})}
+    missed_by_3x = refused = 0
+    with BulletWorld() as world:
+        for entry in doc["paths"]:
+            p = problems[entry["problem_id"]]
+            q = np.asarray(entry["configurations"])
+            env3, self3, _ = check_configurations(p, interpolate(q, 3))
+            missed_by_3x += not (env3.any() or self3.any())
+            assert audit_path(world, p, q).collides, entry["problem_id"]  # the fixture's claim, re-checked
+            v, _ = verify(p, Trajectory(p.id, q, planner=entry["planner"], extras={"success": True}))
+            if v.extras["success"]:
+                assert v.extras.get("densified_from") == len(q), entry["problem_id"]
+                assert not audit_path(world, p, v.configurations).collides, entry["problem_id"]
+            else:
+                refused += 1
+                assert v.extras["status"] in ("env_collision", "self_collision") and v.extras["collision"]["pair"]
+    assert missed_by_3x >= len(doc["paths"]) - 1  # the fixture exercises the gap
+    assert refused >= len(doc["paths"]) - 2

@@ -87,7 +87,7 @@ def test_projection_moves_spheres_out_and_keeps_the_rest(model, cloud_case):
     scene = torch.as_tensor(np.stack([cloud, cloud, cloud + 5.0]))  # row 2: the cloud is far away
     ts = torch.as_tensor(np.stack([np.asarray(tool.spheres)] * B))
     has = torch.tensor([True, False, True])
-    cfg = ClearanceConfig(margin=0.03, iterations=20, step=1.0, taper=0.0)
+    cfg = ClearanceConfig(margin=0.03, iterations=20, step=1.0, taper=0.0, max_correction=0.0)  # unbounded
     cc = CloudClearance(model, scene, ts, has, cfg)
     q0 = torch.as_tensor(np.stack([q] * B), dtype=torch.float64)
     q1 = cc.project(q0)

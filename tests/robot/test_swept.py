@@ -134,3 +134,19 @@ def test_problem_verification_end_to_end(robot, swept, checker):
     assert v.extras["planner_success"] is True and v.extras["verifier"] == "continuous-spline"
     assert v.extras["max_joint_step_rad"] <= 0.1 + 1e-9 and v.extras["densified_from"] == 2
     assert v.extras["collision"]["pair"] == ["tool[0]", "obstacle[0]"]
+
+
+def test_cloud_points_meet_a_posed_tool_primitive_where_it_is(robot, swept, checker):
+    """A tool primitive away from the TCP (the rod's box is centred 12 cm out): a cloud point at
+    its far end touches it, a point where the primitive's pose applied twice would put it does not
+    (both checks read the points in the primitive's own frame)."""
+    q = robot.neutral
+    T_tcp = fk_frames(robot, q)[0, robot.frame_index(robot.tcp)]
+    box = ROD.primitives[0]
+    end_local = np.array([0.0, 0.0, 0.12 + 0.15])  # the rod's tip, TCP frame
+    tip = T_tcp[:3, :3] @ end_local + T_tcp[:3, 3]
+    twice = T_tcp[:3, :3] @ (box.T[:3, :3] @ end_local + box.T[:3, 3]) + T_tcp[:3, 3]  # 12 cm beyond the tip
+    for point, touches in ((tip, True), (twice, False)):
+        scene = Scene((), cloud=PointCloud(point[None], radius=0.002))
+        assert (("tool[0]", -1) in checker.check(q, scene, ROD).env_pairs) is touches
+        assert swept.check(JointPath(q[None]), scene, ROD).env is touches

@@ -241,12 +241,14 @@ def npy_shape(path: str) -> tuple:
         with open(path, "rb") as f:
             version = np.lib.format.read_magic(f)
             if version == (1, 0):
-                shape, _, _ = np.lib.format.read_array_header_1_0(f)
+                shape, _, dtype = np.lib.format.read_array_header_1_0(f)
             else:
-                shape, _, _ = np.lib.format.read_array_header_2_0(f)
+                shape, _, dtype = np.lib.format.read_array_header_2_0(f)
     except (ValueError, OSError) as e:
         why = str(e).splitlines()[0] if str(e) else repr(e)
         raise InputError(f"not a readable .npy file: {why}", source=path) from None
+    if dtype.hasobject:
+        raise InputError("not a readable .npy file: it holds Python objects (a pickle), not numbers", source=path)
     return tuple(int(x) for x in shape)
 
 

@@ -219,8 +219,8 @@ class MeshCollisionChecker:
         """Per configuration, the bodies that touch the cloud: a point within ``cloud.radius`` of a
         link's convex hull (its farthest face plane: exact against faces, conservative near edges
         and corners, where it may call a point up to the radius closer than it is) or of a tool
-        primitive (exact SDF). Candidates come from the KD-tree, within each body's bounding
-        sphere plus the radius."""
+        primitive (exact SDF, in the primitive's own frame). Candidates come from the KD-tree, within
+        each body's bounding sphere plus the radius."""
         N, nb = centre.shape[:2]
         moving = [b for b in range(nb) if b not in self.static_links]
         out = [[] for _ in range(N)]
@@ -236,7 +236,7 @@ class MeshCollisionChecker:
                     nrm, d = self.hull_planes[b]
                     inside = (local @ nrm.T - d).max(axis=1) < rho
                 else:
-                    inside = tool_prims[b - n_links].sdf(local) < rho
+                    inside = tool_prims[b - n_links]._sdf_local(local) < rho  # local: the primitive's own frame
                 if inside.any():
                     out[k].append(b)
         return out

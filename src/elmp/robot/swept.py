@@ -308,7 +308,7 @@ class SweptChecker:
             nrm, d = self.mesh.hull_planes[body]
             sd = (local @ nrm.T - d).max(axis=1)
         else:
-            sd = prims[body - n_links].sdf(local)
+            sd = prims[body - n_links]._sdf_local(local)  # local: the primitive's own frame
         return float(sd.min() - rho)
 
 
