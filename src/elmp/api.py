@@ -62,13 +62,16 @@ def plan(problem=None, *, scene=None, tool=None, start=None, target=None, planne
     """Plan one problem: a :class:`~elmp.types.Problem`, or its parts — ``scene`` (a Scene or
     its dict), ``tool`` (a Tool, its dict, or None), ``start`` (7 joints) and ``target`` (a Pose,
     its dict, or a 4x4 TCP pose). See :func:`plan_many`."""
+    return plan_many([as_problem(problem, scene, tool, start, target)], planner, checkpoint, seed, **options)[0]
+
+
+def as_problem(problem=None, scene=None, tool=None, start=None, target=None) -> Problem:
+    """A Problem as :func:`plan` takes one: given, as its dict, or built from its parts."""
     if problem is None:
         if start is None or target is None:
             raise InputError("give a problem, or start and target (and a scene)", "problem")
-        problem = make_problem(scene, tool, start, target)
-    elif not isinstance(problem, Problem):
-        problem = Problem.from_dict(problem)
-    return plan_many([problem], planner, checkpoint, seed, **options)[0]
+        return make_problem(scene, tool, start, target)
+    return problem if isinstance(problem, Problem) else Problem.from_dict(problem)
 
 
 def make_problem(scene, tool, start, target, pid: str = "problem") -> Problem:

@@ -166,13 +166,7 @@ class Client:
 
     def plan(self, problem=None, *, scene=None, tool=None, start=None, target=None, seed: int = 0,
              velocity_scale=None, acceleration_scale=None):
-        from elmp.api import make_problem
-        from elmp.types import Problem
+        from elmp.api import as_problem
 
-        if problem is None:
-            if start is None or target is None:
-                raise InputError("give a problem, or start and target (and a scene)", "problem")
-            problem = make_problem(scene, tool, start, target)
-        elif not isinstance(problem, Problem):
-            problem = Problem.from_dict(problem)
-        return self.plan_many([problem], seed, velocity_scale, acceleration_scale)[0]
+        return self.plan_many([as_problem(problem, scene, tool, start, target)], seed, velocity_scale,
+                              acceleration_scale)[0]  # fmt: skip
