@@ -1357,8 +1357,15 @@ def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subpro
     raise _Terminated()
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> str:
+    return printable(f"warning: {message}") + "\n"
+
+
 def main(argv=None) -> int:
     import signal
+    import warnings
+
+    warnings.formatwarning = _one_line_warning  # input warnings are one line, as errors are
 
     args = build_parser().parse_args(argv)
     verb = args.verb

@@ -47,11 +47,45 @@ class Pose:
 
     @staticmethod
     def from_dict(d, where: str = "pose") -> Pose:
-        d = require_mapping(d, where)
+        """``{"position": [x, y, z], "quaternion": [w, x, y, z]}``, or ``{"matrix": 4x4}`` / a bare
+        4x4 list (a rigid transform: rotation orthonormal, last row 0 0 0 1)."""
+        if isinstance(d, list):
+            d = {"matrix": d}
+        if isinstance(d, dict) and "matrix" in d and "position" not in d:
+            return Pose.from_rigid(d["matrix"], f"{where}.matrix")
+        if not isinstance(d, dict):
+            raise InputError('expected {"position": [x, y, z], "quaternion": [w, x, y, z]} or a 4x4 matrix, '
+                             f"got {type(d).__name__}", where)  # fmt: skip
+        if "position" not in d and "quaternion" not in d:
+            raise InputError('expected {"position": [x, y, z], "quaternion": [w, x, y, z]} or {"matrix": 4x4}, got '
+                             f"keys {sorted(map(str, d))[:6]}", where)  # fmt: skip
+        for k in ("position", "quaternion"):
+            if k not in d:
+                raise InputError('missing (a pose is {"position": [x, y, z], "quaternion": [w, x, y, z]} or '
+                                 '{"matrix": 4x4})', f"{where}.{k}")  # fmt: skip
         return Pose(
-            as_vector(require_key(d, "position", where), 3, f"{where}.position"),
-            as_unit_quaternion(require_key(d, "quaternion", where), f"{where}.quaternion"),
+            as_vector(d["position"], 3, f"{where}.position"),
+            as_unit_quaternion(d["quaternion"], f"{where}.quaternion"),
         )
+
+    @staticmethod
+    def from_rigid(m, where: str = "pose.matrix") -> Pose:
+        """A Pose from user input that should be a 4x4 rigid transform (InputError naming
+        ``where`` otherwise; :meth:`from_matrix` trusts its caller)."""
+        from elmp.geometry.transforms import matrix_to_pose_np
+
+        try:
+            T = np.asarray(m, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError("expected a 4x4 matrix of numbers", where) from None
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise InputError(f"expected a finite 4x4 matrix, got shape {T.shape}", where)
+        R = T[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or \
+                not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9):  # fmt: skip
+            raise InputError("not a rigid transform (rotation orthonormal with det +1, last row 0 0 0 1)", where)
+        pos, quat = matrix_to_pose_np(T)
+        return Pose(tuple(float(x) for x in pos), tuple(float(x) for x in quat))
 
 
 @dataclass(frozen=True)
@@ -116,6 +150,25 @@ class Scene:
 PROBLEM_KEYS = ("id", "env", "scene", "tool", "start", "target", "hard", "goal_configuration")
 
 
+class InputWarning(UserWarning):
+    """Input that is kept but probably not meant: an unknown key one letter from a known one."""
+
+
+def warn_near_misses(extras: dict, known, where: str) -> None:
+    """Warn (:class:`InputWarning`) of each extra key that looks like a misspelt known key; extra
+    keys are kept either way (files may carry their own)."""
+    import difflib
+    import warnings
+
+    for k in extras:
+        if not isinstance(k, str):
+            continue
+        close = difflib.get_close_matches(k, known, n=1, cutoff=0.8)
+        if close:
+            warnings.warn(f"{where}: unknown key {k!r} kept as an extra; did you mean {close[0]!r}?", InputWarning,
+                          stacklevel=3)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Problem:
     """Move the robot holding ``tool`` from joint configuration ``start`` to TCP pose ``target``."""
@@ -173,6 +226,7 @@ class Problem:
             if goal is not None:
                 robot.check_within_limits(goal, f"{where}.goal_configuration")
         extras = {k: v for k, v in d.items() if k not in PROBLEM_KEYS}
+        warn_near_misses(extras, PROBLEM_KEYS, where)
         return Problem(pid, env, scene, tool, start, target, hard, goal, extras)
 
 

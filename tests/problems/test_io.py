@@ -289,15 +289,21 @@ BAD_DICTS = {
         "problems[0].scene.obstacles",
         "expected a list",
     ),
-    "unknown_env": (
-        _set(["problems", 0, "env"], "kitchen"),
+    "env_with_control_characters": (
+        _set(["problems", 0, "env"], "kitchen\x1b[31m"),
         "problems[0].env",
-        "unknown environment 'kitchen'",
+        "printable characters",
     ),
-    "empty_external_env": (
-        _set(["problems", 0, "env"], "external/"),
-        "problems[0].env",
-        "unknown environment",
+    "empty_env": (_set(["problems", 0, "env"], ""), "problems[0].env", "non-empty string"),
+    "target_not_a_pose": (
+        _set(["problems", 0, "target"], {"pos": [0.5, 0.0, 0.5]}),
+        "problems[0].target",
+        '"position": [x, y, z], "quaternion": [w, x, y, z]',
+    ),
+    "target_matrix_not_rigid": (
+        _set(["problems", 0, "target"], {"matrix": [[2, 0, 0, 0.5], [0, 1, 0, 0], [0, 0, 1, 0.5], [0, 0, 0, 1]]}),
+        "problems[0].target.matrix",
+        "not a rigid transform",
     ),
     "hard_not_bool": (_set(["problems", 0, "hard"], "yes"), "problems[0].hard", "true or false"),
     "problem_not_object": (_set(["problems", 0], [1, 2]), "problems[0]", "expected an object"),
@@ -343,7 +349,7 @@ def test_message_example_of_the_spec():
 
 def test_without_source_the_message_has_only_the_field():
     with pytest.raises(InputError) as ei:
-        problems_from_dict(_mutate(_set(["problems", 0, "env"], "kitchen")))
+        problems_from_dict(_mutate(_set(["problems", 0, "env"], "")))
     assert str(ei.value).startswith("problems[0].env: ")
 
 
@@ -514,3 +520,30 @@ def test_save_fsyncs_the_temp_file_before_replacing(tmp_path, monkeypatch):
     assert Path(tmp_name).parent == tmp_path.resolve()  # the temp file lives in the target's folder
     if os.path.exists("/proc/self/fd"):
         assert ("fsync", tmp_name) in events[: kinds.index("replace")]
+
+
+def test_any_env_tag_a_matrix_target_and_near_miss_keys(tmp_path):
+    """A problem's env is a tag (any name groups metrics); a target may be a 4x4 matrix; an unknown
+    key one letter from a known one is kept and warned of, naming the closest key."""
+    import warnings
+
+    import numpy as np
+
+    from elmp.types import InputWarning, Pose
+
+    doc = json.loads(EXAMPLE.read_text(encoding="utf-8"))
+    p0 = doc["problems"][0]
+    T = Pose.from_dict(p0["target"]).matrix
+    doc["problems"][0] = {**p0, "env": "my-lab/bench 3", "target": {"matrix": T.tolist()}, "goal_configuraton": [0] * 7}
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        [p] = load_problems(path).problems[:1]
+    assert p.env == "my-lab/bench 3"
+    np.testing.assert_allclose(p.target.matrix, T, atol=1e-12)
+    msgs = [str(w.message) for w in caught if issubclass(w.category, InputWarning)]
+    assert any("'goal_configuraton'" in m and "did you mean 'goal_configuration'" in m for m in msgs)
+    assert p.extras["goal_configuraton"] == [0] * 7  # kept
+    save_problems([p], tmp_path / "out.json")  # a custom tag saves (the API's make_problem builds "custom")
+    assert load_problems(tmp_path / "out.json").problems[0].env == "my-lab/bench 3"

@@ -68,7 +68,8 @@ class ProblemSet:
 
 
 def is_known_env(name: str) -> bool:
-    """True for the built-in environment names and for ``external/<anything>``."""
+    """True for the built-in environment names and for ``external/<anything>``. (A problem's
+    ``env`` may be any tag — it groups metrics; only sampling needs a built-in family.)"""
     return name in ENV_NAMES or (name.startswith(EXTERNAL_PREFIX) and len(name) > len(EXTERNAL_PREFIX))
 
 
@@ -116,11 +117,8 @@ def _problem_from_dict(d, where: str, robot, base_dir: str | None = None) -> Pro
         raise
     except (TypeError, ValueError, AttributeError) as e:  # a validator that slipped: still name the problem
         raise InputError(f"invalid problem: {e}", where) from e
-    if not is_known_env(p.env):
-        raise InputError(
-            f"unknown environment {p.env!r}; expected one of {sorted(ENV_NAMES)} or 'external/<name>'",
-            f"{where}.env",
-        )
+    if len(p.env) > 128 or not p.env.isprintable():
+        raise InputError(f"a family tag of at most 128 printable characters, got {p.env[:40]!r}", f"{where}.env")
     if by_name:
         p = dataclasses.replace(p, tool=_make_named_tool(tool_name, f"{where}.tool"))
     return p
