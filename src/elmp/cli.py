@@ -434,7 +434,10 @@ def cmd_export(args) -> int:
 def cmd_view(args) -> int:
     from elmp.viz.viewer import main_view
 
-    return main_view(args.traj, args.problems, args.html, args.host, args.port, args.spheres)
+    if args.scene_cloud is not None and args.problems is None:
+        raise InputError("--scene-cloud replaces the scenes of --problems FILE: give both", "--scene-cloud")
+    return main_view(args.traj, args.problems, args.html, args.host, args.port, args.spheres,
+                     scenes=lambda ps: _with_scene_cloud(args, ps))  # fmt: skip
 
 
 #: CLI flag -> planner option (the registry says which planner takes which)
@@ -1099,6 +1102,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int, default=8080)
     s.add_argument("--spheres", action="store_true", help="draw the collision spheres")
+    _add_cloud_options(s)
     s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_view)
 

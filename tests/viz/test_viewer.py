@@ -82,3 +82,35 @@ def test_viewer_serves_follows_fk_plays_and_stops(robot):
 def test_elmp_viz_imports_without_viser():
     code = "import sys, elmp.viz; from elmp.viz import main_view, view; sys.exit('viser' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
+
+
+def test_view_scene_cloud_verifies_against_the_cloud_shown(tmp_path, capsys):
+    """--scene-cloud replaces the problems' scenes: the page draws the cloud, and the verdict it
+    shows was computed against that cloud (a verdict is never drawn over another scene)."""
+    import json
+
+    import numpy as np
+
+    import elmp
+    from elmp.cli import main
+    from elmp.viz.scene_data import load_trajectories
+    from elmp.viz.viewer import reverified
+
+    [p] = elmp.sample_problems("tabletop", 1, seed=9003)
+    np.save(tmp_path / "c.npy", p.scene.sample_surface(4000, np.random.default_rng(0)))
+    elmp.save_problems([p], tmp_path / "p.json")
+    t = elmp.plan(p, planner="rrtconnect")
+    (tmp_path / "t.json").write_text(json.dumps(t.to_dict()))
+    assert main(["view", str(tmp_path / "t.json"), "--problems", str(tmp_path / "p.json"), "--scene-cloud",
+                 str(tmp_path / "c.npy"), "--html", str(tmp_path / "v.html")]) == 0  # fmt: skip
+    assert main(["view", str(tmp_path / "t.json"), "--scene-cloud", str(tmp_path / "c.npy"),
+                 "--html", str(tmp_path / "w.html")]) == 2  # fmt: skip
+    assert "--problems" in capsys.readouterr().err
+    import dataclasses
+
+    from elmp.geometry.cloud import PointCloud, load_cloud
+    from elmp.types import Scene
+
+    on_cloud = dataclasses.replace(p, scene=Scene((), {}, PointCloud(load_cloud(tmp_path / "c.npy"))))
+    [v] = reverified(load_trajectories(tmp_path / "t.json"), [on_cloud])
+    assert v.extras["verified_by"] == "point_cloud" and "status" in v.extras

@@ -307,6 +307,7 @@ def main_view(
     host: str = "127.0.0.1",
     port: int = 8080,
     spheres: bool = False,
+    scenes=None,
 ) -> int:
     """``elmp view``: load trajectory files (and the problem file), then write a static page
     (``html``) or serve the live viewer. Trajectories are matched to problems by ``problem_id``;
@@ -317,6 +318,10 @@ def main_view(
     if not html:
         _check_port(port)
     ps = load_problems(problems_path) if problems_path else None
+    if ps is not None and scenes is not None:  # e.g. --scene-cloud: every verdict is against the scene shown
+        import dataclasses
+
+        ps = dataclasses.replace(ps, problems=list(scenes(list(ps.problems))))
     robot = get_robot(ps.robot) if ps is not None else get_robot("panda")
     ids = None if ps is None else {p.id for p in ps}
     trajectories = []
