@@ -126,7 +126,7 @@ def demo_table(result: DemoResult) -> str:
     rows.append("-" * len(head))
     rows.append(
         f"success {m['n_success']}/{m['n']} ({m['success_rate']:.0%}: reached within 1 cm and 15 deg, no collision "
-        f"by the mesh checker); env collision {m['env_collision_rate']:.0%}, self collision "
+        f"by the continuous check of the executed path); env collision {m['env_collision_rate']:.0%}, self collision "
         f"{m['self_collision_rate']:.0%}; mean solution time {m['solution_time_s']:.2f} s, cold start "
         f"{1000 * m['cold_start_time_s']:.0f} ms"
     )
