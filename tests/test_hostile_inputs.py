@@ -194,6 +194,7 @@ def test_control_characters_are_escaped():
     assert printable("a\x1b[31mred\x07") == "a\\x1b[31mred\\x07"
     assert printable("ok\nnext\ttab é") == "ok\nnext\ttab é"
     assert printable("\ud800") == "\\ud800"
+    assert printable("abc\u202edef") == "abc\\u202edef"  # a bidirectional override cannot reorder the line
 
 
 def test_an_interrupt_is_one_line_and_130(monkeypatch, capsys):

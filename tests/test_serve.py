@@ -81,7 +81,7 @@ def test_health_and_round_trip(server, problem):
     assert status == 200 and isinstance(out, list) and len(out) == 1
     t = out[0]
     assert t["format"] == "elmp.trajectory/1" and t["problem_id"] == problem.id
-    assert t["success"] and t["verifier"] == "continuous-spline"
+    assert t["success"] and t["verifier"] == "continuous-spline+linear"
     assert len(t["time_from_start"]) == len(t["configurations"])
 
 
@@ -102,8 +102,20 @@ def test_malformed_and_oversized_requests(server, problem):
     d["problems"][0]["start"] = [0.0] * 6
     status, out = _post(url, json.dumps(d).encode())
     assert status == 400 and "start" in out["error"]
-    status, out = _post(url, b" " * (2 * 2**20))
-    assert status == 413
+    import http.client
+
+    conn = http.client.HTTPConnection("127.0.0.1", int(url.rsplit(":", 1)[1]), timeout=60)
+    conn.putrequest("POST", "/plan")
+    conn.putheader("Content-Type", "application/json")
+    conn.putheader("Content-Length", str(2 * 2**20))  # over the server's 1 MB: refused by the header alone
+    conn.endheaders()
+    r = conn.getresponse()
+    assert r.status == 413 and "at most" in json.loads(r.read())["error"]
+    conn.close()
+    d2 = json.loads(_doc([problem]))
+    d2["problems"][0]["velocity_scale"] = 5  # refused while planning: still a 400 naming it
+    status, out = _post(url, json.dumps(d2).encode())
+    assert status == 400 and "velocity_scale" in out["error"]
     with pytest.raises(elmp.InputError, match="start"):
         elmp.Client(url).plan(d["problems"][0] | {"start": [0.0] * 6})
 

@@ -30,8 +30,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json")
     ap.add_argument("--all", action="store_true", help="audit failed paths too")
-    ap.add_argument("--trajectories", help="audit the results in this file (evaluate --trajectories) instead of "
-                    "planning")
+    ap.add_argument(
+        "--trajectories", help="audit the results in this file (evaluate --trajectories) instead of planning"
+    )
     args = ap.parse_args(argv)
 
     import elmp
@@ -39,7 +40,7 @@ def main(argv=None) -> int:
     from elmp.evaluation.bullet import BulletWorld
 
     problems = elmp.load_problems(args.problems)
-    problems = list(problems)[args.start: None if args.n is None else args.start + args.n]
+    problems = list(problems)[args.start : None if args.n is None else args.start + args.n]
     t0 = time.perf_counter()
     if args.trajectories:
         from elmp.viz.scene_data import load_trajectories
@@ -55,32 +56,51 @@ def main(argv=None) -> int:
     with BulletWorld() as world:
         for p, t in zip(problems, trajs):
             ex = t.extras
-            row = {"id": p.id, "status": ex.get("status"), "success": bool(ex.get("success")),
-                   "stage": ex.get("stage"), "max_joint_step_rad": ex.get("max_joint_step_rad"),
-                   "waypoints": len(t.configurations), "densified_from": ex.get("densified_from")}
+            row = {
+                "id": p.id,
+                "status": ex.get("status"),
+                "success": bool(ex.get("success")),
+                "stage": ex.get("stage"),
+                "max_joint_step_rad": ex.get("max_joint_step_rad"),
+                "waypoints": len(t.configurations),
+                "densified_from": ex.get("densified_from"),
+            }
             if ex.get("has_trajectory", True) and (row["success"] or args.all):
                 a = audit_path(world, p, t.configurations)
                 row.update(audit_env_m=a.env, audit_self_m=a.self, audit_collides=a.collides, audit_samples=a.n)
             rows.append(row)
     ok = [r for r in rows if r["success"]]
     false = [r for r in ok if r.get("audit_collides")]
-    print(f"{args.planner} on {len(rows)} problems of {args.problems}: {len(ok)} verified successes, "
-          f"{len(false)} found colliding by the audit (pybullet, <= 0.005 rad per joint); "
-          f"{'read' if args.trajectories else 'plan + verify + time'} {wall:.1f} s, audit {time.perf_counter() - t0 - wall:.0f} s")
+    print(
+        f"{args.planner} on {len(rows)} problems of {args.problems}: {len(ok)} verified successes, "
+        f"{len(false)} found colliding by the audit (pybullet, <= 0.005 rad per joint); "
+        f"{'read' if args.trajectories else 'plan + verify + time'} {wall:.1f} s, audit {time.perf_counter() - t0 - wall:.0f} s"
+    )
     for r in false:
-        print(f"  FALSE SUCCESS {r['id']}: env {r['audit_env_m'] * 1000:.2f} mm, self {r['audit_self_m'] * 1000:.2f} mm")
+        print(
+            f"  FALSE SUCCESS {r['id']}: env {r['audit_env_m'] * 1000:.2f} mm, self {r['audit_self_m'] * 1000:.2f} mm"
+        )
     if args.all:
-        missed = [r for r in rows if not r["success"] and r["status"] in ("env_collision", "self_collision")
-                  and "audit_collides" in r and not r["audit_collides"]]
-        print(f"  verified as colliding but free in the audit: {len(missed)} "
-              f"(closest env {min([r['audit_env_m'] for r in missed], default=np.inf) * 1000:.2f} mm)")
+        missed = [
+            r
+            for r in rows
+            if not r["success"]
+            and r["status"] in ("env_collision", "self_collision")
+            and "audit_collides" in r
+            and not r["audit_collides"]
+        ]
+        print(
+            f"  verified as colliding but free in the audit: {len(missed)} "
+            f"(closest env {min([r['audit_env_m'] for r in missed], default=np.inf) * 1000:.2f} mm)"
+        )
     steps = [r["max_joint_step_rad"] for r in rows if r["max_joint_step_rad"] is not None]
-    print(f"  largest joint step between waypoints: {max(steps, default=0):.3f} rad; "
-          f"{sum(r['densified_from'] is not None for r in rows)} paths densified")
+    print(
+        f"  largest joint step between waypoints: {max(steps, default=0):.3f} rad; "
+        f"{sum(r['densified_from'] is not None for r in rows)} paths densified"
+    )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"problems": args.problems, "planner": args.planner, "rows": rows}, f, indent=1,
-                      default=float)
+            json.dump({"problems": args.problems, "planner": args.planner, "rows": rows}, f, indent=1, default=float)
     return 1 if false else 0
 
 

@@ -1317,12 +1317,15 @@ def build_parser() -> argparse.ArgumentParser:
 def printable(text) -> str:
     """``text`` with control characters (terminal escapes among them) and lone surrogates
     escaped, so that a name from a file can never drive the terminal it is printed on."""
+    import unicodedata
+
     out = []
     for ch in str(text):
         o = ord(ch)
-        if ch in "\n\t" or (32 <= o < 127) or (o >= 160 and not 0xD800 <= o <= 0xDFFF):
+        if ch in "\n\t" or (32 <= o < 127) or (o >= 160 and unicodedata.category(ch) not in ("Cc", "Cf", "Cs", "Co",
+                                                                                             "Cn")):
             out.append(ch)
-        else:
+        else:  # control, format (bidirectional overrides among them), surrogate, private, unassigned
             out.append(ch.encode("unicode_escape", "backslashreplace").decode("ascii"))
     return "".join(out)
 
@@ -1384,7 +1387,8 @@ def main(argv=None) -> int:
         print(printable(f"elmp {verb}: error: {e}"), file=sys.stderr)
         return EXIT_INPUT
     except FileNotFoundError as e:
-        print(printable(f"elmp {verb}: error: {e.filename}: no such file"), file=sys.stderr)
+        what = f"{e.filename}: no such file" if e.filename else (str(e) or "no such file")
+        print(printable(f"elmp {verb}: error: {what}"), file=sys.stderr)
         return EXIT_INPUT
     except (IsADirectoryError, NotADirectoryError, PermissionError) as e:
         print(printable(f"elmp {verb}: error: {e.filename}: {e.strerror.lower()}"), file=sys.stderr)

@@ -4,8 +4,8 @@
 - ``POST /plan`` with a problem-set document (``elmp.problems/1``, one or more problems; query
   ``seed``, ``velocity_scale``, ``acceleration_scale``) → 200 and a JSON list of trajectory
   objects (``elmp.trajectory/1``: verified and timed exactly as ``elmp plan`` writes them);
-  400 ``{"error": "field: reason"}`` for a malformed body; 413 over the size limit; 503 while
-  shutting down.
+  400 ``{"error": "field: reason"}`` for a malformed body; 413 over the size limit (by its
+  declared length, or as soon as the streamed body passes it).
 
 Requests are planned one at a time (a lock around the planner: one model state is never used by
 two requests at once); the HTTP layer (FastAPI on uvicorn) queues the rest. On SIGTERM uvicorn
@@ -51,7 +51,7 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
         return JSONResponse({"error": message}, status_code=status)
 
     @app.get("/health")
-    def health():
+    async def health():  # (async: never queued behind planning requests in the thread pool)
         if not state["ready"]:
             return error(503, "warming up")
         return {"status": "ok", "planner": p.name, "served": state["served"]}
@@ -90,7 +90,10 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
                 state["served"] += 1
                 return out
 
-        trajectories = await run_in_threadpool(work)
+        try:
+            trajectories = await run_in_threadpool(work)
+        except InputError as e:  # found while planning (e.g. a problem's own scaling factor)
+            return error(400, str(e))
         return JSONResponse(json.loads(_dumps([t.to_dict() for t in trajectories])))
 
     return app

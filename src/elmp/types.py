@@ -259,6 +259,7 @@ class PlanStatus(str, Enum):
     GOAL_INVALID = "goal_invalid"
     UNREACHABLE_TARGET = "unreachable_target"
     UNVERIFIED = "unverified"
+    INVALID_PATH = "invalid_path"
 
     def __str__(self) -> str:
         return self.value

@@ -75,7 +75,7 @@ def test_check_trajectory_rejects_wrong_joint_count(robot, checker):
 def test_free_trajectory(robot, checker):
     q = np.stack([robot.neutral, with_joint(robot.neutral, 0, 0.5)])
     col = check_trajectory(problem(robot), q, checker)
-    assert col.free and col.certified and col.method == "continuous-spline" and col.n_checked >= 1
+    assert col.free and col.certified and col.method == "continuous-spline+linear" and col.n_checked >= 1
     assert col.first_env_index is None and col.first_self_index is None
     assert col.env_pairs == () and col.self_pairs == ()
 
@@ -86,7 +86,7 @@ def test_box_around_link4_is_an_env_collision_from_the_waypoint_it_reaches(robot
     obstacles = (Box((0, 0, 0), I4, (0.0, 0.0, 0.0)), Box(tuple(p4), I4, (0.06, 0.06, 0.06)))
     far = with_joint(robot.neutral, 0, 1.5)
     q = np.stack([far, far, robot.neutral])
-    col = check_trajectory(problem(robot, obstacles), q, checker)
+    col = check_trajectory(problem(robot, obstacles, start=q[0]), q, checker)
     assert col.env and not col.self
     assert "panda_link4" in col.env_bodies and col.env_obstacles == (1,)
     assert col.n_env_configurations >= 1 and col.factor == 1
@@ -100,9 +100,9 @@ def test_tool_stuck_into_an_obstacle_collides_only_with_the_tool(robot, model, c
     tip = T[:3, :3] @ np.array([0.0, 0.0, 0.25]) + T[:3, 3]
     ball = (Sphere(tuple(tip), I4, 0.03),)
     q = np.stack([with_joint(robot.neutral, 0, 0.8), robot.neutral])
-    bare = check_trajectory(problem(robot, ball), q, checker)
+    bare = check_trajectory(problem(robot, ball, start=q[0]), q, checker)
     assert bare.free
-    held = check_trajectory(problem(robot, ball, ROD), q, checker)
+    held = check_trajectory(problem(robot, ball, ROD, start=q[0]), q, checker)
     assert held.env and not held.self
     assert held.env_bodies == ("tool[0]",) and held.env_obstacles == (0,)
     assert held.tool_env and held.tool and held.first_env_index == 0
@@ -125,25 +125,27 @@ def test_continuous_check_catches_what_3x_interpolation_misses(robot, model, che
     # a small ball where the TCP passes a sixth of the way along: 0.3 rad (about 9 cm of TCP
     # travel) from every configuration of the 3x interpolation
     mid = frames(model, with_joint(robot.neutral, 0, -0.6))[robot.frame_index(robot.tcp), :3, 3]
-    pr = problem(robot, (Sphere(tuple(mid), I4, 0.03),))
+    pr = problem(robot, (Sphere(tuple(mid), I4, 0.03),), start=a)
     env3, self3, _ = check_configurations(pr, interpolate(np.stack([a, b]), 3), checker)
     assert not env3.any() and not self3.any()
     col = check_trajectory(pr, np.stack([a, b]), checker)
     assert col.env and col.first_env_index == 0 and col.first_env_pair[1] == 0
     assert 0.0 < col.first_env_s < 0.5
     # the same path on both sides of the ball misses nothing either way
-    assert check_trajectory(pr, np.stack([b, with_joint(robot.neutral, 0, 0.2)]), checker).free
+    pr_b = problem(robot, pr.scene.obstacles, start=b)
+    assert check_trajectory(pr_b, np.stack([b, with_joint(robot.neutral, 0, 0.2)]), checker).free
 
 
 def test_repeated_waypoints_are_one_piece(robot, checker):
     q = np.stack([with_joint(robot.neutral, 0, 0.4)] + [robot.neutral] * 10)
-    col = check_trajectory(problem(robot), q, checker)
+    col = check_trajectory(problem(robot, start=q[0]), q, checker)
     assert col.free and col.certified
 
 
 def test_an_exhausted_budget_is_not_a_verdict(robot, model, checker):
     p4 = frames(model, robot.neutral)[robot.frame_index("panda_link4"), :3, 3]
-    pr = problem(robot, (Box(tuple(p4 + [0.2, 0, 0]), I4, (0.05, 0.05, 0.05)),))
+    box = Box(tuple(p4 + [0.2, 0, 0]), I4, (0.05, 0.05, 0.05))
+    pr = problem(robot, (box,), start=with_joint(robot.neutral, 0, -1.0))
     q = np.stack([with_joint(robot.neutral, 0, -1.0), with_joint(robot.neutral, 0, 1.0)])
     col = check_trajectory(pr, q, checker, max_queries=1)
     assert not col.certified and not col.free
@@ -179,3 +181,15 @@ def test_agreement_of_mesh_sphere_and_pybullet(robot, model, checker, random_q):
         agreement([pr], [states, states], checker, model)
     with pytest.raises(InputError):
         rep.confusion("bullet", "joint")
+
+
+def test_a_path_that_is_no_motion_of_the_problem_is_invalid(robot, checker):
+    """A path from another start, or through a joint beyond its limits, is no verified motion of
+    the problem, collision-free or not."""
+    q = np.stack([robot.neutral, with_joint(robot.neutral, 0, 0.5)])
+    other = check_trajectory(problem(robot, start=with_joint(robot.neutral, 0, robot.neutral[0] + 0.1)), q, checker)
+    assert not other.free and "starts 0.1" in other.invalid and "panda_joint1" in other.invalid
+    beyond = np.stack([robot.neutral, with_joint(robot.neutral, 6, robot.upper[6] + 0.5)])
+    col = check_trajectory(problem(robot), beyond, checker)
+    assert not col.free and "outside" in col.invalid
+    assert check_trajectory(problem(robot), q, checker).free

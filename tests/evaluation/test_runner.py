@@ -292,7 +292,7 @@ def test_checking_stage_runs_with_one_torch_thread_and_restores(files, checker, 
         ev = evaluate(problems, _StraightLine(), checker=checker)
         assert seen and set(seen) == {1} and torch.get_num_threads() == 2
         assert [r.problem_id for r in ev.records] == [p.id for p in problems]
-        assert len(seen) == len(problems) + 1  # one untimed warm-up record
+        assert len(seen) >= len(problems) + 1  # one untimed warm-up record; two curves per free path
         seen.clear()
         evaluate(problems, _StraightLine(), checker=checker, check_threads=None)
         assert set(seen) == {2}

@@ -138,3 +138,33 @@ def test_the_false_successes_of_the_3x_check_are_refused_or_made_safe():
                 assert v.extras["status"] in ("env_collision", "self_collision") and v.extras["collision"]["pair"]
     assert missed_by_3x >= len(doc["paths"]) - 1  # the fixture exercises the gap
     assert refused >= len(doc["paths"]) - 2
+
+
+def test_a_path_along_a_joint_limit_is_refined_until_its_spline_stays_inside():
+    """A path that runs along a joint limit (a policy's clamped steps): the spline through its
+    waypoints rounds past the limit; verification refines it until it stays within 0.5 mrad, and
+    the refined path is what the file holds and the timing follows."""
+    import numpy as np
+
+    import elmp
+    from elmp.evaluation.collision import SPLINE_LIMIT_TOLERANCE_RAD
+    from elmp.evaluation.verify import verify
+    from elmp.robot.description import default_robot
+    from elmp.robot.joint_path import JointPath
+    from elmp.types import Problem, Scene, Trajectory
+
+    robot = default_robot()
+    [p] = elmp.sample_problems("tabletop", 1, seed=9000)
+    hi = robot.upper[4]
+    q = np.repeat(robot.neutral[None], 12, axis=0)
+    q[:, 4] = np.concatenate([np.linspace(hi - 0.4, hi, 5), np.full(7, hi)])  # up to the limit, then along it
+    q[:, 0] = np.linspace(robot.neutral[0], robot.neutral[0] + 0.6, 12)
+    lo_, hi_ = JointPath(q).joint_range()
+    assert hi_[4] - hi > 1e-3  # the raw spline leaves the limits
+    free = Problem("limit-0", "test", Scene(()), None, tuple(q[0]), p.target)
+    v, _ = verify(free, Trajectory(free.id, q, extras={"success": True}))
+    assert v.extras["densified_from"] == 12 and len(v.configurations) > 12
+    lo2, hi2 = JointPath(v.configurations).joint_range()
+    assert (hi2 - robot.upper).max() <= SPLINE_LIMIT_TOLERANCE_RAD
+    assert (robot.lower - lo2).max() <= SPLINE_LIMIT_TOLERANCE_RAD
+    assert v.extras["status"] != "invalid_path"

@@ -131,7 +131,7 @@ def test_problem_verification_end_to_end(robot, swept, checker):
                 Pose(tuple(pos), tuple(quat)))  # fmt: skip
     v, rec = verify(p, Trajectory(p.id, np.stack([a, b]), planner="test", extras={"success": True}))
     assert v.extras["status"] == "env_collision" and not v.extras["success"]
-    assert v.extras["planner_success"] is True and v.extras["verifier"] == "continuous-spline"
+    assert v.extras["planner_success"] is True and v.extras["verifier"] == "continuous-spline+linear"
     assert v.extras["max_joint_step_rad"] <= 0.1 + 1e-9 and v.extras["densified_from"] == 2
     assert v.extras["collision"]["pair"] == ["tool[0]", "obstacle[0]"]
 

@@ -423,8 +423,8 @@ def _identity(source, cfg: GenerateConfig, tasks) -> dict:
     import hashlib
 
     ident = {"planner": dataclasses.asdict(cfg.planner), "seed": int(cfg.seed)}
-    if isinstance(source, SampleSpec):
-        ident["source"] = dataclasses.asdict(source)
+    if isinstance(source, SampleSpec):  # (not n: problem i does not depend on it, so --n may grow)
+        ident["source"] = {k: v for k, v in dataclasses.asdict(source).items() if k != "n"}
     else:
         text = json.dumps([t[2] for t in tasks], sort_keys=True, default=str).encode()
         ident["source"] = {"problem_set_sha1": hashlib.sha1(text).hexdigest(), "n": len(tasks)}

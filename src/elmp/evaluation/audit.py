@@ -35,20 +35,24 @@ class Audit:
         return self.env < 0 or self.self < 0
 
 
-def executed_samples(configurations, max_step: float = AUDIT_STEP_RAD) -> tuple[np.ndarray, np.ndarray]:
+def executed_samples(configurations, max_step: float = AUDIT_STEP_RAD, kind: str = "spline"):
     """(s, q): the executed curve (TOPP-RA's spline through the distinct waypoints at their
-    chord-length parameter) sampled with at most ``max_step`` per joint between samples."""
+    chord-length parameter; ``kind="linear"``: the polyline through them) sampled with at most
+    ``max_step`` per joint between samples."""
     import toppra
 
-    q = np.asarray(configurations, dtype=np.float64)
-    keep = np.ones(len(q), dtype=bool)
-    keep[1:] = np.abs(np.diff(q, axis=0)).max(axis=1) > 1e-9
-    u = q[keep]
+    from elmp.robot.joint_path import dedupe  # the executed path's own definition of a repeat
+
+    u, _ = dedupe(np.asarray(configurations, dtype=np.float64))
     if len(u) < 2:
         return np.zeros(1), u[:1]
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(u, axis=0), axis=1))])
     s /= s[-1]
-    spline = toppra.SplineInterpolator(s, u, bc_type="clamped")
+    if kind == "linear":
+        def spline(ss):
+            return np.stack([np.interp(ss, s, u[:, j]) for j in range(u.shape[1])], axis=1)
+    else:
+        spline = toppra.SplineInterpolator(s, u, bc_type="clamped")
     n = 64
     while True:  # refine until the sampled steps are within the bound
         ss = np.linspace(0.0, 1.0, n)

@@ -16,6 +16,7 @@ it), the study of how often the checkers agree in :mod:`elmp.evaluation.agreemen
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,17 +102,20 @@ class TrajectoryCollision:
     n_self_configurations: int = 0
     first_env_pair: tuple[str, int] | None = None  # (body, obstacle index) at first_env_index
     first_self_pair: tuple[str, str] | None = None  # (body, body) at first_self_index
-    #: ``interpolated-3x`` (the discrete check of earlier records) or ``continuous-spline`` /
-    #: ``continuous-linear`` (:func:`check_trajectory`)
+    #: ``interpolated-3x`` (the discrete check of earlier records) or ``continuous-<kinds>``, the
+    #: curves :func:`check_trajectory` checked (``continuous-spline+linear`` by default)
     method: str = "interpolated-3x"
     certified: bool = True  # False: the continuous check ran out of budget (not verified)
     first_env_s: float | None = None  # path parameter of the first collision, in [0, 1]
     first_self_s: float | None = None
     n_queries: int = 0  # exact distance queries the continuous check made
+    #: why the path is no valid motion of the problem at all (it does not start at the problem's
+    #: start, or leaves the joint limits), or None
+    invalid: str | None = None
 
     @property
     def free(self) -> bool:
-        return self.certified and not (self.env or self.self)
+        return self.certified and self.invalid is None and not (self.env or self.self)
 
     @property
     def env_bodies(self) -> tuple[str, ...]:
@@ -156,6 +160,7 @@ class TrajectoryCollision:
             "first_env_s": self.first_env_s,
             "first_self_s": self.first_self_s,
             "n_queries": int(self.n_queries),
+            "invalid": self.invalid,
         }
 
     @staticmethod
@@ -182,6 +187,7 @@ class TrajectoryCollision:
             first_env_s=None if d.get("first_env_s") is None else float(d["first_env_s"]),
             first_self_s=None if d.get("first_self_s") is None else float(d["first_self_s"]),
             n_queries=int(d.get("n_queries", 0)),
+            invalid=None if d.get("invalid") is None else str(d["invalid"]),
         )  # fmt: skip
 
 
@@ -211,7 +217,16 @@ def check_configurations(problem, qs, checker=None) -> tuple[np.ndarray, np.ndar
     return env_u[owner], self_u[owner], [fixed[k] for k in owner]
 
 
-def check_trajectory(problem, configs, checker=None, path_kind: str = "spline", deadline: float | None = None,
+#: a path must start this close to its problem's start (rad, per joint)
+START_TOLERANCE_RAD = 1e-6
+#: the executed spline may pass this far beyond a joint limit between waypoints (rad, 0.03°);
+#: more is no valid motion (:func:`elmp.evaluation.verify.bounded` refines a path whose spline
+#: rounds past a limit until it does not)
+SPLINE_LIMIT_TOLERANCE_RAD = 5e-4
+PATH_KINDS_CHECKED = ("spline", "linear")
+
+
+def check_trajectory(problem, configs, checker=None, path_kind: str = "executed", deadline: float | None = None,
                      max_queries: int | None = None) -> TrajectoryCollision:
     """Check the whole path of a trajectory of ``problem`` continuously (robot holding
     ``problem.tool`` in ``problem.scene``, self pairs included).
@@ -224,8 +239,10 @@ def check_trajectory(problem, configs, checker=None, path_kind: str = "spline", 
     checker : MeshCollisionChecker, optional
         Defaults to the shared :func:`elmp.robot.mesh_checker.mesh_checker`.
     path_kind : str
-        ``spline`` (the executed path: the cubic spline the time parameterisation follows,
-        :mod:`elmp.robot.joint_path`) or ``linear`` (the polyline through the waypoints).
+        ``executed`` (the default: both curves a controller may follow through the exported
+        waypoints — the cubic spline the time parameterisation describes, and the polyline of a
+        controller that interpolates positions linearly — each checked, free only if both are),
+        ``spline`` or ``linear`` alone (:mod:`elmp.robot.joint_path`).
     deadline, max_queries
         Bounds on the check's work (``time.monotonic()`` deadline, distance queries); past
         either the verdict is not certified.
@@ -234,18 +251,58 @@ def check_trajectory(problem, configs, checker=None, path_kind: str = "spline", 
     -------
     TrajectoryCollision
         Indices are waypoint indices: the collision lies on the path between waypoint ``i`` and
-        the next (``factor`` 1); ``certified`` is False when the check ran out of budget.
+        the next (``factor`` 1); ``certified`` is False when the check ran out of budget;
+        ``invalid`` says why the path is no motion of the problem (another start, beyond the
+        joint limits), checked before any collision.
     """
     from elmp.robot.joint_path import JointPath
     from elmp.robot.mesh_checker import mesh_checker
     from elmp.robot.swept import MAX_QUERIES, swept_checker
 
     checker = checker or mesh_checker()
-    q = as_configurations(configs, checker.robot.dof)
-    path = JointPath(q, path_kind)
-    rep = swept_checker(checker).check(path, problem.scene, problem.tool, deadline=deadline,
-                                       max_queries=MAX_QUERIES if max_queries is None else max_queries)
+    robot = checker.robot
+    q = as_configurations(configs, robot.dof)
+    kinds = PATH_KINDS_CHECKED if path_kind == "executed" else (path_kind,)
+    invalid = _invalid_motion(problem, q, robot, kinds)
+    if invalid is not None:
+        return TrajectoryCollision(env=False, self=False, first_env_index=None, first_self_index=None, n_checked=0,
+                                   factor=1, method=f"continuous-{'+'.join(kinds)}", invalid=invalid)  # fmt: skip
+    out = None
+    for kind in kinds:
+        path = JointPath(q, kind)
+        rep = swept_checker(checker).check(path, problem.scene, problem.tool, deadline=deadline,
+                                           max_queries=MAX_QUERIES if max_queries is None else max_queries)
+        col = _collision_of(rep, path, f"continuous-{'+'.join(kinds)}")
+        out = col if out is None else dataclasses.replace(
+            col, n_checked=col.n_checked + out.n_checked, n_queries=col.n_queries + out.n_queries)  # fmt: skip
+        if not col.free:
+            break
+    return out
 
+
+def _invalid_motion(problem, q: np.ndarray, robot, kinds) -> str | None:
+    from elmp.robot.joint_path import JointPath
+
+    off = np.abs(q[0] - np.asarray(problem.start, dtype=np.float64))
+    if off.max() > START_TOLERANCE_RAD:
+        j = int(np.argmax(off))
+        return f"the path starts {off[j]:.3g} rad from the problem's start at joint {robot.joint_names[j]}"
+    lo, hi = robot.lower, robot.upper
+    bad = (q < lo - 1e-6) | (q > hi + 1e-6)
+    if bad.any():
+        t, j = np.argwhere(bad)[0]
+        return f"waypoint {t} has joint {robot.joint_names[j]} = {q[t, j]:.4f} outside [{lo[j]:.4f}, {hi[j]:.4f}]"
+    if "spline" in kinds:
+        low, high = JointPath(q, "spline").joint_range()
+        over = np.maximum(lo - low, high - hi)
+        if over.max() > SPLINE_LIMIT_TOLERANCE_RAD:
+            j = int(np.argmax(over))
+            return (f"the executed spline passes {over[j]:.3g} rad beyond the limits of joint {robot.joint_names[j]} "
+                    "between waypoints")  # fmt: skip
+    return None
+
+
+def _collision_of(rep, path, method: str) -> TrajectoryCollision:
     def waypoint(first):
         return None if first is None else int(path.waypoint_of_piece[first[1]]) if path.n_pieces else 0
 
@@ -262,7 +319,7 @@ def check_trajectory(problem, configs, checker=None, path_kind: str = "spline", 
         n_self_configurations=len(rep.self_pairs),
         first_env_pair=None if rep.env_first is None else (rep.env_first[2][0], int(rep.env_first[2][1])),
         first_self_pair=None if rep.self_first is None else tuple(rep.self_first[2]),
-        method=f"continuous-{path_kind}",
+        method=method,
         certified=rep.certified,
         first_env_s=None if rep.env_first is None else rep.env_first[0],
         first_self_s=None if rep.self_first is None else rep.self_first[0],

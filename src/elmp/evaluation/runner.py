@@ -197,8 +197,11 @@ def journal_path(json_path: str) -> str:
 
 
 def _journal_header(planner, problems, seed: int) -> dict:
+    from elmp.evaluation.verify import VERIFIER
+
+    # the verifier too: a journal of an older check is never resumed into today's verdicts
     return {"format": JOURNAL_FORMAT, "planner": planner.name, "planner_config": json.loads(dumps(planner.config())),
-            "seed": int(seed), "problems": [p.id for p in problems]}  # fmt: skip
+            "seed": int(seed), "problems": [p.id for p in problems], "verifier": VERIFIER}  # fmt: skip
 
 
 def _read_journal(path: str, header: dict) -> tuple[dict, int]:

@@ -29,7 +29,7 @@ from elmp.types import PlanStatus, Problem, Trajectory
 
 VERIFIED_BY = "mesh"
 #: the check behind every verdict (``verifier`` in a trajectory file)
-VERIFIER = "continuous-spline"
+VERIFIER = "continuous-spline+linear"
 
 
 def verified_by(scene) -> str:
@@ -133,6 +133,8 @@ def explain_failure(problem: Problem, status: PlanStatus, checker=None) -> tuple
 def status_of_record(record: TrajectoryRecord) -> PlanStatus:
     if record.success:
         return PlanStatus.OK
+    if record.has_trajectory and (record.collision or {}).get("invalid"):
+        return PlanStatus.INVALID_PATH
     if record.has_trajectory and not (record.collision or {}).get("certified", True):
         return PlanStatus.UNVERIFIED
     if record.env_collision:
@@ -152,6 +154,7 @@ def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRec
         ex["planner_reason"] = ex.pop("reason", None)
     else:
         ex.pop("success", None), ex.pop("reason", None)
+    ex.pop("failure_reason", None)  # (a verdict of an earlier verification)
     if not ex.get("has_trajectory", True):
         status = status_of_reason(ex["planner_reason"])
         reason, collision = explain_failure(problem, status)
@@ -159,6 +162,8 @@ def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRec
             ex["failure_reason"] = reason
     else:
         status = status_of_record(record)
+        if status is PlanStatus.INVALID_PATH:
+            ex["failure_reason"] = str(record.collision["invalid"])
         collision = first_collision(problem, record) if status in (
             PlanStatus.ENV_COLLISION, PlanStatus.SELF_COLLISION) else None  # fmt: skip
     ex.update(success=status is PlanStatus.OK, status=status.value, verified_by=verified_by(problem.scene),
@@ -174,22 +179,61 @@ def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRec
     return dataclasses.replace(trajectory, extras=ex)
 
 
-def bounded(trajectory: Trajectory, max_step: float = MAX_JOINT_STEP_RAD) -> Trajectory:
+def within_limits_spline(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float,
+                         max_rounds: int = 12) -> np.ndarray:  # fmt: skip
+    """Waypoints whose executed spline stays within the joint limits (to ``tol``): a clamped cubic
+    spline rounds past a limit where a path runs along it (a policy's clamped steps: up to ~9
+    mrad at 0.1 rad steps); each round halves the pieces that do, and their neighbours, by their
+    waypoints' midpoint (inside the limits), which shrinks the overshoot about in proportion.
+    Unchanged when nothing overshoots."""
+    from elmp.robot.joint_path import JointPath
+
+    for _ in range(max_rounds):
+        path = JointPath(q, "spline")
+        if path.n_pieces == 0:
+            return q
+        v = path._critical_values(np.arange(path.n_pieces), path.knots[:-1], path.knots[1:])  # (4, n, dof)
+        over = np.maximum(lower - v.min(axis=0), v.max(axis=0) - upper).max(axis=1)  # (n,)
+        bad = np.flatnonzero(over > tol)
+        if not len(bad):
+            return q
+        split = set(np.clip(np.concatenate([bad - 1, bad, bad + 1]), 0, path.n_pieces - 1).tolist())
+        u = path.distinct
+        rows = []
+        for k in range(len(u) - 1):
+            rows.append(u[k])
+            if k in split:
+                rows.append(0.5 * (u[k] + u[k + 1]))
+        rows.append(u[-1])
+        q = np.array(rows)
+    return q
+
+
+def bounded(trajectory: Trajectory, max_step: float = MAX_JOINT_STEP_RAD, robot=None) -> Trajectory:
     """``trajectory`` with linear points inserted wherever a joint moves more than ``max_step``
-    between consecutive waypoints (``extras["densified_from"]``: the planner's waypoint count);
-    unchanged when every step is within the bound. ``dt`` is divided by the largest split so the
-    nominal timing never asks for more speed than the planner's did."""
+    between consecutive waypoints, and where the executed spline would round past a joint limit
+    (:func:`within_limits_spline`); ``extras["densified_from"]``: the planner's waypoint count.
+    Unchanged when neither happens. ``dt`` is divided by the largest split so the nominal timing
+    never asks for more speed than the planner's did."""
+    from elmp.evaluation.collision import SPLINE_LIMIT_TOLERANCE_RAD
+    from elmp.robot.description import default_robot
     from elmp.robot.joint_path import bound_steps
 
     q = np.asarray(trajectory.configurations, dtype=np.float64)
     if q.ndim != 2 or len(q) < 2 or not trajectory.extras.get("has_trajectory", True):
         return trajectory
+    robot = robot or default_robot()
     q2, index = bound_steps(q, max_step)
-    if len(q2) == len(q):
+    split = int(np.diff(index).max()) if len(q2) > len(q) else 1
+    if q.shape[1] == robot.dof and robot.within_limits(q).all():
+        q3 = within_limits_spline(q2, robot.lower, robot.upper, 0.5 * SPLINE_LIMIT_TOLERANCE_RAD)
+        if len(q3) != len(q2):
+            split = max(split, int(np.ceil((len(q3) - 1) / max(1, len(q) - 1))))
+            q2 = q3
+    if len(q2) == len(q) and np.array_equal(q2, q):
         return trajectory
     ex = dict(trajectory.extras)
     ex.setdefault("densified_from", len(q))
-    split = int(np.diff(index).max())
     return dataclasses.replace(trajectory, configurations=q2, dt=float(trajectory.dt) / split, extras=ex)
 
 
@@ -200,6 +244,6 @@ def verify(problem: Problem, trajectory: Trajectory, checker=None,
     (``time.monotonic()``): past it the check stops and the verdict is ``unverified``."""
     planned = trajectory.extras.get("has_trajectory", True)
     if planned:
-        trajectory = bounded(trajectory)
+        trajectory = bounded(trajectory, robot=checker.robot if checker is not None else None)
     record = evaluate_trajectory(problem, trajectory if planned else None, checker, deadline=deadline)
     return with_verdict(problem, trajectory, record), record

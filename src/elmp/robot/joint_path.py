@@ -22,11 +22,22 @@ PATH_KINDS = ("spline", "linear")
 
 
 def dedupe(q: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """Waypoints without exact repeats (largest joint difference <= ``tol``) and, for every
-    original waypoint, the index of the kept one it equals."""
-    keep = np.ones(len(q), dtype=bool)
-    keep[1:] = np.abs(np.diff(q, axis=0)).max(axis=1) > tol
-    return q[keep], np.cumsum(keep) - 1
+    """Waypoints without exact repeats (largest joint difference to the last kept waypoint <=
+    ``tol``: a run of tiny steps cannot drift away unseen) and, for every original waypoint, the
+    index of the kept one it equals."""
+    q = np.asarray(q, dtype=np.float64)
+    if len(q) == 0:
+        return q, np.zeros(0, dtype=int)
+    step = np.abs(np.diff(q, axis=0)).max(axis=1) if len(q) > 1 else np.zeros(0)
+    if (step > tol).all():  # the common case: no repeats
+        return q, np.arange(len(q))
+    keep = [0]
+    owner = np.zeros(len(q), dtype=int)
+    for i in range(1, len(q)):
+        if np.abs(q[i] - q[keep[-1]]).max() > tol:
+            keep.append(i)
+        owner[i] = len(keep) - 1
+    return q[keep], owner
 
 
 def chord_parameter(u: np.ndarray) -> np.ndarray:
@@ -96,29 +107,44 @@ class JointPath:
         piece = np.clip(np.searchsorted(self.knots, s, side="right") - 1, 0, self.n_pieces - 1)
         return self.evaluate(piece, s)
 
-    def variation(self, piece, a, b) -> np.ndarray:
-        """Each joint's total variation over ``[a_n, b_n]`` within piece ``piece_n`` -> (n, dof):
-        ``|q(b) − q(a)|`` plus the back-and-forth at the derivative's roots inside the interval."""
+    def _critical_values(self, piece, a, b) -> np.ndarray:
+        """q at ``a``, at the roots of q' inside ``(a, b)`` and at ``b`` on each piece, in order
+        -> (4, n, dof) (a root outside the interval stands in as ``a``)."""
         piece = np.asarray(piece, dtype=int)
         c = self.coeffs[:, piece]  # (4, n, dof)
         ta = (np.asarray(a, dtype=np.float64) - self.knots[piece])[:, None] * np.ones(self.dof)
         tb = (np.asarray(b, dtype=np.float64) - self.knots[piece])[:, None] * np.ones(self.dof)
-        # roots of q'(t) = 3 c0 t² + 2 c1 t + c2 inside (ta, tb)
+        # roots of q'(t) = 3 c0 t² + 2 c1 t + c2 inside (ta, tb), by the numerically stable form
+        # (no cancellation when |A| << |B|): q = -(B + sign(B) sqrt(disc)) / 2, r1 = q / A,
+        # r2 = C / q; a vanishing A leaves the linear root -C / B (r2's limit)
         A, B, C = 3 * c[0], 2 * c[1], c[2]
-        with np.errstate(invalid="ignore", divide="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             disc = B * B - 4 * A * C
             sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
-            quad = np.abs(A) > 1e-300
-            r1 = np.where(quad, (-B - sq) / (2 * A), np.where(np.abs(B) > 1e-300, -C / B, np.nan))
-            r2 = np.where(quad, (-B + sq) / (2 * A), np.nan)
+            qq = -0.5 * (B + np.where(B >= 0, 1.0, -1.0) * sq)
+            r1 = np.where(A != 0, qq / A, np.nan)
+            r2 = np.where(qq != 0, C / qq, np.where(A != 0, 0.0, np.nan))
         pts = [ta]
         for r in (r1, r2):
             inside = (r > ta) & (r < tb)
             pts.append(np.where(inside, r, ta))
         pts.append(tb)
         tt = np.sort(np.stack(pts), axis=0)  # (4, n, dof)
-        vals = ((c[0] * tt + c[1]) * tt + c[2]) * tt + c[3]
-        return np.abs(np.diff(vals, axis=0)).sum(axis=0)
+        return ((c[0] * tt + c[1]) * tt + c[2]) * tt + c[3]
+
+    def variation(self, piece, a, b) -> np.ndarray:
+        """Each joint's total variation over ``[a_n, b_n]`` within piece ``piece_n`` -> (n, dof):
+        ``|q(b) − q(a)|`` plus the back-and-forth at the derivative's roots inside the interval."""
+        return np.abs(np.diff(self._critical_values(piece, a, b), axis=0)).sum(axis=0)
+
+    def joint_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """The exact (lowest, highest) value of each joint over the whole path (a spline may pass
+        a little beyond its waypoints) -> (dof,), (dof,)."""
+        if self.n_pieces == 0:
+            return self.point.copy(), self.point.copy()
+        i = np.arange(self.n_pieces)
+        v = self._critical_values(i, self.knots[:-1], self.knots[1:])
+        return v.min(axis=(0, 1)), v.max(axis=(0, 1))
 
     def max_joint_step(self) -> float:
         """The largest joint difference between consecutive waypoints (rad)."""

@@ -39,6 +39,9 @@ from elmp.robot.joint_path import JointPath
 CONTACT_TOLERANCE_M = 1e-5
 #: distance queries one path may take before the check gives up (reported as not certified)
 MAX_QUERIES = 2_000_000
+#: coal's DistanceRequest solves GJK to a relative tolerance of 1e-6: a distance is trusted only
+#: after shrinking it by (a margin over) that
+GJK_RELATIVE_SLACK = 1e-5
 
 
 @dataclass
@@ -257,8 +260,9 @@ class SweptChecker:
                     dist[k] = coal.distance(geos[x], tf(n, x), geos[y], tf(n, y), req, coal.DistanceResult())
                 else:
                     dist[k] = self._cloud_distance(cloud, T[n, x], c[n, x], radius[x], D[k], x, nl, prims)
-            dist[~(lb > D)] = np.minimum(dist[~(lb > D)], np.inf)
-            certified = (lb > D) | (dist > D)
+            # coal's GJK distance may overstate the true one by its relative tolerance (1e-6): certify
+            # only with that margin
+            certified = (lb > D) | (dist * (1.0 - GJK_RELATIVE_SLACK) - 1e-9 > D)
             hit = ~certified & ((dist <= 0) | (D < tolerance))
             for k in np.flatnonzero(hit):
                 n, kind, x, y = item_int[k], kp[k], A[k], B[k]
