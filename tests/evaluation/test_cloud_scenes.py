@@ -105,10 +105,13 @@ def test_planning_from_a_cloud_is_judged_free_by_the_primitives(problems, planne
 
 def test_a_colliding_policy_path_on_a_cloud_names_the_cloud(problems):
     """Verification finds collisions with the cloud: a straight line through the cubby's shelves."""
+    from elmp.robot.description import default_robot
     from elmp.types import Trajectory
 
+    robot = default_robot()
     p = cloud_of(problems[2])
-    tr = Trajectory(p.id, np.linspace(p.start, np.zeros(7), 40), 0.08, "test", extras={"has_trajectory": True})
+    end = np.clip(np.zeros(7), robot.lower + 0.01, robot.upper - 0.01)  # (a valid motion: inside the limits)
+    tr = Trajectory(p.id, np.linspace(p.start, end, 40), 0.08, "test", extras={"has_trajectory": True})
     judged, record = verify(p, tr)
     assert record.env_collision and judged.extras["status"] == "env_collision"
     assert judged.extras["collision"]["pair"][1] == "point_cloud"
