@@ -1372,14 +1372,13 @@ def main(argv=None) -> int:
     import signal
     import warnings
 
-    warnings.formatwarning = _one_line_warning  # input warnings are one line, as errors are
-
     args = build_parser().parse_args(argv)
     verb = args.verb
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread (a library caller): leave signals alone
         previous = None
+    formatwarning, warnings.formatwarning = warnings.formatwarning, _one_line_warning  # one line, as errors are
     try:
         _check_outputs(args)
         return args.func(args)
@@ -1418,6 +1417,7 @@ def main(argv=None) -> int:
                         "please report it)"), file=sys.stderr)  # fmt: skip
         return 1
     finally:
+        warnings.formatwarning = formatwarning
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
