@@ -71,7 +71,13 @@ def as_problem(problem=None, scene=None, tool=None, start=None, target=None) -> 
         if start is None or target is None:
             raise InputError("give a problem, or start and target (and a scene)", "problem")
         return make_problem(scene, tool, start, target)
-    return problem if isinstance(problem, Problem) else Problem.from_dict(problem)
+    if isinstance(problem, Problem):
+        return problem
+    from elmp.types import PROBLEM_KEYS, warn_near_misses
+
+    problem = Problem.from_dict(problem)
+    warn_near_misses(problem.extras, PROBLEM_KEYS, "problem")
+    return problem
 
 
 def make_problem(scene, tool, start, target, pid: str = "problem") -> Problem:

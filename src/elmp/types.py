@@ -226,7 +226,6 @@ class Problem:
             if goal is not None:
                 robot.check_within_limits(goal, f"{where}.goal_configuration")
         extras = {k: v for k, v in d.items() if k not in PROBLEM_KEYS}
-        warn_near_misses(extras, PROBLEM_KEYS, where)
         return Problem(pid, env, scene, tool, start, target, hard, goal, extras)
 
 

@@ -117,6 +117,9 @@ def _problem_from_dict(d, where: str, robot, base_dir: str | None = None) -> Pro
         raise
     except (TypeError, ValueError, AttributeError) as e:  # a validator that slipped: still name the problem
         raise InputError(f"invalid problem: {e}", where) from e
+    from elmp.types import PROBLEM_KEYS, warn_near_misses
+
+    warn_near_misses(p.extras, PROBLEM_KEYS, where)  # (files only: internal re-parses stay quiet)
     if len(p.env) > 128 or not p.env.isprintable():
         raise InputError(f"a family tag of at most 128 printable characters, got {p.env[:40]!r}", f"{where}.env")
     if by_name:
