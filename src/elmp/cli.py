@@ -383,10 +383,11 @@ def cmd_serve(args) -> int:
         raise InputError(f"must be 1 to 65535, got {args.port}", "--port")
     if not args.max_body_mb > 0:
         raise InputError(f"must be positive, got {args.max_body_mb}", "--max-body-mb")
-    try:
+    import contextlib
+
+    # uvicorn answers the request in flight, then re-raises the signal that stopped it: a clean stop
+    with contextlib.suppress(_Terminated, KeyboardInterrupt):
         serve(args.host, args.port, args.planner, args.checkpoint, int(args.max_body_mb * 2**20))
-    except (_Terminated, KeyboardInterrupt):  # uvicorn re-raises the signal after its graceful shutdown
-        pass
     print("elmp serve: stopped (every request answered)", file=sys.stderr)
     return 0
 

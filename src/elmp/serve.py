@@ -29,7 +29,7 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
     """The FastAPI application (the planner built, and warmed on a sampled problem, before the
     first request is answered when ``warm``)."""
     from fastapi import FastAPI, Request
-    from fastapi.responses import JSONResponse
+    from fastapi.responses import JSONResponse, Response
 
     from elmp.api import finish
     from elmp.evaluation.registry import get_planner
@@ -94,7 +94,7 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
             trajectories = await run_in_threadpool(work)
         except InputError as e:  # found while planning (e.g. a problem's own scaling factor)
             return error(400, str(e))
-        return JSONResponse(json.loads(_dumps([t.to_dict() for t in trajectories])))
+        return Response(_dumps([t.to_dict() for t in trajectories]), media_type="application/json")
 
     return app
 
@@ -112,7 +112,7 @@ def _int_param(text: str, name: str) -> int:
 def _dumps(obj) -> str:
     from elmp.evaluation.runner import dumps
 
-    return dumps(obj)
+    return dumps(obj, indent=None)
 
 
 def serve(host: str = "127.0.0.1", port: int = 8765, planner: str = "hybrid", checkpoint=None,

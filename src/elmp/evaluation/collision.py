@@ -263,13 +263,13 @@ def check_trajectory(problem, configs, checker=None, path_kind: str = "executed"
     robot = checker.robot
     q = as_configurations(configs, robot.dof)
     kinds = PATH_KINDS_CHECKED if path_kind == "executed" else (path_kind,)
-    invalid = _invalid_motion(problem, q, robot, kinds)
+    paths = [JointPath(q, kind) for kind in kinds]
+    invalid = _invalid_motion(problem, q, robot, paths)
     if invalid is not None:
         return TrajectoryCollision(env=False, self=False, first_env_index=None, first_self_index=None, n_checked=0,
                                    factor=1, method=f"continuous-{'+'.join(kinds)}", invalid=invalid)  # fmt: skip
     out = None
-    for kind in kinds:
-        path = JointPath(q, kind)
+    for path in paths:
         rep = swept_checker(checker).check(path, problem.scene, problem.tool, deadline=deadline,
                                            max_queries=MAX_QUERIES if max_queries is None else max_queries)
         col = _collision_of(rep, path, f"continuous-{'+'.join(kinds)}")
@@ -280,9 +280,7 @@ def check_trajectory(problem, configs, checker=None, path_kind: str = "executed"
     return out
 
 
-def _invalid_motion(problem, q: np.ndarray, robot, kinds) -> str | None:
-    from elmp.robot.joint_path import JointPath
-
+def _invalid_motion(problem, q: np.ndarray, robot, paths) -> str | None:
     off = np.abs(q[0] - np.asarray(problem.start, dtype=np.float64))
     if off.max() > START_TOLERANCE_RAD:
         j = int(np.argmax(off))
@@ -292,8 +290,8 @@ def _invalid_motion(problem, q: np.ndarray, robot, kinds) -> str | None:
     if bad.any():
         t, j = np.argwhere(bad)[0]
         return f"waypoint {t} has joint {robot.joint_names[j]} = {q[t, j]:.4f} outside [{lo[j]:.4f}, {hi[j]:.4f}]"
-    if "spline" in kinds:
-        low, high = JointPath(q, "spline").joint_range()
+    for path in (p for p in paths if p.kind == "spline"):
+        low, high = path.joint_range()
         over = np.maximum(lo - low, high - hi)
         if over.max() > SPLINE_LIMIT_TOLERANCE_RAD:
             j = int(np.argmax(over))

@@ -228,18 +228,21 @@ class MeshCollisionChecker:
         for k in range(N):
             balls = cloud.tree.query_ball_point(centre[k, moving], rad[moving] + rho)
             for b, idx in zip(moving, balls):
-                if not idx:
-                    continue
-                T = T_body[k, b]
-                local = (cloud.points[idx] - T[:3, 3]) @ T[:3, :3]  # Rᵀ (p − t) as rows
-                if b < n_links:
-                    nrm, d = self.hull_planes[b]
-                    inside = (local @ nrm.T - d).max(axis=1) < rho
-                else:
-                    inside = tool_prims[b - n_links]._sdf_local(local) < rho  # local: the primitive's own frame
-                if inside.any():
+                if idx and (self.point_distances(b, T_body[k, b], cloud.points[idx], n_links, tool_prims) < rho).any():
                     out[k].append(b)
         return out
+
+    def point_distances(self, body: int, T, points, n_links: int, tool_prims) -> np.ndarray:
+        """Lower bounds on the distances (m, negative inside) of world ``points`` (K, 3) to body
+        ``body`` at pose ``T`` (4, 4): a link hull's farthest face plane (exact against faces,
+        conservative near edges and corners), a tool primitive's exact SDF — both read in the
+        body's own frame. The one geometry of every cloud check (this checker's, the continuous
+        one's)."""
+        local = (np.asarray(points) - T[:3, 3]) @ T[:3, :3]  # Rᵀ (p − t) as rows
+        if body < n_links:
+            nrm, d = self.hull_planes[body]
+            return (local @ nrm.T - d).max(axis=1)
+        return tool_prims[body - n_links]._sdf_local(local)
 
     def free(self, qs, scene=None, tool=None) -> np.ndarray:
         """(N,) bool: True where configuration i is free of env and self collision."""

@@ -307,13 +307,7 @@ class SweptChecker:
         idx = cloud.tree.query_ball_point(centre, radius + rho + D)
         if not idx:
             return np.inf
-        local = (cloud.points[idx] - T[:3, 3]) @ T[:3, :3]
-        if body < n_links:
-            nrm, d = self.mesh.hull_planes[body]
-            sd = (local @ nrm.T - d).max(axis=1)
-        else:
-            sd = prims[body - n_links]._sdf_local(local)  # local: the primitive's own frame
-        return float(sd.min() - rho)
+        return float(self.mesh.point_distances(body, T, cloud.points[idx], n_links, prims).min() - rho)
 
 
 _CHECKERS: dict = {}
