@@ -44,16 +44,12 @@ def finish(problems, trajectories, velocity_scale: float | None = None,
     planner verified it with the same check: hybrid) and a time parameterisation (at the given
     scales, else each problem's own ``velocity_scale`` / ``acceleration_scale``, else 1)."""
     from elmp.evaluation.verify import verify
-    from elmp.timing import check_scale, with_timing
+    from elmp.timing import scales_of, with_timing
 
     out = []
     for p, t in zip(problems, trajectories):
         v = t if "verified_by" in t.extras else verify(p, t)[0]
-        scales = {}
-        for name, given in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
-            own = (getattr(p, "extras", None) or {}).get(name, 1.0)
-            scales[name] = check_scale(own if given is None else given, f"{p.id}.{name}" if given is None else name)
-        out.append(with_timing(v, **scales))
+        out.append(with_timing(v, **scales_of(p.extras, velocity_scale, acceleration_scale, f"{p.id}.")))
     return out
 
 

@@ -26,6 +26,14 @@ def _seed(text: str) -> int:
     if not 0 <= v < 2**63:
         raise argparse.ArgumentTypeError(f"must be in [0, 2^63), got {text}")
     return v
+
+
+def _check_count(n: int, flag: str = "--n") -> None:
+    """A problem count: 1 to :data:`MAX_PROBLEMS` (InputError naming ``flag``)."""
+    if not 1 <= n <= MAX_PROBLEMS:
+        raise InputError(f"must be 1 to {MAX_PROBLEMS:,}, got {n:,}", flag)
+
+
 MAX_DEPTH_PIXELS = 4096 * 4096  # a depth image larger than any camera's is refused before it is decoded
 #: the output *files* of each verb (folders, such as report --out, are not listed): checked before
 #: any work starts, so a bad path is found at once, not after minutes of planning
@@ -111,10 +119,7 @@ def cmd_problems(args) -> int:
     from elmp.problems.io import ProblemSet, save_problems
     from elmp.problems.sampling import sample_problems
 
-    if args.n <= 0:
-        raise InputError(f"must be positive, got {args.n}", "--n")
-    if args.n > MAX_PROBLEMS:
-        raise InputError(f"at most {MAX_PROBLEMS:,} problems per file, got {args.n:,}", "--n")
+    _check_count(args.n)
     t0 = time.perf_counter()
     with _progress(args.n, f"sampling {args.env}") as bar:
         task = []  # the bar appears with the first problem, after the arguments were checked
@@ -171,8 +176,7 @@ def cmd_generate_data(args) -> int:
     elif args.env:
         if args.n is None:
             raise InputError("--n is required with --env", "--n")
-        if not 1 <= args.n <= MAX_PROBLEMS:
-            raise InputError(f"must be 1 to {MAX_PROBLEMS:,}, got {args.n:,}", "--n")
+        _check_count(args.n)
         source = SampleSpec(args.env, args.n, args.seed, args.tool, args.hard)
     else:
         raise InputError("give --problems FILE or --env ENV --n N", "--problems")
@@ -780,8 +784,8 @@ def cmd_deploy(args) -> int:
     for flag, v in (("--max-steps", args.max_steps), ("--threads", args.threads)):
         if v < 1:
             raise InputError(f"must be >= 1, got {v}", flag)
-    if args.n is not None and not 1 <= args.n <= MAX_PROBLEMS:
-        raise InputError(f"must be 1 to {MAX_PROBLEMS:,}, got {args.n}", "--n")
+    if args.n is not None:
+        _check_count(args.n)
     for flag, v in (("--speed", args.speed), ("--noise", args.noise)):
         if not v >= 0:
             raise InputError(f"must be >= 0, got {v}", flag)

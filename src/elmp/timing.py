@@ -65,6 +65,17 @@ def check_scale(value, name: str) -> float:
     return v
 
 
+def scales_of(own, velocity_scale: float | None = None, acceleration_scale: float | None = None,
+              where: str = "") -> dict[str, float]:  # fmt: skip
+    """The scaling factors to time with: the given ones, else those ``own`` records (a problem's
+    or a trajectory file's ``velocity_scale`` / ``acceleration_scale`` keys), else 1 — each
+    checked by :func:`check_scale` (a recorded one named with the ``where`` prefix)."""
+    out = {}
+    for name, given in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
+        out[name] = check_scale(own.get(name, 1.0), f"{where}{name}") if given is None else check_scale(given, name)
+    return out
+
+
 def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: int = 4, velocity_scale: float = 1.0,
                       acceleration_scale: float = 1.0) -> TimedPath:  # fmt: skip
     """configurations (T, dof) -> TimedPath within ``fraction`` of the robot's datasheet limits
@@ -216,12 +227,7 @@ def reverified_for_export(trajectory, problem=None, robot=None, velocity_scale: 
     from elmp.robot.description import default_robot
 
     robot = robot or default_robot()
-    scales = {"velocity_scale": trajectory.extras.get("velocity_scale", 1.0) if velocity_scale is None
-              else velocity_scale,
-              "acceleration_scale": trajectory.extras.get("acceleration_scale", 1.0) if acceleration_scale is None
-              else acceleration_scale}  # fmt: skip
-    for k, v in scales.items():
-        scales[k] = check_scale(v, k)
+    scales = scales_of(trajectory.extras, velocity_scale, acceleration_scale)
     retime = velocity_scale is not None or acceleration_scale is not None
     if problem is not None:
         from elmp.evaluation.verify import verify

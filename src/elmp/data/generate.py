@@ -448,7 +448,7 @@ def _check_same_run(out: str, ident: dict) -> None:
     import h5py
 
     paths = ([out] if os.path.exists(out) else []) + sorted(glob.glob(os.path.join(_parts_dir(out), "*.h5")))
-    for path in paths[:1] + paths[-1:]:
+    for path in dict.fromkeys(paths[:1] + paths[-1:]):  # the first and the newest (once when they are one)
         with h5py.File(path, "r") as f:
             attrs = dict(f.attrs)
         old = attrs.get("identity")

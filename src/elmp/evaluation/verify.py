@@ -66,23 +66,25 @@ def first_collision(problem: Problem, record: TrajectoryRecord) -> dict | None:
     index, kind = min(firsts)
     pair = col.get(f"first_{kind}_pair") or []
     if kind == "env" and pair:
-        body, obstacle = pair
-        if int(obstacle) == CLOUD_OBSTACLE:
-            pair = [body, "point_cloud"]
-        else:
-            pair = [body, problem.scene.obstacles[int(obstacle)].name or f"obstacle[{obstacle}]"]
+        pair = [pair[0], _obstacle_label(problem, int(pair[1]))]
     return {"waypoint": index // int(col.get("factor", 3)), "pair": list(pair), "kind": kind}
 
 
+def _obstacle_label(problem: Problem, index: int) -> str:
+    """How a collision pair names obstacle ``index`` of ``problem.scene.obstacles`` (padding
+    included), or the scene's cloud (:data:`CLOUD_OBSTACLE`)."""
+    if index == CLOUD_OBSTACLE:
+        return "point_cloud"
+    return problem.scene.obstacles[index].name or f"obstacle[{index}]"
+
+
 def _pair_names(problem: Problem, rep) -> tuple[list, str] | None:
-    """The first colliding pair of a mesh-checker report, named, and its kind; None when free."""
+    """The first colliding pair of a mesh-checker report (its obstacles numbered without padding),
+    named, and its kind; None when free."""
     if rep.env_pairs:
         body, o = rep.env_pairs[0]
-        if int(o) == CLOUD_OBSTACLE:
-            return [body, "point_cloud"], "env"
         scene_index = [i for i, ob in enumerate(problem.scene.obstacles) if not ob.is_padding]
-        ob = problem.scene.obstacles[scene_index[int(o)]]
-        return [body, ob.name or f"obstacle[{scene_index[int(o)]}]"], "env"
+        return [body, _obstacle_label(problem, int(o) if int(o) == CLOUD_OBSTACLE else scene_index[int(o)])], "env"
     if rep.self_pairs:
         return list(rep.self_pairs[0]), "self"
     return None

@@ -36,9 +36,9 @@ from elmp.types import Problem
 
 FORMAT = "elmp.problems/1"
 
-#: environment names of the sampled problem families; imported sets use ``external/<name>``
+#: environment names of the sampled problem families; imported sets use ``external/<name>``. A
+#: problem's ``env`` may be any printable tag (it groups metrics; only sampling needs a family).
 ENV_NAMES = frozenset({"tabletop", "cubby", "dresser", "cabinet", "bin", "external"})
-EXTERNAL_PREFIX = "external/"
 
 _TOP_LEVEL_KEYS = ("format", "robot", "problems")
 
@@ -65,12 +65,6 @@ class ProblemSet:
             if p.id == problem_id:
                 return p
         raise KeyError(problem_id)
-
-
-def is_known_env(name: str) -> bool:
-    """True for the built-in environment names and for ``external/<anything>``. (A problem's
-    ``env`` may be any tag — it groups metrics; only sampling needs a built-in family.)"""
-    return name in ENV_NAMES or (name.startswith(EXTERNAL_PREFIX) and len(name) > len(EXTERNAL_PREFIX))
 
 
 # ----------------------------------------------------------------------------- dict <-> ProblemSet
@@ -338,7 +332,6 @@ __all__ = [
     "FORMAT",
     "ProblemSet",
     "atomic_write_text",
-    "is_known_env",
     "load_problems",
     "problems_from_dict",
     "problems_to_dict",

@@ -146,11 +146,6 @@ class JointPath:
         v = self._critical_values(i, self.knots[:-1], self.knots[1:])
         return v.min(axis=(0, 1)), v.max(axis=(0, 1))
 
-    def max_joint_step(self) -> float:
-        """The largest joint difference between consecutive waypoints (rad)."""
-        q = self.configurations
-        return float(np.abs(np.diff(q, axis=0)).max(initial=0.0))
-
 
 def bound_steps(configurations, max_step: float) -> tuple[np.ndarray, np.ndarray]:
     """Waypoints (T, dof) with linear points inserted so that no joint moves more than
