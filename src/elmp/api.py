@@ -69,10 +69,10 @@ def as_problem(problem=None, scene=None, tool=None, start=None, target=None) -> 
         return make_problem(scene, tool, start, target)
     if isinstance(problem, Problem):
         return problem
-    from elmp.types import PROBLEM_KEYS, warn_near_misses
+    from elmp.types import OPTIONAL_PROBLEM_KEYS, PROBLEM_KEYS, warn_near_misses
 
     problem = Problem.from_dict(problem)
-    warn_near_misses(problem.extras, PROBLEM_KEYS, "problem")
+    warn_near_misses(problem.extras, PROBLEM_KEYS + OPTIONAL_PROBLEM_KEYS, "problem")
     return problem
 
 

@@ -40,7 +40,7 @@ MAX_DEPTH_PIXELS = 4096 * 4096  # a depth image larger than any camera's is refu
 OUTPUT_FILES = {
     "problems": ("out",), "import-problems": ("out",), "generate-data": ("out",), "train-bc": ("out",),
     "finetune": ("out",), "plan": ("out",), "evaluate": ("json", "records", "trajectories"), "export": ("out",),
-    "depth-cloud": ("out",), "dagger-problems": ("out",), "merge-data": ("out",),
+    "depth-cloud": ("out",), "dagger-problems": ("out",), "teacher-labels": ("out",), "merge-data": ("out",),
     "demo": ("json", "html"), "ship": ("out",), "compare": ("json",), "deploy": ("json",), "view": ("html",),
 }  # fmt: skip
 
@@ -73,6 +73,9 @@ BC_FLAGS = {
               "IK solution of the target pose); not in the paper",
     "exact_clearance": "kind local: each keypoint also sees its nearest raw scene point (--init from a network "
                        "without it widens that network: same actions at step 0)",
+    "labels": "teacher-labels files (teacher-student rounds; several: aggregated) whose states each step adds",
+    "labels_batch": "labelled states per step", "label_weight": "weight of the teacher-label term",
+    "expert_weight": "weight of the expert term (0: the labels only)",
 }  # fmt: skip
 
 #: the finetune flags (APGConfig; --env, the loss weights and the switches are added beside them)
@@ -230,6 +233,17 @@ def cmd_dagger_problems(args) -> int:
     print(f"rolled out {len(problems)} problems of {args.data} ({shares}; {time.perf_counter() - t0:.0f} s); "
           f"wrote {len(new)} visited states to {args.out} — next: elmp generate-data --problems {args.out} "
           "--out VISITED.h5")  # fmt: skip
+    return 0
+
+
+def cmd_teacher_labels(args) -> int:
+    from elmp.training.distill import LabelConfig, make_labels, summary_line
+
+    more = {} if args.max_steps is None else {"max_steps": args.max_steps}
+    cfg = LabelConfig(out=args.out, checkpoint=args.checkpoint, envs=tuple(args.env), n=args.n, seed=args.seed,
+                      chunk=args.chunk, threads=args.threads, force_new=args.force_new, progress=not args.quiet,
+                      **more)  # fmt: skip
+    print(summary_line(make_labels(cfg)))
     return 0
 
 
@@ -426,6 +440,11 @@ def cmd_export(args) -> int:
         why = f"{t.extras.get('status')}{_where(t)}"
         print(printable(f"elmp export: {pid} failed verification: {why}; nothing written"), file=sys.stderr)
         return 3
+    if args.rate is not None:
+        from elmp.timing import at_rate
+
+        t = at_rate(t, args.rate)
+        note += f"; resampled at {args.rate:g} Hz from {t.extras['waypoints']} waypoints"
     atomic_write_text(args.out, export_text(t, args.format))
     dur = float(t.extras["time_from_start"][-1])
     print(printable(f"wrote {args.out}: {pid}, {len(t.configurations)} points over {dur:.2f} s ({args.format}); "
@@ -1011,6 +1030,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_dagger_problems)
 
     s = sub.add_parser(
+        "teacher-labels",
+        help="states the network alone visits, labelled by the policy's step (teacher-student rounds)",
+        description="Roll the network alone out on sampled training problems and label every state it visits with "
+        "the configuration --planner policy (the same network with homing and the clearance projection) would step "
+        "to from it. train-bc --labels regresses the network's step onto them. Written in chunks: rerun the same "
+        "command to resume after a kill.",
+    )
+    s.add_argument("--checkpoint", help="the student (default: the shipped model)")
+    s.add_argument("--env", nargs="+", default=["tabletop", "cubby", "dresser"], help="families, cycled")
+    s.add_argument("--n", type=int, default=1024, help="problems to roll out on (default 1024)")
+    s.add_argument("--seed", type=_seed, default=30000, help="problem seed (a training seed; default 30000)")
+    s.add_argument("--chunk", type=int, default=64, help="problems per rollout batch and shard (default 64)")
+    s.add_argument("--max-steps", type=int, help="rollout step cap (default: the protocol's)")
+    s.add_argument("--threads", type=int, help="torch threads")
+    s.add_argument("--force-new", action="store_true", help="discard shards of another run and start over")
+    s.add_argument("--quiet", action="store_true")
+    s.add_argument("--out", required=True, help="the labels file (HDF5) to write")
+    s.set_defaults(func=cmd_teacher_labels)
+
+    s = sub.add_parser(
         "merge-data",
         help="join expert files into one",
         description="Join expert HDF5 files (generate-data's) into one file, atomically; task numbers are "
@@ -1069,6 +1108,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scale_options(s)
     s.add_argument("--out", required=True)
     s.add_argument("--index", type=int, help="which trajectory of a file with several (0-based)")
+    s.add_argument("--rate", type=float, help="resample at this rate (Hz, e.g. 1000 for a 1 kHz controller): "
+                   "points of the verified curve at fixed times, the first and last exactly the waypoints")  # fmt: skip
     s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
     s.set_defaults(func=cmd_export)
 

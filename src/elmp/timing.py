@@ -17,6 +17,7 @@ timed. :func:`check_limits` is the independent check: finite differences of the 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,17 +84,59 @@ def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: 
     and jerk limits times ``acceleration_scale`` (both in (0, 1], as MoveIt's scaling factors);
     one waypoint (or none that differ) is at rest at time 0. ``max_rounds`` rounds of lowered
     acceleration bounds, then uniform slowing if still needed."""
+    q = np.asarray(configurations, dtype=np.float64)
+    T, dof = q.shape
+    timed = _timed(q, robot, fraction, max_rounds, velocity_scale, acceleration_scale)
+    if timed is None:
+        z = np.zeros((T, dof))
+        return TimedPath(np.zeros(T), z, z.copy())
+    _, _, owner, t_u, v_u, a_u = timed
+    return TimedPath(t_u[owner], v_u[owner], a_u[owner])
+
+
+def resample(configurations, robot, rate: float, fraction: float = 0.9, velocity_scale: float = 1.0,
+             acceleration_scale: float = 1.0) -> tuple[np.ndarray, TimedPath]:  # fmt: skip
+    """The timed path of :func:`time_parameterize` sampled every ``1 / rate`` seconds (and at its
+    end) -> (configurations (N, dof), TimedPath): points of the very curve that was verified (the
+    spline through the waypoints) at the times the parameterisation reaches them — a fixed-rate
+    stream for a controller (e.g. 1 kHz). The first and last points are the waypoints exactly, at
+    rest."""
+    rate = float(rate)
+    if not (math.isfinite(rate) and 0 < rate <= 10_000):
+        raise InputError(f"must be a rate in (0, 10000] Hz, got {rate!r}", "rate")
+    q = np.asarray(configurations, dtype=np.float64)
+    timed = _timed(q, robot, fraction, 4, velocity_scale, acceleration_scale)
+    if timed is None:
+        z = np.zeros((1, q.shape[1]))
+        return q[:1].copy(), TimedPath(np.zeros(1), z, z.copy())
+    traj, k, _, t_u, _, _ = timed
+    end = float(t_u[-1])
+    n = int(math.floor(end * rate + 1e-9))
+    if n + 1 > 2_000_000:
+        raise InputError(f"{end:.1f} s at {rate:g} Hz is over 2,000,000 points; lower the rate", "rate")
+    t = np.arange(n + 1) / rate
+    if end - t[-1] > 1e-9:
+        t = np.append(t, end)
+    s = np.clip(t / k, 0.0, float(traj.duration))
+    Q, V, A = traj(s), traj(s, 1) / k, traj(s, 2) / k**2
+    Q[0], Q[-1] = q[0], q[-1]
+    V[[0, -1]], A[[0, -1]] = 0.0, 0.0
+    return Q, TimedPath(t, V, A)
+
+
+def _timed(q: np.ndarray, robot, fraction: float, max_rounds: int, velocity_scale: float, acceleration_scale: float):
+    """TOPP-RA on the spline through the distinct waypoints of ``q`` -> (trajectory, uniform
+    slow-down k ≥ 1, owner (T,) distinct-waypoint index of each waypoint, times, velocities and
+    accelerations at the distinct waypoints), or None when no two waypoints differ. The timed
+    curve is ``trajectory(t / k)``."""
     import toppra
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
-    q = np.asarray(configurations, dtype=np.float64)
-    T, dof = q.shape
     vel, acc, jerk = _limits(robot, fraction, velocity_scale, acceleration_scale)
     u, owner = dedupe(q)
     if len(u) < 2:
-        z = np.zeros((T, dof))
-        return TimedPath(np.zeros(T), z, z.copy())
+        return None
     toppra.setup_logging("WARNING")
     s = chord_parameter(u)
     # the path JointPath(q, "spline") describes and the verification checks (elmp.robot.joint_path)
@@ -115,10 +158,11 @@ def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: 
         if excess <= 1.0:
             break
         a_lim = a_lim / np.sqrt(2.0)  # jerk ~ acceleration / switching time, which grows as accelerations fall
+    k = 1.0
     if excess > 1.0:  # uniform slowing (module docstring); the margin absorbs rounding
         k = excess ** (1.0 / 3.0) * (1.0 + 1e-6)
         t_u, v_u, a_u = t_u * k, v_u / k, a_u / k**2
-    return TimedPath(t_u[owner], v_u[owner], a_u[owner])
+    return traj, k, owner, t_u, v_u, a_u
 
 
 def _jerk_excess(t: np.ndarray, a: np.ndarray, jerk: np.ndarray) -> float:
@@ -244,6 +288,20 @@ def reverified_for_export(trajectory, problem=None, robot=None, velocity_scale: 
     return trajectory, "not verified (--trust-file); the file's own timing"
 
 
+def at_rate(trajectory, rate: float, robot=None):
+    """A verified, timed trajectory resampled every ``1 / rate`` s (:func:`resample`) at its own
+    scaling factors: the stream ``elmp export --rate`` writes (``rate_hz`` recorded)."""
+    import dataclasses
+
+    from elmp.robot.description import default_robot
+
+    robot = robot or default_robot()
+    scales = scales_of(trajectory.extras)
+    Q, timed = resample(trajectory.configurations, robot, rate, **scales)
+    ex = dict(trajectory.extras, **timed.to_dict(), rate_hz=float(rate), waypoints=len(trajectory.configurations))
+    return dataclasses.replace(trajectory, configurations=Q, extras=ex)
+
+
 def _scaled(scales: dict) -> str:
     if scales["velocity_scale"] == 1.0 and scales["acceleration_scale"] == 1.0:
         return ""
@@ -269,7 +327,7 @@ def export_text(trajectory, fmt: str, frame_id: str = "panda_link0") -> str:
         head = ["time_from_start"] + names + [f"{n}_velocity" for n in names] + [f"{n}_acceleration" for n in names]
         rows = [",".join(head)]
         for t, p, v, a in zip(timed.time_from_start, q, timed.velocities, timed.accelerations):
-            rows.append(",".join(f"{x:.9g}" for x in [t, *p, *v, *a]))
+            rows.append(",".join(repr(float(x)) for x in [t, *p, *v, *a]))  # (exact: the start is the start)
         return "\n".join(rows) + "\n"
     import yaml
 

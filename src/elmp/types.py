@@ -148,6 +148,31 @@ class Scene:
 
 
 PROBLEM_KEYS = ("id", "env", "scene", "tool", "start", "target", "hard", "goal_configuration")
+#: optional problem keys elmp reads (kept in ``Problem.extras``; a near miss of one is warned)
+OPTIONAL_PROBLEM_KEYS = ("gripper_opening", "allowed_contacts", "velocity_scale", "acceleration_scale")
+#: the largest gripper opening a problem may ask (m per finger)
+MAX_GRIPPER_OPENING = 0.1
+
+
+def check_optional_keys(d: dict, where: str) -> None:
+    """Validate the optional keys of a problem dict (:data:`OPTIONAL_PROBLEM_KEYS`) that have a
+    shape of their own: ``gripper_opening`` a number in [0, 0.1] m; ``allowed_contacts`` a list of
+    at most 10,000 pairs of non-empty names."""
+    g = d.get("gripper_opening")
+    if g is not None:
+        g = as_float(g, f"{where}.gripper_opening")
+        if not 0.0 <= g <= MAX_GRIPPER_OPENING:
+            raise InputError(f"must be in [0, {MAX_GRIPPER_OPENING}] m per finger, got {g}", f"{where}.gripper_opening")
+    ac = d.get("allowed_contacts")
+    if ac is not None:
+        w = f"{where}.allowed_contacts"
+        if not isinstance(ac, (list, tuple)) or len(ac) > 10_000:
+            raise InputError("expected a list of at most 10,000 [name, name] pairs", w)
+        for i, pair in enumerate(ac):
+            if (not isinstance(pair, (list, tuple)) or len(pair) != 2
+                    or not all(isinstance(n, str) and n and n.isprintable() for n in pair)):  # fmt: skip
+                raise InputError(f"expected a [name, name] pair (links, obstacle names, 'tool', '*'), got {pair!r}",
+                                 f"{w}[{i}]")  # fmt: skip
 
 
 class InputWarning(UserWarning):
@@ -161,7 +186,7 @@ def warn_near_misses(extras: dict, known, where: str) -> None:
     import warnings
 
     for k in extras:
-        if not isinstance(k, str):
+        if not isinstance(k, str) or k in known:
             continue
         close = difflib.get_close_matches(k, known, n=1, cutoff=0.8)
         if close:
@@ -225,6 +250,7 @@ class Problem:
             robot.check_within_limits(start, f"{where}.start")
             if goal is not None:
                 robot.check_within_limits(goal, f"{where}.goal_configuration")
+        check_optional_keys(d, where)
         extras = {k: v for k, v in d.items() if k not in PROBLEM_KEYS}
         return Problem(pid, env, scene, tool, start, target, hard, goal, extras)
 
@@ -296,11 +322,21 @@ class Trajectory:
     extras: dict = field(default_factory=dict, compare=False)
 
     def to_dict(self) -> dict:
+        """The ``elmp.trajectory/1`` object. A timed trajectory's ``time_from_start`` is its timing:
+        its ``dt`` is derived from it (the mean interval, so that ``dt · (T − 1)`` is the duration;
+        deprecated) and the waypoint spacing the planner worked at (``self.dt``, which the
+        smoothness metric reads) is kept as ``nominal_dt``."""
         d = dict(self.extras)
+        dt = self.dt
+        t = d.get("time_from_start")
+        n = len(self.configurations)
+        if isinstance(t, (list, tuple, np.ndarray)) and len(t) == n and n > 1 and float(t[-1]) > 0:
+            dt = float(t[-1]) / (n - 1)
+            d["nominal_dt"] = self.dt
         d.update(
             format=TRAJECTORY_FORMAT,
             problem_id=self.problem_id,
-            dt=self.dt,
+            dt=dt,
             configurations=np.asarray(self.configurations).tolist(),
             planner=self.planner,
             planning_time_s=self.planning_time_s,
@@ -320,9 +356,10 @@ class Trajectory:
         pid = require_key(d, "problem_id", where)
         if not isinstance(pid, str) or not pid:
             raise InputError(f"expected a non-empty string, got {pid!r}", f"{prefix}problem_id")
-        dt = as_float(d.get("dt", 0.08), f"{prefix}dt")
+        key = "nominal_dt" if d.get("nominal_dt") is not None else "dt"  # (a timed file's dt is derived)
+        dt = as_float(d.get(key, 0.08), f"{prefix}{key}")
         if dt <= 0:
-            raise InputError(f"must be positive, got {dt}", f"{prefix}dt")
+            raise InputError(f"must be positive, got {dt}", f"{prefix}{key}")
         q = as_configurations(require_key(d, "configurations", where), dof, f"{prefix}configurations")
         planner = d.get("planner") or ""
         if not isinstance(planner, str):
@@ -334,7 +371,8 @@ class Trajectory:
         status = d.get("status")
         if status is not None and (not isinstance(status, str) or status not in {s.value for s in PlanStatus}):
             raise InputError(f"unknown status {status!r}; known: {[s.value for s in PlanStatus]}", f"{prefix}status")
-        known = ("format", "problem_id", "dt", "configurations", "planner", "planning_time_s", "first_action_time_s")
+        known = ("format", "problem_id", "dt", "nominal_dt", "configurations", "planner", "planning_time_s",
+                 "first_action_time_s")
         extras = {k: v for k, v in d.items() if k not in known}
         return Trajectory(pid, q, dt, planner, times["planning_time_s"], times["first_action_time_s"], extras)
 

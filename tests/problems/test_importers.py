@@ -26,6 +26,7 @@ ROBOMETRICS = FORMATS / "robometrics_demo_set.yaml"
 SCENE = FORMATS / "moveit_scene_example.yaml"
 REQUEST = FORMATS / "moveit_request_example.yaml"
 ATTACHED = FORMATS / "moveit_scene_attached_example.yaml"
+POSE_REQUEST = FORMATS / "moveit_request_pose_example.yaml"
 SET = "bookshelf_small_panda"
 
 
@@ -48,7 +49,7 @@ def _R(pose) -> np.ndarray:
     return quat_to_matrix_np(pose.quaternion)
 
 
-@pytest.mark.parametrize("name", [ROBOMETRICS.name, SCENE.name, REQUEST.name, ATTACHED.name])
+@pytest.mark.parametrize("name", [ROBOMETRICS.name, SCENE.name, REQUEST.name, ATTACHED.name, POSE_REQUEST.name])
 def test_fixture_copies_are_the_shared_files(name):
     """The copies carry the SHA-256 of the shared files they were copied from (SHA256SUMS, written
     beside them): the copy must match it on every checkout, and where the shared/ folder sits next
@@ -438,10 +439,20 @@ def _jcs(r):
 MOVEIT_BAD_REQUEST = {
     "no_goal": (lambda r: r.pop("goal_constraints"), "goal_constraints", "missing required field"),
     "empty_goal": (lambda r: r.update(goal_constraints=[]), "goal_constraints", "non-empty"),
-    "pose_goal": (
+    "pose_goal_without_orientation": (
         lambda r: r["goal_constraints"].__setitem__(0, {"position_constraints": [{"link_name": "hand"}]}),
+        "goal_constraints[0].orientation_constraints",
+        "needs a orientation constraint",
+    ),
+    "no_goal_kind": (
+        lambda r: r["goal_constraints"].__setitem__(0, {"name": "nothing"}),
         "goal_constraints[0].joint_constraints",
-        "only joint-space goals",
+        "a joint configuration or a pose",
+    ),
+    "goal_joint_twice": (
+        lambda r: _jcs(r).append(dict(_jcs(r)[0])),
+        "goal_constraints[0].joint_constraints[7].joint_name",
+        "constrained twice",
     ),
     "goal_joint_missing": (
         lambda r: _jcs(r).pop(2),
@@ -727,3 +738,120 @@ def test_moveit_meshes_and_objects_on_other_links(tmp_path):
     assert any("crate" in x and "bounding box" in x for x in w)
     assert any("cable" in x and "panda_link5" in x and "ignored" in x for x in w)
     assert p.tool.name == "screwdriver"  # the object on link5 is not part of the tool
+
+
+# ----------------------------------------------------------------------------- pose goals, .scene, scaling
+
+
+def test_moveit_pose_goal_is_the_tcp_pose_of_the_joint_goal(moveit):
+    p = import_moveit(ATTACHED, POSE_REQUEST)
+    j = import_moveit(ATTACHED, REQUEST)
+    # the pose example is the FK of the joint example's goal, printed to 6 decimals
+    np.testing.assert_allclose(p.target.position, j.target.position, atol=2e-6)
+    assert rotation_angle_between_np(_R(p.target), _R(j.target)) < 1e-5
+    assert p.goal_configuration is None and p.tool is not None
+    asked = p.extras["moveit"]["pose_goal"]
+    assert asked["link"] == "panda_hand" and asked["position_tolerance_m"] == 0.001
+    assert p.extras["velocity_scale"] == 0.5 and p.extras["acceleration_scale"] == 0.5
+
+
+def test_moveit_pose_goal_offset_and_links(tmp_path):
+    req = _yaml(POSE_REQUEST)
+    T_hand = _fk([-0.42, 0.31, -0.12, -2.05, 0.08, 2.33, 0.41], "panda_hand")[0]
+    gc = req["goal_constraints"][0]
+    pc, oc = gc["position_constraints"][0], gc["orientation_constraints"][0]
+    # the point 0.1034 m along the hand's z (the TCP) held at the region's centre: the same TCP target
+    pc["target_point_offset"] = {"x": 0.0, "y": 0.0, "z": PANDA_TCP_OFFSET}
+    tcp = T_hand[:3, 3] + T_hand[:3, 2] * PANDA_TCP_OFFSET
+    pc["constraint_region"]["primitive_poses"][0]["position"] = dict(zip("xyz", map(float, tcp)))
+    p = import_moveit(ATTACHED, _dump(tmp_path / "r.yaml", req))
+    np.testing.assert_allclose(p.target.position, tcp, atol=1e-9)
+    pc["target_point_offset"] = {"x": 0.0, "y": 0.0, "z": 0.0}  # the hand's origin there: the TCP 0.1034 m further
+    p = import_moveit(ATTACHED, _dump(tmp_path / "r.yaml", req))
+    # (the request's quaternion has 6 decimals)
+    np.testing.assert_allclose(p.target.position, tcp + T_hand[:3, 2] * PANDA_TCP_OFFSET, atol=1e-6)
+    for link, phrase in (("panda_link4", "does not move rigidly"), ("gripper", "unknown link")):
+        bad = copy.deepcopy(req)
+        bad["goal_constraints"][0]["position_constraints"][0]["link_name"] = link
+        bad["goal_constraints"][0]["orientation_constraints"][0]["link_name"] = link
+        with pytest.raises(InputError, match=phrase) as e:
+            import_moveit(ATTACHED, _dump(tmp_path / "b.yaml", bad))
+        assert e.value.field == "goal_constraints[0].position_constraints[0].link_name"
+    oc["link_name"] = "panda_link8"
+    with pytest.raises(InputError, match="constrain one link"):
+        import_moveit(ATTACHED, _dump(tmp_path / "c.yaml", req))
+
+
+def test_moveit_scaling_factors(tmp_path):
+    req = _yaml(POSE_REQUEST)
+    req["max_velocity_scaling_factor"] = 0.0  # MoveIt's "unset"
+    del req["max_acceleration_scaling_factor"]
+    p = import_moveit(ATTACHED, _dump(tmp_path / "r.yaml", req))
+    assert "velocity_scale" not in p.extras and "acceleration_scale" not in p.extras
+    req["max_velocity_scaling_factor"] = 1.5
+    with pytest.raises(InputError) as e:
+        import_moveit(ATTACHED, _dump(tmp_path / "r.yaml", req))
+    assert e.value.field == "max_velocity_scaling_factor"
+
+
+def test_moveit_object_added_twice_is_refused_but_append_is_not(tmp_path):
+    scene = _yaml(SCENE)
+    objs = scene["world"]["collision_objects"]
+    objs.append(copy.deepcopy(objs[0]))
+    with pytest.raises(InputError, match="added twice") as e:
+        import_moveit(_dump(tmp_path / "s.yaml", scene), REQUEST)
+    assert e.value.field == f"world.collision_objects[{len(objs) - 1}].id"
+    objs[-1]["operation"] = "APPEND"
+    assert len(import_moveit(_dump(tmp_path / "s.yaml", scene), REQUEST).scene.obstacles) == len(objs)
+
+
+SCENE_TEXT = """tabletop
+* table
+0.65 0 0.05
+0 0 0 1
+1
+box
+0.8 1.2 0.05
+0 0 0
+0 0 0 1
+0.5 0.5 0.5 1
+0
+* post
+0 0 0
+0 0 0 1
+1
+cylinder
+0.04 0.3
+0.55 0.25 0.225
+0 0 0.0998 0.9950
+0 0 0 0
+0
+.
+"""
+
+
+def test_rviz_scene_text_files_in_both_formats(tmp_path):
+    from elmp.problems.importers import parse_scene_text
+
+    (tmp_path / "s.scene").write_text(SCENE_TEXT)
+    p = import_moveit(tmp_path / "s.scene", REQUEST)
+    table, post = p.scene.obstacles
+    assert isinstance(table, Box) and isinstance(post, Cylinder)
+    np.testing.assert_allclose(table.center, (0.65, 0.0, 0.05)) and np.testing.assert_allclose(table.half_extents,
+                                                                                               (0.4, 0.6, 0.025))
+    assert post.radius == 0.04 and post.height == 0.3
+    # the older format: no object pose, no subframes; shape poses are in the world
+    old = "tabletop\n* table\n1\nbox\n0.8 1.2 0.05\n0.65 0 0.05\n0 0 0 1\n0 0 0 0\n.\n"
+    d = parse_scene_text(old)
+    assert d["world"]["collision_objects"][0]["primitive_poses"][0]["position"] == [0.65, 0.0, 0.05]
+    for text, line in ((SCENE_TEXT.replace("0.04 0.3", "0.04 0.3 9"), "line 17"),
+                       (SCENE_TEXT.replace("\n.\n", "\n"), None), (SCENE_TEXT.replace("cylinder", "torus"), "line 16")):
+        (tmp_path / "b.scene").write_text(text)
+        with pytest.raises(InputError) as e:
+            import_moveit(tmp_path / "b.scene", REQUEST)
+        assert e.value.source == str(tmp_path / "b.scene")
+        if line:
+            assert e.value.field == line
+    (tmp_path / "y.yaml").write_text(SCENE_TEXT)  # the text format under a YAML name: named, not "got str"
+    with pytest.raises(InputError, match="must end in .scene"):
+        import_moveit(tmp_path / "y.yaml", REQUEST)

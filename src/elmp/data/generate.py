@@ -126,11 +126,13 @@ def _rounded(obj, digits: int = 7):
 def run_task(task, cfg: GenerateConfig, sampler_box=None) -> dict:
     """Plan one task; returns a plain dict (picklable, backend-independent)."""
     from elmp.experts.planners import plan
+    from elmp.robot.description import robot_for, use_robot
 
     sampler_box = sampler_box if sampler_box is not None else [None]
     index = task[0]
     problem = _task_problem(task, sampler_box)
-    r = plan(problem, cfg.planner, plan_seed(cfg, index))
+    with use_robot(robot_for(problem)):  # (a problem's own gripper opening)
+        r = plan(problem, cfg.planner, plan_seed(cfg, index))
     return {
         "index": index,
         "problem_id": problem.id,
@@ -190,31 +192,20 @@ def _parts_dir(out: str) -> str:
 def _write_h5_atomic(path: str, rows: list[dict], rejects: list[dict], attrs: dict) -> None:
     import h5py
 
-    tmp = f"{path}.{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        with h5py.File(tmp, "w") as f:
-            for k, v in attrs.items():
-                f.attrs[k] = v
-            _write_rows(f, rows)
-            g = f.create_group("rejected")
-            g.create_dataset("index", data=np.array([r["index"] for r in rejects], dtype=np.int64))
-            g.create_dataset(
-                "problem_id", data=np.array([r["problem_id"] for r in rejects], dtype=object), dtype=h5py.string_dtype()
-            )
-            g.create_dataset(
-                "reason", data=np.array([r["reason"] for r in rejects], dtype=object), dtype=h5py.string_dtype()
-            )
-            f.flush()
-            os.fsync(f.id.get_vfd_handle())
-        os.replace(tmp, path)
-        dfd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    from elmp.problems.io import atomic_h5
+
+    with atomic_h5(path) as f:
+        for k, v in attrs.items():
+            f.attrs[k] = v
+        _write_rows(f, rows)
+        g = f.create_group("rejected")
+        g.create_dataset("index", data=np.array([r["index"] for r in rejects], dtype=np.int64))
+        g.create_dataset(
+            "problem_id", data=np.array([r["problem_id"] for r in rejects], dtype=object), dtype=h5py.string_dtype()
+        )
+        g.create_dataset(
+            "reason", data=np.array([r["reason"] for r in rejects], dtype=object), dtype=h5py.string_dtype()
+        )
 
 
 def _write_rows(f, rows: list[dict]) -> None:

@@ -191,6 +191,22 @@ class TrajectoryCollision:
         )  # fmt: skip
 
 
+def problem_checker(problem, checker=None):
+    """The mesh checker that judges ``problem``: ``checker`` (default: the shared one) with the
+    robot's gripper at the problem's ``gripper_opening`` where it gives one."""
+    from elmp.robot.description import robot_for
+    from elmp.robot.mesh_checker import mesh_checker
+
+    robot = robot_for(problem, checker.robot if checker is not None else None)
+    return checker if checker is not None and checker.robot is robot else mesh_checker(robot)
+
+
+def allowed_contacts(problem) -> tuple[tuple[str, str], ...]:
+    """The problem's ``allowed_contacts``: pairs of names exempt from every check (a MoveIt
+    scene's allowed collision matrix)."""
+    return tuple(tuple(p) for p in problem.extras.get("allowed_contacts") or ())
+
+
 def check_configurations(problem, qs, checker=None) -> tuple[np.ndarray, np.ndarray, list]:
     """Mesh-check configurations (N, dof) in the problem's scene with its tool.
 
@@ -198,14 +214,15 @@ def check_configurations(problem, qs, checker=None) -> tuple[np.ndarray, np.ndar
     :class:`~elmp.robot.mesh_checker.CollisionReport` list, with obstacle indices translated to
     indices into ``problem.scene.obstacles`` (the checker itself skips padding obstacles and
     numbers the rest). Exact repeats of the previous row are checked once."""
-    from elmp.robot.mesh_checker import CLOUD_OBSTACLE, CollisionReport, mesh_checker
+    from elmp.robot.mesh_checker import CLOUD_OBSTACLE, CollisionReport
 
-    checker = checker or mesh_checker()
+    checker = problem_checker(problem, checker)
     qs = as_configurations(qs, checker.robot.dof, "qs")
     keep = np.ones(len(qs), dtype=bool)
     keep[1:] = np.any(qs[1:] != qs[:-1], axis=1)
     owner = np.cumsum(keep) - 1  # row -> its distinct configuration
-    reports = checker.check_many(qs[keep], problem.scene, problem.tool, stop_at_first=False)
+    reports = checker.check_many(qs[keep], problem.scene, problem.tool, stop_at_first=False,
+                                 allowed=allowed_contacts(problem))
     scene_index = [i for i, o in enumerate(problem.scene.obstacles) if not o.is_padding]
     fixed = [
         CollisionReport(r.env, r.self, [(b, o if o == CLOUD_OBSTACLE else scene_index[o]) for b, o in r.env_pairs],
@@ -256,10 +273,9 @@ def check_trajectory(problem, configs, checker=None, path_kind: str = "executed"
         joint limits), checked before any collision.
     """
     from elmp.robot.joint_path import JointPath
-    from elmp.robot.mesh_checker import mesh_checker
     from elmp.robot.swept import MAX_QUERIES, swept_checker
 
-    checker = checker or mesh_checker()
+    checker = problem_checker(problem, checker)
     robot = checker.robot
     q = as_configurations(configs, robot.dof)
     kinds = PATH_KINDS_CHECKED if path_kind == "executed" else (path_kind,)
@@ -271,7 +287,8 @@ def check_trajectory(problem, configs, checker=None, path_kind: str = "executed"
     out = None
     for path in paths:
         rep = swept_checker(checker).check(path, problem.scene, problem.tool, deadline=deadline,
-                                           max_queries=MAX_QUERIES if max_queries is None else max_queries)
+                                           max_queries=MAX_QUERIES if max_queries is None else max_queries,
+                                           allowed=allowed_contacts(problem))  # fmt: skip
         col = _collision_of(rep, path, f"continuous-{'+'.join(kinds)}")
         out = col if out is None else dataclasses.replace(
             col, n_checked=col.n_checked + out.n_checked, n_queries=col.n_queries + out.n_queries)  # fmt: skip

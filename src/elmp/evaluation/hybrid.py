@@ -218,6 +218,7 @@ class HybridPlanner(Planner):
     # ------------------------------------------------------------------ planning
     def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
         from elmp.evaluation.collision import check_configurations
+        from elmp.robot.description import robot_for, use_robot
         from elmp.robot.mesh_checker import mesh_checker
         from elmp.runtime import torch_threads
 
@@ -235,40 +236,42 @@ class HybridPlanner(Planner):
         done = 0
         with torch_threads(self.threads):
             for j, (p, s) in enumerate(zip(problems, seeds)):
-                t0 = time.perf_counter()
-                info[j] = {"seed": s, "index": idx[j]}
-                env, slf, _ = check_configurations(p, np.asarray(p.start, dtype=np.float64)[None], checker)
-                goals = self._goals(p) if not (env[0] or slf[0]) else None
-                stage_t[j]["checks"] = time.perf_counter() - t0
-                if goals is None or not len(goals):
-                    reason = "start_invalid" if goals is None else (
-                        "goal_invalid" if p.goal_configuration is not None else "unreachable_target")  # fmt: skip
-                    spent[j] = time.perf_counter() - t0
-                    out[j] = no_trajectory(p, self.name, reason, spent[j], **info[j])
-                else:
-                    t1 = time.perf_counter()
-                    r = self._propose(p, goals, s)
-                    k, sel = self._select(p, r, checker)
-                    stage_t[j]["policy"] = time.perf_counter() - t1
-                    info[j].update(n_rollouts=self.cfg.n_rollouts, n_reached=int(r.reached.sum()), n_goals=len(goals))
-                    if k is not None:
-                        info[j]["stage"] = "policy" if k == 0 else "selection"
-                        out[j] = sel
+                with use_robot(robot_for(p)):  # (a problem's own gripper opening)
+                    t0 = time.perf_counter()
+                    info[j] = {"seed": s, "index": idx[j]}
+                    env, slf, _ = check_configurations(p, np.asarray(p.start, dtype=np.float64)[None], checker)
+                    goals = self._goals(p) if not (env[0] or slf[0]) else None
+                    stage_t[j]["checks"] = time.perf_counter() - t0
+                    if goals is None or not len(goals):
+                        reason = "start_invalid" if goals is None else (
+                            "goal_invalid" if p.goal_configuration is not None else "unreachable_target")  # fmt: skip
+                        spent[j] = time.perf_counter() - t0
+                        out[j] = no_trajectory(p, self.name, reason, spent[j], **info[j])
                     else:
-                        approach[j] = near_contact_approach(p, goals[0], self.policy.model, self.cfg.approach_m)
-                        info[j]["near_contact"] = approach[j] is not None
-                    if out[j] is None and self.cfg.refine and time.perf_counter() - t0 < self.cfg.time_limit:
-                        t2 = time.perf_counter()
-                        budget = min(self.cfg.refine_time_s, self.cfg.time_limit - (t2 - t0))
-                        tr, why = self._refine(p, r.configurations[sel], budget, s, checker, approach[j])
-                        stage_t[j]["refine"] = time.perf_counter() - t2
-                        info[j]["refine_reason"] = why
-                        if tr is not None:
-                            info[j]["stage"] = "refine"
-                            out[j] = tr
-                    spent[j] = time.perf_counter() - t0
-                    if out[j] is None:
-                        pending.append(j)
+                        t1 = time.perf_counter()
+                        r = self._propose(p, goals, s)
+                        k, sel = self._select(p, r, checker)
+                        stage_t[j]["policy"] = time.perf_counter() - t1
+                        info[j].update(n_rollouts=self.cfg.n_rollouts, n_reached=int(r.reached.sum()),
+                                       n_goals=len(goals))
+                        if k is not None:
+                            info[j]["stage"] = "policy" if k == 0 else "selection"
+                            out[j] = sel
+                        else:
+                            approach[j] = near_contact_approach(p, goals[0], self.policy.model, self.cfg.approach_m)
+                            info[j]["near_contact"] = approach[j] is not None
+                        if out[j] is None and self.cfg.refine and time.perf_counter() - t0 < self.cfg.time_limit:
+                            t2 = time.perf_counter()
+                            budget = min(self.cfg.refine_time_s, self.cfg.time_limit - (t2 - t0))
+                            tr, why = self._refine(p, r.configurations[sel], budget, s, checker, approach[j])
+                            stage_t[j]["refine"] = time.perf_counter() - t2
+                            info[j]["refine_reason"] = why
+                            if tr is not None:
+                                info[j]["stage"] = "refine"
+                                out[j] = tr
+                        spent[j] = time.perf_counter() - t0
+                        if out[j] is None:
+                            pending.append(j)
                 if out[j] is not None:
                     done += 1
                     if progress is not None:

@@ -239,6 +239,24 @@ def bounded(trajectory: Trajectory, max_step: float = MAX_JOINT_STEP_RAD, robot=
     return dataclasses.replace(trajectory, configurations=q2, dt=float(trajectory.dt) / split, extras=ex)
 
 
+def at_start(problem: Problem, trajectory: Trajectory) -> Trajectory:
+    """``trajectory`` whose first waypoint is the problem's start *exactly* where it lies within
+    the start tolerance of it (a planner that computes in float32 returns the start rounded by
+    ~1e-8 rad; a controller is handed the start it was given). Else unchanged (and the check calls
+    the path invalid)."""
+    from elmp.evaluation.collision import START_TOLERANCE_RAD
+
+    q = np.asarray(trajectory.configurations, dtype=np.float64)
+    start = np.asarray(problem.start, dtype=np.float64)
+    if q.ndim != 2 or not len(q) or q.shape[1] != len(start) or np.array_equal(q[0], start):
+        return trajectory
+    if np.abs(q[0] - start).max() > START_TOLERANCE_RAD:
+        return trajectory
+    q = q.copy()
+    q[0] = start
+    return dataclasses.replace(trajectory, configurations=q)
+
+
 def verify(problem: Problem, trajectory: Trajectory, checker=None,
            deadline: float | None = None) -> tuple[Trajectory, TrajectoryRecord]:
     """Bound the steps of ``trajectory`` of ``problem`` (:func:`bounded`) and check it
@@ -246,6 +264,6 @@ def verify(problem: Problem, trajectory: Trajectory, checker=None,
     (``time.monotonic()``): past it the check stops and the verdict is ``unverified``."""
     planned = trajectory.extras.get("has_trajectory", True)
     if planned:
-        trajectory = bounded(trajectory, robot=checker.robot if checker is not None else None)
+        trajectory = bounded(at_start(problem, trajectory), robot=checker.robot if checker is not None else None)
     record = evaluate_trajectory(problem, trajectory if planned else None, checker, deadline=deadline)
     return with_verdict(problem, trajectory, record), record

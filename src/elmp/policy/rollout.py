@@ -28,6 +28,9 @@ class RolloutResult:
     rotation_error_deg: np.ndarray  # (B,)
     first_action_time_s: float  # statics + first observation + first forward, whole batch
     total_time_s: float
+    #: with ``teacher``: per problem (T_i − 1, dof), the configuration the policy's step (homing,
+    #: clamp, clearance projection) reaches from each visited state but the last
+    labels: list[np.ndarray] | None = None
 
 
 def pose_errors(T: torch.Tensor, T_target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -68,6 +71,7 @@ def rollout(
     clearance_clouds: dict | None = None,
     clearance_seeds=None,
     homing=None,
+    teacher: bool = False,
 ) -> RolloutResult:
     """Roll ``net`` (a policy network of any kind) out on ``problems`` with ``builder`` (its
     ObservationBuilder): the problems are encoded once (:meth:`Policy.context`), then stepped.
@@ -83,7 +87,12 @@ def rollout(
     sampled here (their time counts) from each problem's scene with ``clearance_seeds`` (B,)
     (default: seeds from ``(seed, b)``). ``homing`` (a :class:`~elmp.policy.config.HomingConfig`,
     optional): near the target, step straight towards the goal configuration instead of asking
-    the network (goal-configuration networks only)."""
+    the network (goal-configuration networks only).
+
+    ``teacher``: the rollout follows the network alone (clamped, no homing, no projection) and
+    labels every visited state with the configuration the policy *with* ``homing`` and
+    ``clearance`` would step to from it (``RolloutResult.labels``): the on-policy labels of
+    teacher–student rounds (:mod:`elmp.training.distill`)."""
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
 
@@ -126,6 +135,7 @@ def rollout(
     if action_noise is not None:
         noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)
         gen = torch.Generator(device=dev).manual_seed(int(noise_seed))
+    labels = [] if teacher else None
     for step in range(max_steps + 1):
         frames = model.frames(q)
         dp, dr = pose_errors(model.tcp(frames), T_target)
@@ -139,19 +149,24 @@ def rollout(
         delta = policy.step(q, frames, ctx).to(dt)
         if noise is not None:
             delta = delta + noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)
-        if home_goal is not None:
-            delta = home(delta, q, dp, homing, home_goal)
+        helped = delta if home_goal is None else home(delta, q, dp, homing, home_goal)
         if first_action is None:
             first_action = time.perf_counter() - t0
-        q_next = torch.clamp(q + delta.to(dt), lo, hi)
+        q_next = torch.clamp(q + helped.to(dt), lo, hi)
         if guard is not None:  # the rows still moving only
             live = torch.nonzero(active).flatten()
             q_next = q_next.index_copy(0, live, guard.project(q_next.index_select(0, live), live))
+        if teacher:  # the label is the helped step; the state follows the network alone
+            labels.append(q_next.clone())
+            q_next = torch.clamp(q + delta.to(dt), lo, hi)
         q = torch.where(active[:, None], q_next, q)
         history.append(q.clone())
     net.train(was_training)
     H = torch.stack(history, 1).cpu().numpy()  # (B, steps+1, dof)
     configs = [H[b, : min(stop_at[b], H.shape[1] - 1) + 1] for b in range(B)]
+    if teacher:
+        L = torch.stack(labels, 1).cpu().numpy() if labels else np.zeros((B, 0, H.shape[2]))
+        labels = [L[b, : len(configs[b]) - 1] for b in range(B)]
     return RolloutResult(
         configurations=configs,
         reached=reached.cpu().numpy(),
@@ -159,6 +174,7 @@ def rollout(
         rotation_error_deg=dr.cpu().numpy(),
         first_action_time_s=float(first_action or 0.0),
         total_time_s=time.perf_counter() - t0,
+        labels=labels,
     )
 
 

@@ -82,6 +82,7 @@ from elmp.errors import InputError, as_float, as_positive, as_vector, require_ke
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.transforms import matrix_to_pose_np, pose_to_matrix_np, rotation_angle_between_np
 from elmp.problems.io import ProblemSet, read_text
+from elmp.timing import check_scale
 from elmp.types import Pose, Problem, Scene
 
 #: frames accepted as the robot base frame (obstacles are in ``panda_link0``)
@@ -203,6 +204,14 @@ class _FK:
 
     def tcp_pose(self, q) -> Pose:
         return Pose.from_matrix(self.frames([q], self.robot.tcp)[0])
+
+    def tcp_from(self, link: str) -> np.ndarray | None:
+        """T_link_tcp (4, 4) when ``link`` moves rigidly with the TCP (the same at any q), else None."""
+        r = self.robot
+        q0, q1 = np.asarray(r.neutral), np.clip(np.asarray(r.neutral) + 0.3, r.lower, r.upper)
+        a = np.linalg.inv(self.frames([q0], link)[0]) @ self.frames([q0], r.tcp)[0]
+        b = np.linalg.inv(self.frames([q1], link)[0]) @ self.frames([q1], r.tcp)[0]
+        return a if np.abs(a - b).max() < 1e-9 else None
 
 
 def _check_robot_name(d: Mapping, key: str, robot, where: str) -> None:
@@ -341,6 +350,7 @@ _SHAPES = {
     "4": "cone",
 }
 _ADD_OPERATIONS = {None, 0, 2, "0", "2", "\0", "\x02", "add", "append"}
+_APPEND_OPERATIONS = {2, "2", "\x02", "append"}
 
 
 def _ros_pose(d, where: str) -> np.ndarray:
@@ -355,6 +365,112 @@ def _ros_pose(d, where: str) -> np.ndarray:
     else:
         q = _quat_wxyz(o, f"{where}.orientation", "xyzw")
     return pose_to_matrix_np(p, q)
+
+
+def _floats(line: str, n: int | None, where: str) -> list[float]:
+    parts = line.split()
+    if n is not None and len(parts) != n:
+        raise InputError(f"expected {n} numbers, got {line.strip()!r}", where)
+    try:
+        out = [float(v) for v in parts]
+    except ValueError:
+        raise InputError(f"expected numbers, got {line.strip()!r}", where) from None
+    if not all(math.isfinite(v) for v in out):
+        raise InputError(f"expected finite numbers, got {line.strip()!r}", where)
+    return out
+
+
+def parse_scene_text(text: str) -> dict:
+    """An RViz / MoveIt ``.scene`` text file (``PlanningScene::saveGeometryToStream``; the format
+    before and after object poses were added) -> the planning-scene mapping of the YAML importer
+    (``{"name", "world": {"collision_objects": [...]}}``). Fields are named ``line N``."""
+    lines = text.splitlines()
+    pos = 0
+
+    def take(what: str) -> tuple[str, str]:
+        nonlocal pos
+        while pos < len(lines) and not lines[pos].strip():
+            pos += 1
+        if pos >= len(lines):
+            raise InputError(f"the file ends where {what} was expected (no closing '.')", f"line {pos + 1}")
+        pos += 1
+        return lines[pos - 1].strip(), f"line {pos}"
+
+    name, _ = take("the scene name")
+    later = [ln.strip() for ln in lines[pos:] if ln.strip()]
+    stars = [i for i, ln in enumerate(later) if ln.startswith("*")]
+    new_format = bool(stars) and stars[0] + 1 < len(later) and " " in later[stars[0] + 1]  # (an object pose line)
+    objects = []
+    while True:
+        line, w = take("'* <object id>' or '.'")
+        if line == ".":
+            break
+        if not line.startswith("*"):
+            raise InputError(f"expected '* <object id>' or '.', got {line!r}", w)
+        oid = line[1:].strip() or f"object{len(objects)}"
+        obj: dict = {"id": oid, "operation": "ADD", "primitives": [], "primitive_poses": [], "meshes": [],
+                     "mesh_poses": []}  # fmt: skip
+        if new_format:
+            p_line, pw = take("the object position")
+            q_line, qw = take("the object orientation")
+            obj["pose"] = {"position": _floats(p_line, 3, pw), "orientation": _floats(q_line, 4, qw)}
+        n_line, nw = take("the number of shapes")
+        try:
+            n = int(n_line)
+        except ValueError:
+            raise InputError(f"expected the number of shapes, got {n_line!r}", nw) from None
+        if not 0 <= n <= 10_000:
+            raise InputError(f"expected 0..10000 shapes, got {n}", nw)
+        for _ in range(n):
+            kind, kw = take("a shape type")
+            kind = kind.lower()
+            if kind == "mesh":
+                counts, cw = take("the mesh's vertex and triangle counts")
+                nv, nt = (int(v) for v in _floats(counts, 2, cw))
+                if not (0 < nv <= 1_000_000 and 0 <= nt <= 2_000_000):
+                    raise InputError(f"implausible mesh size {nv} vertices, {nt} triangles", cw)
+                verts = [_floats(take("a vertex")[0], 3, f"line {pos}") for _ in range(nv)]
+                for _ in range(nt):
+                    take("a triangle")
+                shape_target, pose_target = obj["meshes"], obj["mesh_poses"]
+                shape_target.append({"vertices": [dict(zip("xyz", v)) for v in verts]})
+            elif kind in ("box", "cylinder", "sphere", "cone"):
+                dims_line, dw = take(f"the {kind}'s dimensions")
+                dims = _floats(dims_line, {"box": 3, "sphere": 1}.get(kind, 2), dw)
+                if kind in ("cylinder", "cone"):  # the text gives radius, length; the message [height, radius]
+                    dims = [dims[1], dims[0]]
+                obj["primitives"].append({"type": kind, "dimensions": dims})
+                pose_target = obj["primitive_poses"]
+            else:
+                raise InputError(f"unknown shape {kind!r} (box, cylinder, sphere, cone, mesh)", kw)
+            p_line, pw = take("the shape position")
+            q_line, qw = take("the shape orientation")
+            pose_target.append({"position": _floats(p_line, 3, pw), "orientation": _floats(q_line, 4, qw)})
+            take("the shape colour")
+        if new_format:
+            s_line, sw = take("the number of subframes")
+            try:
+                n_sub = int(s_line)
+            except ValueError:
+                raise InputError(f"expected the number of subframes, got {s_line!r}", sw) from None
+            for _ in range(max(0, n_sub)):
+                take("a subframe name"), take("a subframe position"), take("a subframe orientation")
+        objects.append(obj)
+    return {"name": name, "world": {"collision_objects": objects}}
+
+
+def _load_scene(path) -> Mapping:
+    """A planning scene: YAML (a moveit_msgs/PlanningScene) or an RViz ``.scene`` text file."""
+    if str(path).endswith(".scene"):
+        try:
+            return parse_scene_text(read_text(path, "scene file"))
+        except InputError as e:
+            raise e.with_source(str(path)) from None
+    d = _load_yaml(path)
+    if isinstance(d, str):
+        raise InputError("the file is text, not a YAML planning scene; an RViz scene file must end in .scene",
+                         "<root>")  # fmt: skip
+    return require_mapping(d, "")
 
 
 def _identity_fixed_frames(scene: Mapping) -> set[str]:
@@ -464,12 +580,9 @@ def _attached_tool(scene: Mapping, robot, fk, warnings: list):
     atts = _require_list(atts, aw)
     q0 = robot.neutral
     T_tcp = fk.frames([q0], robot.tcp)[0]
-    q1 = np.clip(q0 + 0.3, robot.lower, robot.upper)
 
     def rigid(link: str) -> bool:  # the link's pose relative to the TCP is the same at any q
-        a = np.linalg.inv(T_tcp) @ fk.frames([q0], link)[0]
-        b = np.linalg.inv(fk.frames([q1], robot.tcp)[0]) @ fk.frames([q1], link)[0]
-        return bool(np.abs(a - b).max() < 1e-9)
+        return fk.tcp_from(link) is not None
 
     prims: list = []
     names = []
@@ -516,15 +629,21 @@ def _moveit_obstacles(scene: Mapping, where: str, warnings: list | None = None) 
     objs = _require_list(objs, ow_all)
     identity_frames = _identity_fixed_frames(scene)
     prims: list = []
+    seen: dict[str, str] = {}
     for i, o in enumerate(objs):
         ow = f"{ow_all}[{i}]"
         o = require_mapping(o, ow)
         oid = str(o.get("id", f"object{i}"))
         op = o.get("operation")
-        if (op.lower() if isinstance(op, str) else op) not in _ADD_OPERATIONS:
+        op_key = op.lower() if isinstance(op, str) else op
+        if op_key not in _ADD_OPERATIONS:
             raise InputError(
                 f"unsupported operation {op!r}; only ADD / APPEND objects can be imported", f"{ow}.operation"
             )
+        if oid in seen and op_key not in _APPEND_OPERATIONS:  # (APPEND adds shapes to an object; ADD twice: a slip)
+            raise InputError(f"object id {oid!r} is added twice (also at {seen[oid]}); give each object its own id, "
+                             "or APPEND to it", f"{ow}.id")  # fmt: skip
+        seen.setdefault(oid, ow)
         header = o.get("header")
         frame = ""
         if header is not None:
@@ -562,31 +681,169 @@ def _arm_joints(js, robot, where: str, clip_tol: float, clipped: list[str]) -> t
     return _fit_limits(q, robot, where, clip_tol, clipped, fields)
 
 
-def _goal_joints(req: Mapping, robot, clip_tol: float, clipped: list[str]) -> tuple[tuple[float, ...], int]:
-    gcs = _require_list(require_key(req, "goal_constraints", ""), "goal_constraints", nonempty=True)
-    gw = "goal_constraints[0]"
-    gc = require_mapping(gcs[0], gw)
-    jcs = gc.get("joint_constraints") or []
-    if not jcs:
-        kinds = [k for k in ("position_constraints", "orientation_constraints", "visibility_constraints") if gc.get(k)]
-        why = f" (it has only {', '.join(kinds)})" if kinds else ""
-        raise InputError(
-            f"only joint-space goals can be imported: no joint_constraints{why}", f"{gw}.joint_constraints"
-        )
-    jcs = _require_list(jcs, f"{gw}.joint_constraints")
+def _gripper_opening(js, where: str, robot, warnings: list) -> float | None:
+    """The finger joints of a sensor_msgs/JointState -> the problem's ``gripper_opening`` (m per
+    finger, as given; a warning outside the URDF's range, or where the fingers differ), or None
+    when the state names none."""
+    if not isinstance(js, Mapping) or not robot.gripper_frames:
+        return None
+    names = [str(n) for n in (js.get("name") or [])]
+    pos = js.get("position") or []
+    joints = [n for n in names if "finger_joint" in n]
+    if not joints or len(pos) != len(names):
+        return None
+    vals = [as_float(pos[names.index(n)], f"{where}.position[{names.index(n)}]") for n in joints]
+    g = vals[0]
+    if max(vals) - min(vals) > 1e-6:
+        g = max(vals)
+        warnings.append(f"{where}: the fingers stand at {vals} m; both taken at {g} (the wider, conservative)")
+    lo, hi = robot.gripper_range or (0.0, float("inf"))
+    if not lo - 1e-9 <= g <= hi + 1e-9:
+        warnings.append(f"{where}: finger opening {g} m lies outside the URDF's [{lo}, {hi}] m; kept as given")
+    from elmp.types import MAX_GRIPPER_OPENING
+
+    if not 0.0 <= g <= MAX_GRIPPER_OPENING:
+        raise InputError(f"a finger opening of {g} m is no gripper's (0 to {MAX_GRIPPER_OPENING} m)",
+                         f"{where}.position[{names.index(joints[0])}]")  # fmt: skip
+    return float(g)
+
+
+def _allowed_contacts(scene: Mapping) -> list[list[str]]:
+    """A planning scene's ``allowed_collision_matrix`` -> the [name, name] pairs it allows (a
+    default entry that allows a name with everything: [name, "*"])."""
+    acm = scene.get("allowed_collision_matrix")
+    if not isinstance(acm, Mapping):
+        return []
+    w = "allowed_collision_matrix"
+    names = [str(n) for n in _require_list(acm.get("entry_names") or [], f"{w}.entry_names")]
+    rows = _require_list(acm.get("entry_values") or [], f"{w}.entry_values")
+    if len(rows) != len(names):
+        raise InputError(f"{len(names)} entry_names but {len(rows)} entry_values", f"{w}.entry_values")
+    out: set[tuple[str, str]] = set()
+    for i, row in enumerate(rows):
+        rw = f"{w}.entry_values[{i}]"
+        enabled = _require_list(require_mapping(row, rw).get("enabled") or [], f"{rw}.enabled")
+        if len(enabled) != len(names):
+            raise InputError(f"{len(enabled)} values for {len(names)} entries", f"{rw}.enabled")
+        for j, e in enumerate(enabled):
+            if e is True and i != j:
+                out.add(tuple(sorted((names[i], names[j]))))
+    dn = [str(n) for n in _require_list(acm.get("default_entry_names") or [], f"{w}.default_entry_names")]
+    dv = _require_list(acm.get("default_entry_values") or [], f"{w}.default_entry_values")
+    if len(dv) != len(dn):
+        raise InputError(f"{len(dn)} default_entry_names but {len(dv)} default_entry_values",
+                         f"{w}.default_entry_values")  # fmt: skip
+    out |= {(n, "*") for n, v in zip(dn, dv) if v is True}
+    return [list(p) for p in sorted(out)]
+
+
+def _goal_joints(gc: Mapping, gw: str, robot, clip_tol: float, clipped: list[str]) -> tuple[float, ...]:
+    jcs = _require_list(gc.get("joint_constraints"), f"{gw}.joint_constraints")
     by_name: dict[str, tuple[float, str]] = {}
     for k, jc in enumerate(jcs):
         jw = f"{gw}.joint_constraints[{k}]"
         jc = require_mapping(jc, jw)
-        n = require_key(jc, "joint_name", jw)
+        n = str(require_key(jc, "joint_name", jw))
         pw = f"{jw}.position"
-        by_name.setdefault(str(n), (as_float(require_key(jc, "position", jw), pw), pw))
+        if n in by_name:
+            raise InputError(f"joint {n!r} is constrained twice (also at {by_name[n][1]})", f"{jw}.joint_name")
+        by_name[n] = (as_float(require_key(jc, "position", jw), pw), pw)
     missing = [n for n in robot.joint_names if n not in by_name]
     if missing:
         raise InputError(f"missing arm joints {missing}", f"{gw}.joint_constraints")
     q = [by_name[n][0] for n in robot.joint_names]
     fields = [by_name[n][1] for n in robot.joint_names]
-    return _fit_limits(q, robot, f"{gw}.joint_constraints", clip_tol, clipped, fields), len(gcs)
+    return _fit_limits(q, robot, f"{gw}.joint_constraints", clip_tol, clipped, fields)
+
+
+def _one(gc: Mapping, key: str, gw: str) -> tuple[Mapping, str]:
+    if not gc.get(key):
+        other = "orientation" if key.startswith("position") else "position"
+        raise InputError(f"a pose goal needs a {key[:-1].replace('_', ' ')} beside its {other} constraint",
+                         f"{gw}.{key}")  # fmt: skip
+    items = _require_list(gc.get(key), f"{gw}.{key}", nonempty=True)
+    if len(items) > 1:
+        raise InputError(f"{len(items)} {key}; elmp plans to one pose (give one position and one orientation "
+                         "constraint on one link)", f"{gw}.{key}")  # fmt: skip
+    return require_mapping(items[0], f"{gw}.{key}[0]"), f"{gw}.{key}[0]"
+
+
+def _base_frame_of(c: Mapping, cw: str, fixed: set[str]) -> None:
+    header = c.get("header")
+    frame = str((header.get("frame_id") if isinstance(header, Mapping) else None) or "").lstrip("/")
+    if frame and not _is_base_frame(frame) and frame not in fixed:
+        raise InputError(f"frame {frame!r} is not the robot base (panda_link0)", f"{cw}.header.frame_id")
+
+
+def _goal_pose(gc: Mapping, gw: str, robot, fk, fixed: set[str]) -> tuple[Pose, dict]:
+    """A pose goal (one position + one orientation constraint on one link, in the base frame) ->
+    the TCP target and what the request asked (link, offset, tolerances)."""
+    pc, pw = _one(gc, "position_constraints", gw)
+    oc, ow = _one(gc, "orientation_constraints", gw)
+    _base_frame_of(pc, pw, fixed)
+    _base_frame_of(oc, ow, fixed)
+    link = str(require_key(pc, "link_name", pw)).lstrip("/")
+    olink = str(require_key(oc, "link_name", ow)).lstrip("/")
+    if olink != link:
+        raise InputError(f"the orientation constraint is on {olink!r}, the position constraint on {link!r}: "
+                         "constrain one link", f"{ow}.link_name")  # fmt: skip
+    if link not in robot.frame_names:
+        raise InputError(f"unknown link {link!r} (links: {', '.join(robot.frame_names)})", f"{pw}.link_name")
+    T_link_tcp = fk.tcp_from(link)
+    if T_link_tcp is None:
+        raise InputError(f"{link!r} does not move rigidly with the TCP ({robot.tcp}), so its pose does not fix a TCP "
+                         "pose; constrain the hand or the flange", f"{pw}.link_name")  # fmt: skip
+    off = pc.get("target_point_offset")
+    offset = np.zeros(3) if off is None else np.asarray(_vec_or_mapping(off, "xyz", f"{pw}.target_point_offset"))
+    region = require_mapping(require_key(pc, "constraint_region", pw), f"{pw}.constraint_region")
+    rw = f"{pw}.constraint_region"
+    prims = _require_list(require_key(region, "primitives", rw), f"{rw}.primitives", nonempty=True)
+    poses = _require_list(require_key(region, "primitive_poses", rw), f"{rw}.primitive_poses", nonempty=True)
+    if len(prims) != 1 or len(poses) != 1:
+        raise InputError(f"{len(prims)} primitives and {len(poses)} primitive_poses; elmp takes one region (a sphere "
+                         "or a box around the target point)", f"{rw}.primitives")  # fmt: skip
+    prim = require_mapping(prims[0], f"{rw}.primitives[0]")
+    kind = prim.get("type")
+    dims = [as_float(v, f"{rw}.primitives[0].dimensions[{i}]")
+            for i, v in enumerate(_require_list(require_key(prim, "dimensions", f"{rw}.primitives[0]"),
+                                                f"{rw}.primitives[0].dimensions"))]  # fmt: skip
+    if kind in (2, "sphere") and len(dims) == 1:
+        tol = dims[0]
+    elif kind in (1, "box") and len(dims) == 3:
+        tol = 0.5 * min(dims)
+    else:
+        raise InputError(f"a position region must be a sphere [radius] or a box [x, y, z], got type {kind!r} with "
+                         f"{len(dims)} dimensions", f"{rw}.primitives[0]")  # fmt: skip
+    pose_d = require_mapping(poses[0], f"{rw}.primitive_poses[0]")
+    point = np.asarray(_vec_or_mapping(require_key(pose_d, "position", f"{rw}.primitive_poses[0]"), "xyz",
+                                       f"{rw}.primitive_poses[0].position"))  # fmt: skip
+    o = _vec_or_mapping(require_key(oc, "orientation", ow), "xyzw", f"{ow}.orientation")
+    w, x, y, z = _quat_wxyz(o, f"{ow}.orientation", "xyzw")
+    R_link = Pose((0.0, 0.0, 0.0), (w, x, y, z)).matrix[:3, :3]
+    T_link = np.eye(4)
+    T_link[:3, :3] = R_link
+    T_link[:3, 3] = point - R_link @ offset  # the link's point `offset` lies at the region's centre
+    tols = [as_float(oc.get(f"absolute_{a}_axis_tolerance", 0.0), f"{ow}.absolute_{a}_axis_tolerance") for a in "xyz"]
+    asked = {"link": link, "target_point_offset": [float(v) for v in offset], "position_tolerance_m": float(tol),
+             "orientation_tolerance_rad": [float(t) for t in tols]}  # fmt: skip
+    return Pose.from_matrix(_clean(T_link @ T_link_tcp)), asked
+
+
+def _goal(req: Mapping, robot, fk, fixed: set[str], clip_tol: float, clipped: list[str]):
+    """-> (TCP target, goal configuration or None, number of goal constraints, what a pose goal asked)."""
+    gcs = _require_list(require_key(req, "goal_constraints", ""), "goal_constraints", nonempty=True)
+    gw = "goal_constraints[0]"
+    gc = require_mapping(gcs[0], gw)
+    if gc.get("joint_constraints"):
+        goal = _goal_joints(gc, gw, robot, clip_tol, clipped)
+        return fk.tcp_pose(goal), goal, len(gcs), None
+    if gc.get("position_constraints") or gc.get("orientation_constraints"):
+        target, asked = _goal_pose(gc, gw, robot, fk, fixed)
+        return target, None, len(gcs), asked
+    kinds = [k for k in ("visibility_constraints",) if gc.get(k)]
+    why = f" (it has only {', '.join(kinds)})" if kinds else ""
+    raise InputError(f"no joint_constraints and no position + orientation constraints{why}: elmp plans to a joint "
+                     "configuration or a pose", f"{gw}.joint_constraints")  # fmt: skip
 
 
 def import_moveit(
@@ -609,7 +866,7 @@ def import_moveit(
     warnings: list[str] = []
     fk = _FK(robot)
     try:
-        scene = require_mapping(_load_yaml(scene_path), "")
+        scene = _load_scene(scene_path)
         _check_robot_name(scene, "robot_model_name", robot, "")
         obstacles = _moveit_obstacles(scene, "", warnings)
         tool = _attached_tool(scene, robot, fk, warnings)
@@ -621,9 +878,10 @@ def import_moveit(
         ss = req.get("start_state")
         js = ss.get("joint_state") if isinstance(ss, Mapping) else None
         has_start = isinstance(js, Mapping) and bool(js.get("name"))
+        opening = _gripper_opening(js, "start_state.joint_state", robot, warnings)
         if has_start:
             start = _arm_joints(js, robot, "start_state.joint_state", clip_tol, clipped)
-        goal, n_goals = _goal_joints(req, robot, clip_tol, clipped)
+        target, goal, n_goals, asked = _goal(req, robot, fk, _identity_fixed_frames(scene), clip_tol, clipped)
     except InputError as e:
         raise e.with_source(req_src) from None
     if not has_start:
@@ -637,6 +895,17 @@ def import_moveit(
                 e.field,
                 scene_src,
             ) from None
+    if opening is None:  # the request's start state is a diff on the scene's robot state
+        rs = scene.get("robot_state")
+        js_scene = rs.get("joint_state") if isinstance(rs, Mapping) else None
+        try:
+            opening = _gripper_opening(js_scene, "robot_state.joint_state", robot, warnings)
+        except InputError as e:
+            raise e.with_source(scene_src) from None
+    try:
+        allowed = _allowed_contacts(scene)
+    except InputError as e:
+        raise e.with_source(scene_src) from None
     extras: dict = {
         "source": {
             "format": "moveit",
@@ -651,6 +920,20 @@ def import_moveit(
         extras["moveit"]["start_from"] = "scene robot_state"
     if n_goals > 1:
         extras["moveit"]["goal_constraints_ignored"] = n_goals - 1
+    if asked is not None:
+        extras["moveit"]["pose_goal"] = asked
+    for key, name in (("max_velocity_scaling_factor", "velocity_scale"),
+                      ("max_acceleration_scaling_factor", "acceleration_scale")):  # fmt: skip
+        if req.get(key) is None:
+            continue
+        v = as_float(req[key], key)
+        if v == 0.0:  # MoveIt's "unset": the full limits
+            continue
+        extras[name] = check_scale(v, key)
+    if opening is not None:
+        extras["gripper_opening"] = opening
+    if allowed:
+        extras["allowed_contacts"] = allowed
     if clipped:
         extras["clipped_to_limits"] = clipped
     if warnings:
@@ -664,7 +947,7 @@ def import_moveit(
         scene=Scene(obstacles),
         tool=tool,
         start=start,
-        target=fk.tcp_pose(goal),
+        target=target,
         hard=False,
         goal_configuration=goal,
         extras=extras,

@@ -21,6 +21,7 @@ with :func:`elmp.tools.make_tool` and written back in full.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -111,9 +112,10 @@ def _problem_from_dict(d, where: str, robot, base_dir: str | None = None) -> Pro
         raise
     except (TypeError, ValueError, AttributeError) as e:  # a validator that slipped: still name the problem
         raise InputError(f"invalid problem: {e}", where) from e
-    from elmp.types import PROBLEM_KEYS, warn_near_misses
+    from elmp.types import OPTIONAL_PROBLEM_KEYS, PROBLEM_KEYS, warn_near_misses
 
-    warn_near_misses(p.extras, PROBLEM_KEYS, where)  # (files only: internal re-parses stay quiet)
+    # (files only: internal re-parses stay quiet)
+    warn_near_misses(p.extras, PROBLEM_KEYS + OPTIONAL_PROBLEM_KEYS, where)
     if len(p.env) > 128 or not p.env.isprintable():
         raise InputError(f"a family tag of at most 128 printable characters, got {p.env[:40]!r}", f"{where}.env")
     if by_name:
@@ -275,7 +277,6 @@ def _pid_alive(pid: int) -> bool:
 def _remove_stale_temporaries(folder: str, base: str) -> None:
     """Temporary files of ``base`` left by writers that were killed mid-write (their pid, in the
     name, no longer runs): removed, so that a killed and resumed run leaves no litter."""
-    import contextlib
     import glob
 
     for path in glob.glob(os.path.join(glob.escape(folder), f".{glob.escape(base)}.*.tmp")):
@@ -283,6 +284,31 @@ def _remove_stale_temporaries(folder: str, base: str) -> None:
         if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
             with contextlib.suppress(FileNotFoundError):  # (another writer may have removed it first)
                 os.unlink(path)
+
+
+@contextlib.contextmanager
+def atomic_h5(path):
+    """``with atomic_h5(path) as f:`` fill an HDF5 file (an open ``h5py.File``) that replaces
+    ``path`` only once complete and fsynced; on any failure ``path`` is untouched."""
+    import uuid
+
+    import h5py
+
+    tmp = f"{path}.{uuid.uuid4().hex[:8]}.tmp"
+    try:
+        with h5py.File(tmp, "w") as f:
+            yield f
+            f.flush()
+            os.fsync(f.id.get_vfd_handle())
+        os.replace(tmp, path)
+        dfd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def atomic_write(path, write, binary: bool = False) -> None:

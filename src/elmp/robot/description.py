@@ -65,6 +65,17 @@ class RobotDescription:
     #: Panda), parametrised by the value of joint ``ik_free_joint``; None: numerical IK only
     analytic_ik: str | None = None
     ik_free_joint: int | None = None
+    #: frames whose fixed joint value is the gripper's opening (m per finger; the Panda's two
+    #: fingers), which a problem may set (``gripper_opening``), and that joint's URDF range
+    gripper_frames: tuple[str, ...] = ()
+    gripper_range: tuple[float, float] | None = None
+
+    @property
+    def gripper_opening(self) -> float | None:
+        """The opening the gripper frames stand at (None: the robot has no gripper joints)."""
+        if not self.gripper_frames:
+            return None
+        return float(self.fixed_value[self.frame_index(self.gripper_frames[0])])
 
     @property
     def dof(self) -> int:
@@ -259,6 +270,8 @@ def from_urdf(
     package_dir: str | None = None,
     analytic_ik: str | None = None,
     ik_free_joint: int | None = None,
+    gripper_frames: tuple[str, ...] = (),
+    gripper_range: tuple[float, float] | None = None,
 ) -> RobotDescription:
     """Compile a serial URDF (with fixed branches, e.g. fingers) into a RobotDescription.
 
@@ -313,6 +326,8 @@ def from_urdf(
         jerk_limits=None if jerk_limits is None else np.asarray(jerk_limits, dtype=np.float64),
         analytic_ik=analytic_ik,
         ik_free_joint=ik_free_joint,
+        gripper_frames=tuple(gripper_frames),
+        gripper_range=None if gripper_range is None else (float(gripper_range[0]), float(gripper_range[1])),
     )
 
 
@@ -358,6 +373,8 @@ def panda() -> RobotDescription:
         jerk_limits=PANDA_JERK,
         analytic_ik="frankik",
         ik_free_joint=6,
+        gripper_frames=("panda_leftfinger", "panda_rightfinger"),
+        gripper_range=(0.0, PANDA_FINGER_OPENING),
     )
 
 
@@ -390,3 +407,33 @@ def use_robot(robot: RobotDescription | str):
         yield r
     finally:
         _DEFAULT.reset(token)
+
+
+def gripper_variant(robot: RobotDescription, opening: float) -> RobotDescription:
+    """``robot`` with its gripper joints (``robot.gripper_joints``: frames whose fixed value is the
+    opening, e.g. the Panda's two fingers) at ``opening`` (m per finger); ``robot`` itself when it
+    already stands there. One description per (robot, opening), so its checkers are built once."""
+    if not robot.gripper_frames:
+        raise InputError(f"robot {robot.name!r} has no gripper joints to set", "gripper_opening")
+    idx = [robot.frame_index(f) for f in robot.gripper_frames]
+    if all(robot.fixed_value[i] == opening for i in idx):
+        return robot
+    key = (id(robot), float(opening))
+    if key not in _VARIANTS:
+        import dataclasses
+
+        fv = list(robot.fixed_value)
+        for i in idx:
+            fv[i] = float(opening)
+        _VARIANTS[key] = (robot, dataclasses.replace(robot, fixed_value=tuple(fv)))
+    return _VARIANTS[key][1]
+
+
+_VARIANTS: dict = {}  # (id of the robot, opening) -> (the robot, kept alive; its variant)
+
+def robot_for(problem, robot: RobotDescription | None = None) -> RobotDescription:
+    """The robot that plans and judges ``problem``: ``robot`` (default :func:`default_robot`)
+    with its gripper at the problem's ``gripper_opening`` where it gives one."""
+    robot = robot or default_robot()
+    g = problem.extras.get("gripper_opening") if problem is not None else None
+    return robot if g is None else gripper_variant(robot, float(g))

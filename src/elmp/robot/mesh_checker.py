@@ -144,12 +144,13 @@ class MeshCollisionChecker:
         return bool(coal.collide(g1, _tf(T1), g2, _tf(T2), self._req, res))
 
     # --------------------------------------------------------------------------- queries
-    def check(self, q, scene=None, tool=None, stop_at_first: bool = False) -> CollisionReport:
+    def check(self, q, scene=None, tool=None, stop_at_first: bool = False, allowed=()) -> CollisionReport:
         """Check one configuration q (dof,) of the robot holding ``tool`` in ``scene``."""
-        return self.check_many(np.asarray(q)[None], scene, tool, stop_at_first)[0]
+        return self.check_many(np.asarray(q)[None], scene, tool, stop_at_first, allowed)[0]
 
-    def check_many(self, qs, scene=None, tool=None, stop_at_first: bool = False) -> list[CollisionReport]:
+    def check_many(self, qs, scene=None, tool=None, stop_at_first: bool = False, allowed=()) -> list[CollisionReport]:
         """Check each row of qs (N,dof); env and self collisions are reported separately.
+        ``allowed``: pairs of names exempt from the check (:func:`allowed_body_pairs`).
 
         Broad phase (bounding spheres of hulls, primitives) is vectorised over all configurations;
         coal runs only on the pairs whose bounding spheres overlap."""
@@ -174,12 +175,18 @@ class MeshCollisionChecker:
             orad = np.array([o.bounding_radius for o in obstacles])
             near = np.linalg.norm(centre[:, :, None] - oc[None, None], axis=-1) <= rad[None, :, None] + orad[None, None]
             near[:, self.static_links] = False
+            env_ok, _ = allowed_body_pairs(allowed, names, tool, obstacles)
+            for b, oi in env_ok:
+                near[:, b, oi] = False
             ogeo = [coal_shape(o) for o in obstacles]
             otf = [_tf(o.T) for o in obstacles]
         else:
             near = np.zeros((N, len(names), 0), dtype=bool)
         # self candidates (N, P)
         pairs = list(self.self_pairs) + [(nl + j, i) for j in range(len(tool_prims)) for i in self.tool_links]
+        if allowed:
+            _, self_ok = allowed_body_pairs(allowed, names, tool, ())
+            pairs = [pq for pq in pairs if pq not in self_ok]
         pa = np.array([a for a, _ in pairs], dtype=int)
         pb = np.array([b for _, b in pairs], dtype=int)
         pnear = np.linalg.norm(centre[:, pa] - centre[:, pb], axis=-1) <= rad[pa] + rad[pb]
@@ -249,12 +256,39 @@ class MeshCollisionChecker:
         return np.array([r.free for r in self.check_many(qs, scene, tool, stop_at_first=True)])
 
 
+def _entry_matches(entry: str, names) -> bool:
+    """An allowed-contacts entry names a body: ``*`` (anything), a name, or an object's id (its
+    primitives are ``<id>/<k>``)."""
+    return entry == "*" or any(entry == n or n.startswith(entry + "/") for n in names)
+
+
+def allowed_body_pairs(allowed, body_names, tool, obstacles) -> tuple[set, set]:
+    """The pairs a problem's ``allowed_contacts`` (pairs of names: robot links, obstacle names or
+    ids, the held tool as ``tool`` or its name / an attached object's id, ``*`` for anything)
+    exempt from the check -> ({(body, obstacle)}, {(body, body)}), indices into ``body_names``
+    (links, then ``tool[j]``) and ``obstacles`` (the primitives checked, in order)."""
+    if not allowed:
+        return set(), set()
+    tool_names = {"tool"} | ({tool.name, *tool.name.split("+")} if tool is not None else set())
+    aliases = [{n} if not n.startswith("tool[") else tool_names for n in body_names]
+    onames = [{o.name} if o.name else set() for o in obstacles]
+    env, slf = set(), set()
+    for a, b in allowed:
+        for x, y in ((a, b), (b, a)):
+            bodies = [i for i, al in enumerate(aliases) if _entry_matches(x, al)]
+            if not bodies:
+                continue
+            env |= {(i, k) for i in bodies for k, on in enumerate(onames) if on and _entry_matches(y, on)}
+            slf |= {(i, j) for i in bodies for j, al in enumerate(aliases) if i != j and _entry_matches(y, al)}
+    return env, slf | {(j, i) for i, j in slf}
+
+
 def mesh_checker(robot: RobotDescription | None = None) -> MeshCollisionChecker:
     """A shared checker per robot (default :func:`~elmp.robot.description.default_robot`;
     building the hulls and pair list takes about a second)."""
     return _mesh_checker(robot or default_robot())
 
 
-@lru_cache(maxsize=2)
+@lru_cache(maxsize=6)
 def _mesh_checker(robot: RobotDescription) -> MeshCollisionChecker:
     return MeshCollisionChecker(robot)

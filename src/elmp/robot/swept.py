@@ -144,14 +144,15 @@ class SweptChecker:
 
     # ------------------------------------------------------------------------------- check
     def check(self, path: JointPath, scene=None, tool=None, *, tolerance: float = CONTACT_TOLERANCE_M,
-              max_queries: int = MAX_QUERIES, deadline: float | None = None) -> SweptReport:
+              max_queries: int = MAX_QUERIES, deadline: float | None = None, allowed=()) -> SweptReport:
         """Check the whole of ``path`` (robot holding ``tool`` in ``scene``) -> :class:`SweptReport`.
+        ``allowed``: pairs of names exempt (:func:`~elmp.robot.mesh_checker.allowed_body_pairs`).
 
         ``deadline``: a ``time.monotonic()`` value after which the check stops uncertified."""
         import coal
 
         from elmp.robot.compiled import fk_frames
-        from elmp.robot.mesh_checker import CLOUD_OBSTACLE, coal_shape
+        from elmp.robot.mesh_checker import CLOUD_OBSTACLE, allowed_body_pairs, coal_shape
 
         t_start = time.perf_counter()
         m = self.mesh
@@ -161,15 +162,18 @@ class SweptChecker:
         cloud = getattr(scene, "cloud", None) if scene is not None else None
         moving = [b for b in range(nb) if b not in m.static_links]
         # pairs: kind 0 = env primitive, 1 = env cloud, 2 = self
+        env_ok, self_ok = allowed_body_pairs(allowed, names, tool, [o for _, o in obstacles])
         kinds, pa, pb = [], [], []
         for b in moving:
             for k in range(len(obstacles)):
-                kinds.append(0), pa.append(b), pb.append(k)
+                if (b, k) not in env_ok:
+                    kinds.append(0), pa.append(b), pb.append(k)
             if cloud is not None:
                 kinds.append(1), pa.append(b), pb.append(-1)
         self_pairs = list(m.self_pairs) + [(nl + j, i) for j in range(len(prims)) for i in m.tool_links]
         for a, b in self_pairs:
-            kinds.append(2), pa.append(a), pb.append(b)
+            if (a, b) not in self_ok:
+                kinds.append(2), pa.append(a), pb.append(b)
         kinds, pa, pb = np.array(kinds, dtype=int), np.array(pa, dtype=int), np.array(pb, dtype=int)
         rep = SweptReport()
         if len(kinds) == 0:

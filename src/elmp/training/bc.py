@@ -30,7 +30,7 @@ from elmp.training.config import AMP_MODES, BCConfig, check_amp  # noqa: F401  (
 from elmp.training.recorder import Recorder
 
 CSV_FIELDS = (
-    "step", "epoch", "loss", "action", "fk", "grad_norm", "lr", "samples_per_s",
+    "step", "epoch", "loss", "action", "fk", "label_action", "label_fk", "grad_norm", "lr", "samples_per_s",
     "val_success", "val_reached", "val_collision", "val_position_error",
 )  # fmt: skip
 
@@ -97,6 +97,44 @@ def trajectory_steps(n_traj: int, T1: int, n_steps: int, seed: int, step: int, d
         g = torch.Generator().manual_seed(seed * 1_000_003 + step)
         t = torch.rand(n_traj, T1, generator=g).argsort(1)[:, :n_steps].reshape(-1)
     return rows.to(device), t.to(device)
+
+
+#: labelled states per problem in a label batch: a batch encodes each of its problems' scenes once
+LABEL_STATES_PER_PROBLEM = 32
+
+
+def label_batch(starts: torch.Tensor, counts: torch.Tensor, n: int, seed: int, step: int) -> torch.Tensor:
+    """Which labelled states step ``step`` trains on: (n,) indices, ``LABEL_STATES_PER_PROBLEM``
+    from each of ``n / LABEL_STATES_PER_PROBLEM`` problems (their states are rows
+    ``starts[k] … starts[k] + counts[k] − 1``), drawn from (seed, step) so a resumed run draws
+    the same."""
+    g = torch.Generator().manual_seed(seed * 1_000_003 + step + 7_919)
+    per = min(LABEL_STATES_PER_PROBLEM, n)
+    k = torch.randint(0, len(starts), (max(1, n // per),), generator=g)
+    u = torch.rand(len(k), per, generator=g)
+    return (starts[k, None] + (u * counts[k, None]).long().clamp_max(counts[k, None] - 1)).reshape(-1)
+
+
+def _add_label_loss(losses, cfg, step, model, policy, amp, lab_q, lab_y, lab_p, lab_bank, lab_starts,
+                    lab_counts) -> dict:  # fmt: skip
+    """``losses`` (or None) plus the teacher-label term: the network's step at the labelled states
+    regressed onto the teacher's (the BC loss with the label as the next waypoint)."""
+    from elmp.training.losses import bc_loss
+
+    j = label_batch(lab_starts, lab_counts, cfg.labels_batch, cfg.seed, step).to(lab_q.device)
+    uniq, rows = torch.unique(lab_p[j], return_inverse=True)
+    q, y = lab_q[j], lab_y[j]
+    with amp:
+        ctx = policy.context({name: v[uniq] for name, v in lab_bank.items()})
+        delta = policy.step(q, model.frames(q), ctx, rows)
+    lb = bc_loss(model, q, delta.float(), y, lab_bank["tool_spheres"][uniq][rows], cfg.lambda_action, cfg.lambda_fk)
+    if losses is None:
+        return {"loss": cfg.label_weight * lb["loss"], "action": lb["action"], "fk": lb["fk"],
+                "label_action": lb["action"], "label_fk": lb["fk"]}  # fmt: skip
+    out = dict(losses)
+    out["loss"] = losses["loss"] + cfg.label_weight * lb["loss"]
+    out["label_action"], out["label_fk"] = lb["action"], lb["fk"]
+    return out
 
 
 def train_bc(cfg: BCConfig) -> dict:
@@ -176,6 +214,17 @@ def train_bc(cfg: BCConfig) -> dict:
         n_items, what = len(ds), "samples"
     if n_items // d.world < bs:
         raise InputError(f"{n_items} {what} do not fill one batch of {bs} on {d.world} rank(s)", "batch_size")
+    lab = None
+    if cfg.labels:  # teacher-student rounds: the aggregated on-policy labels
+        from elmp.training.distill import Labels
+
+        lab = Labels(cfg.labels)
+        lab_bank = {k: v.to(device) for k, v in lab.bank(builder).items()}
+        lab_q = torch.as_tensor(lab.states, dtype=torch.float32, device=device)
+        lab_y = torch.as_tensor(lab.labels, dtype=torch.float32, device=device)
+        lab_p = torch.as_tensor(lab.problem, dtype=torch.long, device=device)
+        _, first, count = np.unique(lab.problem, return_index=True, return_counts=True)  # (states grouped by problem)
+        lab_starts, lab_counts = torch.as_tensor(first), torch.as_tensor(count)
     sampler = EpochSampler(n_items, bs, cfg.seed, d.rank, d.world)
     total = cfg.max_steps if cfg.max_steps is not None else math.ceil(cfg.epochs * sampler.batches_per_epoch)
     amp, scaler = amp_context(cfg.amp, device)
@@ -203,23 +252,29 @@ def train_bc(cfg: BCConfig) -> dict:
             lr = cfg.lr * cfg.lr_decay ** (step / cfg.lr_decay_steps)
             for g in opt.param_groups:
                 g["lr"] = lr
-            if by_traj:
-                rows, t = trajectory_steps(len(idx), T1, t_steps, cfg.seed, step, device)
-                k = idx[rows]
-                q, q_next = traj[k, t], traj[k, t + 1]
-                with amp:
-                    ctx = policy.context({name: v[idx] for name, v in bank.items()})
-                    delta = policy.step(q, model.frames(q), ctx, rows)
-                tool_spheres = bank["tool_spheres"][k]
-            else:
-                k, t = idx // T1, idx % T1
-                q, q_next = traj[k, t], traj[k, t + 1]
-                st = {name: v[k] for name, v in bank.items()}
-                with amp:
-                    obs = builder.build(q, model.frames(q), st)
-                    delta = ddp(obs)
-                tool_spheres = st["tool_spheres"]
-            losses = bc_loss(model, q, delta.float(), q_next, tool_spheres, cfg.lambda_action, cfg.lambda_fk)
+            losses = None
+            if cfg.expert_weight > 0:
+                if by_traj:
+                    rows, t = trajectory_steps(len(idx), T1, t_steps, cfg.seed, step, device)
+                    k = idx[rows]
+                    q, q_next = traj[k, t], traj[k, t + 1]
+                    with amp:
+                        ctx = policy.context({name: v[idx] for name, v in bank.items()})
+                        delta = policy.step(q, model.frames(q), ctx, rows)
+                    tool_spheres = bank["tool_spheres"][k]
+                else:
+                    k, t = idx // T1, idx % T1
+                    q, q_next = traj[k, t], traj[k, t + 1]
+                    st = {name: v[k] for name, v in bank.items()}
+                    with amp:
+                        obs = builder.build(q, model.frames(q), st)
+                        delta = ddp(obs)
+                    tool_spheres = st["tool_spheres"]
+                losses = bc_loss(model, q, delta.float(), q_next, tool_spheres, cfg.lambda_action, cfg.lambda_fk)
+                losses["loss"] = cfg.expert_weight * losses["loss"]
+            if lab is not None:
+                losses = _add_label_loss(losses, cfg, step, model, policy, amp, lab_q, lab_y, lab_p, lab_bank,
+                                         lab_starts, lab_counts)  # fmt: skip
             if scaler is None and not torch.isfinite(losses["loss"]):
                 raise InputError(f"the loss became {float(losses['loss'])} at step {step}: the data or the learning "
                                  "rate (--lr) is bad; the last good checkpoint is kept", "train-bc")  # fmt: skip

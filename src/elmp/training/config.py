@@ -56,6 +56,12 @@ class BCConfig:
     data_limit: int | None = None  # only the trajectories of the data file's first N tasks
     goal_q: bool = False  # condition the network on the goal configuration (NetworkConfig.goal_q)
     exact_clearance: bool = False  # kind local: nearest raw scene point per keypoint (NetworkConfig)
+    #: teacher-student rounds (elmp.training.distill): labels files of ``teacher-labels``, aggregated;
+    #: each step adds ``labels_batch`` of their states, the network's step regressed onto the label
+    labels: tuple[str, ...] = ()
+    labels_batch: int = 512
+    label_weight: float = 1.0
+    expert_weight: float = 1.0  # 0: the labels only (the expert file still gives the data's scale)
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
@@ -75,6 +81,17 @@ class BCConfig:
         if self.data_limit is not None and int(self.data_limit) < 1:
             raise InputError(f"must be >= 1 (a number of tasks), got {self.data_limit!r}", "data_limit")
         self.val_envs = tuple(self.val_envs)
+        self.labels = tuple(self.labels or ())
+        if self.labels and self.kind != "local":
+            raise InputError("teacher labels train the local network (--kind local)", "labels")
+        if int(self.labels_batch) < 1:
+            raise InputError(f"must be >= 1 (states per step), got {self.labels_batch!r}", "labels_batch")
+        for name in ("label_weight", "expert_weight"):
+            v = getattr(self, name)
+            if not (v >= 0 and math.isfinite(v)):
+                raise InputError(f"{name} must be a non-negative number, got {v!r}", name)
+        if self.expert_weight == 0 and not self.labels:
+            raise InputError("expert_weight 0 leaves nothing to learn from: give --labels", "expert_weight")
 
 
 #: problem seeds APG samples from: far from the expert data (100…), validation (8000…) and the

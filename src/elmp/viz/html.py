@@ -87,6 +87,7 @@ def _view_dict(v: ViewData, visual: RobotVisual) -> dict:
         "planner": v.planner,
         "tool_name": v.tool_name,
         "dt": v.dt,
+        "times": [round(float(t), 4) for t in v.clock],
         "n": int(T),
         "frames": _b64(v.frames[:, :, :3, :4].reshape(T, K, 12), "<f4"),
         "obstacles": [_shape(s) for s in v.obstacles],

@@ -225,10 +225,18 @@ class ViewData:
     radius: float
     verdict: dict | None = None  # the trajectory's verified outcome: status, success, collision, errors
     cloud: np.ndarray | None = None  # (P,3) world frame: the scene's point cloud (at most MAX_SHOWN_POINTS)
+    #: (T,) s: when each waypoint is reached — the trajectory's ``time_from_start`` (its timing), else
+    #: ``dt`` apart
+    times: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
         return len(self.configurations)
+
+    @property
+    def clock(self) -> np.ndarray:
+        """(T,) s: the time of each waypoint (``times``, else every ``dt``)."""
+        return self.times if self.times is not None else self.dt * np.arange(self.n_frames, dtype=np.float64)
 
 
 _CUBE = np.array([[x, y, z, 1.0] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
@@ -271,9 +279,11 @@ def view_data(
     spheres: bool = False,
     where: str = "configurations",
     verdict: dict | None = None,
+    times=None,
 ) -> ViewData:
     """One problem (None: the robot alone) with a path ``configurations`` (T, dof); without a
-    path, the problem's start configuration (one waypoint)."""
+    path, the problem's start configuration (one waypoint). ``times`` (T,): the path's
+    ``time_from_start`` (the clock of the playback; None: every ``dt``)."""
     import torch
 
     from elmp.robot.kinematics import Kinematics
@@ -285,8 +295,11 @@ def view_data(
             raise InputError("give a problem or configurations", where)
         configurations = [problem.start]
     q = as_configurations(configurations, robot.dof, where)
-    with torch.no_grad():
-        F = Kinematics(robot, torch.float64).forward(torch.as_tensor(q, dtype=torch.float64)).numpy()
+    from elmp.robot.description import robot_for
+
+    with torch.no_grad():  # (the fingers where the problem holds them)
+        kin = Kinematics(robot_for(problem, robot), torch.float64)
+        F = kin.forward(torch.as_tensor(q, dtype=torch.float64)).numpy()
     frames = np.ascontiguousarray(F[:, list(visual.robot_index)])
     obstacles: tuple[Shape, ...] = ()
     tool: tuple[Shape, ...] = ()
@@ -328,7 +341,25 @@ def view_data(
         radius=radius,
         verdict=verdict,
         cloud=cloud,
+        times=_clock(times, len(q), where),
     )
+
+
+def _clock(times, n: int, where: str) -> np.ndarray | None:
+    """A trajectory's ``time_from_start`` as the playback clock: (n,) from 0, never decreasing,
+    finite (else an InputError naming the field); None stays None."""
+    if times is None:
+        return None
+    field = where.rsplit(".", 1)[0] + ".time_from_start" if "." in where else "time_from_start"
+    try:
+        t = np.asarray(times, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("expected an array of numbers", field) from None
+    if t.shape != (n,):
+        raise InputError(f"expected {n} times (one per configuration), got shape {t.shape}", field)
+    if not np.isfinite(t).all() or (n and abs(t[0]) > 1e-9) or (np.diff(t) < 0).any():
+        raise InputError("must be finite, start at 0 and never decrease", field)
+    return t
 
 
 def _problem_list(problems) -> list[Problem]:
@@ -388,6 +419,7 @@ def build_views(
                     spheres=spheres,
                     where=f"{where}.configurations",
                     verdict=verdict_of(tr, problem),
+                    times=tr.extras.get("time_from_start"),
                 )
             )
         else:

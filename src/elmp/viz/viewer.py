@@ -130,7 +130,7 @@ class Viewer:
             if self.dropdown is not None and self.dropdown.value != self._labels[self.view_index]:
                 self.dropdown.value = self._labels[self.view_index]
             parts = [v.label, v.env, f"tool {v.tool_name}" if v.tool_name else "no tool"]
-            parts += [f"planner {v.planner}" if v.planner else "", f"{v.n_frames} waypoints, dt {v.dt:g} s"]
+            parts += [f"planner {v.planner}" if v.planner else "", f"{v.n_frames} waypoints over {v.clock[-1]:.2f} s"]
             self.info.content = " · ".join(p for p in parts if p)
             c, r = v.centre, v.radius
             az, el = CAMERA["azimuth"], CAMERA["elevation"]
@@ -220,8 +220,11 @@ class Viewer:
         while not self._stop.is_set():
             v = self.views[self.view_index]
             if self.playing and v.n_frames > 1:
-                self.set_frame((self.frame + 1) % v.n_frames)
-                self._stop.wait(v.dt / max(float(self.speed.value), 1e-3))
+                f = (self.frame + 1) % v.n_frames
+                self.set_frame(f)
+                clock = v.clock  # the trajectory's time_from_start: wait until the next waypoint's time
+                wait = clock[f + 1] - clock[f] if f + 1 < v.n_frames else 0.8
+                self._stop.wait(max(float(wait), 1e-3) / max(float(self.speed.value), 1e-3))
             else:
                 self._stop.wait(0.05)
 

@@ -304,7 +304,7 @@
     const v = VIEWS[state.view];
     state.frame = Math.max(0, Math.min(v.n - 1, f));
     ui.slider.value = String(state.frame);
-    ui.time.textContent = 't = ' + (state.frame * v.data.dt).toFixed(2) + ' s  (' + (state.frame + 1) + '/' + v.n + ')';
+    ui.time.textContent = 't = ' + v.data.times[state.frame].toFixed(2) + ' s  (' + (state.frame + 1) + '/' + v.n + ')';
   }
   function setPlaying(p) {
     state.playing = p;
@@ -409,10 +409,13 @@
   function tick(now) {
     const v = VIEWS[state.view];
     if (state.playing && v.n > 1) {
-      if (state.t0 === null) state.t0 = now - state.frame * v.data.dt * 1000;
-      const period = v.n * v.data.dt * 1000 + 800;  // hold the last waypoint a moment, then loop
-      const f = Math.min(v.n - 1, Math.floor(((now - state.t0) % period) / (v.data.dt * 1000)));
-      if (f !== state.frame) setFrame(f);
+      const times = v.data.times;  // the trajectory's time_from_start: the waypoints' own timing
+      if (state.t0 === null) state.t0 = now - times[state.frame] * 1000;
+      const period = times[v.n - 1] * 1000 + 800;  // hold the last waypoint a moment, then loop
+      const t = ((now - state.t0) % period) / 1000;
+      let lo = 0, hi = v.n - 1;  // the last waypoint reached by time t
+      while (lo < hi) { const mid = (lo + hi + 1) >> 1; if (times[mid] <= t) lo = mid; else hi = mid - 1; }
+      if (lo !== state.frame) setFrame(lo);
     }
     draw();
     requestAnimationFrame(tick);

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Teacher-student rounds (elmp.training.distill): label the student's states with the policy's step,
+# train the network on the labels aggregated so far, judge the network alone on the selection set.
+#   bash reports/learning/distill_rounds.sh OUTDIR ROUNDS [N_PER_ROUND] [BC_STEPS] [EXPERT_WEIGHT]
+# Resumable: every command in it resumes (labels by chunk, BC by checkpoint, evaluate by journal).
+# The selection set: elmp problems --env tabletop|cubby|dresser --seed 8020|8021|8022 --n 34|33|33, merged
+# (runs/sel100.json); never the held-out set.
+set -euo pipefail
+OUT=${1:?outdir}; ROUNDS=${2:-3}; N=${3:-768}; STEPS=${4:-1500}; EW=${5:-0}
+SEL=${SEL:-runs/sel100.json}; THREADS=${THREADS:-2}; LR=${LR:-5e-5}; LW=${LW:-1}
+mkdir -p "$OUT"
+student=${START:-src/elmp/checkpoints/elmp-cpu.pt}
+labels=()
+for r in $(seq 1 "$ROUNDS"); do
+  elmp teacher-labels --checkpoint "$student" --n "$N" --seed $((30000 + r)) --threads "$THREADS" \
+    --out "$OUT/labels-r$r.h5"
+  labels+=("$OUT/labels-r$r.h5")
+  elmp train-bc --data artifacts/expert-cpu.h5 --labels "${labels[@]}" --expert-weight "$EW" --label-weight "$LW" \
+    --init "$student" --kind local --goal-q --out "$OUT/student-r$r.pt" --max-steps "$STEPS" --lr "$LR" \
+    --lr-decay-steps 100000 --val-n 0 --checkpoint-every 250 --threads "$THREADS" --seed "$r" --quiet
+  elmp evaluate --planner network --checkpoint "$OUT/student-r$r.pt" --problems "$SEL" --batch-size 20 \
+    --threads "$THREADS" --json "$OUT/sel-r$r.json" --quiet
+  python -c "import json,sys; d=json.load(open('$OUT/sel-r$r.json')); print('round $r: network alone', d['success_rate'], 'env coll', d['env_collision_rate'])"
+  student="$OUT/student-r$r.pt"
+done

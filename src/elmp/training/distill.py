@@ -1,0 +1,341 @@
+"""Teacher–student rounds: the network alone rolls out, the policy's test-time help labels.
+
+``--planner policy`` is the network plus two exact, cheap corrections after each step: a final
+approach to the goal configuration near the target (homing) and a bounded clearance projection
+against a dense scene cloud. The network alone does not know what they know. A round distils
+them into it, DAgger-style (Ross et al., 2011): the *student* (the network alone) rolls out on
+sampled training problems; every state it visits is labelled with the configuration the
+*teacher* (the same network with homing and projection, :func:`elmp.policy.rollout.rollout`
+with ``teacher=True``) would step to from there; ``train-bc --labels`` then regresses the
+network's step onto those labels, aggregated over all rounds so far, mixed with expert data::
+
+    elmp teacher-labels --checkpoint S0.pt --n 1024 --seed 30001 --out r1.h5
+    elmp train-bc --data expert.h5 --labels r1.h5 --init S0.pt --out S1.pt ...
+    elmp teacher-labels --checkpoint S1.pt --n 1024 --seed 30002 --out r2.h5
+    elmp train-bc --data expert.h5 --labels r1.h5 r2.h5 --init S1.pt --out S2.pt ...
+
+A labels file is written in chunks of problems, each chunk an atomic shard beside the output
+(``OUT.parts/``): a killed run resumes where it stopped, and refuses shards made with other
+arguments (``force_new`` starts over). The assembled HDF5 holds, per labelled state, the state,
+its label, its problem and step; per problem, its JSON, the seed of its observation constants
+and whether the student reached the target.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from elmp.errors import InputError
+from elmp.protocol import MAX_STEPS
+
+#: bump when the shard or file layout changes (old shards are then refused, not misread)
+FORMAT = 1
+
+
+@dataclass
+class LabelConfig:
+    """What ``elmp teacher-labels`` labels: problem ``i`` (0 ≤ i < n) is sampled in family
+    ``envs[i % len(envs)]`` with seed ``seed`` (a training seed); ``chunk`` problems per rollout
+    batch and shard."""
+
+    out: str
+    checkpoint: str | None = None  # None: the shipped model
+    envs: tuple[str, ...] = ("tabletop", "cubby", "dresser")
+    n: int = 1024
+    seed: int = 30_000
+    chunk: int = 64
+    max_steps: int = MAX_STEPS
+    threads: int | None = None
+    clearance: dict | None = None  # ClearanceConfig fields (None: the planners' default)
+    homing: dict | None = None  # HomingConfig fields (None: the planners' default)
+    force_new: bool = False
+    progress: bool = True
+    extra: dict = field(default_factory=dict)  # recorded, not used (e.g. the command line)
+
+    def __post_init__(self):
+        from elmp.problems.sampling import check_env
+        from elmp.problems.seeds import HELDOUT, VALIDATION
+
+        self.envs = tuple(self.envs)
+        if not self.envs:
+            raise InputError("name at least one family", "env")
+        for e in self.envs:
+            check_env(e)
+            if e == "mixed":
+                raise InputError("name the families (e.g. tabletop cubby dresser), not 'mixed'", "env")
+        if not 1 <= int(self.n) <= 1_000_000:
+            raise InputError(f"must be in 1..1000000, got {self.n!r}", "n")
+        if not 1 <= int(self.chunk) <= 4096:
+            raise InputError(f"must be in 1..4096, got {self.chunk!r}", "chunk")
+        if not 1 <= int(self.max_steps) <= 10_000:
+            raise InputError(f"must be in 1..10000, got {self.max_steps!r}", "max_steps")
+        if int(self.seed) in VALIDATION or int(self.seed) in HELDOUT:
+            raise InputError(f"seed {self.seed} is reserved for validation / held-out problems "
+                             f"({VALIDATION.start}-{HELDOUT.stop - 1}); label training seeds", "seed")  # fmt: skip
+
+
+def _file_digest(path: str) -> str:
+    import hashlib
+
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def _teacher_configs(cfg: LabelConfig):
+    from elmp.evaluation.planners import DEFAULT_CLEARANCE, DEFAULT_HOMING
+    from elmp.policy.config import ClearanceConfig, HomingConfig
+
+    clearance = DEFAULT_CLEARANCE if cfg.clearance is None else ClearanceConfig(**cfg.clearance)
+    homing = DEFAULT_HOMING if cfg.homing is None else HomingConfig(**cfg.homing)
+    return clearance, homing
+
+
+def identity(cfg: LabelConfig, checkpoint_path: str) -> dict:
+    """What makes two label runs the same run: a shard is reused only under an equal identity."""
+    clearance, homing = _teacher_configs(cfg)
+    return {
+        "format": FORMAT, "checkpoint": _file_digest(checkpoint_path), "envs": list(cfg.envs), "n": int(cfg.n),
+        "seed": int(cfg.seed), "chunk": int(cfg.chunk), "max_steps": int(cfg.max_steps),
+        "clearance": clearance.to_dict(), "homing": homing.to_dict(),
+    }  # fmt: skip
+
+
+def statics_seed(seed: int, i: int) -> int:
+    """The seed of problem i's observation constants and teacher cloud (one integer, stored)."""
+    return int(np.random.SeedSequence([int(seed), int(i), 7]).generate_state(1)[0])
+
+
+def label_chunk(policy, problems, seeds, clearance, homing, max_steps: int) -> dict[str, np.ndarray]:
+    """Roll the student out on ``problems`` and label its states -> the shard's arrays.
+
+    Problems the policy cannot start (a colliding start, a target without collision-free IK) are
+    kept with no states (``planned`` False) so that the shard accounts for every problem."""
+    from elmp.evaluation.collision import check_configurations
+    from elmp.policy.observation import stack_statics
+    from elmp.policy.rollout import rollout
+
+    builder = policy.builder
+    prepared, live = [], []
+    for k, (p, s) in enumerate(zip(problems, seeds)):
+        env, slf, _ = check_configurations(p, np.asarray(p.start, dtype=np.float64)[None])
+        if env[0] or slf[0]:
+            continue
+        try:
+            prepared.append(builder.statics(p, np.random.default_rng(s)))
+        except InputError as e:
+            if e.field != "target":
+                raise
+            continue
+        live.append(k)
+    dof = builder.model.robot.dof
+    states, labels, owner, steps = [np.zeros((0, dof))], [np.zeros((0, dof))], [np.zeros(0, np.int64)], [
+        np.zeros(0, np.int64)]  # fmt: skip
+    reached = np.zeros(len(problems), dtype=bool)
+    if live:
+        statics = stack_statics(prepared, device=builder.model.device)
+        r = rollout(policy.net, builder, [problems[k] for k in live], max_steps, statics=statics,
+                    clearance=clearance, clearance_seeds=[seeds[k] for k in live], homing=homing,
+                    teacher=True)  # fmt: skip
+        for i, k in enumerate(live):
+            L = np.asarray(r.labels[i], dtype=np.float64)
+            states.append(np.asarray(r.configurations[i][: len(L)], dtype=np.float64))
+            labels.append(L)
+            owner.append(np.full(len(L), k, dtype=np.int64))
+            steps.append(np.arange(len(L), dtype=np.int64))
+            reached[k] = bool(r.reached[i])
+    planned = np.zeros(len(problems), dtype=bool)
+    planned[live] = True
+    return {
+        "states": np.concatenate(states), "labels": np.concatenate(labels), "problem": np.concatenate(owner),
+        "step": np.concatenate(steps), "reached": reached, "planned": planned,
+        "statics_seed": np.asarray(seeds, dtype=np.int64),
+        "problem_json": np.frombuffer(json.dumps([p.to_dict() for p in problems]).encode(), dtype=np.uint8),
+    }  # fmt: skip
+
+
+def make_labels(cfg: LabelConfig) -> dict:
+    """Write (or resume) the labels file of ``cfg``; returns a summary dict."""
+    import time
+
+    from elmp.cache import load_npz, save_npz
+    from elmp.checkpoints import shipped_path
+    from elmp.policy.checkpoint import load_policy
+    from elmp.problems.io import atomic_write_text
+    from elmp.problems.sampling import sample_problem_at
+    from elmp.problems.seeds import check_training_ids
+    from elmp.runtime import torch_threads
+
+    ck = cfg.checkpoint or shipped_path()
+    if not os.path.isfile(ck):
+        raise InputError(f"{ck} is not a file", "checkpoint")
+    ident = identity(cfg, ck)
+    parts = cfg.out + ".parts"
+    id_path = os.path.join(parts, "identity.json")
+    if os.path.isdir(parts) and cfg.force_new:
+        shutil.rmtree(parts)
+    if os.path.exists(cfg.out) and not os.path.isdir(parts) and not cfg.force_new:
+        done = _finished(cfg.out)  # the same run finished: nothing to do; another: refused
+        diff = sorted(k for k in set(done or {}) | set(ident) if (done or {}).get(k) != ident.get(k))
+        if diff:
+            raise InputError(f"{cfg.out} holds another run ({', '.join(diff)} differ); pass --force-new to replace "
+                             "it", "out")  # fmt: skip
+        return dict(_summary(cfg.out), resumed_chunks=-(-int(cfg.n) // int(cfg.chunk)))
+    os.makedirs(parts, exist_ok=True)
+    if os.path.exists(id_path):
+        with open(id_path, encoding="utf-8") as f:
+            old = json.load(f)
+        diff = sorted(k for k in set(old) | set(ident) if old.get(k) != ident.get(k))
+        if diff:
+            raise InputError(f"{parts} holds shards of another run ({', '.join(diff)} differ); pass --force-new to "
+                             "start over", "out")  # fmt: skip
+    else:
+        atomic_write_text(id_path, json.dumps(ident, indent=1))
+    clearance, homing = _teacher_configs(cfg)
+    policy = load_policy(ck)
+    if not getattr(policy.builder, "goal_q", False) and homing.active:
+        homing = None  # (a network without the goal configuration never homes, as in the planners)
+    n_chunks = -(-int(cfg.n) // int(cfg.chunk))
+    t0, done_before = time.perf_counter(), 0
+    with torch_threads(cfg.threads):
+        for c in range(n_chunks):
+            path = os.path.join(parts, f"chunk-{c:05d}.npz")
+            if load_npz(path) is not None:
+                done_before += 1
+                continue
+            idx = range(c * cfg.chunk, min(cfg.n, (c + 1) * cfg.chunk))
+            problems = [sample_problem_at(cfg.envs[i % len(cfg.envs)], cfg.seed, i) for i in idx]
+            check_training_ids([p.id for p in problems], "teacher-label problems")
+            arrays = label_chunk(policy, problems, [statics_seed(cfg.seed, i) for i in idx], clearance, homing,
+                                 cfg.max_steps)  # fmt: skip
+            save_npz(path, arrays)
+            if cfg.progress:
+                el = time.perf_counter() - t0
+                print(f"chunk {c + 1}/{n_chunks}: {len(arrays['states'])} states, reached "
+                      f"{int(arrays['reached'].sum())}/{len(problems)} ({el:.0f} s)", flush=True)  # fmt: skip
+    summary = assemble(cfg.out, parts, n_chunks, ident)
+    summary["resumed_chunks"] = done_before
+    return summary
+
+
+def assemble(out: str, parts: str, n_chunks: int, ident: dict) -> dict:
+    """Join the shards into ``out`` (HDF5, atomically); the shards are removed afterwards."""
+    import h5py
+
+    from elmp.cache import load_npz
+    from elmp.problems.io import atomic_h5
+
+    S, L, P, T, R, PL, SS, PJ = [], [], [], [], [], [], [], []
+    base = 0
+    for c in range(n_chunks):
+        a = load_npz(os.path.join(parts, f"chunk-{c:05d}.npz"))
+        if a is None:
+            raise InputError(f"shard {c} of {parts} is missing or unreadable; rerun to resume", "out")
+        S.append(a["states"]), L.append(a["labels"]), P.append(a["problem"] + base), T.append(a["step"])
+        R.append(a["reached"]), PL.append(a["planned"]), SS.append(a["statics_seed"])
+        PJ.extend(json.loads(a["problem_json"].tobytes().decode()))
+        base += len(a["reached"])
+    blobs = [json.dumps(d).encode() for d in PJ]
+    offsets = np.concatenate([[0], np.cumsum([len(b) for b in blobs])]).astype(np.int64)
+
+    with atomic_h5(out) as h:
+        h["states"], h["labels"] = np.concatenate(S), np.concatenate(L)
+        h["problem"], h["step"] = np.concatenate(P), np.concatenate(T)
+        h["reached"], h["planned"] = np.concatenate(R), np.concatenate(PL)
+        h["statics_seed"] = np.concatenate(SS)
+        h["problem_json"] = np.frombuffer(b"".join(blobs), dtype=np.uint8)
+        h["problem_offsets"] = offsets
+        h["problem_id"] = np.array([d["id"] for d in PJ], dtype=h5py.string_dtype())
+        h.attrs["kind"] = "elmp-teacher-labels"
+        h.attrs["identity"] = json.dumps(ident)
+    shutil.rmtree(parts, ignore_errors=True)
+    reached, planned = np.concatenate(R), np.concatenate(PL)
+    return {"out": out, "problems": int(len(reached)), "planned": int(planned.sum()),
+            "reached": int(reached.sum()), "states": int(sum(len(s) for s in S))}  # fmt: skip
+
+
+def _finished(path: str) -> dict | None:
+    """The identity a finished labels file records (None: not a labels file)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("kind") != "elmp-teacher-labels":
+                return None
+            return json.loads(f.attrs["identity"])
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _summary(path: str) -> dict:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return {"out": path, "problems": int(len(f["reached"])), "planned": int(f["planned"][:].sum()),
+                "reached": int(f["reached"][:].sum()), "states": int(len(f["states"]))}  # fmt: skip
+
+
+class Labels:
+    """The labelled states of one or more labels files, aggregated (DAgger's dataset): ``states``,
+    ``labels`` (N, dof) float64; ``problem`` (N,) the row in ``problems`` of each state."""
+
+    def __init__(self, paths):
+        import h5py
+
+        from elmp.types import Problem
+
+        S, L, P, self.problems, self.seeds = [], [], [], [], []
+        for path in paths:
+            if not os.path.isfile(path):
+                raise InputError(f"{path} is not a file", "labels")
+            try:
+                f = h5py.File(path, "r")
+            except OSError:
+                raise InputError(f"{path} is not a readable HDF5 file", "labels") from None
+            with f:
+                if f.attrs.get("kind") != "elmp-teacher-labels":
+                    raise InputError(f"{path} is not an elmp teacher-labels file (elmp teacher-labels)", "labels")
+                buf, off = f["problem_json"][:].tobytes(), f["problem_offsets"][:]
+                base = len(self.problems)
+                self.problems += [Problem.from_dict(json.loads(buf[off[i] : off[i + 1]].decode()))
+                                  for i in range(len(off) - 1)]  # fmt: skip
+                self.seeds += [int(s) for s in f["statics_seed"][:]]
+                S.append(f["states"][:]), L.append(f["labels"][:]), P.append(f["problem"][:] + base)
+        self.states = np.concatenate(S).astype(np.float64)
+        self.labels = np.concatenate(L).astype(np.float64)
+        self.problem = np.concatenate(P).astype(np.int64)
+        order = np.argsort(self.problem, kind="stable")  # each problem's states together (training draws by problem)
+        self.states, self.labels, self.problem = self.states[order], self.labels[order], self.problem[order]
+        if not len(self.states):
+            raise InputError("the labels files hold no labelled state", "labels")
+        from elmp.problems.seeds import check_training_ids
+
+        check_training_ids([p.id for p in self.problems], "teacher labels")
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    def bank(self, builder) -> dict:
+        """Every problem's observation constants, from the seeds the student saw them with."""
+        from elmp.policy.observation import stack_statics
+
+        used = np.unique(self.problem)
+        rows = {int(k): builder.statics(self.problems[k], np.random.default_rng(self.seeds[k])) for k in used}
+        first = next(iter(rows.values()))
+        filler = first  # (problems without states are never indexed; any constants fill their row)
+        return stack_statics([rows.get(k, filler) for k in range(len(self.problems))])
+
+
+def summary_line(s: dict) -> str:
+    return (f"wrote {s['out']}: {s['states']} labelled states of {s['planned']}/{s['problems']} problems (the "
+            f"student reached {s['reached']}); {s['resumed_chunks']} chunks resumed")  # fmt: skip
+
+
+__all__ = ["FORMAT", "LabelConfig", "Labels", "assemble", "identity", "label_chunk", "make_labels", "statics_seed"]

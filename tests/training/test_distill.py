@@ -1,0 +1,140 @@
+"""Teacher-student rounds (elmp.training.distill): exact labels, resumable label files, BC on them."""
+
+import dataclasses
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from elmp.checkpoints import shipped_path
+from elmp.errors import InputError
+from elmp.evaluation.planners import DEFAULT_CLEARANCE, DEFAULT_HOMING
+from elmp.policy.checkpoint import load_policy
+from elmp.policy.observation import stack_statics
+from elmp.policy.rollout import rollout
+from elmp.problems.sampling import sample_problem_at
+from elmp.training import distill
+from elmp.training.distill import LabelConfig, Labels, make_labels, statics_seed
+
+
+@pytest.fixture(scope="module")
+def policy():
+    torch.manual_seed(0)
+    return load_policy(shipped_path())
+
+
+@pytest.fixture(scope="module")
+def problems():
+    return [sample_problem_at(e, 30_000, i) for i, e in enumerate(("tabletop", "cubby"))]
+
+
+def _statics(policy, problems, seeds):
+    return stack_statics([policy.builder.statics(p, np.random.default_rng(s)) for p, s in zip(problems, seeds)])
+
+
+def test_labels_are_exactly_the_policys_step_from_the_students_state(policy, problems):
+    seeds = [statics_seed(30_000, i) for i in range(len(problems))]
+    st = _statics(policy, problems, seeds)
+    kw = dict(statics=st, clearance=DEFAULT_CLEARANCE, clearance_seeds=seeds, homing=DEFAULT_HOMING)
+    r = rollout(policy.net, policy.builder, problems, 12, teacher=True, **kw)
+    for t in (0, 5, 11):  # the policy itself, started at the student's state t, steps to the label
+        assert all(len(L) > t for L in r.labels)
+        moved = [dataclasses.replace(p, start=tuple(map(float, c[t]))) for p, c in zip(problems, r.configurations)]
+        one = rollout(policy.net, policy.builder, moved, 1, **kw)
+        for b in range(len(problems)):
+            np.testing.assert_array_equal(one.configurations[b][1], r.labels[b][t])
+    # the states follow the network alone: the same as a rollout without any help
+    alone = rollout(policy.net, policy.builder, problems, 12, statics=st)
+    for b in range(len(problems)):
+        np.testing.assert_array_equal(alone.configurations[b], r.configurations[b])
+    # and the help changes something (else the labels teach nothing)
+    assert any(np.abs(L - c[: len(L)]).max() > 0 for L, c in zip(r.labels, r.configurations))
+    assert any(not np.array_equal(L, c[1 : len(L) + 1]) for L, c in zip(r.labels, r.configurations))
+
+
+def _arrays(path):
+    with h5py.File(path, "r") as f:
+        return {k: f[k][:] for k in f}
+
+
+def test_a_killed_label_run_resumes_to_the_same_file(tmp_path, monkeypatch):
+    cfg = dict(n=3, chunk=2, max_steps=6, seed=30_000, progress=False)
+    whole = tmp_path / "whole.h5"
+    s = make_labels(LabelConfig(out=str(whole), **cfg))
+    assert s["problems"] == 3 and s["states"] > 0 and not (tmp_path / "whole.h5.parts").exists()
+
+    out = tmp_path / "killed.h5"
+    real, calls = distill.label_chunk, []
+
+    def dies_on_the_second(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(distill, "label_chunk", dies_on_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        make_labels(LabelConfig(out=str(out), **cfg))
+    assert not out.exists() and (tmp_path / "killed.h5.parts" / "chunk-00000.npz").exists()
+    monkeypatch.setattr(distill, "label_chunk", real)
+    s2 = make_labels(LabelConfig(out=str(out), **cfg))
+    assert s2["resumed_chunks"] == 1
+    a, b = _arrays(whole), _arrays(out)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    # shards of another run are refused, naming what differs; --force-new starts over
+    (tmp_path / "other.h5.parts").mkdir()
+    make_labels_parts = LabelConfig(out=str(tmp_path / "other.h5"), **{**cfg, "n": 2})
+    monkeypatch.setattr(distill, "label_chunk", dies_on_the_second)
+    calls.clear()
+    with pytest.raises(KeyboardInterrupt):
+        make_labels(LabelConfig(out=str(tmp_path / "other.h5"), **cfg))
+    monkeypatch.setattr(distill, "label_chunk", real)
+    with pytest.raises(InputError, match="n differ"):
+        make_labels(make_labels_parts)
+    assert make_labels(dataclasses.replace(make_labels_parts, force_new=True))["problems"] == 2
+    # a finished run: the same command does nothing; another one is refused
+    again = make_labels(LabelConfig(out=str(whole), **cfg))
+    assert again["states"] == s["states"] and again["resumed_chunks"] == 2
+    with pytest.raises(InputError, match="seed differ"):
+        make_labels(LabelConfig(out=str(whole), **{**cfg, "seed": 30_001}))
+
+
+def test_label_config_refuses_reserved_seeds_and_bad_sizes(tmp_path):
+    for kw, field in ((dict(seed=9000), "seed"), (dict(seed=8500), "seed"), (dict(n=0), "n"), (dict(chunk=0), "chunk"),
+                      (dict(envs=("mixed",)), "env"), (dict(envs=()), "env")):  # fmt: skip
+        with pytest.raises(InputError) as e:
+            LabelConfig(out=str(tmp_path / "x.h5"), **kw)
+        assert e.value.field == field
+
+
+def test_bc_on_labels_alone_moves_the_network_toward_the_labels(tmp_path, generated):
+    from elmp.training.bc import train_bc
+    from elmp.training.config import BCConfig
+
+    lab = tmp_path / "l.h5"
+    make_labels(LabelConfig(out=str(lab), n=2, chunk=2, max_steps=8, seed=30_000, progress=False))
+    L = Labels([str(lab)])
+    assert len(L) == len(L.labels) == len(L.problem) and L.states.shape[1] == 7
+    data, _ = generated
+    cfg = BCConfig(data=str(data), out=str(tmp_path / "s.pt"), kind="local", goal_q=True, init=shipped_path(),
+                   labels=(str(lab),), expert_weight=0.0, labels_batch=64, max_steps=30, lr=1e-3, val_n=0,
+                   progress=False, checkpoint_every=1000)  # fmt: skip
+
+    def label_error(ck):
+        p = load_policy(ck)
+        st = {k: v for k, v in L.bank(p.builder).items()}
+        q = torch.as_tensor(L.states, dtype=torch.float32)
+        with torch.no_grad():
+            d = p.step(q, p.model.frames(q), p.context(st), torch.as_tensor(L.problem))
+        return float((q + d - torch.as_tensor(L.labels, dtype=torch.float32)).square().sum(-1).mean())
+
+    before = label_error(shipped_path())
+    train_bc(cfg)
+    assert label_error(str(tmp_path / "s.pt")) < 0.7 * before
+    with pytest.raises(InputError, match="labels"):
+        BCConfig(data=str(data), out="x.pt", expert_weight=0.0)
+    with pytest.raises(InputError, match="local"):
+        BCConfig(data=str(data), out="x.pt", kind="elmp", labels=(str(lab),))
