@@ -210,11 +210,12 @@ def test_evaluate_rejects_bad_input(robot, checker, kwargs, field):
 
 # --------------------------------------------------------------------------- aggregation
 def test_wilson_against_hand_computed_values():
-    # z² = 3.8416. k=0, n=10: (0, z²/(n + z²)) = (0, 3.8416/13.8416 = 0.277540);
-    # k=5, n=10: 0.5 ± z/(1 + z²/n)·sqrt(p(1-p)/n + z²/4n²) = 0.5 ± 1.416021·0.186021 = 0.5 ± 0.263410
-    assert wilson(0, 10) == pytest.approx((0.0, 0.277540), abs=1e-6)
-    assert wilson(5, 10) == pytest.approx((0.236590, 0.763410), abs=1e-6)
-    assert wilson(10, 10) == pytest.approx((0.722460, 1.0), abs=1e-6)
+    # z = 1.959964 (the exact 97.5 % normal quantile), z² = 3.841459. k=0, n=10: (0, z²/(n + z²)) =
+    # (0, 3.841459/13.841459 = 0.277533); k=5, n=10: 0.5 ± z/(1 + z²/n)·sqrt(p(1-p)/n + z²/4n²)
+    # = 0.5 ± 1.416072·0.186012 = 0.5 ± 0.263407
+    assert wilson(0, 10) == pytest.approx((0.0, 0.277533), abs=1e-6)
+    assert wilson(5, 10) == pytest.approx((0.236593, 0.763407), abs=1e-6)
+    assert wilson(10, 10) == pytest.approx((0.722467, 1.0), abs=1e-6)
     assert wilson(0, 0) == (0.0, 1.0)
     for k, n in ((11, 10), (-1, 5), (1.5, 3)):
         with pytest.raises(InputError):

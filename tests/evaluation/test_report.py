@@ -65,7 +65,8 @@ def test_report_tables_and_plots(metrics_files, tmp_path, capsys):
 
     # Table I: n, success %, env col %, self col %, smooth %, pos 1 cm %, …
     r = row("Table I", "optimizer")
-    assert r[1:4] == ["10", "40.0", "20.0"]  # 4 successes of 10; 2 tool collisions of 10 runs
+    assert r[1] == "10" and r[3] == "20.0"  # 4 successes of 10; 2 tool collisions of 10 runs
+    assert r[2] == "40.0 [16.8–68.7]"  # with its 95 % Wilson interval (binomtest(4, 10).proportion_ci)
     assert r[-2:] == ["0.80", "4.00"]  # path lengths over the successful runs
     # Table II: per-env success (tabletop, cubby, dresser), average of the envs, times, type
     r = row("Table II", "optimizer")
@@ -73,6 +74,12 @@ def test_report_tables_and_plots(metrics_files, tmp_path, capsys):
     assert r[5] == f"{100 * (0.75 + 0.5 + 0.0) / 3:.1f}"
     r = row("Table II", "elmp-apg")
     assert r[1] == "Neural" and r[2:5] == ["100.0", "0.0", "–"] and r[-1] == "8.0 ms"
+    head = next(line for line in lines if line.startswith("| Method | Type |"))
+    assert "Sol. median | Sol. p95 | Sol. mean | CS mean" in head  # medians beside the means, each labelled
+    # the same tables in LaTeX, escaped
+    tex = (out / "tables.tex").read_text()
+    assert tex.count(r"\begin{tabular}") == 2 and r"Success \% [95 \% CI]" in tex and "40.0 [16.8--68.7]" in tex
+    assert r"elmp-apg" in tex and "Sol. median" in tex
     # Table III: only the optimizer has standard and hard problems
     r = row("Table III", "optimizer")
     assert r[1:3] == ["0.0", "50.0"]
@@ -151,3 +158,16 @@ def test_files_of_different_sizes_are_flagged(metrics_files, tmp_path, capsys):
     assert "different numbers of problems" in err and "opt.json: 10" in err and "pol.json: 3" in err
     assert "> **Warning:** the inputs hold different numbers of problems" in (out / "report.md").read_text()
     assert (out / "success_by_env.png").stat().st_size > 0  # drawn with error bars and value labels
+
+
+def test_plots_of_rates_at_the_edge_of_their_intervals(tmp_path):
+    """Every problem a success: the interval's upper end equals the rate up to rounding, which must
+    not turn into a negative error bar (it stopped `elmp report` on a 100 % method)."""
+    path = tmp_path / "all.json"
+    write_metrics(str(path), document("hybrid", "global", [rec("tabletop", i, True) for i in range(300)]))
+    d = json.loads(path.read_text())
+    d["ci95"]["env_collision_rate"] = [1e-17, 0.0123]  # a lower end a hair above the 0 % rate
+    d["by_env"]["tabletop"]["ci95"]["success_rate"] = [0.987, 1.0 - 1e-16]
+    path.write_text(json.dumps(d))
+    assert main(["report", str(path), "--out", str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "rep" / "success_by_env.png").stat().st_size > 2000

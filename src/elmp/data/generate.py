@@ -306,25 +306,23 @@ def consolidate(out: str, attrs: dict) -> tuple[int, int]:
 
 @contextlib.contextmanager
 def writer_lock(out: str):
-    """Hold the exclusive writer lock of the dataset ``out`` (``<out>.lock``, ``flock``; released
-    when the holder exits, however it exits). A second writer is refused at once with an
+    """Hold the exclusive writer lock of the dataset ``out`` (``<out>.lock``, a ``filelock`` lock,
+    released when the holder exits, however it exits). A second writer is refused at once with an
     InputError naming ``--out``: two runs would plan the same tasks and race to consolidate."""
-    import fcntl
+    from filelock import FileLock, Timeout
 
     path = os.path.abspath(out) + ".lock"
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    lock = FileLock(path, timeout=0, thread_local=False)
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise InputError(f"another process is writing {out} (it holds {path}); wait for it to finish, or give "
-                             "another --out", "--out") from None  # fmt: skip
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
+        lock.acquire()
+    except Timeout:
+        raise InputError(f"another process is writing {out} (it holds {path}); wait for it to finish, or give "
+                         "another --out", "--out") from None  # fmt: skip
+    try:
         yield
     finally:
-        os.close(fd)  # releases the lock
+        lock.release()
 
 
 def merge_partial(out: str, cfg: GenerateConfig) -> tuple[int, int]:

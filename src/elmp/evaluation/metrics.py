@@ -425,24 +425,22 @@ def evaluate_trajectory(
 
 
 # --------------------------------------------------------------------------- aggregation
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval (lo, hi) of a proportion k/n at normal quantile z (1.96: 95 %).
+def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval (lo, hi) of a proportion k/n (scipy's
+    ``binomtest(k, n).proportion_ci(method="wilson")``); for n = 0 the uninformative (0, 1)."""
+    from scipy.stats import binomtest
 
-    ``centre = (p + z²/2n) / (1 + z²/n)``, ``half = z / (1 + z²/n) · sqrt(p(1−p)/n + z²/4n²)``;
-    clipped to [0, 1]. For n = 0 the uninformative (0, 1)."""
     for name, v in (("k", k), ("n", n)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise InputError(f"expected an integer, got {v!r}", name)
     if n < 0 or k < 0 or k > n:
         raise InputError(f"expected 0 <= k <= n, got k={k}, n={n}", "k")
-    z = _positive(z, "z")
+    if not 0.0 < float(confidence) < 1.0:
+        raise InputError(f"must be in (0, 1), got {confidence!r}", "confidence")
     if n == 0:
         return 0.0, 1.0
-    p = k / n
-    d = 1.0 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z / d * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, c - h), min(1.0, c + h)
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=float(confidence), method="wilson")
+    return max(0.0, float(ci.low)), min(1.0, float(ci.high))
 
 
 PAIRED_KEYS = ("success", "env_collision", "tool_collision", "self_collision", "smooth")

@@ -110,14 +110,31 @@ def _labels(paths: list[str], docs: list[dict], labels) -> list[str]:
     return [f"{n} [{s}]" if names.count(n) > 1 and n != s else n for n, s in zip(names, stems)]
 
 
-def table_i(labels, docs) -> str:
-    """Table I: the MπNets metrics per method (plus n and success %)."""
-    header = ["Method", "n", "Success %"] + [h for h, _, _ in TABLE_I]
+def _ci(d: dict) -> str:
+    """`` [lo–hi]``: the 95 % Wilson interval of the success rate in % (the metrics file's, else
+    from its ``n`` and rate), or nothing."""
+    from elmp.evaluation.metrics import wilson
+
+    ci = (d.get("ci95") or {}).get("success")
+    if not ci and d.get("n") and d.get("success_rate") is not None:
+        ci = wilson(int(round(d["success_rate"] * d["n"])), int(d["n"]))
+    return f" [{100 * ci[0]:.1f}–{100 * ci[1]:.1f}]" if ci else ""
+
+
+def rows_i(labels, docs) -> tuple[list[str], list[list[str]]]:
+    """Table I's header and rows: the MπNets metrics per method (n, success % with its 95 %
+    interval)."""
+    header = ["Method", "n", "Success % [95 % CI]"] + [h for h, _, _ in TABLE_I]
     rows = [
-        [lab, str(d["n"]), _pct(d["success_rate"])] + [_cell(d, k, f) for _, k, f in TABLE_I]
+        [lab, str(d["n"]), _pct(d["success_rate"]) + _ci(d)] + [_cell(d, k, f) for _, k, f in TABLE_I]
         for lab, d in zip(labels, docs)
     ]
-    return _table(header, rows)
+    return header, rows
+
+
+def table_i(labels, docs) -> str:
+    """Table I (Markdown): the MπNets metrics per method."""
+    return _table(*rows_i(labels, docs))
 
 
 def average_success(d: dict, envs: list[str]) -> float | None:
@@ -146,9 +163,11 @@ def method_type(d: dict) -> str:
     return "–"
 
 
-def table_ii(labels, docs, envs) -> str:
-    """Table II: success per environment, average success, solution and cold-start time."""
-    header = ["Method", "Type"] + [f"{e.capitalize()} %" for e in envs] + ["Average %", "Sol. time", "CS time"]
+def rows_ii(labels, docs, envs) -> tuple[list[str], list[list[str]]]:
+    """Table II's header and rows: success per environment, average success, the solution time's
+    median, 95th percentile and mean, and the mean cold-start time."""
+    header = (["Method", "Type"] + [f"{e.capitalize()} %" for e in envs]
+              + ["Average %", "Sol. median", "Sol. p95", "Sol. mean", "CS mean"])  # fmt: skip
     rows = []
     for lab, d in zip(labels, docs):
         by = d.get("by_env") or {}
@@ -156,9 +175,34 @@ def table_ii(labels, docs, envs) -> str:
         rows.append(
             [lab, method_type(d)]
             + cells
-            + [_pct(average_success(d, envs)), _time(d["solution_time_s"]), _time(d["cold_start_time_s"])]
-        )
-    return _table(header, rows)
+            + [_pct(average_success(d, envs)), _time(d.get("solution_time_median_s")),
+               _time(d.get("solution_time_p95_s")), _time(d["solution_time_s"]), _time(d["cold_start_time_s"])]
+        )  # fmt: skip
+    return header, rows
+
+
+def table_ii(labels, docs, envs) -> str:
+    """Table II (Markdown): success per environment and timing."""
+    return _table(*rows_ii(labels, docs, envs))
+
+
+_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "%": r"\%", "&": r"\&", "_": r"\_", "#": r"\#", "$": r"\$",
+                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}  # fmt: skip
+
+
+def _tex(text: str) -> str:
+    out = "".join(_LATEX_SPECIAL.get(c, c) for c in str(text))
+    return out.replace("–", "--").replace("°", r"$^\circ$").replace("π", r"$\pi$")
+
+
+def latex_table(header: list[str], rows: list[list[str]], caption: str, label: str) -> str:
+    """A booktabs ``table`` of ``header`` and ``rows`` (text escaped for LaTeX)."""
+    cols = "l" + "r" * (len(header) - 1)
+    lines = [r"\begin{table}[t]", r"\centering", r"\small", rf"\caption{{{_tex(caption)}}}", rf"\label{{{label}}}",
+             rf"\begin{{tabular}}{{{cols}}}", r"\toprule", " & ".join(_tex(h) for h in header) + r" \\", r"\midrule"]
+    lines += [" & ".join(_tex(c) for c in r) + r" \\" for r in rows]
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines) + "\n"
 
 
 def hardness_groups(methods, docs) -> dict[str, dict[str, dict]]:
@@ -238,15 +282,16 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
     written = []
 
     def bars(fname, title, ylabel, groups_x, series, log=False):
-        fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(groups_x) * max(1, len(series)) / 2), 4.0))
+        fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(groups_x) * max(1, len(series)) / 2) + 2.0, 4.0))
         x = np.arange(len(groups_x))
         w = 0.8 / max(1, len(series))
         for k, (name, vals, *ci) in enumerate(series):
             v = [np.nan if a is None else a for a in vals]
             err = None
             if ci and ci[0] is not None:  # 95 % intervals (lo, hi) per bar, as error bars
-                lo = [np.nan if c is None or a is None else a - c[0] for a, c in zip(vals, ci[0])]
-                hi = [np.nan if c is None or a is None else c[1] - a for a, c in zip(vals, ci[0])]
+                # (clipped at 0: an interval computed over its own denominator may round a hair inside the rate)
+                lo = [np.nan if c is None or a is None else max(0.0, a - c[0]) for a, c in zip(vals, ci[0])]
+                hi = [np.nan if c is None or a is None else max(0.0, c[1] - a) for a, c in zip(vals, ci[0])]
                 err = [lo, hi]
             bs = ax.bar(x + (k - (len(series) - 1) / 2) * w, v, w, label=name, yerr=err, capsize=3)
             ax.bar_label(bs, fmt="%.3g", fontsize=7, padding=2)
@@ -255,7 +300,8 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
         ax.set_title(title)
         if log:
             ax.set_yscale("log")
-        ax.legend(fontsize=8)
+        ax.margins(y=0.12)  # room for the bar labels above the bars
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # beside, not over
         ax.grid(axis="y", alpha=0.3)
         fig.tight_layout()
         path = os.path.join(out_dir, fname)
@@ -299,8 +345,9 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
         "times.png",
         "Solution and cold-start time",
         "time (s, log scale)",
-        ["solution", "cold start"],
-        [(lab, [d["solution_time_s"], d["cold_start_time_s"]]) for lab, d in zip(labels, docs)],
+        ["solution median", "solution p95", "solution mean", "cold start mean"],
+        [(lab, [d.get("solution_time_median_s"), d.get("solution_time_p95_s"), d["solution_time_s"],
+                d["cold_start_time_s"]]) for lab, d in zip(labels, docs)],  # fmt: skip
         log=True,
     )
     both = {m: g for m, g in groups.items() if "standard" in g and "hard" in g}
@@ -382,8 +429,8 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
         "",
         table_ii(names, docs, envs),
         "",
-        "Average = mean of the per-environment success rates. Sol. time: query → complete trajectory; CS "
-        "(cold-start) time: query → first action.",
+        "Average = mean of the per-environment success rates. Sol.: query → complete trajectory (median, 95th "
+        "percentile, mean); CS (cold-start) mean: query → first action. `tables.tex`: Tables I and II in LaTeX.",
         "",
         "## Table III — tool-aware collisions, standard vs hard problems",
         "",
@@ -402,8 +449,14 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
         parts += ["## Plots", ""] + [f"![{os.path.basename(p)}]({os.path.basename(p)})" for p in pngs] + [""]
         written += pngs
     md = os.path.join(out_dir, "report.md")
+    tex = os.path.join(out_dir, "tables.tex")
+    atomic_write_text(tex, "% elmp report: Tables I and II (\\usepackage{booktabs})\n"
+                      + latex_table(*rows_i(names, docs), "Metrics on all problems (success with its 95 % interval)",
+                                    "tab:elmp-metrics")
+                      + latex_table(*rows_ii(names, docs, envs), "Success per environment and solution time",
+                                    "tab:elmp-envs"))  # fmt: skip
     atomic_write_text(md, "\n".join(parts))
-    return [md] + written
+    return [md] + written + [tex]
 
 
-__all__ = ["load_metrics", "table_i", "table_ii", "table_iii", "write_report"]
+__all__ = ["latex_table", "load_metrics", "rows_i", "rows_ii", "table_i", "table_ii", "table_iii", "write_report"]
