@@ -118,3 +118,50 @@ def test_plan_and_export_take_the_scales(tmp_path, capsys):
     assert main(["plan", "--problems", str(tmp_path / "p.json"), "--planner", "optimizer", "--velocity-scale", "2",
                  "--out", str(tmp_path / "t2.json")]) == 2  # fmt: skip
     assert "velocity_scale" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, q", [p for p in paths() if p[0] in ("straight", "sharp corner", "repeats")])
+def test_resample_at_a_fixed_rate_lies_on_the_timed_spline(name, q):
+    from elmp.robot.joint_path import JointPath
+    from elmp.timing import resample
+
+    timed = time_parameterize(q, ROBOT)
+    Q, t = resample(q, ROBOT, 500.0)
+    assert t.time_from_start[-1] == pytest.approx(timed.duration, abs=1e-12)
+    np.testing.assert_allclose(np.diff(t.time_from_start[:-1]), 2e-3, atol=1e-12)
+    assert np.array_equal(Q[0], q[0]) and np.array_equal(Q[-1], q[-1])
+    assert not t.velocities[[0, -1]].any() and not t.accelerations[[0, -1]].any()
+    # the samples are points of the verified curve (the chord-parameter spline through the waypoints)
+    spline = JointPath(q, "spline")
+    s = np.linspace(0, 1, 20001)
+    dense = spline(s)
+    far = max(np.abs(dense - x).max(axis=1).min() for x in Q[:: max(1, len(Q) // 50)])
+    assert far < 2e-4, name
+    # at the waypoints' times the stream passes through the waypoints
+    for k in (len(q) // 3, len(q) // 2):
+        j = int(np.argmin(np.abs(t.time_from_start - timed.time_from_start[k])))
+        if abs(t.time_from_start[j] - timed.time_from_start[k]) < 1e-9:
+            np.testing.assert_allclose(Q[j], q[k], atol=1e-6)
+    v = np.abs(np.diff(Q, axis=0)) / np.diff(t.time_from_start)[:, None]
+    assert (v <= ROBOT.velocity_limits * (1 + 1e-6)).all()
+
+
+def test_resample_refuses_bad_rates():
+    from elmp.timing import resample
+
+    q = next(paths())[1]
+    for rate in (0, -5, float("nan"), 1e9):
+        with pytest.raises(InputError) as e:
+            resample(q, ROBOT, rate)
+        assert e.value.field == "rate"
+
+
+def test_a_timed_file_says_dt_as_its_timing_and_keeps_the_planners_spacing():
+    q = next(paths())[1]
+    t = with_timing(Trajectory("p", q, dt=0.08), ROBOT)
+    d = t.to_dict()
+    T = d["time_from_start"]
+    assert d["nominal_dt"] == 0.08 and d["dt"] == pytest.approx(T[-1] / (len(q) - 1), rel=1e-12)
+    back = Trajectory.from_dict(json.loads(json.dumps(d)))
+    assert back.dt == 0.08  # the smoothness metric reads the planner's spacing, as before
+    assert Trajectory("p", q, dt=0.08).to_dict()["dt"] == 0.08  # untimed: dt as given

@@ -168,3 +168,17 @@ def test_a_path_along_a_joint_limit_is_refined_until_its_spline_stays_inside():
     assert (hi2 - robot.upper).max() <= SPLINE_LIMIT_TOLERANCE_RAD
     assert (robot.lower - lo2).max() <= SPLINE_LIMIT_TOLERANCE_RAD
     assert v.extras["status"] != "invalid_path"
+
+
+def test_a_start_rounded_by_float32_is_returned_as_the_start_itself(h):
+    """A planner computing in float32 returns the start off by ~1e-8 rad; the verified path starts
+    at the problem's start exactly (a controller gets the start it was given); farther is invalid."""
+    p = h.problem()
+    q = h.line(h.Q0, h.Q1).astype(np.float32).astype(np.float64)
+    assert not np.array_equal(q[0], np.asarray(p.start))
+    tr, _ = verify(p, claimed(q))
+    assert tr.extras["success"] is True and np.array_equal(tr.configurations[0], np.asarray(p.start))
+    off = q.copy()
+    off[0, 2] += 1e-4
+    tr, _ = verify(p, claimed(off))
+    assert tr.extras["status"] == "invalid_path" and not np.array_equal(tr.configurations[0], np.asarray(p.start))

@@ -291,3 +291,21 @@ def test_a_point_cloud_scene_is_drawn_as_points(problem, path, tmp_path):
     assert cKDTree(pts).query(shown)[0].max() < 1e-6  # its own points (float32)
     img = _screenshot(html, tmp_path / "c.png", tmp_path)
     assert _fraction(img, "scene") > 0.01 and _fraction(img, "collision") < 1e-4  # a few blended pixels at most
+
+
+def test_the_page_plays_by_time_from_start(problem, path, tmp_path):
+    """The viewer's clock is the trajectory's timing (not its dt): the page carries the waypoints'
+    times, and without a timing every dt."""
+    from elmp.timing import with_timing
+
+    timed = with_timing(Trajectory(problem.id, path, dt=0.1, planner="linear"))
+    out = tmp_path / "timed.html"
+    export_html([problem], [timed], out)
+    [v] = read_page_data(out)["views"]
+    np.testing.assert_allclose(v["times"], timed.extras["time_from_start"], atol=1e-4)
+    assert v["times"][-1] > 0 and v["times"] != [round(0.1 * k, 4) for k in range(len(path))]
+    plain = tmp_path / "plain.html"
+    export_html([problem], [Trajectory(problem.id, path, dt=0.1)], plain)
+    [v] = read_page_data(plain)["views"]
+    np.testing.assert_allclose(v["times"], 0.1 * np.arange(len(path)), atol=1e-9)
+    assert "data.times" in out.read_text()  # the script's clock reads them
