@@ -86,8 +86,12 @@ def test_back_project_inverts_the_pinhole_model():
     cam = (pts - T[:3, 3]) @ T[:3, :3]  # back into the camera frame
     v, u = np.divmod(pix, 40)
     np.testing.assert_allclose(cam[:, 2], depth.reshape(-1)[pix])
-    np.testing.assert_allclose(K.fx * cam[:, 0] / cam[:, 2] + K.cx, u + 0.5, atol=1e-9)
-    np.testing.assert_allclose(K.fy * cam[:, 1] / cam[:, 2] + K.cy, v + 0.5, atol=1e-9)
+    np.testing.assert_allclose(K.fx * cam[:, 0] / cam[:, 2] + K.cx, u, atol=1e-9)  # OpenCV: centres at integers
+    np.testing.assert_allclose(K.fy * cam[:, 1] / cam[:, 2] + K.cy, v, atol=1e-9)
+    # the same points as the depth-cloud command's back-projection of the same image and intrinsics
+    from elmp.geometry.cloud import depth_to_cloud
+
+    np.testing.assert_allclose(depth_to_cloud(depth, K.fx, K.fy, K.cx, K.cy, T), pts, atol=1e-12)
 
 
 def test_noise_and_dropout_statistics_as_configured():

@@ -12,8 +12,9 @@ Conventions (stated once here):
 
 - the camera frame is OpenCV's: x right, y down, z forward (the optical axis); ``T_world_camera``
   (4,4) maps camera coordinates to the world (robot base) frame;
-- an image is indexed ``[row v, column u]``; pixel (u, v) covers [u, u+1) × [v, v+1) and its centre
-  is (u + 0.5, v + 0.5);
+- an image is indexed ``[row v, column u]``; OpenCV's pixel coordinates: the centre of pixel
+  (u, v) is at integer (u, v) (it covers [u − ½, u + ½) × [v − ½, v + ½)), so a centred camera has
+  ``cx = (W − 1) / 2``; the one back-projection is :func:`elmp.geometry.cloud.back_projected`;
 - depth is the z coordinate in the camera frame (metres), *not* the ray length; an invalid pixel
   (no return, dropped, outside [near, far]) reads 0.
 
@@ -53,7 +54,7 @@ class Intrinsics:
     def from_fov(width: int, height: int, fov_deg: float) -> Intrinsics:
         """Square pixels, principal point at the image centre, ``fov_deg`` the *vertical* field of view."""
         f = 0.5 * height / math.tan(math.radians(fov_deg) / 2)
-        return Intrinsics(int(width), int(height), f, f, width / 2, height / 2)
+        return Intrinsics(int(width), int(height), f, f, (width - 1) / 2, (height - 1) / 2)
 
     @property
     def K(self) -> np.ndarray:
@@ -216,13 +217,9 @@ def back_project(depth, intrinsics: Intrinsics, T_world_camera, return_pixels: b
     T = np.asarray(T_world_camera, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise InputError("expected a finite (4, 4) transform", "T_world_camera")
-    flat = depth.reshape(-1)
-    pix = np.flatnonzero(np.isfinite(flat) & (flat > 0))
-    z = flat[pix]
-    v, u = np.divmod(pix, intrinsics.width)
-    x = (u + 0.5 - intrinsics.cx) / intrinsics.fx * z
-    y = (v + 0.5 - intrinsics.cy) / intrinsics.fy * z
-    pts = np.stack([x, y, z], axis=1) @ T[:3, :3].T + T[:3, 3]
+    from elmp.geometry.cloud import back_projected
+
+    pts, pix = back_projected(depth, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, T)
     return (pts, pix) if return_pixels else pts
 
 
@@ -430,7 +427,7 @@ def gl_view_projection(cfg: CameraConfig) -> tuple[list[float], list[float]]:
     proj = list(pb.computeProjectionMatrixFOV(cfg.fov_deg, cfg.width / cfg.height, cfg.near, cfg.far))
     # TinyRenderer samples each pixel at its corner, not its centre: shift the image plane by half
     # a pixel (1/W, 1/H in normalised device coordinates) so that pixel (u, v) shows the ray through
-    # (u + 0.5, v + 0.5) of ``cfg.intrinsics`` (back-projection is then exact to float precision)
+    # its centre, integer (u, v) of ``cfg.intrinsics`` (back-projection is then exact to float precision)
     proj[8] += 1.0 / cfg.width
     proj[9] += 1.0 / cfg.height
     return view, proj

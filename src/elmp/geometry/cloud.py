@@ -115,13 +115,21 @@ def depth_to_cloud(depth, fx: float, fy: float, cx: float, cy: float, T_world_ca
     T = np.eye(4) if T_world_camera is None else np.asarray(T_world_camera, dtype=np.float64)
     if T.shape != (4, 4) or not np.isfinite(T).all() or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
         raise InputError("expected a finite rigid (4, 4) transform", "T_world_camera")
-    flat = d.reshape(-1)
+    return back_projected(d, fx, fy, cx, cy, T, max_depth)[0]
+
+
+def back_projected(depth: np.ndarray, fx: float, fy: float, cx: float, cy: float, T: np.ndarray,
+                   max_depth: float = np.inf) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The one back-projection (OpenCV: the centre of pixel (u, v) is at integer (u, v); x = (u −
+    cx) z / fx, y = (v − cy) z / fy): a checked (H, W) depth image and (4, 4) camera pose ->
+    (world points (N, 3), their flat pixel indices v·W + u), valid pixels only, row-major."""
+    flat = depth.reshape(-1)
     pix = np.flatnonzero(np.isfinite(flat) & (flat > 0) & (flat <= max_depth))
     z = flat[pix]
-    v, u = np.divmod(pix, d.shape[1])
+    v, u = np.divmod(pix, depth.shape[1])
     with np.errstate(over="ignore", invalid="ignore"):  # absurd intrinsics: non-finite points, refused by the caller
         cam = np.stack([(u - float(cx)) / float(fx) * z, (v - float(cy)) / float(fy) * z, z], axis=1)
-        return cam @ T[:3, :3].T + T[:3, 3]
+        return cam @ T[:3, :3].T + T[:3, 3], pix
 
 
 def load_cloud(path) -> np.ndarray:
