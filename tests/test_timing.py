@@ -165,3 +165,17 @@ def test_a_timed_file_says_dt_as_its_timing_and_keeps_the_planners_spacing():
     back = Trajectory.from_dict(json.loads(json.dumps(d)))
     assert back.dt == 0.08  # the smoothness metric reads the planner's spacing, as before
     assert Trajectory("p", q, dt=0.08).to_dict()["dt"] == 0.08  # untimed: dt as given
+
+
+def test_toppra_loads_without_pyplot_and_pyplot_still_works():
+    """Timing a path must not pay for matplotlib.pyplot (toppra imports it for plots elmp never
+    draws); a later import of pyplot gets the real module, and toppra's plots still reach it."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from elmp.timing import _toppra; _toppra(); assert 'matplotlib.pyplot' not in sys.modules; "
+            "import matplotlib; matplotlib.use('Agg'); import matplotlib.pyplot as plt; "
+            "import toppra.parametrizer as z; "
+            "assert type(plt).__name__ == 'module' and z.plt.figure is plt.figure; print('ok')")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

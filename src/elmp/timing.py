@@ -124,14 +124,46 @@ def resample(configurations, robot, rate: float, fraction: float = 0.9, velocity
     return Q, TimedPath(t, V, A)
 
 
+def _toppra():
+    """``toppra``, imported without importing ``matplotlib.pyplot`` (1.5–2 s of every cold
+    ``elmp plan``): toppra's modules import pyplot at load time only for plotting helpers elmp
+    never calls. While toppra is first imported they get a stand-in that imports the real pyplot
+    on first use; afterwards ``matplotlib.pyplot`` imports normally."""
+    import sys
+    import types
+
+    if "toppra" in sys.modules or "matplotlib.pyplot" in sys.modules:
+        import toppra
+
+        return toppra
+
+    class _LazyPyplot(types.ModuleType):
+        def __getattr__(self, name):
+            import importlib
+
+            if sys.modules.get("matplotlib.pyplot") is self:
+                del sys.modules["matplotlib.pyplot"]
+            return getattr(importlib.import_module("matplotlib.pyplot"), name)
+
+    stand_in = _LazyPyplot("matplotlib.pyplot")
+    sys.modules["matplotlib.pyplot"] = stand_in
+    try:
+        import toppra
+        import toppra.algorithm  # noqa: F401  (every toppra module that imports pyplot, while the stand-in is there)
+        import toppra.constraint  # noqa: F401
+    finally:
+        if sys.modules.get("matplotlib.pyplot") is stand_in:
+            del sys.modules["matplotlib.pyplot"]
+    return toppra
+
+
 def _timed(q: np.ndarray, robot, fraction: float, max_rounds: int, velocity_scale: float, acceleration_scale: float):
     """TOPP-RA on the spline through the distinct waypoints of ``q`` -> (trajectory, uniform
     slow-down k ≥ 1, owner (T,) distinct-waypoint index of each waypoint, times, velocities and
     accelerations at the distinct waypoints), or None when no two waypoints differ. The timed
     curve is ``trajectory(t / k)``."""
-    import toppra
-    import toppra.algorithm as algo
-    import toppra.constraint as constraint
+    toppra = _toppra()
+    algo, constraint = toppra.algorithm, toppra.constraint
 
     vel, acc, jerk = _limits(robot, fraction, velocity_scale, acceleration_scale)
     u, owner = dedupe(q)
