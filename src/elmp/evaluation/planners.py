@@ -278,9 +278,10 @@ def _run_one(task, spec: dict) -> dict:
     return {"index": index, "trajectory": tr.to_dict()}
 
 
-def _worker_main(tasks, results, spec: dict, first: dict | None) -> None:
-    """Worker loop: plan tasks (index, problem dict) until None, then ``os._exit`` (never reach the
-    interpreter exit that ompl 1.7.0 crashes in)."""
+def _warm_worker_main(tasks, results, spec: dict, first: dict | None) -> None:
+    """A :class:`~elmp.experts.pool.WarmPool` worker: warm up once on ``spec`` / ``first``, then
+    plan ``(token, (task, spec))`` items until None, each with its own spec; ``os._exit`` at the
+    end (never the interpreter exit that ompl 1.7.0 crashes in)."""
     import sys
 
     import torch
@@ -288,35 +289,67 @@ def _worker_main(tasks, results, spec: dict, first: dict | None) -> None:
     torch.set_num_threads(1)
     try:
         try:
-            if spec["kind"] == "ompl":
-                spec = _aitstar_fallback(spec)
-            _warm_up(spec, first)
+            _warm_up(_aitstar_fallback(spec) if spec["kind"] == "ompl" else spec, first)
         except Exception:  # warm-up is an optimisation: the first task reports any real problem
             pass
         while True:
-            task = tasks.get()
-            if task is None:
+            item = tasks.get()
+            if item is None:
                 break
+            token, (task, task_spec) = item
             try:
-                results.put(_run_one(task, spec))
-            except Exception as e:  # a bad task must not take the run down
-                results.put({"index": task[0], "error": f"error:{type(e).__name__}:{e}"[:200]})
+                if task_spec["kind"] == "ompl":
+                    task_spec = _aitstar_fallback(task_spec)
+                res = _run_one(task, task_spec)
+            except Exception as e:  # a bad task must not take the pool down
+                res = {"index": task[0], "error": f"error:{type(e).__name__}:{e}"[:200]}
+            res["worker_pid"] = os.getpid()
+            results.put((token, res))
     finally:
         results.close()
-        results.join_thread()  # the queue's feeder thread must hand every result over first
+        results.join_thread()
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(0)
 
 
+_POOLS: dict[int, object] = {}  # workers -> the process's WarmPool of that size
+
+
+def _close_pools() -> None:
+    for pool in _POOLS.values():
+        pool.close(timeout=2.0)
+    _POOLS.clear()
+
+
+def warm_pool(workers: int, spec: dict, first: dict | None):
+    """The process's :class:`~elmp.experts.pool.WarmPool` of ``workers`` planner workers (started,
+    warmed on ``spec`` / ``first``, on first use; replaced when a worker has died)."""
+    import atexit
+
+    from elmp.experts.pool import WarmPool
+
+    pool = _POOLS.get(workers)
+    if pool is not None and pool.alive():
+        return pool
+    if pool is not None:
+        pool.close(timeout=1.0)
+    if not _POOLS:
+        atexit.register(_close_pools)
+    pool = _POOLS[workers] = WarmPool(_warm_worker_main, (spec, first), workers)
+    return pool
+
+
 def run_in_workers(tasks: list[tuple[int, dict]], spec: dict, workers: int, progress: Progress | None = None) -> dict:
-    """Run ``tasks`` [(index, problem dict)] in ``workers`` spawn processes -> {index: result dict}.
+    """Run ``tasks`` [(index, problem dict)] on the process's warm pool of ``workers`` spawn
+    processes (:func:`warm_pool`: started once, kept between calls) -> {index: result dict}.
 
     Raises RuntimeError when every worker died before all results came back."""
-    from elmp.experts.pool import spawn_map
-
     out: dict = {}
-    for res in spawn_map(_worker_main, (spec, tasks[0][1] if tasks else None), tasks, workers, "problems"):
+    if not tasks:
+        return out
+    pool = warm_pool(workers, spec, tasks[0][1])
+    for res in pool.map([(t, spec) for t in tasks], "problems"):
         out[res["index"]] = res
         if progress is not None:
             progress(len(out))

@@ -1,8 +1,10 @@
 """Spawn worker processes for the classical planners (OMPL must never load in the main process:
 ``ompl==1.7.0`` crashes its process at interpreter exit).
 
-:func:`spawn_map` is the one pool behind expert-data generation (:mod:`elmp.data.generate`) and
-the evaluation of classical planners (:mod:`elmp.evaluation.planners`).
+:func:`spawn_map` runs one batch of tasks in fresh workers (expert-data generation,
+:mod:`elmp.data.generate`); :class:`WarmPool` keeps its workers between batches, so that a process
+that plans again and again (the hybrid's classical fallback, ``elmp.plan``, ``elmp serve``) pays
+for starting and warming a worker once (:mod:`elmp.evaluation.planners`).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import queue
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 
@@ -69,5 +72,65 @@ def spawn_map(worker_main: Callable, args: tuple, tasks: Sequence, workers: int,
     finally:
         for p in procs:
             p.join(timeout=10)
+            if p.is_alive():
+                p.kill()
+
+
+class WarmPool:
+    """``workers`` spawn processes that live between batches.
+
+    ``worker_main(task_queue, result_queue, *args)`` takes ``(token, task)`` items until ``None``
+    and puts one ``(token, result)`` per task; the token of each batch keeps a result of an
+    interrupted batch out of the next one. One batch at a time (a lock); :meth:`close` stops the
+    workers (also at interpreter exit)."""
+
+    def __init__(self, worker_main: Callable, args: tuple, workers: int):
+        ctx = mp.get_context("spawn")
+        self.tq, self.rq = ctx.Queue(), ctx.Queue()
+        self.procs = [ctx.Process(target=worker_main, args=(self.tq, self.rq, *args), daemon=True)
+                      for _ in range(int(workers))]  # fmt: skip
+        with _main_not_rerun():
+            for p in self.procs:
+                p.start()
+        self._token = 0
+        self._lock = threading.Lock()
+
+    def alive(self) -> bool:
+        """Every worker still runs (a pool with a dead worker is replaced, not used)."""
+        return all(p.is_alive() for p in self.procs)
+
+    @property
+    def pids(self) -> list[int]:
+        return [p.pid for p in self.procs]
+
+    def map(self, tasks: Sequence, what: str = "tasks") -> Iterator:
+        """Run ``tasks`` on the workers; yield each result as it arrives. RuntimeError naming
+        ``what`` when every worker has died before all results came back."""
+        with self._lock:
+            self._token += 1
+            token = self._token
+            for t in tasks:
+                self.tq.put((token, t))
+            received = 0
+            while received < len(tasks):
+                try:
+                    tok, res = self.rq.get(timeout=5.0)
+                except queue.Empty:
+                    if not any(p.is_alive() for p in self.procs):
+                        raise RuntimeError(f"all workers died after {received} of {len(tasks)} {what}") from None
+                    continue
+                if tok != token:  # left over from a batch that was interrupted
+                    continue
+                received += 1
+                yield res
+
+    def close(self, timeout: float = 5.0) -> None:
+        for _ in self.procs:
+            try:
+                self.tq.put(None)
+            except (OSError, ValueError):  # the queue is gone already
+                break
+        for p in self.procs:
+            p.join(timeout=timeout)
             if p.is_alive():
                 p.kill()
