@@ -156,3 +156,22 @@ def test_no_exemption_where_the_meshes_collide_too(h):
     p = h.problem(start=folded, goal_configuration=True)
     assert len(SphereChecker(p.scene, None).self_violations(folded)) and mesh_checker().check(folded).self
     assert len(sphere_false_self_collisions(p)) == 0
+
+
+def test_a_start_the_spheres_refuse_at_every_margin_departs_by_a_checked_head(h):
+    """A start 1-2 mm from a surface: the mesh checker finds it free, the conservative spheres
+    refuse it even at margin 0, so no planner could start there. RRTConnect plans from a pre-start
+    (the TCP backed off) and the straight, mesh-checked head from the start is put in front: the
+    path starts at the start exactly and is a verified success."""
+    import elmp
+    from elmp.evaluation.planners import MARGIN_LADDER, departure
+
+    p = _surface_problem(h, start_at_goal=True)  # the first gap the meshes accept: inside the spheres
+    assert all(not SphereChecker(p.scene, None, env_margin=m).valid(h.Q1) for m in MARGIN_LADDER)
+    sub, head = departure(p, 0.01)
+    assert np.array_equal(head[0], h.Q1) and np.abs(np.diff(head, axis=0)).max() <= 0.02 + 1e-12
+    assert SphereChecker(p.scene, None, env_margin=0.0).valid(np.asarray(sub.start))
+    assert departure(h.problem([], goal_configuration=True), 0.01) is None  # a free start: nothing to do
+    [t] = elmp.plan_many([p], planner="rrtconnect")
+    assert t.extras["status"] == "ok" and t.extras["departure"] is True
+    assert np.array_equal(t.configurations[0], h.Q1)

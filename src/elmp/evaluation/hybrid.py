@@ -327,7 +327,7 @@ class HybridPlanner(Planner):
                     if v.extras["status"] == PlanStatus.OK.value:
                         info[j]["stage"] = "fallback"
                         info[j].pop("fallback_reason", None)
-                        for k in ("planning_env_margin", "rescue"):
+                        for k in ("planning_env_margin", "rescue", "departure"):
                             if k in tr.extras:
                                 info[j][k] = tr.extras[k]
                         out[j] = v

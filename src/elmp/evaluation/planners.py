@@ -223,6 +223,36 @@ def near_contact_plan(problem: Problem, env_margin: float) -> tuple[Problem, np.
     return problem, None, env_margin, exempt
 
 
+def departure(problem: Problem, env_margin: float, exempt=None) -> tuple[Problem, np.ndarray] | None:
+    """A start the planners' sphere model refuses at every margin of the ladder, though the mesh
+    checker finds it free (it sits nearer an obstacle — or a sparse cloud's point radius — than
+    the conservative spheres allow): -> (the problem from a pre-start that clears ``env_margin``,
+    the straight head from the start to it, mesh-checked), or None (the start is accepted at some
+    margin, or no pre-start works). The pre-start is found as a goal's pre-goal is
+    (:func:`elmp.evaluation.approach.approach`, the TCP backed off from the start's pose); the
+    planner plans from it and the head is put in front of its path."""
+    from elmp.evaluation.approach import approach
+    from elmp.experts.checker import SphereChecker
+    from elmp.robot.compiled import fk_frames
+    from elmp.robot.model import robot_model
+    from elmp.types import Pose
+
+    q0 = np.asarray(problem.start, dtype=np.float64)
+    exempt = sphere_false_self_collisions(problem) if exempt is None else exempt
+    for m in (env_margin, *(x for x in MARGIN_LADDER if x < env_margin)):
+        if SphereChecker(problem.scene, problem.tool, env_margin=m, exempt_pairs=exempt).valid_many(q0[None])[0]:
+            return None
+    model = robot_model()
+    T0 = fk_frames(model.robot, q0[None])[0][model.robot.frame_index(model.robot.tcp)]
+    mirrored = dataclasses.replace(problem, target=Pose.from_matrix(T0), goal_configuration=tuple(q0))
+    for m in (env_margin, *(x for x in MARGIN_LADDER if x < env_margin)):
+        app = approach(mirrored, q0, model, env_margin=m, exempt_pairs=exempt)
+        if app is not None:
+            sub, tail = app  # tail: the pre-start's neighbour ... the start
+            return dataclasses.replace(problem, start=tuple(sub.goal_configuration)), tail[::-1]
+    return None
+
+
 # --------------------------------------------------------------------------- worker processes
 def _warm_up(spec: dict, first: dict | None) -> None:
     """Load what a first problem would otherwise pay for (numba cache, OMPL, torch kernels)."""
@@ -428,10 +458,13 @@ class OMPLPlanner(Planner):
         with_goal, goal_t, goal_src = self._with_goals(problems)
         # goals inside the margin (near contact): plan to a pre-goal, then a straight tail to the
         # goal; where no pre-goal clears the margin, a smaller one (MARGIN_LADDER) for this problem
-        tails, margins, exempts = {}, {}, {}
+        tails, margins, exempts, heads = {}, {}, {}, {}
         for k, p in enumerate(with_goal):
             if p.goal_configuration is not None:
                 t0 = time.perf_counter()
+                dep = departure(p, self.cfg.env_margin)  # a start inside every margin: plan from a pre-start
+                if dep is not None:
+                    p, heads[k] = dep
                 with_goal[k], tail, margin, exempt = near_contact_plan(p, self.cfg.env_margin)
                 if tail is not None:
                     tails[k] = tail
@@ -451,6 +484,8 @@ class OMPLPlanner(Planner):
             info = {"seed": plan_seed(gen, i), "index": i, "goal_source": gs}
             if k in tails:
                 info["approach"] = True
+            if k in heads:
+                info["departure"] = True
             if k in margins:
                 info["planning_env_margin"] = margins[k]
             if k in exempts:
@@ -469,6 +504,8 @@ class OMPLPlanner(Planner):
             q = np.asarray(r["trajectory"], dtype=np.float64)
             if k in tails:
                 q = np.concatenate([q, tails[k]])
+            if k in heads:
+                q = np.concatenate([heads[k], q])
             out.append(
                 Trajectory(
                     problem_id=p.id,
@@ -767,6 +804,7 @@ __all__ = [
     "no_trajectory",
     "run_in_workers",
     "MARGIN_LADDER",
+    "departure",
     "near_contact_plan",
     "sphere_false_self_collisions",
     "task_seed",
