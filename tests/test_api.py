@@ -55,3 +55,34 @@ def test_the_readme_example_runs_as_a_plain_script(tmp_path):
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.count("RESULT") == 1 and "RESULT ok True" in r.stdout and "RRT ok" in r.stdout
+
+
+def test_later_calls_reuse_the_built_planner(problem, tmp_path, monkeypatch):
+    """elmp.plan builds a planner (model, checkers, workers) once per process and arguments; a
+    checkpoint that changes on disk is loaded anew."""
+    import shutil
+
+    from elmp import api
+    from elmp.checkpoints import shipped_path
+    from elmp.evaluation import registry
+
+    built, real = [], registry.get_planner
+
+    def counting(*a, **k):
+        built.append(a)
+        return real(*a, **k)
+
+    monkeypatch.setattr(registry, "get_planner", counting)
+    api._PLANNERS.clear()
+    ck = tmp_path / "m.pt"
+    shutil.copy(shipped_path(), ck)
+    a = elmp.plan(problem, planner="network", checkpoint=str(ck))
+    b = elmp.plan(problem, planner="network", checkpoint=str(ck))
+    assert len(built) == 1 and np.array_equal(a.configurations, b.configurations)
+    elmp.plan(problem, planner="network", checkpoint=str(ck), max_steps=20)  # other options: another planner
+    assert len(built) == 2
+    import os
+
+    os.utime(ck, ns=(os.stat(ck).st_atime_ns, os.stat(ck).st_mtime_ns + 10**9))  # the file changed
+    elmp.plan(problem, planner="network", checkpoint=str(ck))
+    assert len(built) == 3

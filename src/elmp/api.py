@@ -34,8 +34,31 @@ def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0,
     for name, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
         if v is not None:
             check_scale(v, name)
-    p = get_planner(planner, checkpoint=checkpoint, **options)
+    p = _planner(get_planner, planner, checkpoint, options)
     return finish(problems, p.plan_many(problems, seed=seed), velocity_scale, acceleration_scale)
+
+
+_PLANNERS: dict = {}  # (name, checkpoint and its file's state, options) -> a built planner, kept warm
+MAX_KEPT_PLANNERS = 4
+
+
+def _planner(get_planner, name, checkpoint, options):
+    """The planner ``get_planner`` builds for these arguments, built once per process and kept
+    (its model, checkers and warm-up are what a later call would otherwise pay again); a
+    checkpoint file that changed on disk is loaded anew."""
+    import os
+
+    try:
+        key = (name, checkpoint, os.stat(checkpoint).st_mtime_ns if isinstance(checkpoint, (str, os.PathLike))
+               and os.path.exists(checkpoint) else None, repr(sorted(options.items())))  # fmt: skip
+        hash(key)
+    except TypeError:  # options that cannot be a key: build every time
+        return get_planner(name, checkpoint=checkpoint, **options)
+    if key not in _PLANNERS:
+        if len(_PLANNERS) >= MAX_KEPT_PLANNERS:
+            _PLANNERS.pop(next(iter(_PLANNERS)))
+        _PLANNERS[key] = get_planner(name, checkpoint=checkpoint, **options)
+    return _PLANNERS[key]
 
 
 def finish(problems, trajectories, velocity_scale: float | None = None,

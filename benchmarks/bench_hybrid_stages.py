@@ -1,0 +1,63 @@
+"""Where the hybrid's time goes, against RRTConnect in the same run (issue: plans in milliseconds).
+
+Plans the first ``--n`` problems of a problem file one at a time (as ``elmp.plan`` and ``elmp
+serve`` do), each in this process, with the hybrid and with RRTConnect, interleaved so that the
+machine's load falls on both alike. Prints, per planner, the median and 95th percentile of the
+wall time per problem (verification and timing included, as a user sees it) and, for the hybrid,
+the median of each stage's time (``stage_time_s``: checks, policy, refine, fallback) and how often
+each stage produced the path; then the ratio hybrid / RRTConnect. Timings are printed, never
+asserted.
+
+    python benchmarks/bench_hybrid_stages.py --problems runs/sets/heldout.json --n 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import statistics
+import time
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--problems", required=True)
+    ap.add_argument("--n", type=int, default=30)
+    ap.add_argument("--checkpoint")
+    a = ap.parse_args()
+
+    import elmp
+    from elmp.problems.io import load_problems
+
+    problems = list(load_problems(a.problems))[: a.n]
+    elmp.plan(problems[0], planner="hybrid", checkpoint=a.checkpoint)  # warm: model, checkers, workers
+    elmp.plan(problems[0], planner="rrtconnect")
+    wall = {"hybrid": [], "rrtconnect": []}
+    ok = collections.Counter()
+    stages = collections.defaultdict(list)
+    produced = collections.Counter()
+    for k, p in enumerate(problems):
+        for name in wall:
+            t0 = time.perf_counter()
+            tr = elmp.plan(p, planner=name, checkpoint=a.checkpoint if name == "hybrid" else None, seed=k)
+            wall[name].append(time.perf_counter() - t0)
+            ok[name] += bool(tr.extras.get("success"))
+            if name == "hybrid":
+                for s, v in (tr.extras.get("stage_time_s") or {}).items():
+                    stages[s].append(v)
+                produced[tr.extras.get("stage") or "none"] += 1
+    n = len(problems)
+    for name, v in wall.items():
+        print(f"{name:11s} success {ok[name]}/{n}  median {1000 * statistics.median(v):8.1f} ms  "
+              f"p95 {1000 * float(np.percentile(v, 95)):8.1f} ms")  # fmt: skip
+    shares = ", ".join(f"{s} {1000 * statistics.median(v):.1f}" for s, v in stages.items())
+    print(f"hybrid stages (median ms): {shares}")
+    print("path produced by: " + ", ".join(f"{s} {c}" for s, c in produced.most_common()))
+    h, r = (statistics.median(v) for v in wall.values())
+    print(f"hybrid / rrtconnect (median wall): {h / r:.2f}")
+
+
+if __name__ == "__main__":
+    main()
