@@ -138,3 +138,20 @@ def test_bc_on_labels_alone_moves_the_network_toward_the_labels(tmp_path, genera
         BCConfig(data=str(data), out="x.pt", expert_weight=0.0)
     with pytest.raises(InputError, match="local"):
         BCConfig(data=str(data), out="x.pt", kind="elmp", labels=(str(lab),))
+
+
+def test_planner_network_is_the_policy_with_projection_and_homing_off():
+    """``--planner network`` (the paper's protocol) is exactly ``policy`` with both test-time
+    layers off; the metrics name it ``network``."""
+    from elmp.evaluation.registry import get_planner
+    from elmp.policy.config import ClearanceConfig, HomingConfig
+
+    ps = [sample_problem_at(e, 30_000, i) for i, e in enumerate(("tabletop", "cubby", "dresser"))]
+    net = get_planner("network", max_steps=40).plan_many(ps, seed=3)
+    off = get_planner("policy", max_steps=40, clearance=ClearanceConfig(iterations=0),
+                      homing=HomingConfig(radius=0.0)).plan_many(ps, seed=3)  # fmt: skip
+    on = get_planner("policy", max_steps=40).plan_many(ps, seed=3)
+    for a, b in zip(net, off):
+        np.testing.assert_array_equal(a.configurations, b.configurations)
+    assert any(not np.array_equal(a.configurations, c.configurations) for a, c in zip(net, on))
+    assert net[0].planner == "network" and get_planner("network").config()["clearance"] is None
