@@ -19,7 +19,7 @@ for r in $(seq 1 "$ROUNDS"); do
     --init "$student" --kind local --goal-q --out "$OUT/student-r$r.pt" --max-steps "$STEPS" --lr "$LR" \
     --lr-decay-steps 100000 --val-n 0 --checkpoint-every 250 --threads "$THREADS" --seed "$r" --quiet
   elmp evaluate --planner network --checkpoint "$OUT/student-r$r.pt" --problems "$SEL" --batch-size 20 \
-    --threads "$THREADS" --json "$OUT/sel-r$r.json" --quiet || [ $? -eq 3 ]  # (3: some problems failed)
+    --threads "$THREADS" --json "$OUT/sel-r$r.json" --records "$OUT/sel-r$r.records.jsonl" --quiet || [ $? -eq 3 ]  # (3: some problems failed)
   python -c "import json,sys; d=json.load(open('$OUT/sel-r$r.json')); print('round $r: network alone', d['success_rate'], 'env coll', d['env_collision_rate'])"
   student="$OUT/student-r$r.pt"
 done
