@@ -6,7 +6,9 @@ Per problem, within ``time_limit`` seconds (stages are skipped once it is spent)
 0. *Checks*: the start must be free under the mesh checker (else ``start_invalid``); the goal
    configurations are the collision-free IK solutions of the target nearest the start (none:
    ``unreachable_target``).
-1. *Policy* (``stage = "policy"`` / ``"selection"``): ``n_rollouts`` closed-loop rollouts in one
+1. *Policy* (``stage = "policy"`` / ``"selection"``): the clean rollout to the first goal
+   configuration alone first (the policy's own answer, which most problems take), verified; when
+   it fails, ``n_rollouts`` closed-loop rollouts in one
    batch (each step followed by the clearance projection of :mod:`elmp.policy.clearance`; the
    last centimetres a straight approach to the goal configuration) — one
    clean rollout towards each of up to ``n_goals`` goal configurations (a goal-q network is
@@ -151,8 +153,10 @@ class HybridPlanner(Planner):
             goals = mesh_valid_goals(p, self.policy.model, self.cfg.n_goals)
         return goals
 
-    def _propose(self, p: Problem, goals: np.ndarray, seed: int):
-        """K rollouts of the policy on ``p`` in one batch -> RolloutResult."""
+    def _propose(self, p: Problem, goals: np.ndarray, seed: int, first_only: bool = False):
+        """The K rollouts of the policy on ``p`` in one batch -> RolloutResult; ``first_only``: the
+        first alone (the clean rollout to the first goal, the policy's own answer — the one that
+        is judged first, and that most problems take)."""
         from elmp.policy.observation import stack_statics
         from elmp.policy.rollout import rollout
 
@@ -160,6 +164,8 @@ class HybridPlanner(Planner):
         base = builder.statics(dataclasses.replace(p, goal_configuration=tuple(goals[0])), np.random.default_rng(seed))
         rows = [dataclasses.replace(base, goal_q=goals[k % len(goals)].astype(np.float32)) for k in range(K)]
         noise = np.array([0.0 if k < min(len(goals), K) else self.cfg.action_noise for k in range(K)])
+        if first_only:
+            K, rows, noise = 1, rows[:1], noise[:1]
         st = stack_statics(rows, device=self.policy.model.device)
         clouds, clear = None, self.cfg.clearance
         if clear is not None and clear.active and clear.cloud_points > 0:  # one cloud, shared by the K rollouts
@@ -170,8 +176,9 @@ class HybridPlanner(Planner):
         return rollout(self.policy.net, builder, [p] * K, self.cfg.max_steps, statics=st, action_noise=noise,
                        noise_seed=seed, clearance=clear, clearance_clouds=clouds, homing=self.cfg.homing)  # fmt: skip
 
-    def _select(self, p: Problem, r, checker):
-        """Mesh-verify the reached rollouts, best first -> (index, verified Trajectory) or (None, best index)."""
+    def _select(self, p: Problem, r, checker, skip_first: bool = False):
+        """Mesh-verify the reached rollouts, best first -> (index, verified Trajectory) or (None, best
+        index); ``skip_first``: rollout 0 was judged already (and failed)."""
         from elmp.experts.checker import SphereChecker
         from elmp.policy.rollout import sphere_collisions
 
@@ -183,9 +190,10 @@ class HybridPlanner(Planner):
         if 0 in order:  # the policy's own answer (the clean rollout to the first goal) is judged first
             order.remove(0)
             order.insert(0, 0)
+        checked = [k for k in order if not (skip_first and k == 0)]
         cloud = p.scene.cloud
         margin = None if cloud is None else SphereChecker(p.scene, p.tool, env_margin=cloud.radius)
-        for k in order[: self.cfg.max_verified]:
+        for k in checked[: self.cfg.max_verified]:
             # on a cloud, a rollout must also keep one point radius more than the cloud check asks:
             # a policy grazes surfaces, and a graze shallower than the cloud's gaps is unseen by it
             if margin is not None and not margin.path_valid(r.configurations[k]):
@@ -249,8 +257,11 @@ class HybridPlanner(Planner):
                         out[j] = no_trajectory(p, self.name, reason, spent[j], **info[j])
                     else:
                         t1 = time.perf_counter()
-                        r = self._propose(p, goals, s)
+                        r = self._propose(p, goals, s, first_only=True)  # most problems take the first
                         k, sel = self._select(p, r, checker)
+                        if k is None and self.cfg.n_rollouts > 1:  # then all K, the first judged again last
+                            r = self._propose(p, goals, s)
+                            k, sel = self._select(p, r, checker, skip_first=True)
                         stage_t[j]["policy"] = time.perf_counter() - t1
                         info[j].update(n_rollouts=self.cfg.n_rollouts, n_reached=int(r.reached.sum()),
                                        n_goals=len(goals))
