@@ -259,7 +259,7 @@ class HybridPlanner(Planner):
                         t1 = time.perf_counter()
                         r = self._propose(p, goals, s, first_only=True)  # most problems take the first
                         k, sel = self._select(p, r, checker)
-                        if k is None and self.cfg.n_rollouts > 1:  # then all K, the first judged again last
+                        if k is None and self.cfg.n_rollouts > 1:  # then all K (the first not judged again)
                             r = self._propose(p, goals, s)
                             k, sel = self._select(p, r, checker, skip_first=True)
                         stage_t[j]["policy"] = time.perf_counter() - t1

@@ -238,6 +238,8 @@ def departure(problem: Problem, env_margin: float, exempt=None) -> tuple[Problem
     from elmp.types import Pose
 
     q0 = np.asarray(problem.start, dtype=np.float64)
+    if SphereChecker(problem.scene, problem.tool, env_margin=env_margin).valid_many(q0[None])[0]:
+        return None  # (the common case: exemptions only ever accept more)
     exempt = sphere_false_self_collisions(problem) if exempt is None else exempt
     for m in (env_margin, *(x for x in MARGIN_LADDER if x < env_margin)):
         if SphereChecker(problem.scene, problem.tool, env_margin=m, exempt_pairs=exempt).valid_many(q0[None])[0]:
@@ -333,11 +335,10 @@ def _warm_worker_main(tasks, results, spec: dict, first: dict | None) -> None:
                 res = _run_one(task, task_spec)
             except Exception as e:  # a bad task must not take the pool down
                 res = {"index": task[0], "error": f"error:{type(e).__name__}:{e}"[:200]}
-            res["worker_pid"] = os.getpid()
             results.put((token, res))
     finally:
         results.close()
-        results.join_thread()
+        results.join_thread()  # the queue's feeder thread must hand every result over first
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(0)
@@ -384,6 +385,24 @@ def run_in_workers(tasks: list[tuple[int, dict]], spec: dict, workers: int, prog
         if progress is not None:
             progress(len(out))
     return out
+
+
+def policy_statics(builder, p: Problem, seed: int):
+    """The problem's observation statics from its own seed (so batching does not change them) ->
+    (Statics or None, the reason it cannot be rolled out, or None): a start that collides (mesh
+    checker) is ``start_invalid``; a goal-configuration network whose target has no
+    collision-free IK solution is ``unreachable_target``. Neither stops a batch."""
+    from elmp.evaluation.collision import check_configurations
+
+    env, slf, _ = check_configurations(p, np.asarray(p.start, dtype=np.float64)[None])
+    if env[0] or slf[0]:
+        return None, "start_invalid"
+    try:
+        return builder.statics(p, np.random.default_rng(seed)), None
+    except InputError as e:
+        if e.field != "target":
+            raise
+        return None, "unreachable_target"
 
 
 # --------------------------------------------------------------------------- OMPL
@@ -725,21 +744,7 @@ class PolicyPlanner(Planner):
         }
 
     def _statics(self, p: Problem, seed: int):
-        """The problem's observation statics from its own seed (so batching does not change
-        them) -> (Statics or None, the reason it cannot be planned, or None): a start that
-        collides (mesh checker) is ``start_invalid``; a goal-configuration network whose target
-        has no collision-free IK solution is ``unreachable_target``. Neither stops the batch."""
-        from elmp.evaluation.collision import check_configurations
-
-        env, slf, _ = check_configurations(p, np.asarray(p.start, dtype=np.float64)[None])
-        if env[0] or slf[0]:
-            return None, "start_invalid"
-        try:
-            return self.builder.statics(p, np.random.default_rng(seed)), None
-        except InputError as e:
-            if e.field != "target":
-                raise
-            return None, "unreachable_target"
+        return policy_statics(self.builder, p, seed)
 
     def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
         from elmp.policy.observation import stack_statics

@@ -410,7 +410,7 @@ def use_robot(robot: RobotDescription | str):
 
 
 def gripper_variant(robot: RobotDescription, opening: float) -> RobotDescription:
-    """``robot`` with its gripper joints (``robot.gripper_joints``: frames whose fixed value is the
+    """``robot`` with its gripper joints (``robot.gripper_frames``: frames whose fixed value is the
     opening, e.g. the Panda's two fingers) at ``opening`` (m per finger); ``robot`` itself when it
     already stands there. One description per (robot, opening), so its checkers are built once."""
     if not robot.gripper_frames:

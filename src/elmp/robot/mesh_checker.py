@@ -169,13 +169,13 @@ class MeshCollisionChecker:
         local_c = np.concatenate([self.hull_centre, np.zeros((len(tool_prims), 3))])
         rad = np.concatenate([self.hull_radius, [p.bounding_radius for p in tool_prims]])
         centre = np.einsum("nbij,bj->nbi", T_body[..., :3, :3], local_c) + T_body[..., :3, 3]
+        env_ok, self_ok = allowed_body_pairs(allowed, names, tool, obstacles)
         # environment candidates (N, nb, no)
         if obstacles:
             oc = np.array([o.center for o in obstacles])
             orad = np.array([o.bounding_radius for o in obstacles])
             near = np.linalg.norm(centre[:, :, None] - oc[None, None], axis=-1) <= rad[None, :, None] + orad[None, None]
             near[:, self.static_links] = False
-            env_ok, _ = allowed_body_pairs(allowed, names, tool, obstacles)
             for b, oi in env_ok:
                 near[:, b, oi] = False
             ogeo = [coal_shape(o) for o in obstacles]
@@ -184,8 +184,7 @@ class MeshCollisionChecker:
             near = np.zeros((N, len(names), 0), dtype=bool)
         # self candidates (N, P)
         pairs = list(self.self_pairs) + [(nl + j, i) for j in range(len(tool_prims)) for i in self.tool_links]
-        if allowed:
-            _, self_ok = allowed_body_pairs(allowed, names, tool, ())
+        if self_ok:
             pairs = [pq for pq in pairs if pq not in self_ok]
         pa = np.array([a for a, _ in pairs], dtype=int)
         pb = np.array([b for _, b in pairs], dtype=int)

@@ -99,35 +99,19 @@ def trajectory_steps(n_traj: int, T1: int, n_steps: int, seed: int, step: int, d
     return rows.to(device), t.to(device)
 
 
-#: labelled states per problem in a label batch: a batch encodes each of its problems' scenes once
-LABEL_STATES_PER_PROBLEM = 32
-
-
-def label_batch(starts: torch.Tensor, counts: torch.Tensor, n: int, seed: int, step: int) -> torch.Tensor:
-    """Which labelled states step ``step`` trains on: (n,) indices, ``LABEL_STATES_PER_PROBLEM``
-    from each of ``n / LABEL_STATES_PER_PROBLEM`` problems (their states are rows
-    ``starts[k] … starts[k] + counts[k] − 1``), drawn from (seed, step) so a resumed run draws
-    the same."""
-    g = torch.Generator().manual_seed(seed * 1_000_003 + step + 7_919)
-    per = min(LABEL_STATES_PER_PROBLEM, n)
-    k = torch.randint(0, len(starts), (max(1, n // per),), generator=g)
-    u = torch.rand(len(k), per, generator=g)
-    return (starts[k, None] + (u * counts[k, None]).long().clamp_max(counts[k, None] - 1)).reshape(-1)
-
-
-def _add_label_loss(losses, cfg, step, model, policy, amp, lab_q, lab_y, lab_p, lab_bank, lab_starts,
-                    lab_counts) -> dict:  # fmt: skip
+def _add_label_loss(losses, cfg, step, model, policy, amp, lab) -> dict:
     """``losses`` (or None) plus the teacher-label term: the network's step at the labelled states
-    regressed onto the teacher's (the BC loss with the label as the next waypoint)."""
+    ``lab`` (:class:`~elmp.training.distill.LabelTensors`) regressed onto the teacher's (the BC
+    loss with the label as the next waypoint)."""
     from elmp.training.losses import bc_loss
 
-    j = label_batch(lab_starts, lab_counts, cfg.labels_batch, cfg.seed, step).to(lab_q.device)
-    uniq, rows = torch.unique(lab_p[j], return_inverse=True)
-    q, y = lab_q[j], lab_y[j]
+    j = lab.batch(cfg.labels_batch, cfg.seed, step)
+    uniq, rows = torch.unique(lab.problem[j], return_inverse=True)
+    q, y = lab.q[j], lab.y[j]
     with amp:
-        ctx = policy.context({name: v[uniq] for name, v in lab_bank.items()})
+        ctx = policy.context({name: v[uniq] for name, v in lab.bank.items()})
         delta = policy.step(q, model.frames(q), ctx, rows)
-    lb = bc_loss(model, q, delta.float(), y, lab_bank["tool_spheres"][uniq][rows], cfg.lambda_action, cfg.lambda_fk)
+    lb = bc_loss(model, q, delta.float(), y, lab.bank["tool_spheres"][uniq][rows], cfg.lambda_action, cfg.lambda_fk)
     if losses is None:
         return {"loss": cfg.label_weight * lb["loss"], "action": lb["action"], "fk": lb["fk"],
                 "label_action": lb["action"], "label_fk": lb["fk"]}  # fmt: skip
@@ -218,13 +202,7 @@ def train_bc(cfg: BCConfig) -> dict:
     if cfg.labels:  # teacher-student rounds: the aggregated on-policy labels
         from elmp.training.distill import Labels
 
-        lab = Labels(cfg.labels)
-        lab_bank = {k: v.to(device) for k, v in lab.bank(builder).items()}
-        lab_q = torch.as_tensor(lab.states, dtype=torch.float32, device=device)
-        lab_y = torch.as_tensor(lab.labels, dtype=torch.float32, device=device)
-        lab_p = torch.as_tensor(lab.problem, dtype=torch.long, device=device)
-        _, first, count = np.unique(lab.problem, return_index=True, return_counts=True)  # (states grouped by problem)
-        lab_starts, lab_counts = torch.as_tensor(first), torch.as_tensor(count)
+        lab = Labels(cfg.labels).tensors(builder, device)
     sampler = EpochSampler(n_items, bs, cfg.seed, d.rank, d.world)
     total = cfg.max_steps if cfg.max_steps is not None else math.ceil(cfg.epochs * sampler.batches_per_epoch)
     amp, scaler = amp_context(cfg.amp, device)
@@ -273,8 +251,7 @@ def train_bc(cfg: BCConfig) -> dict:
                 losses = bc_loss(model, q, delta.float(), q_next, tool_spheres, cfg.lambda_action, cfg.lambda_fk)
                 losses["loss"] = cfg.expert_weight * losses["loss"]
             if lab is not None:
-                losses = _add_label_loss(losses, cfg, step, model, policy, amp, lab_q, lab_y, lab_p, lab_bank,
-                                         lab_starts, lab_counts)  # fmt: skip
+                losses = _add_label_loss(losses, cfg, step, model, policy, amp, lab)
             if scaler is None and not torch.isfinite(losses["loss"]):
                 raise InputError(f"the loss became {float(losses['loss'])} at step {step}: the data or the learning "
                                  "rate (--lr) is bad; the last good checkpoint is kept", "train-bc")  # fmt: skip

@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,7 +55,6 @@ class LabelConfig:
     homing: dict | None = None  # HomingConfig fields (None: the planners' default)
     force_new: bool = False
     progress: bool = True
-    extra: dict = field(default_factory=dict)  # recorded, not used (e.g. the command line)
 
     def __post_init__(self):
         from elmp.problems.sampling import check_env
@@ -108,6 +107,11 @@ def identity(cfg: LabelConfig, checkpoint_path: str) -> dict:
     }  # fmt: skip
 
 
+def _differing(old: dict, new: dict) -> list[str]:
+    """The keys of two run identities whose values differ."""
+    return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+
+
 def statics_seed(seed: int, i: int) -> int:
     """The seed of problem i's observation constants and teacher cloud (one integer, stored)."""
     return int(np.random.SeedSequence([int(seed), int(i), 7]).generate_state(1)[0])
@@ -118,23 +122,14 @@ def label_chunk(policy, problems, seeds, clearance, homing, max_steps: int) -> d
 
     Problems the policy cannot start (a colliding start, a target without collision-free IK) are
     kept with no states (``planned`` False) so that the shard accounts for every problem."""
-    from elmp.evaluation.collision import check_configurations
+    from elmp.evaluation.planners import policy_statics
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import rollout
 
     builder = policy.builder
-    prepared, live = [], []
-    for k, (p, s) in enumerate(zip(problems, seeds)):
-        env, slf, _ = check_configurations(p, np.asarray(p.start, dtype=np.float64)[None])
-        if env[0] or slf[0]:
-            continue
-        try:
-            prepared.append(builder.statics(p, np.random.default_rng(s)))
-        except InputError as e:
-            if e.field != "target":
-                raise
-            continue
-        live.append(k)
+    got = [policy_statics(builder, p, s)[0] for p, s in zip(problems, seeds)]  # (as --planner policy does)
+    live = [k for k, st in enumerate(got) if st is not None]
+    prepared = [got[k] for k in live]
     dof = builder.model.robot.dof
     states, labels, owner, steps = [np.zeros((0, dof))], [np.zeros((0, dof))], [np.zeros(0, np.int64)], [
         np.zeros(0, np.int64)]  # fmt: skip
@@ -182,8 +177,7 @@ def make_labels(cfg: LabelConfig) -> dict:
     if os.path.isdir(parts) and cfg.force_new:
         shutil.rmtree(parts)
     if os.path.exists(cfg.out) and not os.path.isdir(parts) and not cfg.force_new:
-        done = _finished(cfg.out)  # the same run finished: nothing to do; another: refused
-        diff = sorted(k for k in set(done or {}) | set(ident) if (done or {}).get(k) != ident.get(k))
+        diff = _differing(_finished(cfg.out) or {}, ident)  # the same run finished: nothing to do; another: refused
         if diff:
             raise InputError(f"{cfg.out} holds another run ({', '.join(diff)} differ); pass --force-new to replace "
                              "it", "out")  # fmt: skip
@@ -191,8 +185,7 @@ def make_labels(cfg: LabelConfig) -> dict:
     os.makedirs(parts, exist_ok=True)
     if os.path.exists(id_path):
         with open(id_path, encoding="utf-8") as f:
-            old = json.load(f)
-        diff = sorted(k for k in set(old) | set(ident) if old.get(k) != ident.get(k))
+            diff = _differing(json.load(f), ident)
         if diff:
             raise InputError(f"{parts} holds shards of another run ({', '.join(diff)} differ); pass --force-new to "
                              "start over", "out")  # fmt: skip
@@ -256,9 +249,7 @@ def assemble(out: str, parts: str, n_chunks: int, ident: dict) -> dict:
         h.attrs["kind"] = "elmp-teacher-labels"
         h.attrs["identity"] = json.dumps(ident)
     shutil.rmtree(parts, ignore_errors=True)
-    reached, planned = np.concatenate(R), np.concatenate(PL)
-    return {"out": out, "problems": int(len(reached)), "planned": int(planned.sum()),
-            "reached": int(reached.sum()), "states": int(sum(len(s) for s in S))}  # fmt: skip
+    return _summary(out)
 
 
 def _finished(path: str) -> dict | None:
@@ -328,9 +319,52 @@ class Labels:
 
         used = np.unique(self.problem)
         rows = {int(k): builder.statics(self.problems[k], np.random.default_rng(self.seeds[k])) for k in used}
-        first = next(iter(rows.values()))
-        filler = first  # (problems without states are never indexed; any constants fill their row)
+        filler = next(iter(rows.values()))  # (problems without states are never indexed; any constants fill their row)
         return stack_statics([rows.get(k, filler) for k in range(len(self.problems))])
+
+    def tensors(self, builder, device) -> LabelTensors:
+        """The states, labels and observation constants on ``device``, for training."""
+        import torch
+
+        _, first, count = np.unique(self.problem, return_index=True, return_counts=True)  # (grouped by problem)
+        return LabelTensors(
+            q=torch.as_tensor(self.states, dtype=torch.float32, device=device),
+            y=torch.as_tensor(self.labels, dtype=torch.float32, device=device),
+            problem=torch.as_tensor(self.problem, dtype=torch.long, device=device),
+            bank={k: v.to(device) for k, v in self.bank(builder).items()},
+            starts=torch.as_tensor(first), counts=torch.as_tensor(count),
+        )  # fmt: skip
+
+
+#: labelled states per problem in a label batch: a batch encodes each of its problems' scenes once
+STATES_PER_PROBLEM = 32
+
+
+@dataclass
+class LabelTensors:
+    """:class:`Labels` for training: ``q``, ``y`` (N, dof) states and labels, ``problem`` (N,) their
+    row in ``bank`` (the observation constants, one row per problem); ``starts`` / ``counts`` each
+    problem's run of states."""
+
+    q: object
+    y: object
+    problem: object
+    bank: dict
+    starts: object
+    counts: object
+
+    def batch(self, n: int, seed: int, step: int):
+        """Which states step ``step`` trains on: (n,) indices, :data:`STATES_PER_PROBLEM` from each
+        of ``n / STATES_PER_PROBLEM`` problems, drawn from (seed, step) so a resumed run draws the
+        same."""
+        import torch
+
+        g = torch.Generator().manual_seed(seed * 1_000_003 + step + 7_919)
+        per = min(STATES_PER_PROBLEM, n)
+        k = torch.randint(0, len(self.starts), (max(1, n // per),), generator=g)
+        u = torch.rand(len(k), per, generator=g)
+        c = self.counts[k, None]
+        return (self.starts[k, None] + (u * c).long().clamp_max(c - 1)).reshape(-1).to(self.q.device)
 
 
 def summary_line(s: dict) -> str:
@@ -338,4 +372,5 @@ def summary_line(s: dict) -> str:
             f"student reached {s['reached']}); {s['resumed_chunks']} chunks resumed")  # fmt: skip
 
 
-__all__ = ["FORMAT", "LabelConfig", "Labels", "assemble", "identity", "label_chunk", "make_labels", "statics_seed"]
+__all__ = ["FORMAT", "LabelConfig", "LabelTensors", "Labels", "assemble", "identity", "label_chunk", "make_labels",
+           "statics_seed"]
