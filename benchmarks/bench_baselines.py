@@ -9,7 +9,7 @@ throwaway problem (numba / IK / OMPL warm-up). Printed per planner and environme
 success, the planners' own sphere-model verdict, env / self collisions and goal misses under the
 judge, mean and median planning time, mean first-action time.
 
-RRTConnect (:func:`elmp.experts.planners.plan`) plans to the problem's ``goal_configuration``
+RRTConnect (:func:`elmp.planning.ompl.plan`) plans to the problem's ``goal_configuration``
 (the sampler's IK solution; the baselines get only the target pose) and post-processes to 50
 waypoints. OMPL crashes at interpreter exit, so the script ends with ``os._exit``. Run:
 
@@ -67,16 +67,16 @@ def judge(problem, q, checker, model) -> dict:
 def run_planner(name: str, problem, seed: int) -> dict:
     """-> configurations, planning time, first-action time, the planner's own success flag and reason."""
     if name == "rrtconnect":
-        from elmp.experts.planners import PlannerConfig
-        from elmp.experts.planners import plan as ompl_plan
+        from elmp.planning.ompl import PlannerConfig
+        from elmp.planning.ompl import plan as ompl_plan
 
         t0 = time.perf_counter()
         res = ompl_plan(problem, PlannerConfig(planner="rrtconnect"), seed)
         t = time.perf_counter() - t0
         return {"q": res.trajectory, "time": t, "first": t, "own": res.success, "reason": res.reason}
-    from elmp.evaluation.baselines import PLANNERS as BASELINES
+    from elmp.planning.classical import baseline_plan
 
-    tr = BASELINES[name](problem, seed=seed)
+    tr = baseline_plan(name)(problem, seed=seed)
     return {
         "q": tr.configurations,
         "time": tr.planning_time_s,

@@ -31,10 +31,10 @@ def per_call(fn, items, reps=1) -> float:
 
 
 def main():
-    from elmp.experts.checker import SphereChecker, _motion_valid_fixed
     from elmp.geometry.sdf import pack_scenes
     from elmp.problems.sampling import sample_problems
     from elmp.robot.model import RobotModel, pack_tool_spheres
+    from elmp.robot.sphere_checker import SphereChecker, _motion_valid_fixed
 
     p = sample_problems("cubby", 1, seed=3)[0]
     c = SphereChecker(p.scene, p.tool)
@@ -101,8 +101,10 @@ def main():
         cc = SphereChecker(Scene((), {}, cloud), p.tool)
         t_state = per_call(cc.valid_in_bounds, free)
         t_edge = per_call(lambda e, cc=cc: cc.motion_valid(*e), edges)
-        print(f"  {n:7d} points (radius {1e3 * cloud.radius:4.1f} mm): {1e6 * t_state:7.1f} µs per state "
-              f"({t_state / t_py:4.2f}x the primitives'), {1e3 * t_edge:6.2f} ms per edge ({t_edge / t_ca:4.2f}x)")
+        print(
+            f"  {n:7d} points (radius {1e3 * cloud.radius:4.1f} mm): {1e6 * t_state:7.1f} µs per state "
+            f"({t_state / t_py:4.2f}x the primitives'), {1e3 * t_edge:6.2f} ms per edge ({t_edge / t_ca:4.2f}x)"
+        )
 
 
 if __name__ == "__main__":

@@ -50,7 +50,7 @@ def main(argv=None) -> int:
 
     numba.set_num_threads(max(1, min(args.threads, numba.config.NUMBA_NUM_THREADS)))
     from elmp.deploy.camera import default_cameras
-    from elmp.deploy.loop import bare_policy_latency, deploy_problems, deployment_summary, resolve_policy, summary_text
+    from elmp.deploy.loop import bare_policy_latency, deploy_problems, deployment_summary, load_policy, summary_text
     from elmp.policy.checkpoint import load_checkpoint
 
     tmp = tempfile.mkdtemp(prefix="bench-deploy-")
@@ -58,7 +58,7 @@ def main(argv=None) -> int:
         path = os.path.join(tmp, "policy.pt")
         shutil.copyfile(args.checkpoint, path)
         ck = load_checkpoint(path)
-        policy = resolve_policy(ck)
+        policy = load_policy(ck)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     if args.problems:

@@ -7,11 +7,11 @@ obstacles, coal GJK/EPA; every contact recorded, no early exit), then goal error
 path lengths. This script times that stage on the same trajectories as the cheaper checkers, so
 that each line prints its ratio against a baseline measured in the same run:
 
-- ``sphere (numba)``: the planners' :class:`~elmp.experts.checker.SphereChecker` (zero margins)
+- ``sphere (numba)``: the planners' :class:`~elmp.robot.sphere_checker.SphereChecker` (zero margins)
   on the same interpolated configurations -- the **baseline** (ratio 1.00);
 - ``sphere (torch)``: :class:`~elmp.robot.model.RobotModel` env + self distances, one batch per
   trajectory;
-- ``mesh check``: :func:`elmp.evaluation.collision.check_trajectory` alone;
+- ``mesh check``: :func:`elmp.verification.collision.check_trajectory` alone;
 - ``metrics only``: goal errors, SPARC and path lengths without the collision check;
 - ``check + metrics``: :func:`~elmp.evaluation.runner.record_for`, i.e. the whole checking stage;
 - optionally (``--bullet``) pybullet's closest-point queries on the URDF meshes.
@@ -101,13 +101,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    from elmp.evaluation.collision import check_trajectory, interpolate
-    from elmp.evaluation.metrics import goal_errors, joint_path_length, smoothness, tcp_poses
     from elmp.evaluation.runner import record_for
-    from elmp.experts.checker import SphereChecker
     from elmp.geometry.sdf import pack_scenes
     from elmp.robot.mesh_checker import mesh_checker
     from elmp.robot.model import RobotModel, pack_tool_spheres
+    from elmp.robot.sphere_checker import SphereChecker
+    from elmp.verification.collision import check_trajectory, interpolate
+    from elmp.verification.record import goal_errors, joint_path_length, smoothness, tcp_poses
 
     problems, trajs = _trajectories(args, _problems(args))
     checker = mesh_checker()  # built before any clock starts (~4 s: hulls and the pair list)
@@ -156,7 +156,7 @@ def main(argv=None) -> int:
         ("check + metrics (evaluate)", full),
     ]
     if args.bullet:
-        from elmp.evaluation.bullet import BulletWorld
+        from elmp.verification.bullet import BulletWorld
 
         world = BulletWorld(checker.robot)
 

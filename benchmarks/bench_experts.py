@@ -31,7 +31,7 @@ def main():
     args = ap.parse_args()
 
     from elmp.data.generate import GenerateConfig, generate, read_rows
-    from elmp.experts.planners import PlannerConfig
+    from elmp.planning.ompl import PlannerConfig
     from elmp.problems.sampling import ProblemSampler, sample_problems
 
     sampler = ProblemSampler()

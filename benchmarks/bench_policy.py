@@ -154,8 +154,10 @@ def compare(args) -> None:
                                           ClearanceConfig(taper=0.0))  # fmt: skip
 
                 clear["setup"] = timeit(cloud_setup, args.repeats)
-                for name, cfg in (("check", ClearanceConfig(margin=0.0, taper=0.0)),  # nothing within the margin
-                                  ("full", ClearanceConfig(margin=1.0, taper=0.0, step=1e-9))):  # every iteration
+                for name, cfg in (
+                    ("check", ClearanceConfig(margin=0.0, taper=0.0)),  # nothing within the margin
+                    ("full", ClearanceConfig(margin=1.0, taper=0.0, step=1e-9)),
+                ):  # every iteration
                     cc = CloudClearance(model, dense["scene"], st1["tool_spheres"], dense["has_scene"], cfg)
                     clear[name] = timeit(lambda cc=cc: cc.project(q1 + policy.step(q1, model.frames(q1), ctx1)),
                                          args.repeats)  # fmt: skip

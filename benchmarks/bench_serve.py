@@ -62,8 +62,10 @@ def main(argv=None) -> int:
                 print(proc.stderr.read().decode()[-2000:])
                 return 1
             time.sleep(0.5)
-    print(f"server up in {time.monotonic() - t_start:.1f} s ({args.planner}); {args.clients} clients x "
-          f"{args.requests} requests")
+    print(
+        f"server up in {time.monotonic() - t_start:.1f} s ({args.planner}); {args.clients} clients x "
+        f"{args.requests} requests"
+    )
     lat, errors, bad, rss = [], [], [], {}
     lock = threading.Lock()
     deadline = time.monotonic() + args.timeout
@@ -104,22 +106,30 @@ def main(argv=None) -> int:
     proc.terminate()
     proc.wait(600)
     lat_ms = np.array(lat) * 1e3
-    print(f"{len(lat)} responses, {len(errors)} errors, {len(bad)} not a verified trajectory of their problem, "
-          f"{wall:.0f} s wall ({len(lat) / wall:.2f} requests/s)")
+    print(
+        f"{len(lat)} responses, {len(errors)} errors, {len(bad)} not a verified trajectory of their problem, "
+        f"{wall:.0f} s wall ({len(lat) / wall:.2f} requests/s)"
+    )
     if len(lat):
-        print(f"latency p50 {np.percentile(lat_ms, 50):.0f} ms, p99 {np.percentile(lat_ms, 99):.0f} ms "
-              "(4 clients queue on one planner: latency includes the wait)")
+        print(
+            f"latency p50 {np.percentile(lat_ms, 50):.0f} ms, p99 {np.percentile(lat_ms, 99):.0f} ms "
+            "(4 clients queue on one planner: latency includes the wait)"
+        )
     if "first_100" in rss:
-        print(f"server RSS after 100 responses {rss['first_100']:.0f} MB, after the last {rss['last']:.0f} MB "
-              f"(ratio {rss['last'] / rss['first_100']:.3f})")
+        print(
+            f"server RSS after 100 responses {rss['first_100']:.0f} MB, after the last {rss['last']:.0f} MB "
+            f"(ratio {rss['last'] / rss['first_100']:.3f})"
+        )
     n = min(len(problems), 20)
     t1 = time.perf_counter()
     elmp.plan_many(problems[:n], planner=args.planner)
     t_local = (time.perf_counter() - t1) / n
     if len(lat):
         per = wall / len(lat)
-        print(f"in-process elmp.plan_many: {t_local * 1e3:.0f} ms per problem (first {n}, cold process included); "
-              f"server throughput {per * 1e3:.0f} ms per request: ratio {per / t_local:.2f}")
+        print(
+            f"in-process elmp.plan_many: {t_local * 1e3:.0f} ms per problem (first {n}, cold process included); "
+            f"server throughput {per * 1e3:.0f} ms per request: ratio {per / t_local:.2f}"
+        )
     if errors:
         print("errors:", errors[:5])
     return 0 if not errors and not bad else 1

@@ -18,17 +18,17 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=31)
     a = ap.parse_args()
 
-    from elmp.evaluation import planners
+    from elmp.planning import classical, workers
     from elmp.problems.sampling import sample_problems
 
     problems = sample_problems("tabletop", a.n, seed=a.seed)
-    planner = planners.OMPLPlanner("rrtconnect", workers=1)
+    planner = classical.OMPLPlanner("rrtconnect", workers=1)
     planner.plan_many(problems[:1], seed=0)  # (imports, numba caches of this process)
     times = {"fresh worker per call": [], "warm pool": []}
     for k, p in enumerate(problems):
         for mode in times:  # interleaved: the machine's load hits both alike
             if mode.startswith("fresh"):
-                planners._close_pools()
+                workers._close_kept()
             t0 = time.perf_counter()
             planner.plan_many([p], seed=k)
             times[mode].append(time.perf_counter() - t0)

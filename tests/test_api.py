@@ -46,12 +46,15 @@ def test_the_readme_example_runs_as_a_plain_script(tmp_path):
     """The README's example, as a user would run it: a plain script, no ``if __name__ ==
     "__main__":`` (the classical planners' spawn workers used to re-run such a script and die)."""
     script = tmp_path / "plan_it.py"
-    script.write_text(readme_example() + textwrap.dedent("""
+    script.write_text(
+        readme_example()
+        + textwrap.dedent("""
         assert traj.status is elmp.PlanStatus.OK, traj.extras["status"]
         print("RESULT", traj.status.value, len(traj.extras["time_from_start"]) == len(traj.configurations))
         fallback = elmp.plan(problem, planner="rrtconnect")  # spawn workers from a plain script
         print("RRT", fallback.status.value)
-    """))
+    """)
+    )
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.count("RESULT") == 1 and "RESULT ok True" in r.stdout and "RRT ok" in r.stdout
@@ -64,7 +67,7 @@ def test_later_calls_reuse_the_built_planner(problem, tmp_path, monkeypatch):
 
     from elmp import api
     from elmp.checkpoints import shipped_path
-    from elmp.evaluation import registry
+    from elmp.planning import registry
 
     built, real = [], registry.get_planner
 

@@ -146,8 +146,8 @@ def test_plan_without_a_default_model_names_the_flag(tmp_path, capsys, monkeypat
 
 
 def test_compare_verb_pairs_two_record_files(tmp_path, capsys):
-    from elmp.evaluation.metrics import TrajectoryRecord
     from elmp.evaluation.runner import write_records
+    from elmp.verification.record import TrajectoryRecord
 
     def recs(flags):
         return [TrajectoryRecord(f"tabletop-9000-{i:06d}", "tabletop", env_collision=f) for i, f in enumerate(flags)]

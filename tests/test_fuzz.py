@@ -34,7 +34,8 @@ numbers = st.one_of(
 )
 scalars = st.one_of(st.none(), st.booleans(), numbers, st.text(max_size=12))
 junk = st.recursive(
-    scalars, lambda c: st.one_of(st.lists(c, max_size=6), st.dictionaries(st.text(max_size=8), c, max_size=6)),
+    scalars,
+    lambda c: st.one_of(st.lists(c, max_size=6), st.dictionaries(st.text(max_size=8), c, max_size=6)),
     max_leaves=30,
 )
 
@@ -369,8 +370,9 @@ def test_trajectory_files_on_their_way_to_a_controller(tmp_path, timed_trajector
         assert len(text.strip().splitlines()) == len(t.configurations) + 1
 
 
-flag_values = st.one_of(numbers.map(str), st.text(max_size=8),
-                        st.sampled_from(["1e-30", "nan", "-inf", "1e400", "0x10"]))
+flag_values = st.one_of(
+    numbers.map(str), st.text(max_size=8), st.sampled_from(["1e-30", "nan", "-inf", "1e400", "0x10"])
+)
 
 
 @FUZZ

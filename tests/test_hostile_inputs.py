@@ -108,7 +108,7 @@ def test_the_atomic_writer_refuses_what_is_not_a_regular_file(tmp_path):
     """(A FIFO stands for devices and sockets: the same check, and a failing run of this test
     cannot replace the machine's /dev/null.)"""
     from elmp.errors import InputError
-    from elmp.problems.io import atomic_write_text
+    from elmp.files import atomic_write_text
 
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)

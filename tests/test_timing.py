@@ -179,3 +179,20 @@ def test_toppra_loads_without_pyplot_and_pyplot_still_works():
             "assert type(plt).__name__ == 'module' and z.plt.figure is plt.figure; print('ok')")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_uniform_dt_meets_every_limit_and_is_tight():
+    from elmp.robot.description import PANDA_ACCELERATION as PANDA_ACC
+    from elmp.robot.description import PANDA_JERK
+    from elmp.robot.description import PANDA_VELOCITY as PANDA_VEL
+    from elmp.timing import uniform_dt, uniform_limits_respected
+
+    rng = np.random.default_rng(0)
+    traj = np.cumsum(rng.normal(0, 0.05, (50, 7)), axis=0)
+    dt = uniform_dt(traj)
+    assert uniform_limits_respected(traj, dt)
+    assert not uniform_limits_respected(traj, dt * 0.85)  # 0.9 of the limits is used, so 15 % faster breaks one
+    v = np.abs(np.diff(traj, axis=0)).max(0) / dt
+    a = np.abs(np.diff(traj, 2, axis=0)).max(0) / dt**2
+    j = np.abs(np.diff(traj, 3, axis=0)).max(0) / dt**3
+    assert (v <= PANDA_VEL).all() and (a <= PANDA_ACC).all() and (j <= PANDA_JERK).all()

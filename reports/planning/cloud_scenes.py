@@ -29,10 +29,10 @@ def main() -> None:
     a = ap.parse_args()
 
     import elmp
-    from elmp.evaluation.verify import verify
     from elmp.geometry.cloud import PointCloud
     from elmp.problems.sampling import sample_problems
     from elmp.types import Scene
+    from elmp.verification.verify import verify
 
     problems = []
     for k, env in enumerate(a.envs):

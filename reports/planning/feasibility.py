@@ -14,10 +14,10 @@ import numpy as np
 
 
 def main(problems_path: str, records_path: str) -> None:
-    from elmp.evaluation.approach import mesh_valid_goals
-    from elmp.evaluation.collision import check_configurations
+    from elmp.planning.approach import mesh_valid_goals
     from elmp.problems.io import load_problems
     from elmp.robot.model import robot_model
+    from elmp.verification.collision import check_configurations
 
     problems = {p.id: p for p in load_problems(problems_path).problems}
     recs = [json.loads(line) for line in open(records_path)]

@@ -45,12 +45,12 @@ def main() -> None:
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
 
-    from elmp.evaluation.bullet import BulletWorld
-    from elmp.evaluation.collision import check_configurations
     from elmp.problems.io import ProblemSet, save_problems
     from elmp.problems.sampling import ProblemSampler, sample_problem_at
     from elmp.robot.ik import panda_ik
     from elmp.types import Pose
+    from elmp.verification.bullet import BulletWorld
+    from elmp.verification.collision import check_configurations
 
     sampler = ProblemSampler()
     robot = sampler.robot

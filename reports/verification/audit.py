@@ -5,7 +5,7 @@
     python reports/verification/audit.py PROBLEMS.json --trajectories TRAJS.json   # audit saved results
 
 Each planned path goes through what `elmp plan` does (verification with step bounding, timing);
-every path whose `success` is true is then re-checked by :mod:`elmp.evaluation.audit` (pybullet's
+every path whose `success` is true is then re-checked by :mod:`elmp.verification.audit` (pybullet's
 meshes on TOPP-RA's spline, <= 0.005 rad per joint between samples). Prints the counts and the
 false successes (claimed free, found colliding), and the verification's time per path.
 """
@@ -36,8 +36,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import elmp
-    from elmp.evaluation.audit import audit_path
-    from elmp.evaluation.bullet import BulletWorld
+    from elmp.verification.audit import audit_path
+    from elmp.verification.bullet import BulletWorld
 
     problems = elmp.load_problems(args.problems)
     problems = list(problems)[args.start : None if args.n is None else args.start + args.n]

@@ -4,7 +4,7 @@ how many of the file's successes still are, and why not where not.
     python reports/verification/reverify.py PROBLEMS.json TRAJECTORIES.json
 
 Paths the current verifier changed (split steps, limits) are audited again (pybullet, <= 0.005
-rad per joint: :mod:`elmp.evaluation.audit`).
+rad per joint: :mod:`elmp.verification.audit`).
 """
 
 from __future__ import annotations
@@ -16,13 +16,13 @@ from collections import Counter
 
 def main(problems_path: str, trajectories_path: str) -> int:
     import elmp
-    from elmp.evaluation.verify import verify
+    from elmp.verification.verify import verify
     from elmp.viz.scene_data import load_trajectories
 
     ps = {p.id: p for p in elmp.load_problems(problems_path)}
     ts = [t for t in load_trajectories(trajectories_path) if t.extras.get("success")]
-    from elmp.evaluation.audit import audit_path
-    from elmp.evaluation.bullet import BulletWorld
+    from elmp.verification.audit import audit_path
+    from elmp.verification.bullet import BulletWorld
 
     t0 = time.perf_counter()
     out = Counter()

@@ -6,7 +6,7 @@
     traj.extras["success"], traj.status             # the mesh checker's verdict, PlanStatus
 
 Safe in a plain script (no ``if __name__ == "__main__":`` needed): the classical planners'
-worker processes never re-run the calling script (:func:`elmp.experts.pool.spawn_map`).
+worker processes never re-run the calling script (:func:`elmp.planning.workers.spawn_map`).
 """
 
 from __future__ import annotations
@@ -18,17 +18,17 @@ from elmp.types import Pose, Problem, Scene, Trajectory
 def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0, velocity_scale: float | None = None,
               acceleration_scale: float | None = None, **options) -> list[Trajectory]:  # fmt: skip
     """Plan ``problems`` (Problems or a ProblemSet) with ``planner`` (a name of
-    :data:`elmp.evaluation.registry.PLANNER_NAMES`; ``checkpoint`` the model of ``hybrid`` and
+    :data:`elmp.planning.registry.PLANNER_NAMES`; ``checkpoint`` the model of ``hybrid`` and
     ``policy``) -> one verified :class:`~elmp.types.Trajectory` per problem, in order: its
     ``extras["success"]`` / ``status`` are the mesh checker's verdict, and it is timed
     (``time_from_start``, ``velocities``, ``accelerations``, :mod:`elmp.timing`) at
     ``velocity_scale`` / ``acceleration_scale`` of the limits (in (0, 1]; None: the problem's own
     ``velocity_scale`` / ``acceleration_scale`` keys, else 1). ``options`` are the planner's (e.g.
     ``time_limit``, ``workers``). An infeasible problem gets its status; it never stops the others."""
-    from elmp.evaluation.planners import _as_problems
-    from elmp.evaluation.registry import get_planner
+    from elmp.planning.base import as_problems
+    from elmp.planning.registry import get_planner
 
-    problems = _as_problems(problems)
+    problems = as_problems(problems)
     from elmp.timing import check_scale
 
     for name, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
@@ -66,8 +66,8 @@ def finish(problems, trajectories, velocity_scale: float | None = None,
     """What every planned result goes through before a user sees it: verification (unless the
     planner verified it with the same check: hybrid) and a time parameterisation (at the given
     scales, else each problem's own ``velocity_scale`` / ``acceleration_scale``, else 1)."""
-    from elmp.evaluation.verify import verify
     from elmp.timing import scales_of, with_timing
+    from elmp.verification.verify import verify
 
     out = []
     for p, t in zip(problems, trajectories):

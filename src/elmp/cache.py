@@ -115,4 +115,3 @@ def save_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
-

@@ -170,7 +170,7 @@ def cmd_import_problems(args) -> int:
 
 def cmd_generate_data(args) -> int:
     from elmp.data.generate import GenerateConfig, SampleSpec, generate
-    from elmp.experts.planners import PlannerConfig
+    from elmp.planning.ompl import PlannerConfig
 
     if args.problems:
         from elmp.problems.io import load_problems
@@ -208,10 +208,10 @@ def cmd_generate_data(args) -> int:
 def cmd_dagger_problems(args) -> int:
     from collections import Counter
 
-    from elmp.evaluation.registry import get_planner
-    from elmp.evaluation.verify import verify
+    from elmp.planning.registry import get_planner
     from elmp.problems.io import ProblemSet, save_problems
     from elmp.training.dagger import check_back, expert_problems, relabel_problems
+    from elmp.verification.verify import verify
 
     back = check_back(args.back, "--back")  # before the rollouts, not after them
     problems = expert_problems(args.data, args.n, args.seed)
@@ -318,9 +318,9 @@ def cmd_depth_cloud(args) -> int:
 
     import numpy as np
 
+    from elmp.files import atomic_write
     from elmp.geometry.cloud import cloud_points, depth_to_cloud, voxel_downsample
     from elmp.geometry.transforms import pose_to_matrix_np
-    from elmp.problems.io import atomic_write
 
     path = args.depth
     if not os.path.isfile(path):
@@ -411,7 +411,7 @@ def cmd_serve(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from elmp.problems.io import atomic_write_text
+    from elmp.files import atomic_write_text
     from elmp.timing import export_text, reverified_for_export
     from elmp.viz.scene_data import load_trajectories
 
@@ -433,8 +433,9 @@ def cmd_export(args) -> int:
         if not match:
             raise InputError(f"no problem with id {printable(t.problem_id)!r} in {args.problems}", "--problems")
         problem = match[0]
-    t, note = reverified_for_export(t, problem, velocity_scale=args.velocity_scale,
-                                    acceleration_scale=args.acceleration_scale)
+    t, note = reverified_for_export(
+        t, problem, velocity_scale=args.velocity_scale, acceleration_scale=args.acceleration_scale
+    )
     pid = printable(t.problem_id)
     if problem is not None and not t.extras.get("success"):
         why = f"{t.extras.get('status')}{_where(t)}"
@@ -471,8 +472,8 @@ _PLANNER_FLAGS = {"--workers": "workers", "--time-limit": "time_limit", "--batch
 
 def _eval_planner(args):
     """The planner of ``plan`` / ``evaluate`` from --planner / --checkpoint and their options
-    (:data:`elmp.evaluation.registry.REGISTRY` says which planner takes which option)."""
-    from elmp.evaluation.registry import DEFAULT_PLANNER, PLANNER_NAMES, REGISTRY, get_planner
+    (:data:`elmp.planning.registry.REGISTRY` says which planner takes which option)."""
+    from elmp.planning.registry import DEFAULT_PLANNER, PLANNER_NAMES, REGISTRY, get_planner
 
     name = args.planner or DEFAULT_PLANNER
     if name not in REGISTRY:
@@ -566,8 +567,12 @@ def _load_eval_problems(path: str):
 
 
 def _add_scale_options(s) -> None:
-    s.add_argument("--velocity-scale", type=float, help="time the path at this share of the velocity limits, (0, 1] "
-                   "(default: the problem's own velocity_scale, else 1)")
+    s.add_argument(
+        "--velocity-scale",
+        type=float,
+        help="time the path at this share of the velocity limits, (0, 1] "
+        "(default: the problem's own velocity_scale, else 1)",
+    )
     s.add_argument("--acceleration-scale", type=float, help="the same for the acceleration and jerk limits")
 
 
@@ -752,7 +757,7 @@ def cmd_compare(args) -> int:
     if args.json:
         import json
 
-        from elmp.problems.io import atomic_write_text
+        from elmp.files import atomic_write_text
 
         atomic_write_text(args.json, json.dumps({"a": args.a, "b": args.b, "comparisons": rows}, indent=1) + "\n")
     w = max(len(k) for k in args.keys) + 2
@@ -796,7 +801,8 @@ def cmd_deploy(args) -> int:
     import numpy as np
 
     from elmp.deploy.camera import default_cameras
-    from elmp.deploy.loop import bare_policy_latency, deploy_problems, deployment_summary, resolve_policy, summary_text
+    from elmp.deploy.loop import bare_policy_latency, deploy_problems, deployment_summary, summary_text
+    from elmp.policy.checkpoint import load_policy
 
     if not os.path.exists(args.checkpoint):
         raise InputError(f"{args.checkpoint}: no such file", "--checkpoint")
@@ -818,7 +824,7 @@ def cmd_deploy(args) -> int:
     from elmp.runtime import set_threads
 
     set_threads(args.threads)  # torch's and the ball query's workers
-    policy = resolve_policy(args.checkpoint)
+    policy = load_policy(args.checkpoint)
     cams = default_cameras(noise_std=args.noise, dropout=0.01 if args.noise else 0.0)
     name = "moving" if args.moving else "static"
     t0 = time.perf_counter()
@@ -848,23 +854,33 @@ def cmd_deploy(args) -> int:
                else None, "homing": homing.to_dict() if homing.active else None, "rate_limit": bool(args.rate_limit),
                "summary": doc,
                "runs": [r.to_dict() for r in results]}  # fmt: skip
-        from elmp.problems.io import atomic_write_text
+        from elmp.files import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(out, indent=1))
         print(f"wrote {args.json}")
     return 0
 
 
-_CLEARANCE_FLAGS = ("--clearance-iterations", "--clearance-margin", "--clearance-step", "--clearance-taper",
-                    "--clearance-cloud-points", "--clearance-max-correction")
+_CLEARANCE_FLAGS = (
+    "--clearance-iterations",
+    "--clearance-margin",
+    "--clearance-step",
+    "--clearance-taper",
+    "--clearance-cloud-points",
+    "--clearance-max-correction",
+)
 
 
 def _add_clearance_options(g, who: str) -> None:
     from elmp.policy.config import ClearanceConfig
 
     d = ClearanceConfig()
-    g.add_argument("--clearance-iterations", type=int, help=f"{who}gradient steps per policy step of the clearance "
-                   f"projection away from the observed scene cloud (default {d.iterations}; 0: the network alone)")
+    g.add_argument(
+        "--clearance-iterations",
+        type=int,
+        help=f"{who}gradient steps per policy step of the clearance "
+        f"projection away from the observed scene cloud (default {d.iterations}; 0: the network alone)",
+    )
     g.add_argument("--clearance-margin", type=float, help=f"{who}clearance the projection keeps from the cloud, m "
                    f"(default {d.margin:g})")  # fmt: skip
     g.add_argument("--clearance-step", type=float, help=f"{who}projection step size (default {d.step:g})")
@@ -883,8 +899,12 @@ def _add_homing_options(g, who: str) -> None:
     from elmp.policy.config import HomingConfig
 
     d = HomingConfig()
-    g.add_argument("--homing-radius", type=float, help=f"{who}within this distance of the target (m) step straight "
-                   f"to the goal configuration instead of asking the network (default {d.radius:g}; 0: never)")
+    g.add_argument(
+        "--homing-radius",
+        type=float,
+        help=f"{who}within this distance of the target (m) step straight "
+        f"to the goal configuration instead of asking the network (default {d.radius:g}; 0: never)",
+    )
     g.add_argument("--homing-step", type=float, help=f"{who}the largest such step per joint, rad (default "
                    f"{d.max_step:g})")  # fmt: skip
 
@@ -919,7 +939,7 @@ def _config_from_flags(args, cls, fields: dict):
 
 
 def _add_planner_options(s) -> None:
-    from elmp.evaluation.registry import DEFAULT_PLANNER, REGISTRY
+    from elmp.planning.registry import DEFAULT_PLANNER, REGISTRY
 
     g = s.add_argument_group("planner")
     names = "; ".join(f"{e.name}: {e.help}" for e in REGISTRY.values())
@@ -998,8 +1018,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--shard-size", type=int, default=64)
     s.add_argument("--backend", default="local", choices=["local", "ray"])
     s.add_argument("--seed", type=_seed, default=0)
-    s.add_argument("--force-new", action="store_true", help="start OUT over (by default a rerun resumes it, and a run "
-                   "with other problems, planner or seed is refused)")
+    s.add_argument(
+        "--force-new",
+        action="store_true",
+        help="start OUT over (by default a rerun resumes it, and a run "
+        "with other problems, planner or seed is refused)",
+    )
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument(
         "--merge",
@@ -1083,10 +1107,18 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_flags(s, APGConfig, APG_FLAGS, {"preset": TRAIN_PRESETS, "amp": AMP_MODES})
     add_config_flags(s, APGLossWeights, APG_WEIGHT_FLAGS, {"target_form": TARGET_FORMS})
     ck = s.add_mutually_exclusive_group()
-    ck.add_argument("--no-activation-checkpointing", dest="activation_checkpointing", action="store_false",
-                    help="keep every step's activations (faster; with a PointNet++ kind several GB more memory)")
-    ck.add_argument("--activation-checkpointing", dest="activation_checkpointing", action="store_true",
-                    help="recompute each step's activations in the backward pass (less memory, slower)")
+    ck.add_argument(
+        "--no-activation-checkpointing",
+        dest="activation_checkpointing",
+        action="store_false",
+        help="keep every step's activations (faster; with a PointNet++ kind several GB more memory)",
+    )
+    ck.add_argument(
+        "--activation-checkpointing",
+        dest="activation_checkpointing",
+        action="store_true",
+        help="recompute each step's activations in the backward pass (less memory, slower)",
+    )
     s.set_defaults(activation_checkpointing=None)  # the network's own choice (local: off, PointNet++: on)
     s.add_argument("--restart", action="store_true", help="ignore an existing OUT instead of resuming it")
     s.add_argument("--quiet", action="store_true")
@@ -1100,10 +1132,17 @@ def build_parser() -> argparse.ArgumentParser:
         "positions, velocities, accelerations, time_from_start) or a CSV.",
     )
     s.add_argument("trajectory", help="a trajectory file (elmp.trajectory/1)")
-    s.add_argument("--problems", help="the problem file it was planned for: the path is verified again (continuous "
-                   "check) and timed within the limits before it is written; exit 3 and nothing written if it fails")
-    s.add_argument("--trust-file", action="store_true", help="without --problems: export the file's path unverified "
-                   "(its arrays, joint limits and times are still checked)")
+    s.add_argument(
+        "--problems",
+        help="the problem file it was planned for: the path is verified again (continuous "
+        "check) and timed within the limits before it is written; exit 3 and nothing written if it fails",
+    )
+    s.add_argument(
+        "--trust-file",
+        action="store_true",
+        help="without --problems: export the file's path unverified "
+        "(its arrays, joint limits and times are still checked)",
+    )
     s.add_argument("--format", required=True, choices=["moveit", "csv"])
     _add_scale_options(s)
     s.add_argument("--out", required=True)
@@ -1161,9 +1200,13 @@ def build_parser() -> argparse.ArgumentParser:
         "write a self-contained viewer page.",
     )
     s.add_argument("--checkpoint", help="a policy checkpoint (default: the shipped model)")
-    s.add_argument("--planner", default="hybrid", choices=["hybrid", "policy"],
-                   help="hybrid (default: the model proposes, verification selects, refinement and RRTConnect "
-                   "finish) or policy (the model alone, in closed loop)")
+    s.add_argument(
+        "--planner",
+        default="hybrid",
+        choices=["hybrid", "policy"],
+        help="hybrid (default: the model proposes, verification selects, refinement and RRTConnect "
+        "finish) or policy (the model alone, in closed loop)",
+    )
     s.add_argument("--n-per-env", type=int, default=2, help="problems per scene family (default 2)")
     s.add_argument("--envs", nargs="+", help="scene families (default: all five)")
     s.add_argument("--html", default="elmp-demo.html", help="viewer page to write (default elmp-demo.html)")
@@ -1368,8 +1411,11 @@ def printable(text) -> str:
     out = []
     for ch in str(text):
         o = ord(ch)
-        if ch in "\n\t" or (32 <= o < 127) or (o >= 160 and unicodedata.category(ch) not in ("Cc", "Cf", "Cs", "Co",
-                                                                                             "Cn")):
+        if (
+            ch in "\n\t"
+            or (32 <= o < 127)
+            or (o >= 160 and unicodedata.category(ch) not in ("Cc", "Cf", "Cs", "Co", "Cn"))
+        ):
             out.append(ch)
         else:  # control, format (bidirectional overrides among them), surrogate, private, unassigned
             out.append(ch.encode("unicode_escape", "backslashreplace").decode("ascii"))

@@ -81,8 +81,8 @@ def run_demo(
     ``policy`` (the model alone, ``max_steps`` per rollout). ``html``: the page to write, None
     for none. ``progress(stage, done, total)`` as in :func:`elmp.evaluation.runner.evaluate`."""
     from elmp.checkpoints import default_checkpoint
-    from elmp.evaluation.registry import get_planner
     from elmp.evaluation.runner import evaluate, metrics_document
+    from elmp.planning.registry import get_planner
 
     if planner not in ("hybrid", "policy"):
         raise InputError(f"the demo shows the learned planners: hybrid or policy, got {planner!r}", "planner")

@@ -32,7 +32,7 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
     from fastapi.responses import JSONResponse, Response
 
     from elmp.api import finish
-    from elmp.evaluation.registry import get_planner
+    from elmp.planning.registry import get_planner
     from elmp.problems.io import problems_from_dict
     from elmp.timing import check_scale
 
@@ -147,11 +147,11 @@ class Client:
         import urllib.parse
         import urllib.request
 
-        from elmp.evaluation.planners import _as_problems
+        from elmp.planning.base import as_problems
         from elmp.problems.io import ProblemSet, problems_to_dict
         from elmp.types import Trajectory
 
-        problems = _as_problems(problems)
+        problems = as_problems(problems)
         query = {"seed": seed}
         for k, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
             if v is not None:
@@ -167,8 +167,18 @@ class Client:
                 raise InputError(json.loads(e.read()).get("error", str(e)), "request") from None
             raise
 
-    def plan(self, problem=None, *, scene=None, tool=None, start=None, target=None, seed: int = 0,
-             velocity_scale=None, acceleration_scale=None):
+    def plan(
+        self,
+        problem=None,
+        *,
+        scene=None,
+        tool=None,
+        start=None,
+        target=None,
+        seed: int = 0,
+        velocity_scale=None,
+        acceleration_scale=None,
+    ):
         from elmp.api import as_problem
 
         return self.plan_many([as_problem(problem, scene, tool, start, target)], seed, velocity_scale,

@@ -55,6 +55,35 @@ def _limits(robot, fraction: float, velocity_scale: float = 1.0, acceleration_sc
     return fraction * velocity_scale * robot.velocity_limits, a * robot.acceleration_limits, a * robot.jerk_limits
 
 
+def uniform_dt(configurations, robot=None, fraction: float = 0.9, min_dt: float = 0.02) -> float:
+    """The waypoint spacing of a fixed-step path (expert data, the baselines' paths): the smallest
+    dt >= ``min_dt`` for which the finite differences of ``configurations`` (T, dof) respect
+    ``fraction`` of the robot's velocity, acceleration and jerk limits
+    (|Δq|/dt ≤ f·v, |Δ²q|/dt² ≤ f·a, |Δ³q|/dt³ ≤ f·j for every joint). The executed timing is
+    :func:`time_parameterize`'s."""
+    from elmp.robot.description import default_robot
+
+    robot = robot or default_robot()
+    vel, acc, jerk = _limits(robot, fraction)
+    q = np.asarray(configurations, dtype=np.float64)
+    d1, d2, d3 = (np.abs(np.diff(q, k, axis=0)).max(axis=0, initial=0.0) for k in (1, 2, 3))
+    return max(
+        float(min_dt), float(np.max(d1 / vel)), float(np.max(np.sqrt(d2 / acc))), float(np.max(np.cbrt(d3 / jerk)))
+    )
+
+
+def uniform_limits_respected(configurations, dt: float, robot=None) -> bool:
+    """Whether waypoints ``configurations`` (T, dof) ``dt`` apart respect the robot's velocity,
+    acceleration and jerk limits in finite differences (to 1e-9)."""
+    from elmp.robot.description import default_robot
+
+    robot = robot or default_robot()
+    vel, acc, jerk = _limits(robot, 1.0)
+    q = np.asarray(configurations, dtype=np.float64)
+    v, a, j = (np.abs(np.diff(q, k, axis=0)) / dt**k for k in (1, 2, 3))
+    return bool((v <= vel + 1e-9).all() and (a <= acc + 1e-9).all() and (j <= jerk + 1e-9).all())
+
+
 def check_scale(value, name: str) -> float:
     """A velocity / acceleration scaling factor: a number in (0, 1] (MoveIt's convention)."""
     try:
@@ -294,7 +323,7 @@ def reverified_for_export(trajectory, problem=None, robot=None, velocity_scale: 
                           acceleration_scale: float | None = None):  # fmt: skip
     """What ``elmp export`` writes -> (trajectory, a note for the user).
 
-    With ``problem``: the path is verified again from scratch (:func:`elmp.evaluation.verify.
+    With ``problem``: the path is verified again from scratch (:func:`elmp.verification.verify.
     verify`: steps bounded, the executed path checked continuously) and timed anew from the
     verified configurations — the file's own verdict and timing are not trusted. Without it (the
     caller's ``--trust-file``): the file's configurations must lie within the joint limits and its
@@ -306,7 +335,7 @@ def reverified_for_export(trajectory, problem=None, robot=None, velocity_scale: 
     scales = scales_of(trajectory.extras, velocity_scale, acceleration_scale)
     retime = velocity_scale is not None or acceleration_scale is not None
     if problem is not None:
-        from elmp.evaluation.verify import verify
+        from elmp.verification.verify import verify
 
         v, _ = verify(problem, trajectory)
         if not v.extras.get("success"):

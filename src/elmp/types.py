@@ -371,8 +371,16 @@ class Trajectory:
         status = d.get("status")
         if status is not None and (not isinstance(status, str) or status not in {s.value for s in PlanStatus}):
             raise InputError(f"unknown status {status!r}; known: {[s.value for s in PlanStatus]}", f"{prefix}status")
-        known = ("format", "problem_id", "dt", "nominal_dt", "configurations", "planner", "planning_time_s",
-                 "first_action_time_s")
+        known = (
+            "format",
+            "problem_id",
+            "dt",
+            "nominal_dt",
+            "configurations",
+            "planner",
+            "planning_time_s",
+            "first_action_time_s",
+        )
         extras = {k: v for k, v in d.items() if k not in known}
         return Trajectory(pid, q, dt, planner, times["planning_time_s"], times["first_action_time_s"], extras)
 

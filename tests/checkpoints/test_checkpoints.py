@@ -7,7 +7,7 @@ import torch
 
 from elmp.checkpoints import default_checkpoint, describe, shipped_path
 from elmp.errors import InputError
-from elmp.policy.checkpoint import fresh_checkpoint, lineage, load_checkpoint, policy_from_checkpoint, ship_checkpoint
+from elmp.policy.checkpoint import fresh_checkpoint, lineage, load_checkpoint, load_policy, ship_checkpoint
 from elmp.policy.presets import get_preset
 
 
@@ -17,7 +17,7 @@ def test_the_default_model_ships_and_restores():
     ck = load_checkpoint(path)
     assert ck["stage"] in ("bc", "apg") and "optimizer" not in ck and "rng" not in ck
     assert ck["provenance"]["lineage"], "the shipped model must name how it was trained"
-    net, builder = policy_from_checkpoint(ck)
+    net = load_policy(ck).net
     assert sum(p.numel() for p in net.parameters()) > 0
     assert "stage" in describe(path)
 
@@ -42,7 +42,7 @@ def test_ship_drops_training_state_and_keeps_the_lineage(tmp_path):
     assert ck["provenance"]["lineage"][0]["command"].startswith("elmp train-bc")
     assert ck["provenance"]["note"] == "unit test"
     assert lineage(ck)[-1]["command"] == "elmp finetune --checkpoint x.pt"
-    net, _ = policy_from_checkpoint(ck)  # still a usable policy
+    net = load_policy(ck).net  # still a usable policy
     assert not net.training
 
 

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from elmp.data.generate import GenerateConfig, SampleSpec, done_indices, generate, read_rows
-from elmp.experts.postprocess import PANDA_ACC, PANDA_JERK, PANDA_VEL, limits_respected
 from elmp.geometry.transforms import rotation_angle_between_np
+from elmp.planning.postprocess import PANDA_ACC, PANDA_JERK, PANDA_VEL, limits_respected
 from elmp.types import Problem
 
 SPEC = SampleSpec("mixed", 8, seed=7)  # the spec of the `generated` fixture (tests/conftest.py)

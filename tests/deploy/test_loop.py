@@ -20,8 +20,8 @@ from elmp.deploy import (
     SimWorld,
     crossing_sphere,
     default_cameras,
+    load_policy,
     perceive,
-    resolve_policy,
     run_closed_loop,
     scene_at,
     scene_cloud,
@@ -52,7 +52,7 @@ def tcp(model, q):
 @pytest.fixture(scope="module")
 def policy():
     torch.set_num_threads(1)
-    return resolve_policy(fresh_checkpoint(TINY_NET, TINY_OBS, seed=1))
+    return load_policy(fresh_checkpoint(TINY_NET, TINY_OBS, seed=1))
 
 
 @pytest.fixture(scope="module")
@@ -260,7 +260,9 @@ def test_the_clearance_projection_steers_the_arm_off_a_seen_obstacle(policy, pro
     plain = run_closed_loop(onward, problem, default_cameras(), [ball], max_steps=18, world=world)
     steered = run_closed_loop(onward, problem, default_cameras(), [ball], max_steps=18, world=world, clearance=cfg)
     assert steered.hold_reasons.get("collision", 0) < plain.hold_reasons.get("collision", 0), (
-        steered.hold_reasons, plain.hold_reasons)
+        steered.hold_reasons,
+        plain.hold_reasons,
+    )
     free = run_closed_loop(onward, problem, default_cameras(), max_steps=6, world=world)
     free_c = run_closed_loop(onward, problem, default_cameras(), max_steps=6, world=world, clearance=cfg)
     np.testing.assert_allclose(free_c.configurations, free.configurations, atol=1e-6)

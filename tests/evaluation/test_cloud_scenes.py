@@ -10,12 +10,12 @@ import json
 import numpy as np
 import pytest
 
-from elmp.evaluation.verify import verify
-from elmp.experts.checker import SphereChecker
 from elmp.geometry.cloud import PointCloud
 from elmp.problems.sampling import sample_problems
 from elmp.robot.mesh_checker import mesh_checker
+from elmp.robot.sphere_checker import SphereChecker
 from elmp.types import Scene
+from elmp.verification.verify import verify
 
 
 def cloud_of(problem, n=20_000, seed=0, radius=None):
@@ -34,7 +34,7 @@ def test_sphere_checker_clearance_is_the_brute_force_sphere_distance(problems):
     c = SphereChecker(p.scene, p.tool)
     rng = np.random.default_rng(0)
     sph = c.sph
-    from elmp.experts.checker import _centres, _fk
+    from elmp.robot.sphere_checker import _centres, _fk
 
     for q in rng.uniform(c.lower, c.upper, (50, 7)):
         frames = _fk(q, *c.kin)

@@ -8,11 +8,12 @@ import pytest
 import torch
 
 from elmp.errors import InputError
-from elmp.evaluation.metrics import (
-    METRIC_KEYS,
-    RATE_KEYS,
+from elmp.evaluation.metrics import METRIC_KEYS, RATE_KEYS, aggregate, paired_comparison, wilson
+from elmp.geometry.primitives import Box
+from elmp.geometry.transforms import axis_angle_to_matrix_np
+from elmp.types import Pose, Problem, Scene, Trajectory
+from elmp.verification.record import (
     TrajectoryRecord,
-    aggregate,
     ee_path_length,
     ee_speed_profile,
     evaluate_configurations,
@@ -21,14 +22,9 @@ from elmp.evaluation.metrics import (
     is_smooth,
     joint_path_length,
     joint_speed_profile,
-    paired_comparison,
     smoothness,
     sparc,
-    wilson,
 )
-from elmp.geometry.primitives import Box
-from elmp.geometry.transforms import axis_angle_to_matrix_np
-from elmp.types import Pose, Problem, Scene, Trajectory
 
 I4 = (1.0, 0.0, 0.0, 0.0)
 
@@ -250,8 +246,15 @@ def test_aggregate_has_exactly_the_interface_keys():
         TrajectoryRecord("tabletop-y", "tabletop", has_trajectory=False, solution_time_s=3.0),
     ]
     m = aggregate(recs)
-    extras = {"by_env", "ci95", "tool_collision_rate", "n_with_trajectory", "n_success", "solution_time_median_s",
-              "solution_time_p95_s"}
+    extras = {
+        "by_env",
+        "ci95",
+        "tool_collision_rate",
+        "n_with_trajectory",
+        "n_success",
+        "solution_time_median_s",
+        "solution_time_p95_s",
+    }
     assert set(m) - extras == set(METRIC_KEYS)
     assert set(m["by_env"]) == {"cubby", "tabletop"}
     for group in [m, *m["by_env"].values()]:

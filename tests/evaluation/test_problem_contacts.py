@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from elmp.errors import InputError
-from elmp.evaluation.collision import check_configurations, check_trajectory, problem_checker
 from elmp.geometry.primitives import Box
 from elmp.geometry.transforms import matrix_to_pose_np
 from elmp.robot.compiled import fk_frames
 from elmp.robot.description import default_robot, gripper_variant, panda, robot_for, use_robot
 from elmp.types import Pose, Problem, Scene
+from elmp.verification.collision import check_configurations, check_trajectory, problem_checker
 
 FINGERS = [["panda_leftfinger", "object"], ["panda_rightfinger", "object"]]
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from elmp.cli import main
-from elmp.evaluation.metrics import TrajectoryRecord
 from elmp.evaluation.report import average_success, load_metrics
 from elmp.evaluation.runner import Evaluation, metrics_document, write_metrics
 from elmp.types import Trajectory
+from elmp.verification.record import TrajectoryRecord
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -12,9 +12,11 @@ import torch
 from elmp.cli import main
 from elmp.errors import InputError
 from elmp.evaluation.metrics import METRIC_KEYS, RATE_KEYS, aggregate
-from elmp.evaluation.planners import OMPLPlanner, Planner, PolicyPlanner, task_seed
-from elmp.evaluation.registry import PLANNER_NAMES, get_planner
 from elmp.evaluation.runner import evaluate, read_records, record_for
+from elmp.planning.base import Planner, task_seed
+from elmp.planning.classical import OMPLPlanner
+from elmp.planning.policy import PolicyPlanner
+from elmp.planning.registry import PLANNER_NAMES, get_planner
 from elmp.policy.checkpoint import fresh_checkpoint, save_checkpoint
 from elmp.policy.config import NetworkConfig, SAConfig
 from elmp.policy.presets import ObservationPreset
@@ -127,15 +129,24 @@ def test_policy_with_the_clearance_projection(files, capsys):
     base = ["evaluate", "--problems", str(d / "p.json"), "--planner", "policy", "--checkpoint", str(d / "tiny.pt"),
             "--max-steps", "6", "--quiet", "--threads", "1"]  # fmt: skip
     runs = {}
-    for label, extra in (("plain", []), ("off", ["--clearance-iterations", "0"]),
-                         ("on", ["--clearance-margin", "0.5", "--clearance-step", "2", "--clearance-taper", "0.1"])):
+    for label, extra in (
+        ("plain", []),
+        ("off", ["--clearance-iterations", "0"]),
+        ("on", ["--clearance-margin", "0.5", "--clearance-step", "2", "--clearance-taper", "0.1"]),
+    ):
         m = d / f"clear-{label}.json"
         assert main([*base, *extra, "--json", str(m), "--records", str(d / f"clear-{label}.jsonl")]) == 3
         runs[label] = (json.loads(m.read_text()), [json.loads(x) for x in (d / f"clear-{label}.jsonl").open()])
     on = runs["on"][0]["planner_config"]
     assert on["name"] == "elmp-init+clearance"
-    assert on["clearance"] == {"margin": 0.5, "iterations": 3, "step": 2.0, "taper": 0.1, "cloud_points": 16384,
-                              "max_correction": 0.02}
+    assert on["clearance"] == {
+        "margin": 0.5,
+        "iterations": 3,
+        "step": 2.0,
+        "taper": 0.1,
+        "cloud_points": 16384,
+        "max_correction": 0.02,
+    }
     off = runs["off"][0]["planner_config"]
     assert off["clearance"] is None and off["name"] == "elmp-init"
     key = ("problem_id", "position_error_m", "n_waypoints")
@@ -143,8 +154,11 @@ def test_policy_with_the_clearance_projection(files, capsys):
     assert [[r[k] for k in key] for r in runs["on"][1]] != [[r[k] for k in key] for r in runs["plain"][1]]
     # bad values and the wrong planner name the flag
     classical = ["evaluate", "--problems", str(d / "p.json"), "--planner", "rrtconnect", "--clearance-iterations", "2"]
-    for argv, flag in (([*base, "--clearance-step", "-1"], "--clearance-step"), (classical, "--clearance-iterations"),
-                       ([*base, "--homing-radius", "nan"], "--homing-radius")):
+    for argv, flag in (
+        ([*base, "--clearance-step", "-1"], "--clearance-step"),
+        (classical, "--clearance-iterations"),
+        ([*base, "--homing-radius", "nan"], "--homing-radius"),
+    ):
         assert main([*argv, "--json", str(d / "x.json")]) == 2
         assert flag in capsys.readouterr().err
 
@@ -313,8 +327,9 @@ def test_bad_check_threads(files, bad):
 
 def test_subset_document_rescores_some_problems_from_the_records():
     from elmp.errors import InputError
-    from elmp.evaluation.metrics import TrajectoryRecord, aggregate
+    from elmp.evaluation.metrics import aggregate
     from elmp.evaluation.runner import subset_document
+    from elmp.verification.record import TrajectoryRecord
 
     recs = [
         TrajectoryRecord(

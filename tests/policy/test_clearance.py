@@ -144,13 +144,14 @@ def test_the_margin_tapers_to_zero_at_the_target(model, cloud_case):
 def test_rollout_with_zero_iterations_is_the_network_alone(model):
     from dataclasses import replace
 
-    from elmp.policy.checkpoint import fresh_checkpoint, policy_from_checkpoint
+    from elmp.policy.checkpoint import fresh_checkpoint, load_policy
     from elmp.policy.presets import get_preset
     from elmp.policy.rollout import rollout
 
     tiny = get_preset("tiny")
     ck = fresh_checkpoint(replace(tiny.network("local"), goal_q=True), tiny.observation, seed=1)
-    net, builder = policy_from_checkpoint(ck)
+    policy = load_policy(ck)
+    net, builder = policy.net, policy.builder
     problems = sample_problems("cubby", 2, seed=5)
     a = rollout(net, builder, problems, max_steps=6, seed=3)
     b = rollout(net, builder, problems, max_steps=6, seed=3, clearance=ClearanceConfig(iterations=0))
@@ -190,7 +191,8 @@ def test_point_radius_is_subtracted(model, cloud_case):
     cfg = ClearanceConfig(taper=0.0)
     a = CloudClearance(model, torch.as_tensor(cloud[None]), config=cfg).distances(frames)[0]
     b = CloudClearance(model, torch.as_tensor(cloud[None]), config=cfg, point_radius=torch.tensor([0.02])).distances(
-        frames)[0]
+        frames
+    )[0]
     keep = a < 1e3
     torch.testing.assert_close(b[keep], a[keep] - 0.02)
 

@@ -100,3 +100,39 @@ def test_sizes_match_the_spec():
 def test_config_round_trip():
     cfg = get_preset("cpu").network("bbox")
     assert NetworkConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+
+
+class _ToyNet(torch.nn.Module):
+    """A network kind that exists only in this test: registered with one line, built by the house."""
+
+    @classmethod
+    def build(cls, cfg, builder):
+        return cls(cfg)
+
+    def __init__(self, cfg):
+        super().__init__()
+        self.cfg = cfg
+        self.lin = torch.nn.Linear(cfg.dof, cfg.dof)
+
+
+def test_a_new_network_kind_is_one_registry_line(monkeypatch):
+    from elmp.policy import config, networks
+    from elmp.policy.config import NetworkKind
+
+    monkeypatch.setitem(config.NETWORK_KINDS, "toy", NetworkKind("toy", __name__, "_ToyNet"))
+    net = networks.build_network(NetworkConfig(kind="toy"), builder=None)
+    assert isinstance(net, _ToyNet) and net.cfg.kind == "toy"
+    assert not networks.Policy(net, None).local  # a forward kind, as its entry says
+
+
+def test_every_registered_kind_names_its_class_and_unknown_kinds_are_refused():
+    import importlib
+
+    from elmp.errors import InputError
+    from elmp.policy.config import NETWORK_KINDS, network_kind
+
+    for kind in NETWORK_KINDS.values():
+        assert hasattr(getattr(importlib.import_module(kind.module), kind.cls), "build")
+    assert network_kind("local").context and not network_kind("bbox").tool_points
+    with pytest.raises(InputError, match="unknown network kind 'nope'"):
+        network_kind("nope")

@@ -63,8 +63,9 @@ def test_homing_reaches_a_target_within_its_radius_and_only_there(model, builder
     np.testing.assert_array_equal(homed.configurations[1], plain.configurations[1])  # outside: the network's
 
 
-@pytest.mark.parametrize("kw, field", [({"radius": -1.0}, "homing.radius"),
-                                       ({"max_step": float("nan")}, "homing.max_step")])
+@pytest.mark.parametrize(
+    "kw, field", [({"radius": -1.0}, "homing.radius"), ({"max_step": float("nan")}, "homing.max_step")]
+)
 def test_bad_homing_names_the_field(kw, field):
     with pytest.raises(InputError) as e:
         HomingConfig(**kw)

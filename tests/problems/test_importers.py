@@ -579,9 +579,9 @@ def test_robometrics_stand_touches_the_base_but_problems_are_valid(robometrics, 
     """cube_robot_stand is the mount under panda_link0 (its top face is the base's z = 0 plane): the
     base's geometry reaches it, but the fixed base is left out of env checks, so every imported
     problem is valid at its start and goal for the mesh checker and at its start for the planners."""
-    from elmp.experts.checker import SphereChecker
     from elmp.geometry.sdf import pack_scenes
     from elmp.problems.importers import check_imported
+    from elmp.robot.sphere_checker import SphereChecker
 
     assert robot.static_links == ("panda_link0",)
     p0 = robometrics[0]
@@ -607,8 +607,8 @@ def test_robometrics_stand_touches_the_base_but_problems_are_valid(robometrics, 
 
 def test_colliding_start_is_still_rejected(robometrics, robot):
     """A box around the elbow at the start configuration is an env collision for both checkers."""
-    from elmp.experts.checker import SphereChecker
     from elmp.problems.importers import check_imported
+    from elmp.robot.sphere_checker import SphereChecker
 
     p = robometrics[0]
     T4 = _fk(p.start, "panda_link4")[0]
@@ -624,8 +624,8 @@ def test_colliding_start_is_still_rejected(robometrics, robot):
 
 def test_the_stand_still_counts_for_moving_links(robometrics, checker):
     """Only the fixed base is exempt: a stand raised into the arm collides with the moving links."""
-    from elmp.experts.checker import SphereChecker
     from elmp.problems.importers import check_imported
+    from elmp.robot.sphere_checker import SphereChecker
 
     p = robometrics[0]
     raised = Box((-0.05, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.15, 0.125, 0.4), "cube_robot_stand")
@@ -837,15 +837,19 @@ def test_rviz_scene_text_files_in_both_formats(tmp_path):
     p = import_moveit(tmp_path / "s.scene", REQUEST)
     table, post = p.scene.obstacles
     assert isinstance(table, Box) and isinstance(post, Cylinder)
-    np.testing.assert_allclose(table.center, (0.65, 0.0, 0.05)) and np.testing.assert_allclose(table.half_extents,
-                                                                                               (0.4, 0.6, 0.025))
+    np.testing.assert_allclose(table.center, (0.65, 0.0, 0.05)) and np.testing.assert_allclose(
+        table.half_extents, (0.4, 0.6, 0.025)
+    )
     assert post.radius == 0.04 and post.height == 0.3
     # the older format: no object pose, no subframes; shape poses are in the world
     old = "tabletop\n* table\n1\nbox\n0.8 1.2 0.05\n0.65 0 0.05\n0 0 0 1\n0 0 0 0\n.\n"
     d = parse_scene_text(old)
     assert d["world"]["collision_objects"][0]["primitive_poses"][0]["position"] == [0.65, 0.0, 0.05]
-    for text, line in ((SCENE_TEXT.replace("0.04 0.3", "0.04 0.3 9"), "line 17"),
-                       (SCENE_TEXT.replace("\n.\n", "\n"), None), (SCENE_TEXT.replace("cylinder", "torus"), "line 16")):
+    for text, line in (
+        (SCENE_TEXT.replace("0.04 0.3", "0.04 0.3 9"), "line 17"),
+        (SCENE_TEXT.replace("\n.\n", "\n"), None),
+        (SCENE_TEXT.replace("cylinder", "torus"), "line 16"),
+    ):
         (tmp_path / "b.scene").write_text(text)
         with pytest.raises(InputError) as e:
             import_moveit(tmp_path / "b.scene", REQUEST)

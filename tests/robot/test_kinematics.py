@@ -141,10 +141,10 @@ def test_the_default_robot_is_chosen_in_one_place():
     import pytest
 
     from elmp.errors import InputError
-    from elmp.experts.checker import SphereChecker
     from elmp.robot.description import default_robot, panda, use_robot
     from elmp.robot.mesh_checker import mesh_checker
     from elmp.robot.model import RobotModel, robot_model
+    from elmp.robot.sphere_checker import SphereChecker
     from elmp.types import Scene
 
     assert default_robot() is panda()

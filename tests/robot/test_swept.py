@@ -4,8 +4,6 @@ check, it sees tools, self pairs and point clouds between waypoints, and it stay
 import numpy as np
 import pytest
 
-from elmp.evaluation.audit import audit_path
-from elmp.evaluation.bullet import BulletWorld
 from elmp.geometry.cloud import PointCloud
 from elmp.geometry.primitives import Box, Sphere
 from elmp.robot.compiled import fk_frames
@@ -13,6 +11,8 @@ from elmp.robot.joint_path import JointPath
 from elmp.robot.swept import SweptChecker, _reach
 from elmp.tools.tool import Tool
 from elmp.types import Pose, Problem, Scene
+from elmp.verification.audit import audit_path
+from elmp.verification.bullet import BulletWorld
 
 I4 = (1.0, 0.0, 0.0, 0.0)
 ROD = Tool("rod", (Box((0.0, 0.0, 0.12), I4, (0.01, 0.01, 0.15)),))
@@ -117,8 +117,8 @@ def test_a_grazing_contact_at_rest_is_free_and_a_touch_in_motion_is_not(robot, s
 
 
 def test_problem_verification_end_to_end(robot, swept, checker):
-    from elmp.evaluation.verify import verify
     from elmp.types import Trajectory
+    from elmp.verification.verify import verify
 
     a, b = _with(robot.neutral, 0, -1.2), _with(robot.neutral, 0, 1.2)
     T = fk_frames(robot, _with(robot.neutral, 0, -0.35))[0, robot.frame_index(robot.tcp)]

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from elmp.errors import InputError
-from elmp.policy.checkpoint import fresh_checkpoint, load_checkpoint, policy_from_checkpoint
+from elmp.policy.checkpoint import fresh_checkpoint, load_checkpoint, load_policy
 from elmp.policy.presets import get_preset
 from elmp.training.apg import APGConfig, APGLossWeights, apg_rollout, train_apg
 
@@ -46,11 +46,12 @@ def problem_file(tmp_path_factory):
 
 def test_rollout_gradient_matches_finite_differences():
     from elmp.geometry.sdf import pack_scenes
-    from elmp.policy.checkpoint import policy_from_checkpoint
+    from elmp.policy.checkpoint import load_policy
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import target_matrices
 
-    net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    policy = load_policy(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    net, builder = policy.net, policy.builder
     net.action_scale.fill_(0.1)
     p = fixed_problem(builder.model)
     st = stack_statics([builder.statics(p, np.random.default_rng(0))])
@@ -87,11 +88,12 @@ def gradients_by_checkpointing(net_cfg, modes) -> list[list[torch.Tensor]]:
     """The parameter gradients of one 4-step float64 rollout of a fresh ``net_cfg`` network, once
     per ``checkpoint_steps`` value in ``modes``."""
     from elmp.geometry.sdf import pack_scenes
-    from elmp.policy.checkpoint import policy_from_checkpoint
+    from elmp.policy.checkpoint import load_policy
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import target_matrices
 
-    net, builder = policy_from_checkpoint(fresh_checkpoint(net_cfg, TINY_OBS, seed=4), dtype=torch.float64)
+    policy = load_policy(fresh_checkpoint(net_cfg, TINY_OBS, seed=4), dtype=torch.float64)
+    net, builder = policy.net, policy.builder
     p = fixed_problem(builder.model)
     st = stack_statics([builder.statics(p, np.random.default_rng(0))])
     args = (torch.as_tensor(Q0[None]), st, pack_scenes([p.scene], dtype=torch.float64),
@@ -113,12 +115,12 @@ def test_checkpointed_and_plain_rollouts_give_the_same_gradient():
 def test_checkpointing_by_default_only_for_the_pointnet_kinds():
     """The local net keeps its activations (small), PointNet++ nets recompute them; forced either
     way, a local rollout's gradient is the same."""
-    from elmp.policy.checkpoint import policy_from_checkpoint
+    from elmp.policy.checkpoint import load_policy
     from elmp.training.apg import wants_checkpointing
 
     local = get_preset("tiny").network("local")
-    assert not wants_checkpointing(policy_from_checkpoint(fresh_checkpoint(local, TINY_OBS))[0])
-    assert wants_checkpointing(policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS))[0])
+    assert not wants_checkpointing(load_policy(fresh_checkpoint(local, TINY_OBS)).net)
+    assert wants_checkpointing(load_policy(fresh_checkpoint(TINY_NET, TINY_OBS)).net)
     for a, b in zip(*gradients_by_checkpointing(local, (None, True))):
         torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
 
@@ -238,7 +240,8 @@ def test_apg_with_a_goal_configuration_policy(tmp_path):
                     val_steps=2, val_every=1, progress=False)  # fmt: skip
     ck = train_apg(cfg, fresh_checkpoint(net_cfg, TINY_OBS))
     assert ck["network"]["goal_q"] is True and ck["step"] == 1
-    net, builder = policy_from_checkpoint(ck)
+    policy = load_policy(ck)
+    net, builder = policy.net, policy.builder
     assert builder.goal_q and net.q_encoder[0].in_features == 21
 
 
@@ -347,7 +350,8 @@ def test_rollout_with_the_clearance_projection():
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import target_matrices
 
-    net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    policy = load_policy(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    net, builder = policy.net, policy.builder
     net.action_scale.fill_(0.1)
     model = builder.model
     p = fixed_problem(model)
@@ -385,7 +389,8 @@ def test_teacher_labels_are_the_projected_step_on_the_networks_own_states():
     from elmp.policy.rollout import target_matrices
     from elmp.training.apg import teacher_step
 
-    net, builder = policy_from_checkpoint(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    policy = load_policy(fresh_checkpoint(TINY_NET, TINY_OBS, seed=3), dtype=torch.float64)
+    net, builder = policy.net, policy.builder
     net.action_scale.fill_(0.1)
     model = builder.model
     p = fixed_problem(model)
@@ -407,3 +412,17 @@ def test_teacher_labels_are_the_projected_step_on_the_networks_own_states():
     net.zero_grad()
     taught.loss.backward()
     assert any(q.grad is not None and q.grad.abs().sum() > 0 for q in net.parameters())
+
+
+def test_apg_problems_of_a_family_do_not_depend_on_the_family_list():
+    from elmp.problems.seeds import APG_BASE, family_seed, seed_of
+    from elmp.training.apg import ProblemStream
+    from elmp.training.config import APGConfig
+
+    alone = ProblemStream(APGConfig(out="unused.pt", envs=("cubby",)))
+    mixed = ProblemStream(APGConfig(out="unused.pt", envs=("tabletop", "cubby")))
+    a = [alone._sampled(k) for k in range(2)]  # cubby problems 0 and 1
+    b = [mixed._sampled(2 * k + 1) for k in range(2)]  # the same, interleaved with tabletop's
+    assert [p.id for p in a] == [p.id for p in b]
+    assert [p.start for p in a] == [p.start for p in b]
+    assert seed_of(a[0].id) == family_seed("cubby", APG_BASE)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from elmp.errors import InputError
-from elmp.policy.checkpoint import load_checkpoint, policy_from_checkpoint
+from elmp.policy.checkpoint import load_checkpoint, load_policy
 from elmp.training.bc import BCConfig, train_bc
 
 
@@ -56,8 +56,9 @@ def test_checkpoint_round_trip_is_exact(full_batch_run, generated):
         assert torch.equal(v, disk["model"][k]), k
     assert disk["config"]["data"] == str(generated[0]) and disk["normalisation"]["action_scale"]
     assert disk["code_version"]["package"] and disk["observation"]["n_scene"] == 2048
-    net_a, builder = policy_from_checkpoint(ck)
-    net_b, _ = policy_from_checkpoint(str(out))
+    policy = load_policy(ck)
+    net_a, builder = policy.net, policy.builder
+    net_b = load_policy(str(out)).net
     ds = ExpertDataset(str(generated[0]))
     st = stack_statics([ds.statics(0), ds.statics(1)])
     q = torch.as_tensor(ds.trajectories[:2, 5], dtype=torch.float32)
@@ -158,7 +159,8 @@ def test_goal_q_training_validates_with_goal_configurations(generated, tmp_path)
             val_steps=6)  # fmt: skip
     ck = train_bc(c)
     assert ck["network"]["goal_q"] is True
-    net, builder = policy_from_checkpoint(ck)
+    policy = load_policy(ck)
+    net, builder = policy.net, policy.builder
     assert builder.goal_q
     again = validate(net, builder, validation_problems(c), c.val_steps, seed=c.val_seed)
     assert again["val_position_error"] == pytest.approx(ck["metrics"]["val_position_error"], rel=1e-4)
@@ -177,7 +179,7 @@ def test_local_kind_trains_by_trajectory_and_resumes_exactly(generated, tmp_path
         assert torch.equal(v, b["model"][k]), k
     assert [x["loss"] for x in rows(tmp_path / "a.pt")] == [x["loss"] for x in rows(tmp_path / "b.pt")]
     assert a["network"]["kind"] == "local" and a["robot"] == "panda"
-    policy_net, _ = policy_from_checkpoint(str(tmp_path / "a.pt"))
+    policy_net = load_policy(str(tmp_path / "a.pt")).net
     assert policy_net.cfg.kind == "local"
 
 

@@ -9,7 +9,7 @@ import torch
 
 from elmp.checkpoints import shipped_path
 from elmp.errors import InputError
-from elmp.evaluation.planners import DEFAULT_CLEARANCE, DEFAULT_HOMING
+from elmp.planning.policy import DEFAULT_CLEARANCE, DEFAULT_HOMING
 from elmp.policy.checkpoint import load_policy
 from elmp.policy.observation import stack_statics
 from elmp.policy.rollout import rollout
@@ -143,7 +143,7 @@ def test_bc_on_labels_alone_moves_the_network_toward_the_labels(tmp_path, genera
 def test_planner_network_is_the_policy_with_projection_and_homing_off():
     """``--planner network`` (the paper's protocol) is exactly ``policy`` with both test-time
     layers off; the metrics name it ``network``."""
-    from elmp.evaluation.registry import get_planner
+    from elmp.planning.registry import get_planner
     from elmp.policy.config import ClearanceConfig, HomingConfig
 
     ps = [sample_problem_at(e, 30_000, i) for i, e in enumerate(("tabletop", "cubby", "dresser"))]

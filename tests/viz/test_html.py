@@ -232,7 +232,7 @@ def test_hostile_text_in_the_data_cannot_break_the_page(problem, tmp_path):
 
     from elmp.viz.html import render_html
 
-    evil = replace(problem, id='x<!--<script>alert(1)</script>&amp;')
+    evil = replace(problem, id="x<!--<script>alert(1)</script>&amp;")
     page = render_html([evil], title="t")
     data = re.search(r'<script id="elmp-data" type="application/json">(.*?)</script>', page, re.S).group(1)
     assert "<" not in data and ">" not in data and "&" not in data
@@ -246,8 +246,8 @@ def test_the_page_shows_the_verdict_the_path_and_the_first_collision(problem, pa
     verification says so."""
     from dataclasses import replace
 
-    from elmp.evaluation.verify import verify
     from elmp.geometry.primitives import Box
+    from elmp.verification.verify import verify
 
     robot = __import__("elmp").panda()
     F = Kinematics(robot, torch.float64).forward(torch.as_tensor(path[-1:]))

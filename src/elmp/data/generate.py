@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.experts.planners import PLANNERS, PlannerConfig
+from elmp.planning.ompl import PLANNERS, PlannerConfig
 
 FORMAT = "elmp.expert/1"
 
@@ -95,7 +95,10 @@ class Summary:
 
 
 def plan_seed(cfg: GenerateConfig, index: int) -> int:
-    return int(np.random.default_rng([cfg.seed, index]).integers(2**31))
+    """Task ``index``'s planning seed (:func:`elmp.planning.base.task_seed` of the run seed)."""
+    from elmp.planning.base import task_seed
+
+    return task_seed(cfg.seed, index)
 
 
 def _task_problem(task, sampler_box):
@@ -125,30 +128,15 @@ def _rounded(obj, digits: int = 7):
 
 def run_task(task, cfg: GenerateConfig, sampler_box=None) -> dict:
     """Plan one task; returns a plain dict (picklable, backend-independent)."""
-    from elmp.experts.planners import plan
-    from elmp.robot.description import robot_for, use_robot
+    from elmp.planning.ompl import plan_problem
 
     sampler_box = sampler_box if sampler_box is not None else [None]
     index = task[0]
     problem = _task_problem(task, sampler_box)
-    with use_robot(robot_for(problem)):  # (a problem's own gripper opening)
-        r = plan(problem, cfg.planner, plan_seed(cfg, index))
-    return {
-        "index": index,
-        "problem_id": problem.id,
-        "success": r.success,
-        "reason": r.reason,
-        "trajectory": r.trajectory,
-        "dt": r.dt,
-        "plan_time_s": r.plan_time_s,
-        "total_time_s": r.total_time_s,
-        "length": r.length,
-        "raw_length": r.raw_length,
-        "seed": r.seed,
-        "planner": r.planner,
-        "env_margin": r.env_margin,
-        "problem_json": json.dumps(_rounded(problem.to_dict()), separators=(",", ":")) if r.success else "",
-    }
+    r = plan_problem(problem, cfg.planner, plan_seed(cfg, index))
+    r["index"] = index
+    r["problem_json"] = json.dumps(_rounded(problem.to_dict()), separators=(",", ":")) if r["success"] else ""
+    return r
 
 
 def _worker_main(tasks, results, cfg: GenerateConfig):
@@ -192,7 +180,7 @@ def _parts_dir(out: str) -> str:
 def _write_h5_atomic(path: str, rows: list[dict], rejects: list[dict], attrs: dict) -> None:
     import h5py
 
-    from elmp.problems.io import atomic_h5
+    from elmp.files import atomic_h5
 
     with atomic_h5(path) as f:
         for k, v in attrs.items():
@@ -460,7 +448,11 @@ def _check_same_run(out: str, ident: dict) -> None:
 
 
 def generate(
-    source, out: str, cfg: GenerateConfig = GenerateConfig(), progress: bool = True, max_tasks: int | None = None,
+    source,
+    out: str,
+    cfg: GenerateConfig = GenerateConfig(),
+    progress: bool = True,
+    max_tasks: int | None = None,
     force_new: bool = False,
 ) -> Summary:
     """Plan every task of ``source`` (a ProblemSet, a list of Problems or a SampleSpec) not yet in
@@ -488,8 +480,9 @@ def generate(
         return _generate(tasks, source, out, cfg, progress, max_tasks, ident)
 
 
-def _generate(tasks, source, out: str, cfg: GenerateConfig, progress: bool, max_tasks: int | None,
-              ident: dict) -> Summary:
+def _generate(
+    tasks, source, out: str, cfg: GenerateConfig, progress: bool, max_tasks: int | None, ident: dict
+) -> Summary:
     os.makedirs(_parts_dir(out), exist_ok=True)
     done = done_indices(out)
     todo = [t for t in tasks if t[0] not in done]
@@ -559,7 +552,7 @@ class _Bar:
 
 
 def _run_local(todo, cfg: GenerateConfig):
-    from elmp.experts.pool import spawn_map
+    from elmp.planning.workers import spawn_map
 
     yield from spawn_map(_worker_main, (cfg,), todo, cfg.workers, "tasks")
 

@@ -38,7 +38,6 @@ from elmp.deploy.loop import (
     ground_truth_collisions,
     latency_summary,
     perceive,
-    resolve_policy,
     run_closed_loop,
     scene_cloud,
     summary_text,
@@ -47,6 +46,7 @@ from elmp.deploy.loop import (
 from elmp.deploy.obstacles import CircularMotion, LinearMotion, MovingObstacle, crossing_sphere, scene_at
 from elmp.deploy.safety import REASONS, SafetyConfig, SafetyDecision, SafetyFilter
 from elmp.deploy.self_filter import SelfFilter
+from elmp.policy.checkpoint import load_policy
 
 __all__ = [
     "BACKGROUND",
@@ -84,7 +84,7 @@ __all__ = [
     "latency_summary",
     "look_at",
     "perceive",
-    "resolve_policy",
+    "load_policy",
     "run_closed_loop",
     "scene_at",
     "scene_cloud",

@@ -1,6 +1,6 @@
 """A simulated depth camera: pybullet's TinyRenderer on a world with the scene, the robot and its tool.
 
-The rendered world (:class:`SimWorld`) is the :class:`elmp.evaluation.bullet.BulletWorld` of the
+The rendered world (:class:`SimWorld`) is the :class:`elmp.verification.bullet.BulletWorld` of the
 evaluation code — the Panda URDF of ``pybullet_data`` (its visual meshes are what the camera sees),
 the scene's primitives and the held tool's primitives at their exact poses — plus scripted moving
 obstacles (:mod:`elmp.deploy.obstacles`). Renders are exact: back-projected points of a box lie on
@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.evaluation.bullet import BulletWorld
+from elmp.verification.bullet import BulletWorld
 
 #: pixel labels of :attr:`DepthFrame.labels` (from pybullet's segmentation mask)
 BACKGROUND, SCENE_LABEL, ROBOT_LABEL = 0, 1, 2

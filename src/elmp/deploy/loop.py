@@ -25,7 +25,7 @@
 - the run stops when the TCP is within ``pos_tol`` (1 cm) and ``rot_tol_deg`` (15°) of the target, or
   after ``max_steps`` policy steps;
 - **ground truth**: every executed waypoint is checked with the mesh-based checker
-  (:func:`elmp.evaluation.collision.check_configurations`: link hulls + exact tool primitives)
+  (:func:`elmp.verification.collision.check_configurations`: link hulls + exact tool primitives)
   against the true scene *at that waypoint's time* (:func:`elmp.deploy.obstacles.scene_at`), env and
   self collisions separately. Success = reached and no collision.
 
@@ -49,7 +49,6 @@ from __future__ import annotations
 import abc
 import logging
 import math
-import os
 import time
 from collections import Counter
 from dataclasses import dataclass, field, replace
@@ -63,6 +62,7 @@ from elmp.deploy.safety import OK, SafetyConfig, SafetyFilter
 from elmp.deploy.self_filter import DEFAULT_MARGIN, SelfFilter
 from elmp.errors import InputError
 from elmp.geometry.cloud import as_cloud, voxel_downsample
+from elmp.policy.checkpoint import load_policy
 from elmp.protocol import MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
 
 log = logging.getLogger("elmp.deploy")
@@ -301,9 +301,9 @@ def ground_truth_collisions(problem, executed, times, obstacles=(), checker=None
 
     The static scene (and self collision) is checked in one batch; each moving obstacle is checked at
     each waypoint's time against that waypoint."""
-    from elmp.evaluation.collision import check_configurations
     from elmp.robot.mesh_checker import mesh_checker
     from elmp.types import Scene
+    from elmp.verification.collision import check_configurations
 
     checker = checker or mesh_checker()
     env, slf, _ = check_configurations(problem, executed, checker)
@@ -320,24 +320,6 @@ def ground_truth_collisions(problem, executed, times, obstacles=(), checker=None
 
 
 # --------------------------------------------------------------------------- the loop
-def resolve_policy(checkpoint_or_policy, device="cpu", dtype=torch.float32):
-    """A checkpoint path, a checkpoint dict, an :class:`elmp.policy.networks.Policy` or a
-    ``(net, builder)`` pair -> Policy (network in eval mode)."""
-    from elmp.policy.checkpoint import policy_from_checkpoint
-    from elmp.policy.networks import Policy
-
-    p = checkpoint_or_policy
-    if isinstance(p, Policy):
-        return p
-    if isinstance(p, tuple) and len(p) == 2:
-        return Policy(p[0], p[1])
-    if isinstance(p, (str, os.PathLike, dict)):
-        net, builder = policy_from_checkpoint(os.fspath(p) if not isinstance(p, dict) else p, device, dtype)
-        return Policy(net, builder)
-    raise InputError(f"expected a checkpoint path or dict, a Policy or (net, builder), got {type(p).__name__}",
-                     "checkpoint")  # fmt: skip
-
-
 def _as_rate(v, where: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
         raise InputError(f"must be a positive rate in Hz, got {v!r}", where)
@@ -397,10 +379,11 @@ def run_closed_loop(
     limits (``problem.start[i]``), non-positive rates, an empty first cloud (``cloud``), a scene that
     is a point cloud (the cameras need primitives to render)."""
     from elmp.policy.observation import stack_statics
-    from elmp.policy.rollout import home, pose_errors
+    from elmp.policy.rollout import pose_errors
+    from elmp.policy.step import PolicyStep
     from elmp.types import Scene
 
-    policy = resolve_policy(checkpoint_or_policy, device, dtype)
+    policy = load_policy(checkpoint_or_policy, device, dtype)
     builder = policy.builder
     model = builder.model
     robot = model.robot
@@ -426,7 +409,6 @@ def run_closed_loop(
     # the observation's constant parts, with no scene: its points come from the camera only
     st = stack_statics([builder.statics(replace(problem, scene=Scene(())), rng)], device=model.device)
     ctx = None  # the policy's per-problem context, encoded again after each perception frame
-    proj = None  # the clearance projection on the latest cloud
     if builder.goal_q:  # the goal configuration of the real scene (the statics above know no obstacles)
         from elmp.policy.observation import goal_configuration
 
@@ -438,13 +420,13 @@ def run_closed_loop(
     home_goal = None
     if homing is not None and homing.active and builder.goal_q:
         home_goal = st["goal_q"].to(**t_)
+    policy_step = PolicyStep(policy, homing, home_goal)  # its projection: on each perception frame's cloud
     if clearance is not None and not clearance.active:
         clearance = None
     from elmp.policy.clearance import CLOUD_STREAM
 
     cloud_rng = np.random.default_rng([seed, CLOUD_STREAM])  # its own stream: the cameras' noise stays the same
     T_target = torch.as_tensor(problem.target.matrix[None], **t_)
-    lo, hi = model.lower.to(model.dtype), model.upper.to(model.dtype)
     dt = 1.0 / policy_hz
     sfilter = SelfFilter(model, problem.tool, self_filter_margin)
     if safety is None:
@@ -503,8 +485,9 @@ def run_closed_loop(
                             pts = pts[cloud_rng.choice(len(pts), clearance.cloud_points, replace=False)]
                         if clearance.cloud_points == 0:
                             pts = per.scene
-                        proj = CloudClearance(model, torch.as_tensor(np.asarray(pts)[None]), st["tool_spheres"],
-                                              None, clearance, T_target[:, :3, 3])  # fmt: skip
+                        cloud = torch.as_tensor(np.asarray(pts)[None])
+                        policy_step.projection = CloudClearance(model, cloud, st["tool_spheres"], None, clearance,
+                                                                T_target[:, :3, 3])  # fmt: skip
                     guard.set_cloud(per.cloud)
                     frames_t.append(t)
                     sizes.append((per.n_raw, per.n_filtered, len(per.cloud)))
@@ -519,12 +502,9 @@ def run_closed_loop(
             if ctx is None:
                 ctx = policy.context(st)
             t1 = time.perf_counter()
-            delta = policy.step(qt, frames, ctx)
-            if home_goal is not None:  # the final approach
-                delta = home(delta, qt, dp, homing, home_goal)
-            q_next = torch.clamp(qt + delta.to(model.dtype), lo, hi)
-            if proj is not None and bool(torch.isfinite(q_next).all()):  # (a bad command goes to the filter as it is)
-                q_next = proj.project(q_next)
+            q_next = policy_step.clamp(qt, policy_step.home(policy_step.delta(qt, frames, ctx), qt, dp))
+            if bool(torch.isfinite(q_next).all()):  # (a bad command goes to the safety filter as it is)
+                q_next = policy_step.project(q_next)
             q_next = q_next[0].cpu().numpy().astype(np.float64)
             if rate_limit:  # the joints' velocity limits over one period, along the step's direction
                 over = float(np.max(np.abs(q_next - q) / guard.max_step))
@@ -588,7 +568,7 @@ def run_closed_loop(
 def interpolate_path(configs: np.ndarray, k: int) -> np.ndarray:
     """Policy-step configurations (T + 1, dof) -> the waypoints a K-waypoint controller executes
     (K T + 1, dof), for controllers that do not record what they were sent."""
-    from elmp.evaluation.collision import interpolate
+    from elmp.verification.collision import interpolate
 
     return interpolate(configs, k)
 
@@ -621,7 +601,7 @@ def bare_policy_latency(policy, problem, n: int = 30, seed: int = 0) -> np.ndarr
     configuration on the problem's sampled statics (encoded once), no perception, no safety filter."""
     from elmp.policy.observation import stack_statics
 
-    policy = resolve_policy(policy)
+    policy = load_policy(policy)
     builder = policy.builder
     model = builder.model
     st = stack_statics([builder.statics(problem, np.random.default_rng(seed))], device=model.device)
@@ -642,7 +622,7 @@ def deploy_problems(policy, problems, moving: bool = False, camera_cfg=None, see
     called after problem i."""
     from elmp.robot.mesh_checker import mesh_checker
 
-    policy = resolve_policy(policy)
+    policy = load_policy(policy)
     checker = kw.pop("checker", None) or mesh_checker(policy.builder.model.robot)
     world = SimWorld(policy.builder.model.robot)
     out = []

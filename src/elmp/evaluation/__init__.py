@@ -1,8 +1,11 @@
-"""The MπNets evaluation protocol: trajectory collision checks and per-run metrics.
+"""The MπNets evaluation protocol over a problem set: plan every problem, judge every run, report.
 
-- :mod:`elmp.evaluation.collision`: continuous mesh-based collision checking of whole
-  trajectories (robot + tool, independent of the sphere model), and the agreement of the mesh
-  checker with the sphere model and pybullet;
-- :mod:`elmp.evaluation.metrics`: SPARC smoothness, goal errors, path lengths, per-run records
-  and the aggregated metrics file of ``docs/formats.md`` (with Wilson confidence intervals).
+- :mod:`elmp.evaluation.runner`: plans a problem file with any planner (:mod:`elmp.planning`),
+  judges each trajectory (:mod:`elmp.verification.record`), journals progress, writes the metrics,
+  records and trajectory files;
+- :mod:`elmp.evaluation.metrics`: the metrics file — per-run records aggregated, overall and per
+  environment, with Wilson intervals; paired comparisons of two planners;
+- :mod:`elmp.evaluation.report`: the comparison page and tables of several metrics files;
+- :mod:`elmp.evaluation.benchmark_sets`: the fixed held-out / hard / unseen problem sets;
+- :mod:`elmp.evaluation.agreement`: the mesh checker against the sphere model and pybullet.
 """

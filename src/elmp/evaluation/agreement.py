@@ -1,7 +1,7 @@
 """:func:`agreement` labels the same configurations with the mesh checker, the sphere model
 (:class:`elmp.robot.model.RobotModel`, torch), the numba sphere checker of the expert planners
-(:class:`elmp.experts.checker.SphereChecker`, zero margins) and pybullet
-(:class:`elmp.evaluation.bullet.BulletWorld`: the Panda URDF of ``pybullet_data``, obstacles and
+(:class:`elmp.robot.sphere_checker.SphereChecker`, zero margins) and pybullet
+(:class:`elmp.verification.bullet.BulletWorld`: the Panda URDF of ``pybullet_data``, obstacles and
 tool primitives as pybullet primitive shapes) and counts, per pair of checkers, how often they
 agree on env and on self collisions; it is what ``benchmarks/bench_checker_agreement.py`` prints.
 """
@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.evaluation.bullet import BulletWorld
-from elmp.evaluation.collision import as_configurations, check_configurations
+from elmp.verification.bullet import BulletWorld
+from elmp.verification.collision import as_configurations, check_configurations
 
 
 @dataclass(frozen=True)
@@ -185,7 +185,7 @@ def agreement(
             slf["sphere"][sl] = (sd.amin(1) <= 0).numpy()
 
             if numba:
-                from elmp.experts.checker import SphereChecker
+                from elmp.robot.sphere_checker import SphereChecker
 
                 sc = SphereChecker(p.scene, p.tool, checker.robot, env_margin=0.0, self_margin=0.0)
                 sc.clearances(q[0])  # compiled once per process; keep it out of the timing

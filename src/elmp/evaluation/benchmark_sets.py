@@ -202,7 +202,8 @@ def write_benchmark_sets(
         ``parts`` [{``env``, ``seed``, ``hard``, ``tool``, ``n``}]}].
     """
     from elmp import __version__
-    from elmp.problems.io import ProblemSet, atomic_write_text, save_problems
+    from elmp.files import atomic_write_text
+    from elmp.problems.io import ProblemSet, save_problems
 
     if isinstance(n_per_env, bool) or not isinstance(n_per_env, int) or n_per_env < 1:
         raise InputError(f"must be a positive integer, got {n_per_env!r}", "--n-per-env")

@@ -47,7 +47,7 @@ TABLE_I = (
 def load_metrics(path: str) -> dict:
     """Read and check a metrics file: every key of the metrics file (``docs/formats.md``) at the top level and in each
     ``by_env`` group (InputError naming the file and the missing field)."""
-    from elmp.problems.io import read_text
+    from elmp.files import read_text
 
     text = read_text(path, "metrics file")
     try:
@@ -149,7 +149,7 @@ def average_success(d: dict, envs: list[str]) -> float | None:
 
 def method_type(d: dict) -> str:
     """The paper's "Type" column: Sampling, Optimization, Local or Neural."""
-    from elmp.evaluation.planners import OMPL_NAMES
+    from elmp.planning.classical import OMPL_NAMES
 
     name, cfg = d.get("planner"), d.get("planner_config") or {}
     if name in OMPL_NAMES:
@@ -198,8 +198,17 @@ def _tex(text: str) -> str:
 def latex_table(header: list[str], rows: list[list[str]], caption: str, label: str) -> str:
     """A booktabs ``table`` of ``header`` and ``rows`` (text escaped for LaTeX)."""
     cols = "l" + "r" * (len(header) - 1)
-    lines = [r"\begin{table}[t]", r"\centering", r"\small", rf"\caption{{{_tex(caption)}}}", rf"\label{{{label}}}",
-             rf"\begin{{tabular}}{{{cols}}}", r"\toprule", " & ".join(_tex(h) for h in header) + r" \\", r"\midrule"]
+    lines = [
+        r"\begin{table}[t]",
+        r"\centering",
+        r"\small",
+        rf"\caption{{{_tex(caption)}}}",
+        rf"\label{{{label}}}",
+        rf"\begin{{tabular}}{{{cols}}}",
+        r"\toprule",
+        " & ".join(_tex(h) for h in header) + r" \\",
+        r"\midrule",
+    ]
     lines += [" & ".join(_tex(c) for c in r) + r" \\" for r in rows]
     lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
     return "\n".join(lines) + "\n"
@@ -277,7 +286,7 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
         raise InputError(f"plots need matplotlib ({e}); pip install matplotlib", "matplotlib") from e
     import numpy as np
 
-    from elmp.problems.io import atomic_write
+    from elmp.files import atomic_write
 
     written = []
 
@@ -338,16 +347,28 @@ def _plots(out_dir, labels, docs, envs, groups) -> list[str]:
         "Collision rates",
         "collision (%)",
         [k for k, _ in kinds],
-        [(lab, [pct(d.get(key)) for _, key in kinds], [ci(d, key) for _, key in kinds])
-         for lab, d in zip(labels, docs)],  # fmt: skip
+        [
+            (lab, [pct(d.get(key)) for _, key in kinds], [ci(d, key) for _, key in kinds])
+            for lab, d in zip(labels, docs)
+        ],  # fmt: skip
     )
     bars(
         "times.png",
         "Solution and cold-start time",
         "time (s, log scale)",
         ["solution median", "solution p95", "solution mean", "cold start mean"],
-        [(lab, [d.get("solution_time_median_s"), d.get("solution_time_p95_s"), d["solution_time_s"],
-                d["cold_start_time_s"]]) for lab, d in zip(labels, docs)],  # fmt: skip
+        [
+            (
+                lab,
+                [
+                    d.get("solution_time_median_s"),
+                    d.get("solution_time_p95_s"),
+                    d["solution_time_s"],
+                    d["cold_start_time_s"],
+                ],
+            )
+            for lab, d in zip(labels, docs)
+        ],  # fmt: skip
         log=True,
     )
     both = {m: g for m, g in groups.items() if "standard" in g and "hard" in g}
@@ -399,7 +420,7 @@ def write_report(paths, out_dir: str, labels=None, plots: bool = True) -> list[s
     list of str
         The files written, ``report.md`` first.
     """
-    from elmp.problems.io import atomic_write_text
+    from elmp.files import atomic_write_text
 
     paths = list(paths)
     if not paths:

@@ -1,7 +1,7 @@
 """Run a planner on a problem set and judge every trajectory by the same independent checker.
 
-:func:`evaluate` plans all problems with a :class:`~elmp.evaluation.planners.Planner`, then
-scores each trajectory with :func:`elmp.evaluation.metrics.evaluate_configurations` (mesh-based
+:func:`evaluate` plans all problems with a :class:`~elmp.planning.base.Planner`, then
+scores each trajectory with :func:`elmp.verification.record.evaluate_configurations` (mesh-based
 continuous collision check of robot + tool over the executed path, goal errors, SPARC, path lengths) —
 the planner's own verdict (``extras["success"]``) plays no part in the score, except that a
 run flagged ``has_trajectory = False`` (a global planner that found nothing) is scored as a run
@@ -34,9 +34,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.evaluation.metrics import METRIC_KEYS, TrajectoryRecord, aggregate, evaluate_configurations
-from elmp.problems.io import atomic_write_text
+from elmp.evaluation.metrics import METRIC_KEYS, aggregate
+from elmp.files import atomic_write_text
 from elmp.types import Trajectory
+from elmp.verification.record import TrajectoryRecord, evaluate_configurations
 
 METRICS_FORMAT = "elmp.metrics/1"
 
@@ -110,8 +111,8 @@ def evaluate(
     ----------
     problems : sequence of Problem or ProblemSet
     planner : Planner or str
-        A :class:`~elmp.evaluation.planners.Planner`, or a name / checkpoint path for
-        :func:`~elmp.evaluation.registry.get_planner`.
+        A :class:`~elmp.planning.base.Planner`, or a name / checkpoint path for
+        :func:`~elmp.planning.registry.get_planner`.
     seed : int
         Run seed (problem i is planned with ``task_seed(seed, i)``).
     workers : int, optional
@@ -131,14 +132,14 @@ def evaluate(
     -------
     Evaluation
     """
-    from elmp.evaluation.planners import Planner, _as_problems
-    from elmp.evaluation.registry import get_planner
+    from elmp.planning.base import Planner, as_problems
+    from elmp.planning.registry import get_planner
 
     if check_threads is not None and (
         isinstance(check_threads, bool) or not isinstance(check_threads, int) or check_threads < 1
     ):
         raise InputError(f"expected an integer >= 1 or None, got {check_threads!r}", "check_threads")
-    problems = _as_problems(problems)
+    problems = as_problems(problems)
     if not problems:
         raise InputError("no problems to evaluate", "problems")
     if not isinstance(planner, Planner):
@@ -157,8 +158,8 @@ def evaluate(
         from elmp.robot.mesh_checker import mesh_checker
 
         checker = mesh_checker()
-    from elmp.evaluation.verify import bounded
     from elmp.runtime import torch_threads
+    from elmp.verification.verify import bounded
 
     trajectories = [bounded(t) for t in trajectories]  # as verify does: no step longer than the bound
     with torch_threads(check_threads):
@@ -170,7 +171,7 @@ def evaluate(
             if progress is not None:
                 progress("check", k + 1, n)
         t_check = time.perf_counter() - t1
-        from elmp.evaluation.verify import with_verdict
+        from elmp.verification.verify import with_verdict
 
         # each trajectory carries the verdict of its record: plan and evaluate never disagree
         trajectories = [with_verdict(p, tr, r) for p, tr, r in zip(problems, trajectories, records)]
@@ -197,7 +198,7 @@ def journal_path(json_path: str) -> str:
 
 
 def _journal_header(planner, problems, seed: int) -> dict:
-    from elmp.evaluation.verify import VERIFIER
+    from elmp.verification.verify import VERIFIER
 
     # the verifier too: a journal of an older check is never resumed into today's verdicts
     return {"format": JOURNAL_FORMAT, "planner": planner.name, "planner_config": json.loads(dumps(planner.config())),
@@ -242,12 +243,12 @@ def evaluate_resumable(problems, planner, journal: str, seed: int = 0, workers: 
     removes it once its outputs are written)."""
     import os
 
-    from elmp.evaluation.planners import Planner, _as_problems
-    from elmp.evaluation.registry import get_planner
+    from elmp.planning.base import Planner, as_problems
+    from elmp.planning.registry import get_planner
 
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:  # before any file is touched
         raise InputError(f"expected an integer >= 1, got {chunk!r}", "chunk")
-    problems = _as_problems(problems)
+    problems = as_problems(problems)
     if not problems:
         raise InputError("no problems to evaluate", "problems")
     if not isinstance(planner, Planner):
@@ -380,7 +381,7 @@ def subset_document(
 
 def _json_default(o):
     """Numpy and containers as in problem files; anything else (e.g. a config object) as text."""
-    from elmp.problems.io import json_default
+    from elmp.files import json_default
 
     try:
         return json_default(o)
@@ -418,7 +419,7 @@ def write_records(path: str, records: list[TrajectoryRecord]) -> None:
 
 def read_records(path: str) -> list[TrajectoryRecord]:
     """Records written by :func:`write_records` (``aggregate`` of them rebuilds the metrics)."""
-    from elmp.problems.io import read_text
+    from elmp.files import read_text
 
     out = []
     for n, line in enumerate(read_text(path, "records file").splitlines(), 1):

@@ -6,7 +6,7 @@ of radius ``radius`` (the stated margin for those gaps): the distance of a query
 cloud is ``min_p ‖x − p‖ − radius``. Every consumer uses that one definition — the compiled
 planning checker (robot and tool spheres, :func:`elmp.geometry.compiled.cloud_min` through
 :func:`elmp.geometry.compiled.scene_arrays`), the differentiable SDF of the optimizer, MPC and
-policy metrics (:mod:`elmp.geometry.sdf`), and verification (:mod:`elmp.evaluation.verify`) — so
+policy metrics (:mod:`elmp.geometry.sdf`), and verification (:mod:`elmp.verification.verify`) — so
 a path that one accepts the others accept.
 
 The default radius is the cloud's median nearest-neighbour spacing (clipped to [2 mm, 5 cm]): a

@@ -124,6 +124,7 @@ def hidden_free(points, arrays, depth: float = 1e-3) -> np.ndarray:
 #: cloud clearances beyond this (m) are reported as this lower bound (elmp.geometry.cloud)
 CLOUD_CAP = 0.10
 
+
 def grid_arrays(points: np.ndarray, radius: float, max_cells: int = 4_000_000) -> tuple:
     """points (N, 3), point radius -> (lo (3,), h (1,), dims (3,) int64, start (C+1,) int64,
     sorted points (N, 3), free (C,) lower bound per cell on the distance to any point, radius (1,)).

@@ -45,8 +45,9 @@ def matrix_to_quat_np(R) -> np.ndarray:
     k = np.argmax(cand, axis=1)
     d21, d02, d10 = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]
     s21, s02, s10 = m[:, 2, 1] + m[:, 1, 2], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 0] + m[:, 0, 1]
-    r = 2.0 * np.sqrt(np.maximum(1.0 + np.choose(k, [tr, 2 * m[:, 0, 0] - tr, 2 * m[:, 1, 1] - tr,
-                                                      2 * m[:, 2, 2] - tr]), 0.0))  # 4 |largest component|
+    r = 2.0 * np.sqrt(
+        np.maximum(1.0 + np.choose(k, [tr, 2 * m[:, 0, 0] - tr, 2 * m[:, 1, 1] - tr, 2 * m[:, 2, 2] - tr]), 0.0)
+    )  # 4 |largest component|
     # rows: the quaternion (w, x, y, z) · r for each case of the largest component
     q = np.choose(k[:, None], [np.stack(c, axis=1) for c in (
         (r * r / 4, d21, d02, d10),   # w

@@ -205,7 +205,7 @@ def save_checkpoint(path: str, payload: dict) -> None:
     payload.setdefault("code_version", code_version())
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
-    from elmp.problems.io import atomic_write
+    from elmp.files import atomic_write
 
     atomic_write(path, lambda f: torch.save(payload, f), binary=True)  # fsynced, then renamed
 
@@ -228,17 +228,22 @@ def load_checkpoint(path: str, map_location="cpu") -> dict:
     return ck
 
 
-def policy_from_checkpoint(ck: dict | str, device="cpu", dtype=torch.float32):
-    """-> (network in eval mode, ObservationBuilder) restored from a checkpoint (dict or path)."""
-    p = load_policy(ck, device, dtype)
-    return p.net, p.builder
+def load_policy(source, device="cpu", dtype=torch.float32):
+    """The one way from a checkpoint to a :class:`elmp.policy.networks.Policy` (network in eval
+    mode, with its observation builder): ``source`` is a checkpoint path, a loaded checkpoint
+    dict, a Policy (returned as it is) or a ``(net, builder)`` pair."""
+    from elmp.policy.networks import Policy
 
-
-def load_policy(ck: dict | str, device="cpu", dtype=torch.float32):
-    """-> :class:`elmp.policy.networks.Policy` from a checkpoint (dict or path)."""
-    if isinstance(ck, str):
-        ck = load_checkpoint(ck, map_location=device)
-    return Checkpoint.from_dict(ck).policy(device, dtype)
+    if isinstance(source, Policy):
+        return source
+    if isinstance(source, tuple) and len(source) == 2:
+        return Policy(source[0], source[1])
+    if isinstance(source, (str, os.PathLike)):
+        source = load_checkpoint(os.fspath(source), map_location=device)
+    if not isinstance(source, dict):
+        raise InputError(f"expected a checkpoint path or dict, a Policy or (net, builder), got {type(source).__name__}",
+                         "checkpoint")  # fmt: skip
+    return Checkpoint.from_dict(source).policy(device, dtype)
 
 
 def fresh_checkpoint(network, observation, preset: str = "cpu", tool_points: bool = True, seed: int = 0,

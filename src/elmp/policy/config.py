@@ -11,8 +11,44 @@ from dataclasses import asdict, dataclass
 
 from elmp.errors import InputError
 
-POINTNET_KINDS = ("elmp", "mpinets", "bbox")  # PolicyNet: PointNet++ over the whole cloud per step
-KINDS = (*POINTNET_KINDS, "local")  # local: elmp.policy.local.LocalPolicyNet
+
+@dataclass(frozen=True)
+class NetworkKind:
+    """A kind of policy network, as the rest of the house needs to know it.
+
+    ``module`` / ``cls``: where its network lives (imported when one is built; the class has
+    ``build(cfg, builder)``). ``context``: it encodes the scene once per problem and steps only
+    what q moves (``context`` / ``step``; BC feeds it whole trajectories, DDP cannot hook it);
+    otherwise each step reads the whole observation cloud through ``forward``. ``tool_points``:
+    its observation samples the held tool's surface (else the tool reaches it as a box)."""
+
+    name: str
+    module: str
+    cls: str
+    context: bool = False
+    tool_points: bool = True
+
+
+#: every network kind: a new kind is its module plus one line here
+NETWORK_KINDS = {
+    k.name: k
+    for k in (
+        NetworkKind("elmp", "elmp.policy.networks", "PolicyNet"),  # the paper's PointNet++ with the target pose
+        NetworkKind("mpinets", "elmp.policy.networks", "PolicyNet"),  # MπNets' PointNet++
+        NetworkKind("bbox", "elmp.policy.networks", "PolicyNet", tool_points=False),  # the tool as a box
+        NetworkKind("local", "elmp.policy.local", "LocalPolicyNet", context=True),  # scene tokens, FK keypoints
+    )
+}
+KINDS = tuple(NETWORK_KINDS)
+POINTNET_KINDS = tuple(k for k, v in NETWORK_KINDS.items() if v.cls == "PolicyNet")
+
+
+def network_kind(name: str) -> NetworkKind:
+    """The registry entry of network kind ``name``; InputError naming the field otherwise."""
+    try:
+        return NETWORK_KINDS[name]
+    except (KeyError, TypeError):
+        raise InputError(f"unknown network kind {name!r}; known: {list(KINDS)}", "kind") from None
 
 
 @dataclass(frozen=True)
@@ -103,8 +139,9 @@ class ClearanceConfig:
     max_correction: float = 0.02
 
     def __post_init__(self):
-        _check_non_negative(self, "clearance", ("margin", "step", "taper", "max_correction"),
-                            ("iterations", "cloud_points"))
+        _check_non_negative(
+            self, "clearance", ("margin", "step", "taper", "max_correction"), ("iterations", "cloud_points")
+        )
 
     @property
     def active(self) -> bool:

@@ -128,6 +128,11 @@ class LocalPolicyNet(nn.Module):
     #: there (at batch 64: 2.8 GB, ~7 %)
     checkpoint_steps = False
 
+    @classmethod
+    def build(cls, cfg, builder) -> LocalPolicyNet:
+        """The network for observations of ``builder`` (an ObservationBuilder)."""
+        return cls(cfg, builder.model, builder.obs.n_tool)
+
     def __init__(self, cfg, model, n_tool: int):
         super().__init__()
         self.cfg = cfg

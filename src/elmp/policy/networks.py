@@ -28,13 +28,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from elmp.policy.config import KINDS, POINTNET_KINDS, NetworkConfig, SAConfig  # noqa: F401  (re-exported)
+from elmp.policy.config import KINDS, NETWORK_KINDS, POINTNET_KINDS, NetworkConfig, SAConfig  # noqa: F401  (re-exported)
 from elmp.policy.pointnet2 import GlobalSetAbstraction, SetAbstraction, mlp, prefix_centres
 
 N_CLASSES = 3
 
 
 class PolicyNet(nn.Module):
+    @classmethod
+    def build(cls, cfg: NetworkConfig, builder) -> PolicyNet:
+        """The network for observations of ``builder`` (an ObservationBuilder)."""
+        return cls(cfg, builder.segments)
+
     def __init__(self, cfg: NetworkConfig, segments: tuple[int, int, int]):
         """``segments``: (n_robot, n_scene, n_target) of the observation the net will see."""
         super().__init__()
@@ -117,14 +122,14 @@ def ball_query_cost(cfg: NetworkConfig, n_points: int) -> int:
 
 
 def build_network(cfg: NetworkConfig, builder) -> nn.Module:
-    """The network of ``cfg.kind`` for observations of ``builder`` (an ObservationBuilder)."""
-    if cfg.kind not in KINDS:
-        raise ValueError(f"network kind {cfg.kind!r}; known: {KINDS}")
-    if cfg.kind == "local":
-        from elmp.policy.local import LocalPolicyNet
+    """The network of ``cfg.kind`` (:data:`~elmp.policy.config.NETWORK_KINDS`) for observations of
+    ``builder`` (an ObservationBuilder)."""
+    import importlib
 
-        return LocalPolicyNet(cfg, builder.model, builder.obs.n_tool)
-    return PolicyNet(cfg, builder.segments)
+    if cfg.kind not in NETWORK_KINDS:
+        raise ValueError(f"network kind {cfg.kind!r}; known: {KINDS}")
+    kind = NETWORK_KINDS[cfg.kind]
+    return getattr(importlib.import_module(kind.module), kind.cls).build(cfg, builder)
 
 
 @dataclass
@@ -145,8 +150,9 @@ class Policy:
 
     @property
     def local(self) -> bool:
+        """Whether the network encodes the scene once (``context``) and steps only what q moves."""
         cfg = getattr(getattr(self.net, "module", self.net), "cfg", None)  # (a DDP wrapper holds .module)
-        return cfg is not None and cfg.kind == "local"
+        return cfg is not None and NETWORK_KINDS[cfg.kind].context
 
     @property
     def model(self):

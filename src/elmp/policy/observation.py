@@ -117,9 +117,9 @@ def goal_configuration(problem, model=None) -> np.ndarray:
     squares when the analytic IK finds none). InputError ("target") when no solution exists."""
     if problem.goal_configuration is not None:
         return np.asarray(problem.goal_configuration, dtype=np.float64)
-    from elmp.experts.checker import SphereChecker
     from elmp.robot.ik import collision_free_goals
     from elmp.robot.model import robot_model
+    from elmp.robot.sphere_checker import SphereChecker
 
     checker = SphereChecker(problem.scene, problem.tool)
     goals, _ = collision_free_goals(model or robot_model(), problem.target.matrix, problem.start, checker.valid_many)

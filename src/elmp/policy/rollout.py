@@ -1,9 +1,8 @@
 """Closed-loop rollout of a policy network on a batch of problems (no gradients).
 
-Each step: observation at q (robot points from FK) → Δq → q ← clamp(q + Δq, limits) (then,
-optionally, the clearance projection of :mod:`elmp.policy.clearance`, and near the target a
-straight step to the goal configuration instead of the network's,
-:class:`~elmp.policy.config.HomingConfig`). A problem
+Each step is the policy's one step (:class:`elmp.policy.step.PolicyStep`): observation at q →
+Δq → (near the target, homing's straight step to the goal configuration) → clamp to the limits →
+(optionally, the clearance projection of :mod:`elmp.policy.clearance`). A problem
 stops (its q is held) once its TCP is within ``pos_tol`` and ``rot_tol_deg`` of the target, or at
 ``max_steps``. Used by BC validation here; the evaluation protocol (mesh checker, metrics) and
 APG's differentiable rollout build on the same step.
@@ -43,16 +42,6 @@ def pose_errors(T: torch.Tensor, T_target: torch.Tensor) -> tuple[torch.Tensor, 
 
 def target_matrices(problems, dtype=torch.float32, device="cpu") -> torch.Tensor:
     return torch.as_tensor(np.stack([p.target.matrix for p in problems]), dtype=dtype, device=device)
-
-
-def home(delta: torch.Tensor, q: torch.Tensor, dist: torch.Tensor, homing, goal: torch.Tensor) -> torch.Tensor:
-    """The final approach of :class:`~elmp.policy.config.HomingConfig`: rows whose TCP is within
-    ``homing.radius`` of the target (``dist`` (B,) m) step straight to ``goal`` (B, dof), at most
-    ``homing.max_step`` rad per joint, instead of ``delta`` (B, dof)."""
-    near = (dist < homing.radius)[:, None]
-    if not bool(near.any()):
-        return delta
-    return torch.where(near, torch.clamp(goal.to(q.dtype) - q, -homing.max_step, homing.max_step), delta)
 
 
 @torch.no_grad()
@@ -95,6 +84,7 @@ def rollout(
     teacher–student rounds (:mod:`elmp.training.distill`)."""
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
+    from elmp.policy.step import PolicyStep
 
     model = builder.model
     dt, dev = model.dtype, model.device
@@ -105,7 +95,6 @@ def rollout(
     T_target = target_matrices(problems, dt, dev)
     q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=dt, device=dev)
     B = len(problems)
-    lo, hi = model.lower.to(dt), model.upper.to(dt)
     active = torch.ones(B, dtype=torch.bool, device=dev)
     reached = torch.zeros(B, dtype=torch.bool, device=dev)
     history = [q.clone()]
@@ -131,6 +120,7 @@ def rollout(
     home_goal = None
     if homing is not None and homing.active and getattr(builder, "goal_q", False):
         home_goal = statics["goal_q"].to(dtype=dt, device=dev)
+    policy_step = PolicyStep(policy, homing, home_goal, guard)
     noise = None
     if action_noise is not None:
         noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)
@@ -146,19 +136,16 @@ def rollout(
             active &= ~now
         if step == max_steps or not bool(active.any()):
             break
-        delta = policy.step(q, frames, ctx).to(dt)
+        delta = policy_step.delta(q, frames, ctx)
         if noise is not None:
             delta = delta + noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)
-        helped = delta if home_goal is None else home(delta, q, dp, homing, home_goal)
         if first_action is None:
             first_action = time.perf_counter() - t0
-        q_next = torch.clamp(q + helped.to(dt), lo, hi)
-        if guard is not None:  # the rows still moving only
-            live = torch.nonzero(active).flatten()
-            q_next = q_next.index_copy(0, live, guard.project(q_next.index_select(0, live), live))
+        live = torch.nonzero(active).flatten() if guard is not None else None  # (projected: the rows still moving)
+        q_next = policy_step(q, delta, dp, live)
         if teacher:  # the label is the helped step; the state follows the network alone
             labels.append(q_next.clone())
-            q_next = torch.clamp(q + delta.to(dt), lo, hi)
+            q_next = policy_step.clamp(q, delta)
         q = torch.where(active[:, None], q_next, q)
         history.append(q.clone())
     net.train(was_training)

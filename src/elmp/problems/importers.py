@@ -27,7 +27,7 @@ robometrics (``robometrics_demo_set.yaml``, the cuRobo / MotionBenchMaker evalua
     ``panda_link0`` against the scene finds *every* configuration in collision and every problem
     ``start_invalid``. The stand is kept as an ordinary obstacle (the moving links and the tool
     can still hit it, e.g. reaching down behind the robot); instead, all of elmp's checkers (the
-    planners' numba :class:`~elmp.experts.checker.SphereChecker`, the torch
+    planners' numba :class:`~elmp.robot.sphere_checker.SphereChecker`, the torch
     :meth:`~elmp.robot.model.RobotModel.env_distance`, the evaluation's
     :class:`~elmp.robot.mesh_checker.MeshCollisionChecker` and the pybullet cross-check) leave the
     robot's *static* links (:attr:`~elmp.robot.description.RobotDescription.static_links`: links
@@ -79,9 +79,10 @@ from pathlib import Path
 import numpy as np
 
 from elmp.errors import InputError, as_float, as_positive, as_vector, require_key, require_mapping
+from elmp.files import read_text
 from elmp.geometry.primitives import Box, Cylinder, Sphere
 from elmp.geometry.transforms import matrix_to_pose_np, pose_to_matrix_np, rotation_angle_between_np
-from elmp.problems.io import ProblemSet, read_text
+from elmp.problems.io import ProblemSet
 from elmp.timing import check_scale
 from elmp.types import Pose, Problem, Scene
 
@@ -1122,8 +1123,8 @@ def check_imported(
     -------
     list of ImportCheck, one per problem, in order.
     """
-    from elmp.experts.checker import SphereChecker
     from elmp.robot.mesh_checker import mesh_checker
+    from elmp.robot.sphere_checker import SphereChecker
 
     margin = as_float(planner_margin, "planner_margin")
     if not margin >= 0.0:

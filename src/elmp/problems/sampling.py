@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.experts.checker import SphereChecker
 from elmp.robot.description import RobotDescription, default_robot
 from elmp.robot.ik import analytic_ik, free_joint_samples
 from elmp.robot.mesh_checker import mesh_checker
+from elmp.robot.sphere_checker import SphereChecker
 from elmp.robot.spheres import sphere_model
 from elmp.types import Pose, Problem
 

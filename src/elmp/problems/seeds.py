@@ -15,6 +15,7 @@ Imported external problems (ids without a seed) are evaluation-only by conventio
 from __future__ import annotations
 
 import re
+import zlib
 
 from elmp.errors import InputError
 
@@ -23,6 +24,13 @@ HELDOUT = range(9000, 10_000)
 APG_BASE = 20_000
 #: a derived problem keeps its source's id and seed: each ``~w<k>`` is a DAgger state (elmp.training.dagger)
 _ID = re.compile(r"^(?P<env>[a-z_]+)-(?P<seed>\d+)-(?P<index>\d+)(?:~w\d+)*$")
+
+
+def family_seed(env: str, seed: int) -> int:
+    """The sampling seed of scene family ``env`` in a run seeded ``seed``: ``seed`` plus a multiple
+    of 1000 drawn from the family's name (CRC-32), so that a family's problems depend on its name
+    alone — never on which other families exist or on their order."""
+    return int(seed) + 1000 * (zlib.crc32(env.encode("utf-8")) % 1000)
 
 
 def seed_of(problem_id: str) -> int | None:

@@ -1,6 +1,6 @@
 """Forward kinematics compiled with numba: float64, one configuration or a batch, no torch.
 
-The planning checker (:mod:`elmp.experts.checker`), the mesh checker and problem sampling call FK
+The planning checker (:mod:`elmp.robot.sphere_checker`), the mesh checker and problem sampling call FK
 per state from numpy; this keeps them free of the torch import (seconds at start-up) and of a
 tensor call's overhead. It computes the chain of :class:`~elmp.robot.description.RobotDescription`
 exactly as :class:`elmp.robot.kinematics.Kinematics` does (held joints folded into the origins;

@@ -431,6 +431,7 @@ def gripper_variant(robot: RobotDescription, opening: float) -> RobotDescription
 
 _VARIANTS: dict = {}  # (id of the robot, opening) -> (the robot, kept alive; its variant)
 
+
 def robot_for(problem, robot: RobotDescription | None = None) -> RobotDescription:
     """The robot that plans and judges ``problem``: ``robot`` (default :func:`default_robot`)
     with its gripper at the problem's ``gripper_opening`` where it gives one."""

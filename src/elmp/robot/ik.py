@@ -164,7 +164,7 @@ def collision_free_goals(
     nearest to ``start`` (L1) first and pairwise more than ``separation`` rad apart (max-abs).
 
     ``valid_many(q (N,dof)) -> bool (N,)`` is the collision test (e.g. a scene's
-    :class:`~elmp.experts.checker.SphereChecker`). The robot's analytic IK (:func:`analytic_ik`;
+    :class:`~elmp.robot.sphere_checker.SphereChecker`). The robot's analytic IK (:func:`analytic_ik`;
     the Panda's frankik, over ``n_q7`` values of q7 plus the start's) comes first; when it yields
     nothing valid (or the arm has none), damped least squares from the start and 4·n_goals − 1 random seeds, keeping
     solutions within a fifth of the tolerances. Returns the goals and their source:

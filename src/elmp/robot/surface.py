@@ -51,8 +51,10 @@ def _dense_samples(robot, links: tuple[str, ...], dense_per_link: int, seed: int
         from elmp.cache import cache_dir, digest, load_npz, save_npz
         from elmp.robot.spheres import _mesh_hash
 
-        path = os.path.join(cache_dir(), f"surface-{robot.name}-"
-                            f"{digest(SURFACE_VERSION, _mesh_hash(robot), list(links), dense_per_link, seed)}.npz")
+        path = os.path.join(
+            cache_dir(),
+            f"surface-{robot.name}-{digest(SURFACE_VERSION, _mesh_hash(robot), list(links), dense_per_link, seed)}.npz",
+        )
         cached = load_npz(path)
         if cached is not None and all(f"local/{n}" in cached for n in links):
             local = {n: cached[f"local/{n}"] for n in links}

@@ -143,8 +143,17 @@ class SweptChecker:
         return names, geos, local, frame, centre, radius, reach, moves, prims
 
     # ------------------------------------------------------------------------------- check
-    def check(self, path: JointPath, scene=None, tool=None, *, tolerance: float = CONTACT_TOLERANCE_M,
-              max_queries: int = MAX_QUERIES, deadline: float | None = None, allowed=()) -> SweptReport:
+    def check(
+        self,
+        path: JointPath,
+        scene=None,
+        tool=None,
+        *,
+        tolerance: float = CONTACT_TOLERANCE_M,
+        max_queries: int = MAX_QUERIES,
+        deadline: float | None = None,
+        allowed=(),
+    ) -> SweptReport:
         """Check the whole of ``path`` (robot holding ``tool`` in ``scene``) -> :class:`SweptReport`.
         ``allowed``: pairs of names exempt (:func:`~elmp.robot.mesh_checker.allowed_body_pairs`).
 

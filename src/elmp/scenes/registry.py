@@ -11,22 +11,22 @@ from elmp.scenes import bin as bin_family
 from elmp.scenes import cabinet, cubby, dresser, tabletop
 from elmp.scenes.base import EnvironmentSample
 
+#: the scene families: name -> its module, which has ``sample(rng) -> EnvironmentSample`` (a fresh
+#: scene drawn from ``rng`` only) and ``build(seed) -> EnvironmentSample`` (the scene recorded as
+#: ``extras["seed"]``). A new family is its module plus one line here.
+FAMILIES = {
+    "tabletop": tabletop,
+    "cubby": cubby,
+    "dresser": dresser,
+    "cabinet": cabinet,
+    "bin": bin_family,
+}
 #: name -> ``sample(rng) -> EnvironmentSample``
 ENVIRONMENTS: dict[str, Callable[[np.random.Generator], EnvironmentSample]] = {
-    "tabletop": tabletop.sample,
-    "cubby": cubby.sample,
-    "dresser": dresser.sample,
-    "cabinet": cabinet.sample,
-    "bin": bin_family.sample,
+    name: module.sample for name, module in FAMILIES.items()
 }
-#: name -> ``build(seed) -> EnvironmentSample`` (the scene recorded as ``extras["seed"]``)
-BUILDERS: dict[str, Callable[[int], EnvironmentSample]] = {
-    "tabletop": tabletop.build,
-    "cubby": cubby.build,
-    "dresser": dresser.build,
-    "cabinet": cabinet.build,
-    "bin": bin_family.build,
-}
+#: name -> ``build(seed) -> EnvironmentSample``
+BUILDERS: dict[str, Callable[[int], EnvironmentSample]] = {name: module.build for name, module in FAMILIES.items()}
 TRAINING_ENVS = ("tabletop", "cubby", "dresser")
 UNSEEN_ENVS = ("cabinet", "bin")
 

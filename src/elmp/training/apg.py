@@ -143,9 +143,9 @@ def apg_rollout(
 
     from elmp.policy.networks import Policy
     from elmp.policy.rollout import pose_errors
+    from elmp.policy.step import PolicyStep
 
     model = builder.model
-    lo, hi = model.lower.to(q0.dtype), model.upper.to(q0.dtype)
     amp = amp or nullcontext()
     tool_spheres = statics["tool_spheres"].to(q0.dtype)
     policy = Policy(net, builder)
@@ -154,7 +154,7 @@ def apg_rollout(
 
     def step(q: torch.Tensor, frames: torch.Tensor):
         with amp:
-            delta = policy.step(q, frames, ctx).to(q.dtype)
+            delta = policy_step.delta(q, frames, ctx)
         return delta
 
     eps_self = torch.full((model.self_pairs.shape[0],), w.epsilon, dtype=q0.dtype, device=q0.device)
@@ -168,6 +168,7 @@ def apg_rollout(
     from elmp.policy.clearance import clearance_for
 
     guard = clearance_for(model, clearance, statics, T_target[:, :3, 3], clearance_clouds)
+    policy_step = PolicyStep(policy, projection=guard)  # (no homing: APG learns the whole approach)
     q = q0
     qs, deltas = [q0], []
     env_h, self_h = q0.new_zeros(q0.shape[0]), q0.new_zeros(q0.shape[0])
@@ -180,13 +181,13 @@ def apg_rollout(
             delta = activation_checkpoint(step, q, frames, use_reentrant=False)
         else:
             delta = step(q, frames)
-        q = torch.minimum(torch.maximum(q + delta, lo), hi)
+        q = policy_step.clamp(q, delta)
         deltas.append(q - qs[-1])  # the network's increment as applied (after the clamp, before any projection:
         # smoothing the projected one would pull the network's step against the correction)
         if guard is not None and w.w_teacher > 0:
             teach = teach + (q - teacher_step(guard, q)).square().sum(-1)
         if guard is not None and follow_projection:
-            q = q + (guard.project(q) - q).detach()
+            q = q + (policy_step.project(q) - q).detach()  # straight-through
         qs.append(q)
         frames = model.frames(q)
         d_env = model.env_distance(frames, scenes, tool_spheres)
@@ -249,20 +250,15 @@ class ProblemStream:
 
     def _sampled(self, i: int):
         from elmp.problems.sampling import ProblemSampler, sample_problem_at
+        from elmp.problems.seeds import family_seed
 
         self._sampler = self._sampler or ProblemSampler()
         env = self.cfg.envs[i % len(self.cfg.envs)]
         hard = bool(np.random.default_rng([self.cfg.seed, i, 1]).random() < self.cfg.hard_fraction)
-        # one seed per family so that problem i of a family is the same whatever the family list
-        seed = self.cfg.seed + 1000 * _env_offset(env)
+        # one seed per family, from its name: problem i of a family is the same whatever the family list
+        seed = family_seed(env, self.cfg.seed)
         return sample_problem_at(env, seed, i // len(self.cfg.envs), tool=self.cfg.tool, hard=hard,
                                  sampler=self._sampler)  # fmt: skip
-
-
-def _env_offset(env: str) -> int:
-    from elmp.scenes.registry import ENVIRONMENTS
-
-    return sorted(ENVIRONMENTS).index(env)
 
 
 def _peak_rss_mb() -> float:
@@ -275,7 +271,7 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     """Fine-tune the policy of ``checkpoint`` (BC, APG, or fresh) with APG; returns the final
     checkpoint dict (written to ``cfg.out``; rerun to resume from it)."""
     from elmp.geometry.sdf import pack_scenes
-    from elmp.policy.checkpoint import Checkpoint, load_checkpoint, policy_from_checkpoint
+    from elmp.policy.checkpoint import Checkpoint, load_checkpoint, load_policy
     from elmp.policy.observation import stack_statics
     from elmp.policy.presets import get_preset
     from elmp.policy.rollout import target_matrices
@@ -292,7 +288,8 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     resuming = cfg.resume and os.path.exists(cfg.out)
     src = load_checkpoint(cfg.out if resuming else checkpoint, map_location=device) if (
         resuming or isinstance(checkpoint, str)) else checkpoint  # fmt: skip
-    net, builder = policy_from_checkpoint(src, device=device)
+    policy = load_policy(src, device=device)
+    net, builder = policy.net, policy.builder
     net.train()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     step, best = 0, -1.0
@@ -384,8 +381,9 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
                    "s_per_iteration": time.perf_counter() - t0, "peak_rss_mb": _peak_rss_mb()}  # fmt: skip
             last = step == cfg.max_steps
             if cfg.val_n > 0 and (step % cfg.val_every == 0 or last):
-                metrics = validate(net, builder, val_set, cfg.val_steps, seed=cfg.val_seed,
-                                   clearance=clearance if follow else None)
+                metrics = validate(
+                    net, builder, val_set, cfg.val_steps, seed=cfg.val_seed, clearance=clearance if follow else None
+                )
                 net.train()
                 row.update(metrics)
                 rec.validated(metrics, payload)

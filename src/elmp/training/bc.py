@@ -71,7 +71,7 @@ def validate(net, builder, problems, max_steps: int, seed: int = 0, checker: str
 
     r = rollout(net, builder, problems, max_steps=max_steps, seed=seed, clearance=clearance)
     if checker == "mesh":
-        from elmp.evaluation.collision import check_trajectory
+        from elmp.verification.collision import check_trajectory
 
         col = np.array([not check_trajectory(p, c).free for p, c in zip(problems, r.configurations)])
     elif checker == "spheres":
@@ -125,6 +125,7 @@ def train_bc(cfg: BCConfig) -> dict:
     """Train (or resume) a policy by behaviour cloning; returns the final checkpoint dict."""
     from elmp.data.dataset import ExpertDataset
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
+    from elmp.policy.config import network_kind
     from elmp.policy.local import widen_state
     from elmp.policy.networks import NetworkConfig, Policy, build_network, set_action_scale
     from elmp.policy.presets import get_preset
@@ -144,7 +145,8 @@ def train_bc(cfg: BCConfig) -> dict:
     net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q),
                                   exact_clearance=bool(cfg.exact_clearance))  # fmt: skip
     model = RobotModel(dtype=torch.float32, device=device)
-    ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=cfg.kind != "bbox", model=model,
+    tool_points = network_kind(cfg.kind).tool_points
+    ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=tool_points, model=model,
                        limit=cfg.data_limit, goal_q=net_cfg.goal_q)  # fmt: skip
     builder = ds.builder
     from elmp.problems.seeds import check_training_ids
@@ -187,7 +189,7 @@ def train_bc(cfg: BCConfig) -> dict:
         net.load_state_dict(widen_state(ck["model"], net) if widen else ck["model"])
     ddp, sync = data_parallel(net, d, device)
 
-    by_traj = net_cfg.kind == "local"
+    by_traj = network_kind(net_cfg.kind).context  # whole trajectories per step
     T1 = ds.T - 1
     if by_traj:  # batches of whole trajectories: each problem encoded once per step
         bs = cfg.batch_size or preset.bc_traj_batch_size
@@ -212,7 +214,7 @@ def train_bc(cfg: BCConfig) -> dict:
     def payload(metrics: dict) -> dict:
         return Checkpoint(
             stage="bc", step=step, epoch=step / sampler.batches_per_epoch, network=net_cfg.to_dict(),
-            preset=preset.name, observation=asdict(preset.observation), tool_points=cfg.kind != "bbox",
+            preset=preset.name, observation=asdict(preset.observation), tool_points=tool_points,
             config=asdict(cfg), normalisation=normalisation(model, net), model=net.state_dict(),
             optimizer=opt.state_dict(), rng=torch.get_rng_state(), robot=model.robot.name,
             metrics=dict(metrics, best_val_success=rec.best if rec is not None else best),

@@ -65,15 +65,14 @@ class BCConfig:
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
-        from elmp.policy.config import KINDS
+        from elmp.policy.config import network_kind
 
-        if self.kind not in KINDS:
-            raise InputError(f"kind {self.kind!r}; known: {KINDS}", "kind")
+        kind = network_kind(self.kind)
         check_amp(self.amp)
         for name in ("lr", "epochs", "grad_clip"):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise InputError(f"{name} must be a positive number, got {getattr(self, name)!r}", name)
-        if self.exact_clearance and self.kind != "local":
+        if self.exact_clearance and not kind.context:
             raise InputError(f"exact_clearance is a feature of the local network, not of {self.kind!r}",
                              "exact_clearance")  # fmt: skip
         if self.traj_steps is not None and int(self.traj_steps) < 1:
@@ -82,8 +81,9 @@ class BCConfig:
             raise InputError(f"must be >= 1 (a number of tasks), got {self.data_limit!r}", "data_limit")
         self.val_envs = tuple(self.val_envs)
         self.labels = tuple(self.labels or ())
-        if self.labels and self.kind != "local":
-            raise InputError("teacher labels train the local network (--kind local)", "labels")
+        if self.labels and not kind.context:
+            raise InputError(f"teacher labels train a network that encodes its scene once (--kind local), not "
+                             f"{self.kind!r}", "labels")  # fmt: skip
         if int(self.labels_batch) < 1:
             raise InputError(f"must be >= 1 (states per step), got {self.labels_batch!r}", "labels_batch")
         for name in ("label_weight", "expert_weight"):

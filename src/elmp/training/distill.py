@@ -89,7 +89,7 @@ def _file_digest(path: str) -> str:
 
 
 def _teacher_configs(cfg: LabelConfig):
-    from elmp.evaluation.planners import DEFAULT_CLEARANCE, DEFAULT_HOMING
+    from elmp.planning.policy import DEFAULT_CLEARANCE, DEFAULT_HOMING
     from elmp.policy.config import ClearanceConfig, HomingConfig
 
     clearance = DEFAULT_CLEARANCE if cfg.clearance is None else ClearanceConfig(**cfg.clearance)
@@ -122,7 +122,7 @@ def label_chunk(policy, problems, seeds, clearance, homing, max_steps: int) -> d
 
     Problems the policy cannot start (a colliding start, a target without collision-free IK) are
     kept with no states (``planned`` False) so that the shard accounts for every problem."""
-    from elmp.evaluation.planners import policy_statics
+    from elmp.planning.policy import policy_statics
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import rollout
 
@@ -162,8 +162,8 @@ def make_labels(cfg: LabelConfig) -> dict:
 
     from elmp.cache import load_npz, save_npz
     from elmp.checkpoints import shipped_path
+    from elmp.files import atomic_write_text
     from elmp.policy.checkpoint import load_policy
-    from elmp.problems.io import atomic_write_text
     from elmp.problems.sampling import sample_problem_at
     from elmp.problems.seeds import check_training_ids
     from elmp.runtime import torch_threads
@@ -223,7 +223,7 @@ def assemble(out: str, parts: str, n_chunks: int, ident: dict) -> dict:
     import h5py
 
     from elmp.cache import load_npz
-    from elmp.problems.io import atomic_h5
+    from elmp.files import atomic_h5
 
     S, L, P, T, R, PL, SS, PJ = [], [], [], [], [], [], [], []
     base = 0
@@ -372,5 +372,14 @@ def summary_line(s: dict) -> str:
             f"student reached {s['reached']}); {s['resumed_chunks']} chunks resumed")  # fmt: skip
 
 
-__all__ = ["FORMAT", "LabelConfig", "LabelTensors", "Labels", "assemble", "identity", "label_chunk", "make_labels",
-           "statics_seed"]
+__all__ = [
+    "FORMAT",
+    "LabelConfig",
+    "LabelTensors",
+    "Labels",
+    "assemble",
+    "identity",
+    "label_chunk",
+    "make_labels",
+    "statics_seed",
+]

@@ -79,7 +79,9 @@ def data_parallel(net: torch.nn.Module, d: Dist, device: str):
     averaged by :func:`average_gradients` instead."""
     if d.world <= 1:
         return net, False
-    if getattr(net, "cfg", None) is not None and net.cfg.kind == "local":
+    from elmp.policy.config import network_kind
+
+    if getattr(net, "cfg", None) is not None and network_kind(net.cfg.kind).context:
         return net, True
     ids = [d.local_rank] if "cuda" in str(device) else None
     return torch.nn.parallel.DistributedDataParallel(net, device_ids=ids), False

@@ -127,7 +127,7 @@ def _apg_arm(cfg: TransferConfig, log) -> dict[int, str]:
 
 def _bc_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
     from elmp.data.generate import GenerateConfig, generate
-    from elmp.experts.planners import PlannerConfig
+    from elmp.planning.ompl import PlannerConfig
     from elmp.training.bc import BCConfig, train_bc
 
     expert = os.path.join(cfg.out, "expert.h5")
@@ -166,8 +166,8 @@ def _bc_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
 
 
 def _evaluate(cfg: TransferConfig, name: str, checkpoint: str, problems: list, log) -> dict:
-    from elmp.evaluation.planners import PolicyPlanner
     from elmp.evaluation.runner import evaluate, metrics_document, write_metrics
+    from elmp.planning.policy import PolicyPlanner
 
     path = os.path.join(cfg.out, f"metrics-{name}.json")
     if os.path.exists(path):
@@ -220,7 +220,7 @@ def plot_curve(curve: dict, path: str) -> None:
         ax.legend()
     fig.suptitle(f"transfer to {curve['env']} ({curve['n_eval']} held-out problems, mesh-checked)")
     fig.tight_layout()
-    from elmp.problems.io import atomic_write
+    from elmp.files import atomic_write
 
     atomic_write(path, lambda f: fig.savefig(f, dpi=120, format="png"), binary=True)
     plt.close(fig)
@@ -228,7 +228,8 @@ def plot_curve(curve: dict, path: str) -> None:
 
 def run_transfer(cfg: TransferConfig, log=print) -> dict:
     """Run (or resume) the study; returns the curve document (also in ``out/curve.json``)."""
-    from elmp.problems.io import ProblemSet, atomic_write_text, save_problems
+    from elmp.files import atomic_write_text
+    from elmp.problems.io import ProblemSet, save_problems
 
     os.makedirs(cfg.out, exist_ok=True)
     pfile = os.path.join(cfg.out, "problems.json")

@@ -223,7 +223,7 @@ def export_html(
     ``problem_id``) or of (T, 7) arrays (matched by position). ``spheres`` adds the robot's
     collision spheres and the tool's (toggled in the page). Returns the path written (atomically).
     Raises :class:`elmp.errors.InputError` naming the field for bad input."""
-    from elmp.problems.io import atomic_write_text
+    from elmp.files import atomic_write_text
 
     text = render_html(problems, trajectories, spheres=spheres, title=title, robot=robot)
     target = Path(path)

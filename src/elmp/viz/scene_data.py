@@ -465,7 +465,7 @@ def trajectory_from_dict(d, where: str = "trajectory", dof: int | None = None) -
 
 def load_trajectories(path, dof: int | None = None) -> list[Trajectory]:
     """Read a trajectory file: one ``elmp.trajectory/1`` object, or a JSON list of them."""
-    from elmp.problems.io import read_json
+    from elmp.files import read_json
 
     src = str(path)
     d = read_json(path, "trajectory file")

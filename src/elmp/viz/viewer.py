@@ -289,7 +289,7 @@ def reverified(trajectories, problems=None) -> list:
     verdict at all (the page shows the path, unjudged)."""
     import dataclasses
 
-    from elmp.evaluation.verify import verify
+    from elmp.verification.verify import verify
 
     by_id = {p.id: p for p in problems} if problems is not None else {}
     out = []
