@@ -72,13 +72,13 @@ def uniform_dt(configurations, robot=None, fraction: float = 0.9, min_dt: float 
     )
 
 
-def uniform_limits_respected(configurations, dt: float, robot=None) -> bool:
-    """Whether waypoints ``configurations`` (T, dof) ``dt`` apart respect the robot's velocity,
-    acceleration and jerk limits in finite differences (to 1e-9)."""
+def uniform_limits_respected(configurations, dt: float, robot=None, slack: float = 1.0) -> bool:
+    """Whether waypoints ``configurations`` (T, dof) ``dt`` apart respect ``slack`` times the robot's
+    velocity, acceleration and jerk limits in finite differences (to 1e-9)."""
     from elmp.robot.description import default_robot
 
     robot = robot or default_robot()
-    vel, acc, jerk = _limits(robot, 1.0)
+    vel, acc, jerk = _limits(robot, float(slack))
     q = np.asarray(configurations, dtype=np.float64)
     v, a, j = (np.abs(np.diff(q, k, axis=0)) / dt**k for k in (1, 2, 3))
     return bool((v <= vel + 1e-9).all() and (a <= acc + 1e-9).all() and (j <= jerk + 1e-9).all())
