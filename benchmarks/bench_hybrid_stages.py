@@ -5,10 +5,11 @@ serve`` do), each in this process, with the hybrid and with RRTConnect, interlea
 machine's load falls on both alike. Prints, per planner, the median and 95th percentile of the
 wall time per problem (verification and timing included, as a user sees it) and, for the hybrid,
 the median of each stage's time (``stage_time_s``: checks, policy, refine, fallback) and how often
-each stage produced the path; then the ratio hybrid / RRTConnect. Timings are printed, never
-asserted.
+each stage produced the path; then the ratio hybrid / RRTConnect. With ``--compile``, the hybrid
+with its policy step compiled (``compile=True``) is a third planner of the same interleaved run,
+and the ratio compiled / eager is printed too. Timings are printed, never asserted.
 
-    python benchmarks/bench_hybrid_stages.py --problems runs/sets/heldout.json --n 30
+    python benchmarks/bench_hybrid_stages.py --problems runs/sets/heldout.json --n 30 [--compile]
 """
 
 from __future__ import annotations
@@ -26,22 +27,29 @@ def main() -> None:
     ap.add_argument("--problems", required=True)
     ap.add_argument("--n", type=int, default=30)
     ap.add_argument("--checkpoint")
+    ap.add_argument("--compile", action="store_true", help="also the hybrid with its policy step compiled")
     a = ap.parse_args()
 
     import elmp
     from elmp.problems.io import load_problems
 
     problems = list(load_problems(a.problems))[: a.n]
-    elmp.plan(problems[0], planner="hybrid", checkpoint=a.checkpoint)  # warm: model, checkers, workers
-    elmp.plan(problems[0], planner="rrtconnect")
-    wall = {"hybrid": [], "rrtconnect": []}
+    runs = {"hybrid": ("hybrid", {"checkpoint": a.checkpoint}), "rrtconnect": ("rrtconnect", {})}
+    if a.compile:
+        runs["hybrid-compiled"] = ("hybrid", {"checkpoint": a.checkpoint, "compile": True})
+    for name, (planner, opts) in runs.items():  # warm: model, checkers, workers, compiled kernels
+        t0 = time.perf_counter()
+        for p in problems[:2]:
+            elmp.plan(p, planner=planner, **opts)
+        print(f"{name}: warm-up on 2 problems {time.perf_counter() - t0:.1f} s")
+    wall = {name: [] for name in runs}
     ok = collections.Counter()
     stages = collections.defaultdict(list)
     produced = collections.Counter()
     for k, p in enumerate(problems):
-        for name in wall:
+        for name, (planner, opts) in runs.items():
             t0 = time.perf_counter()
-            tr = elmp.plan(p, planner=name, checkpoint=a.checkpoint if name == "hybrid" else None, seed=k)
+            tr = elmp.plan(p, planner=planner, seed=k, **opts)
             wall[name].append(time.perf_counter() - t0)
             ok[name] += bool(tr.extras.get("success"))
             if name == "hybrid":
@@ -55,8 +63,13 @@ def main() -> None:
     shares = ", ".join(f"{s} {1000 * statistics.median(v):.1f}" for s, v in stages.items())
     print(f"hybrid stages (median ms): {shares}")
     print("path produced by: " + ", ".join(f"{s} {c}" for s, c in produced.most_common()))
-    h, r = (statistics.median(v) for v in wall.values())
-    print(f"hybrid / rrtconnect (median wall): {h / r:.2f}")
+    med = {name: statistics.median(v) for name, v in wall.items()}
+    print(f"hybrid / rrtconnect (median wall): {med['hybrid'] / med['rrtconnect']:.2f}")
+    if a.compile:
+        print(
+            f"hybrid-compiled / hybrid (median wall): {med['hybrid-compiled'] / med['hybrid']:.2f}; "
+            f"hybrid-compiled / rrtconnect: {med['hybrid-compiled'] / med['rrtconnect']:.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -55,13 +55,13 @@ def test_urdf_parse_from_cache_equals_a_fresh_parse(tmp_path, monkeypatch):
     from elmp.robot import description
 
     monkeypatch.setenv("ELMP_CACHE", str(tmp_path))
-    fresh = description.panda.__wrapped__()
+    fresh = description.load_robot.__wrapped__(description.ROBOTS["panda"])
     [entry] = glob.glob(str(tmp_path / "urdf" / "*.json"))
-    cached = description.panda.__wrapped__()
+    cached = description.load_robot.__wrapped__(description.ROBOTS["panda"])
     _fields_equal(fresh, cached)
     with open(entry, "w") as f:
         f.write("garbage")
-    _fields_equal(fresh, description.panda.__wrapped__())  # rebuilt, not read
+    _fields_equal(fresh, description.load_robot.__wrapped__(description.ROBOTS["panda"]))  # rebuilt, not read
     assert cache.load_json(entry) is not None
 
 

@@ -173,3 +173,15 @@ def test_progress_bars_go_to_stderr_results_to_stdout(tmp_path, capsys):
     cap = capsys.readouterr()
     assert "sampling tabletop" in cap.err and "sampling tabletop" not in cap.out
     assert "wrote 1 tabletop problems" in cap.out
+
+
+def test_version_and_the_robots_verb(capsys):
+    from elmp import __version__
+    from elmp.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"elmp {__version__}"
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out
+    assert "panda" in out and "iiwa7" in out and "frankik" in out

@@ -28,7 +28,8 @@ def _records(path: Path) -> dict:
 
 def _trajectories(path: Path) -> dict:
     d = json.loads(path.read_text())
-    return {t["problem_id"]: np.asarray(t.get("configurations") or [], dtype=float) for t in d["trajectories"]}
+    items = d if isinstance(d, list) else d.get("trajectories", [d])
+    return {t["problem_id"]: np.asarray(t.get("configurations") or [], dtype=float) for t in items}
 
 
 def main(before: str, after: str) -> int:

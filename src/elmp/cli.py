@@ -75,6 +75,7 @@ BC_FLAGS = {
                        "without it widens that network: same actions at step 0)",
     "labels": "teacher-labels files (teacher-student rounds; several: aggregated) whose states each step adds",
     "labels_batch": "labelled states per step", "label_weight": "weight of the teacher-label term",
+    "label_focus": "the labelled states where the teacher stepped in (projection, homing) weigh 1 + this",
     "expert_weight": "weight of the expert term (0: the labels only)",
 }  # fmt: skip
 
@@ -135,11 +136,25 @@ def cmd_problems(args) -> int:
 
         problems = sample_problems(args.env, args.n, args.seed, tool=args.tool, hard=args.hard, progress=tick)
     dt = time.perf_counter() - t0
-    save_problems(ProblemSet(problems), args.out)
+    from elmp.robot.description import robot_ref
+
+    save_problems(ProblemSet(problems, robot=robot_ref()), args.out)  # (main's robot context: --robot)
     print(
         f"wrote {len(problems)} {'hard ' if args.hard else ''}{args.env} problems to {args.out} "
         f"({1000 * dt / len(problems):.1f} ms/problem, seed {args.seed})"
     )
+    return 0
+
+
+def cmd_robots(args) -> int:
+    from elmp.robot.description import ROBOTS, get_robot
+
+    for name, path in ROBOTS.items():
+        r = get_robot(name)
+        ik = r.analytic_ik or "numerical (damped least squares)"
+        grip = f"end effector {', '.join(r.gripper_links)}" + ("" if r.gripper_frames else " (no gripper joints)")
+        print(f"{name:8s} {r.dof} joints, TCP on {r.frame_names[r.parent[r.frame_index(r.tcp)]]}, {grip}, IK {ik}")
+        print(f"         {path}")
     return 0
 
 
@@ -183,12 +198,15 @@ def cmd_generate_data(args) -> int:
         source = SampleSpec(args.env, args.n, args.seed, args.tool, args.hard)
     else:
         raise InputError("give --problems FILE or --env ENV --n N", "--problems")
+    from elmp.robot.description import robot_ref
+
     cfg = GenerateConfig(
         planner=PlannerConfig(planner=args.planner, time_limit=args.time_limit),
         workers=args.workers,
         shard_size=args.shard_size,
         seed=args.seed,
         backend=args.backend,
+        robot=robot_ref(),  # (main's robot context: --robot, else the problem file's)
     )
     if args.merge:
         from elmp.data.generate import merge_partial
@@ -405,7 +423,8 @@ def cmd_serve(args) -> int:
 
     # uvicorn answers the request in flight, then re-raises the signal that stopped it: a clean stop
     with contextlib.suppress(_Terminated, KeyboardInterrupt):
-        serve(args.host, args.port, args.planner, args.checkpoint, int(args.max_body_mb * 2**20))
+        options = {"compile": True} if args.compile else {}
+        serve(args.host, args.port, args.planner, args.checkpoint, int(args.max_body_mb * 2**20), **options)
     print("elmp serve: stopped (every request answered)", file=sys.stderr)
     return 0
 
@@ -467,7 +486,7 @@ def cmd_view(args) -> int:
 
 #: CLI flag -> planner option (the registry says which planner takes which)
 _PLANNER_FLAGS = {"--workers": "workers", "--time-limit": "time_limit", "--batch-size": "batch_size",
-                  "--max-steps": "max_steps", "--threads": "threads"}  # fmt: skip
+                  "--max-steps": "max_steps", "--threads": "threads", "--compile": "compile"}  # fmt: skip
 
 
 def _eval_planner(args):
@@ -955,6 +974,14 @@ def _add_planner_options(s) -> None:
     g.add_argument("--max-steps", type=int, help="policies: rollout step cap (default 150)")
     g.add_argument("--device", default="cpu", help="policies: torch device")
     g.add_argument("--threads", type=int, help="policies: torch threads while planning")
+    g.add_argument(
+        "--compile",
+        action="store_const",
+        const=True,
+        default=None,
+        help="policies, hybrid: run the policy step's network and FK as compiled kernels (torch.compile; "
+        "several times faster per step, seconds to build in each process: for many problems or a server)",
+    )
     _add_clearance_options(g, "policy, hybrid: ")
     _add_homing_options(g, "policy, hybrid: ")
     s.add_argument("--seed", type=_seed, default=0, help="run seed; problem i is planned with a seed from (seed, i)")
@@ -967,6 +994,9 @@ def build_parser() -> argparse.ArgumentParser:
     from elmp.training.config import AMP_MODES, TARGET_FORMS, APGConfig, APGLossWeights, BCConfig
 
     p = argparse.ArgumentParser(prog="elmp", description="Tool-aware neural motion planning for robot arms.")
+    from elmp import __version__
+
+    p.add_argument("--version", action="version", version=f"elmp {__version__}")
     sub = p.add_subparsers(dest="verb", required=True, metavar="VERB")
 
     s = sub.add_parser(
@@ -980,8 +1010,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--tool", default="random", help="random (default), none, or a tool name such as wrench-3")
     s.add_argument("--hard", action="store_true", help="targets with the tool/EE -3..10 cm from obstacles")
+    s.add_argument("--robot", help="a robot of elmp robots or a robot description file (default panda)")
     s.add_argument("--out", required=True)
     s.set_defaults(func=cmd_problems)
+
+    s = sub.add_parser("robots", help="the robots elmp knows",
+                       description="List the robots that ship with elmp (a problem file's \"robot\", --robot NAME); "
+                       "any other arm is a URDF plus a description file (--robot FILE.yaml).")  # fmt: skip
+    s.add_argument("--seed", type=_seed, default=0, help="unused; accepted for uniformity")
+    s.set_defaults(func=cmd_robots)
 
     s = sub.add_parser(
         "import-problems",
@@ -1009,6 +1046,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--problems", help="a problem file (elmp.problems/1)")
     s.add_argument("--env", help="or sample problems on the fly: tabletop, cubby, dresser, cabinet, bin, mixed")
     s.add_argument("--n", type=int, help="number of problems to sample (with --env)")
+    s.add_argument("--robot", help="with --env: a robot of elmp robots or a description file (default panda; "
+                   "with --problems: the file's robot)")  # fmt: skip
     s.add_argument("--tool", default="random")
     s.add_argument("--hard", action="store_true")
     s.add_argument("--out", required=True)
@@ -1388,6 +1427,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--planner", default="hybrid", help="any planner of elmp plan (default hybrid)")
     s.add_argument("--checkpoint", help="the model of the learned planners (default: the shipped one)")
     s.add_argument("--max-body-mb", type=float, default=16.0, help="larger request bodies are refused (413)")
+    s.add_argument(
+        "--compile",
+        action="store_true",
+        help="learned planners: the policy step as compiled kernels "
+        "(torch.compile; built while the server warms up, several times faster per step)",
+    )
     s.add_argument("--allow-remote", action="store_true", help="listen on a non-loopback address (no authentication)")
     s.add_argument("--seed", type=_seed, default=0, help="unused (each request has its own ?seed=)")
     s.set_defaults(func=cmd_serve)
@@ -1460,6 +1505,24 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     return printable(f"warning: {message}") + "\n"
 
 
+def _robot_context(args):
+    """The robot a verb works with, as the default robot while it runs: ``--robot`` where the
+    verb has it, else the ``"robot"`` of its problem file (``--problems``), else the Panda."""
+    import contextlib
+
+    from elmp.robot.description import get_robot, use_robot
+
+    name = getattr(args, "robot", None)
+    if name is None and isinstance(getattr(args, "problems", None), str) and os.path.isfile(args.problems):
+        from elmp.files import read_json
+
+        d = read_json(args.problems, "problem-set file")
+        name = d.get("robot") if isinstance(d, dict) and isinstance(d.get("robot"), str) else None
+    if name is None or name == "panda":
+        return contextlib.nullcontext()
+    return use_robot(get_robot(name))
+
+
 def main(argv=None) -> int:
     import signal
     import warnings
@@ -1473,7 +1536,8 @@ def main(argv=None) -> int:
     formatwarning, warnings.formatwarning = warnings.formatwarning, _one_line_warning  # one line, as errors are
     try:
         _check_outputs(args)
-        return args.func(args)
+        with _robot_context(args):
+            return args.func(args)
     except InputError as e:
         print(printable(f"elmp {verb}: error: {e}"), file=sys.stderr)
         return EXIT_INPUT

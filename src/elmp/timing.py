@@ -72,13 +72,13 @@ def uniform_dt(configurations, robot=None, fraction: float = 0.9, min_dt: float 
     )
 
 
-def uniform_limits_respected(configurations, dt: float, robot=None) -> bool:
-    """Whether waypoints ``configurations`` (T, dof) ``dt`` apart respect the robot's velocity,
-    acceleration and jerk limits in finite differences (to 1e-9)."""
+def uniform_limits_respected(configurations, dt: float, robot=None, slack: float = 1.0) -> bool:
+    """Whether waypoints ``configurations`` (T, dof) ``dt`` apart respect ``slack`` times the robot's
+    velocity, acceleration and jerk limits in finite differences (to 1e-9)."""
     from elmp.robot.description import default_robot
 
     robot = robot or default_robot()
-    vel, acc, jerk = _limits(robot, 1.0)
+    vel, acc, jerk = _limits(robot, float(slack))
     q = np.asarray(configurations, dtype=np.float64)
     v, a, j = (np.abs(np.diff(q, k, axis=0)) / dt**k for k in (1, 2, 3))
     return bool((v <= vel + 1e-9).all() and (a <= acc + 1e-9).all() and (j <= jerk + 1e-9).all())
@@ -372,10 +372,14 @@ def _scaled(scales: dict) -> str:
 EXPORT_FORMATS = ("moveit", "csv")
 
 
-def export_text(trajectory, fmt: str, frame_id: str = "panda_link0") -> str:
+def export_text(trajectory, fmt: str, frame_id: str | None = None) -> str:
     """A timed trajectory as a MoveIt ``moveit_msgs/RobotTrajectory`` YAML document (ROS 2 time
-    fields ``sec`` / ``nanosec``) or a CSV (time, then positions, velocities, accelerations per
-    joint)."""
+    fields ``sec`` / ``nanosec``; ``frame_id`` default: the default robot's base link) or a CSV
+    (time, then positions, velocities, accelerations per joint)."""
+    if frame_id is None:
+        from elmp.robot.description import default_robot
+
+        frame_id = default_robot().frame_names[0]
     if fmt not in EXPORT_FORMATS:
         raise InputError(f"unknown format {fmt!r}; known: {', '.join(EXPORT_FORMATS)}", "format")
     timed = timed_path_of(trajectory)

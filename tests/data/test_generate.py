@@ -13,7 +13,7 @@ import torch
 
 from elmp.data.generate import GenerateConfig, SampleSpec, done_indices, generate, read_rows
 from elmp.geometry.transforms import rotation_angle_between_np
-from elmp.planning.postprocess import PANDA_ACC, PANDA_JERK, PANDA_VEL, limits_respected
+from elmp.timing import uniform_limits_respected
 from elmp.types import Problem
 
 SPEC = SampleSpec("mixed", 8, seed=7)  # the spec of the `generated` fixture (tests/conftest.py)
@@ -37,7 +37,7 @@ def test_every_trajectory_is_correct(generated, robot, model, checker):
         assert traj.shape == (50, 7) and r["problem_id"] == p.id
         np.testing.assert_allclose(traj[0], p.start, atol=1e-6)
         robot.check_within_limits(traj, "trajectory", tol=1e-5)
-        assert limits_respected(traj, r["dt"], PANDA_VEL * 1.0001, PANDA_ACC * 1.0001, PANDA_JERK * 1.0001)
+        assert uniform_limits_respected(traj, r["dt"], slack=1.0001)  # (float32 storage)
         T = model.tcp(model.frames(torch.as_tensor(traj[-1:])))[0].numpy()
         assert np.linalg.norm(T[:3, 3] - p.target.matrix[:3, 3]) < 0.01
         assert np.degrees(rotation_angle_between_np(T[:3, :3], p.target.matrix[:3, :3])) < 15

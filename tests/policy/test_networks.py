@@ -136,3 +136,29 @@ def test_every_registered_kind_names_its_class_and_unknown_kinds_are_refused():
     assert network_kind("local").context and not network_kind("bbox").tool_points
     with pytest.raises(InputError, match="unknown network kind 'nope'"):
         network_kind("nope")
+
+
+def test_the_compiled_step_agrees_with_the_eager_one_and_leaves_training_eager():
+    """compile_policy: rollouts without gradient run compiled kernels and agree with the eager step
+    to float rounding; a step with gradient still runs (and differentiates) the eager code."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from elmp.policy.checkpoint import fresh_checkpoint, load_policy
+    from elmp.policy.networks import compile_policy
+    from elmp.policy.rollout import rollout
+    from elmp.problems.sampling import sample_problems
+
+    tiny = get_preset("tiny")
+    ck = fresh_checkpoint(replace(tiny.network("local"), goal_q=True), tiny.observation, seed=2)
+    eager, fast = load_policy(ck), load_policy(ck)
+    compile_policy(fast.net, fast.builder)
+    problems = sample_problems("tabletop", 1, seed=4)
+    a = rollout(eager.net, eager.builder, problems, max_steps=4, seed=1)
+    b = rollout(fast.net, fast.builder, problems, max_steps=4, seed=1)
+    assert "_compiled_step" in fast.net.__dict__ and "_compiled_step" not in eager.net.__dict__
+    np.testing.assert_allclose(a.configurations[0], b.configurations[0], atol=1e-5, rtol=0)
+    q = torch.as_tensor(np.asarray(problems[0].start)[None], dtype=torch.float32).requires_grad_(True)
+    frames = fast.model.frames(q)  # with gradient: the eager FK
+    assert frames.requires_grad

@@ -155,3 +155,34 @@ def test_planner_network_is_the_policy_with_projection_and_homing_off():
         np.testing.assert_array_equal(a.configurations, b.configurations)
     assert any(not np.array_equal(a.configurations, c.configurations) for a, c in zip(net, on))
     assert net[0].planner == "network" and get_planner("network").config()["clearance"] is None
+
+
+def test_corrective_states_are_where_the_label_leaves_the_students_own_next_state():
+    """Labels.corrective marks a state whose label differs from the next state of its own run
+    (the teacher stepped in), never across problems or step gaps; ``focus`` weighs them."""
+    from elmp.training.distill import Labels
+
+    lab = Labels.__new__(Labels)
+    lab.states = np.array([[0.0], [0.1], [0.2], [0.0], [0.5]])
+    lab.labels = np.array([[0.1], [0.25], [0.3], [0.9], [0.6]])  # state 1's label is not state 2
+    lab.problem = np.array([0, 0, 0, 1, 1])
+    lab.step = np.array([0, 1, 2, 0, 2])  # problem 1 skips a step: no next state for its first
+    assert lab.corrective().tolist() == [False, True, False, False, False]
+    w = 1.0 + 4.0 * lab.corrective()
+    assert w.tolist() == [1.0, 5.0, 1.0, 1.0, 1.0]
+
+
+def test_a_weighted_bc_loss_is_the_weighted_mean():
+    import torch
+
+    from elmp.robot.model import robot_model
+    from elmp.training.losses import bc_loss
+
+    m = robot_model(torch.float64)
+    q = torch.zeros(2, 7, dtype=torch.float64) + torch.as_tensor(m.robot.neutral)
+    d = torch.tensor([[0.1] * 7, [0.0] * 7], dtype=torch.float64)
+    tool = torch.zeros(2, 0, 4, dtype=torch.float64)
+    a = bc_loss(m, q, d, q, tool, weight=torch.tensor([1.0, 3.0], dtype=torch.float64))
+    b = bc_loss(m, q, d, q, tool)
+    assert abs(float(a["action"]) - (1 * 0.07 + 3 * 0.0) / 4) < 1e-12
+    assert abs(float(b["action"]) - 0.07 / 2) < 1e-12

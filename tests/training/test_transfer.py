@@ -32,7 +32,10 @@ def test_transfer_runs_and_resumes(tmp_path, pre):
                          threads=1, progress=False)  # fmt: skip
     assert cfg.budgets == (2, 4)
     problems = stream_problems(cfg)
-    assert len(problems) == 4 and all(p.env == "cabinet" and p.id.startswith("cabinet-2") for p in problems)
+    from elmp.problems.seeds import APG_BASE, family_seed
+
+    first = f"cabinet-{family_seed('cabinet', APG_BASE)}-"  # APG's problems of the family, from its own seed
+    assert len(problems) == 4 and all(p.env == "cabinet" and p.id.startswith(first) for p in problems)
     logs = []
     curve = run_transfer(cfg, log=logs.append)
     assert set(curve["apg"]) == {"2", "4"} and curve["n_eval"] == 2

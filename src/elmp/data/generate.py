@@ -76,6 +76,7 @@ class GenerateConfig:
     shard_size: int = 64
     seed: int = 0  # planning seeds are (seed, task index)
     backend: str = "local"  # or "ray"
+    robot: str = "panda"  # a name of elmp robots, or a robot description file
 
 
 @dataclass
@@ -129,11 +130,13 @@ def _rounded(obj, digits: int = 7):
 def run_task(task, cfg: GenerateConfig, sampler_box=None) -> dict:
     """Plan one task; returns a plain dict (picklable, backend-independent)."""
     from elmp.planning.ompl import plan_problem
+    from elmp.robot.description import get_robot, use_robot
 
     sampler_box = sampler_box if sampler_box is not None else [None]
     index = task[0]
-    problem = _task_problem(task, sampler_box)
-    r = plan_problem(problem, cfg.planner, plan_seed(cfg, index))
+    with use_robot(get_robot(cfg.robot)):  # (the sampler of a SampleSpec task is the robot's)
+        problem = _task_problem(task, sampler_box)
+        r = plan_problem(problem, cfg.planner, plan_seed(cfg, index))
     r["index"] = index
     r["problem_json"] = json.dumps(_rounded(problem.to_dict()), separators=(",", ":")) if r["success"] else ""
     return r
@@ -322,6 +325,7 @@ def merge_partial(out: str, cfg: GenerateConfig) -> tuple[int, int]:
         "code_version": code_version(),
         "config": json.dumps(dataclasses.asdict(cfg), default=str),
         "source": "partial",
+        "robot": cfg.robot,
     }
     if not os.path.exists(out) and not glob.glob(os.path.join(_parts_dir(out), "*.h5")):
         raise InputError("nothing to merge: no output file and no shards", "--out")
@@ -400,6 +404,8 @@ def _identity(source, cfg: GenerateConfig, tasks) -> dict:
     import hashlib
 
     ident = {"planner": dataclasses.asdict(cfg.planner), "seed": int(cfg.seed)}
+    if cfg.robot != "panda":  # (the files of the default robot keep the identity they had)
+        ident["robot"] = cfg.robot
     if isinstance(source, SampleSpec):  # (not n: problem i does not depend on it, so --n may grow)
         ident["source"] = {k: v for k, v in dataclasses.asdict(source).items() if k != "n"}
     else:
@@ -494,6 +500,7 @@ def _generate(
         "config": json.dumps(dataclasses.asdict(cfg), default=str),
         "source": json.dumps(dataclasses.asdict(source)) if isinstance(source, SampleSpec) else "problem-set",
         "identity": json.dumps(ident, sort_keys=True),
+        "robot": cfg.robot,
     }
     summary = Summary(skipped=sum(1 for t in tasks if t[0] in done))
     t0 = time.perf_counter()

@@ -146,6 +146,13 @@ def _warm_up(spec: dict, first: dict | None) -> None:
     """Load what a first problem would otherwise pay for (numba cache, OMPL, torch kernels)."""
     if first is None:
         return
+    from elmp.robot.description import get_robot, use_robot
+
+    with use_robot(get_robot(spec.get("robot", "panda"))):
+        _warm_up_on(spec, first)
+
+
+def _warm_up_on(spec: dict, first: dict) -> None:
     if spec["kind"] == "baseline":
         BaselinePlanner(spec["name"], spec["cfg"]).warm_up(Problem.from_dict(first))
         return
@@ -173,6 +180,14 @@ def _aitstar_fallback(spec: dict) -> dict:
 
 
 def _run_one(task, spec: dict) -> dict:
+    """:func:`_plan_one` under the spec's robot (a worker's default robot is the Panda)."""
+    from elmp.robot.description import get_robot, use_robot
+
+    with use_robot(get_robot(spec.get("robot", "panda"))):
+        return _plan_one(task, spec)
+
+
+def _plan_one(task, spec: dict) -> dict:
     """Plan one task ``(index, problem dict)``, or ``(index, problem dict, env margin, exempt self
     pairs)`` for an OMPL problem planned with a margin and exemptions of its own
     (:func:`near_contact_plan`; None: the planner's)."""
@@ -326,7 +341,9 @@ class OMPLPlanner(Planner):
                 if len(exempt):
                     exempts[k] = exempt
                 goal_t[k] += time.perf_counter() - t0
-        spec = {"kind": "ompl", "planner": self.cfg, "seed": int(seed)}
+        from elmp.robot.description import robot_ref
+
+        spec = {"kind": "ompl", "planner": self.cfg, "seed": int(seed), "robot": robot_ref()}
         tasks = [(i, p.to_dict(), margins.get(k), exempts[k].tolist() if k in exempts else None)
                  for k, (i, p) in enumerate(zip(idx, with_goal))]  # fmt: skip
         res = run_in_workers(tasks, spec, workers, progress)
@@ -461,7 +478,9 @@ class BaselinePlanner(Planner):
                 if progress is not None:
                     progress(k + 1)
             return out
-        spec = {"kind": "baseline", "name": self.name, "cfg": self.cfg, "seed": int(seed)}
+        from elmp.robot.description import robot_ref
+
+        spec = {"kind": "baseline", "name": self.name, "cfg": self.cfg, "seed": int(seed), "robot": robot_ref()}
         res = run_in_workers([(i, p.to_dict()) for i, p in zip(idx, problems)], spec, workers, progress)
         out = []
         for p, i, s in zip(problems, idx, seeds):

@@ -100,8 +100,8 @@ class HybridPlanner(Planner):
 
     def __init__(self, checkpoint=None, cfg: HybridConfig | None = None, workers: int = 1,
                  threads: int | None = None, time_limit: float | None = None, device: str = "cpu",
-                 name: str = "hybrid", clearance=_FROM_CFG, homing=_FROM_CFG):  # fmt: skip
-        from elmp.policy.checkpoint import load_checkpoint, load_policy
+                 name: str = "hybrid", clearance=_FROM_CFG, homing=_FROM_CFG, compile: bool = False):  # fmt: skip
+        from elmp.policy.checkpoint import check_robot, load_checkpoint, load_policy
 
         cfg = cfg or HybridConfig()
         if time_limit is not None:
@@ -121,12 +121,19 @@ class HybridPlanner(Planner):
             checkpoint = default_checkpoint()
         self.path = checkpoint if isinstance(checkpoint, str) else None
         ck = load_checkpoint(checkpoint, map_location=device) if isinstance(checkpoint, str) else checkpoint
+        if isinstance(ck, dict):
+            check_robot(ck)
         try:
             self.policy = load_policy(ck, device=device)
         except (KeyError, TypeError, RuntimeError) as e:
             raise InputError(f"cannot restore a policy from it ({type(e).__name__}: {e})", "checkpoint") from e
+        self.compiled = bool(compile)
+        if self.compiled:  # the policy step's no-gradient path in compiled kernels (elmp.policy.networks)
+            from elmp.policy.networks import compile_policy
+
+            compile_policy(self.policy.net, self.policy.builder)
         self.info = {"checkpoint": self.path, "stage": ck.get("stage"), "step": ck.get("step"),
-                     "network_kind": ck.get("network", {}).get("kind")}  # fmt: skip
+                     "network_kind": ck.get("network", {}).get("kind"), "compiled": self.compiled}  # fmt: skip
 
     def config(self) -> dict:
         d = dataclasses.asdict(self.cfg)  # (a ClearanceConfig inside becomes its dict)

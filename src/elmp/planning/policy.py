@@ -74,6 +74,9 @@ class PolicyPlanner(Planner):
     homing : HomingConfig or None
         Near the target, step straight to the goal configuration (default: its default settings;
         goal-configuration networks); None or radius 0: the network to the end.
+    compile : bool
+        Run the step's network and FK as compiled kernels (:func:`elmp.policy.networks.compile_policy`):
+        several times faster per step once built; building costs seconds in each process.
     """
 
     kind = REACTIVE
@@ -92,8 +95,9 @@ class PolicyPlanner(Planner):
         name: str | None = None,
         clearance=DEFAULT_CLEARANCE,
         homing=DEFAULT_HOMING,
+        compile: bool = False,
     ):
-        from elmp.policy.checkpoint import load_checkpoint, load_policy
+        from elmp.policy.checkpoint import check_robot, load_checkpoint, load_policy
 
         for key, v in (("batch_size", batch_size), ("max_steps", max_steps)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -102,11 +106,17 @@ class PolicyPlanner(Planner):
             check_workers(threads)
         self.path = checkpoint if isinstance(checkpoint, str) else None
         ck = load_checkpoint(checkpoint, map_location=device) if isinstance(checkpoint, str) else checkpoint
+        if isinstance(ck, dict):
+            check_robot(ck)
         try:
             policy = load_policy(ck, device=device)
             self.net, self.builder = policy.net, policy.builder
         except (KeyError, TypeError, RuntimeError) as e:
             raise InputError(f"cannot restore a policy from it ({type(e).__name__}: {e})", "checkpoint") from e
+        if compile:  # the policy step's no-gradient path in compiled kernels (elmp.policy.networks)
+            from elmp.policy.networks import compile_policy
+
+            compile_policy(self.net, self.builder)
         net_kind = ck.get("network", {}).get("kind", "elmp")
         if clearance is not None and not isinstance(clearance, ClearanceConfig):
             raise InputError(f"expected a ClearanceConfig or None, got {type(clearance).__name__}", "clearance")
@@ -128,6 +138,7 @@ class PolicyPlanner(Planner):
             "step": ck.get("step"),
             "preset": ck.get("preset"),
             "network_kind": net_kind,
+            "compiled": bool(compile),
         }
         self.batch_size, self.max_steps = int(batch_size), int(max_steps)
         self.pos_tol, self.rot_tol_deg, self.dt = float(pos_tol), float(rot_tol_deg), float(dt)

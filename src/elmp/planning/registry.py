@@ -57,14 +57,15 @@ REGISTRY: dict[str, PlannerEntry] = {
     e.name: e
     for e in (
         PlannerEntry("hybrid", _hybrid, ("cfg", "workers", "threads", "time_limit", "device", "name", "clearance",
-                                          "homing"),
+                                          "homing", "compile"),
                      True, "the policy proposes, verification selects, the optimizer refines, RRTConnect finishes"),
         PlannerEntry("policy", _policy, ("batch_size", "max_steps", "device", "threads", "warmup", "name", "clearance",
-                                          "homing"),
+                                          "homing", "compile"),
                      True,
                      "the learned policy in closed loop: each network step followed by the clearance projection, "
                      "homing near the goal"),
-        PlannerEntry("network", _network, ("batch_size", "max_steps", "device", "threads", "warmup", "name"), True,
+        PlannerEntry("network", _network, ("batch_size", "max_steps", "device", "threads", "warmup", "name",
+                                            "compile"), True,
                      "the network alone, nothing after its steps (the paper's protocol)"),
         *(PlannerEntry(n, lambda n=n, **kw: OMPLPlanner(n, **kw), ("time_limit", "workers"), False,
                        f"OMPL {n} in worker processes") for n in OMPL_NAMES),

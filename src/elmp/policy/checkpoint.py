@@ -246,6 +246,16 @@ def load_policy(source, device="cpu", dtype=torch.float32):
     return Checkpoint.from_dict(source).policy(device, dtype)
 
 
+def check_robot(ck: dict, where: str = "checkpoint") -> None:
+    """Refuse a policy of another robot than the default one (the robot being planned for)."""
+    from elmp.robot.description import robot_ref
+
+    theirs, ours = ck.get("robot", "panda"), robot_ref()
+    if theirs != ours:
+        raise InputError(f"the checkpoint is a policy of robot {theirs!r}; these problems are for robot {ours!r}",
+                         where)  # fmt: skip
+
+
 def fresh_checkpoint(network, observation, preset: str = "cpu", tool_points: bool = True, seed: int = 0,
                      robot: str = "panda") -> dict:  # fmt: skip
     """A checkpoint of a freshly initialised network (stage "init"): APG from scratch, tests."""

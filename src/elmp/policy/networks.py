@@ -171,9 +171,26 @@ class Policy:
         """q (B,dof), frames (B,F,4,4), ctx (R rows) -> Δq (B,dof); ``rows`` (B,) long: the
         context row of each sample (default: one row per sample)."""
         if self.local:
-            return getattr(self.net, "module", self.net).step(q, frames, ctx, self.builder.normalise(q), rows)
+            net = getattr(self.net, "module", self.net)
+            fast = net.__dict__.get("_compiled_step")
+            step = fast if fast is not None and not torch.is_grad_enabled() else net.step
+            return step(q, frames, ctx, self.builder.normalise(q), rows)
         st = ctx if rows is None else {k: v.index_select(0, rows) for k, v in ctx.items()}
         return self.net(self.builder.build(q, frames, st))
+
+
+def compile_policy(net, builder) -> None:
+    """Compile the no-gradient path of the policy step — the network's ``step`` (``local`` kind)
+    and the FK of its robot model — with ``torch.compile`` (inductor: C++ kernels on the CPU, built
+    on first use and cached on disk). Training (with gradient) keeps
+    the eager code. The compiled step agrees with the eager one to float rounding (not bitwise:
+    fused kernels sum in another order). A first batch size gets a graph of its own, a second one a
+    graph with the batch dimension dynamic (so the projection's shrinking batches of live rows
+    compile once). A no-op for the PointNet++ kinds' network."""
+    builder.model.compile()
+    inner = getattr(net, "module", net)
+    if NETWORK_KINDS[inner.cfg.kind].context and "_compiled_step" not in inner.__dict__:
+        inner._compiled_step = torch.compile(inner.step)
 
 
 def set_action_scale(net: PolicyNet, deltas: np.ndarray) -> None:

@@ -51,8 +51,6 @@ class ProblemSampler:
 
     def __init__(self, robot: RobotDescription | None = None, config: SamplingConfig = SamplingConfig()):
         self.robot = robot or default_robot()
-        if self.robot.name != "panda":
-            raise InputError("problem sampling uses the analytic Panda IK; other arms need an IK solver", "robot")
         self.cfg = config
         self.checker = mesh_checker(self.robot) if config.mesh_check else None
         sm = sphere_model(self.robot)
@@ -108,7 +106,15 @@ class ProblemSampler:
         raise InputError(f"tool must be 'random', 'none', a tool name or a Tool, got {tool!r}", "tool")
 
     def _ik_all(self, poses: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
-        """poses (P,4,4) -> solutions (K,7) and the pose index (K,) of each."""
+        """poses (P,4,4) -> solutions (K,7) and the pose index (K,) of each: the robot's analytic
+        IK over ``n_q7`` values of its free joint, else damped least squares from ``n_q7`` seeds."""
+        if self.robot.analytic_ik is None:  # (torch, for the arms without an analytic solver)
+            import torch
+
+            from elmp.robot.ik import numerical_ik
+            from elmp.robot.model import robot_model
+
+            return numerical_ik(robot_model(torch.float64, robot=self.robot), poses, self.cfg.n_q7, rng)
         qs, idx = [], []
         for i, T in enumerate(poses):
             s = analytic_ik(self.robot, T, free_joint_samples(self.robot, self.cfg.n_q7, rng))

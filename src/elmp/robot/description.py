@@ -5,9 +5,10 @@ tree in topological order (parent index, fixed origin, joint type/axis, which ac
 drives it), joint limits, named frames (flange, TCP), collision meshes per link, fixed values
 of non-actuated joints (the Panda's fingers) and the links a held tool may touch.
 
-:func:`panda` builds the Franka Panda from the URDF that ships inside ``pybullet_data``, with
-the Franka datasheet limits (the URDF's ``<limit>`` tags are older and wider). Another serial
-arm is plugged in by calling :func:`from_urdf` with its own names and limits.
+A robot is data: a URDF plus a small description file (``robots/panda.yaml``,
+``robots/iiwa7.yaml``, or a user's own; :func:`load_robot`) naming its joints, limits, flange and
+TCP, fixed joints, the links a held tool may touch, its gripper and its IK. :func:`panda` is the
+default robot.
 """
 
 from __future__ import annotations
@@ -69,6 +70,9 @@ class RobotDescription:
     #: fingers), which a problem may set (``gripper_opening``), and that joint's URDF range
     gripper_frames: tuple[str, ...] = ()
     gripper_range: tuple[float, float] | None = None
+    #: how :func:`get_robot` finds it again (in a worker process, from a file): a name of
+    #: :data:`ROBOTS` or the path of its description file (None: built in code)
+    source: str | None = None
 
     @property
     def gripper_opening(self) -> float | None:
@@ -331,60 +335,145 @@ def from_urdf(
     )
 
 
-# ----------------------------------------------------------------------------- Franka Panda
+# ----------------------------------------------------------------------------- robots as data
+#: the robots that ship with elmp: one description file each (``robots/<name>.yaml``)
+ROBOTS_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "robots")
+_REQUIRED = ("name", "urdf", "joints", "lower", "upper", "velocity", "neutral", "flange", "tcp")
+_OPTIONAL = ("acceleration", "jerk", "fixed_joints", "tool_allowed_links", "gripper_links", "gripper", "ik")
 
-#: Franka datasheet limits (rad); the URDF in pybullet_data carries older, wider ones.
-PANDA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
-PANDA_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
-PANDA_VELOCITY = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
-PANDA_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
-PANDA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
-PANDA_NEUTRAL = np.array([-0.018, -0.760, 0.020, -2.342, 0.030, 1.541, 0.753])
-PANDA_TCP_OFFSET = 0.1034  # m along panda_hand z
-PANDA_FINGER_OPENING = 0.04  # m per finger, fully open
+
+def _read_description(path: str) -> dict:
+    """A robot description file's mapping, every key checked (InputError naming the field)."""
+    import yaml
+
+    from elmp.files import read_text
+
+    try:
+        d = yaml.safe_load(read_text(path, "robot description file"))
+    except yaml.YAMLError as e:
+        raise InputError(f"not valid YAML: {str(e).splitlines()[0]}", "robot", path) from None
+    if not isinstance(d, dict):
+        raise InputError("expected a mapping of robot fields", "robot", path)
+    unknown = sorted(set(d) - set(_REQUIRED) - set(_OPTIONAL))
+    if unknown:
+        raise InputError(f"unknown fields {unknown}; known: {list(_REQUIRED + _OPTIONAL)}", "robot", path)
+    for k in _REQUIRED:
+        if k not in d:
+            raise InputError("missing", f"robot.{k}", path)
+    n = len(d["joints"]) if isinstance(d["joints"], list) else 0
+    if not n or not all(isinstance(j, str) for j in d["joints"]):
+        raise InputError("expected a list of joint names", "robot.joints", path)
+    for k in ("lower", "upper", "velocity", "neutral", "acceleration", "jerk"):
+        v = d.get(k)
+        if v is None:
+            continue
+        a = np.asarray(v, dtype=np.float64) if isinstance(v, list) and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) else None  # fmt: skip
+        if a is None or a.shape != (n,) or not np.isfinite(a).all():
+            raise InputError(f"expected {n} numbers (one per joint), got {v!r:.80}", f"robot.{k}", path)
+        if k in ("velocity", "acceleration", "jerk") and not (a > 0).all():
+            raise InputError("every limit must be positive", f"robot.{k}", path)
+    if not (np.asarray(d["lower"]) < np.asarray(d["upper"])).all():
+        raise InputError("every lower limit must be below its upper limit", "robot.lower", path)
+    tcp = d["tcp"]
+    if not isinstance(tcp, dict) or not isinstance(tcp.get("parent"), str) or set(tcp) - {"parent", "xyz", "rpy"}:
+        raise InputError("expected {parent: LINK, xyz: [x, y, z], rpy: [r, p, y]} (xyz, rpy optional)", "robot.tcp",
+                         path)  # fmt: skip
+    return d
+
+
+def _urdf_path(spec: str, base: str) -> str:
+    """``pybullet_data/<path>`` (the files that ship with pybullet), an absolute path, or a path
+    relative to the description file's folder ``base``."""
+    if spec.startswith("pybullet_data/"):
+        import pybullet_data
+
+        return os.path.join(pybullet_data.getDataPath(), spec[len("pybullet_data/") :])
+    return spec if os.path.isabs(spec) else os.path.join(base, spec)
+
+
+@lru_cache(maxsize=16)
+def load_robot(path: str) -> RobotDescription:
+    """The robot of a description file: a URDF plus its joints in q order, limits, neutral
+    configuration, flange and TCP, the joints held fixed (and their values), the links a held tool
+    may touch, the gripper's links and opening joints, and its IK (an analytic solver's name of
+    :data:`elmp.robot.ik.ANALYTIC_IK`, else numerical). Spheres, hulls and surface samples are
+    fitted from its meshes on first use and cached (:mod:`elmp.cache`)."""
+    d = _read_description(path)
+    T_tcp = np.eye(4)
+    if any(d["tcp"].get("rpy") or ()):  # (exactly the identity otherwise: the cache keys hash the origins)
+        T_tcp[:3, :3] = rpy_to_matrix_np(*(float(x) for x in d["tcp"]["rpy"]))
+    T_tcp[:3, 3] = np.asarray(d["tcp"].get("xyz", [0.0, 0.0, 0.0]), dtype=np.float64)
+    urdf = _urdf_path(str(d["urdf"]), os.path.dirname(os.path.abspath(path)))
+    if not os.path.isfile(urdf):
+        raise InputError(f"no URDF at {urdf}", "robot.urdf", path)
+    gripper, ik = d.get("gripper") or {}, d.get("ik") or {}
+    builtin = next((k for k, v in ROBOTS.items() if os.path.abspath(v) == os.path.abspath(path)), None)
+    robot = from_urdf(
+        urdf,
+        name=str(d["name"]),
+        joint_names=list(d["joints"]),
+        lower=d["lower"],
+        upper=d["upper"],
+        velocity_limits=d["velocity"],
+        neutral=d["neutral"],
+        flange=str(d["flange"]),
+        tcp_parent=d["tcp"]["parent"],
+        tcp_offset=T_tcp,
+        fixed_joint_values=d.get("fixed_joints") or {},
+        tool_allowed_links=tuple(d.get("tool_allowed_links") or ()),
+        gripper_links=tuple(d.get("gripper_links") or ()),
+        acceleration_limits=d.get("acceleration"),
+        jerk_limits=d.get("jerk"),
+        analytic_ik=ik.get("analytic"),
+        ik_free_joint=ik.get("free_joint"),
+        gripper_frames=tuple(gripper.get("frames") or ()),
+        gripper_range=tuple(gripper["range"]) if gripper.get("range") else None,
+    )
+    import dataclasses
+
+    return dataclasses.replace(robot, source=builtin or os.path.abspath(path))
+
+
+def robot_ref(robot: RobotDescription | None = None) -> str:
+    """What a spawn worker passes to :func:`get_robot` to rebuild ``robot`` (default: the default
+    robot): its name or description file, the base robot for a gripper variant."""
+    robot = robot or default_robot()
+    if robot.source is None:
+        raise InputError(f"robot {robot.name!r} was built in code, not from a description file", "robot")
+    return robot.source
+
+
+#: name -> description file of the robots that ship with elmp (``elmp robots`` lists them)
+ROBOTS = {f[:-5]: os.path.join(ROBOTS_DIR, f) for f in sorted(os.listdir(ROBOTS_DIR)) if f.endswith(".yaml")}
+
+_PANDA = _read_description(ROBOTS["panda"])
+PANDA_LOWER = np.asarray(_PANDA["lower"], dtype=np.float64)
+PANDA_UPPER = np.asarray(_PANDA["upper"], dtype=np.float64)
+PANDA_VELOCITY = np.asarray(_PANDA["velocity"], dtype=np.float64)
+PANDA_ACCELERATION = np.asarray(_PANDA["acceleration"], dtype=np.float64)
+PANDA_JERK = np.asarray(_PANDA["jerk"], dtype=np.float64)
+PANDA_NEUTRAL = np.asarray(_PANDA["neutral"], dtype=np.float64)
+PANDA_TCP_OFFSET = float(_PANDA["tcp"]["xyz"][2])  # m along panda_hand z
+PANDA_FINGER_OPENING = float(_PANDA["gripper"]["range"][1])  # m per finger, fully open
 
 
 def panda_urdf_path() -> str:
-    import pybullet_data
-
-    return os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+    return _urdf_path(_PANDA["urdf"], ROBOTS_DIR)
 
 
-@lru_cache(maxsize=1)
 def panda() -> RobotDescription:
     """The Franka Panda with its hand, fingers fixed fully open, TCP = panda_hand + 0.1034 m z."""
-    T_tcp = np.eye(4)
-    T_tcp[2, 3] = PANDA_TCP_OFFSET
-    return from_urdf(
-        panda_urdf_path(),
-        name="panda",
-        joint_names=[f"panda_joint{i}" for i in range(1, 8)],
-        lower=PANDA_LOWER,
-        upper=PANDA_UPPER,
-        velocity_limits=PANDA_VELOCITY,
-        neutral=PANDA_NEUTRAL,
-        flange="panda_link8",
-        tcp_parent="panda_hand",
-        tcp_offset=T_tcp,
-        fixed_joint_values={"panda_finger_joint1": PANDA_FINGER_OPENING, "panda_finger_joint2": PANDA_FINGER_OPENING},
-        tool_allowed_links=("panda_link7", "panda_link8", "panda_hand", "panda_leftfinger", "panda_rightfinger"),
-        gripper_links=("panda_hand", "panda_leftfinger", "panda_rightfinger"),
-        acceleration_limits=PANDA_ACCELERATION,
-        jerk_limits=PANDA_JERK,
-        analytic_ik="frankik",
-        ik_free_joint=6,
-        gripper_frames=("panda_leftfinger", "panda_rightfinger"),
-        gripper_range=(0.0, PANDA_FINGER_OPENING),
-    )
-
-
-ROBOTS = {"panda": panda}
+    return load_robot(ROBOTS["panda"])
 
 
 def get_robot(name: str = "panda") -> RobotDescription:
-    if name not in ROBOTS:
-        raise InputError(f"unknown robot {name!r}; known: {sorted(ROBOTS)}", "robot")
-    return ROBOTS[name]()
+    """A robot by name (:data:`ROBOTS`) or by the path of its description file."""
+    if name in ROBOTS:
+        return load_robot(ROBOTS[name])
+    if isinstance(name, str) and name.endswith((".yaml", ".yml")) and os.path.isfile(name):
+        return load_robot(os.path.abspath(name))
+    raise InputError(f"unknown robot {name!r}; known: {sorted(ROBOTS)}, or a robot description file (.yaml)", "robot")
 
 
 _DEFAULT: contextvars.ContextVar[RobotDescription | None] = contextvars.ContextVar("elmp_robot", default=None)

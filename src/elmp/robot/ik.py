@@ -135,6 +135,31 @@ def dls_ik(
     return q, e[:, :3].norm(dim=-1) + e[:, 3:].norm(dim=-1)
 
 
+def numerical_ik(model: RobotModel, T_world_tcp: np.ndarray, n_seeds: int, rng: np.random.Generator,
+                 tol_m: float = 1e-4, tol_deg: float = 0.05) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """IK of an arm without an analytic solver, for TCP poses (P, 4, 4) (or one, (4, 4)) at once:
+    :func:`dls_ik` from the robot's neutral configuration and ``n_seeds − 1`` seeds drawn uniformly
+    within its limits (``rng``), all poses in one batch -> (solutions (K, dof) that reach their
+    pose within ``tol_m`` and ``tol_deg``, the pose index (K,) of each)."""
+    import torch
+
+    robot, kin = model.robot, model.kin
+    T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    n = max(int(n_seeds), 1)
+    seeds = np.concatenate([np.broadcast_to(robot.neutral, (len(T), 1, robot.dof)),
+                            rng.uniform(robot.lower, robot.upper, (len(T), n - 1, robot.dof))], 1)  # fmt: skip
+    pose = np.repeat(np.arange(len(T)), n)
+    q, _ = dls_ik(kin, torch.as_tensor(T[pose], dtype=kin.dtype), torch.as_tensor(seeds.reshape(-1, robot.dof),
+                  dtype=kin.dtype), iters=150)  # fmt: skip
+    q = q.double().cpu().numpy()
+    F = model.frames(torch.as_tensor(q, dtype=model.dtype))
+    Tq = model.tcp(F).detach().double().cpu().numpy()
+    pos = np.linalg.norm(Tq[:, :3, 3] - T[pose, :3, 3], axis=1)
+    rot = np.array([rotation_angle_between_np(a[:3, :3], b[:3, :3]) for a, b in zip(Tq, T[pose])])
+    ok = (pos < tol_m) & (np.degrees(rot) < tol_deg)
+    return q[ok], pose[ok]
+
+
 def tcp_pose_errors(model: RobotModel, q: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """q (N,dof) -> TCP position error (N,) in m and rotation error (N,) in degrees w.r.t. T_target (4,4)."""
     import torch

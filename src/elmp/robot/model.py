@@ -79,7 +79,18 @@ class RobotModel:
     # ------------------------------------------------------------------ kinematics
     def frames(self, q: torch.Tensor) -> torch.Tensor:
         """q (B,dof) -> T_world_frame (B,F,4,4)."""
+        fast = self.__dict__.get("_compiled_kin")
+        if fast is not None and not torch.is_grad_enabled():
+            return fast(q)
         return self.kin(q)
+
+    def compile(self) -> RobotModel:
+        """Compile this model's FK for calls without gradient (``torch.compile``: built on first
+        use, the batch dimension dynamic from the second batch size on, cached on disk by
+        inductor); calls with gradient keep the eager FK. Returns the model itself."""
+        if "_compiled_kin" not in self.__dict__:
+            self._compiled_kin = torch.compile(self.kin)
+        return self
 
     def tcp(self, frames: torch.Tensor) -> torch.Tensor:
         """T_world_tcp (B,4,4) from frames (B,F,4,4)."""

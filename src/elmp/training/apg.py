@@ -268,8 +268,18 @@ def _peak_rss_mb() -> float:
 
 
 def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
-    """Fine-tune the policy of ``checkpoint`` (BC, APG, or fresh) with APG; returns the final
-    checkpoint dict (written to ``cfg.out``; rerun to resume from it)."""
+    """Fine-tune the policy of ``checkpoint`` (BC, APG, or fresh) with APG, on problems of the
+    checkpoint's robot; returns the final checkpoint dict (written to ``cfg.out``; rerun to resume
+    from it)."""
+    from elmp.policy.checkpoint import load_checkpoint
+    from elmp.robot.description import get_robot, use_robot
+
+    ck = load_checkpoint(checkpoint) if isinstance(checkpoint, str) else checkpoint
+    with use_robot(get_robot(ck.get("robot", "panda"))):
+        return _train_apg(cfg, ck)
+
+
+def _train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     from elmp.geometry.sdf import pack_scenes
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, load_policy
     from elmp.policy.observation import stack_statics

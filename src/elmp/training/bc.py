@@ -111,7 +111,8 @@ def _add_label_loss(losses, cfg, step, model, policy, amp, lab) -> dict:
     with amp:
         ctx = policy.context({name: v[uniq] for name, v in lab.bank.items()})
         delta = policy.step(q, model.frames(q), ctx, rows)
-    lb = bc_loss(model, q, delta.float(), y, lab.bank["tool_spheres"][uniq][rows], cfg.lambda_action, cfg.lambda_fk)
+    w = None if lab.weight is None else lab.weight[j]
+    lb = bc_loss(model, q, delta.float(), y, lab.bank["tool_spheres"][uniq][rows], cfg.lambda_action, cfg.lambda_fk, w)
     if losses is None:
         return {"loss": cfg.label_weight * lb["loss"], "action": lb["action"], "fk": lb["fk"],
                 "label_action": lb["action"], "label_fk": lb["fk"]}  # fmt: skip
@@ -121,14 +122,38 @@ def _add_label_loss(losses, cfg, step, model, policy, amp, lab) -> dict:
     return out
 
 
+def expert_robot(path: str) -> str:
+    """The robot an expert file was planned for (its ``robot`` attribute; files written before
+    robots were data are the Panda's)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            r = f.attrs.get("robot", "panda")
+    except OSError:
+        return "panda"  # (the dataset reports an unreadable file itself)
+    return r.decode() if isinstance(r, bytes) else str(r)
+
+
 def train_bc(cfg: BCConfig) -> dict:
-    """Train (or resume) a policy by behaviour cloning; returns the final checkpoint dict."""
+    """Train (or resume) a policy by behaviour cloning, for the robot the expert data was planned
+    for; returns the final checkpoint dict."""
+    from elmp.robot.description import get_robot, use_robot
+
+    if not os.path.exists(cfg.data):
+        raise InputError(f"expert data {cfg.data} does not exist", "data")
+    with use_robot(get_robot(expert_robot(cfg.data))):
+        return _train_bc(cfg)
+
+
+def _train_bc(cfg: BCConfig) -> dict:
     from elmp.data.dataset import ExpertDataset
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
     from elmp.policy.config import network_kind
     from elmp.policy.local import widen_state
     from elmp.policy.networks import NetworkConfig, Policy, build_network, set_action_scale
     from elmp.policy.presets import get_preset
+    from elmp.robot.description import robot_ref
     from elmp.robot.model import RobotModel
     from elmp.training.distributed import EpochSampler, average_gradients, data_parallel, setup
     from elmp.training.losses import bc_loss
@@ -178,6 +203,9 @@ def train_bc(cfg: BCConfig) -> dict:
         torch.set_rng_state(ck["rng"])
     elif cfg.init:
         ck = load_checkpoint(cfg.init, map_location=device)
+        if ck.get("robot", "panda") != robot_ref(model.robot):
+            raise InputError(f"{cfg.init} is a policy of robot {ck.get('robot', 'panda')!r}; the expert data "
+                             f"{cfg.data} is {robot_ref(model.robot)!r}'s", "init")  # fmt: skip
         theirs = ck.get("network") or {}
         widen = bool(theirs) and dataclasses.replace(NetworkConfig.from_dict(theirs), exact_clearance=True) == net_cfg
         if not theirs or (NetworkConfig.from_dict(theirs) != net_cfg and not widen):
@@ -204,7 +232,7 @@ def train_bc(cfg: BCConfig) -> dict:
     if cfg.labels:  # teacher-student rounds: the aggregated on-policy labels
         from elmp.training.distill import Labels
 
-        lab = Labels(cfg.labels).tensors(builder, device)
+        lab = Labels(cfg.labels).tensors(builder, device, cfg.label_focus)
     sampler = EpochSampler(n_items, bs, cfg.seed, d.rank, d.world)
     total = cfg.max_steps if cfg.max_steps is not None else math.ceil(cfg.epochs * sampler.batches_per_epoch)
     amp, scaler = amp_context(cfg.amp, device)
@@ -216,7 +244,7 @@ def train_bc(cfg: BCConfig) -> dict:
             stage="bc", step=step, epoch=step / sampler.batches_per_epoch, network=net_cfg.to_dict(),
             preset=preset.name, observation=asdict(preset.observation), tool_points=tool_points,
             config=asdict(cfg), normalisation=normalisation(model, net), model=net.state_dict(),
-            optimizer=opt.state_dict(), rng=torch.get_rng_state(), robot=model.robot.name,
+            optimizer=opt.state_dict(), rng=torch.get_rng_state(), robot=robot_ref(model.robot),
             metrics=dict(metrics, best_val_success=rec.best if rec is not None else best),
             data={"path": os.path.abspath(cfg.data), "trajectories": ds.K, "samples": len(ds), "limit": ds.limit},
         ).to_dict()  # fmt: skip

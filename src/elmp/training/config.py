@@ -61,6 +61,7 @@ class BCConfig:
     labels: tuple[str, ...] = ()
     labels_batch: int = 512
     label_weight: float = 1.0
+    label_focus: float = 0.0  # the corrective labelled states (the teacher stepped in) weigh 1 + this
     expert_weight: float = 1.0  # 0: the labels only (the expert file still gives the data's scale)
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
@@ -86,7 +87,7 @@ class BCConfig:
                              f"{self.kind!r}", "labels")  # fmt: skip
         if int(self.labels_batch) < 1:
             raise InputError(f"must be >= 1 (states per step), got {self.labels_batch!r}", "labels_batch")
-        for name in ("label_weight", "expert_weight"):
+        for name in ("label_weight", "expert_weight", "label_focus"):
             v = getattr(self, name)
             if not (v >= 0 and math.isfinite(v)):
                 raise InputError(f"{name} must be a non-negative number, got {v!r}", name)

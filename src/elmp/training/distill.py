@@ -282,7 +282,7 @@ class Labels:
 
         from elmp.types import Problem
 
-        S, L, P, self.problems, self.seeds = [], [], [], [], []
+        S, L, P, ST, self.problems, self.seeds = [], [], [], [], [], []
         for path in paths:
             if not os.path.isfile(path):
                 raise InputError(f"{path} is not a file", "labels")
@@ -299,11 +299,14 @@ class Labels:
                                   for i in range(len(off) - 1)]  # fmt: skip
                 self.seeds += [int(s) for s in f["statics_seed"][:]]
                 S.append(f["states"][:]), L.append(f["labels"][:]), P.append(f["problem"][:] + base)
+                ST.append(f["step"][:])
         self.states = np.concatenate(S).astype(np.float64)
         self.labels = np.concatenate(L).astype(np.float64)
         self.problem = np.concatenate(P).astype(np.int64)
-        order = np.argsort(self.problem, kind="stable")  # each problem's states together (training draws by problem)
-        self.states, self.labels, self.problem = self.states[order], self.labels[order], self.problem[order]
+        self.step = np.concatenate(ST).astype(np.int64)
+        order = np.lexsort((self.step, self.problem))  # each problem's states together, in step order
+        self.states, self.labels, self.problem, self.step = (a[order] for a in (self.states, self.labels, self.problem,
+                                                                               self.step))  # fmt: skip
         if not len(self.states):
             raise InputError("the labels files hold no labelled state", "labels")
         from elmp.problems.seeds import check_training_ids
@@ -312,6 +315,15 @@ class Labels:
 
     def __len__(self) -> int:
         return len(self.states)
+
+    def corrective(self, tol: float = 1e-4) -> np.ndarray:
+        """(N,) bool: the states where the teacher's label differs from the student's own next
+        state (by more than ``tol`` rad in some joint) — where the projection or homing stepped in.
+        A state whose next state was not recorded (the last of its run) is not."""
+        same = (self.problem[1:] == self.problem[:-1]) & (self.step[1:] == self.step[:-1] + 1)
+        out = np.zeros(len(self.states), dtype=bool)
+        out[:-1] = same & (np.abs(self.labels[:-1] - self.states[1:]).max(-1) > tol)
+        return out
 
     def bank(self, builder) -> dict:
         """Every problem's observation constants, from the seeds the student saw them with."""
@@ -322,17 +334,20 @@ class Labels:
         filler = next(iter(rows.values()))  # (problems without states are never indexed; any constants fill their row)
         return stack_statics([rows.get(k, filler) for k in range(len(self.problems))])
 
-    def tensors(self, builder, device) -> LabelTensors:
-        """The states, labels and observation constants on ``device``, for training."""
+    def tensors(self, builder, device, focus: float = 0.0) -> LabelTensors:
+        """The states, labels and observation constants on ``device``, for training; ``focus``:
+        the corrective states (:meth:`corrective`) weigh ``1 + focus`` in the loss, the others 1."""
         import torch
 
         _, first, count = np.unique(self.problem, return_index=True, return_counts=True)  # (grouped by problem)
+        w = 1.0 + float(focus) * self.corrective() if focus else np.ones(len(self.states))
         return LabelTensors(
             q=torch.as_tensor(self.states, dtype=torch.float32, device=device),
             y=torch.as_tensor(self.labels, dtype=torch.float32, device=device),
             problem=torch.as_tensor(self.problem, dtype=torch.long, device=device),
             bank={k: v.to(device) for k, v in self.bank(builder).items()},
             starts=torch.as_tensor(first), counts=torch.as_tensor(count),
+            weight=torch.as_tensor(w, dtype=torch.float32, device=device),
         )  # fmt: skip
 
 
@@ -352,6 +367,7 @@ class LabelTensors:
     bank: dict
     starts: object
     counts: object
+    weight: object = None  # (N,) each state's weight in the loss (None: 1)
 
     def batch(self, n: int, seed: int, step: int):
         """Which states step ``step`` trains on: (n,) indices, :data:`STATES_PER_PROBLEM` from each
