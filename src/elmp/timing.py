@@ -372,10 +372,14 @@ def _scaled(scales: dict) -> str:
 EXPORT_FORMATS = ("moveit", "csv")
 
 
-def export_text(trajectory, fmt: str, frame_id: str = "panda_link0") -> str:
+def export_text(trajectory, fmt: str, frame_id: str | None = None) -> str:
     """A timed trajectory as a MoveIt ``moveit_msgs/RobotTrajectory`` YAML document (ROS 2 time
-    fields ``sec`` / ``nanosec``) or a CSV (time, then positions, velocities, accelerations per
-    joint)."""
+    fields ``sec`` / ``nanosec``; ``frame_id`` default: the default robot's base link) or a CSV
+    (time, then positions, velocities, accelerations per joint)."""
+    if frame_id is None:
+        from elmp.robot.description import default_robot
+
+        frame_id = default_robot().frame_names[0]
     if fmt not in EXPORT_FORMATS:
         raise InputError(f"unknown format {fmt!r}; known: {', '.join(EXPORT_FORMATS)}", "format")
     timed = timed_path_of(trajectory)
