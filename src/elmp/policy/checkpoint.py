@@ -252,7 +252,8 @@ def check_robot(ck: dict, where: str = "checkpoint") -> None:
 
     theirs, ours = ck.get("robot", "panda"), robot_ref()
     if theirs != ours:
-        raise InputError(f"the checkpoint is a policy of robot {theirs!r}; these problems are for robot {ours!r}",
+        raise InputError(f"the checkpoint is a policy of robot {theirs!r}; these problems are for robot {ours!r} "
+                         f"(give a checkpoint trained for it, or a classical planner: --planner rrtconnect)",
                          where)  # fmt: skip
 
 
