@@ -112,6 +112,10 @@ def test_malformed_and_oversized_requests(server, problem):
     r = conn.getresponse()
     assert r.status == 413 and "at most" in json.loads(r.read())["error"]
     conn.close()
+    d3 = json.loads(_doc([problem]))
+    d3["robot"] = "iiwa7"  # a problem set of another robot than the server's: refused, naming the field
+    status, out = _post(url, json.dumps(d3).encode())
+    assert status == 400 and out["error"].startswith("robot:") and "iiwa7" in out["error"]
     d2 = json.loads(_doc([problem]))
     d2["problems"][0]["velocity_scale"] = 5  # refused while planning: still a 400 naming it
     status, out = _post(url, json.dumps(d2).encode())

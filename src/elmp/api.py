@@ -16,7 +16,7 @@ from elmp.types import Pose, Problem, Scene, Trajectory
 
 
 def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0, velocity_scale: float | None = None,
-              acceleration_scale: float | None = None, **options) -> list[Trajectory]:  # fmt: skip
+              acceleration_scale: float | None = None, robot=None, **options) -> list[Trajectory]:  # fmt: skip
     """Plan ``problems`` (Problems or a ProblemSet) with ``planner`` (a name of
     :data:`elmp.planning.registry.PLANNER_NAMES`; ``checkpoint`` the model of ``hybrid`` and
     ``policy``) -> one verified :class:`~elmp.types.Trajectory` per problem, in order: its
@@ -24,7 +24,20 @@ def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0,
     (``time_from_start``, ``velocities``, ``accelerations``, :mod:`elmp.timing`) at
     ``velocity_scale`` / ``acceleration_scale`` of the limits (in (0, 1]; None: the problem's own
     ``velocity_scale`` / ``acceleration_scale`` keys, else 1). ``options`` are the planner's (e.g.
-    ``time_limit``, ``workers``). An infeasible problem gets its status; it never stops the others."""
+    ``time_limit``, ``workers``). An infeasible problem gets its status; it never stops the others.
+    ``robot`` (a name of ``elmp robots`` or a description file): the robot the problems are for;
+    default a ProblemSet's own ``robot``, else the default robot (:func:`elmp.robot.description.use_robot`)."""
+    import contextlib
+
+    from elmp.robot.description import get_robot, use_robot
+
+    if robot is None and getattr(problems, "robot", "panda") != "panda":
+        robot = problems.robot
+    with use_robot(get_robot(robot)) if robot is not None else contextlib.nullcontext():
+        return _plan_many(problems, planner, checkpoint, seed, velocity_scale, acceleration_scale, options)
+
+
+def _plan_many(problems, planner, checkpoint, seed, velocity_scale, acceleration_scale, options) -> list[Trajectory]:
     from elmp.planning.base import as_problems
     from elmp.planning.registry import get_planner
 
@@ -48,9 +61,11 @@ def _planner(get_planner, name, checkpoint, options):
     checkpoint file that changed on disk is loaded anew."""
     import os
 
+    from elmp.robot.description import robot_ref
+
     try:
         key = (name, checkpoint, os.stat(checkpoint).st_mtime_ns if isinstance(checkpoint, (str, os.PathLike))
-               and os.path.exists(checkpoint) else None, repr(sorted(options.items())))  # fmt: skip
+               and os.path.exists(checkpoint) else None, repr(sorted(options.items())), robot_ref())  # fmt: skip
         hash(key)
     except TypeError:  # options that cannot be a key: build every time
         return get_planner(name, checkpoint=checkpoint, **options)

@@ -1434,6 +1434,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(torch.compile; built while the server warms up, several times faster per step)",
     )
     s.add_argument("--allow-remote", action="store_true", help="listen on a non-loopback address (no authentication)")
+    s.add_argument("--robot", help="the robot the server plans for (default panda): requests for another are refused")
     s.add_argument("--seed", type=_seed, default=0, help="unused (each request has its own ?seed=)")
     s.set_defaults(func=cmd_serve)
 

@@ -34,8 +34,10 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
     from elmp.api import finish
     from elmp.planning.registry import get_planner
     from elmp.problems.io import problems_from_dict
+    from elmp.robot.description import default_robot, robot_ref, use_robot
     from elmp.timing import check_scale
 
+    robot = default_robot()  # the server's robot (elmp serve --robot): every request must be for it
     p = get_planner(planner, checkpoint=checkpoint, **options)
     lock = threading.Lock()
     state = {"ready": False, "served": 0}
@@ -74,6 +76,10 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
                 doc = json.loads(bytes(body).decode("utf-8"))
             except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
                 raise InputError(f"not a JSON document ({type(e).__name__})", "body") from None
+            theirs = doc.get("robot", "panda") if isinstance(doc, dict) else "panda"
+            if theirs != robot_ref(robot):  # (before the problems are read against another robot's limits)
+                raise InputError(f"this server plans for robot {robot_ref(robot)!r}, not {str(theirs)[:80]!r} (elmp "
+                                 "serve --robot)", "robot")  # fmt: skip
             problems = problems_from_dict(doc).problems
             if not problems:
                 raise InputError("holds no problems", "problems")
@@ -85,7 +91,7 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
         from starlette.concurrency import run_in_threadpool
 
         def work():
-            with lock:
+            with lock, use_robot(robot):  # (a worker thread does not inherit the robot context)
                 out = finish(problems, p.plan_many(problems, seed=seed), **scales)
                 state["served"] += 1
                 return out

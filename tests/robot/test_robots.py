@@ -101,11 +101,12 @@ def test_iiwa_problems_are_sampled_planned_and_verified(iiwa, tmp_path):
         [p] = sample_problems("tabletop", 1, seed=3)
         q = np.asarray(p.start)
         assert ((q >= iiwa.lower) & (q <= iiwa.upper)).all()
-        tr = elmp.plan(p, planner="rrtconnect")
-        assert tr.extras["success"] and tr.extras["status"] == "ok"
-        assert tr.extras["verifier"] == "continuous-spline+linear"
         with pytest.raises(InputError, match="robot 'panda'"):
             get_planner("policy")
+    tr = elmp.plan(p, planner="rrtconnect", robot="iiwa7")  # (outside the context: the API's robot=)
+    assert tr.extras["success"] and tr.extras["status"] == "ok"
+    assert tr.extras["verifier"] == "continuous-spline+linear"
+    assert tr.extras["joint_names"][0] == "lbr_iiwa_joint_1"
 
 
 def test_iiwa_data_bc_and_apg_run_end_to_end(tmp_path):
