@@ -96,7 +96,13 @@ def plan(problem=None, *, scene=None, tool=None, start=None, target=None, planne
     """Plan one problem: a :class:`~elmp.types.Problem`, or its parts — ``scene`` (a Scene or
     its dict), ``tool`` (a Tool, its dict, or None), ``start`` (7 joints) and ``target`` (a Pose,
     its dict, or a 4x4 TCP pose). See :func:`plan_many`."""
-    return plan_many([as_problem(problem, scene, tool, start, target)], planner, checkpoint, seed, **options)[0]
+    import contextlib
+
+    from elmp.robot.description import get_robot, use_robot
+
+    robot = options.pop("robot", None)
+    with use_robot(get_robot(robot)) if robot is not None else contextlib.nullcontext():  # (the parts, checked
+        return plan_many([as_problem(problem, scene, tool, start, target)], planner, checkpoint, seed, **options)[0]
 
 
 def as_problem(problem=None, scene=None, tool=None, start=None, target=None) -> Problem:

@@ -246,7 +246,9 @@ def cmd_dagger_problems(args) -> int:
             bar.update(task, completed=i)
     statuses = Counter(t.extras["status"] for t in verified)
     new = relabel_problems(problems, verified, seed=args.seed, back=back, success_fraction=args.success_fraction)
-    save_problems(ProblemSet(new), args.out)
+    from elmp.robot.description import robot_ref
+
+    save_problems(ProblemSet(new, robot=robot_ref()), args.out)
     shares = ", ".join(f"{k} {v}" for k, v in statuses.most_common())
     print(f"rolled out {len(problems)} problems of {args.data} ({shares}; {time.perf_counter() - t0:.0f} s); "
           f"wrote {len(new)} visited states to {args.out} — next: elmp generate-data --problems {args.out} "
@@ -843,6 +845,9 @@ def cmd_deploy(args) -> int:
     from elmp.runtime import set_threads
 
     set_threads(args.threads)  # torch's and the ball query's workers
+    from elmp.policy.checkpoint import check_robot, load_checkpoint
+
+    check_robot(load_checkpoint(args.checkpoint), "--checkpoint")
     policy = load_policy(args.checkpoint)
     cams = default_cameras(noise_std=args.noise, dropout=0.01 if args.noise else 0.0)
     name = "moving" if args.moving else "static"
@@ -1519,6 +1524,10 @@ def _robot_context(args):
 
         d = read_json(args.problems, "problem-set file")
         name = d.get("robot") if isinstance(d, dict) and isinstance(d.get("robot"), str) else None
+    if name is None and isinstance(getattr(args, "data", None), str) and os.path.isfile(args.data):
+        from elmp.training.bc import expert_robot  # (an expert file: dagger-problems)
+
+        name = expert_robot(args.data)
     if name is None or name == "panda":
         return contextlib.nullcontext()
     return use_robot(get_robot(name))

@@ -155,6 +155,7 @@ class Client:
 
         from elmp.planning.base import as_problems
         from elmp.problems.io import ProblemSet, problems_to_dict
+        from elmp.robot.description import robot_ref
         from elmp.types import Trajectory
 
         problems = as_problems(problems)
@@ -162,7 +163,7 @@ class Client:
         for k, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
             if v is not None:
                 query[k] = v
-        body = _dumps(problems_to_dict(ProblemSet(list(problems)))).encode()
+        body = _dumps(problems_to_dict(ProblemSet(list(problems), robot=robot_ref()))).encode()
         req = urllib.request.Request(f"{self.url}/plan?{urllib.parse.urlencode(query)}", data=body, method="POST",
                                      headers={"Content-Type": "application/json"})  # fmt: skip
         try:

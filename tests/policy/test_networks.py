@@ -157,7 +157,12 @@ def test_the_compiled_step_agrees_with_the_eager_one_and_leaves_training_eager()
     problems = sample_problems("tabletop", 1, seed=4)
     a = rollout(eager.net, eager.builder, problems, max_steps=4, seed=1)
     b = rollout(fast.net, fast.builder, problems, max_steps=4, seed=1)
-    assert "_compiled_step" in fast.net.__dict__ and "_compiled_step" not in eager.net.__dict__
+    from elmp.policy import networks
+
+    assert fast.net in networks._COMPILED and eager.net not in networks._COMPILED
+    import copy
+
+    assert copy.deepcopy(fast.net) not in networks._COMPILED  # (a copy runs its own weights, eagerly)
     np.testing.assert_allclose(a.configurations[0], b.configurations[0], atol=1e-5, rtol=0)
     q = torch.as_tensor(np.asarray(problems[0].start)[None], dtype=torch.float32).requires_grad_(True)
     frames = fast.model.frames(q)  # with gradient: the eager FK

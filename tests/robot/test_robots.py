@@ -72,6 +72,21 @@ def test_a_robot_of_ones_own_is_a_description_file_anywhere(tmp_path):
         (lambda t: t + "colour: orange\n", "robot"),
         (lambda t: t.replace("tcp: {parent: lbr_iiwa_link_7,", "tcp: {parent: no_such_link,"), "robot.tcp_parent"),
         (lambda t: t.replace("urdf: pybullet_data/kuka_iiwa/model.urdf", "urdf: nowhere.urdf"), "robot.urdf"),
+        (lambda t: t + "fixed_joints: [a, b]\n", "robot.fixed_joints"),
+        (lambda t: t + "gripper: {range: [0.04]}\n", "robot.gripper.range"),
+        (lambda t: t + "ik: {free_joint: 7}\n", "robot.ik.free_joint"),
+        (lambda t: t + "ik: [frankik]\n", "robot.ik"),
+        (lambda t: t.replace("xyz: [0.0, 0.0, 0.045]", "xyz: [0.0, 0.045]"), "robot.tcp.xyz"),
+        (
+            lambda t: t.replace("gripper_links: [lbr_iiwa_link_7]", "gripper_links: lbr_iiwa_link_7"),
+            "robot.gripper_links",
+        ),
+        (lambda t: t.replace("gripper_links: [lbr_iiwa_link_7]", "gripper_links: [no_link]"), "robot.gripper_links"),
+        (lambda t: t.replace("flange: lbr_iiwa_link_7", "flange: no_link"), "robot.flange"),
+        (
+            lambda t: t.replace("lbr_iiwa_joint_2, lbr_iiwa_joint_3", "lbr_iiwa_joint_2, lbr_iiwa_joint_2"),
+            "robot.joints",
+        ),
     ],
 )
 def test_a_bad_description_file_is_refused_naming_the_field(tmp_path, edit, field):

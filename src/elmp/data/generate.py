@@ -344,6 +344,7 @@ def merge_files(paths: list[str], out: str) -> tuple[int, int]:
     """Join the expert files ``paths`` into ``out`` (atomically; ``out`` may not be one of them).
     Task numbers are renumbered (file k's start after file k-1's largest), so ``limit`` subsets
     take the first files first; every file must have the same waypoints per trajectory."""
+    robots: set[str] = set()
     if len(paths) < 2:
         raise InputError("give at least two expert files to merge", "paths")
     if os.path.abspath(out) in {os.path.abspath(p) for p in paths}:
@@ -368,9 +369,13 @@ def merge_files(paths: list[str], out: str) -> tuple[int, int]:
         rows += [{**x, "index": x["index"] + base} for x in r]
         rejects += [{**x, "index": x["index"] + base} for x in j]
         configs.append({"path": os.path.abspath(path), "config": attrs.get("config", ""), "offset": base})
+        robot = attrs.get("robot", "panda")
+        robots.add(robot.decode() if isinstance(robot, bytes) else str(robot))
+        if len(robots) > 1:
+            raise InputError(f"the files are of different robots ({', '.join(sorted(robots))})", "paths")
         base += top + 1
     attrs = {"format": FORMAT, "code_version": code_version(), "config": json.dumps({"merged": configs}),
-             "source": "merged"}  # fmt: skip
+             "source": "merged", "robot": next(iter(robots), "panda")}  # fmt: skip
     with writer_lock(out):
         _write_h5_atomic(out, rows, rejects, attrs)
     return len(rows), len(rejects)
@@ -471,6 +476,11 @@ def generate(
         raise InputError(f"must be >= 1, got {cfg.workers}", "workers")
     if cfg.backend not in ("local", "ray"):
         raise InputError(f"unknown backend {cfg.backend!r}; use local or ray", "backend")
+    theirs = getattr(source, "robot", None)  # a ProblemSet's robot is the run's
+    if theirs is not None and theirs != cfg.robot:
+        if cfg.robot != "panda":
+            raise InputError(f"the problems are for robot {theirs!r}, the run for {cfg.robot!r}", "robot")
+        cfg = dataclasses.replace(cfg, robot=theirs)
     tasks = _tasks_for(source)  # validates the source before anything is written
     out = os.path.abspath(out)
     ident = _identity(source, cfg, tasks)

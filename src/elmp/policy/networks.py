@@ -22,6 +22,7 @@ a buffer saved with the weights), so the last layer works at unit scale.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -172,7 +173,7 @@ class Policy:
         context row of each sample (default: one row per sample)."""
         if self.local:
             net = getattr(self.net, "module", self.net)
-            fast = net.__dict__.get("_compiled_step")
+            fast = _COMPILED.get(net)
             step = fast if fast is not None and not torch.is_grad_enabled() else net.step
             return step(q, frames, ctx, self.builder.normalise(q), rows)
         st = ctx if rows is None else {k: v.index_select(0, rows) for k, v in ctx.items()}
@@ -189,8 +190,13 @@ def compile_policy(net, builder) -> None:
     compile once). A no-op for the PointNet++ kinds' network."""
     builder.model.compile()
     inner = getattr(net, "module", net)
-    if NETWORK_KINDS[inner.cfg.kind].context and "_compiled_step" not in inner.__dict__:
-        inner._compiled_step = torch.compile(inner.step)
+    if NETWORK_KINDS[inner.cfg.kind].context and inner not in _COMPILED:
+        _COMPILED[inner] = torch.compile(inner.step)
+
+
+#: network -> its compiled ``step`` (kept beside the network, not in it: a copy, a pickle or a
+#: saved module never carries compiled code of another instance)
+_COMPILED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def set_action_scale(net: PolicyNet, deltas: np.ndarray) -> None:

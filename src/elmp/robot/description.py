@@ -375,10 +375,48 @@ def _read_description(path: str) -> dict:
             raise InputError("every limit must be positive", f"robot.{k}", path)
     if not (np.asarray(d["lower"]) < np.asarray(d["upper"])).all():
         raise InputError("every lower limit must be below its upper limit", "robot.lower", path)
+    if len(set(d["joints"])) != n:
+        raise InputError("a joint is named twice", "robot.joints", path)
+
+    def numbers(v, k: int) -> bool:
+        return isinstance(v, list) and len(v) == k and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)  # fmt: skip
+
+    def names(v) -> bool:
+        return isinstance(v, list) and all(isinstance(x, str) and x for x in v)
+
     tcp = d["tcp"]
     if not isinstance(tcp, dict) or not isinstance(tcp.get("parent"), str) or set(tcp) - {"parent", "xyz", "rpy"}:
         raise InputError("expected {parent: LINK, xyz: [x, y, z], rpy: [r, p, y]} (xyz, rpy optional)", "robot.tcp",
                          path)  # fmt: skip
+    for k in ("xyz", "rpy"):
+        if k in tcp and not numbers(tcp[k], 3):
+            raise InputError(f"expected 3 numbers, got {tcp[k]!r:.60}", f"robot.tcp.{k}", path)
+    for k in ("name", "urdf", "flange"):
+        if not isinstance(d[k], str) or not d[k]:
+            raise InputError(f"expected a name, got {d[k]!r:.60}", f"robot.{k}", path)
+    for k in ("tool_allowed_links", "gripper_links"):
+        if d.get(k) is not None and not names(d[k]):
+            raise InputError(f"expected a list of link names, got {d[k]!r:.60}", f"robot.{k}", path)
+    fixed = d.get("fixed_joints")
+    if fixed is not None and not (isinstance(fixed, dict) and all(
+            isinstance(k, str) and numbers([v], 1) for k, v in fixed.items())):  # fmt: skip
+        raise InputError(f"expected {{joint: value}}, got {fixed!r:.60}", "robot.fixed_joints", path)
+    for k, keys in (("gripper", {"frames", "range"}), ("ik", {"analytic", "free_joint"})):
+        v = d.get(k)
+        if v is not None and (not isinstance(v, dict) or set(v) - keys):
+            raise InputError(f"expected a mapping of {sorted(keys)}, got {v!r:.60}", f"robot.{k}", path)
+    g = d.get("gripper") or {}
+    if g.get("frames") is not None and not names(g["frames"]):
+        raise InputError(f"expected a list of frame names, got {g['frames']!r:.60}", "robot.gripper.frames", path)
+    if g.get("range") is not None and not (numbers(g["range"], 2) and g["range"][0] <= g["range"][1]):
+        raise InputError(f"expected [low, high], got {g['range']!r:.60}", "robot.gripper.range", path)
+    ik = d.get("ik") or {}
+    if ik.get("analytic") is not None and not isinstance(ik["analytic"], str):
+        raise InputError(f"expected a solver's name, got {ik['analytic']!r:.60}", "robot.ik.analytic", path)
+    j = ik.get("free_joint")
+    if j is not None and (isinstance(j, bool) or not isinstance(j, int) or not 0 <= j < n):
+        raise InputError(f"expected a joint index in [0, {n}), got {j!r}", "robot.ik.free_joint", path)
     return d
 
 
@@ -430,6 +468,12 @@ def load_robot(path: str) -> RobotDescription:
         gripper_frames=tuple(gripper.get("frames") or ()),
         gripper_range=tuple(gripper["range"]) if gripper.get("range") else None,
     )
+    named = {"flange": [robot.flange], "tool_allowed_links": robot.tool_allowed_links,
+             "gripper_links": robot.gripper_links, "gripper.frames": robot.gripper_frames}  # fmt: skip
+    for field_, frames in named.items():
+        missing = [f for f in frames if f not in robot.frame_names]
+        if missing:
+            raise InputError(f"the URDF has no link {missing[0]!r}", f"robot.{field_}", path)
     import dataclasses
 
     return dataclasses.replace(robot, source=builtin or os.path.abspath(path))

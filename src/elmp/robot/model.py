@@ -13,6 +13,7 @@ have radius ``-FAR`` so they are infinitely far from everything and need no mask
 
 from __future__ import annotations
 
+import weakref
 from functools import cached_property, lru_cache
 
 import numpy as np
@@ -79,7 +80,7 @@ class RobotModel:
     # ------------------------------------------------------------------ kinematics
     def frames(self, q: torch.Tensor) -> torch.Tensor:
         """q (B,dof) -> T_world_frame (B,F,4,4)."""
-        fast = self.__dict__.get("_compiled_kin")
+        fast = _COMPILED_KIN.get(self)
         if fast is not None and not torch.is_grad_enabled():
             return fast(q)
         return self.kin(q)
@@ -88,8 +89,8 @@ class RobotModel:
         """Compile this model's FK for calls without gradient (``torch.compile``: built on first
         use, the batch dimension dynamic from the second batch size on, cached on disk by
         inductor); calls with gradient keep the eager FK. Returns the model itself."""
-        if "_compiled_kin" not in self.__dict__:
-            self._compiled_kin = torch.compile(self.kin)
+        if self not in _COMPILED_KIN:
+            _COMPILED_KIN[self] = torch.compile(self.kin)
         return self
 
     def tcp(self, frames: torch.Tensor) -> torch.Tensor:
@@ -179,6 +180,10 @@ class RobotModel:
         from elmp.robot.surface import RobotSurface
 
         return RobotSurface(self)
+
+
+#: model -> its compiled FK (beside the model, not in it: copies and pickles carry none)
+_COMPILED_KIN: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def robot_model(dtype: torch.dtype = torch.float32, device: str = "cpu",

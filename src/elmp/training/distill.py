@@ -157,7 +157,18 @@ def label_chunk(policy, problems, seeds, clearance, homing, max_steps: int) -> d
 
 
 def make_labels(cfg: LabelConfig) -> dict:
-    """Write (or resume) the labels file of ``cfg``; returns a summary dict."""
+    """Write (or resume) the labels file of ``cfg``, on problems of the student's robot; returns a
+    summary dict."""
+    from elmp.checkpoints import shipped_path
+    from elmp.policy.checkpoint import load_checkpoint
+    from elmp.robot.description import get_robot, use_robot
+
+    ck = load_checkpoint(cfg.checkpoint or shipped_path())
+    with use_robot(get_robot(ck.get("robot", "panda"))):
+        return _make_labels(cfg)
+
+
+def _make_labels(cfg: LabelConfig) -> dict:
     import time
 
     from elmp.cache import load_npz, save_npz
