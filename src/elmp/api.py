@@ -27,13 +27,11 @@ def plan_many(problems, planner: str = "hybrid", checkpoint=None, seed: int = 0,
     ``time_limit``, ``workers``). An infeasible problem gets its status; it never stops the others.
     ``robot`` (a name of ``elmp robots`` or a description file): the robot the problems are for;
     default a ProblemSet's own ``robot``, else the default robot (:func:`elmp.robot.description.use_robot`)."""
-    import contextlib
-
-    from elmp.robot.description import get_robot, use_robot
+    from elmp.robot.description import use_robot
 
     if robot is None and getattr(problems, "robot", "panda") != "panda":
         robot = problems.robot
-    with use_robot(get_robot(robot)) if robot is not None else contextlib.nullcontext():
+    with use_robot(robot):
         return _plan_many(problems, planner, checkpoint, seed, velocity_scale, acceleration_scale, options)
 
 
@@ -96,12 +94,10 @@ def plan(problem=None, *, scene=None, tool=None, start=None, target=None, planne
     """Plan one problem: a :class:`~elmp.types.Problem`, or its parts — ``scene`` (a Scene or
     its dict), ``tool`` (a Tool, its dict, or None), ``start`` (7 joints) and ``target`` (a Pose,
     its dict, or a 4x4 TCP pose). See :func:`plan_many`."""
-    import contextlib
-
-    from elmp.robot.description import get_robot, use_robot
+    from elmp.robot.description import use_robot
 
     robot = options.pop("robot", None)
-    with use_robot(get_robot(robot)) if robot is not None else contextlib.nullcontext():  # (the parts, checked
+    with use_robot(robot):  # (the parts, checked
         return plan_many([as_problem(problem, scene, tool, start, target)], planner, checkpoint, seed, **options)[0]
 
 

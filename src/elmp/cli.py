@@ -1513,10 +1513,9 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 def _robot_context(args):
     """The robot a verb works with, as the default robot while it runs: ``--robot`` where the
-    verb has it, else the ``"robot"`` of its problem file (``--problems``), else the Panda."""
-    import contextlib
-
-    from elmp.robot.description import get_robot, use_robot
+    verb has it, else the ``"robot"`` of its problem file (``--problems``) or expert file
+    (``--data``), else the default robot (None)."""
+    from elmp.robot.description import use_robot
 
     name = getattr(args, "robot", None)
     if name is None and isinstance(getattr(args, "problems", None), str) and os.path.isfile(args.problems):
@@ -1528,9 +1527,7 @@ def _robot_context(args):
         from elmp.training.bc import expert_robot  # (an expert file: dagger-problems)
 
         name = expert_robot(args.data)
-    if name is None or name == "panda":
-        return contextlib.nullcontext()
-    return use_robot(get_robot(name))
+    return use_robot(name)
 
 
 def main(argv=None) -> int:

@@ -148,17 +148,13 @@ def atomic_write(path, write, binary: bool = False) -> None:
         os.chmod(tmp, mode)
         os.replace(tmp, target)
     except BaseException:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        except FileNotFoundError:
-            pass
         raise
     _remove_stale_temporaries(folder, base)
-    try:  # make the rename itself durable (POSIX); best effort elsewhere
+    with contextlib.suppress(OSError):  # make the rename itself durable (POSIX); best effort elsewhere
         dfd = os.open(folder, os.O_RDONLY)
         try:
             os.fsync(dfd)
         finally:
             os.close(dfd)
-    except OSError:
-        pass

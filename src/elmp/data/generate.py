@@ -130,11 +130,11 @@ def _rounded(obj, digits: int = 7):
 def run_task(task, cfg: GenerateConfig, sampler_box=None) -> dict:
     """Plan one task; returns a plain dict (picklable, backend-independent)."""
     from elmp.planning.ompl import plan_problem
-    from elmp.robot.description import get_robot, use_robot
+    from elmp.robot.description import use_robot
 
     sampler_box = sampler_box if sampler_box is not None else [None]
     index = task[0]
-    with use_robot(get_robot(cfg.robot)):  # (the sampler of a SampleSpec task is the robot's)
+    with use_robot(cfg.robot):  # (the sampler of a SampleSpec task is the robot's)
         problem = _task_problem(task, sampler_box)
         r = plan_problem(problem, cfg.planner, plan_seed(cfg, index))
     r["index"] = index

@@ -12,6 +12,7 @@ or to a pre-goal with a straight mesh-checked head or tail (:func:`departure`,
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import time
@@ -146,9 +147,9 @@ def _warm_up(spec: dict, first: dict | None) -> None:
     """Load what a first problem would otherwise pay for (numba cache, OMPL, torch kernels)."""
     if first is None:
         return
-    from elmp.robot.description import get_robot, use_robot
+    from elmp.robot.description import use_robot
 
-    with use_robot(get_robot(spec.get("robot", "panda"))):
+    with use_robot(spec.get("robot", "panda")):
         _warm_up_on(spec, first)
 
 
@@ -181,9 +182,9 @@ def _aitstar_fallback(spec: dict) -> dict:
 
 def _run_one(task, spec: dict) -> dict:
     """:func:`_plan_one` under the spec's robot (a worker's default robot is the Panda)."""
-    from elmp.robot.description import get_robot, use_robot
+    from elmp.robot.description import use_robot
 
-    with use_robot(get_robot(spec.get("robot", "panda"))):
+    with use_robot(spec.get("robot", "panda")):
         return _plan_one(task, spec)
 
 
@@ -216,10 +217,8 @@ def _warm_worker_main(tasks, results, spec: dict, first: dict | None) -> None:
 
     torch.set_num_threads(1)
     try:
-        try:
+        with contextlib.suppress(Exception):  # warm-up is an optimisation: the first task reports any real problem
             _warm_up(_aitstar_fallback(spec) if spec["kind"] == "ompl" else spec, first)
-        except Exception:  # warm-up is an optimisation: the first task reports any real problem
-            pass
         while True:
             item = tasks.get()
             if item is None:

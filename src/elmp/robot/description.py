@@ -531,10 +531,11 @@ def default_robot() -> RobotDescription:
 
 
 @contextlib.contextmanager
-def use_robot(robot: RobotDescription | str):
-    """Within the block, ``robot`` (a description or a name of :data:`ROBOTS`) is the default
-    robot of every model, checker, sampler and planner built without one."""
-    r = get_robot(robot) if isinstance(robot, str) else robot
+def use_robot(robot: RobotDescription | str | None):
+    """Within the block, ``robot`` (a description, a name of :data:`ROBOTS` or a description
+    file) is the default robot of every model, checker, sampler and planner built without one;
+    None leaves the default as it is."""
+    r = get_robot(robot) if isinstance(robot, str) else robot if robot is not None else default_robot()
     token = _DEFAULT.set(r)
     try:
         yield r

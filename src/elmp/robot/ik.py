@@ -155,7 +155,7 @@ def numerical_ik(model: RobotModel, T_world_tcp: np.ndarray, n_seeds: int, rng: 
     F = model.frames(torch.as_tensor(q, dtype=model.dtype))
     Tq = model.tcp(F).detach().double().cpu().numpy()
     pos = np.linalg.norm(Tq[:, :3, 3] - T[pose, :3, 3], axis=1)
-    rot = np.array([rotation_angle_between_np(a[:3, :3], b[:3, :3]) for a, b in zip(Tq, T[pose])])
+    rot = rotation_angle_between_np(Tq[:, :3, :3], T[pose, :3, :3])
     ok = (pos < tol_m) & (np.degrees(rot) < tol_deg)
     return q[ok], pose[ok]
 

@@ -272,10 +272,10 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     checkpoint's robot; returns the final checkpoint dict (written to ``cfg.out``; rerun to resume
     from it)."""
     from elmp.policy.checkpoint import load_checkpoint
-    from elmp.robot.description import get_robot, use_robot
+    from elmp.robot.description import use_robot
 
     ck = load_checkpoint(checkpoint) if isinstance(checkpoint, str) else checkpoint
-    with use_robot(get_robot(ck.get("robot", "panda"))):
+    with use_robot(ck.get("robot", "panda")):
         return _train_apg(cfg, ck)
 
 

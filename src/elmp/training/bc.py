@@ -138,11 +138,11 @@ def expert_robot(path: str) -> str:
 def train_bc(cfg: BCConfig) -> dict:
     """Train (or resume) a policy by behaviour cloning, for the robot the expert data was planned
     for; returns the final checkpoint dict."""
-    from elmp.robot.description import get_robot, use_robot
+    from elmp.robot.description import use_robot
 
     if not os.path.exists(cfg.data):
         raise InputError(f"expert data {cfg.data} does not exist", "data")
-    with use_robot(get_robot(expert_robot(cfg.data))):
+    with use_robot(expert_robot(cfg.data)):
         return _train_bc(cfg)
 
 

@@ -161,27 +161,27 @@ def make_labels(cfg: LabelConfig) -> dict:
     summary dict."""
     from elmp.checkpoints import shipped_path
     from elmp.policy.checkpoint import load_checkpoint
-    from elmp.robot.description import get_robot, use_robot
+    from elmp.robot.description import use_robot
 
-    ck = load_checkpoint(cfg.checkpoint or shipped_path())
-    with use_robot(get_robot(ck.get("robot", "panda"))):
-        return _make_labels(cfg)
+    ck = cfg.checkpoint or shipped_path()
+    if not os.path.isfile(ck):
+        raise InputError(f"{ck} is not a file", "checkpoint")
+    loaded = load_checkpoint(ck)
+    with use_robot(loaded.get("robot", "panda")):
+        return _make_labels(cfg, ck, loaded)
 
 
-def _make_labels(cfg: LabelConfig) -> dict:
+def _make_labels(cfg: LabelConfig, ck: str, loaded: dict) -> dict:
+    """:func:`make_labels` of the student checkpoint file ``ck`` (``loaded``: its contents)."""
     import time
 
     from elmp.cache import load_npz, save_npz
-    from elmp.checkpoints import shipped_path
     from elmp.files import atomic_write_text
     from elmp.policy.checkpoint import load_policy
     from elmp.problems.sampling import sample_problem_at
     from elmp.problems.seeds import check_training_ids
     from elmp.runtime import torch_threads
 
-    ck = cfg.checkpoint or shipped_path()
-    if not os.path.isfile(ck):
-        raise InputError(f"{ck} is not a file", "checkpoint")
     ident = identity(cfg, ck)
     parts = cfg.out + ".parts"
     id_path = os.path.join(parts, "identity.json")
@@ -203,7 +203,7 @@ def _make_labels(cfg: LabelConfig) -> dict:
     else:
         atomic_write_text(id_path, json.dumps(ident, indent=1))
     clearance, homing = _teacher_configs(cfg)
-    policy = load_policy(ck)
+    policy = load_policy(loaded)
     if not getattr(policy.builder, "goal_q", False) and homing.active:
         homing = None  # (a network without the goal configuration never homes, as in the planners)
     n_chunks = -(-int(cfg.n) // int(cfg.chunk))
