@@ -702,15 +702,21 @@ def cmd_transfer(args) -> int:
         apg_target_form=args.target_form, bc_lr=args.bc_lr,
         bc_epochs=args.bc_epochs, planner=args.planner, planner_time_limit=args.time_limit,
         expert_workers=args.workers, eval_problems=args.eval_problems, n_eval=args.n_eval,
-        eval_steps=args.eval_steps, threads=args.threads, progress=not args.quiet, command=invocation(),
+        eval_steps=args.eval_steps, planners=tuple(args.planners), threads=args.threads, progress=not args.quiet,
+        command=invocation(),
     )  # fmt: skip
     curve = run_transfer(cfg)
-    print(f"{'model':<10} {'success':>8} {'env col':>8} {'pos<1cm':>8} {'median pos cm':>14}")
-    rows = [("pre", curve["pre"])] + [(f"{a}-{n}", r) for a in ("apg", "bc") for n, r in curve[a].items()]
-    for name, r in rows:
-        med = r.get("position_error_m_median")
-        print(f"{name:<10} {r['success_rate']:>8.1%} {r['env_collision_rate']:>8.1%} {r['position_within_1cm']:>8.1%} "
-              f"{'-' if med is None else f'{100 * med:.1f}':>14}")  # fmt: skip
+    print(f"{'model':<10} {'planner':<8} {'success':>8} {'env col':>8} {'pos<1cm':>8} {'median pos cm':>14} "
+          f"{'APG vs BC: success p':>21}")  # fmt: skip
+    for pl in curve["planners"]:
+        rows = [("pre", curve["pre"][pl])] + [(f"{a}-{n}", r) for a in ("apg", "bc") for n, r in curve[a][pl].items()]
+        for name, r in rows:
+            med = r.get("position_error_m_median")
+            pair = curve["paired"][pl].get(name[4:]) if name.startswith("apg-") else None
+            p = "" if pair is None else f"{pair['success']['p_value']:.3g}"
+            print(f"{name:<10} {pl:<8} {r['success_rate']:>8.1%} {r['env_collision_rate']:>8.1%} "
+                  f"{r['position_within_1cm']:>8.1%} {'-' if med is None else f'{100 * med:.1f}':>14} "
+                  f"{p:>21}")  # fmt: skip
     print(f"wrote {os.path.join(cfg.out, 'curve.json')} and curve.png")
     return 0
 
@@ -1279,8 +1285,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="APG vs BC fine-tuning on an unseen family against the number of problems",
         description="From a checkpoint pre-trained on other families: APG fine-tuning on sampled problems of ENV, "
         "snapshotted after each budget of problems, beside BC fine-tuning on expert trajectories of the same "
-        "problems; every model evaluated on held-out ENV problems (mesh-checked). Writes OUT/curve.json and "
-        "curve.png. Rerun the same command to resume.",
+        "problems; every model evaluated on held-out ENV problems with the network alone and with --planner policy "
+        "(continuous verifier), APG against BC paired. Writes OUT/curve.json and curve.png. Rerun the same "
+        "command to resume.",
     )
     s.add_argument("--checkpoint", required=True, help="the pre-trained checkpoint")
     s.add_argument("--env", required=True, help="the unseen family (cabinet, bin)")
@@ -1299,6 +1306,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--eval-problems", help="held-out problem file (default: sampled at the benchmark set's seed)")
     s.add_argument("--n-eval", type=int, default=48, help="held-out problems (default 48)")
     s.add_argument("--eval-steps", type=int, default=150)
+    s.add_argument("--planners", nargs="+", choices=["network", "policy"], default=["network", "policy"],
+                   help="how each model is evaluated (default: both)")
     s.add_argument("--threads", type=int, help="torch threads")
     s.add_argument("--seed", type=_seed, default=0, help="unused: every stage has its own fixed seeds")
     s.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -38,18 +38,25 @@ def test_transfer_runs_and_resumes(tmp_path, pre):
     assert len(problems) == 4 and all(p.env == "cabinet" and p.id.startswith(first) for p in problems)
     logs = []
     curve = run_transfer(cfg, log=logs.append)
-    assert set(curve["apg"]) == {"2", "4"} and curve["n_eval"] == 2
-    assert set(curve["bc"]) <= {"2", "4"} and curve["bc"], logs  # at least one budget has expert data
+    assert curve["planners"] == ["network", "policy"] and curve["n_eval"] == 2
+    for pl in curve["planners"]:
+        assert set(curve["apg"][pl]) == {"2", "4"}
+        assert set(curve["bc"][pl]) <= {"2", "4"} and curve["bc"][pl], logs  # at least one budget has expert data
+        for n, pair in curve["paired"][pl].items():  # APG and BC paired on the same held-out problems
+            assert n in curve["bc"][pl] and pair["success"]["n"] == 2 and 0.0 <= pair["success"]["p_value"] <= 1.0
+            assert pair["success"]["a"] == curve["apg"][pl][n]["success_rate"]
     for n in ("2", "4"):
         ck = load_checkpoint(str(out / f"apg-{n}.pt"))
         assert ck["stage"] == "apg" and ck["step"] == int(n) // 2
-    for n in curve["bc"]:
+    for n in curve["bc"]["network"]:
         ck = load_checkpoint(str(out / f"bc-{n}.pt"))
         assert ck["data"]["limit"] == int(n) and ck["data"]["trajectories"] <= int(n)
         assert ck["network"]["goal_q"] and ck["network"]["kind"] == "elmp"
     assert (out / "curve.png").stat().st_size > 0
     doc = json.loads((out / "curve.json").read_text())
-    assert doc["format"] == "elmp.transfer/1" and 0.0 <= doc["pre"]["success_rate"] <= 1.0
+    assert doc["format"] == "elmp.transfer/2" and 0.0 <= doc["pre"]["policy"]["success_rate"] <= 1.0
+    net = json.loads((out / "metrics-pre-network.json").read_text())
+    assert net["planner"] == "network" and (out / "metrics-pre-network.records.jsonl").stat().st_size > 0
     mtimes = {f: os.path.getmtime(out / f) for f in os.listdir(out) if f.endswith(".pt")}
     logs.clear()
     run_transfer(cfg, log=logs.append)  # everything on disk: nothing retrained or re-evaluated
@@ -65,5 +72,7 @@ def test_transfer_bad_config(tmp_path, pre):
         TransferConfig(checkpoint=pre, env="bin", out=str(tmp_path), budgets=(0,))
     with pytest.raises(InputError, match="target loss form"):
         TransferConfig(checkpoint=pre, env="bin", out=str(tmp_path), apg_target_form="cubic")
+    with pytest.raises(InputError, match="planners"):
+        TransferConfig(checkpoint=pre, env="bin", out=str(tmp_path), planners=("rrtconnect",))
     with pytest.raises(InputError, match="checkpoint"):
         TransferConfig(checkpoint=str(tmp_path / "none.pt"), env="bin", out=str(tmp_path))

@@ -11,8 +11,12 @@ and writes into ``cfg.out``:
 3. BC: expert trajectories for the same problems (``expert.h5``, the classical expert planner,
    resumable), then one BC fine-tuning run per budget from the same checkpoint on the
    trajectories of the first N problems (``bc-N.pt``; ``bc_epochs`` passes over them);
-4. every model (``pre``, ``apg-N``, ``bc-N``) evaluated on held-out problems of ``cfg.env`` by
-   the mesh-checked protocol (``metrics-<model>.json``), then ``curve.json`` and ``curve.png``.
+4. every model (``pre``, ``apg-N``, ``bc-N``) evaluated on held-out problems of ``cfg.env``
+   with each planner of ``cfg.planners`` (default the network alone, ``network``, and
+   ``policy``, the network with its projection and homing), every success checked by the
+   continuous verifier (``metrics-<model>-<planner>.json`` and ``.records.jsonl``); then
+   ``curve.json`` (the rows, and per planner and budget APG against BC paired on the same
+   held-out problems, exact McNemar) and ``curve.png``.
 
 Every stage skips what is already on disk, so rerunning the same command resumes.
 """
@@ -27,7 +31,7 @@ from dataclasses import asdict, dataclass
 
 from elmp.errors import InputError
 
-CURVE_FORMAT = "elmp.transfer/1"
+CURVE_FORMAT = "elmp.transfer/2"
 EVAL_SEEDS = {"cabinet": 9200, "bin": 9300}  # the benchmark sets' seeds (elmp benchmark-sets)
 
 
@@ -54,6 +58,7 @@ class TransferConfig:
     n_eval: int = 48
     eval_steps: int = 150
     eval_batch_size: int = 16
+    planners: tuple[str, ...] = ("network", "policy")  # how each model is evaluated (learned planners)
     threads: int | None = None
     progress: bool = True
     command: str | None = None
@@ -68,6 +73,12 @@ class TransferConfig:
         for name in ("batch_size", "horizon", "n_eval", "eval_steps", "eval_batch_size", "bc_batch_size"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"must be >= 1, got {getattr(self, name)!r}", name)
+        self.planners = tuple(dict.fromkeys(self.planners))
+        if not self.planners:
+            raise InputError("name at least one planner", "planners")
+        for name in self.planners:
+            if name not in ("network", "policy"):
+                raise InputError(f"expected network or policy, got {name!r}", "planners")
         self.apg_weights()  # a bad target form is refused here, before anything is written
         if not os.path.exists(self.checkpoint):
             raise InputError(f"{self.checkpoint}: no such file", "checkpoint")
@@ -165,23 +176,27 @@ def _bc_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
     return paths
 
 
-def _evaluate(cfg: TransferConfig, name: str, checkpoint: str, problems: list, log) -> dict:
-    from elmp.evaluation.runner import evaluate, metrics_document, write_metrics
-    from elmp.planning.policy import PolicyPlanner
+def _evaluate(cfg: TransferConfig, name: str, checkpoint: str, problems: list, planner: str, log) -> tuple[dict, list]:
+    """Model ``name`` evaluated with ``planner`` on the held-out ``problems`` -> (metrics, records),
+    read back from ``out`` when already there."""
+    from elmp.evaluation.runner import evaluate, metrics_document, read_records, write_metrics, write_records
+    from elmp.planning.registry import get_planner
 
-    path = os.path.join(cfg.out, f"metrics-{name}.json")
-    if os.path.exists(path):
+    path = os.path.join(cfg.out, f"metrics-{name}-{planner}.json")
+    rpath = path[: -len(".json")] + ".records.jsonl"
+    if os.path.exists(path) and os.path.exists(rpath):
         with open(path) as f:
-            return json.load(f)
+            return json.load(f), read_records(rpath)
     t0 = time.perf_counter()
-    planner = PolicyPlanner(checkpoint, batch_size=cfg.eval_batch_size, max_steps=cfg.eval_steps, threads=cfg.threads)
-    ev = evaluate(problems, planner)
+    p = get_planner(planner, checkpoint, batch_size=cfg.eval_batch_size, max_steps=cfg.eval_steps, threads=cfg.threads)
+    ev = evaluate(problems, p)
     doc = metrics_document(ev, problems_path=cfg.eval_problems)
     errs = sorted(r.position_error_m for r in ev.records if r.position_error_m is not None)
     doc["position_error_m_median"] = errs[len(errs) // 2] if errs else None  # an extra key: progress below 1 cm
+    write_records(rpath, ev.records)
     write_metrics(path, doc)
-    log(f"evaluated {name}: success {doc['success_rate']:.1%} in {time.perf_counter() - t0:.0f} s")
-    return doc
+    log(f"evaluated {name} ({planner}): success {doc['success_rate']:.1%} in {time.perf_counter() - t0:.0f} s")
+    return doc, ev.records
 
 
 KEYS = ("success_rate", "env_collision_rate", "self_collision_rate", "position_within_1cm", "position_within_5cm",
@@ -198,6 +213,8 @@ def _row(doc: dict) -> dict:
 
 
 def plot_curve(curve: dict, path: str) -> None:
+    """Success, collisions and median error against the number of problems: one line per arm and
+    planner, the pre-trained model's level dotted."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -205,20 +222,24 @@ def plot_curve(curve: dict, path: str) -> None:
 
     panels = (("success_rate", "success (%)", 100), ("env_collision_rate", "environment collision (%)", 100),
               ("position_error_m_median", "median final position error (cm)", 100))  # fmt: skip
-    fig, axes = plt.subplots(1, len(panels), figsize=(14, 4))
+    colours = {"network": "tab:blue", "policy": "tab:orange"}
+    fig, axes = plt.subplots(1, len(panels), figsize=(15, 4.2))
     for ax, (key, title, scale) in zip(axes, panels):
-        for arm, style in (("apg", "o-"), ("bc", "s--")):
-            pts = sorted((int(n), r[key]) for n, r in curve[arm].items() if r.get(key) is not None)
-            if pts:
-                ax.plot([n for n, _ in pts], [scale * v for _, v in pts], style, label=arm.upper())
-        if curve["pre"].get(key) is not None:
-            ax.axhline(scale * curve["pre"][key], color="grey", lw=1, ls=":", label="pre-trained")
+        for pl in curve["planners"]:
+            c = colours.get(pl)
+            for arm, style in (("apg", "o-"), ("bc", "s--")):
+                pts = sorted((int(n), r[key]) for n, r in curve[arm][pl].items() if r.get(key) is not None)
+                if pts:
+                    ax.plot([n for n, _ in pts], [scale * v for _, v in pts], style, color=c,
+                            label=f"{arm.upper()}, {pl}")  # fmt: skip
+            if curve["pre"][pl].get(key) is not None:
+                ax.axhline(scale * curve["pre"][pl][key], color=c, lw=1, ls=":", label=f"pre-trained, {pl}")
         ax.set_xscale("log", base=2)
         ax.set_xlabel(f"{curve['env']} problems used for fine-tuning")
         ax.set_title(title)
         ax.grid(alpha=0.3)
-        ax.legend()
-    fig.suptitle(f"transfer to {curve['env']} ({curve['n_eval']} held-out problems, mesh-checked)")
+        ax.legend(fontsize=7)
+    fig.suptitle(f"transfer to {curve['env']} ({curve['n_eval']} held-out problems, continuous verifier)")
     fig.tight_layout()
     from elmp.files import atomic_write
 
@@ -239,15 +260,24 @@ def run_transfer(cfg: TransferConfig, log=print) -> dict:
     held = eval_problems(cfg)
     apg = _apg_arm(cfg, log)
     bc = _bc_arm(cfg, problems, log)
+    from elmp.evaluation.metrics import paired_comparison
+
+    models = {"pre": cfg.checkpoint, **{f"apg-{n}": p for n, p in apg.items()}, **{f"bc-{n}": p for n, p in bc.items()}}
+    done = {(m, pl): _evaluate(cfg, m, path, held, pl, log) for pl in cfg.planners for m, path in models.items()}
     curve = {
         "format": CURVE_FORMAT,
         "env": cfg.env,
         "config": asdict(cfg),
         "n_eval": len(held),
-        "pre": _row(_evaluate(cfg, "pre", cfg.checkpoint, held, log)),
-        "apg": {str(n): _row(_evaluate(cfg, f"apg-{n}", p, held, log)) for n, p in apg.items()},
-        "bc": {str(n): _row(_evaluate(cfg, f"bc-{n}", p, held, log)) for n, p in bc.items()},
-    }
+        "planners": list(cfg.planners),
+        "pre": {pl: _row(done["pre", pl][0]) for pl in cfg.planners},
+        "apg": {pl: {str(n): _row(done[f"apg-{n}", pl][0]) for n in apg} for pl in cfg.planners},
+        "bc": {pl: {str(n): _row(done[f"bc-{n}", pl][0]) for n in bc} for pl in cfg.planners},
+        # APG against BC on the same held-out problems (a = APG): success and collision-free, paired
+        "paired": {pl: {str(n): {k: paired_comparison(done[f"apg-{n}", pl][1], done[f"bc-{n}", pl][1], k)
+                                 for k in ("success", "env_collision")}
+                        for n in apg if n in bc} for pl in cfg.planners},
+    }  # fmt: skip
     atomic_write_text(os.path.join(cfg.out, "curve.json"), json.dumps(curve, indent=1) + "\n")
     plot_curve(curve, os.path.join(cfg.out, "curve.png"))
     return curve
