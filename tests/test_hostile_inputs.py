@@ -203,7 +203,6 @@ def test_an_interrupt_is_one_line_and_130(monkeypatch, capsys):
     def boom(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "cmd_robot", boom)
     parser = cli.build_parser
     monkeypatch.setattr(cli, "build_parser", lambda: _with_func(parser(), "robot", boom))
     assert main(["robot"]) == 130

@@ -11,7 +11,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "elmp"
 
 #: floors from the bottom; units on one floor never import each other
 FLOORS = [
-    {"errors", "protocol", "cache", "progress", "runtime", "config_args"},
+    {"errors", "protocol", "cache", "progress", "runtime"},
     {"files"},
     {"geometry"},
     {"robot"},

@@ -230,3 +230,27 @@ def test_a_compressed_pcd_loads_and_its_sizes_are_checked(tmp_path):
     (tmp_path / "b.pcd").write_bytes(head + np.array([len(comp), 10**9], dtype="<u4").tobytes() + comp)
     with pytest.raises(InputError, match="sizes do not match"):
         load_cloud(tmp_path / "b.pcd")
+
+
+def test_read_depth_image_png_millimetres_npy_metres_and_refusals(tmp_path):
+    from PIL import Image
+
+    from elmp.errors import InputError
+    from elmp.geometry.cloud import read_depth_image
+
+    mm = np.array([[0, 1000], [2500, 65535]], dtype=np.uint16)
+    Image.fromarray(mm).save(tmp_path / "d.png")
+    np.testing.assert_array_equal(read_depth_image(str(tmp_path / "d.png")), mm.astype(np.float64) * 0.001)
+    np.save(tmp_path / "d.npy", np.array([[0.5, 1.0]]))
+    np.testing.assert_array_equal(read_depth_image(str(tmp_path / "d.npy"), depth_scale=2.0), [[1.0, 2.0]])
+    with pytest.raises(InputError, match="depth_scale"):
+        read_depth_image(str(tmp_path / "d.npy"), depth_scale=0.0)
+    np.save(tmp_path / "cube.npy", np.zeros((2, 2, 2)))
+    with pytest.raises(InputError, match="H x W"):
+        read_depth_image(str(tmp_path / "cube.npy"))
+    (tmp_path / "d.tif").write_bytes(b"x")
+    with pytest.raises(InputError, match="unknown depth-image format"):
+        read_depth_image(str(tmp_path / "d.tif"))
+    (tmp_path / "bad.png").write_bytes(b"not a png")
+    with pytest.raises(InputError, match="not a readable .png"):
+        read_depth_image(str(tmp_path / "bad.png"))

@@ -71,8 +71,12 @@ class SampleSpec:
 
 @dataclass(frozen=True)
 class GenerateConfig:
+    """How ``generate`` plans: the expert planner, ``workers`` processes (default: one per CPU),
+    ``shard_size`` tasks per resumable shard, the run's ``seed``, the ``backend`` (local processes or
+    a Ray cluster) and the ``robot``."""
+
     planner: PlannerConfig = PlannerConfig()
-    workers: int = 2
+    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     shard_size: int = 64
     seed: int = 0  # planning seeds are (seed, task index)
     backend: str = "local"  # or "ray"

@@ -242,6 +242,58 @@ def _check_declared_size(path: str, suffix: str) -> None:
             raise InputError("the compressed data's sizes do not match its header", source=path)
 
 
+#: a depth image larger than any camera's is refused before it is decoded
+MAX_DEPTH_PIXELS = 4096 * 4096
+
+
+def read_depth_image(path: str, depth_scale: float | None = None) -> np.ndarray:
+    """A depth image file -> (H, W) float64 metres: ``.npy`` (metres unless ``depth_scale``) or a
+    16-bit ``.png`` (millimetres unless ``depth_scale``, in metres per pixel unit). An image of
+    more than :data:`MAX_DEPTH_PIXELS` is refused before it is decoded; an unreadable file, a
+    foreign format or non-numeric pixels are one InputError naming the file, a bad scale one
+    naming ``depth_scale``."""
+    import os
+
+    if not os.path.isfile(path):
+        raise InputError("no such depth image", source=path)
+    suffix = os.path.splitext(path)[1].lower()
+    try:
+        if suffix == ".npy":
+            shape = npy_shape(path)
+            if len(shape) != 2 or shape[0] * shape[1] > MAX_DEPTH_PIXELS:
+                raise InputError(f"an array of shape {shape}; a depth image is H x W with at most "
+                                 f"{MAX_DEPTH_PIXELS:,} pixels", source=path)  # fmt: skip
+            depth = np.load(path, allow_pickle=False)
+            scale = 1.0 if depth_scale is None else depth_scale
+        elif suffix == ".png":
+            from PIL import Image
+
+            with Image.open(path) as im:
+                w, h = im.size
+                if w * h > MAX_DEPTH_PIXELS:
+                    raise InputError(f"{w} x {h} pixels; a depth image may have at most {MAX_DEPTH_PIXELS:,}",
+                                     source=path)  # fmt: skip
+                depth = np.asarray(im)
+            scale = 0.001 if depth_scale is None else depth_scale  # 16-bit millimetres
+        else:
+            raise InputError(f"unknown depth-image format {suffix or '(none)'!r}; known: .npy (metres), .png "
+                             "(16-bit, millimetres)", source=path)  # fmt: skip
+    except InputError:
+        raise
+    except Exception as e:  # the readers' own errors: one line naming the file
+        raise InputError(f"not a readable {suffix} depth image: {str(e).splitlines()[0] if str(e) else e!r}",
+                         source=path) from None  # fmt: skip
+    if depth.dtype.kind not in "fiu":
+        raise InputError(f"pixels of dtype {depth.dtype}, expected numbers", source=path)
+    try:
+        ok = not isinstance(scale, bool) and math.isfinite(float(scale)) and float(scale) > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InputError(f"must be a positive number of metres per unit, got {scale!r}", "depth_scale")
+    return depth.astype(np.float64) * float(scale)
+
+
 def npy_shape(path: str) -> tuple:
     """The shape a ``.npy`` file's header declares, read without loading (or mapping) the data
     (InputError naming the file when it is not a .npy file)."""

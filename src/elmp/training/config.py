@@ -1,6 +1,6 @@
 """The configurations of the training stages, declared once: BC (:class:`BCConfig`), APG
 (:class:`APGConfig` with its :class:`APGLossWeights`). Their fields' types and defaults are the
-``train-bc`` / ``finetune`` flags' (:mod:`elmp.config_args`); this module imports no torch, so the
+``train-bc`` / ``finetune`` flags' (:mod:`elmp.cli.flags`); this module imports no torch, so the
 command line's parser stays fast to build."""
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ import pytest
 from elmp.cli import main
 from elmp.problems.io import load_problems
 
-FIX = Path(__file__).parent / "fixtures"
+FIX = Path(__file__).parents[1] / "fixtures"
 
 
 def test_problems_verb_writes_a_loadable_set(tmp_path, capsys):

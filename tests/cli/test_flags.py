@@ -6,7 +6,7 @@ import dataclasses
 import pytest
 
 from elmp.cli import build_parser, main
-from elmp.config_args import add_config_flags, config_kwargs
+from elmp.cli.flags import add_config_flags, config_kwargs
 from elmp.training.config import APGConfig, APGLossWeights, BCConfig
 
 
