@@ -84,7 +84,7 @@ def finish(problems, trajectories, velocity_scale: float | None = None,
 
     out = []
     for p, t in zip(problems, trajectories):
-        v = t if "verified_by" in t.extras else verify(p, t)[0]
+        v = t if t.verified else verify(p, t)[0]
         out.append(with_timing(v, **scales_of(p.extras, velocity_scale, acceleration_scale, f"{p.id}.")))
     return out
 

@@ -117,9 +117,9 @@ def demo_table(result: DemoResult) -> str:
         tool = "none" if p.tool is None else (p.tool.family or p.tool.name)
         pos = "-" if r.position_error_m is None else f"{100 * r.position_error_m:.1f}"
         rot = "-" if r.orientation_error_deg is None else f"{r.orientation_error_deg:.1f}"
-        stage = t.extras.get("stage") or "-"
+        stage = t.stage or "-"
         rows.append(
-            f"{p.id:<24} {tool[:12]:<12} {t.extras.get('status', '?'):<14} {stage:<9} {pos:>7} {rot:>7} "
+            f"{p.id:<24} {tool[:12]:<12} {str(t.status or '?'):<14} {stage:<9} {pos:>7} {rot:>7} "
             f"{len(t.configurations):>9} {r.solution_time_s or 0:>6.2f}"
         )
     m = result.metrics

@@ -279,7 +279,7 @@ def with_timing(trajectory, robot=None, velocity_scale: float = 1.0, acceleratio
     robot = robot or default_robot()
     q = np.asarray(trajectory.configurations, dtype=np.float64)
     timed = time_parameterize(q, robot, velocity_scale=velocity_scale, acceleration_scale=acceleration_scale) \
-        if trajectory.extras.get("has_trajectory", True) else \
+        if trajectory.planned else \
         TimedPath(np.zeros(len(q)), np.zeros_like(q), np.zeros_like(q))  # fmt: skip
     ex = dict(trajectory.extras, joint_names=list(robot.joint_names), **timed.to_dict())
     for key, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
@@ -338,8 +338,8 @@ def reverified_for_export(trajectory, problem=None, robot=None, velocity_scale: 
         from elmp.verification.verify import verify
 
         v, _ = verify(problem, trajectory)
-        if not v.extras.get("success"):
-            return v, f"status {v.extras.get('status')}"
+        if not v.success:
+            return v, f"status {v.status}"
         return with_timing(v, robot, **scales), (f"verified again here ({v.extras.get('verifier')}), timed within "
                                                   f"the limits{_scaled(scales)}")  # fmt: skip
     robot.check_within_limits(trajectory.configurations, "configurations")

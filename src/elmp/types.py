@@ -290,6 +290,66 @@ class PlanStatus(str, Enum):
         return self.value
 
 
+#: the trajectory-file keys of a :class:`PlanResult`
+RESULT_KEYS = ("success", "status", "verified_by", "verifier", "collision", "failure_reason", "planner_success",
+               "planner_reason", "max_joint_step_rad", "position_error", "rotation_error_deg")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """The verified outcome of planning one problem, as a trajectory file records it (its keys sit
+    at the top level of the trajectory object, :data:`RESULT_KEYS`).
+
+    ``status`` is the continuous check's verdict (:class:`PlanStatus`) and ``success`` is
+    ``status is OK``; ``verified_by`` what the path was checked against (``mesh`` bodies, a
+    point ``cloud``), ``verifier`` the check's method; ``collision`` where the first collision is
+    (env or self pair, waypoint, time along the path) when the status is one; ``failure_reason`` a
+    sentence when the path is invalid or absent; ``planner_success`` / ``planner_reason`` the
+    planner's own opinion, kept beside the verdict; the path's largest joint step and its final
+    errors (m, degrees; None without a path)."""
+
+    status: PlanStatus
+    verified_by: str
+    verifier: str
+    planner_success: bool = False
+    planner_reason: str | None = None
+    collision: dict | None = None
+    failure_reason: str | None = None
+    max_joint_step_rad: float = 0.0
+    position_error: float | None = None
+    rotation_error_deg: float | None = None
+
+    @property
+    def success(self) -> bool:
+        return self.status is PlanStatus.OK
+
+    def to_dict(self) -> dict:
+        """The trajectory-file keys (``collision`` and ``failure_reason`` only when present)."""
+        d = {"success": self.success, "status": self.status.value, "verified_by": self.verified_by,
+             "verifier": self.verifier, "planner_success": bool(self.planner_success),
+             "planner_reason": self.planner_reason, "max_joint_step_rad": self.max_joint_step_rad,
+             "position_error": self.position_error, "rotation_error_deg": self.rotation_error_deg}  # fmt: skip
+        if self.collision is not None:
+            d["collision"] = self.collision
+        if self.failure_reason is not None:
+            d["failure_reason"] = self.failure_reason
+        return d
+
+    @staticmethod
+    def from_extras(ex: dict) -> PlanResult | None:
+        """The result a trajectory's keys record; None when it was never verified (no
+        ``verified_by``)."""
+        if "verified_by" not in ex or ex.get("status") is None:
+            return None
+        return PlanResult(
+            status=PlanStatus(ex["status"]), verified_by=str(ex["verified_by"]), verifier=str(ex.get("verifier", "")),
+            planner_success=bool(ex.get("planner_success", False)), planner_reason=ex.get("planner_reason"),
+            collision=ex.get("collision"), failure_reason=ex.get("failure_reason"),
+            max_joint_step_rad=float(ex.get("max_joint_step_rad") or 0.0), position_error=ex.get("position_error"),
+            rotation_error_deg=ex.get("rotation_error_deg"),
+        )  # fmt: skip
+
+
 def as_configurations(q, dof: int, where: str) -> np.ndarray:
     """Waypoints (T, dof) float64, T >= 1, finite; a single waypoint (dof,) becomes (1, dof)."""
     try:
@@ -389,3 +449,49 @@ class Trajectory:
         """The verified status, when the trajectory has been verified (see PlanStatus)."""
         s = self.extras.get("status")
         return None if s is None else PlanStatus(s)
+
+    @property
+    def result(self) -> PlanResult | None:
+        """The verified outcome (:class:`PlanResult`); None before verification."""
+        return PlanResult.from_extras(self.extras)
+
+    @property
+    def success(self) -> bool:
+        """A verified success: the continuous check passed the whole path (False when unverified)."""
+        return self.result is not None and self.result.success
+
+    @property
+    def verified(self) -> bool:
+        """Whether the path carries a verdict of the continuous check (:attr:`result`)."""
+        return "verified_by" in self.extras
+
+    @property
+    def planned(self) -> bool:
+        """Whether the planner returned a path (False: a run without one, whose waypoints are only
+        the start)."""
+        return bool(self.extras.get("has_trajectory", True))
+
+    @property
+    def stage(self) -> str | None:
+        """Which stage of a staged planner (the hybrid) produced the path, if one did."""
+        s = self.extras.get("stage")
+        return None if s is None else str(s)
+
+    @property
+    def planner_success(self) -> bool:
+        """The planner's own opinion of its path (before verification: ``success``)."""
+        ex = self.extras
+        return bool(ex["planner_success"] if "planner_success" in ex else ex.get("success", False))
+
+    @property
+    def planner_reason(self) -> str | None:
+        """The planner's own reason for a failure (before verification: ``reason``)."""
+        r = self.extras.get("planner_reason", self.extras.get("reason"))
+        return None if r is None else str(r)
+
+    def with_result(self, result: PlanResult) -> Trajectory:
+        """This trajectory with ``result`` as its verdict (the keys of an earlier one replaced)."""
+        import dataclasses
+
+        ex = {k: v for k, v in self.extras.items() if k not in RESULT_KEYS and k not in ("reason",)}
+        return dataclasses.replace(self, extras={**ex, **result.to_dict()})

@@ -15,7 +15,7 @@ from elmp.types import Trajectory
 
 
 def _traj(n, status, waypoint=None, has=True):
-    ex = {"status": status, "has_trajectory": has}
+    ex = {"status": status, "verified_by": "mesh", "has_trajectory": has}  # (a verdict, as verify writes it)
     if waypoint is not None:
         ex["collision"] = {"waypoint": waypoint, "pair": ["tool[0]", "shelf"], "kind": "env"}
     Q = np.linspace(0.0, 0.3, n)[:, None] * np.ones((1, 7))

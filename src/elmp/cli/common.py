@@ -78,7 +78,7 @@ def check_output_path(path: str, flag: str) -> None:
 
 def exit_status(trajs) -> int:
     """0 when every result is a verified success, 3 when some is not (the output was written)."""
-    return 0 if all(t.extras.get("success") for t in trajs) else 3
+    return 0 if all(t.success for t in trajs) else 3
 
 
 def eval_progress(quiet: bool, n: int, label: str):
@@ -113,8 +113,9 @@ def load_eval_problems(path: str):
 
 def where(t) -> str:
     """Where and why a result failed, for one line of output."""
-    col = t.extras.get("collision") or {}
-    reason = t.extras.get("failure_reason")
+    r = t.result
+    col = (r.collision if r else None) or {}
+    reason = r.failure_reason if r else None
     if reason:
         return f": {reason}"
     if "waypoint" in col:

@@ -72,7 +72,7 @@ def cmd_dagger_problems(args) -> int:
         for i, (p, t) in enumerate(zip(problems, rollouts), 1):
             verified.append(verify(p, t)[0])
             bar.update(task, completed=i)
-    statuses = Counter(t.extras["status"] for t in verified)
+    statuses = Counter(str(t.status) for t in verified)
     new = relabel_problems(problems, verified, seed=args.seed, back=back, success_fraction=args.success_fraction)
     from elmp.robot.description import robot_ref
 

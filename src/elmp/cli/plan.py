@@ -40,15 +40,15 @@ def cmd_plan(args) -> int:
     trajs = finish(problems, trajs, args.velocity_scale, args.acceleration_scale)  # every result verified and timed
     wall = time.perf_counter() - t0
     write_trajectories(args.out, trajs)
-    ok = sum(bool(t.extras.get("success")) for t in trajs)
+    ok = sum(bool(t.success) for t in trajs)
     times = [t.planning_time_s for t in trajs if t.planning_time_s is not None]
     mean_t = f", mean solution time {sum(times) / len(times):.3f} s" if times else ""
-    by = sorted({str(t.extras.get("verified_by", "mesh")) for t in trajs})
+    by = sorted({t.result.verified_by for t in trajs})
     print(f"{planner.name}: planned {len(trajs)} problem(s), {ok} verified success(es) ({', '.join(by)}){mean_t}; "
           f"{wall:.1f} s wall; wrote {args.out}")  # fmt: skip
     for t in trajs:
-        if not t.extras.get("success"):
-            print(printable(f"  {t.problem_id}: {t.extras.get('status')}{where(t)}"))
+        if not t.success:
+            print(printable(f"  {t.problem_id}: {t.status}{where(t)}"))
     return exit_status(trajs)
 
 
@@ -154,8 +154,8 @@ def cmd_export(args) -> int:
         t, problem, velocity_scale=args.velocity_scale, acceleration_scale=args.acceleration_scale
     )
     pid = printable(t.problem_id)
-    if problem is not None and not t.extras.get("success"):
-        why = f"{t.extras.get('status')}{where(t)}"
+    if problem is not None and not t.success:
+        why = f"{t.status}{where(t)}"
         print(printable(f"elmp export: {pid} failed verification: {why}; nothing written"), file=sys.stderr)
         return 3
     if args.rate is not None:

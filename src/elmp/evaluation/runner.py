@@ -79,7 +79,7 @@ def record_for(problem, trajectory: Trajectory, checker=None) -> TrajectoryRecor
         raise InputError(
             f"trajectory is for problem {trajectory.problem_id!r}, not {problem.id!r}", "trajectory.problem_id"
         )
-    planned = trajectory.extras.get("has_trajectory", True)
+    planned = trajectory.planned
     return evaluate_configurations(
         problem,
         trajectory.configurations if planned else None,
@@ -302,9 +302,9 @@ def evaluate_resumable(problems, planner, journal: str, seed: int = 0, workers: 
 def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int = 0) -> dict:
     """The metrics file of ``docs/formats.md`` for an evaluation (see the module docstring)."""
     doc = aggregate(ev.records, by_env=True)
-    reasons = Counter(str(t.extras.get("planner_reason", t.extras.get("reason", "unknown"))).split(":")[0]
+    reasons = Counter(str(t.planner_reason or "unknown").split(":")[0]
                       for t in ev.trajectories)  # fmt: skip
-    statuses = Counter(str(t.extras.get("status", "unverified")) for t in ev.trajectories)
+    statuses = Counter(str(t.status or "unverified") for t in ev.trajectories)
     doc.update(
         format=METRICS_FORMAT,
         planner=ev.planner,
@@ -325,14 +325,14 @@ def metrics_document(ev: Evaluation, problems_path: str | None = None, seed: int
 def _stages(trajectories) -> dict | None:
     """For a planner with stages (hybrid): per stage the share of problems it solved and the
     median / p95 solution time of those problems; None for single-stage planners."""
-    if not any("stage" in t.extras for t in trajectories):
+    if not any("stage" in t.extras for t in trajectories):  # (a staged planner's results)
         return None
     n = len(trajectories)
     out = {}
-    for name in sorted({str(t.extras.get("stage")) for t in trajectories}):
-        ts = [t.planning_time_s for t in trajectories if str(t.extras.get("stage")) == name
+    for name in sorted({str(t.stage) for t in trajectories}):
+        ts = [t.planning_time_s for t in trajectories if str(t.stage) == name
               and t.planning_time_s is not None]  # fmt: skip
-        k = sum(str(t.extras.get("stage")) == name for t in trajectories)
+        k = sum(str(t.stage) == name for t in trajectories)
         out[name] = {"n": k, "share": k / n, "median_time_s": float(np.median(ts)) if ts else None,
                      "p95_time_s": float(np.percentile(ts, 95)) if ts else None}  # fmt: skip
     return out

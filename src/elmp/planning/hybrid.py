@@ -208,7 +208,7 @@ class HybridPlanner(Planner):
                 continue
             tr = self._trajectory(p, r.configurations[k], self.cfg.dt)
             tr, _ = verify(p, tr, checker)
-            if tr.extras["status"] == PlanStatus.OK.value:
+            if tr.status is PlanStatus.OK:
                 return int(k), tr
         # the rollout to refine: a reached one that looked free, else the one that ended nearest
         best = int(order[0]) if len(order) else int(np.argmin(r.position_error))
@@ -225,11 +225,11 @@ class HybridPlanner(Planner):
         cfg = OptimizerConfig(iterations=self.cfg.refine_iterations, time_budget_s=max(budget, 0.1))
         target = p if approach is None else approach[0]
         out = plan(target, cfg, seed, init=init)
-        if not out.extras.get("success"):
-            return None, out.extras.get("reason")
+        if not out.planner_success:
+            return None, out.planner_reason
         q = out.configurations if approach is None else np.concatenate([out.configurations, approach[1]])
         tr, _ = verify(p, self._trajectory(p, q, out.dt, approach=approach is not None), checker)
-        return (tr if tr.extras["status"] == PlanStatus.OK.value else None), tr.extras["status"]
+        return (tr if tr.status is PlanStatus.OK else None), str(tr.status)
 
     # ------------------------------------------------------------------ planning
     def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
@@ -304,7 +304,7 @@ class HybridPlanner(Planner):
                 out[j] = no_trajectory(problems[j], self.name, reason, spent[j], **info[j])
         result = []
         for j, tr in enumerate(out):
-            if "verified_by" not in tr.extras:  # a run without a path: its status from the reason
+            if not tr.verified:  # a run without a path: its status from the reason
                 tr, _ = verify(problems[j], tr, checker)
             ex = dict(tr.extras, **{k: v for k, v in info[j].items() if k not in tr.extras})
             ex["stage_time_s"] = {k: round(v, 6) for k, v in stage_t[j].items()}
@@ -338,13 +338,13 @@ class HybridPlanner(Planner):
                 t0 = time.perf_counter()
                 stage_t[j]["fallback"] = stage_t[j].get("fallback", 0.0) + float(tr.planning_time_s or 0.0)
                 info[j]["fallback_runs"] = rnd + 1
-                if tr.extras.get("has_trajectory"):
+                if tr.planned:
                     q = tr.configurations
                     if approach.get(j):
                         q = np.concatenate([q, approach[j][1]])
                     v, _ = verify(problems[j], self._trajectory(problems[j], q, tr.dt, approach=bool(approach.get(j))),
                                   checker)  # fmt: skip
-                    if v.extras["status"] == PlanStatus.OK.value:
+                    if v.status is PlanStatus.OK:
                         info[j]["stage"] = "fallback"
                         info[j].pop("fallback_reason", None)
                         for k in ("planning_env_margin", "rescue", "departure"):
@@ -352,9 +352,9 @@ class HybridPlanner(Planner):
                                 info[j][k] = tr.extras[k]
                         out[j] = v
                     else:
-                        info[j]["fallback_reason"] = v.extras["status"]
+                        info[j]["fallback_reason"] = str(v.status)
                 else:
-                    info[j]["fallback_reason"] = tr.extras.get("reason")
+                    info[j]["fallback_reason"] = tr.planner_reason
                 spent[j] += float(tr.planning_time_s or 0.0) + (time.perf_counter() - t0)
             left = [j for j in left if out[j] is None and info[j].get("fallback_reason") == "no_solution"
                     and spent[j] < self.cfg.time_limit - MIN_FALLBACK_S]  # fmt: skip

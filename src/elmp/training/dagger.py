@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.types import Problem, Trajectory
+from elmp.types import PlanStatus, Problem, Trajectory
 
 #: How many waypoints before the first collision a relabelled state is taken.
 DEFAULT_BACK = (2, 5)
@@ -38,7 +38,7 @@ def check_back(back, field: str = "back") -> tuple[int, ...]:
 
 def visited_states(trajectory: Trajectory, rng: np.random.Generator, back=DEFAULT_BACK,
                    success_fraction: float = 0.25) -> list[int]:  # fmt: skip
-    """Waypoint indices of a verified rollout (``extras["status"]``, ``extras["collision"]``) worth
+    """Waypoint indices of a verified rollout (its :attr:`~elmp.types.Trajectory.result`) worth
     relabelling:
 
     - a collision first met at waypoint ``w``: the waypoints ``w - b`` for ``b`` in ``back`` (>= 1:
@@ -48,18 +48,17 @@ def visited_states(trajectory: Trajectory, rng: np.random.Generator, back=DEFAUL
       (keeps the relabelled states from being only the hard ones).
 
     Indices are unique and sorted; empty when there is nothing to learn (or no path)."""
-    ex = trajectory.extras
-    Q = np.asarray(trajectory.configurations)
-    n = len(Q)
-    if not ex.get("has_trajectory", True) or n < 3:
+    result = trajectory.result
+    n = len(trajectory.configurations)
+    if not trajectory.planned or n < 3 or result is None:
         return []
-    status = ex.get("status")
-    if status in ("env_collision", "self_collision"):
-        w = int(ex["collision"]["waypoint"])
+    status = result.status
+    if status in (PlanStatus.ENV_COLLISION, PlanStatus.SELF_COLLISION):
+        w = int(result.collision["waypoint"])
         picks = [w - int(b) for b in back]
-    elif status == "not_reached":
+    elif status is PlanStatus.NOT_REACHED:
         picks = [n // 2, n - 1]
-    elif status == "ok":
+    elif status is PlanStatus.OK:
         picks = [int(rng.integers(1, max(2, n // 2)))] if rng.random() < success_fraction else []
     else:
         return []

@@ -24,7 +24,7 @@ import numpy as np
 
 from elmp.protocol import MAX_JOINT_STEP_RAD
 from elmp.robot.mesh_checker import CLOUD_OBSTACLE
-from elmp.types import PlanStatus, Problem, Trajectory
+from elmp.types import PlanResult, PlanStatus, Problem, Trajectory
 from elmp.verification.record import TrajectoryRecord, evaluate_trajectory
 
 VERIFIED_BY = "mesh"
@@ -150,42 +150,35 @@ def status_of_record(record: TrajectoryRecord) -> PlanStatus:
 
 
 def with_verdict(problem: Problem, trajectory: Trajectory, record: TrajectoryRecord) -> Trajectory:
-    """``trajectory`` with its verified ``success``, ``status``, ``verified_by`` and ``collision``
-    (from ``record``, the mesh-checked :class:`TrajectoryRecord` of this very path); the planner's
-    own verdict moves to ``planner_success`` / ``planner_reason``."""
-    ex = dict(trajectory.extras)
-    if "planner_success" not in ex:  # (verifying twice keeps the planner's first word)
-        ex["planner_success"] = bool(ex.pop("success", False))
-        ex["planner_reason"] = ex.pop("reason", None)
+    """``trajectory`` with its :class:`~elmp.types.PlanResult` (from ``record``, the mesh-checked
+    :class:`TrajectoryRecord` of this very path); the planner's own verdict (``success`` /
+    ``reason`` before verification) is kept as ``planner_success`` / ``planner_reason``, the
+    first one when a path is verified twice."""
+    ex = trajectory.extras
+    if "planner_success" in ex:  # (verifying twice keeps the planner's first word)
+        planner_success, planner_reason = bool(ex["planner_success"]), ex.get("planner_reason")
     else:
-        ex.pop("success", None), ex.pop("reason", None)
-    ex.pop("failure_reason", None)  # (a verdict of an earlier verification)
-    if not ex.get("has_trajectory", True):
-        status = status_of_reason(ex["planner_reason"])
-        reason, collision = explain_failure(problem, status)
-        if reason is not None:
-            ex["failure_reason"] = reason
+        planner_success, planner_reason = bool(ex.get("success", False)), ex.get("reason")
+    failure_reason = collision = None
+    if not trajectory.planned:
+        status = status_of_reason(planner_reason)
+        failure_reason, collision = explain_failure(problem, status)
     else:
         status = status_of_record(record)
         if status is PlanStatus.INVALID_PATH:
-            ex["failure_reason"] = str(record.collision["invalid"])
+            failure_reason = str(record.collision["invalid"])
         collision = first_collision(problem, record) if status in (
             PlanStatus.ENV_COLLISION, PlanStatus.SELF_COLLISION) else None  # fmt: skip
-    ex.update(
-        success=status is PlanStatus.OK,
-        status=status.value,
-        verified_by=verified_by(problem.scene),
-        verifier=str((record.collision or {}).get("method", VERIFIER)),
-    )
     q = np.asarray(trajectory.configurations, dtype=np.float64)
-    ex["max_joint_step_rad"] = round(float(np.abs(np.diff(q, axis=0)).max(initial=0.0)), 6) if q.ndim == 2 else 0.0
-    ex["position_error"] = record.position_error_m
-    ex["rotation_error_deg"] = record.orientation_error_deg
-    if collision is not None:
-        ex["collision"] = collision
-    else:
-        ex.pop("collision", None)
-    return dataclasses.replace(trajectory, extras=ex)
+    result = PlanResult(
+        status=status, verified_by=verified_by(problem.scene),
+        verifier=str((record.collision or {}).get("method", VERIFIER)),
+        planner_success=planner_success, planner_reason=planner_reason, collision=collision,
+        failure_reason=failure_reason,
+        max_joint_step_rad=round(float(np.abs(np.diff(q, axis=0)).max(initial=0.0)), 6) if q.ndim == 2 else 0.0,
+        position_error=record.position_error_m, rotation_error_deg=record.orientation_error_deg,
+    )  # fmt: skip
+    return trajectory.with_result(result)
 
 
 def within_limits_spline(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float,
@@ -229,7 +222,7 @@ def bounded(trajectory: Trajectory, max_step: float = MAX_JOINT_STEP_RAD, robot=
     from elmp.verification.collision import SPLINE_LIMIT_TOLERANCE_RAD
 
     q = np.asarray(trajectory.configurations, dtype=np.float64)
-    if q.ndim != 2 or len(q) < 2 or not trajectory.extras.get("has_trajectory", True):
+    if q.ndim != 2 or len(q) < 2 or not trajectory.planned:
         return trajectory
     robot = robot or default_robot()
     q2, index = bound_steps(q, max_step)
@@ -270,7 +263,7 @@ def verify(
     """Bound the steps of ``trajectory`` of ``problem`` (:func:`bounded`) and check it
     continuously -> (the trajectory with its verdict, the record). ``deadline``
     (``time.monotonic()``): past it the check stops and the verdict is ``unverified``."""
-    planned = trajectory.extras.get("has_trajectory", True)
+    planned = trajectory.planned
     if planned:
         trajectory = bounded(at_start(problem, trajectory), robot=checker.robot if checker is not None else None)
     record = evaluate_trajectory(problem, trajectory if planned else None, checker, deadline=deadline)

@@ -437,13 +437,12 @@ def verdict_of(tr: Trajectory, problem: Problem | None) -> dict | None:
     """What the page says of a trajectory: its verified status, the first collision (waypoint,
     pair, and the index of the obstacle hit among the problem's shown obstacles) and the final
     errors; None when the trajectory was never verified."""
-    ex = tr.extras
-    if "status" not in ex:
+    r = tr.result
+    if r is None:
         return None
-    out = {"status": str(ex["status"]), "success": bool(ex.get("success")),
-           "position_error": ex.get("position_error"), "rotation_error_deg": ex.get("rotation_error_deg"),
-           "has_trajectory": bool(ex.get("has_trajectory", True)), "stage": ex.get("stage")}  # fmt: skip
-    col = ex.get("collision")
+    out = {"status": str(r.status), "success": r.success, "position_error": r.position_error,
+           "rotation_error_deg": r.rotation_error_deg, "has_trajectory": tr.planned, "stage": tr.stage}  # fmt: skip
+    col = r.collision
     if isinstance(col, dict) and "waypoint" in col:
         out["collision"] = {"waypoint": int(col["waypoint"]), "pair": [str(x) for x in col.get("pair", [])],
                             "kind": str(col.get("kind", ""))}  # fmt: skip

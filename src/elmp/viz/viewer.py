@@ -20,6 +20,7 @@ import numpy as np
 
 from elmp.errors import InputError
 from elmp.geometry.transforms import matrix_to_quat_np
+from elmp.types import RESULT_KEYS
 from elmp.viz.html import CAMERA, COLOURS, export_html
 from elmp.viz.scene_data import RobotVisual, Shape, ViewData, build_views, load_trajectories
 
@@ -298,7 +299,7 @@ def reverified(trajectories, problems=None) -> list:
         if p is not None:
             out.append(verify(p, tr)[0])
         else:
-            ex = {k: v for k, v in tr.extras.items() if k not in ("success", "status", "collision", "verified_by")}
+            ex = {k: v for k, v in tr.extras.items() if k not in RESULT_KEYS}  # (an unchecked verdict is dropped)
             out.append(dataclasses.replace(tr, extras=ex))
     return out
 
