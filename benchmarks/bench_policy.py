@@ -238,7 +238,7 @@ def detail(args):
         t_mm = timeit(mm, args.repeats)
         # the alternative to fixed prefixes: FPS over the whole cloud every step for both levels
         xyz = obs1["points"][..., :3]
-        t_fps = timeit(lambda: farthest_point_sample(xyz, net.cfg.sa1.n_centres), args.repeats)
+        t_fps = timeit(lambda: farthest_point_sample(xyz, net.cfg.options.sa1.n_centres), args.repeats)
         bq = ball_query_cost(net.cfg, p.observation.total) / 1e6
         print(
             f"\n[{name}] {count_parameters(net) / 1e6:.2f} M parameters, {f['total'] / 1e6:.1f} MFLOP per step "

@@ -18,14 +18,14 @@ from elmp.planning.classical import OMPLPlanner
 from elmp.planning.policy import PolicyPlanner
 from elmp.planning.registry import PLANNER_NAMES, get_planner
 from elmp.policy.checkpoint import fresh_checkpoint, save_checkpoint
-from elmp.policy.config import NetworkConfig, SAConfig
+from elmp.policy.config import NetworkConfig, PointNetOptions, SAConfig
 from elmp.policy.presets import ObservationPreset
 from elmp.problems.io import load_problems, save_problems
 from elmp.viz.scene_data import load_trajectories
 
 TINY_OBS = ObservationPreset(n_robot=64, n_tool=16, n_scene=64, n_target=16)
 TINY_NET = NetworkConfig(
-    sa1=SAConfig(16, 0.1, 8, (16, 16)), sa2=SAConfig(8, 0.3, 8, (16, 32)), sa3=(32, 32),
+    options=PointNetOptions(SAConfig(16, 0.1, 8, (16, 16)), SAConfig(8, 0.3, 8, (16, 32)), (32, 32)),
     q_encoder=(16,), pose_encoder=(16,), tool_encoder=(8,), decoder=(32, 32),
 )  # fmt: skip
 N_PROBLEMS = 2

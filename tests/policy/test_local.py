@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from elmp.policy.config import PointNetOptions
 from elmp.policy.local import flat_gather, nearest_points, nearest_tokens, token_cells, widen_state
 from elmp.policy.networks import NetworkConfig, Policy, build_network
 from elmp.policy.observation import ObservationBuilder, stack_statics
@@ -14,9 +15,9 @@ from elmp.policy.presets import get_preset
 from elmp.problems.sampling import sample_problems
 
 TINY = get_preset("tiny")
-LOCAL = dataclasses.replace(
-    TINY.network("local"), goal_q=True, n_tokens=32, token_k=8, token_radius=0.5, token_channels=(8, 16),
-    kp_hidden=16, kp_out=4, n_tool_keypoints=8, neighbours=4,
+LOCAL = dataclasses.replace(TINY.network("local"), goal_q=True).with_options(
+    n_tokens=32, token_k=8, token_radius=0.5, token_channels=(8, 16), kp_hidden=16, kp_out=4, n_tool_keypoints=8,
+    neighbours=4,
 )  # fmt: skip
 
 
@@ -31,7 +32,7 @@ def _problems_statics(builder):
 def setup(model, request):
     torch.manual_seed(0)
     builder = ObservationBuilder(model, TINY.observation, goal_q=True)
-    net = build_network(dataclasses.replace(LOCAL, exact_clearance=request.param), builder).double()
+    net = build_network(LOCAL.with_options(exact_clearance=request.param), builder).double()
     if request.param:  # it starts at zero (widen_state); the tests need it to act
         torch.nn.init.normal_(net.exact_proj.weight, std=0.5)
     problems, st = _problems_statics(builder)
@@ -81,7 +82,7 @@ def test_nearest_points_match_a_whole_cloud_search(model):
     problems = sample_problems("cubby", 3, seed=1) + sample_problems("dresser", 3, seed=2)
     st = stack_statics([builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)])
     scene = st["scene"].float()
-    cells = token_cells(scene, net.cfg.n_tokens)
+    cells = token_cells(scene, net.cfg.options.n_tokens)
     q0 = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float32)
     g = torch.Generator().manual_seed(0)
     rows = torch.tensor([0, 1, 2, 3, 4, 5, 5, 0])
@@ -89,7 +90,7 @@ def test_nearest_points_match_a_whole_cloud_search(model):
     for _ in range(10):
         q = q0[rows] + 0.2 * torch.randn(len(rows), 7, generator=g)
         kp = net.keypoints(model.frames(q.to(model.dtype)), {"tool_tcp": st["tool_tcp"][rows]})[0].float()
-        tok = nearest_tokens(kp, scene[:, : net.cfg.n_tokens].index_select(0, rows), net.cfg.neighbours)
+        tok = nearest_tokens(kp, scene[:, : net.cfg.options.n_tokens].index_select(0, rows), net.cfg.options.neighbours)
         got = flat_gather(scene, nearest_points(kp, scene, cells, tok, rows)[..., None], rows)[:, :, 0]
         d_got = (got - kp).norm(dim=-1)
         d_all = (kp[:, :, None] - scene.index_select(0, rows)[:, None]).norm(dim=-1).amin(-1)  # no mm shortcut
@@ -109,7 +110,7 @@ def test_widening_keeps_the_actions(model):
     torch.manual_seed(0)
     builder = ObservationBuilder(model, TINY.observation, goal_q=True)
     narrow = build_network(LOCAL, builder).double()
-    wide = build_network(dataclasses.replace(LOCAL, exact_clearance=True), builder).double()
+    wide = build_network(LOCAL.with_options(exact_clearance=True), builder).double()
     wide.load_state_dict(widen_state(narrow.state_dict(), wide))
     problems, st = _problems_statics(builder)
     q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
@@ -123,14 +124,14 @@ def test_widening_keeps_the_actions(model):
 def test_shapes_and_keypoints(setup, model):
     policy, st, q = setup
     ctx = policy.context(st)
-    assert ctx["token_xyz"].shape == (3, LOCAL.n_tokens, 3)
-    assert ctx["token_feat"].shape == (3, LOCAL.n_tokens, LOCAL.kp_hidden)
+    assert ctx["token_xyz"].shape == (3, LOCAL.options.n_tokens, 3)
+    assert ctx["token_feat"].shape == (3, LOCAL.options.n_tokens, LOCAL.options.kp_hidden)
     frames = model.frames(q)
     delta = policy.step(q, frames, ctx)
     assert delta.shape == (3, 7) and torch.isfinite(delta).all()
     kp, r = policy.net.keypoints(frames, ctx)
     n_arm = int((~model.static_spheres).sum())
-    assert kp.shape == (3, n_arm + LOCAL.n_tool_keypoints, 3)
+    assert kp.shape == (3, n_arm + LOCAL.options.n_tool_keypoints, 3)
     # the arm keypoints are the moving collision spheres' centres
     centres = model.robot_sphere_centres(frames)[:, ~model.static_spheres]
     assert torch.allclose(kp[:, :n_arm], centres) and torch.all(r[:, n_arm:] == 0)
@@ -192,5 +193,8 @@ def test_gradient_in_q_matches_finite_differences(setup, model):
 def test_config_round_trip():
     d = LOCAL.to_dict()
     assert NetworkConfig.from_dict(d) == LOCAL
-    old = {k: v for k, v in d.items() if k not in ("n_tokens", "token_channels")}  # a checkpoint before kind local
-    assert NetworkConfig.from_dict(old).n_tokens == NetworkConfig().n_tokens
+    flat = {**{k: v for k, v in d.items() if k != "options"}, **d["options"], "sa3": [8, 8]}  # the older flat form
+    assert NetworkConfig.from_dict(flat) == LOCAL  # (its other kinds' fields dropped)
+    old = {k: v for k, v in flat.items() if k not in ("n_tokens", "token_channels")}  # a checkpoint before kind local
+    assert NetworkConfig.from_dict(old).options.n_tokens == NetworkConfig(kind="local").options.n_tokens
+    assert NetworkConfig.from_dict({**d, "kind": "elmp", "options": None}).options == PointNetOptions()

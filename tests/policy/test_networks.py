@@ -1,5 +1,6 @@
 """Policy networks: shapes, gradient flow to every parameter, golden outputs, sizes."""
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -115,14 +116,24 @@ class _ToyNet(torch.nn.Module):
         self.lin = torch.nn.Linear(cfg.dof, cfg.dof)
 
 
+@dataclasses.dataclass(frozen=True)
+class _ToyOptions:
+    width: int = 8
+
+
 def test_a_new_network_kind_is_one_registry_line(monkeypatch):
     from elmp.policy import config, networks
     from elmp.policy.config import NetworkKind
 
     monkeypatch.setitem(config.NETWORK_KINDS, "toy", NetworkKind("toy", __name__, "_ToyNet"))
     net = networks.build_network(NetworkConfig(kind="toy"), builder=None)
-    assert isinstance(net, _ToyNet) and net.cfg.kind == "toy"
+    assert isinstance(net, _ToyNet) and net.cfg.kind == "toy" and net.cfg.options is None
     assert not networks.Policy(net, None).local  # a forward kind, as its entry says
+    # a kind with sizes of its own: its options dataclass beside its network, named by its entry
+    monkeypatch.setitem(config.NETWORK_KINDS, "toy", NetworkKind("toy", __name__, "_ToyNet", options=_ToyOptions))
+    cfg = NetworkConfig(kind="toy").with_options(width=3)
+    assert cfg.options == _ToyOptions(3) and NetworkConfig.from_dict(cfg.to_dict()) == cfg
+    assert isinstance(networks.build_network(cfg, builder=None), _ToyNet)
 
 
 def test_every_registered_kind_names_its_class_and_unknown_kinds_are_refused():

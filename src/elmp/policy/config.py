@@ -6,10 +6,65 @@ build the networks (:mod:`elmp.policy.networks`, :mod:`elmp.policy.local`) impor
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
 from elmp.errors import InputError
+
+
+@dataclass(frozen=True)
+class SAConfig:
+    n_centres: int
+    radius: float
+    k: int
+    channels: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class PointNetOptions:
+    """The PointNet++ kinds' own sizes (``elmp``, ``mpinets``, ``bbox``: :mod:`elmp.policy.networks`):
+    two set-abstraction levels and the global one."""
+
+    sa1: SAConfig = SAConfig(512, 0.05, 128, (64, 64, 64))
+    sa2: SAConfig = SAConfig(128, 0.3, 128, (128, 128, 256))
+    sa3: tuple[int, ...] = (512, 512, 1024)
+
+
+@dataclass(frozen=True)
+class LocalOptions:
+    """The ``local`` kind's own sizes (:mod:`elmp.policy.local`): scene tokens once per problem, FK
+    keypoints per step."""
+
+    n_tokens: int = 256  # scene tokens: the first n_tokens scene points (FPS order) as centres
+    token_radius: float = 0.08
+    token_k: int = 16
+    token_channels: tuple[int, ...] = (32, 64)
+    neighbours: int = 4  # tokens each keypoint gathers
+    kp_hidden: int = 64
+    kp_out: int = 16
+    n_tool_keypoints: int = 16
+    exact_clearance: bool = False  # also the nearest raw scene point of each keypoint
+
+
+def _options_from_dict(cls, d: dict):
+    """``cls`` (an options dataclass) from its dict: lists back to tuples, nested SAConfigs rebuilt;
+    keys that are not its fields are ignored (a flat network dict of an older checkpoint holds every
+    kind's fields)."""
+    import typing
+
+    hints = typing.get_type_hints(cls)
+    kw = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in d:
+            continue
+        v = d[f.name]
+        if hints[f.name] is SAConfig and isinstance(v, dict):
+            v = SAConfig(int(v["n_centres"]), float(v["radius"]), int(v["k"]), tuple(v["channels"]))
+        elif isinstance(v, list):
+            v = tuple(v)
+        kw[f.name] = v
+    return cls(**kw)
 
 
 @dataclass(frozen=True)
@@ -27,16 +82,20 @@ class NetworkKind:
     cls: str
     context: bool = False
     tool_points: bool = True
+    options: type | None = None  # the kind's own sizes, a frozen dataclass (NetworkConfig.options); None: none
 
 
-#: every network kind: a new kind is its module plus one line here
+#: every network kind: a new kind is its module (with its options dataclass, if it has sizes of its own)
+#: plus one line here (the built-in kinds keep theirs above, so that this module needs no torch)
 NETWORK_KINDS = {
     k.name: k
     for k in (
-        NetworkKind("elmp", "elmp.policy.networks", "PolicyNet"),  # the paper's PointNet++ with the target pose
-        NetworkKind("mpinets", "elmp.policy.networks", "PolicyNet"),  # MπNets' PointNet++
-        NetworkKind("bbox", "elmp.policy.networks", "PolicyNet", tool_points=False),  # the tool as a box
-        NetworkKind("local", "elmp.policy.local", "LocalPolicyNet", context=True),  # scene tokens, FK keypoints
+        # the paper's PointNet++ with the target pose; MπNets'; the tool as a box
+        NetworkKind("elmp", "elmp.policy.networks", "PolicyNet", options=PointNetOptions),
+        NetworkKind("mpinets", "elmp.policy.networks", "PolicyNet", options=PointNetOptions),
+        NetworkKind("bbox", "elmp.policy.networks", "PolicyNet", tool_points=False, options=PointNetOptions),
+        # scene tokens once per problem, FK keypoints per step
+        NetworkKind("local", "elmp.policy.local", "LocalPolicyNet", context=True, options=LocalOptions),
     )
 }
 KINDS = tuple(NETWORK_KINDS)
@@ -52,54 +111,54 @@ def network_kind(name: str) -> NetworkKind:
 
 
 @dataclass(frozen=True)
-class SAConfig:
-    n_centres: int
-    radius: float
-    k: int
-    channels: tuple[int, ...]
-
-
-@dataclass(frozen=True)
 class NetworkConfig:
-    """Sizes of one policy network (see the presets in :mod:`elmp.policy.presets`)."""
+    """Sizes of one policy network (see the presets in :mod:`elmp.policy.presets`): what every kind
+    has (the encoders of q, the target pose and the tool, the decoder, the joint count, the goal
+    configuration input) and ``options``, the kind's own sizes (an instance of its registry entry's
+    ``options`` class; None: that class's defaults)."""
 
     kind: str = "elmp"
-    sa1: SAConfig = SAConfig(512, 0.05, 128, (64, 64, 64))
-    sa2: SAConfig = SAConfig(128, 0.3, 128, (128, 128, 256))
-    sa3: tuple[int, ...] = (512, 512, 1024)
     q_encoder: tuple[int, ...] = (32, 64, 128, 128, 64)
     pose_encoder: tuple[int, ...] = (64, 64)
     tool_encoder: tuple[int, ...] = (32, 64)
     decoder: tuple[int, ...] = (4096, 2048, 2048)
     dof: int = 7
     goal_q: bool = False  # condition on the goal configuration too (see the module docstring)
-    # kind "local" only (elmp.policy.local): scene tokens once per problem, FK keypoints per step
-    n_tokens: int = 256  # scene tokens: the first n_tokens scene points (FPS order) as centres
-    token_radius: float = 0.08
-    token_k: int = 16
-    token_channels: tuple[int, ...] = (32, 64)
-    neighbours: int = 4  # tokens each keypoint gathers
-    kp_hidden: int = 64
-    kp_out: int = 16
-    n_tool_keypoints: int = 16
-    exact_clearance: bool = False  # also the nearest raw scene point of each keypoint (elmp.policy.local)
+    options: object = None
+
+    def __post_init__(self):
+        entry = NETWORK_KINDS.get(self.kind) if isinstance(self.kind, str) else None
+        if entry is None or entry.options is None:  # (an unknown kind is refused where a network is built)
+            return
+        if self.options is None:
+            object.__setattr__(self, "options", entry.options())
+        elif not isinstance(self.options, entry.options):
+            raise InputError(f"kind {self.kind!r} takes {entry.options.__name__}, got "
+                             f"{type(self.options).__name__}", "network.options")  # fmt: skip
+
+    def with_options(self, **changes) -> NetworkConfig:
+        """This configuration with some of its kind's options changed."""
+        return dataclasses.replace(self, options=dataclasses.replace(self.options, **changes))
 
     def to_dict(self) -> dict:
-        from dataclasses import asdict
-
-        return asdict(self)
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> NetworkConfig:
+        """From :meth:`to_dict`'s form, or the flat form of older checkpoints (every kind's fields
+        side by side: the kind's own are taken, the others dropped)."""
         d = dict(d)
-        for k in ("sa1", "sa2"):
-            if isinstance(d.get(k), dict):
-                s = dict(d[k])
-                d[k] = SAConfig(int(s["n_centres"]), float(s["radius"]), int(s["k"]), tuple(s["channels"]))
-        for k in ("sa3", "q_encoder", "pose_encoder", "tool_encoder", "decoder", "token_channels"):
+        kind = d.get("kind", "elmp")
+        entry = NETWORK_KINDS.get(kind) if isinstance(kind, str) else None
+        opts = d.pop("options", None)
+        common = {f.name for f in dataclasses.fields(cls)}
+        flat = {k: d.pop(k) for k in list(d) if k not in common}
+        if entry is not None and entry.options is not None:
+            opts = _options_from_dict(entry.options, opts if isinstance(opts, dict) else flat)
+        for k in ("q_encoder", "pose_encoder", "tool_encoder", "decoder"):
             if k in d:
                 d[k] = tuple(d[k])
-        return cls(**d)
+        return cls(**d, options=opts)
 
 
 def _check_non_negative(cfg, prefix: str, numbers=(), integers=()) -> None:

@@ -142,18 +142,19 @@ class LocalPolicyNet(nn.Module):
         self.register_buffer("kp_frame", model.sphere_frame[moving].clone(), persistent=False)
         self.register_buffer("kp_radius", model.sphere_radii[moving].to(**t), persistent=False)
         self.tcp_index = int(model.tcp_index)
-        self.n_tool_kp = min(int(cfg.n_tool_keypoints), int(n_tool))
+        o = self.opts = cfg.options  # LocalOptions
+        self.n_tool_kp = min(int(o.n_tool_keypoints), int(n_tool))
         self.n_kp = int(moving.sum()) + self.n_tool_kp
-        H, C = int(cfg.kp_hidden), int(cfg.kp_out)
-        self.tokens = SetAbstraction(cfg.n_tokens, cfg.token_radius, cfg.token_k, 0, cfg.token_channels)
-        tc = cfg.token_channels[-1]
+        H, C = int(o.kp_hidden), int(o.kp_out)
+        self.tokens = SetAbstraction(o.n_tokens, o.token_radius, o.token_k, 0, o.token_channels)
+        tc = o.token_channels[-1]
         # the per-neighbour layer  W_f f_token + W_x (x_token − x_key) + w_c clearance  is linear:
         # the token terms are computed once per problem, W_x x_key once per keypoint and step
         self.token_proj = nn.Linear(tc, H)
         self.xyz_proj = nn.Linear(3, H, bias=False)
         self.clear_w = nn.Parameter(torch.randn(H) * 0.5)
         self.kp_embed = nn.Parameter(torch.zeros(self.n_kp, H))  # which keypoint (link / tool point)
-        if cfg.exact_clearance:
+        if o.exact_clearance:
             self.exact_proj = nn.Linear(4, H)
             nn.init.zeros_(self.exact_proj.weight)
             nn.init.zeros_(self.exact_proj.bias)
@@ -171,7 +172,7 @@ class LocalPolicyNet(nn.Module):
         """Stacked statics (B,...) -> the per-problem context: token xyz (B,S,3), projected token
         features (B,S,H), scene / tool features; the statics' own fields ride along."""
         scene = st["scene"].to(self.kp_radius.dtype)
-        S = min(int(self.cfg.n_tokens), scene.shape[1])
+        S = min(int(self.opts.n_tokens), scene.shape[1])
         centres = torch.arange(S, device=scene.device)
         txyz, tfeat = self.tokens(scene, None, centres)
         tool = st["tool_tcp"].to(scene.dtype)
@@ -184,7 +185,7 @@ class LocalPolicyNet(nn.Module):
             scene_feat=max_pool(tfeat, 1),
             tool_feat=torch.cat([tool_f, st["tool_box"].to(scene.dtype)], -1),
         )
-        if self.cfg.exact_clearance:
+        if self.opts.exact_clearance:
             out["cells"] = token_cells(scene, S)
         return out
 
@@ -213,14 +214,14 @@ class LocalPolicyNet(nn.Module):
         pick = (lambda v: v) if rows is None else (lambda v: v.index_select(0, rows))
         kp, rad = self.keypoints(frames, {"tool_tcp": pick(ctx["tool_tcp"])})
         txyz = ctx["token_xyz"].to(dt)
-        idx = nearest_tokens(kp, txyz if rows is None else txyz.index_select(0, rows), self.cfg.neighbours)
+        idx = nearest_tokens(kp, txyz if rows is None else txyz.index_select(0, rows), self.opts.neighbours)
         nxyz = flat_gather(txyz, idx, rows)  # (B,K,k,3)
         rel = nxyz - kp[:, :, None]
         clear = rel.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt() - rad[:, :, None, None]
         h = flat_gather(ctx["token_feat"].to(dt), idx, rows) + clear * self.clear_w.to(dt)  # (B,K,k,H)
         # max over the neighbours, then the keypoint's own term (constant over them)
         h = max_pool(h, 2) - self.xyz_proj(kp) + self.kp_embed.to(dt)  # (B,K,H)
-        if self.cfg.exact_clearance:
+        if self.opts.exact_clearance:
             scene = ctx["scene"].to(dt)
             near = flat_gather(scene, nearest_points(kp, scene, ctx["cells"], idx, rows)[..., None], rows)[:, :, 0]
             rel_n = near - kp

@@ -47,15 +47,16 @@ class PolicyNet(nn.Module):
         if cfg.kind not in POINTNET_KINDS:
             raise ValueError(f"network kind {cfg.kind!r} is not a PointNet++ kind; build it with build_network")
         self.cfg, self.segments = cfg, tuple(int(s) for s in segments)
-        c1, counts1 = prefix_centres(self.segments, cfg.sa1.n_centres)
-        c2, _ = prefix_centres(counts1, cfg.sa2.n_centres)
+        o = cfg.options  # PointNetOptions
+        c1, counts1 = prefix_centres(self.segments, o.sa1.n_centres)
+        c2, _ = prefix_centres(counts1, o.sa2.n_centres)
         self.register_buffer("centres1", c1, persistent=False)
         self.register_buffer("centres2", c2, persistent=False)
-        self.sa1 = SetAbstraction(cfg.sa1.n_centres, cfg.sa1.radius, cfg.sa1.k, N_CLASSES, cfg.sa1.channels)
-        self.sa2 = SetAbstraction(cfg.sa2.n_centres, cfg.sa2.radius, cfg.sa2.k, cfg.sa1.channels[-1], cfg.sa2.channels)
-        self.sa3 = GlobalSetAbstraction(cfg.sa2.channels[-1], cfg.sa3)
+        self.sa1 = SetAbstraction(o.sa1.n_centres, o.sa1.radius, o.sa1.k, N_CLASSES, o.sa1.channels)
+        self.sa2 = SetAbstraction(o.sa2.n_centres, o.sa2.radius, o.sa2.k, o.sa1.channels[-1], o.sa2.channels)
+        self.sa3 = GlobalSetAbstraction(o.sa2.channels[-1], o.sa3)
         self.q_encoder = mlp([cfg.dof * (3 if cfg.goal_q else 1), *cfg.q_encoder])
-        width = cfg.sa3[-1] + cfg.q_encoder[-1]
+        width = o.sa3[-1] + cfg.q_encoder[-1]
         self.pose_encoder = mlp([12, *cfg.pose_encoder]) if cfg.kind in ("elmp", "bbox") else None
         if self.pose_encoder is not None:
             width += cfg.pose_encoder[-1]
@@ -98,14 +99,14 @@ def flops_per_step(cfg: NetworkConfig) -> dict[str, int]:
     def dense(chans, rows):
         return 2 * rows * sum(a * b for a, b in zip(chans[:-1], chans[1:]))
 
-    s1, s2 = cfg.sa1, cfg.sa2
+    s1, s2, s3 = cfg.options.sa1, cfg.options.sa2, cfg.options.sa3
     out = {
         "sa1": dense([3 + N_CLASSES, *s1.channels], s1.n_centres * s1.k),
         "sa2": dense([3 + s1.channels[-1], *s2.channels], s2.n_centres * s2.k),
-        "sa3": dense([3 + s2.channels[-1], *cfg.sa3], s2.n_centres),
+        "sa3": dense([3 + s2.channels[-1], *s3], s2.n_centres),
         "q_encoder": dense([cfg.dof * (3 if cfg.goal_q else 1), *cfg.q_encoder], 1),
     }
-    width = cfg.sa3[-1] + cfg.q_encoder[-1]
+    width = s3[-1] + cfg.q_encoder[-1]
     if cfg.kind in ("elmp", "bbox"):
         out["pose_encoder"] = dense([12, *cfg.pose_encoder], 1)
         width += cfg.pose_encoder[-1]
@@ -119,7 +120,8 @@ def flops_per_step(cfg: NetworkConfig) -> dict[str, int]:
 
 def ball_query_cost(cfg: NetworkConfig, n_points: int) -> int:
     """Distance evaluations × 8 FLOPs of the two ball queries (the non-dense part)."""
-    return 8 * (cfg.sa1.n_centres * n_points + cfg.sa2.n_centres * cfg.sa1.n_centres)
+    o = cfg.options
+    return 8 * (o.sa1.n_centres * n_points + o.sa2.n_centres * o.sa1.n_centres)
 
 
 def build_network(cfg: NetworkConfig, builder) -> nn.Module:

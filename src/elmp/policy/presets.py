@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from elmp.errors import InputError
-from elmp.policy.config import NetworkConfig, SAConfig
+from elmp.policy.config import NetworkConfig, PointNetOptions, SAConfig
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,12 @@ class Preset:
     bc_traj_batch_size: int = 8  # trajectories per BC step for the "local" kind (all their waypoints)
 
     def network(self, kind: str = "elmp") -> NetworkConfig:
-        return replace(self.net, kind=kind)
+        """The preset's network of ``kind``: the shared sizes, and the preset's kind options where
+        they are that kind's (the PointNet++ kinds share theirs), else the kind's defaults."""
+        from elmp.policy.config import network_kind
+
+        opts = self.net.options if isinstance(self.net.options, network_kind(kind).options) else None
+        return replace(self.net, kind=kind, options=opts)
 
 
 PRESETS = {
@@ -56,9 +61,9 @@ PRESETS = {
         "cpu",
         ObservationPreset(n_robot=1024, n_tool=128, n_scene=2048, n_target=64),
         NetworkConfig(
-            sa1=SAConfig(128, 0.08, 32, (32, 32, 64)),
-            sa2=SAConfig(32, 0.3, 32, (64, 64, 128)),
-            sa3=(128, 256, 256),
+            options=PointNetOptions(
+                SAConfig(128, 0.08, 32, (32, 32, 64)), SAConfig(32, 0.3, 32, (64, 64, 128)), (128, 256, 256)
+            ),
             q_encoder=(32, 64),
             pose_encoder=(64, 64),
             tool_encoder=(32, 32),
@@ -73,9 +78,7 @@ PRESETS = {
         "tiny",
         ObservationPreset(n_robot=64, n_tool=16, n_scene=64, n_target=16),
         NetworkConfig(
-            sa1=SAConfig(16, 0.1, 8, (16, 16)),
-            sa2=SAConfig(8, 0.3, 8, (16, 32)),
-            sa3=(32, 32),
+            options=PointNetOptions(SAConfig(16, 0.1, 8, (16, 16)), SAConfig(8, 0.3, 8, (16, 32)), (32, 32)),
             q_encoder=(16,),
             pose_encoder=(16,),
             tool_encoder=(8,),

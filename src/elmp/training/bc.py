@@ -167,8 +167,9 @@ def _train_bc(cfg: BCConfig) -> dict:
     d = setup(cfg.device)
     device = cfg.device if not str(cfg.device).startswith("cuda") or d.world == 1 else f"cuda:{d.local_rank}"
     preset = get_preset(cfg.preset)
-    net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q),
-                                  exact_clearance=bool(cfg.exact_clearance))  # fmt: skip
+    net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q))
+    if cfg.exact_clearance:  # (BCConfig allows it for the local kind only)
+        net_cfg = net_cfg.with_options(exact_clearance=True)
     model = RobotModel(dtype=torch.float32, device=device)
     tool_points = network_kind(cfg.kind).tool_points
     ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=tool_points, model=model,
@@ -207,7 +208,8 @@ def _train_bc(cfg: BCConfig) -> dict:
             raise InputError(f"{cfg.init} is a policy of robot {ck.get('robot', 'panda')!r}; the expert data "
                              f"{cfg.data} is {robot_ref(model.robot)!r}'s", "init")  # fmt: skip
         theirs = ck.get("network") or {}
-        widen = bool(theirs) and dataclasses.replace(NetworkConfig.from_dict(theirs), exact_clearance=True) == net_cfg
+        widen = (bool(theirs) and hasattr(net_cfg.options, "exact_clearance")
+                 and NetworkConfig.from_dict(theirs).with_options(exact_clearance=True) == net_cfg)  # fmt: skip
         if not theirs or (NetworkConfig.from_dict(theirs) != net_cfg and not widen):
             raise InputError(
                 f"{cfg.init} holds a {theirs.get('kind')} network (goal_q={theirs.get('goal_q', False)}, preset "
