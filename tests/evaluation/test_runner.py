@@ -440,3 +440,16 @@ def test_evaluate_killed_then_rerun_resumes_and_cleans_up(files, tmp_path):
     assert f"resumed: {n_before} of 6" in r.stderr
     assert json.loads(m.read_text())["n"] == 6 and len((tmp_path / "r.jsonl").read_text().splitlines()) == 6
     assert not journal.exists()
+
+
+def test_records_are_written_compactly_and_read_back_exactly(tmp_path):
+    from elmp.evaluation.runner import read_records, write_records
+    from elmp.verification.record import TrajectoryRecord
+
+    r = TrajectoryRecord(problem_id="p", env="tabletop", planner="x", n_waypoints=3, success=True,
+                         position_error_m=0.01887224462904287, solution_time_s=1.831308474999787)  # fmt: skip
+    path = tmp_path / "r.jsonl"
+    write_records(str(path), [r])
+    line = path.read_text()
+    assert line.count("\n") == 1 and ", " not in line and ": " not in line
+    assert read_records(str(path)) == [r]

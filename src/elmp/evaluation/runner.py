@@ -412,9 +412,16 @@ def write_trajectories(path: str, trajectories: list[Trajectory]) -> None:
     atomic_write_text(path, dumps(docs[0] if len(docs) == 1 else docs, indent=None) + "\n")
 
 
+def compact_line(d: dict) -> str:
+    """One record as one compact JSON line (no spaces; numbers exact, so that the records rebuild
+    their metrics file to the last digit)."""
+    return json.dumps(d, default=_json_default, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+
+
 def write_records(path: str, records: list[TrajectoryRecord]) -> None:
-    """One :class:`TrajectoryRecord` dict per line (JSONL); :func:`read_records` reads it back."""
-    atomic_write_text(path, "".join(dumps(r.to_dict(), indent=None) + "\n" for r in records))
+    """One :class:`TrajectoryRecord` dict per line (JSONL, compact: :func:`compact_line`);
+    :func:`read_records` reads it back."""
+    atomic_write_text(path, "".join(compact_line(r.to_dict()) + "\n" for r in records))
 
 
 def read_records(path: str) -> list[TrajectoryRecord]:
