@@ -8,9 +8,8 @@ import os as _os
 
 # OpenMP threads that finish a parallel region sleep instead of spinning. torch (libgomp) and the
 # numba kernels (their own OpenMP pool) otherwise spin against each other and against any other
-# process on a small machine: measured on the 2-core box, a batch-1 policy step went from 235 ms
-# to 7.9 ms and a batch-64 BC training step from 2.2 s to 1.0 s with this setting, with one other
-# job running. Set before torch loads (importing elmp first); an explicit OMP_WAIT_POLICY wins.
+# process on a small machine, which slows both by large factors (reports/house/README.md, "Measurements
+# behind the code"). Set before torch loads (importing elmp first); an explicit OMP_WAIT_POLICY wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 #: the public API, imported on first use (PEP 562): `import elmp` and the CLI stay light (no torch

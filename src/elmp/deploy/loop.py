@@ -34,8 +34,8 @@ Per-step latencies (``time.perf_counter``, seconds) are recorded for every stage
 ``safety`` and ``step`` (observation + policy + safety, per policy step). Simulated time does not
 wait for them. On a small CPU, run with ``numba.set_num_threads(1)`` beside
 ``torch.set_num_threads(1)``: the PointNet++ ball query is a numba ``prange`` kernel whose spinning
-OpenMP workers otherwise slow every later torch op (measured: a bare policy step 320 ms → 11 ms on
-our loaded 2-core machine); the benchmark and ``elmp deploy`` do so, library code leaves the global
+OpenMP workers otherwise slow every later torch op by a large factor on a loaded machine
+(reports/house/README.md); the benchmark and ``elmp deploy`` do so, library code leaves the global
 thread settings alone.
 
 The self filter drops every point within its margin of the arm, obstacle points included; the safety

@@ -87,7 +87,7 @@ class SelfFilter:
         """(N,) bool: True for the points to keep (farther than ``margin`` from every sphere).
 
         Only the points inside the spheres' bounding box (grown by the margin) are measured; the
-        others are kept without computing their distance (5x faster on a typical frame)."""
+        others are kept without computing their distance (most of a frame lies outside it)."""
         p = as_cloud(points)
         keep = np.ones(len(p), dtype=bool)
         if len(p) == 0:

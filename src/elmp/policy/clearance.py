@@ -75,14 +75,15 @@ class CloudClearance:
 
             # one KD-tree over every row's cloud, row b shifted by b * offset along x: a query
             # shifted the same way finds its nearest point in its own row (the rows lie farther
-            # apart than any scene is wide); 20 rows × 4096 points: ~1 ms per query of all spheres
-            # against ~24 ms for a dense cdist
+            # apart than any scene is wide): a query costs O(log N) per sphere where a dense cdist
+            # costs O(N)
             raw = self.scene[:1] if self._shared else self.scene
             raw = raw.detach().cpu().double().numpy()
             # farther apart than any cloud point and any sphere centre (within the arm's reach) are from the origin
             self._row_offset = ROW_SPREAD * max(float(np.abs(raw).max()), 2.0) + ROW_GAP
             pts = raw + self._offsets(len(raw))[:, None]
-            # (a sliding-midpoint tree without compaction: 4x faster to build, queries as fast)
+            # (a sliding-midpoint tree without compaction: cheaper to build, queries as fast; one
+            # is built per problem)
             self._tree = cKDTree(pts.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
         if self.config.taper > 0 and target is None:
             raise InputError("a tapered margin needs the target positions", "target")

@@ -123,9 +123,8 @@ class LocalPolicyNet(nn.Module):
     """See the module docstring. ``model`` is the :class:`elmp.robot.model.RobotModel` whose
     spheres give the keypoints (their link frames and radii are buffers, not weights)."""
 
-    #: APG keeps each step's activations (no recompute in the backward): they are small — at
-    #: batch 16 × 69 steps the whole iteration peaks under 1 GB — and the recompute cost 1.7×
-    #: there (at batch 64: 2.8 GB, ~7 %)
+    #: APG keeps each step's activations (no recompute in the backward): they are small (keypoint
+    #: features, not a whole cloud per step), so the recompute would cost time and save little memory
     checkpoint_steps = False
 
     @classmethod

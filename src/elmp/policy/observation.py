@@ -46,7 +46,7 @@ def fps_order(
     drawn at random (``rng``; in their given order without one).
 
     Only prefixes up to a segment's share of PointNet++ centres need farthest-point spread; an
-    exact FPS over all points would cost O(N·n) for nothing (37 ms vs 4 ms for 4096 → 2048)."""
+    exact FPS over all points would cost O(N·n) for nothing."""
     n = len(points) if n is None else n
     m = min(n, n_fps, len(points))
     if m == 0:
@@ -67,7 +67,7 @@ def fps_indices(points: np.ndarray, m: int) -> np.ndarray:
     """Indices of an exact farthest-point sample of ``m`` of ``points`` (in selection order).
 
     Large clouds use QuickFPS (kd-tree buckets): the same greedy sequence as the plain O(N·m) FPS
-    from its first point, 3.5× faster at 4096 → 512 (1.9 vs 6.9 ms on the idle 2-core box) — but
+    from its first point, faster on clouds of thousands of points — but
     fpsample 1.0 does not honour its ``start_idx`` there, so the sample starts from a point of its
     choosing (deterministic for the same cloud) rather than from index 0. Smaller clouds (and any
     cloud where QuickFPS repeats an index, which happens with duplicate points) use the plain FPS

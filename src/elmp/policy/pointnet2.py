@@ -64,8 +64,9 @@ def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 
 def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
     """The max of ``x`` over ``dim``. With a gradient to carry, ``max(dim)`` (its backward is an
-    index scatter, ~40× cheaper than ``amax``'s); without, ``amax`` (the same values; on CPU 26×
-    faster than ``max`` over an inner dimension: 45 µs vs 1.2 ms for (1, 256, 16, 64) over dim 2)."""
+    index scatter, far cheaper than ``amax``'s, which spreads the gradient over ties); without,
+    ``amax`` (the same values; on CPU much faster than ``max`` over an inner dimension, which also
+    computes the indices; ``benchmarks/bench_policy.py`` times the network)."""
     if torch.is_grad_enabled() and x.requires_grad:
         return x.max(dim).values
     return x.amax(dim)

@@ -182,8 +182,8 @@ def _polytope_min(obj: np.ndarray, A: np.ndarray, b: np.ndarray, tol: float = 1e
 
     Exact by vertex enumeration: the minimum of a linear function over a bounded polytope is
     attained at a vertex, and every vertex solves three of the constraints with equality. A
-    few thousand 3×3 systems are solved at once by Cramer's rule: well under a millisecond,, where scipy's
-    ``linprog`` costs ~2 ms per call in set-up alone."""
+    few thousand 3×3 systems are solved at once by Cramer's rule, vectorised, where scipy's
+    ``linprog`` pays its set-up on every call."""
     idx = _triples(len(A))
     n1, n2, n3 = A[idx[:, 0]], A[idx[:, 1]], A[idx[:, 2]]
     c23, c31, c12 = np.cross(n2, n3), np.cross(n3, n1), np.cross(n1, n2)

@@ -15,9 +15,8 @@ over every robot + tool sphere, L_self the same hinge on the self pairs, L_smoot
 Memory over the horizon: with activation checkpointing each step (observation + network) keeps
 only its inputs and recomputes its activations in the backward pass. By default a network says
 whether it needs that (its ``checkpoint_steps`` attribute; PointNet++ kinds do: every step holds
-several set abstractions over the whole cloud; the ``local`` kind does not: at batch 16 × 69
-steps the whole iteration peaks under 1 GB and runs 1.7× faster without the recompute, at
-batch 64 2.8 GB and ~7 % faster);
+several set abstractions over the whole cloud; the ``local`` kind does not: its per-step
+activations are small, and the recompute would cost time for memory it does not need);
 ``checkpoint_steps=True/False`` forces it.
 """
 
