@@ -190,10 +190,10 @@ class ProblemSampler:
 
 
 def check_env(env: str) -> None:
-    from elmp.scenes import ENVIRONMENTS
+    from elmp.scenes.registry import FAMILIES
 
-    if env != "mixed" and env not in ENVIRONMENTS:
-        raise InputError(f"unknown env {env!r}; known: {sorted(ENVIRONMENTS)} or 'mixed'", "env")
+    if env != "mixed" and env not in FAMILIES:
+        raise InputError(f"unknown env {env!r}; known: {sorted(FAMILIES)} or 'mixed'", "env")
 
 
 def sample_problem_at(

@@ -32,17 +32,17 @@ UNSEEN_ENVS = ("cabinet", "bin")
 
 
 def _check(name: str) -> None:
-    if name not in ENVIRONMENTS:
-        raise InputError(f"unknown env {name!r}; known: {', '.join(ENVIRONMENTS)}", "env")
+    if name not in FAMILIES:  # (FAMILIES itself, not the views above: a family registered later counts)
+        raise InputError(f"unknown env {name!r}; known: {', '.join(FAMILIES)}", "env")
 
 
 def sample_environment(name: str, rng: np.random.Generator) -> EnvironmentSample:
     """A fresh scene of family ``name``, drawn from ``rng`` only."""
     _check(name)
-    return ENVIRONMENTS[name](rng)
+    return FAMILIES[name].sample(rng)
 
 
 def environment_from_seed(name: str, seed: int) -> EnvironmentSample:
     """Rebuild the scene of family ``name`` whose ``scene.extras["seed"]`` is ``seed``."""
     _check(name)
-    return BUILDERS[name](int(seed))
+    return FAMILIES[name].build(int(seed))
