@@ -146,7 +146,8 @@ class Cylinder(_Posed):
     def mesh(self):
         import trimesh
 
-        return trimesh.creation.cylinder(radius=self.radius, height=self.height, sections=32, transform=self.T)
+        return trimesh.creation.cylinder(radius=self.radius, height=self.height, sections=CYLINDER_SECTIONS,
+                                         transform=self.T)  # fmt: skip
 
     def _replace_pose(self, c, q):
         return Cylinder(c, q, self.radius, self.height, self.name, self.extras)
@@ -192,7 +193,7 @@ class Sphere(_Posed):
     def mesh(self):
         import trimesh
 
-        m = trimesh.creation.icosphere(subdivisions=2, radius=self.radius)
+        m = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=self.radius)
         m.apply_transform(self.T)
         return m
 
@@ -290,3 +291,73 @@ def sample_union_surface(primitives, n: int, rng: np.random.Generator, exclude_i
     if len(pts) < n:  # fully hidden union (degenerate); fall back to plain sampling
         pts = np.concatenate([pts, prims[0].sample_surface(n - len(pts), rng)])
     return pts[rng.permutation(len(pts))[:n]]
+
+
+#: trimesh's icosahedron (``trimesh/resources/creation.json``): :func:`mesh_vertices` builds the
+#: vertices of trimesh's icosphere from it, number for number
+_ICO_VERTICES = np.array([
+    [-0.5257311121191336, 0.85065080835204, 0.0], [0.5257311121191336, 0.85065080835204, 0.0],
+    [-0.5257311121191336, -0.85065080835204, 0.0], [0.5257311121191336, -0.85065080835204, 0.0],
+    [0.0, -0.5257311121191336, 0.85065080835204], [0.0, 0.5257311121191336, 0.85065080835204],
+    [0.0, -0.5257311121191336, -0.85065080835204], [0.0, 0.5257311121191336, -0.85065080835204],
+    [0.85065080835204, 0.0, -0.5257311121191336], [0.85065080835204, 0.0, 0.5257311121191336],
+    [-0.85065080835204, 0.0, -0.5257311121191336], [-0.85065080835204, 0.0, 0.5257311121191336],
+])  # fmt: skip
+_ICO_FACES = np.array([
+    [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6],
+    [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
+    [8, 6, 7], [9, 8, 1],
+])  # fmt: skip
+#: sections of a cylinder's mesh, subdivisions of a sphere's (the meshes the checkers and the
+#: observation's tool box use)
+CYLINDER_SECTIONS = 32
+SPHERE_SUBDIVISIONS = 2
+
+
+def _transformed(points: np.ndarray, T: np.ndarray, skip_ptp: bool) -> np.ndarray:
+    """``points`` moved by ``T`` with trimesh's arithmetic (``transform_points``; ``skip_ptp``:
+    ``Trimesh.apply_transform``'s own identity test first), so the results are trimesh's bits."""
+    T = np.asarray(T, dtype=np.float64)
+    if skip_ptp and float(np.ptp(T - np.eye(4))) < 1e-8:
+        return points
+    if np.abs(T - np.eye(4)).max() < 1e-8:
+        return points.copy()
+    return np.dot(T, np.column_stack((points, np.ones(len(points)))).T).T[:, :3]
+
+
+def _icosphere_vertices(radius: float, subdivisions: int) -> np.ndarray:
+    """The vertices of ``trimesh.creation.icosphere(subdivisions, radius)`` (as a set: the order
+    may differ), without trimesh."""
+    v, f = _ICO_VERTICES.copy(), _ICO_FACES
+    for _ in range(subdivisions):
+        edges = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        unique, inverse = np.unique(edges, axis=0, return_inverse=True)
+        m = inverse.reshape(-1, 3) + len(v)  # the midpoints of (a, b), (b, c), (c, a)
+        f = np.column_stack([f[:, 0], m[:, 0], m[:, 2], m[:, 0], f[:, 1], m[:, 1], m[:, 2], m[:, 1], f[:, 2],
+                             m[:, 0], m[:, 1], m[:, 2]]).reshape(-1, 3)  # fmt: skip
+        v = np.vstack((v, v[unique].mean(axis=1)))
+        scalar = np.sqrt(np.dot(v**2, [1, 1, 1]))
+        v += v / scalar.reshape((-1, 1)) * (float(radius) - scalar).reshape((-1, 1))
+    return v
+
+
+def mesh_vertices(p) -> np.ndarray:
+    """(V, 3) the vertices of primitive ``p``'s mesh (:meth:`Box.mesh`, ...) computed as trimesh
+    computes them, bit for bit, without importing trimesh (a second of start-up): the tool's
+    bounding box of every observation is their extent."""
+    if isinstance(p, Box):
+        v = np.array([[i, j, k] for i in (0.0, 1.0) for j in (0.0, 1.0) for k in (0.0, 1.0)]) - 0.5
+        v *= np.asarray(2 * np.asarray(p.half_extents), dtype=np.float64)
+        return _transformed(v, p.T, skip_ptp=True)
+    if isinstance(p, Cylinder):
+        half = abs(float(p.height)) / 2.0
+        profile = np.array([[0, -half], [p.radius, -half], [p.radius, half], [0, half]], dtype=np.float64)
+        theta = np.linspace(0, np.pi * 2.0, CYLINDER_SECTIONS + 1)
+        ring = np.column_stack((np.cos(theta), np.sin(theta)))
+        per = len(profile)
+        xy = np.tile(ring, (1, per)).reshape((-1, 2)) * np.tile(profile[:, 0], len(ring)).reshape((-1, 1))
+        v = np.column_stack((xy, np.tile(profile[:, 1], len(ring))))[:-per]
+        return _transformed(v, p.T, skip_ptp=False)
+    if isinstance(p, Sphere):
+        return _transformed(_icosphere_vertices(p.radius, SPHERE_SUBDIVISIONS), p.T, skip_ptp=True)
+    raise TypeError(f"no mesh for {type(p).__name__}")

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from elmp.planning.postprocess import PostprocessConfig, RejectedPath, postprocess
-from elmp.robot.sphere_checker import SphereChecker
 
 PLANNERS = ("rrtconnect", "bitstar", "aitstar")
 
@@ -77,6 +76,8 @@ def plan(problem, cfg: PlannerConfig, seed: int) -> OMPLResult:
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     exempt = np.asarray(cfg.self_exempt, dtype=np.int64).reshape(-1, 2)
+    from elmp.robot.sphere_checker import SphereChecker  # (numba: only where a problem is planned)
+
     checker = SphereChecker(problem.scene, problem.tool, env_margin=cfg.env_margin, exempt_pairs=exempt)
     start = np.asarray(problem.start, dtype=np.float64)
     goal = None if problem.goal_configuration is None else np.asarray(problem.goal_configuration, dtype=np.float64)
@@ -145,7 +146,7 @@ def _can_rescue(cfg: PlannerConfig) -> bool:
             and cfg.rescue_margin < cfg.env_margin)  # fmt: skip
 
 
-def _ompl_plan(checker: SphereChecker, start, goal, cfg: PlannerConfig, rng):
+def _ompl_plan(checker, start, goal, cfg: PlannerConfig, rng):
     ob, og = _ompl()
     dof = len(start)
     space = ob.RealVectorStateSpace(dof)

@@ -131,9 +131,12 @@ class Tool:
     @cached_property
     def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
         """(centre (3,), half extents (3,)) of the axis-aligned box around the tool, TCP frame
-        (computed once per tool: every observation of a problem needs it)."""
-        m = self.mesh()
-        lo, hi = m.bounds
+        (computed once per tool: every observation of a problem needs it), from the vertices of
+        :meth:`mesh` (computed without trimesh: :func:`elmp.geometry.primitives.mesh_vertices`)."""
+        from elmp.geometry.primitives import mesh_vertices
+
+        v = np.concatenate([mesh_vertices(p) for p in self.primitives])
+        lo, hi = v.min(axis=0), v.max(axis=0)
         c, h = (lo + hi) / 2, (hi - lo) / 2
         c.flags.writeable = h.flags.writeable = False
         return c, h
