@@ -7,7 +7,8 @@ wall time per problem (verification and timing included, as a user sees it) and,
 the median of each stage's time (``stage_time_s``: checks, policy, refine, fallback) and how often
 each stage produced the path; then the ratio hybrid / RRTConnect. With ``--compile``, the hybrid
 with its policy step compiled (``compile=True``) is a third planner of the same interleaved run,
-and the ratio compiled / eager is printed too. Timings are printed, never asserted.
+and the ratio compiled / eager is printed too; `--rollouts 4 2` adds the hybrid with fewer policy
+rollouts per problem (the curve of time against success). Timings are printed, never asserted.
 
     python benchmarks/bench_hybrid_stages.py --problems runs/sets/heldout.json --n 30 [--compile]
 """
@@ -28,6 +29,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=30)
     ap.add_argument("--checkpoint")
     ap.add_argument("--compile", action="store_true", help="also the hybrid with its policy step compiled")
+    ap.add_argument("--rollouts", type=int, nargs="+", default=[], help="also the hybrid (compiled with --compile) "
+                    "with these numbers of policy rollouts per problem (default 8): the speed / success curve")  # fmt: skip
     a = ap.parse_args()
 
     import elmp
@@ -37,6 +40,12 @@ def main() -> None:
     runs = {"hybrid": ("hybrid", {"checkpoint": a.checkpoint}), "rrtconnect": ("rrtconnect", {})}
     if a.compile:
         runs["hybrid-compiled"] = ("hybrid", {"checkpoint": a.checkpoint, "compile": True})
+    from elmp.planning.hybrid import HybridConfig
+
+    for r in a.rollouts:
+        opts = {"checkpoint": a.checkpoint, "cfg": HybridConfig(n_rollouts=r)}
+        runs[f"hybrid-r{r}" + ("-compiled" if a.compile else "")] = ("hybrid", dict(opts, compile=True) if a.compile
+                                                                      else opts)  # fmt: skip
     for name, (planner, opts) in runs.items():  # warm: model, checkers, workers, compiled kernels
         t0 = time.perf_counter()
         for p in problems[:2]:
@@ -51,7 +60,7 @@ def main() -> None:
             t0 = time.perf_counter()
             tr = elmp.plan(p, planner=planner, seed=k, **opts)
             wall[name].append(time.perf_counter() - t0)
-            ok[name] += bool(tr.extras.get("success"))
+            ok[name] += tr.success
             if name == "hybrid":
                 for s, v in (tr.extras.get("stage_time_s") or {}).items():
                     stages[s].append(v)

@@ -12,13 +12,13 @@ from elmp.policy.presets import get_preset
 from elmp.training.transfer import TransferConfig, run_transfer, stream_problems
 
 
-@pytest.fixture
-def pre(tmp_path):
+@pytest.fixture(params=["elmp", "local"])
+def pre(tmp_path, request):
     import torch
 
     p = get_preset("cpu")
     path = tmp_path / "pre.pt"
-    net = dataclasses.replace(p.network("elmp"), goal_q=True)  # the shipped kind: both arms must keep it
+    net = dataclasses.replace(p.network(request.param), goal_q=True)  # both arms must keep the kind
     ck = fresh_checkpoint(net, p.observation)
     ck["stage"] = "bc"
     torch.save(ck, path)
@@ -51,7 +51,7 @@ def test_transfer_runs_and_resumes(tmp_path, pre):
     for n in curve["bc"]["network"]:
         ck = load_checkpoint(str(out / f"bc-{n}.pt"))
         assert ck["data"]["limit"] == int(n) and ck["data"]["trajectories"] <= int(n)
-        assert ck["network"]["goal_q"] and ck["network"]["kind"] == "elmp"
+        assert ck["network"]["goal_q"] and ck["network"]["kind"] == load_checkpoint(pre)["network"]["kind"]
     assert (out / "curve.png").stat().st_size > 0
     doc = json.loads((out / "curve.json").read_text())
     assert doc["format"] == "elmp.transfer/2" and 0.0 <= doc["pre"]["policy"]["success_rate"] <= 1.0

@@ -50,7 +50,7 @@ class TransferConfig:
     apg_target_form: str = "squared"
     bc_lr: float = 1e-4
     bc_epochs: float = 4.0
-    bc_batch_size: int = 64
+    bc_batch_size: int = 64  # transitions per step (a network trained on whole trajectories: its preset's count)
     planner: str = "rrtconnect"  # expert planner of the BC arm
     planner_time_limit: float = 5.0
     expert_workers: int = 1
@@ -148,6 +148,8 @@ def _bc_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
     if s.done:
         log(f"expert data: {s.succeeded}/{s.done} planned in {time.perf_counter() - t0:.0f} s")
     from elmp.policy.checkpoint import load_checkpoint
+    from elmp.policy.config import network_kind
+    from elmp.policy.presets import get_preset
 
     pre = load_checkpoint(cfg.checkpoint)  # BC fine-tunes the parent's own network
     parent = {"preset": pre["preset"], "kind": pre["network"]["kind"], "goal_q": bool(pre["network"].get("goal_q"))}
@@ -163,8 +165,12 @@ def _bc_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
             if k == 0:
                 log(f"BC at {n} problems: no expert trajectory among them; skipped")
                 continue
-            bs = min(cfg.bc_batch_size, k * 49)  # 49 transitions per 50-waypoint trajectory
-            steps = max(1, round(cfg.bc_epochs * k * 49 / bs))
+            if network_kind(parent["kind"]).context:  # (it trains on whole trajectories per step)
+                bs = min(get_preset(parent["preset"]).bc_traj_batch_size, k)
+                steps = max(1, round(cfg.bc_epochs * k / bs))
+            else:
+                bs = min(cfg.bc_batch_size, k * 49)  # 49 transitions per 50-waypoint trajectory
+                steps = max(1, round(cfg.bc_epochs * k * 49 / bs))
             t0 = time.perf_counter()
             bcfg = BCConfig(data=expert, out=out + ".run", init=cfg.checkpoint, data_limit=n, max_steps=steps,
                             batch_size=bs, lr=cfg.bc_lr, val_n=0, checkpoint_every=100, threads=cfg.threads,
