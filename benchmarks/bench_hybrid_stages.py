@@ -46,6 +46,9 @@ def main() -> None:
         opts = {"checkpoint": a.checkpoint, "cfg": HybridConfig(n_rollouts=r)}
         runs[f"hybrid-r{r}" + ("-compiled" if a.compile else "")] = ("hybrid", dict(opts, compile=True) if a.compile
                                                                       else opts)  # fmt: skip
+    import elmp.api
+
+    elmp.api.MAX_KEPT_PLANNERS = max(elmp.api.MAX_KEPT_PLANNERS, len(runs))  # every planner kept warm
     for name, (planner, opts) in runs.items():  # warm: model, checkers, workers, compiled kernels
         t0 = time.perf_counter()
         for p in problems[:2]:

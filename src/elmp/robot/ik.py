@@ -95,8 +95,8 @@ def dls_ik(
     q = q0.clone().to(kin.dtype)
     T_target = T_target.to(kin.dtype)
 
-    def err(qq):
-        T = kin(qq)[:, fi]
+    def err(qq, F=None):
+        T = (kin(qq) if F is None else F)[:, fi]
         dp = T_target[:, :3, 3] - T[:, :3, 3]
         Rerr = T_target[:, :3, :3] @ T[:, :3, :3].transpose(1, 2)
         # small-angle rotation vector of R_target R^T
@@ -127,7 +127,7 @@ def dls_ik(
         J = q.new_zeros(q.shape[0], 6, kin.robot.dof)
         J[:, :, jq] = torch.cat([Jv, Jw], -1).transpose(1, 2)
         J = J * weight[None, :, None]
-        e = err(q)
+        e = err(q, F)  # (the frames of this very q: one FK per iteration)
         JJt = J @ J.transpose(1, 2) + damping * eye
         dq = (J.transpose(1, 2) @ torch.linalg.solve(JJt, e[..., None]))[..., 0]
         q = kin.clamp(q + dq)
