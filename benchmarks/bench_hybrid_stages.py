@@ -29,8 +29,9 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=30)
     ap.add_argument("--checkpoint")
     ap.add_argument("--compile", action="store_true", help="also the hybrid with its policy step compiled")
-    ap.add_argument("--rollouts", type=int, nargs="+", default=[], help="also the hybrid (compiled with --compile) "
-                    "with these numbers of policy rollouts per problem (default 8): the speed / success curve")  # fmt: skip
+    ap.add_argument("--rollouts", type=int, nargs="+", default=[],
+                    help="also the hybrid (compiled with --compile) with these numbers of policy rollouts per problem "
+                    "(default 8): the speed / success curve")  # fmt: skip
     a = ap.parse_args()
 
     import elmp
