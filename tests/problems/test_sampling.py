@@ -132,3 +132,13 @@ def test_sampling_does_not_import_torch(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "p.json").exists()
+
+
+def test_a_family_the_robot_cannot_serve_is_one_clear_error_naming_env():
+    from elmp.errors import InputError
+    from elmp.problems.sampling import ProblemSampler, SamplingConfig
+
+    sampler = ProblemSampler(config=SamplingConfig(max_scenes=0))  # (no scene to try: as if none fitted)
+    with pytest.raises(InputError, match="could not sample a tabletop problem .*reach") as e:
+        sampler.sample("tabletop", np.random.default_rng(0), problem_id="tabletop-1-000000")
+    assert e.value.field == "env" and "tabletop-1-000000" in str(e.value)
