@@ -89,8 +89,10 @@ class ProblemSampler:
                 goal_configuration=tuple(float(x) for x in q_goal),
             )
         which = f" ({problem_id})" if problem_id else ""
-        raise InputError(f"could not sample a {env} problem{which} for robot {self.robot.name} in {self.cfg.max_scenes} "
-                         "scenes: the family's targets may lie out of this robot's reach with this tool", "env")  # fmt: skip
+        raise InputError(
+            f"could not sample a {env} problem{which} for robot {self.robot.name} in {self.cfg.max_scenes} scenes: "
+            "the family's targets may lie out of this robot's reach with this tool", "env"
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ pieces
     def _resolve_tool(self, tool, rng):
