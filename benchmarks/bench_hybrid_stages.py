@@ -66,9 +66,9 @@ def main() -> None:
             wall[name].append(time.perf_counter() - t0)
             ok[name] += tr.success
             if name == "hybrid":
-                for s, v in (tr.extras.get("stage_time_s") or {}).items():
+                for s, v in (tr.result.stage_time_s or {}).items():
                     stages[s].append(v)
-                produced[tr.extras.get("stage") or "none"] += 1
+                produced[tr.stage or "none"] += 1
     n = len(problems)
     for name, v in wall.items():
         print(f"{name:11s} success {ok[name]}/{n}  median {1000 * statistics.median(v):8.1f} ms  "

@@ -306,7 +306,10 @@ class PlanResult:
     (env or self pair, waypoint, time along the path) when the status is one; ``failure_reason`` a
     sentence when the path is invalid or absent; ``planner_success`` / ``planner_reason`` the
     planner's own opinion, kept beside the verdict; the path's largest joint step and its final
-    errors (m, degrees; None without a path)."""
+    errors (m, degrees; None without a path). ``stage`` (which stage of a staged planner produced
+    the path), ``planning_time_s`` and ``stage_time_s`` (seconds, per stage) are how it was made:
+    the trajectory's own keys, read into the result by :attr:`Trajectory.result` and written by
+    the planner, not by the verdict (:meth:`to_dict` leaves them out)."""
 
     status: PlanStatus
     verified_by: str
@@ -318,10 +321,19 @@ class PlanResult:
     max_joint_step_rad: float = 0.0
     position_error: float | None = None
     rotation_error_deg: float | None = None
+    stage: str | None = None
+    planning_time_s: float | None = None
+    stage_time_s: dict | None = None
 
     @property
     def success(self) -> bool:
         return self.status is PlanStatus.OK
+
+    @property
+    def verified(self) -> bool:
+        """Whether the continuous check finished (every status but ``unverified``: a path it could
+        not finish within its budget)."""
+        return self.status is not PlanStatus.UNVERIFIED
 
     def to_dict(self) -> dict:
         """The trajectory-file keys (``collision`` and ``failure_reason`` only when present)."""
@@ -336,12 +348,15 @@ class PlanResult:
         return d
 
     @staticmethod
-    def from_extras(ex: dict) -> PlanResult | None:
+    def from_extras(ex: dict, planning_time_s: float | None = None) -> PlanResult | None:
         """The result a trajectory's keys record; None when it was never verified (no
         ``verified_by``)."""
         if "verified_by" not in ex or ex.get("status") is None:
             return None
+        st = ex.get("stage_time_s")
         return PlanResult(
+            stage=None if ex.get("stage") is None else str(ex["stage"]), planning_time_s=planning_time_s,
+            stage_time_s=dict(st) if isinstance(st, dict) else None,
             status=PlanStatus(ex["status"]), verified_by=str(ex["verified_by"]), verifier=str(ex.get("verifier", "")),
             planner_success=bool(ex.get("planner_success", False)), planner_reason=ex.get("planner_reason"),
             collision=ex.get("collision"), failure_reason=ex.get("failure_reason"),
@@ -452,8 +467,9 @@ class Trajectory:
 
     @property
     def result(self) -> PlanResult | None:
-        """The verified outcome (:class:`PlanResult`); None before verification."""
-        return PlanResult.from_extras(self.extras)
+        """The verified outcome (:class:`PlanResult`), with the stage and times that made it; None
+        before verification."""
+        return PlanResult.from_extras(self.extras, self.planning_time_s)
 
     @property
     def success(self) -> bool:
