@@ -474,7 +474,8 @@ class Trajectory:
     @property
     def success(self) -> bool:
         """A verified success: the continuous check passed the whole path (False when unverified)."""
-        return self.result is not None and self.result.success
+        r = self.result
+        return r is not None and r.success
 
     @property
     def verified(self) -> bool:

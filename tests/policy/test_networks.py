@@ -128,6 +128,9 @@ def test_a_new_network_kind_is_one_registry_line(monkeypatch):
     monkeypatch.setitem(config.NETWORK_KINDS, "toy", NetworkKind("toy", __name__, "_ToyNet"))
     net = networks.build_network(NetworkConfig(kind="toy"), builder=None)
     assert isinstance(net, _ToyNet) and net.cfg.kind == "toy" and net.cfg.options is None
+    from elmp.policy.presets import get_preset
+
+    assert get_preset("tiny").network("toy").options is None  # a preset serves a kind without options too
     assert not networks.Policy(net, None).local  # a forward kind, as its entry says
     # a kind with sizes of its own: its options dataclass beside its network, named by its entry
     monkeypatch.setitem(config.NETWORK_KINDS, "toy", NetworkKind("toy", __name__, "_ToyNet", options=_ToyOptions))

@@ -131,15 +131,20 @@ def config_kwargs(
     return out
 
 
+def given(cls, args: argparse.Namespace, prefix: str = "", flags: dict[str, str] | None = None) -> dict:
+    """The fields of an ``unset`` group whose flags were given (field -> value), in the dataclass's order."""
+    return {k: v for k, v in config_kwargs(cls, args, prefix, flags).items() if v is not None}
+
+
 def config_from_flags(cls, args: argparse.Namespace, prefix: str = "", flags: dict[str, str] | None = None):
     """``cls`` built from the flags of an ``unset`` group that were given (the other fields keep
     the dataclass's defaults); None when none was. A value the dataclass refuses is an
     InputError naming its flag."""
-    given = {k: v for k, v in config_kwargs(cls, args, prefix, flags).items() if v is not None}
-    if not given:
+    values = given(cls, args, prefix, flags)
+    if not values:
         return None
     try:
-        return cls(**given)
+        return cls(**values)
     except InputError as e:
-        name = next((k for k in given if e.field and (e.field == k or e.field.endswith("." + k))), None)
+        name = next((k for k in values if e.field and (e.field == k or e.field.endswith("." + k))), None)
         raise InputError(e.message, flag_of(name, prefix, flags) if name else e.field) from e

@@ -77,12 +77,16 @@ def planner_from_args(args):
         opts[key] = v
     if "device" in entry.options:
         opts["device"] = args.device
-    for key, value, group in (("clearance", clearance_from_args(args), ("clearance-", None, CLEARANCE_HELP)),
-                              ("homing", homing_from_args(args), ("", HOMING_NAMES, HOMING_HELP))):  # fmt: skip
+    from elmp.cli.flags import config_from_flags, flag_of, given
+    from elmp.policy.config import ClearanceConfig, HomingConfig
+
+    for key, cls, prefix, names in (("clearance", ClearanceConfig, "clearance-", None),
+                                    ("homing", HomingConfig, "", HOMING_NAMES)):  # fmt: skip
+        value = config_from_flags(cls, args, prefix, names)
         if value is None:
             continue
         if key not in entry.options:
-            flag = _given_flag(args, *group)
+            flag = flag_of(next(iter(given(cls, args, prefix, names))), prefix, names)
             raise InputError(f"{name} takes no {flag} (it is the learned planners')", flag)
         opts[key] = value
     if args.checkpoint:
@@ -145,15 +149,6 @@ def homing_from_args(args):
     from elmp.policy.config import HomingConfig
 
     return config_from_flags(HomingConfig, args, flags=HOMING_NAMES)
-
-
-def _given_flag(args, prefix: str = "", flags: dict | None = None, helps: dict = ()) -> str:
-    """The first flag of a group that was given (for an error message)."""
-    from elmp.cli.flags import flag_of
-
-    return next(
-        f for f in (flag_of(k, prefix, flags) for k in helps) if getattr(args, f[2:].replace("-", "_")) is not None
-    )
 
 
 def add_planner_options(s) -> None:

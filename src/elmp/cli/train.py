@@ -180,7 +180,7 @@ def register(sub) -> None:
     from elmp.cli.flags import add_config_flags
     from elmp.policy.config import KINDS
     from elmp.training.config import AMP_MODES, TARGET_FORMS, APGConfig, APGLossWeights, BCConfig
-    from elmp.training.transfer import TransferConfig
+    from elmp.training.transfer import EVAL_PLANNERS, TransferConfig
 
     s = sub.add_parser(
         "train-bc",
@@ -231,7 +231,7 @@ def register(sub) -> None:
         "(continuous verifier), APG against BC paired. Writes OUT/curve.json and curve.png. Rerun the same "
         "command to resume.",
     )
-    choices = {"apg_target_form": TARGET_FORMS, "planners": ("network", "policy")}
+    choices = {"apg_target_form": TARGET_FORMS, "planners": EVAL_PLANNERS}
     add_config_flags(s, TransferConfig, TRANSFER_FLAGS, choices, flags=TRANSFER_NAMES)
     s.add_argument("--seed", type=seed_arg, default=0, help="unused: every stage has its own fixed seeds")
     s.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -389,9 +389,10 @@ def _json_default(o):
         return str(o)
 
 
-def dumps(obj, indent: int | None = 2) -> str:
+def dumps(obj, indent: int | None = 2, separators: tuple[str, str] | None = None) -> str:
     """JSON text of metrics / trajectories (numpy values converted; NaN and inf refused)."""
-    return json.dumps(obj, indent=indent, default=_json_default, allow_nan=False, ensure_ascii=False)
+    return json.dumps(obj, indent=indent, separators=separators, default=_json_default, allow_nan=False,
+                      ensure_ascii=False)  # fmt: skip
 
 
 def write_metrics(path: str, doc: dict) -> None:
@@ -415,7 +416,7 @@ def write_trajectories(path: str, trajectories: list[Trajectory]) -> None:
 def compact_line(d: dict) -> str:
     """One record as one compact JSON line (no spaces; numbers exact, so that the records rebuild
     their metrics file to the last digit)."""
-    return json.dumps(d, default=_json_default, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+    return dumps(d, indent=None, separators=(",", ":"))
 
 
 def write_records(path: str, records: list[TrajectoryRecord]) -> None:

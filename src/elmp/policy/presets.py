@@ -43,7 +43,8 @@ class Preset:
         they are that kind's (the PointNet++ kinds share theirs), else the kind's defaults."""
         from elmp.policy.config import network_kind
 
-        opts = self.net.options if isinstance(self.net.options, network_kind(kind).options) else None
+        cls = network_kind(kind).options
+        opts = self.net.options if cls is not None and isinstance(self.net.options, cls) else None
         return replace(self.net, kind=kind, options=opts)
 
 

@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass
 from elmp.errors import InputError
 
 CURVE_FORMAT = "elmp.transfer/2"
+#: the planners a transfer model is evaluated with (the learned ones: the network alone, the policy)
+EVAL_PLANNERS = ("network", "policy")
 EVAL_SEEDS = {"cabinet": 9200, "bin": 9300}  # the benchmark sets' seeds (elmp benchmark-sets)
 
 
@@ -58,7 +60,7 @@ class TransferConfig:
     n_eval: int = 48
     eval_steps: int = 150
     eval_batch_size: int = 16
-    planners: tuple[str, ...] = ("network", "policy")  # how each model is evaluated (learned planners)
+    planners: tuple[str, ...] = EVAL_PLANNERS  # how each model is evaluated
     threads: int | None = None
     progress: bool = True
     command: str | None = None
@@ -77,8 +79,8 @@ class TransferConfig:
         if not self.planners:
             raise InputError("name at least one planner", "planners")
         for name in self.planners:
-            if name not in ("network", "policy"):
-                raise InputError(f"expected network or policy, got {name!r}", "planners")
+            if name not in EVAL_PLANNERS:
+                raise InputError(f"expected one of {list(EVAL_PLANNERS)}, got {name!r}", "planners")
         self.apg_weights()  # a bad target form is refused here, before anything is written
         if not os.path.exists(self.checkpoint):
             raise InputError(f"{self.checkpoint}: no such file", "checkpoint")
