@@ -859,3 +859,11 @@ def test_rviz_scene_text_files_in_both_formats(tmp_path):
     (tmp_path / "y.yaml").write_text(SCENE_TEXT)  # the text format under a YAML name: named, not "got str"
     with pytest.raises(InputError, match="must end in .scene"):
         import_moveit(tmp_path / "y.yaml", REQUEST)
+
+
+@pytest.mark.parametrize("key, value", [("name", True), ("position", "0.1 0.2")])
+def test_a_start_state_of_the_wrong_shape_is_refused_naming_it(tmp_path, key, value):
+    req = _yaml(REQUEST)
+    req["start_state"]["joint_state"][key] = value
+    with pytest.raises(InputError, match=rf"start_state\.joint_state\.{key}"):
+        import_moveit(ATTACHED, _dump(tmp_path / "q.yaml", req))

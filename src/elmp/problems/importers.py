@@ -688,8 +688,10 @@ def _gripper_opening(js, where: str, robot, warnings: list) -> float | None:
     when the state names none."""
     if not isinstance(js, Mapping) or not robot.gripper_frames:
         return None
-    names = [str(n) for n in (js.get("name") or [])]
-    pos = js.get("position") or []
+    if not js.get("name"):
+        return None
+    names = [str(n) for n in _require_list(js["name"], f"{where}.name")]
+    pos = _require_list(js.get("position") or [], f"{where}.position")
     joints = [n for n in names if "finger_joint" in n]
     if not joints or len(pos) != len(names):
         return None
