@@ -254,3 +254,18 @@ def test_read_depth_image_png_millimetres_npy_metres_and_refusals(tmp_path):
     (tmp_path / "bad.png").write_bytes(b"not a png")
     with pytest.raises(InputError, match="not a readable .png"):
         read_depth_image(str(tmp_path / "bad.png"))
+
+
+def test_a_npy_header_numpy_cannot_tokenize_is_refused_naming_the_file(tmp_path):
+    import io
+
+    from elmp.errors import InputError
+    from elmp.geometry.cloud import load_cloud
+
+    buf = io.BytesIO()
+    np.save(buf, np.zeros((300, 3)))
+    bad = buf.getvalue().replace(b"(300, 3)", "\u00d7300, 3)".encode("latin-1"), 1)  # (the fuzz test's case)
+    (tmp_path / "c.npy").write_bytes(bad)
+    with pytest.raises(InputError, match="not a readable .npy file") as e:
+        load_cloud(str(tmp_path / "c.npy"))
+    assert "c.npy" in str(e.value)

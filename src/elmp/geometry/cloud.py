@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import os
+import tokenize
 
 import numpy as np
 
@@ -304,7 +305,7 @@ def npy_shape(path: str) -> tuple:
                 shape, _, dtype = np.lib.format.read_array_header_1_0(f)
             else:
                 shape, _, dtype = np.lib.format.read_array_header_2_0(f)
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError, SyntaxError, tokenize.TokenError) as e:  # (numpy tokenizes a header it cannot parse)
         why = str(e).splitlines()[0] if str(e) else repr(e)
         raise InputError(f"not a readable .npy file: {why}", source=path) from None
     if dtype.hasobject:
