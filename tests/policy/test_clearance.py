@@ -238,3 +238,32 @@ def test_an_expanded_batch_shares_one_tree_and_gives_the_same_distances(model, c
     torch.testing.assert_close(shared.distances(frames)[0], copied.distances(frames)[0], rtol=0, atol=0)
     rows = torch.tensor([2, 0])
     torch.testing.assert_close(shared.project(qs[rows], rows), copied.project(qs[rows], rows), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("taper", [0.0, 0.25])
+def test_the_compiled_check_decides_as_the_tensor_check(model, cloud_case, taper):
+    """project's first check (numpy, compiled FK) against the tensor distances and margins, on
+    configurations around the cloud: some clear, some not, rows subsets, a row without scene."""
+    q0, cloud, tool = cloud_case
+    rng = np.random.default_rng(5)
+    B = 4
+    scene = torch.as_tensor(np.stack([cloud] * B))
+    ts = torch.as_tensor(np.stack([np.asarray(tool.spheres)] * B))
+    has = torch.tensor([True, True, False, True])
+    frames0 = model.frames(torch.as_tensor(q0[None], dtype=torch.float64))
+    target = model.tcp(frames0)[:, :3, 3].repeat(B, 1) + torch.as_tensor(rng.normal(scale=0.2, size=(B, 3)))
+    cc = CloudClearance(model, scene, ts, has, ClearanceConfig(taper=taper), target)
+    bound = cc.config.margin + cc._max_radius + 1e-6
+    lo, hi = model.robot.lower, model.robot.upper
+    seen = set()
+    for k in range(60):
+        scale = [0.02, 0.3, 1.5][k % 3]
+        q = torch.as_tensor(np.clip(q0 + rng.normal(scale=scale, size=(B, len(q0))), lo, hi))
+        rows = None if k % 2 else torch.tensor([0, 2, 3])
+        qq = q if rows is None else q.index_select(0, rows)
+        f = model.frames(qq)
+        d, _ = cc.distances(f, rows, bound)
+        ref = not bool((d < cc.margins(f, rows)).any())
+        assert cc._all_clear(qq, rows, bound) == ref
+        seen.add(ref)
+    assert seen == {True, False}  # both answers were tested

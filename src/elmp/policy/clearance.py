@@ -94,6 +94,7 @@ class CloudClearance:
         self._max_radius = max(radii)
         self.point_radius = torch.zeros(B, dtype=dt, device=dev) if point_radius is None else \
             torch.as_tensor(point_radius, dtype=dt, device=dev).reshape(B)  # fmt: skip
+        self._np = None  # the arrays of the compiled check (:meth:`_all_clear`), built on first use
 
     def _offsets(self, rows) -> np.ndarray:
         """(len(rows), 3) the shift of each row's cloud in the shared KD-tree."""
@@ -145,6 +146,57 @@ class CloudClearance:
             m = m * (dist / self.config.taper).clamp(0, 1)
         return m
 
+    def _arrays(self) -> dict:
+        """float64 numpy copies of what the check reads (once per projection)."""
+        if self._np is None:
+            from elmp.geometry.sdf import FAR
+
+            m = self.model
+            radii = self.model.spheres.radii.astype(np.float64).copy()
+            radii[m.spheres.static_mask(m.robot)] = -FAR  # the fixed base: left out, as env_radii does
+            ts = None if self.tool_spheres is None else self.tool_spheres.detach().cpu().double().numpy()
+            self._np = {
+                "centres": np.asarray(m.spheres.centres, dtype=np.float64), "radii": radii,
+                "frame": np.asarray(m.spheres.frame, dtype=np.int64), "tool": ts,
+                "has_scene": self.has_scene.cpu().numpy(), "point_radius": self.point_radius.cpu().double().numpy(),
+                "target": None if self.target is None else self.target.detach().cpu().double().numpy(),
+            }  # fmt: skip
+        return self._np
+
+    def _all_clear(self, q: torch.Tensor, rows: torch.Tensor | None, bound: float) -> bool:
+        """Does every sphere of the rows at q clear the cloud by its (tapered) margin? The check of
+        :meth:`project`'s first iteration in float64 numpy with the compiled FK
+        (:func:`elmp.robot.compiled.fk_frames`) instead of a dozen small tensor calls: most policy
+        steps end here. Near the boundary (``d`` within float32 rounding of the margin) it may
+        call a sphere clear that the tensor check calls inside by ~1e-7 m; the correction that
+        check would make is of that size."""
+        from elmp.geometry.sdf import FAR
+        from elmp.robot.compiled import fk_frames
+
+        a = self._arrays()
+        row = np.arange(q.shape[0]) if rows is None else rows.cpu().numpy()
+        F = fk_frames(self.model.robot, q.detach().cpu().double().numpy())  # (B, F, 4, 4)
+        T = F[:, a["frame"]]
+        c = np.einsum("bmij,mj->bmi", T[..., :3, :3], a["centres"]) + T[..., :3, 3]
+        r = np.broadcast_to(a["radii"], c.shape[:2])
+        Tt = F[:, self.model.tcp_index]
+        if a["tool"] is not None:
+            ts = a["tool"][row]
+            c = np.concatenate([c, np.einsum("bij,bmj->bmi", Tt[:, :3, :3], ts[..., :3]) + Tt[:, None, :3, 3]], 1)
+            r = np.concatenate([r, ts[..., 3]], 1)
+        if not np.isfinite(c).all():
+            return False  # (the tensor path leaves non-finite rows as they are)
+        B, M, _ = c.shape
+        keys = (c + self._offsets(row)[:, None]).reshape(-1, 3)
+        dist, flat = self._tree.query(keys, k=1, distance_upper_bound=bound)
+        d = dist.reshape(B, M) - r - a["point_radius"][row][:, None]
+        keep = a["has_scene"][row][:, None] & (flat.reshape(B, M) < self._tree.n) & (r > -FAR / 2)
+        m = np.full((B, 1), self.config.margin)
+        if self.config.taper > 0:
+            m = m * np.clip(np.linalg.norm(Tt[:, :3, 3] - a["target"][row], axis=-1, keepdims=True) / self.config.taper,
+                            0, 1)  # fmt: skip
+        return not bool((keep & (d < m)).any())
+
     def project(self, q: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
         """q (B, dof) -> the projected configurations (B, dof), clamped to the joint limits (no
         gradient). Stops early once no sphere of the batch is within its margin."""
@@ -156,6 +208,8 @@ class CloudClearance:
         cap = cfg.max_correction
         # only points within the margin of a sphere's surface matter (the largest radius is the tool's or the arm's)
         bound = cfg.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
+        if self._tree is None or (q.device.type == "cpu" and self._all_clear(q, rows, bound)):
+            return q  # every sphere already clear (or no cloud): q as it is
         for _ in range(cfg.iterations):
             with torch.no_grad():  # the check alone (most steps stop here) builds no graph
                 frames = self.model.frames(q)

@@ -79,10 +79,19 @@ class RobotModel:
 
     # ------------------------------------------------------------------ kinematics
     def frames(self, q: torch.Tensor) -> torch.Tensor:
-        """q (B,dof) -> T_world_frame (B,F,4,4)."""
+        """q (B,dof) -> T_world_frame (B,F,4,4). Without gradient on the CPU: the compiled FK
+        (:func:`elmp.robot.compiled.fk_frames`, float64, then this model's dtype) — a batch-1
+        rollout step's FK costs a third of the tensor chain's — or the ``torch.compile``d chain
+        of :meth:`compile`; with gradient: the differentiable chain."""
+        if torch.is_grad_enabled():
+            return self.kin(q)
         fast = _COMPILED_KIN.get(self)
-        if fast is not None and not torch.is_grad_enabled():
+        if fast is not None:
             return fast(q)
+        if self.device.type == "cpu" and q.device.type == "cpu" and q.dim() == 2:
+            from elmp.robot.compiled import fk_frames
+
+            return torch.from_numpy(fk_frames(self.robot, q.detach().double().numpy())).to(self.dtype)
         return self.kin(q)
 
     def compile(self) -> RobotModel:
