@@ -50,3 +50,15 @@ def test_a_checkpoint_with_pickled_objects_is_refused_in_one_line(tmp_path, caps
 def test_viewer_port_out_of_range(tmp_path, capsys):
     assert main(["view", "--problems", "missing.json", "--port", "70000"]) == 2
     assert "port" in one_line(capsys)
+
+
+def test_plan_index_out_of_range_names_the_flag(tmp_path, capsys):
+    from elmp.problems.io import save_problems
+    from elmp.problems.sampling import sample_problems
+
+    path = tmp_path / "p.json"
+    save_problems(sample_problems("tabletop", 2, seed=1), path)
+    assert main(["plan", "--problems", str(path), "--index", "2", "--out", str(tmp_path / "t.json"), "--quiet"]) == 2
+    err = one_line(capsys)
+    assert "--index" in err and "holds 2 problems" in err
+    assert not (tmp_path / "t.json").exists()

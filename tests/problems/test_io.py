@@ -547,3 +547,34 @@ def test_any_env_tag_a_matrix_target_and_near_miss_keys(tmp_path):
     assert p.extras["goal_configuraton"] == [0] * 7  # kept
     save_problems([p], tmp_path / "out.json")  # a custom tag saves (the API's make_problem builds "custom")
     assert load_problems(tmp_path / "out.json").problems[0].env == "my-lab/bench 3"
+
+
+def test_one_problem_of_a_file_alone(tmp_path):
+    """load_problems(only=i): the very problem the whole file's load gives, without parsing the
+    others (a broken one elsewhere is not read); a duplicate of its id and a position out of
+    range are errors naming the field."""
+    from elmp.problems.sampling import sample_problems
+
+    ps = sample_problems("cubby", 3, seed=4)
+    path = tmp_path / "p.json"
+    save_problems(ps, path)
+    full = load_problems(path)
+    for i in range(3):
+        one = load_problems(path, only=i)
+        assert len(one.problems) == 1 and one.robot == full.robot
+        assert one.problems[0].to_dict() == full.problems[i].to_dict()
+    d = json.loads(path.read_text())
+    d["problems"][2]["start"] = "broken"
+    path.write_text(json.dumps(d))
+    assert load_problems(path, only=0).problems[0].id == full.problems[0].id
+    with pytest.raises(InputError, match="start"):
+        load_problems(path, only=2)
+    with pytest.raises(InputError, match="out of range") as e:
+        load_problems(path, only=3)
+    assert e.value.field == "index"
+    d["problems"][2] = dict(d["problems"][0])
+    path.write_text(json.dumps(d))
+    with pytest.raises(InputError, match="duplicate problem id") as e:
+        load_problems(path, only=0)
+    assert e.value.field == "problems[2].id"
+    assert load_problems(path, only=1).problems[0].id == full.problems[1].id  # (not its business)

@@ -172,3 +172,27 @@ def test_compiled_fk_equals_the_torch_fk(robot):
     np.testing.assert_allclose(fk_frames(robot, qs[0])[0], want[0], atol=1e-12)
     with pytest.raises(ValueError, match="configurations"):
         fk_frames(robot, np.zeros((2, robot.dof + 1)))
+
+
+def test_compiled_sphere_centres_equal_the_sphere_model(model):
+    """elmp.robot.compiled.sphere_centres (the projection's check) = RobotModel.all_spheres, with
+    and without tool spheres; and RobotModel.frames without gradient (the compiled FK) equals the
+    differentiable chain."""
+    from elmp.robot.compiled import fk_frames, sphere_centres
+
+    robot = model.robot
+    qs = np.random.default_rng(6).uniform(robot.lower, robot.upper, (16, robot.dof))
+    tool = np.random.default_rng(7).normal(scale=0.1, size=(16, 5, 4))
+    q = torch.as_tensor(qs)
+    with torch.no_grad():
+        fast = model.frames(q)
+    with torch.enable_grad():
+        chain = model.frames(q)
+    torch.testing.assert_close(fast, chain.detach(), atol=1e-12, rtol=0)
+    want, _ = model.all_spheres(chain.detach(), torch.as_tensor(tool))
+    F = fk_frames(robot, qs)
+    sp = model.spheres
+    got = sphere_centres(F, sp.frame, sp.centres, model.tcp_index, tool)
+    np.testing.assert_allclose(got, want.numpy(), atol=1e-12)
+    arm = sphere_centres(F, sp.frame, sp.centres, model.tcp_index)
+    np.testing.assert_allclose(arm, want.numpy()[:, : model.num_robot_spheres], atol=1e-12)

@@ -100,12 +100,18 @@ def eval_progress(quiet: bool, n: int, label: str):
     return bar, tick
 
 
-def load_eval_problems(path: str):
+def load_eval_problems(path: str, index: int | None = None):
+    """The problems of ``--problems PATH`` (only the one at ``index``: ``--index``)."""
     from elmp.problems.io import load_problems
 
     if not os.path.exists(path):
         raise InputError(f"{path}: no such file", "--problems")
-    ps = load_problems(path)
+    try:
+        ps = load_problems(path, only=index)
+    except InputError as e:
+        if e.field == "index":
+            raise InputError(f"{e.message.replace('the file', path)} (0-based)", "--index") from None
+        raise
     if not ps.problems:
         raise InputError("the problem file holds no problems", "--problems")
     return ps.problems

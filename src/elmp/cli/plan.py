@@ -20,15 +20,8 @@ from elmp.errors import InputError
 def cmd_plan(args) -> int:
     from elmp.evaluation.runner import write_trajectories
 
-    problems = with_scene_cloud(args, load_eval_problems(args.problems))
-    if args.index is not None:
-        if not 0 <= args.index < len(problems):
-            raise InputError(f"out of range: {args.problems} holds {len(problems)} problems (0-{len(problems) - 1})",
-                             "--index")  # fmt: skip
-        indices = [args.index]
-        problems = [problems[args.index]]
-    else:
-        indices = list(range(len(problems)))
+    problems = with_scene_cloud(args, load_eval_problems(args.problems, args.index))  # (--index: that one alone)
+    indices = [args.index] if args.index is not None else list(range(len(problems)))
     planner = planner_from_args(args)
     ctx, tick = eval_progress(args.quiet, len(problems), f"planning ({planner.name})")
     t0 = time.perf_counter()

@@ -94,12 +94,16 @@ _FROM_CFG = object()  # HybridPlanner's clearance / homing: take them from its H
 
 
 class HybridPlanner(Planner):
-    """See the module docstring. ``checkpoint``: the policy (default: the shipped model)."""
+    """See the module docstring. ``checkpoint``: the policy (default: the shipped model);
+    ``threads``: torch (and numba) threads while planning, restored afterwards (None: the
+    process's setting). The hybrid plans one problem at a time, its tensors a batch of at most
+    ``n_rollouts`` configurations: a second thread only spins on them (as fast on an idle
+    machine, ~3x slower beside another job: ``reports/speed``), hence 1."""
 
     kind = GLOBAL
 
     def __init__(self, checkpoint=None, cfg: HybridConfig | None = None, workers: int = 1,
-                 threads: int | None = None, time_limit: float | None = None, device: str = "cpu",
+                 threads: int | None = 1, time_limit: float | None = None, device: str = "cpu",
                  name: str = "hybrid", clearance=_FROM_CFG, homing=_FROM_CFG, compile: bool = False):  # fmt: skip
         from elmp.policy.checkpoint import check_robot, load_checkpoint, load_policy
 
@@ -191,8 +195,9 @@ class HybridPlanner(Planner):
         from elmp.robot.sphere_checker import SphereChecker
 
         reached = np.flatnonzero(r.reached)
+        # (the sphere check only orders several reached rollouts; one is judged by the mesh check alone)
         col = sphere_collisions(self.policy.model, [p] * len(reached), [r.configurations[k] for k in reached]) \
-            if len(reached) else np.zeros(0, bool)  # fmt: skip
+            if len(reached) > 1 else np.zeros(len(reached), bool)  # fmt: skip
         lengths = [len(r.configurations[k]) for k in reached]
         order = [reached[i] for i in np.lexsort((lengths, col))]  # sphere-free first, then shorter
         if 0 in order:  # the policy's own answer (the clean rollout to the first goal) is judged first

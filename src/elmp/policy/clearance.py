@@ -171,19 +171,17 @@ class CloudClearance:
         call a sphere clear that the tensor check calls inside by ~1e-7 m; the correction that
         check would make is of that size."""
         from elmp.geometry.sdf import FAR
-        from elmp.robot.compiled import fk_frames
+        from elmp.robot.compiled import fk_frames, sphere_centres
 
         a = self._arrays()
         row = np.arange(q.shape[0]) if rows is None else rows.cpu().numpy()
         F = fk_frames(self.model.robot, q.detach().cpu().double().numpy())  # (B, F, 4, 4)
-        T = F[:, a["frame"]]
-        c = np.einsum("bmij,mj->bmi", T[..., :3, :3], a["centres"]) + T[..., :3, 3]
-        r = np.broadcast_to(a["radii"], c.shape[:2])
-        Tt = F[:, self.model.tcp_index]
-        if a["tool"] is not None:
-            ts = a["tool"][row]
-            c = np.concatenate([c, np.einsum("bij,bmj->bmi", Tt[:, :3, :3], ts[..., :3]) + Tt[:, None, :3, 3]], 1)
+        ts = None if a["tool"] is None else a["tool"][row]
+        c = sphere_centres(F, a["frame"], a["centres"], self.model.tcp_index, ts)
+        r = np.broadcast_to(a["radii"], (len(row), len(a["radii"])))
+        if ts is not None:
             r = np.concatenate([r, ts[..., 3]], 1)
+        Tt = F[:, self.model.tcp_index]
         if not np.isfinite(c).all():
             return False  # (the tensor path leaves non-finite rows as they are)
         B, M, _ = c.shape

@@ -120,8 +120,10 @@ def _problem_from_dict(d, where: str, robot, base_dir: str | None = None) -> Pro
     return p
 
 
-def problems_from_dict(d, source: str | None = None) -> ProblemSet:
-    """Validate a parsed problem-set document; errors name ``source`` (a file) and the field."""
+def problems_from_dict(d, source: str | None = None, only: int | None = None) -> ProblemSet:
+    """Validate a parsed problem-set document; errors name ``source`` (a file) and the field.
+    ``only``: the set of the one problem at this position (0-based), the others' ids checked for
+    duplicates but not parsed (one problem of a large file, at a fraction of the cost)."""
     from elmp.robot.description import get_robot
 
     base_dir = os.path.dirname(os.path.abspath(source)) if source else None  # point-cloud paths are relative to it
@@ -137,6 +139,16 @@ def problems_from_dict(d, source: str | None = None) -> ProblemSet:
         items = require_key(d, "problems", "")
         if not isinstance(items, list):
             raise InputError(f"expected a list of problems, got {type(items).__name__}", "problems")
+        if only is not None:
+            if not 0 <= only < len(items):
+                raise InputError(f"out of range: the file holds {len(items)} problems", "index")
+            seen: dict = {}
+            for i, item in enumerate(items):
+                pid = item.get("id") if isinstance(item, dict) else None
+                if isinstance(pid, str) and seen.setdefault(pid, i) != i and only in (i, seen[pid]):
+                    raise InputError(f"duplicate problem id {pid!r} (also problems[{seen[pid]}])", f"problems[{i}].id")
+            p = _problem_from_dict(items[only], f"problems[{only}]", robot, base_dir)
+            return ProblemSet([p], robot_name, {k: v for k, v in d.items() if k not in _TOP_LEVEL_KEYS})
         problems: list[Problem] = []
         first_index: dict[str, int] = {}
         for i, item in enumerate(items):
@@ -173,9 +185,10 @@ def _as_problem_set(ps) -> ProblemSet:
 # ----------------------------------------------------------------------------- files
 
 
-def load_problems(path) -> ProblemSet:
-    """Load and validate a problem-set file (see ``docs/formats.md``)."""
-    return problems_from_dict(read_json(path, "problem-set file"), source=str(path))
+def load_problems(path, only: int | None = None) -> ProblemSet:
+    """Load and validate a problem-set file (see ``docs/formats.md``); ``only``: just the problem
+    at that position (:func:`problems_from_dict`)."""
+    return problems_from_dict(read_json(path, "problem-set file"), source=str(path), only=only)
 
 
 def save_problems(problem_set_or_list, path) -> None:

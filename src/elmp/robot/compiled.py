@@ -100,4 +100,30 @@ def fk_frames(robot: RobotDescription, qs) -> np.ndarray:
     return _fk_many(qs, *kin_arrays(robot))
 
 
-__all__ = ["fk_frames", "kin_arrays"]
+@_NJ
+def _sphere_centres(F, frame, centres, tcp, tool):
+    out = np.empty((F.shape[0], len(frame) + tool.shape[1], 3))
+    for b in range(F.shape[0]):
+        for m in range(len(frame)):
+            T = F[b, frame[m]]
+            for i in range(3):
+                out[b, m, i] = T[i, 0] * centres[m, 0] + T[i, 1] * centres[m, 1] + T[i, 2] * centres[m, 2] + T[i, 3]
+        T = F[b, tcp]
+        for j in range(tool.shape[1]):
+            for i in range(3):
+                out[b, len(frame) + j, i] = T[i, 0] * tool[b, j, 0] + T[i, 1] * tool[b, j, 1] + \
+                    T[i, 2] * tool[b, j, 2] + T[i, 3]  # fmt: skip
+    return out
+
+
+def sphere_centres(frames: np.ndarray, frame, centres, tcp: int, tool: np.ndarray | None = None) -> np.ndarray:
+    """World centres (B, M[+Mt], 3) of spheres at ``centres`` (M, 3) in the frames ``frame`` (M,)
+    of ``frames`` (B, F, 4, 4) (:func:`fk_frames`), then of the tool's (B, Mt, 3+) in the frame
+    ``tcp`` — :meth:`elmp.robot.model.RobotModel.all_spheres` without tensors."""
+    tool = np.zeros((len(frames), 0, 3)) if tool is None else tool
+    return _sphere_centres(np.ascontiguousarray(frames, dtype=np.float64), np.asarray(frame, dtype=np.int64),
+                           np.ascontiguousarray(centres, dtype=np.float64), int(tcp),
+                           np.ascontiguousarray(tool[..., :3], dtype=np.float64))  # fmt: skip
+
+
+__all__ = ["fk_frames", "kin_arrays", "sphere_centres"]

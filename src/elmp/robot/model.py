@@ -80,19 +80,18 @@ class RobotModel:
     # ------------------------------------------------------------------ kinematics
     def frames(self, q: torch.Tensor) -> torch.Tensor:
         """q (B,dof) -> T_world_frame (B,F,4,4). Without gradient on the CPU: the compiled FK
-        (:func:`elmp.robot.compiled.fk_frames`, float64, then this model's dtype) — a batch-1
-        rollout step's FK costs a third of the tensor chain's — or the ``torch.compile``d chain
-        of :meth:`compile`; with gradient: the differentiable chain."""
+        (:func:`elmp.robot.compiled.fk_frames`, float64, then this model's dtype: a batch-1
+        rollout step's FK costs a third of the tensor chain's, half of the ``torch.compile``d
+        chain's); on other devices the compiled chain of :meth:`compile` if there is one; with
+        gradient: the differentiable chain."""
         if torch.is_grad_enabled():
             return self.kin(q)
-        fast = _COMPILED_KIN.get(self)
-        if fast is not None:
-            return fast(q)
         if self.device.type == "cpu" and q.device.type == "cpu" and q.dim() == 2:
             from elmp.robot.compiled import fk_frames
 
             return torch.from_numpy(fk_frames(self.robot, q.detach().double().numpy())).to(self.dtype)
-        return self.kin(q)
+        fast = _COMPILED_KIN.get(self)
+        return self.kin(q) if fast is None else fast(q)
 
     def compile(self) -> RobotModel:
         """Compile this model's FK for calls without gradient (``torch.compile``: built on first
