@@ -67,7 +67,8 @@ def child(a) -> dict:
                 for s, v in (tr.result.stage_time_s or {}).items():
                     stages[s].append(v)
                 produced[tr.stage or "none"] += 1
-    return {"wall": wall, "ok": dict(ok), "stages": stages, "produced": dict(produced), "warm": warm, "n": len(problems)}
+    n = len(problems)
+    return {"wall": wall, "ok": dict(ok), "stages": stages, "produced": dict(produced), "warm": warm, "n": n}
 
 
 def main() -> None:
@@ -105,11 +106,12 @@ def main() -> None:
         print(f"== {name} (its own process; warm-up on 2 problems: "
               + ", ".join(f"{k} {v:.1f} s" for k, v in r["warm"].items()) + ")")  # fmt: skip
         for planner, v in r["wall"].items():
-            print(f"  {planner:11s} success {r['ok'].get(planner, 0)}/{n}  median {1000 * statistics.median(v):8.1f} ms  "
-                  f"p95 {1000 * float(np.percentile(v, 95)):8.1f} ms")  # fmt: skip
+            print(f"  {planner:11s} success {r['ok'].get(planner, 0)}/{n}  "
+                  f"median {1000 * statistics.median(v):8.1f} ms  p95 {1000 * float(np.percentile(v, 95)):8.1f} ms")  # fmt: skip
         shares = ", ".join(f"{s} {1000 * statistics.median(v):.1f}" for s, v in r["stages"].items())
         print(f"  hybrid stages (median ms): {shares}")
-        print("  path produced by: " + ", ".join(f"{s} {c}" for s, c in collections.Counter(r["produced"]).most_common()))
+        by = collections.Counter(r["produced"]).most_common()
+        print("  path produced by: " + ", ".join(f"{s} {c}" for s, c in by))
         m = {k: statistics.median(v) for k, v in r["wall"].items()}
         med[name] = m["hybrid"]
         print(f"  hybrid / rrtconnect (median wall, same process): {m['hybrid'] / m['rrtconnect']:.2f}")
