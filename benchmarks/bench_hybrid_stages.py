@@ -106,8 +106,8 @@ def main() -> None:
         print(f"== {name} (its own process; warm-up on 2 problems: "
               + ", ".join(f"{k} {v:.1f} s" for k, v in r["warm"].items()) + ")")  # fmt: skip
         for planner, v in r["wall"].items():
-            print(f"  {planner:11s} success {r['ok'].get(planner, 0)}/{n}  "
-                  f"median {1000 * statistics.median(v):8.1f} ms  p95 {1000 * float(np.percentile(v, 95)):8.1f} ms")  # fmt: skip
+            mid, p95 = 1000 * statistics.median(v), 1000 * float(np.percentile(v, 95))
+            print(f"  {planner:11s} success {r['ok'].get(planner, 0)}/{n}  median {mid:8.1f} ms  p95 {p95:8.1f} ms")
         shares = ", ".join(f"{s} {1000 * statistics.median(v):.1f}" for s, v in r["stages"].items())
         print(f"  hybrid stages (median ms): {shares}")
         by = collections.Counter(r["produced"]).most_common()
