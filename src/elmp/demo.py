@@ -77,7 +77,7 @@ def run_demo(
     """Plan, check and draw the demo problems; see the module docstring.
 
     ``checkpoint``: a checkpoint path, default the shipped model. ``planner``: ``hybrid`` (the
-    default: the model proposes, verification selects, refinement and RRTConnect finish) or
+    default: the model proposes, verification judges, RRTConnect finishes what it does not) or
     ``policy`` (the model alone, ``max_steps`` per rollout). ``html``: the page to write, None
     for none. ``progress(stage, done, total)`` as in :func:`elmp.evaluation.runner.evaluate`."""
     from elmp.checkpoints import default_checkpoint

@@ -49,6 +49,7 @@ def scripted(ckpt, **cfg) -> HybridPlanner:
     """The hybrid planner around the StraightNet (without the clearance projection unless asked:
     these tests are about the stages)."""
     cfg.setdefault("clearance", None)
+    cfg.setdefault("refine", True)  # (these tests run every stage; the default skips refinement)
     planner = HybridPlanner(ckpt, HybridConfig(**cfg))
     b = planner.policy.builder
     planner.policy = Policy(StraightNet(b).to(b.model.dtype), b)

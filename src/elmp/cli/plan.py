@@ -345,8 +345,8 @@ def register(sub) -> None:
         "--planner",
         default="hybrid",
         choices=["hybrid", "policy"],
-        help="hybrid (default: the model proposes, verification selects, refinement and RRTConnect "
-        "finish) or policy (the model alone, in closed loop)",
+        help="hybrid (default: the model proposes, verification judges, RRTConnect finishes what it "
+        "does not solve) or policy (the model alone, in closed loop)",
     )
     s.add_argument("--n-per-env", type=int, default=2, help="problems per scene family (default 2)")
     s.add_argument("--envs", nargs="+", help="scene families (default: all five)")

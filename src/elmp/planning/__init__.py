@@ -4,8 +4,8 @@
   problems -> one trajectory each), seeds, the result of a run without a path;
 - :mod:`elmp.planning.registry`: planner names -> planners (:func:`get_planner`);
 - :mod:`elmp.planning.policy`: the learned policy in closed loop (``policy``, ``network``);
-- :mod:`elmp.planning.hybrid`: the default — the policy proposes, verification selects, the
-  optimizer refines, RRTConnect finishes;
+- :mod:`elmp.planning.hybrid`: the default — the policy proposes, verification judges,
+  RRTConnect finishes (optionally selection among more rollouts and the optimizer's refinement);
 - :mod:`elmp.planning.classical`: OMPL (:mod:`elmp.planning.ompl`) and the optimiser / MPC
   baselines (:mod:`elmp.planning.optimizer`, :mod:`elmp.planning.mpc`) under the interface;
   :mod:`elmp.planning.approach` for goals and starts near contact;

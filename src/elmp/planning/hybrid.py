@@ -1,5 +1,13 @@
-"""``hybrid``, the default planner: the learned policy proposes, verification selects, the
-trajectory optimizer refines, a classical planner finishes — every answer mesh-verified.
+"""``hybrid``, the default planner: the learned policy proposes, a classical planner finishes
+what it does not solve — every answer verified by the continuous check; optionally verification
+selects among more rollouts and the trajectory optimizer refines before the classical planner.
+
+By default the policy's own rollout is judged, and when it fails RRTConnect plans the problem
+(``n_rollouts=1, refine=False``). The stages between them — 7 more rollouts to select from, then
+refinement — solved no problem of the held-out 300 or of the hard 300 that RRTConnect after the
+first rollout did not, and cost their 46 / 49 problems 2–7 s each: the p95 time fell from 4.2 to
+1.4 s (held-out) and from 4.7 to 2.0 s (hard), paths as long or shorter (``reports/speed``).
+``HybridConfig(n_rollouts=8, refine=True)`` runs them.
 
 Per problem, within ``time_limit`` seconds (stages are skipped once it is spent):
 
@@ -54,12 +62,14 @@ MIN_FALLBACK_S = 1.0
 
 @dataclass(frozen=True)
 class HybridConfig:
-    n_rollouts: int = 8  # policy proposals per problem, rolled out as one batch
+    #: policy proposals per problem: the clean rollout first, then (when it fails and this is > 1)
+    #: all of them as one batch for the selection stage
+    n_rollouts: int = 1
     n_goals: int = 4  # distinct IK goal configurations the clean rollouts head for
     action_noise: float = 0.5  # std of the perturbed rollouts' action noise, in units of the action scale
     max_steps: int = MAX_STEPS  # rollout step cap
     max_verified: int = 3  # rollouts mesh-checked per problem, best first
-    refine: bool = True
+    refine: bool = False  # the optimizer seeded by the best rollout before the fallback
     refine_iterations: int = 100
     refine_time_s: float = 3.0
     fallback: str | None = "rrtconnect"  # an OMPL planner, or None
