@@ -58,7 +58,8 @@ REGISTRY: dict[str, PlannerEntry] = {
     for e in (
         PlannerEntry("hybrid", _hybrid, ("cfg", "workers", "threads", "time_limit", "device", "name", "clearance",
                                           "homing", "compile"),
-                     True, "the policy proposes, verification judges, RRTConnect finishes (selection and refinement optional)"),
+                     True, "the policy proposes, verification judges, RRTConnect finishes (selection, refinement: "
+                     "options)"),
         PlannerEntry("policy", _policy, ("batch_size", "max_steps", "device", "threads", "warmup", "name", "clearance",
                                           "homing", "compile"),
                      True,
