@@ -3,11 +3,9 @@ what it does not solve — every answer verified by the continuous check; option
 selects among more rollouts and the trajectory optimizer refines before the classical planner.
 
 By default the policy's own rollout is judged, and when it fails RRTConnect plans the problem
-(``n_rollouts=1, refine=False``). The stages between them — 7 more rollouts to select from, then
-refinement — solved no problem of the held-out 300 or of the hard 300 that RRTConnect after the
-first rollout did not, and cost their 46 / 49 problems 2–7 s each: the p95 time fell from 4.2 to
-1.4 s (held-out) and from 4.7 to 2.0 s (hard), paths as long or shorter (``reports/speed``).
-``HybridConfig(n_rollouts=8, refine=True)`` runs them.
+(``n_rollouts=1, refine=False``): the stages between them — more rollouts to select from, then
+refinement — solved nothing on the benchmark sets that RRTConnect did not, at seconds per problem
+(measured in ``reports/speed``). ``HybridConfig(n_rollouts=8, refine=True)`` runs them.
 
 Per problem, within ``time_limit`` seconds (stages are skipped once it is spent):
 
