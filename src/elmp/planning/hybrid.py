@@ -105,8 +105,7 @@ class HybridPlanner(Planner):
     """See the module docstring. ``checkpoint``: the policy (default: the shipped model);
     ``threads``: torch (and numba) threads while planning, restored afterwards (None: the
     process's setting). The hybrid plans one problem at a time, its tensors a batch of at most
-    ``n_rollouts`` configurations: a second thread only spins on them (as fast on an idle
-    machine, ~3x slower beside another job: ``reports/speed``), hence 1."""
+    ``n_rollouts`` configurations: a second thread only spins on them (``reports/speed``), hence 1."""
 
     kind = GLOBAL
 

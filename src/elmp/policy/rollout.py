@@ -136,7 +136,7 @@ def rollout(
             active &= ~now
         if step == max_steps or not bool(active.any()):
             break
-        with torch.inference_mode():  # (the network's step alone: ~20 % less dispatch than under no_grad)
+        with torch.inference_mode():  # (the network's step alone: less dispatch than under no_grad)
             delta = policy_step.delta(q, frames, ctx)
         if noise is not None:
             delta = delta + noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)

@@ -80,10 +80,9 @@ class RobotModel:
     # ------------------------------------------------------------------ kinematics
     def frames(self, q: torch.Tensor) -> torch.Tensor:
         """q (B,dof) -> T_world_frame (B,F,4,4). Without gradient on the CPU: the compiled FK
-        (:func:`elmp.robot.compiled.fk_frames`, float64, then this model's dtype: a batch-1
-        rollout step's FK costs a third of the tensor chain's, half of the ``torch.compile``d
-        chain's); on other devices the compiled chain of :meth:`compile` if there is one; with
-        gradient: the differentiable chain."""
+        (:func:`elmp.robot.compiled.fk_frames`, float64, then this model's dtype: cheaper per
+        small batch than either tensor chain, ``reports/speed``); on other devices the compiled
+        chain of :meth:`compile` if there is one; with gradient: the differentiable chain."""
         if torch.is_grad_enabled():
             return self.kin(q)
         if self.device.type == "cpu" and q.device.type == "cpu" and q.dim() == 2:
