@@ -205,3 +205,13 @@ def test_fallback_runs_again_with_a_new_seed_while_time_is_left(ckpt, h, monkeyp
                         [planners.no_trajectory(p, self.name, "start_invalid", 0.01) for p in ps])  # fmt: skip
     [tr] = scripted(ckpt, n_rollouts=1, refine=False).plan_many([blocked], seed=3)
     assert len(seeds) == 1 and not tr.extras["success"]
+
+
+@pytest.mark.parametrize("kw, field", [({"n_rollouts": 0}, "n_rollouts"), ({"n_rollouts": 2.5}, "n_rollouts"),
+                                       ({"time_limit": float("nan")}, "time_limit"), ({"fallback": "rrt*"}, "fallback")])  # fmt: skip
+def test_bad_hybrid_config_names_the_field(kw, field):
+    from elmp.errors import InputError
+
+    with pytest.raises(InputError) as e:
+        HybridConfig(**kw)
+    assert e.value.field == field
