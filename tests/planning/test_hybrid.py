@@ -209,7 +209,8 @@ def test_fallback_runs_again_with_a_new_seed_while_time_is_left(ckpt, h, monkeyp
 
 @pytest.mark.parametrize("kw, field", [({"n_rollouts": 0}, "n_rollouts"), ({"n_rollouts": 2.5}, "n_rollouts"),
                                        ({"time_limit": float("nan")}, "time_limit"),
-                                       ({"fallback": "rrt*"}, "fallback")])  # fmt: skip
+                                       ({"fallback": "rrt*"}, "fallback"), ({"stall_steps": -1}, "stall_steps"),
+                                       ({"stall_rad": 0.0}, "stall_rad")])  # fmt: skip
 def test_bad_hybrid_config_names_the_field(kw, field):
     from elmp.errors import InputError
 

@@ -70,3 +70,21 @@ def test_bad_homing_names_the_field(kw, field):
     with pytest.raises(InputError) as e:
         HomingConfig(**kw)
     assert e.value.field == field
+
+
+def test_a_pinned_rollout_stops_and_one_near_its_target_does_not(model, builder):
+    """``stall``: the row that never moves, far from its target, stops after the window (not
+    reached; its path the first steps of the full one); the row homing in near its target, slow
+    as it is, reaches exactly as without the stop."""
+    near = Q_GOAL + np.array([0.02, -0.02, 0.0, 0.03, 0.0, 0.0, 0.0])
+    far = Q_GOAL + np.array([0.3, -0.2, 0.0, 0.3, 0.0, 0.0, 0.0])
+    assert _tcp_distance(model, far, Q_GOAL) > 0.05
+    problems = [_problem(near, model), _problem(far, model)]
+    net = StillNet().to(model.dtype)
+    homing = HomingConfig(radius=0.03, max_step=0.0005)  # slower than the stall's 0.01 rad in 8 steps
+    full = rollout(net, builder, problems, max_steps=60, homing=homing)
+    cut = rollout(net, builder, problems, max_steps=60, homing=homing, stall=(8, 0.01, 0.05))
+    assert full.reached.tolist() == cut.reached.tolist() == [True, False]
+    np.testing.assert_array_equal(cut.configurations[0], full.configurations[0])
+    assert len(full.configurations[1]) == 61 and len(cut.configurations[1]) == 9  # the start + 8 steps
+    np.testing.assert_array_equal(cut.configurations[1], full.configurations[1][:9])

@@ -66,6 +66,13 @@ class HybridConfig:
     n_goals: int = 4  # distinct IK goal configurations the clean rollouts head for
     action_noise: float = 0.5  # std of the perturbed rollouts' action noise, in units of the action scale
     max_steps: int = MAX_STEPS  # rollout step cap
+    #: the first rollout stops once no joint has moved ``stall_rad`` in ``stall_steps`` steps while
+    #: the TCP is over ``stall_m`` from the target (pinned against an obstacle: the fallback starts
+    #: at once instead of after the step cap; :func:`elmp.policy.rollout.rollout` ``stall``;
+    #: the thresholds from rollouts that reached and that did not, ``reports/speed``); 0: never
+    stall_steps: int = 15
+    stall_rad: float = 0.01
+    stall_m: float = 0.05
     max_verified: int = 3  # rollouts mesh-checked per problem, best first
     refine: bool = False  # the optimizer seeded by the best rollout before the fallback
     refine_iterations: int = 100
@@ -82,7 +89,10 @@ class HybridConfig:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise InputError(f"expected an integer >= 1, got {v!r}", k)
-        for k in ("refine_time_s", "time_limit", "dt", "approach_m"):
+        if isinstance(self.stall_steps, bool) or not isinstance(self.stall_steps, (int, np.integer)) or \
+                self.stall_steps < 0:  # fmt: skip
+            raise InputError(f"expected an integer >= 0, got {self.stall_steps!r}", "stall_steps")
+        for k in ("refine_time_s", "time_limit", "dt", "approach_m", "stall_rad", "stall_m"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise InputError(f"must be a positive number, got {v!r}", k)
@@ -192,8 +202,11 @@ class HybridPlanner(Planner):
 
             one = clearance_clouds([p], clear.cloud_points, [seed])
             clouds = {k: v.expand(K, *v.shape[1:]) for k, v in one.items()}
+        c = self.cfg
+        stall = (c.stall_steps, c.stall_rad, c.stall_m) if first_only and c.stall_steps > 0 else None
         return rollout(self.policy.net, builder, [p] * K, self.cfg.max_steps, statics=st, action_noise=noise,
-                       noise_seed=seed, clearance=clear, clearance_clouds=clouds, homing=self.cfg.homing)  # fmt: skip
+                       noise_seed=seed, clearance=clear, clearance_clouds=clouds, homing=self.cfg.homing,
+                       stall=stall)  # fmt: skip
 
     def _select(self, p: Problem, r, checker, skip_first: bool = False):
         """Mesh-verify the reached rollouts, best first -> (index, verified Trajectory) or (None, best

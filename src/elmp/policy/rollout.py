@@ -61,6 +61,7 @@ def rollout(
     clearance_seeds=None,
     homing=None,
     teacher: bool = False,
+    stall: tuple[int, float, float] | None = None,
 ) -> RolloutResult:
     """Roll ``net`` (a policy network of any kind) out on ``problems`` with ``builder`` (its
     ObservationBuilder): the problems are encoded once (:meth:`Policy.context`), then stepped.
@@ -81,7 +82,12 @@ def rollout(
     ``teacher``: the rollout follows the network alone (clamped, no homing, no projection) and
     labels every visited state with the configuration the policy *with* ``homing`` and
     ``clearance`` would step to from it (``RolloutResult.labels``): the on-policy labels of
-    teacher–student rounds (:mod:`elmp.training.distill`)."""
+    teacher–student rounds (:mod:`elmp.training.distill`).
+
+    ``stall`` ``(steps, rad, metres)`` (optional): a problem whose joints have all moved less than
+    ``rad`` over the last ``steps`` steps while its TCP is farther than ``metres`` from the target
+    stops there, not reached — a rollout pinned against an obstacle (its projection undoing each
+    step) would otherwise run to ``max_steps``; None: every problem runs to the target or the cap."""
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
     from elmp.policy.step import PolicyStep
@@ -134,6 +140,12 @@ def rollout(
             stop_at[now.cpu().numpy()] = step
             reached |= now
             active &= ~now
+        if stall is not None and step >= stall[0]:
+            moved = (q - history[step - stall[0]]).abs().amax(-1)
+            stuck = active & (moved < stall[1]) & (dp > stall[2])
+            if bool(stuck.any()):
+                stop_at[stuck.cpu().numpy()] = step
+                active &= ~stuck
         if step == max_steps or not bool(active.any()):
             break
         with torch.inference_mode():  # (the network's step alone: less dispatch than under no_grad)
