@@ -101,18 +101,24 @@ def fk_frames(robot: RobotDescription, qs) -> np.ndarray:
 
 
 @_NJ
-def _sphere_centres(F, frame, centres, tcp, tool):
-    out = np.empty((F.shape[0], len(frame) + tool.shape[1], 3))
+def _centres(frames, sph_frame, sph_local):
+    """frames (F,4,4) of one configuration -> world centres (M,3) of spheres at ``sph_local`` (M,3)
+    in the frames ``sph_frame`` (M,)."""
+    M = sph_frame.shape[0]
+    c = np.empty((M, 3))
+    for m in range(M):
+        T = frames[sph_frame[m]]
+        x, y, z = sph_local[m, 0], sph_local[m, 1], sph_local[m, 2]
+        for a in range(3):
+            c[m, a] = T[a, 0] * x + T[a, 1] * y + T[a, 2] * z + T[a, 3]
+    return c
+
+
+@_NJ
+def _centres_many(F, sph_frame, local):
+    out = np.empty((F.shape[0], sph_frame.shape[0], 3))
     for b in range(F.shape[0]):
-        for m in range(len(frame)):
-            T = F[b, frame[m]]
-            for i in range(3):
-                out[b, m, i] = T[i, 0] * centres[m, 0] + T[i, 1] * centres[m, 1] + T[i, 2] * centres[m, 2] + T[i, 3]
-        T = F[b, tcp]
-        for j in range(tool.shape[1]):
-            for i in range(3):
-                out[b, len(frame) + j, i] = T[i, 0] * tool[b, j, 0] + T[i, 1] * tool[b, j, 1] + \
-                    T[i, 2] * tool[b, j, 2] + T[i, 3]  # fmt: skip
+        out[b] = _centres(F[b], sph_frame, local[b])
     return out
 
 
@@ -120,10 +126,13 @@ def sphere_centres(frames: np.ndarray, frame, centres, tcp: int, tool: np.ndarra
     """World centres (B, M[+Mt], 3) of spheres at ``centres`` (M, 3) in the frames ``frame`` (M,)
     of ``frames`` (B, F, 4, 4) (:func:`fk_frames`), then of the tool's (B, Mt, 3+) in the frame
     ``tcp`` — :meth:`elmp.robot.model.RobotModel.all_spheres` without tensors."""
-    tool = np.zeros((len(frames), 0, 3)) if tool is None else tool
-    return _sphere_centres(np.ascontiguousarray(frames, dtype=np.float64), np.asarray(frame, dtype=np.int64),
-                           np.ascontiguousarray(centres, dtype=np.float64), int(tcp),
-                           np.ascontiguousarray(tool[..., :3], dtype=np.float64))  # fmt: skip
+    B = len(frames)
+    local = np.broadcast_to(np.asarray(centres, dtype=np.float64), (B, *np.shape(centres)))
+    sph_frame = np.asarray(frame, dtype=np.int64)
+    if tool is not None:
+        local = np.concatenate([local, np.asarray(tool, dtype=np.float64)[..., :3]], 1)
+        sph_frame = np.concatenate([sph_frame, np.full(tool.shape[1], int(tcp), dtype=np.int64)])
+    return _centres_many(np.ascontiguousarray(frames, dtype=np.float64), sph_frame, np.ascontiguousarray(local))
 
 
 __all__ = ["fk_frames", "kin_arrays", "sphere_centres"]

@@ -33,22 +33,10 @@ import numpy as np
 
 from elmp.geometry.compiled import _NJ, _box_dist, _cyl_dist, cloud_min
 from elmp.geometry.compiled import scene_arrays as _scene_arrays
-from elmp.robot.compiled import _fk
+from elmp.robot.compiled import _centres, _fk
 from elmp.robot.compiled import kin_arrays as _kin_arrays
 from elmp.robot.description import RobotDescription, default_robot
 from elmp.robot.spheres import SphereModel, sphere_model
-
-
-@_NJ
-def _centres(frames, sph_frame, sph_local):
-    M = sph_frame.shape[0]
-    c = np.empty((M, 3))
-    for m in range(M):
-        T = frames[sph_frame[m]]
-        x, y, z = sph_local[m, 0], sph_local[m, 1], sph_local[m, 2]
-        for a in range(3):
-            c[m, a] = T[a, 0] * x + T[a, 1] * y + T[a, 2] * z + T[a, 3]
-    return c
 
 
 @_NJ
