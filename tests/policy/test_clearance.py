@@ -264,6 +264,9 @@ def test_the_compiled_check_decides_as_the_tensor_check(model, cloud_case, taper
         f = model.frames(qq)
         d, _ = cc.distances(f, rows, bound)
         ref = not bool((d < cc.margins(f, rows)).any())
-        assert cc._all_clear(qq, rows, bound) == ref
+        clear, idx = cc._first_check(qq, rows, bound)
+        assert clear == ref
+        if not clear:  # the nearest points it hands to the gradient step are the tensor check's
+            torch.testing.assert_close(idx, cc.distances(f, rows, bound)[1], rtol=0, atol=0)
         seen.add(ref)
     assert seen == {True, False}  # both answers were tested

@@ -152,8 +152,8 @@ class CloudClearance:
             from elmp.geometry.sdf import FAR
 
             m = self.model
-            radii = self.model.spheres.radii.astype(np.float64).copy()
-            radii[m.spheres.static_mask(m.robot)] = -FAR  # the fixed base: left out, as env_radii does
+            radii = m.spheres.radii.astype(np.float64).copy()
+            radii[m.static_spheres.cpu().numpy()] = -FAR  # the fixed base: left out, as env_radii does
             ts = None if self.tool_spheres is None else self.tool_spheres.detach().cpu().double().numpy()
             self._np = {
                 "centres": np.asarray(m.spheres.centres, dtype=np.float64), "radii": radii,
@@ -163,13 +163,14 @@ class CloudClearance:
             }  # fmt: skip
         return self._np
 
-    def _all_clear(self, q: torch.Tensor, rows: torch.Tensor | None, bound: float) -> bool:
-        """Does every sphere of the rows at q clear the cloud by its (tapered) margin? The check of
-        :meth:`project`'s first iteration in float64 numpy with the compiled FK
-        (:func:`elmp.robot.compiled.fk_frames`) instead of a dozen small tensor calls: most policy
-        steps end here. Near the boundary (``d`` within float32 rounding of the margin) it may
-        call a sphere clear that the tensor check calls inside by ~1e-7 m; the correction that
-        check would make is of that size."""
+    def _first_check(self, q: torch.Tensor, rows: torch.Tensor | None, bound: float):
+        """-> (does every sphere of the rows at q clear the cloud by its (tapered) margin?, the
+        nearest-point indices of :meth:`nearest` when not, for the gradient step; None where q is
+        not finite). The check of :meth:`project`'s first iteration in float64 numpy with the
+        compiled FK (:func:`elmp.robot.compiled.fk_frames`) instead of a dozen small tensor calls:
+        most policy steps end here. Near the boundary (``d`` within float32 rounding of the margin)
+        it may decide otherwise than the tensor check by ~1e-7 m; the correction that check would
+        make is of that size."""
         from elmp.geometry.sdf import FAR
         from elmp.robot.compiled import fk_frames, sphere_centres
 
@@ -183,7 +184,7 @@ class CloudClearance:
             r = np.concatenate([r, ts[..., 3]], 1)
         Tt = F[:, self.model.tcp_index]
         if not np.isfinite(c).all():
-            return False  # (the tensor path leaves non-finite rows as they are)
+            return False, None  # (the tensor path leaves non-finite rows as they are)
         B, M, _ = c.shape
         keys = (c + self._offsets(row)[:, None]).reshape(-1, 3)
         dist, flat = self._tree.query(keys, k=1, distance_upper_bound=bound)
@@ -193,7 +194,10 @@ class CloudClearance:
         if self.config.taper > 0:
             m = m * np.clip(np.linalg.norm(Tt[:, :3, 3] - a["target"][row], axis=-1, keepdims=True) / self.config.taper,
                             0, 1)  # fmt: skip
-        return not bool((keep & (d < m)).any())
+        if not bool((keep & (d < m)).any()):
+            return True, None
+        idx = np.where(flat < self._tree.n, flat, -1).reshape(B, M)
+        return False, torch.as_tensor(idx, dtype=torch.long, device=q.device)
 
     def project(self, q: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
         """q (B, dof) -> the projected configurations (B, dof), clamped to the joint limits (no
@@ -206,14 +210,20 @@ class CloudClearance:
         cap = cfg.max_correction
         # only points within the margin of a sphere's surface matter (the largest radius is the tool's or the arm's)
         bound = cfg.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
-        if self._tree is None or (q.device.type == "cpu" and self._all_clear(q, rows, bound)):
-            return q  # every sphere already clear (or no cloud): q as it is
+        if self._tree is None:
+            return q  # no cloud: nothing to keep clear of
+        idx = None  # the first iteration's nearest points, from the compiled check on the CPU
+        if q.device.type == "cpu":
+            clear, idx = self._first_check(q, rows, bound)
+            if clear:
+                return q  # every sphere already clear: q as it is
         for _ in range(cfg.iterations):
-            with torch.no_grad():  # the check alone (most steps stop here) builds no graph
-                frames = self.model.frames(q)
-                d, idx = self.distances(frames, rows, bound)
-                if not bool((d < self.margins(frames, rows)).any()):
-                    break
+            if idx is None:
+                with torch.no_grad():  # the check alone (most steps stop here) builds no graph
+                    frames = self.model.frames(q)
+                    d, idx = self.distances(frames, rows, bound)
+                    if not bool((d < self.margins(frames, rows)).any()):
+                        break
             with torch.enable_grad():
                 qq = q.clone().requires_grad_(True)
                 frames = self.model.frames(qq)
@@ -226,6 +236,7 @@ class CloudClearance:
             if cap > 0:
                 corr = corr.clamp(-cap, cap)
             q = torch.clamp(q - corr, lo, hi)
+            idx = None
         return q
 
 
