@@ -110,7 +110,7 @@ def load_eval_problems(path: str, index: int | None = None):
         ps = load_problems(path, only=index)
     except InputError as e:
         if e.field == "index":
-            raise InputError(f"{e.message.replace('the file', path)} (0-based)", "--index") from None
+            raise InputError(f"{e.message} (0-based)", "--index", source=path) from None
         raise
     if not ps.problems:
         raise InputError("the problem file holds no problems", "--problems")

@@ -204,8 +204,8 @@ class HybridPlanner(Planner):
             clouds = {k: v.expand(K, *v.shape[1:]) for k, v in one.items()}
         c = self.cfg
         stall = (c.stall_steps, c.stall_rad, c.stall_m) if first_only and c.stall_steps > 0 else None
-        return rollout(self.policy.net, builder, [p] * K, self.cfg.max_steps, statics=st, action_noise=noise,
-                       noise_seed=seed, clearance=clear, clearance_clouds=clouds, homing=self.cfg.homing,
+        return rollout(self.policy.net, builder, [p] * K, c.max_steps, statics=st, action_noise=noise,
+                       noise_seed=seed, clearance=clear, clearance_clouds=clouds, homing=c.homing,
                        stall=stall)  # fmt: skip
 
     def _select(self, p: Problem, r, checker, skip_first: bool = False):

@@ -142,17 +142,15 @@ def problems_from_dict(d, source: str | None = None, only: int | None = None) ->
         if only is not None:
             if not 0 <= only < len(items):
                 raise InputError(f"out of range: the file holds {len(items)} problems", "index")
-            seen: dict = {}
+            seen: dict = {}  # (the others are not parsed: their raw ids)
             for i, item in enumerate(items):
                 pid = item.get("id") if isinstance(item, dict) else None
                 if isinstance(pid, str) and seen.setdefault(pid, i) != i and only in (i, seen[pid]):
                     raise InputError(f"duplicate problem id {pid!r} (also problems[{seen[pid]}])", f"problems[{i}].id")
-            p = _problem_from_dict(items[only], f"problems[{only}]", robot, base_dir)
-            return ProblemSet([p], robot_name, {k: v for k, v in d.items() if k not in _TOP_LEVEL_KEYS})
         problems: list[Problem] = []
         first_index: dict[str, int] = {}
-        for i, item in enumerate(items):
-            p = _problem_from_dict(item, f"problems[{i}]", robot, base_dir)
+        for i in range(len(items)) if only is None else (only,):
+            p = _problem_from_dict(items[i], f"problems[{i}]", robot, base_dir)
             if p.id in first_index:
                 raise InputError(
                     f"duplicate problem id {p.id!r} (also problems[{first_index[p.id]}])", f"problems[{i}].id"
