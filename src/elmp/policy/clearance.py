@@ -147,18 +147,30 @@ class CloudClearance:
         return m
 
     def _arrays(self) -> dict:
-        """float64 numpy copies of what the check reads (once per projection)."""
+        """float64 numpy copies of what the check reads, per row (once per projection): every
+        sphere's centre in its frame (robot, then tool: (B, M+Mt, 3)), frame, effective radius
+        (radius + the cloud's point radius; ``-FAR`` where left out: the fixed base, the tool's
+        padding, a row without a scene) and the row's shift in the KD-tree."""
         if self._np is None:
             from elmp.geometry.sdf import FAR
 
             m = self.model
+            B = self.scene.shape[0]
             radii = m.spheres.radii.astype(np.float64).copy()
             radii[m.static_spheres.cpu().numpy()] = -FAR  # the fixed base: left out, as env_radii does
-            ts = None if self.tool_spheres is None else self.tool_spheres.detach().cpu().double().numpy()
+            local = np.broadcast_to(np.asarray(m.spheres.centres, dtype=np.float64), (B, len(radii), 3))
+            frame = np.asarray(m.spheres.frame, dtype=np.int64)
+            r = np.broadcast_to(radii, (B, len(radii)))
+            if self.tool_spheres is not None:
+                ts = self.tool_spheres.detach().cpu().double().numpy()
+                local = np.concatenate([local, ts[..., :3]], 1)
+                frame = np.concatenate([frame, np.full(ts.shape[1], int(m.tcp_index), dtype=np.int64)])
+                r = np.concatenate([r, ts[..., 3]], 1)
+            pr = self.point_radius.cpu().double().numpy()
+            left_out = (r <= -FAR / 2) | ~self.has_scene.cpu().numpy()[:, None]
             self._np = {
-                "centres": np.asarray(m.spheres.centres, dtype=np.float64), "radii": radii,
-                "frame": np.asarray(m.spheres.frame, dtype=np.int64), "tool": ts,
-                "has_scene": self.has_scene.cpu().numpy(), "point_radius": self.point_radius.cpu().double().numpy(),
+                "local": np.ascontiguousarray(local), "frame": frame,
+                "radius": np.where(left_out, -FAR, r + pr[:, None]), "offset": self._offsets(B),
                 "target": None if self.target is None else self.target.detach().cpu().double().numpy(),
             }  # fmt: skip
         return self._np
@@ -171,30 +183,22 @@ class CloudClearance:
         most policy steps end here. Near the boundary (``d`` within float32 rounding of the margin)
         it may decide otherwise than the tensor check by ~1e-7 m; the correction that check would
         make is of that size."""
-        from elmp.geometry.sdf import FAR
-        from elmp.robot.compiled import fk_frames, sphere_centres
+        from elmp.robot.compiled import _centres_many, fk_frames
 
         a = self._arrays()
-        row = np.arange(q.shape[0]) if rows is None else rows.cpu().numpy()
-        F = fk_frames(self.model.robot, q.detach().cpu().double().numpy())  # (B, F, 4, 4)
-        ts = None if a["tool"] is None else a["tool"][row]
-        c = sphere_centres(F, a["frame"], a["centres"], self.model.tcp_index, ts)
-        r = np.broadcast_to(a["radii"], (len(row), len(a["radii"])))
-        if ts is not None:
-            r = np.concatenate([r, ts[..., 3]], 1)
-        Tt = F[:, self.model.tcp_index]
+        row = slice(None) if rows is None else rows.cpu().numpy()
+        F = fk_frames(self.model.robot, q.detach().cpu().numpy())  # (B, F, 4, 4)
+        c = _centres_many(F, a["frame"], a["local"][row])
         if not np.isfinite(c).all():
             return False, None  # (the tensor path leaves non-finite rows as they are)
         B, M, _ = c.shape
-        keys = (c + self._offsets(row)[:, None]).reshape(-1, 3)
-        dist, flat = self._tree.query(keys, k=1, distance_upper_bound=bound)
-        d = dist.reshape(B, M) - r - a["point_radius"][row][:, None]
-        keep = a["has_scene"][row][:, None] & (flat.reshape(B, M) < self._tree.n) & (r > -FAR / 2)
-        m = np.full((B, 1), self.config.margin)
+        dist, flat = self._tree.query((c + a["offset"][row][:, None]).reshape(-1, 3), k=1, distance_upper_bound=bound)
+        d = dist.reshape(B, M) - a["radius"][row]  # (inf beyond the bound; left-out spheres: FAR beyond)
+        m = self.config.margin
         if self.config.taper > 0:
-            m = m * np.clip(np.linalg.norm(Tt[:, :3, 3] - a["target"][row], axis=-1, keepdims=True) / self.config.taper,
-                            0, 1)  # fmt: skip
-        if not bool((keep & (d < m)).any()):
+            e = F[:, self.model.tcp_index, :3, 3] - a["target"][row]
+            m = m * np.minimum(np.sqrt((e * e).sum(-1, keepdims=True)) / self.config.taper, 1.0)
+        if not bool((d < m).any()):
             return True, None
         idx = np.where(flat < self._tree.n, flat, -1).reshape(B, M)
         return False, torch.as_tensor(idx, dtype=torch.long, device=q.device)

@@ -196,6 +196,11 @@ def compile_policy(net, builder) -> None:
         _COMPILED[inner] = torch.compile(inner.step)
 
 
+def is_compiled(net) -> bool:
+    """Whether :func:`compile_policy` compiled ``net``'s step."""
+    return getattr(net, "module", net) in _COMPILED
+
+
 #: network -> its compiled ``step`` (kept beside the network, not in it: a copy, a pickle or a
 #: saved module never carries compiled code of another instance)
 _COMPILED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()

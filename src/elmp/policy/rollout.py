@@ -40,6 +40,14 @@ def pose_errors(T: torch.Tensor, T_target: torch.Tensor) -> tuple[torch.Tensor, 
     return dp, torch.rad2deg(torch.arccos(cos))
 
 
+def pose_errors_np(T: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pose_errors` of arrays, in their dtype."""
+    dp = np.linalg.norm(T[:, :3, 3] - T_target[:, :3, 3], axis=-1)
+    R = T[:, :3, :3].transpose(0, 2, 1) @ T_target[:, :3, :3]
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)
+    return dp, np.rad2deg(np.arccos(cos))
+
+
 def target_matrices(problems, dtype=torch.float32, device="cpu") -> torch.Tensor:
     return torch.as_tensor(np.stack([p.target.matrix for p in problems]), dtype=dtype, device=device)
 
@@ -62,6 +70,7 @@ def rollout(
     homing=None,
     teacher: bool = False,
     stall: tuple[int, float, float] | None = None,
+    numpy_step: bool = True,
 ) -> RolloutResult:
     """Roll ``net`` (a policy network of any kind) out on ``problems`` with ``builder`` (its
     ObservationBuilder): the problems are encoded once (:meth:`Policy.context`), then stepped.
@@ -87,10 +96,15 @@ def rollout(
     ``stall`` ``(steps, rad, metres)`` (optional): a problem whose joints have all moved less than
     ``rad`` over the last ``steps`` steps while its TCP is farther than ``metres`` from the target
     stops there, not reached — a rollout pinned against an obstacle (its projection undoing each
-    step) would otherwise run to ``max_steps``; None: every problem runs to the target or the cap."""
+    step) would otherwise run to ``max_steps``; None: every problem runs to the target or the cap.
+
+    ``numpy_step``: on the CPU, a ``local`` network (not ``torch.compile``d) steps through
+    :class:`~elmp.policy.fast.NumpyStep` (the same arithmetic in numpy, ~3x faster at batch 1;
+    equal to float32 rounding); False: always the tensor step."""
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
     from elmp.policy.step import PolicyStep
+    from elmp.robot.compiled import fk_frames
 
     model = builder.model
     dt, dev = model.dtype, model.device
@@ -99,17 +113,18 @@ def rollout(
         rng = np.random.default_rng(seed)
         statics = stack_statics([builder.statics(p, rng) for p in problems], device=dev)
     T_target = target_matrices(problems, dt, dev)
-    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=dt, device=dev)
     B = len(problems)
-    active = torch.ones(B, dtype=torch.bool, device=dev)
-    reached = torch.zeros(B, dtype=torch.bool, device=dev)
-    history = [q.clone()]
-    stop_at = np.full(B, max_steps, dtype=np.int64)
-    first_action = None
     was_training = net.training
     net.eval()
     policy = Policy(net, builder)
     ctx = policy.context(statics)
+    fast = None
+    if numpy_step and dev.type == "cpu" and policy.local:
+        from elmp.policy.fast import NumpyStep, supports
+        from elmp.policy.networks import is_compiled
+
+        if supports(net) and not is_compiled(net):
+            fast = NumpyStep(policy, ctx)
     guard = None
     if clearance is not None and clearance.active:
         from elmp.policy.clearance import clearance_clouds as sample_clouds
@@ -131,47 +146,62 @@ def rollout(
     if action_noise is not None:
         noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)
         gen = torch.Generator(device=dev).manual_seed(int(noise_seed))
+    # the loop runs on numpy arrays (the model's dtype) with the compiled FK; the network's step on
+    # the model's device (or NumpyStep), the projection through tensors
+    npdt = torch.empty((), dtype=dt).numpy().dtype
+    Tg = T_target.cpu().numpy()
+    tcp = model.tcp_index
+    q = np.stack([p.start for p in problems]).astype(npdt)
+    active = np.ones(B, dtype=bool)
+    reached = np.zeros(B, dtype=bool)
+    history = [q.copy()]
+    stop_at = np.full(B, max_steps, dtype=np.int64)
+    first_action = None
     labels = [] if teacher else None
     for step in range(max_steps + 1):
-        frames = model.frames(q)
-        dp, dr = pose_errors(model.tcp(frames), T_target)
+        frames = fk_frames(model.robot, q).astype(npdt)
+        dp, dr = pose_errors_np(frames[:, tcp], Tg)
         now = active & (dp < pos_tol) & (dr < rot_tol_deg)
-        if bool(now.any()):
-            stop_at[now.cpu().numpy()] = step
+        if now.any():
+            stop_at[now] = step
             reached |= now
             active &= ~now
         if stall is not None and step >= stall[0]:
-            moved = (q - history[step - stall[0]]).abs().amax(-1)
+            moved = np.abs(q - history[step - stall[0]]).max(-1)
             stuck = active & (moved < stall[1]) & (dp > stall[2])
-            if bool(stuck.any()):
-                stop_at[stuck.cpu().numpy()] = step
+            if stuck.any():
+                stop_at[stuck] = step
                 active &= ~stuck
-        if step == max_steps or not bool(active.any()):
+        if step == max_steps or not active.any():
             break
-        with torch.inference_mode():  # (the network's step alone: less dispatch than under no_grad)
-            delta = policy_step.delta(q, frames, ctx)
+        if fast is not None:
+            delta = fast(q, frames)
+        else:
+            with torch.inference_mode():  # (the network's step alone: less dispatch than under no_grad)
+                delta = policy_step.delta(torch.from_numpy(q).to(dev), torch.from_numpy(frames).to(dev), ctx)
+            delta = delta.cpu().numpy()
         if noise is not None:
-            delta = delta + noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)
+            delta = delta + (noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)).cpu().numpy()
         if first_action is None:
             first_action = time.perf_counter() - t0
-        live = torch.nonzero(active).flatten() if guard is not None else None  # (projected: the rows still moving)
+        live = np.flatnonzero(active) if guard is not None else None  # (projected: the rows still moving)
         q_next = policy_step(q, delta, dp, live)
         if teacher:  # the label is the helped step; the state follows the network alone
-            labels.append(q_next.clone())
+            labels.append(q_next.copy())
             q_next = policy_step.clamp(q, delta)
-        q = torch.where(active[:, None], q_next, q)
-        history.append(q.clone())
+        q = np.where(active[:, None], q_next, q).astype(npdt, copy=False)
+        history.append(q.copy())
     net.train(was_training)
-    H = torch.stack(history, 1).cpu().numpy()  # (B, steps+1, dof)
+    H = np.stack(history, 1)  # (B, steps+1, dof)
     configs = [H[b, : min(stop_at[b], H.shape[1] - 1) + 1] for b in range(B)]
     if teacher:
-        L = torch.stack(labels, 1).cpu().numpy() if labels else np.zeros((B, 0, H.shape[2]))
+        L = np.stack(labels, 1) if labels else np.zeros((B, 0, H.shape[2]), npdt)
         labels = [L[b, : len(configs[b]) - 1] for b in range(B)]
     return RolloutResult(
         configurations=configs,
-        reached=reached.cpu().numpy(),
-        position_error=dp.cpu().numpy(),
-        rotation_error_deg=dr.cpu().numpy(),
+        reached=reached,
+        position_error=dp,
+        rotation_error_deg=dr,
         first_action_time_s=float(first_action or 0.0),
         total_time_s=time.perf_counter() - t0,
         labels=labels,

@@ -13,17 +13,25 @@ straight-through; teacher labels keep the network's own next state beside the he
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 
-def home(delta: torch.Tensor, q: torch.Tensor, dist: torch.Tensor, homing, goal: torch.Tensor) -> torch.Tensor:
+def _xp(q):
+    """The array library of ``q``: numpy for arrays, torch for tensors (the step's helpers take either)."""
+    return np if isinstance(q, np.ndarray) else torch
+
+
+def home(delta, q, dist, homing, goal):
     """The final approach of :class:`~elmp.policy.config.HomingConfig`: rows whose TCP is within
     ``homing.radius`` of the target (``dist`` (B,) m) step straight to ``goal`` (B, dof), at most
-    ``homing.max_step`` rad per joint, instead of ``delta`` (B, dof)."""
+    ``homing.max_step`` rad per joint, instead of ``delta`` (B, dof). Tensors or numpy arrays."""
     near = (dist < homing.radius)[:, None]
     if not bool(near.any()):
         return delta
-    return torch.where(near, torch.clamp(goal.to(q.dtype) - q, -homing.max_step, homing.max_step), delta)
+    xp = _xp(q)
+    goal = goal.astype(q.dtype) if xp is np else goal.to(q.dtype)
+    return xp.where(near, xp.clip(goal - q, -homing.max_step, homing.max_step), delta)
 
 
 class PolicyStep:
@@ -47,30 +55,47 @@ class PolicyStep:
         self.homing = homing if homing is not None and homing.active and goal is not None else None
         self.goal = goal if self.homing is not None else None
         self.projection = projection
+        self._np = None  # (lower, upper, goal) as numpy, for steps on arrays
 
     def delta(self, q: torch.Tensor, frames: torch.Tensor, ctx: dict, rows: torch.Tensor | None = None) -> torch.Tensor:
         """The network's Δq (B, dof) at q, in q's dtype (differentiable)."""
         return self.policy.step(q, frames, ctx, rows).to(q.dtype)
 
-    def home(self, delta: torch.Tensor, q: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
-        """``delta`` with homing's straight step for the rows within its radius (:func:`home`)."""
-        return delta if self.homing is None else home(delta, q, dist, self.homing, self.goal)
+    def _limits(self, q):
+        """(lower, upper, goal) in q's library (numpy arrays for an array q)."""
+        if not isinstance(q, np.ndarray):
+            return self.lower, self.upper, self.goal
+        if self._np is None:
+            both = (self.lower, self.upper, self.goal)
+            self._np = tuple(None if t is None else t.detach().cpu().numpy() for t in both)
+        return self._np
 
-    def clamp(self, q: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
-        """q + Δq clamped to the joint limits (differentiable inside them)."""
-        return torch.minimum(torch.maximum(q + delta.to(q.dtype), self.lower), self.upper)
+    def home(self, delta, q, dist):
+        """``delta`` with homing's straight step for the rows within its radius (:func:`home`);
+        tensors or numpy arrays."""
+        return delta if self.homing is None else home(delta, q, dist, self.homing, self._limits(q)[2])
 
-    def project(self, q: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
-        """The projection of the rows ``rows`` of q (all: None); q unchanged without one."""
+    def clamp(self, q, delta):
+        """q + Δq clamped to the joint limits (differentiable inside them); tensors or numpy arrays."""
+        lo, hi, _ = self._limits(q)
+        xp = _xp(q)
+        return xp.minimum(xp.maximum(q + (delta.astype(q.dtype) if xp is np else delta.to(q.dtype)), lo), hi)
+
+    def project(self, q, rows=None):
+        """The projection of the rows ``rows`` of q (all: None); q unchanged without one. Tensors,
+        or numpy arrays (projected through tensors on the projection's device)."""
         if self.projection is None:
             return q
+        if isinstance(q, np.ndarray):
+            dev = self.lower.device
+            t = self.project(torch.from_numpy(q).to(dev), None if rows is None else torch.from_numpy(rows).to(dev))
+            return t.cpu().numpy()
         if rows is None:
             return self.projection.project(q)
         return q.index_copy(0, rows, self.projection.project(q.index_select(0, rows), rows))
 
-    def __call__(self, q: torch.Tensor, delta: torch.Tensor, dist: torch.Tensor,
-                 rows: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+    def __call__(self, q, delta, dist, rows=None):
         """The configuration the policy executes after ``delta`` (the network's Δq at q, B × dof;
         TCP distance to the target ``dist`` (B,)): homing, clamp, then the projection of the rows
-        ``rows`` (all: None)."""
+        ``rows`` (all: None). Tensors, or numpy arrays (the rollout's)."""
         return self.project(self.clamp(q, self.home(delta, q, dist)), rows)

@@ -255,24 +255,31 @@ class SweptChecker:
                     radius[B[s_]]  # fmt: skip
             todo = np.flatnonzero(~(lb > D))
             dist = np.full(len(item_pair), np.inf)
+            # the queries, in a loop over plain Python values (numpy scalars cost more to index and
+            # pass than the distance itself); each body's pose at each configuration built once
+            Rot = np.ascontiguousarray(T[..., :3, :3])
+            pos = np.ascontiguousarray(T[..., :3, 3])
             tfs: dict = {}
-
-            def tf(n, body, T=T, tfs=tfs):
-                key = (n, body)
-                if key not in tfs:
-                    M = T[n, body]
-                    tfs[key] = coal.Transform3s(np.ascontiguousarray(M[:3, :3]), np.ascontiguousarray(M[:3, 3]))
-                return tfs[key]
-
-            for k in todo:
-                n, kind, x, y = item_int[k], kp[k], A[k], B[k]
-                rep.n_queries += 1
+            out = []
+            new_result, distance = coal.DistanceResult, coal.distance
+            for k, n, kind, x, y in zip(todo.tolist(), item_int[todo].tolist(), kp[todo].tolist(),
+                                        A[todo].tolist(), B[todo].tolist()):  # fmt: skip
+                if kind == 1:
+                    out.append(self._cloud_distance(cloud, T[n, x], c[n, x], radius[x], D[k], x, nl, prims))
+                    continue
+                tx = tfs.get((n, x))
+                if tx is None:
+                    tx = tfs[(n, x)] = coal.Transform3s(Rot[n, x], pos[n, x])
                 if kind == 0:
-                    dist[k] = coal.distance(geos[x], tf(n, x), ogeo[y], otf[y], req, coal.DistanceResult())
-                elif kind == 2:
-                    dist[k] = coal.distance(geos[x], tf(n, x), geos[y], tf(n, y), req, coal.DistanceResult())
+                    out.append(distance(geos[x], tx, ogeo[y], otf[y], req, new_result()))
                 else:
-                    dist[k] = self._cloud_distance(cloud, T[n, x], c[n, x], radius[x], D[k], x, nl, prims)
+                    ty = tfs.get((n, y))
+                    if ty is None:
+                        ty = tfs[(n, y)] = coal.Transform3s(Rot[n, y], pos[n, y])
+                    out.append(distance(geos[x], tx, geos[y], ty, req, new_result()))
+            rep.n_queries += len(out)
+            if out:
+                dist[todo] = out
             # coal's GJK distance may overstate the true one by its relative tolerance (1e-6): certify
             # only with that margin
             certified = (lb > D) | (dist * (1.0 - GJK_RELATIVE_SLACK) - 1e-9 > D)

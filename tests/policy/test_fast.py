@@ -1,0 +1,111 @@
+"""The ``local`` network's numpy step (:mod:`elmp.policy.fast`) against the tensor step it
+mirrors: the same Δq to float32 rounding, batch of one and several, with and without a tool; the
+rollout with it equals the rollout without; the layers it interprets equal torch's."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from elmp.policy.fast import NumpyStep, _gather, sequential, supports
+from elmp.policy.networks import Policy, build_network
+from elmp.policy.observation import ObservationBuilder, stack_statics
+from elmp.policy.pointnet2 import mlp
+from elmp.policy.presets import get_preset
+from elmp.problems.sampling import sample_problems
+
+TINY = get_preset("tiny")
+LOCAL = dataclasses.replace(TINY.network("local"), goal_q=True).with_options(
+    n_tokens=32, token_k=8, token_radius=0.5, token_channels=(8, 16), kp_hidden=16, kp_out=4, n_tool_keypoints=8,
+    neighbours=4,
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def model32(model):
+    return model.to(torch.float32)  # (the dtype a policy plans in)
+
+
+@pytest.fixture(scope="module")
+def setup(model32):
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model32, TINY.observation, goal_q=True)
+    net = build_network(LOCAL, builder).eval()
+    with torch.no_grad():  # (a fresh network's embeddings start at zero: make every term act)
+        net.kp_embed.normal_(std=0.5)
+    problems = sample_problems("cubby", 2, seed=3) + sample_problems("tabletop", 1, seed=4, tool="none")
+    st = stack_statics([builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)])
+    return Policy(net, builder), problems, st
+
+
+def test_the_numpy_step_equals_the_tensor_step(setup):
+    policy, problems, st = setup
+    g = torch.Generator().manual_seed(1)
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float32)
+    q = q + 0.2 * torch.randn(q.shape, generator=g)
+    with torch.no_grad():
+        ctx = policy.context(st)
+        frames = policy.model.frames(q)
+        want = policy.step(q, frames, ctx).numpy()
+        got = NumpyStep(policy, ctx)(q.numpy(), frames.numpy())
+        assert np.abs(want).max() > 1e-3  # (a step that does something)
+        np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
+        for b in range(len(problems)):  # one row at a time: the single-row matrix products
+            one = {k: v[b : b + 1] for k, v in st.items()}
+            c1 = policy.context(one)
+            np.testing.assert_allclose(NumpyStep(policy, c1)(q[b : b + 1].numpy(), frames[b : b + 1].numpy()),
+                                       want[b : b + 1], atol=1e-5, rtol=0)  # fmt: skip
+
+
+def test_the_gather_is_the_k_nearest_tokens_max(setup):
+    rng = np.random.default_rng(2)
+    kp = rng.normal(size=(9, 3)).astype(np.float32)
+    rad = rng.uniform(0, 0.1, 9).astype(np.float32)
+    tx = rng.normal(size=(30, 3)).astype(np.float32)
+    tf = rng.normal(size=(30, 5)).astype(np.float32)
+    w = rng.normal(size=5).astype(np.float32)
+    h, cmin = _gather(kp, rad, tx, tf, w, 4)
+    d = np.linalg.norm(tx[None] - kp[:, None], axis=-1)  # (9, 30)
+    near = np.argsort(d, 1)[:, :4]
+    clear = np.take_along_axis(d, near, 1) - rad[:, None]
+    want = (tf[near] + clear[..., None] * w).max(1)
+    np.testing.assert_allclose(h, want, atol=1e-5)
+    np.testing.assert_allclose(cmin, clear.min(1), atol=1e-6)
+
+
+@pytest.mark.parametrize("rows", [1, 5])
+def test_sequential_equals_the_module(rows):
+    torch.manual_seed(3)
+    m = torch.nn.Sequential(mlp([12, 32, 16], norm="group", groups=4), torch.nn.Linear(16, 3)).eval()
+    x = torch.randn(rows, 12)
+    with torch.no_grad():
+        np.testing.assert_allclose(sequential(m)(x.numpy()), m(x).numpy(), atol=1e-5, rtol=0)
+    with pytest.raises(TypeError, match="Dropout"):
+        sequential(torch.nn.Sequential(torch.nn.Dropout()))
+
+
+def test_which_networks_have_a_numpy_step(setup, model32):
+    policy, _, _ = setup
+    assert supports(policy.net)
+    assert not supports(policy.net.double())  # float64: the tensor step
+    policy.net.float()
+    builder = ObservationBuilder(model32, TINY.observation, goal_q=True)
+    assert not supports(build_network(LOCAL.with_options(exact_clearance=True), builder))
+    assert not supports(build_network(TINY.network("elmp"), builder))
+
+
+def test_the_rollout_with_the_numpy_step_equals_the_one_without(setup):
+    from elmp.policy.config import ClearanceConfig, HomingConfig
+    from elmp.policy.rollout import rollout
+
+    policy, problems, st = setup
+    kw = dict(max_steps=12, seed=0, statics=st, clearance=ClearanceConfig(cloud_points=512),
+              homing=HomingConfig(), stall=(4, 1e-3, 0.05))  # fmt: skip
+    a = rollout(policy.net, policy.builder, problems, numpy_step=True, **kw)
+    b = rollout(policy.net, policy.builder, problems, numpy_step=False, **kw)
+    for ca, cb in zip(a.configurations, b.configurations):
+        assert len(ca) == len(cb) > 1
+        np.testing.assert_allclose(ca, cb, atol=1e-4, rtol=0)
+    np.testing.assert_array_equal(a.reached, b.reached)
+    np.testing.assert_allclose(a.position_error, b.position_error, atol=1e-4)
