@@ -241,9 +241,10 @@ def test_an_expanded_batch_shares_one_tree_and_gives_the_same_distances(model, c
 
 
 @pytest.mark.parametrize("taper", [0.0, 0.25])
-def test_the_compiled_check_decides_as_the_tensor_check(model, cloud_case, taper):
-    """project's first check (numpy, compiled FK) against the tensor distances and margins, on
-    configurations around the cloud: some clear, some not, rows subsets, a row without scene."""
+def test_the_numpy_projection_equals_the_tensor_projection(model, cloud_case, taper):
+    """project on the CPU (numpy, compiled FK and Jacobian) against the tensor projection
+    (autograd), on configurations around the cloud: some clear (returned as they are), some
+    moved, rows subsets, a row without scene."""
     q0, cloud, tool = cloud_case
     rng = np.random.default_rng(5)
     B = 4
@@ -253,7 +254,6 @@ def test_the_compiled_check_decides_as_the_tensor_check(model, cloud_case, taper
     frames0 = model.frames(torch.as_tensor(q0[None], dtype=torch.float64))
     target = model.tcp(frames0)[:, :3, 3].repeat(B, 1) + torch.as_tensor(rng.normal(scale=0.2, size=(B, 3)))
     cc = CloudClearance(model, scene, ts, has, ClearanceConfig(taper=taper), target)
-    bound = cc.config.margin + cc._max_radius + 1e-6
     lo, hi = model.robot.lower, model.robot.upper
     seen = set()
     for k in range(60):
@@ -261,12 +261,26 @@ def test_the_compiled_check_decides_as_the_tensor_check(model, cloud_case, taper
         q = torch.as_tensor(np.clip(q0 + rng.normal(scale=scale, size=(B, len(q0))), lo, hi))
         rows = None if k % 2 else torch.tensor([0, 2, 3])
         qq = q if rows is None else q.index_select(0, rows)
-        f = model.frames(qq)
-        d, _ = cc.distances(f, rows, bound)
-        ref = not bool((d < cc.margins(f, rows)).any())
-        clear, idx = cc._first_check(qq, rows, bound)
-        assert clear == ref
-        if not clear:  # the nearest points it hands to the gradient step are the tensor check's
-            torch.testing.assert_close(idx, cc.distances(f, rows, bound)[1], rtol=0, atol=0)
-        seen.add(ref)
-    assert seen == {True, False}  # both answers were tested
+        want = cc.project(qq, rows, tensors=True)
+        got = cc.project(qq, rows)
+        torch.testing.assert_close(got, want, rtol=0, atol=1e-10)
+        moved = bool((want != qq).any())
+        if not moved:
+            assert torch.equal(got, qq)  # a clear batch comes back as it is
+        seen.add(moved)
+    assert seen == {True, False}  # both cases were tested
+
+
+def test_the_jacobian_kernel_is_the_autograd_gradient(model):
+    from elmp.robot.compiled import _centres_many, fk_frames, points_jacobian_t
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(model.lower.numpy(), model.upper.numpy(), (3, model.robot.dof))
+    frame = np.asarray(model.spheres.frame)
+    local = np.broadcast_to(np.asarray(model.spheres.centres, dtype=np.float64), (3, len(frame), 3)).copy()
+    F = fk_frames(model.robot, q)
+    c = _centres_many(F, frame, local)
+    f = rng.normal(size=c.shape)
+    qt = torch.as_tensor(q).requires_grad_(True)
+    (want,) = torch.autograd.grad((model.robot_sphere_centres(model.kin(qt)) * torch.as_tensor(f)).sum(), qt)
+    np.testing.assert_allclose(points_jacobian_t(model.robot, F, frame, c, f), want.numpy(), atol=1e-12, rtol=0)

@@ -147,7 +147,7 @@ class CloudClearance:
         return m
 
     def _arrays(self) -> dict:
-        """float64 numpy copies of what the check reads, per row (once per projection): every
+        """float64 numpy copies of what the numpy projection reads, per row (once per projection): every
         sphere's centre in its frame (robot, then tool: (B, M+Mt, 3)), frame, effective radius
         (radius + the cloud's point radius; ``-FAR`` where left out: the fixed base, the tool's
         padding, a row without a scene) and the row's shift in the KD-tree."""
@@ -172,62 +172,77 @@ class CloudClearance:
                 "local": np.ascontiguousarray(local), "frame": frame,
                 "radius": np.where(left_out, -FAR, r + pr[:, None]), "offset": self._offsets(B),
                 "target": None if self.target is None else self.target.detach().cpu().double().numpy(),
+                "points": self._points.detach().cpu().double().numpy(),
+                "lower": m.lower.cpu().double().numpy(), "upper": m.upper.cpu().double().numpy(),
             }  # fmt: skip
         return self._np
 
-    def _first_check(self, q: torch.Tensor, rows: torch.Tensor | None, bound: float):
-        """-> (does every sphere of the rows at q clear the cloud by its (tapered) margin?, the
-        nearest-point indices of :meth:`nearest` when not, for the gradient step; None where q is
-        not finite). The check of :meth:`project`'s first iteration in float64 numpy with the
-        compiled FK (:func:`elmp.robot.compiled.fk_frames`) instead of a dozen small tensor calls:
-        most policy steps end here. Near the boundary (``d`` within float32 rounding of the margin)
-        it may decide otherwise than the tensor check by ~1e-7 m; the correction that check would
-        make is of that size."""
-        from elmp.robot.compiled import _centres_many, fk_frames
+    def _project_numpy(self, q: torch.Tensor, rows: torch.Tensor | None, bound: float) -> torch.Tensor:
+        """:meth:`project` on the CPU: float64 numpy with the compiled FK and sphere centres, and
+        the gradient of ``E`` through the compiled Jacobian (:func:`~elmp.robot.compiled.points_jacobian_t`)
+        instead of autograd — the same iterations, nearest points, bound and steps as the tensor
+        path (tested to agree to float rounding); most policy steps end at the first check. Rows
+        whose configuration is not finite are left as they are."""
+        from elmp.robot.compiled import _centres_many, fk_frames, points_jacobian_t
 
+        cfg = self.config
         a = self._arrays()
         row = slice(None) if rows is None else rows.cpu().numpy()
-        F = fk_frames(self.model.robot, q.detach().cpu().numpy())  # (B, F, 4, 4)
-        c = _centres_many(F, a["frame"], a["local"][row])
-        if not np.isfinite(c).all():
-            return False, None  # (the tensor path leaves non-finite rows as they are)
-        B, M, _ = c.shape
-        dist, flat = self._tree.query((c + a["offset"][row][:, None]).reshape(-1, 3), k=1, distance_upper_bound=bound)
-        d = dist.reshape(B, M) - a["radius"][row]  # (inf beyond the bound; left-out spheres: FAR beyond)
-        m = self.config.margin
-        if self.config.taper > 0:
-            e = F[:, self.model.tcp_index, :3, 3] - a["target"][row]
-            m = m * np.minimum(np.sqrt((e * e).sum(-1, keepdims=True)) / self.config.taper, 1.0)
-        if not bool((d < m).any()):
-            return True, None
-        idx = np.where(flat < self._tree.n, flat, -1).reshape(B, M)
-        return False, torch.as_tensor(idx, dtype=torch.long, device=q.device)
+        x = q.cpu().numpy().astype(np.float64)
+        local, radius, offset = a["local"][row], a["radius"][row], a["offset"][row]
+        finite = np.isfinite(x).all(-1)
+        lo, hi = a["lower"], a["upper"]
+        tree, points = self._tree, a["points"]
+        moved = False
+        for _ in range(cfg.iterations):
+            F = fk_frames(self.model.robot, np.where(finite[:, None], x, 0.0))
+            c = _centres_many(F, a["frame"], local)
+            B, M, _ = c.shape
+            _, flat = tree.query((c + offset[:, None]).reshape(-1, 3), k=1, distance_upper_bound=bound)
+            flat = flat.reshape(B, M)
+            near = (flat < tree.n) & finite[:, None]
+            # the distance to the unshifted point (the tree's is to a shifted copy: rounded by the shift)
+            diff = c - points[np.where(near, flat, 0)]
+            norm = np.sqrt(np.maximum((diff * diff).sum(-1), 1e-18))
+            d = np.where(near, norm, np.inf) - radius  # (left-out spheres: FAR beyond)
+            m = self.config.margin
+            if cfg.taper > 0:
+                e = F[:, self.model.tcp_index, :3, 3] - a["target"][row]
+                m = m * np.minimum(np.sqrt((e * e).sum(-1, keepdims=True)) / cfg.taper, 1.0)
+            pen = np.maximum(m - d, 0.0)
+            if not bool((pen > 0).any()):
+                break
+            # dE/dc_i = -2 pen_i n_i (n_i the outward normal), pulled back through each sphere's Jacobian
+            g = points_jacobian_t(self.model.robot, F, a["frame"], c, (-2.0 * pen / norm)[..., None] * diff)
+            corr = np.nan_to_num(cfg.step * g, nan=0.0, posinf=0.0, neginf=0.0)
+            if cfg.max_correction > 0:
+                corr = np.clip(corr, -cfg.max_correction, cfg.max_correction)
+            x = np.where(finite[:, None], np.clip(x - corr, lo, hi), x)
+            moved = True
+        return torch.from_numpy(x).to(q.dtype) if moved else q
 
-    def project(self, q: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+    def project(self, q: torch.Tensor, rows: torch.Tensor | None = None, tensors: bool = False) -> torch.Tensor:
         """q (B, dof) -> the projected configurations (B, dof), clamped to the joint limits (no
-        gradient). Stops early once no sphere of the batch is within its margin."""
+        gradient). Stops early once no sphere of the batch is within its margin. On the CPU in
+        numpy (:meth:`_project_numpy`) unless ``tensors``; on other devices with tensors."""
         cfg = self.config
         q = q.detach()
         if not cfg.active:
             return q
-        lo, hi = self.model.lower.to(q.dtype), self.model.upper.to(q.dtype)
-        cap = cfg.max_correction
         # only points within the margin of a sphere's surface matter (the largest radius is the tool's or the arm's)
         bound = cfg.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
         if self._tree is None:
             return q  # no cloud: nothing to keep clear of
-        idx = None  # the first iteration's nearest points, from the compiled check on the CPU
-        if q.device.type == "cpu":
-            clear, idx = self._first_check(q, rows, bound)
-            if clear:
-                return q  # every sphere already clear: q as it is
+        if q.device.type == "cpu" and not tensors:
+            return self._project_numpy(q, rows, bound)
+        lo, hi = self.model.lower.to(q.dtype), self.model.upper.to(q.dtype)
+        cap = cfg.max_correction
         for _ in range(cfg.iterations):
-            if idx is None:
-                with torch.no_grad():  # the check alone (most steps stop here) builds no graph
-                    frames = self.model.frames(q)
-                    d, idx = self.distances(frames, rows, bound)
-                    if not bool((d < self.margins(frames, rows)).any()):
-                        break
+            with torch.no_grad():  # the check alone (most steps stop here) builds no graph
+                frames = self.model.frames(q)
+                d, idx = self.distances(frames, rows, bound)
+                if not bool((d < self.margins(frames, rows)).any()):
+                    break
             with torch.enable_grad():
                 qq = q.clone().requires_grad_(True)
                 frames = self.model.frames(qq)
@@ -240,7 +255,6 @@ class CloudClearance:
             if cap > 0:
                 corr = corr.clamp(-cap, cap)
             q = torch.clamp(q - corr, lo, hi)
-            idx = None
         return q
 
 

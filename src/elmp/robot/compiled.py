@@ -122,6 +122,48 @@ def _centres_many(F, sph_frame, local):
     return out
 
 
+@_NJ
+def _points_jt(F, parent, jidx, axis, jtype, frame, points, forces, dof):
+    """Σ_i J_i(q)ᵀ f_i for one configuration: F (nF,4,4) its frames (:func:`fk_frames`), points
+    (M,3) world positions attached to the frames ``frame`` (M,), forces (M,3) -> (dof,). J_i is
+    the point's positional Jacobian: for every joint frame a on its chain, ``z_a × (x − o_a)``
+    (revolute) or ``z_a`` (prismatic), z_a = R_a · axis_a, o_a its origin (the rotation of
+    :func:`_fk` is applied after the frame's origin, so frame a's axis and origin are the joint's)."""
+    g = np.zeros(dof)
+    for i in range(points.shape[0]):
+        fx, fy, fz = forces[i, 0], forces[i, 1], forces[i, 2]
+        if fx == 0.0 and fy == 0.0 and fz == 0.0:
+            continue
+        a = frame[i]
+        while a >= 0:
+            k = jidx[a]
+            if k >= 0:
+                R = F[a]
+                zx = R[0, 0] * axis[a, 0] + R[0, 1] * axis[a, 1] + R[0, 2] * axis[a, 2]
+                zy = R[1, 0] * axis[a, 0] + R[1, 1] * axis[a, 1] + R[1, 2] * axis[a, 2]
+                zz = R[2, 0] * axis[a, 0] + R[2, 1] * axis[a, 1] + R[2, 2] * axis[a, 2]
+                if jtype[a] == 2:
+                    g[k] += fx * zx + fy * zy + fz * zz
+                else:
+                    rx, ry, rz = points[i, 0] - R[0, 3], points[i, 1] - R[1, 3], points[i, 2] - R[2, 3]
+                    g[k] += fx * (zy * rz - zz * ry) + fy * (zz * rx - zx * rz) + fz * (zx * ry - zy * rx)
+            a = parent[a]
+    return g
+
+
+def points_jacobian_t(robot: RobotDescription, frames: np.ndarray, frame, points: np.ndarray,
+                      forces: np.ndarray) -> np.ndarray:  # fmt: skip
+    """``Σ_i J_i(q)ᵀ f_i`` per configuration: frames (B,F,4,4) from :func:`fk_frames`, points
+    (B,M,3) world positions fixed in the frames ``frame`` (M,), forces (B,M,3) -> (B, dof): the
+    gradient in q of ``Σ_i f_i · x_i(q)`` (tested against autograd through the tensor FK)."""
+    _, parent, jidx, axis, jtype = kin_arrays(robot)
+    frame = np.asarray(frame, dtype=np.int64)
+    out = np.empty((len(frames), robot.dof))
+    for b in range(len(frames)):
+        out[b] = _points_jt(frames[b], parent, jidx, axis, jtype, frame, points[b], forces[b], robot.dof)
+    return out
+
+
 def sphere_centres(frames: np.ndarray, frame, centres, tcp: int, tool: np.ndarray | None = None) -> np.ndarray:
     """World centres (B, M[+Mt], 3) of spheres at ``centres`` (M, 3) in the frames ``frame`` (M,)
     of ``frames`` (B, F, 4, 4) (:func:`fk_frames`), then of the tool's (B, Mt, 3+) in the frame
@@ -135,4 +177,4 @@ def sphere_centres(frames: np.ndarray, frame, centres, tcp: int, tool: np.ndarra
     return _centres_many(np.ascontiguousarray(frames, dtype=np.float64), sph_frame, np.ascontiguousarray(local))
 
 
-__all__ = ["fk_frames", "kin_arrays", "sphere_centres"]
+__all__ = ["fk_frames", "kin_arrays", "points_jacobian_t", "sphere_centres"]
