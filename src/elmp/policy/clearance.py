@@ -177,7 +177,18 @@ class CloudClearance:
             }  # fmt: skip
         return self._np
 
-    def _project_numpy(self, q: torch.Tensor, rows: torch.Tensor | None, bound: float) -> torch.Tensor:
+    def project_array(self, q: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`project` of an array (B, dof) of the rows ``rows`` (all: None) -> an array of q's
+        dtype (q itself where nothing moved): the rollout's, on the CPU without tensors."""
+        if not self.config.active or self._tree is None:
+            return q
+        return self._project_numpy(q, rows, self._bound())
+
+    def _bound(self) -> float:
+        """Only points within the margin of a sphere's surface matter (the largest radius is the tool's or the arm's)."""
+        return self.config.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
+
+    def _project_numpy(self, q, rows, bound: float):
         """:meth:`project` on the CPU: float64 numpy with the compiled FK and sphere centres, and
         the gradient of ``E`` through the compiled Jacobian (:func:`~elmp.robot.compiled.points_jacobian_t`)
         instead of autograd — the same iterations, nearest points, bound and steps as the tensor
@@ -187,8 +198,9 @@ class CloudClearance:
 
         cfg = self.config
         a = self._arrays()
-        row = slice(None) if rows is None else rows.cpu().numpy()
-        x = q.cpu().numpy().astype(np.float64)
+        row = slice(None) if rows is None else np.asarray(rows.cpu() if isinstance(rows, torch.Tensor) else rows)
+        tensor = isinstance(q, torch.Tensor)
+        x = (q.cpu().numpy() if tensor else q).astype(np.float64)
         local, radius, offset = a["local"][row], a["radius"][row], a["offset"][row]
         finite = np.isfinite(x).all(-1)
         lo, hi = a["lower"], a["upper"]
@@ -219,7 +231,9 @@ class CloudClearance:
                 corr = np.clip(corr, -cfg.max_correction, cfg.max_correction)
             x = np.where(finite[:, None], np.clip(x - corr, lo, hi), x)
             moved = True
-        return torch.from_numpy(x).to(q.dtype) if moved else q
+        if not moved:
+            return q
+        return torch.from_numpy(x).to(q.dtype) if tensor else x.astype(q.dtype)
 
     def project(self, q: torch.Tensor, rows: torch.Tensor | None = None, tensors: bool = False) -> torch.Tensor:
         """q (B, dof) -> the projected configurations (B, dof), clamped to the joint limits (no
@@ -229,8 +243,7 @@ class CloudClearance:
         q = q.detach()
         if not cfg.active:
             return q
-        # only points within the margin of a sphere's surface matter (the largest radius is the tool's or the arm's)
-        bound = cfg.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
+        bound = self._bound()
         if self._tree is None:
             return q  # no cloud: nothing to keep clear of
         if q.device.type == "cpu" and not tensors:

@@ -143,7 +143,7 @@ def rollout(
         home_goal = statics["goal_q"].to(dtype=dt, device=dev)
     policy_step = PolicyStep(policy, homing, home_goal, guard)
     noise = None
-    if action_noise is not None:
+    if action_noise is not None and np.any(np.asarray(action_noise) != 0):  # (all zero: the policy's own actions)
         noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)
         gen = torch.Generator(device=dev).manual_seed(int(noise_seed))
     # the loop runs on numpy arrays (the model's dtype) with the compiled FK; the network's step on

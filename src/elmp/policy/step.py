@@ -87,7 +87,14 @@ class PolicyStep:
         if self.projection is None:
             return q
         if isinstance(q, np.ndarray):
-            dev = self.lower.device
+            project_array = getattr(self.projection, "project_array", None)
+            if project_array is not None and self.lower.device.type == "cpu":
+                if rows is None:
+                    return project_array(q)
+                out = q.copy()
+                out[rows] = project_array(q[rows], rows)
+                return out
+            dev = self.lower.device  # (a projection on another device: through its tensors)
             t = self.project(torch.from_numpy(q).to(dev), None if rows is None else torch.from_numpy(rows).to(dev))
             return t.cpu().numpy()
         if rows is None:

@@ -249,6 +249,16 @@ class SweptChecker:
             e = kp == 0
             if e.any():
                 lb[e] = np.linalg.norm(c[item_int[e], A[e]] - oc[B[e]], axis=1) - radius[A[e]] - orad[B[e]]
+                # tighter where that does not resolve the pair: the obstacle's exact signed distance
+                # at the body's bounding-sphere centre, less the sphere's radius (a large box's own
+                # bounding sphere says little about a link near its face)
+                open_ = np.flatnonzero(e & ~(lb > D))
+                if len(open_):
+                    ob_of = B[open_]
+                    for y in np.unique(ob_of):
+                        sel = open_[ob_of == y]
+                        sd = obstacles[y][1].sdf(c[item_int[sel], A[sel]]) - radius[A[sel]]
+                        lb[sel] = np.maximum(lb[sel], sd)
             s_ = kp == 2
             if s_.any():
                 lb[s_] = np.linalg.norm(c[item_int[s_], A[s_]] - c[item_int[s_], B[s_]], axis=1) - radius[A[s_]] - \
