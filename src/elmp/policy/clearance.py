@@ -185,7 +185,7 @@ class CloudClearance:
         return self._project_numpy(q, rows, self._bound())
 
     def _bound(self) -> float:
-        """Only points within the margin of a sphere's surface matter (the largest radius is the tool's or the arm's)."""
+        """The KD-tree bound: only points within the margin of a sphere's surface matter."""
         return self.config.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
 
     def _project_numpy(self, q, rows, bound: float):
