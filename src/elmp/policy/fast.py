@@ -71,6 +71,37 @@ def _gather(kp, rad, txyz, tfeat, clear_w, k):
 
 
 @_NJ
+def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat, clear_w, xyz_w, kp_embed, k):
+    """One row's keypoint block of :meth:`LocalPolicyNet.step` before its ``kp_out`` layers: the
+    keypoints placed by the frames F (nF,4,4) float32 (the sphere centres ``kp_centres`` (Ka,3) in
+    the frames ``kp_frame``, then the tool points ``tool_tcp`` (Kt,3) in the TCP frame, radius 0)
+    -> (K,H) the :func:`_gather` of their k nearest tokens less ``xyz_w``-projected keypoint plus
+    its embedding, and (K,) the nearest clearance."""
+    Ka, Kt = kp_centres.shape[0], tool_tcp.shape[0]
+    K = Ka + Kt
+    kp = np.empty((K, 3), np.float32)
+    rad = np.zeros(K, np.float32)
+    for i in range(K):
+        if i < Ka:
+            T = F[kp_frame[i]]
+            x, y, z = kp_centres[i, 0], kp_centres[i, 1], kp_centres[i, 2]
+            rad[i] = kp_radius[i]
+        else:
+            T = F[tcp]
+            x, y, z = tool_tcp[i - Ka, 0], tool_tcp[i - Ka, 1], tool_tcp[i - Ka, 2]
+        for a in range(3):
+            kp[i, a] = T[a, 0] * x + T[a, 1] * y + T[a, 2] * z + T[a, 3]
+    h, cmin = _gather(kp, rad, txyz, tfeat, clear_w, k)
+    H = h.shape[1]
+    for i in range(K):
+        for c in range(H):
+            h[i, c] = (
+                h[i, c] - (kp[i, 0] * xyz_w[0, c] + kp[i, 1] * xyz_w[1, c] + kp[i, 2] * xyz_w[2, c]) + kp_embed[i, c]
+            )
+    return h, cmin
+
+
+@_NJ
 def _group_norm(x, G, eps, w, b):
     """GroupNorm of x (N, C) float32 over G groups of consecutive channels (biased variance, as
     torch's), then the affine ``w``, ``b``; one compiled call instead of nine array operations."""
@@ -189,32 +220,23 @@ class NumpyStep:
         self.token_feat = a(ctx["token_feat"])  # (R, S, H)
         self.scene_feat = a(ctx["scene_feat"])
         self.tool_feat = a(ctx["tool_feat"])
-        self.tool_tcp = a(ctx["tool_tcp"])[:, : self.n_tool]
+        self.tool_tcp = np.ascontiguousarray(a(ctx["tool_tcp"])[:, : self.n_tool])
         self.has_tool = a(ctx["has_tool"])
         self.pose = a(ctx["pose"])
         self.goal_norm = a(ctx["goal_norm"]) if self.goal_q else None
 
     def __call__(self, q, frames) -> np.ndarray:
         q = np.asarray(q, dtype=np.float32)
-        F = np.asarray(frames, dtype=np.float32)
+        F = np.ascontiguousarray(frames, dtype=np.float32)
         B = q.shape[0]
-        T = F[:, self.kp_frame]  # (B, Ka, 4, 4)
-        kp = np.einsum("bkij,kj->bki", T[..., :3, :3], self.kp_centres) + T[..., :3, 3]
-        rad = np.broadcast_to(self.kp_radius, (B, len(self.kp_radius)))
-        Tt = F[:, self.tcp]
-        if self.n_tool:
-            tool_w = self.tool_tcp @ Tt[:, :3, :3].transpose(0, 2, 1) + Tt[:, None, :3, 3]
-            kp = np.concatenate([kp, tool_w], 1)
-            rad = np.concatenate([rad, np.zeros((B, self.n_tool), np.float32)], 1)
-        K = kp.shape[1]
-        kp = np.ascontiguousarray(kp, dtype=np.float32)
-        rad = np.ascontiguousarray(rad, dtype=np.float32)
+        K = len(self.kp_radius) + self.n_tool
         h = np.empty((B, K, self.kp_embed.shape[1]), np.float32)
         clear_min = np.empty((B, K, 1), np.float32)
         for b in range(B):
-            h[b], clear_min[b, :, 0] = _gather(kp[b], rad[b], self.token_xyz[b], self.token_feat[b], self.clear_w,
-                                               self.k)  # fmt: skip
-        h = h - kp @ self.xyz_w + self.kp_embed
+            h[b], clear_min[b, :, 0] = _keypoint_features(
+                F[b], self.kp_frame, self.kp_centres, self.kp_radius, self.tcp, self.tool_tcp[b], self.token_xyz[b],
+                self.token_feat[b], self.clear_w, self.xyz_w, self.kp_embed, self.k)  # fmt: skip
+        Tt = F[:, self.tcp]
         f = self.kp_out(h)  # (B, K, C)
         if self.n_tool:
             mask = np.ones((B, K, 1), np.float32)
