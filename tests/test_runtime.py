@@ -40,3 +40,18 @@ def test_torch_threads_also_sets_and_restores_numbas_workers():
     with torch_threads(1):
         assert numba.get_num_threads() == 1
     assert numba.get_num_threads() == old
+
+
+def test_the_block_limits_numpys_blas_and_restores_it():
+    from threadpoolctl import threadpool_info
+
+    from elmp.runtime import torch_threads
+
+    def blas():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = blas()
+    assert before  # numpy's BLAS is found
+    with torch_threads(1):
+        assert set(blas()) == {1}
+    assert blas() == before

@@ -1,4 +1,4 @@
-"""Process-level settings that several stages share: the thread counts (torch, numba) of a block of work.
+"""Process-level settings that several stages share: the thread counts (torch, numba, numpy's BLAS) of a block of work.
 
 The planners, the evaluation's collision checking and the baselines each run with a thread count
 of their own (a 2-core machine runs a policy beside a training job), and must leave the caller's
@@ -23,9 +23,24 @@ def set_threads(n: int) -> None:
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
 
 
+_CONTROLLER = []
+
+
+def _blas():
+    """The process's threadpoolctl controller (its scan of the loaded libraries, ~1 ms with torch
+    loaded, done once; a limit through it then costs ~30 µs)."""
+    if not _CONTROLLER:
+        import numpy  # noqa: F401  (its BLAS must be loaded to be found)
+        from threadpoolctl import ThreadpoolController
+
+        _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0]
+
+
 @contextmanager
 def torch_threads(n: int | None) -> Iterator[None]:
-    """Run the block with :func:`set_threads` ``(n)`` (no change if n is None), then restore both."""
+    """Run the block with :func:`set_threads` ``(n)`` and numpy's BLAS on ``n`` threads (no change if
+    n is None), then restore all three."""
     if n is None:
         yield
         return
@@ -36,7 +51,10 @@ def torch_threads(n: int | None) -> Iterator[None]:
     old, old_nb = torch.get_num_threads(), numba.get_num_threads()
     set_threads(n)
     try:
-        yield
+        # numpy's BLAS too (the policy's numpy step, :mod:`elmp.policy.fast`): a pool of two threads
+        # at batch 1 beside another job doubled the hybrid's time (reports/speed)
+        with _blas().limit(limits=n, user_api="blas"):
+            yield
     finally:
         torch.set_num_threads(old)
         numba.set_num_threads(old_nb)
