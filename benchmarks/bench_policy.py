@@ -142,6 +142,12 @@ def compare(args) -> None:
             t_statics = timeit(lambda: builder.statics(problems[0], np.random.default_rng(1)), args.repeats)
             t_ctx = timeit(lambda: policy.context(st1), args.repeats)
             clear = {}
+            t_np = None
+            if kind == "local":  # the rollout's numpy step (elmp.policy.fast), the same arithmetic
+                from elmp.policy.fast import NumpyStep
+
+                fast = NumpyStep(policy, ctx1)
+                t_np = timeit(lambda: fast(q1.numpy(), model.frames(q1).numpy()), args.repeats)
             if kind == "local":  # the step followed by the clearance projection (elmp.policy.clearance)
                 from elmp.policy.clearance import ClearanceConfig, CloudClearance, clearance_clouds
 
@@ -161,8 +167,13 @@ def compare(args) -> None:
                     cc = CloudClearance(model, dense["scene"], st1["tool_spheres"], dense["has_scene"], cfg)
                     clear[name] = timeit(lambda cc=cc: cc.project(q1 + policy.step(q1, model.frames(q1), ctx1)),
                                          args.repeats)  # fmt: skip
+                    # the projection alone: numpy (the CPU's, compiled Jacobian) and the tensor path (autograd)
+                    q_in = q1 + policy.step(q1, model.frames(q1), ctx1)
+                    clear[name + "_np"] = timeit(lambda cc=cc: cc.project(q_in), args.repeats)
+                    clear[name + "_t"] = timeit(lambda cc=cc: cc.project(q_in, tensors=True), args.repeats)
         rows[kind] = {"bc": samples / t_bc, "apg": t_apg, "step": t_step, "cold": t_cold, "statics": t_statics,
-                      "context": t_ctx, "params": sum(x.numel() for x in net.parameters()), "clear": clear}  # fmt: skip
+                      "context": t_ctx, "params": sum(x.numel() for x in net.parameters()), "clear": clear,
+                      "numpy_step": t_np}  # fmt: skip
     a, b = rows["elmp"], rows["local"]
     from elmp.policy.clearance import ClearanceConfig
 
@@ -175,6 +186,10 @@ def compare(args) -> None:
     print(f"{'BC samples/s':28s}{a['bc']:20.0f}{b['bc']:14.0f}{b['bc'] / a['bc']:15.1f}x")
     print(f"{'APG s/iteration (16 x 69)':28s}{a['apg']:20.2f}{b['apg']:14.2f}{a['apg'] / b['apg']:15.1f}x faster")
     print(f"{'batch-1 step (ms)':28s}{ms('step')}")
+    print(
+        f"{'  local, numpy step (ms)':28s}{'-':>20s}{1e3 * b['numpy_step']:14.2f}   "
+        f"{b['step'] / b['numpy_step']:.1f}x faster than its tensor step (the rollout's, elmp.policy.fast)"
+    )
     print(f"{'cold start (ms)':28s}{ms('cold')}")
     print(f"{'  of which constants (ms)':28s}{1e3 * a['statics']:20.2f}{1e3 * b['statics']:14.2f}")
     print(f"{'  of which encoding (ms)':28s}{'-':>20s}{1e3 * b['context']:14.2f}")
@@ -182,6 +197,11 @@ def compare(args) -> None:
     print(f"{'step + clearance (ms)':28s}{'-':>20s}{1e3 * c['check']:14.2f}   nothing within the margin "
           f"({c['check'] / b['step']:.1f}x the step)")  # fmt: skip
     print(f"{'':28s}{'-':>20s}{1e3 * c['full']:14.2f}   all {it} projection iterations ({c['full'] / b['step']:.1f}x)")
+    for name, what in (("check", "one check"), ("full", f"all {it} iterations")):
+        print(
+            f"{'  projection alone (ms)':28s}{'-':>20s}{1e3 * c[name + '_np']:14.2f}   {what}, numpy; tensors "
+            f"{1e3 * c[name + '_t']:.2f} ({c[name + '_t'] / c[name + '_np']:.1f}x)"
+        )
     print(f"{'  + its cloud, per problem':28s}{'-':>20s}{1e3 * c['setup']:14.2f}   {ClearanceConfig().cloud_points} "
           "points sampled + KD-tree (before the first projection)")  # fmt: skip
 

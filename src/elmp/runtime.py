@@ -14,13 +14,14 @@ import torch
 
 
 def set_threads(n: int) -> None:
-    """torch's intra-op threads and numba's parallel workers (the PointNet++ ball query) to ``n``
-    (numba's capped at its pool size, ``NUMBA_NUM_THREADS``): a ``--threads 1`` job then keeps to
-    one core in both."""
+    """torch's intra-op threads, numba's parallel workers (the PointNet++ ball query) and numpy's BLAS
+    to ``n`` (numba's capped at its pool size, ``NUMBA_NUM_THREADS``): a ``--threads 1`` job then
+    keeps to one core in all three."""
     import numba
 
     torch.set_num_threads(n)
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+    _blas().limit(limits=n, user_api="blas")  # (numpy's BLAS: the policy's numpy step)
 
 
 _CONTROLLER = []
@@ -49,11 +50,13 @@ def torch_threads(n: int | None) -> Iterator[None]:
     import numba
 
     old, old_nb = torch.get_num_threads(), numba.get_num_threads()
-    set_threads(n)
+    # numpy's BLAS too (the policy's numpy step, :mod:`elmp.policy.fast`): a pool of two threads at
+    # batch 1 beside another job doubled the hybrid's time (reports/speed); restored on leaving
+    # (torch's and numba's restored after the BLAS pool's: leaving the BLAS limit after numba had
+    # changed its pool reset torch's OpenMP threads)
     try:
-        # numpy's BLAS too (the policy's numpy step, :mod:`elmp.policy.fast`): a pool of two threads
-        # at batch 1 beside another job doubled the hybrid's time (reports/speed)
         with _blas().limit(limits=n, user_api="blas"):
+            set_threads(n)
             yield
     finally:
         torch.set_num_threads(old)
