@@ -173,8 +173,8 @@ def add_planner_options(s) -> None:
         action="store_const",
         const=True,
         default=None,
-        help="policies, hybrid: run the policy step's network and FK as compiled kernels (torch.compile; "
-        "several times faster per step, seconds to build in each process: for many problems or a server)",
+        help="policies, hybrid: run the policy step's network and FK as torch.compile kernels (seconds to "
+        "build in each process; for a GPU: on the CPU the default numpy step is as fast)",
     )
     add_clearance_options(g, "policy, hybrid: ")
     add_homing_options(g, "policy, hybrid: ")

@@ -376,8 +376,8 @@ def register(sub) -> None:
     s.add_argument(
         "--compile",
         action="store_true",
-        help="learned planners: the policy step as compiled kernels "
-        "(torch.compile; built while the server warms up, several times faster per step)",
+        help="learned planners: the policy step as torch.compile kernels (built while the server warms "
+        "up; for a GPU: on the CPU the default numpy step is as fast)",
     )
     s.add_argument("--allow-remote", action="store_true", help="listen on a non-loopback address (no authentication)")
     s.add_argument("--robot", help="the robot the server plans for (default panda): requests for another are refused")

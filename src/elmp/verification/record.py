@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
-from functools import lru_cache
 
 import numpy as np
 
@@ -163,15 +162,6 @@ def is_smooth(
 
 
 # --------------------------------------------------------------------------- kinematics, profiles
-@lru_cache(maxsize=4)
-def _kinematics(robot):
-    import torch
-
-    from elmp.robot.kinematics import Kinematics
-
-    return Kinematics(robot, torch.float64)
-
-
 def _robot(robot):
     from elmp.robot.description import default_robot
 
@@ -179,14 +169,12 @@ def _robot(robot):
 
 
 def tcp_poses(configs, robot=None) -> np.ndarray:
-    """TCP poses T_world_tcp (T, 4, 4) of configurations (T, dof) (float64 FK)."""
-    import torch
+    """TCP poses T_world_tcp (T, 4, 4) of configurations (T, dof) (the compiled float64 FK)."""
+    from elmp.robot.compiled import fk_frames
 
     robot = _robot(robot)
     q = as_configurations(configs, robot.dof)
-    with torch.no_grad():
-        F = _kinematics(robot)(torch.as_tensor(q))
-    return F[:, robot.frame_index(robot.tcp)].numpy()
+    return fk_frames(robot, q)[:, robot.frame_index(robot.tcp)]
 
 
 def joint_speed_profile(configs, dt: float = DT) -> np.ndarray:
