@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from elmp.policy.fast import NumpyStep, _gather, sequential, supports
+from elmp.policy.fast import NumpyStep, _gather, _mlp, pack_mlps, supports
 from elmp.policy.networks import Policy, build_network
 from elmp.policy.observation import ObservationBuilder, stack_statics
 from elmp.policy.pointnet2 import mlp
@@ -75,14 +75,19 @@ def test_the_gather_is_the_k_nearest_tokens_max(setup):
 
 
 @pytest.mark.parametrize("rows", [1, 5])
-def test_sequential_equals_the_module(rows):
+def test_the_packed_mlps_equal_the_modules(rows):
     torch.manual_seed(3)
-    m = torch.nn.Sequential(mlp([12, 32, 16], norm="group", groups=4), torch.nn.Linear(16, 3)).eval()
+    a = torch.nn.Sequential(mlp([12, 32, 16], norm="group", groups=4), torch.nn.Linear(16, 3)).eval()
+    b = mlp([3, 8, 8])  # (a second stack: its ops and weights after the first's)
+    packed = pack_mlps([a, b])
+    ranges, rest = packed[0], packed[1:]
     x = torch.randn(rows, 12)
     with torch.no_grad():
-        np.testing.assert_allclose(sequential(m)(x.numpy()), m(x).numpy(), atol=1e-5, rtol=0)
+        ya = _mlp(x.numpy(), ranges[0, 0], ranges[0, 1], *rest)
+        np.testing.assert_allclose(ya, a(x).numpy(), atol=1e-5, rtol=0)
+        np.testing.assert_allclose(_mlp(ya, ranges[1, 0], ranges[1, 1], *rest), b(a(x)).numpy(), atol=1e-5, rtol=0)
     with pytest.raises(TypeError, match="Dropout"):
-        sequential(torch.nn.Sequential(torch.nn.Dropout()))
+        pack_mlps([torch.nn.Sequential(torch.nn.Dropout())])
 
 
 def test_which_networks_have_a_numpy_step(setup, model32):

@@ -3,9 +3,10 @@
 A planning rollout steps one problem (or a few) at a time: at batch 1 the network's step is some
 sixty small tensor operations, and PyTorch's per-operation dispatch (~15 µs each) costs ten times
 the arithmetic. :class:`NumpyStep` runs the same arithmetic as
-:meth:`elmp.policy.local.LocalPolicyNet.step` on numpy arrays copied from the network's weights
-when it is built: the result agrees with the tensor step to float32 rounding (the matrix products
-sum in another order; tested to 1e-5 rad), never bitwise.
+:meth:`elmp.policy.local.LocalPolicyNet.step` as one compiled (numba) call per row on float32
+arrays copied from the network's weights when it is built (:func:`pack_mlps`), the matrix products
+through BLAS: the result agrees with the tensor step to float32 rounding (the products sum in
+another order; tested to 1e-5 rad), never bitwise.
 
 Only inference: no gradient, the CPU, the ``local`` kind without ``exact_clearance`` (:func:`supports`
 says which networks qualify; every other case keeps the tensor step). The weights are copied at
@@ -123,50 +124,136 @@ def _group_norm(x, G, eps, w, b):
     return out
 
 
-def _leaky(x: np.ndarray, slope: float) -> np.ndarray:
-    return np.maximum(x, slope * x) if 0 <= slope <= 1 else np.where(x > 0, x, slope * x)
+def pack_mlps(modules) -> tuple:
+    """``nn.Sequential`` stacks of Linear, GroupNorm and LeakyReLU layers (what
+    :func:`elmp.policy.pointnet2.mlp` builds) -> their weights as flat numba-ready arrays:
+    ``(ranges (M,2): each stack's op range, kinds (n,): 0 linear / 1 group norm / 2 leaky ReLU,
+    ip (n,3): out, in, has-bias or groups, fp (n,): eps or slope, w_oi / w_io: every linear
+    weight flattened as (out, in) and as (in, out), woff (n,), vec: biases and norm affines,
+    voff (n,))`` for :func:`_mlp`. Another layer raises TypeError (the caller keeps the tensors).
+    A single row multiplies the (out, in) rows (BLAS gemv: 37 µs for the decoder's 1302 x 512
+    layer against 78 µs the other way round), several rows the (in, out) matrix."""
+    kinds, ip, fp, woff, voff, w_oi, w_io, vec, ranges = [], [], [], [], [], [], [], [], []
+    nw = nv = 0
 
+    def f32(t):
+        return t.detach().cpu().float().numpy()
 
-def sequential(module: nn.Module):
-    """An ``nn.Sequential`` of Linear, GroupNorm and LeakyReLU layers (what
-    :func:`elmp.policy.pointnet2.mlp` builds) -> a function of a float32 array (..., C_in) with
-    the module's arithmetic in numpy. Other layers raise TypeError (the caller keeps the tensors)."""
-    ops = []
-    for m in module.modules():
-        if isinstance(m, nn.Sequential):
-            continue
-        if isinstance(m, nn.Linear):
-            w = m.weight.detach().cpu().float().numpy()
-            b = None if m.bias is None else m.bias.detach().cpu().float().numpy().copy()
-            # (in, out) both ways: a single row multiplies fastest by the (out, in) rows (BLAS
-            # gemv, no packing), several rows by the (in, out) matrix (measured: reports/speed)
-            ops.append(("linear", np.ascontiguousarray(w.T), np.asfortranarray(w.T), b))
-        elif isinstance(m, nn.GroupNorm):
-            if not m.affine:
-                raise TypeError("GroupNorm without affine weights")
-            ops.append(("group", m.num_groups, float(m.eps), m.weight.detach().cpu().float().numpy().copy(),
-                        m.bias.detach().cpu().float().numpy().copy()))  # fmt: skip
-        elif isinstance(m, nn.LeakyReLU):
-            ops.append(("leaky", float(m.negative_slope)))
-        else:
-            raise TypeError(f"no numpy form of {type(m).__name__}")
-
-    def run(x: np.ndarray) -> np.ndarray:
-        for op in ops:
-            if op[0] == "linear":
-                x = x @ (op[2] if x.size == x.shape[-1] else op[1])
-                if op[3] is not None:
-                    x += op[3]
-            elif op[0] == "group":
-                _, G, eps, gw, gb = op
-                shape = x.shape
-                x = _group_norm(np.ascontiguousarray(x, dtype=np.float32).reshape(-1, shape[-1]), G, eps, gw, gb)
-                x = x.reshape(shape)
+    for mod in modules:
+        start = len(kinds)
+        for m in mod.modules():
+            if isinstance(m, nn.Sequential):
+                continue
+            woff.append(nw)
+            voff.append(nv)
+            if isinstance(m, nn.Linear):
+                w = f32(m.weight)
+                kinds.append(0), ip.append((w.shape[0], w.shape[1], int(m.bias is not None))), fp.append(0.0)
+                w_oi.append(w.ravel()), w_io.append(np.ascontiguousarray(w.T).ravel())
+                nw += w.size
+                if m.bias is not None:
+                    vec.append(f32(m.bias))
+                    nv += w.shape[0]
+            elif isinstance(m, nn.GroupNorm):
+                if not m.affine:
+                    raise TypeError("GroupNorm without affine weights")
+                kinds.append(1), ip.append((m.num_groups, 0, 0)), fp.append(float(m.eps))
+                vec += [f32(m.weight), f32(m.bias)]
+                nv += 2 * m.num_channels
+            elif isinstance(m, nn.LeakyReLU):
+                kinds.append(2), ip.append((0, 0, 0)), fp.append(float(m.negative_slope))
             else:
-                x = _leaky(x, op[1])
-        return x.astype(np.float32, copy=False)
+                raise TypeError(f"no numpy form of {type(m).__name__}")
+        ranges.append((start, len(kinds)))
 
-    return run
+    def cat(parts):
+        return np.concatenate(parts).astype(np.float32) if parts else np.zeros(0, np.float32)
+
+    return (np.array(ranges, np.int64).reshape(-1, 2), np.array(kinds, np.int64), np.array(ip, np.int64).reshape(-1, 3),
+            np.array(fp, np.float64), cat(w_oi), cat(w_io), np.array(woff, np.int64), cat(vec),
+            np.array(voff, np.int64))  # fmt: skip
+
+
+@_NJ
+def _mlp(x, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff):
+    """The ops ``r0 .. r1`` of :func:`pack_mlps`'s arrays on x (N, C) float32 -> (N, C')."""
+    for i in range(r0, r1):
+        k = kinds[i]
+        if k == 0:
+            o, n = ip[i, 0], ip[i, 1]
+            N = x.shape[0]
+            if N == 1:
+                y = np.empty((1, o), np.float32)
+                y[0] = np.dot(w_oi[woff[i] : woff[i] + o * n].reshape((o, n)), np.ascontiguousarray(x[0]))
+            else:
+                y = np.dot(np.ascontiguousarray(x), w_io[woff[i] : woff[i] + o * n].reshape((n, o)))
+            if ip[i, 2]:
+                for a in range(N):
+                    for c in range(o):
+                        y[a, c] += vec[voff[i] + c]
+            x = y
+        elif k == 1:
+            C = x.shape[1]
+            x = _group_norm(x, ip[i, 0], fp[i], vec[voff[i] : voff[i] + C], vec[voff[i] + C : voff[i] + 2 * C])
+        else:
+            s = np.float32(fp[i])
+            y = np.empty_like(x)
+            for a in range(x.shape[0]):
+                for c in range(x.shape[1]):
+                    v = x[a, c]
+                    y[a, c] = v if v > 0 else v * s
+            x = y
+    return x
+
+
+@_NJ
+def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, txyz, tfeat, clear_w, xyz_w, kp_embed, k,
+              lo, span, goal_norm, goal_q, pose, scene_feat, tool_feat, action_scale,
+              ranges, kinds, ip, fp, w_oi, w_io, woff, vec, voff):  # fmt: skip
+    """:meth:`LocalPolicyNet.step` of one row in one compiled call: the keypoint block
+    (:func:`_keypoint_features`), ``kp_out`` (stack 0 of the packed MLPs), the tool keypoints
+    masked by ``has_tool``, the q encoding of ``[q, goal, goal − q]`` normalised (stack 1), the
+    target pose and the TCP's error (stack 2), the decoder (stack 3) -> Δq (dof,)."""
+    h, cmin = _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat, clear_w, xyz_w,
+                                 kp_embed, k)  # fmt: skip
+    f = _mlp(h, ranges[0, 0], ranges[0, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)  # (K, C)
+    K, C = f.shape
+    Ka = K - tool_tcp.shape[0]
+    dof = q.shape[0]
+    qn = np.empty((1, 3 * dof if goal_q else dof), np.float32)
+    for j in range(dof):
+        v = np.float32(2 * (q[j] - lo[j]) / span[j] - 1)
+        qn[0, j] = v
+        if goal_q:
+            qn[0, dof + j] = goal_norm[j]
+            qn[0, 2 * dof + j] = goal_norm[j] - v
+    pe = np.empty((1, 24), np.float32)  # [target pose (12), its position − the TCP's, R_tcpᵀ R_target]
+    for j in range(12):
+        pe[0, j] = pose[j]
+    for a in range(3):
+        pe[0, 12 + a] = pose[a] - F[tcp, a, 3]
+        for b in range(3):
+            s = np.float32(0.0)
+            for c in range(3):
+                s += F[tcp, c, a] * pose[3 + c * 3 + b]
+            pe[0, 15 + a * 3 + b] = s
+    qe = _mlp(qn, ranges[1, 0], ranges[1, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)
+    pz = _mlp(pe, ranges[2, 0], ranges[2, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)
+    x = np.empty((1, K * C + K + scene_feat.shape[0] + tool_feat.shape[0] + qe.shape[1] + pz.shape[1]), np.float32)
+    m = 0
+    for i in range(K):
+        keep = np.float32(1.0) if i < Ka else has_tool
+        for c in range(C):
+            x[0, m] = f[i, c] * keep
+            m += 1
+    for i in range(K):
+        x[0, m] = cmin[i] * (np.float32(1.0) if i < Ka else has_tool)
+        m += 1
+    for part in (scene_feat, tool_feat, qe[0], pz[0]):
+        for v in part:
+            x[0, m] = v
+            m += 1
+    return _mlp(x, ranges[3, 0], ranges[3, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)[0] * action_scale
 
 
 def supports(net) -> bool:
@@ -208,10 +295,7 @@ class NumpyStep:
         self.clear_w = a(net.clear_w)
         self.xyz_w = a(net.xyz_proj.weight).T.copy()  # (3, H), no bias
         self.kp_embed = a(net.kp_embed)
-        self.kp_out = sequential(net.kp_out)
-        self.q_encoder = sequential(net.q_encoder)
-        self.pose_encoder = sequential(net.pose_encoder)
-        self.decoder = sequential(net.decoder)
+        self.mlps = pack_mlps([net.kp_out, net.q_encoder, net.pose_encoder, net.decoder])
         self.action_scale = a(net.action_scale)
         self.goal_q = bool(net.cfg.goal_q)
         b = policy.builder
@@ -226,32 +310,17 @@ class NumpyStep:
         self.goal_norm = a(ctx["goal_norm"]) if self.goal_q else None
 
     def __call__(self, q, frames) -> np.ndarray:
-        q = np.asarray(q, dtype=np.float32)
+        q = np.ascontiguousarray(q, dtype=np.float32)
         F = np.ascontiguousarray(frames, dtype=np.float32)
-        B = q.shape[0]
-        K = len(self.kp_radius) + self.n_tool
-        h = np.empty((B, K, self.kp_embed.shape[1]), np.float32)
-        clear_min = np.empty((B, K, 1), np.float32)
-        for b in range(B):
-            h[b], clear_min[b, :, 0] = _keypoint_features(
-                F[b], self.kp_frame, self.kp_centres, self.kp_radius, self.tcp, self.tool_tcp[b], self.token_xyz[b],
-                self.token_feat[b], self.clear_w, self.xyz_w, self.kp_embed, self.k)  # fmt: skip
-        Tt = F[:, self.tcp]
-        f = self.kp_out(h)  # (B, K, C)
-        if self.n_tool:
-            mask = np.ones((B, K, 1), np.float32)
-            mask[:, -self.n_tool :] = self.has_tool[:, None, None]
-            f, clear_min = f * mask, clear_min * mask
-        qn = (2 * (q - self.lo) / self.span - 1).astype(np.float32)
-        if self.goal_q:
-            qn = np.concatenate([qn, self.goal_norm, self.goal_norm - qn], -1)
-        R_err = Tt[:, :3, :3].transpose(0, 2, 1) @ self.pose[:, 3:].reshape(B, 3, 3)
-        tcp_err = np.concatenate([self.pose[:, :3] - Tt[:, :3, 3], R_err.reshape(B, 9)], -1)
-        x = np.concatenate([
-            f.reshape(B, -1), clear_min.reshape(B, -1), self.scene_feat, self.tool_feat,
-            self.q_encoder(qn), self.pose_encoder(np.concatenate([self.pose, tcp_err], -1)),
-        ], -1)  # fmt: skip
-        return self.decoder(x.astype(np.float32, copy=False)) * self.action_scale
+        out = np.empty(q.shape, np.float32)
+        goal = self.goal_norm if self.goal_q else np.zeros_like(q)
+        for b in range(q.shape[0]):
+            out[b] = _step_row(
+                F[b], q[b], self.kp_frame, self.kp_centres, self.kp_radius, self.tcp, self.tool_tcp[b],
+                np.float32(self.has_tool[b]), self.token_xyz[b], self.token_feat[b], self.clear_w, self.xyz_w,
+                self.kp_embed, self.k, self.lo, self.span, goal[b], self.goal_q, self.pose[b], self.scene_feat[b],
+                self.tool_feat[b], self.action_scale, *self.mlps)  # fmt: skip
+        return out
 
 
-__all__ = ["NumpyStep", "sequential", "supports"]
+__all__ = ["NumpyStep", "pack_mlps", "supports"]
