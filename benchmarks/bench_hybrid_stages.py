@@ -11,10 +11,11 @@ Each variant runs in **a process of its own** (beside its own RRTConnect): a ``t
 policy in a process slows every other planner of that process (measured: the eager hybrid 164 →
 263 ms, RRTConnect 149 → 209 ms with a compiled hybrid planning in between), so variants that
 share a process do not measure what a user of one of them sees. Ratios between variants come from
-runs one after the other (printed as such). Variants: ``eager`` (the default hybrid), with
-``--compile`` also ``compiled`` (``compile=True``), with ``--rollouts 4 2`` the hybrid with that
-many policy rollouts per problem (compiled with ``--compile``). Timings are printed, never
-asserted.
+runs one after the other (printed as such). Variants: ``eager`` (the default hybrid: on the CPU
+its network step and projection run in numpy, :mod:`elmp.policy.fast`), with ``--compile`` also
+``compiled`` (``compile=True``: the tensor step as ``torch.compile`` kernels), with
+``--rollouts 4 2`` the hybrid with that many policy rollouts per problem (compiled with
+``--compile``). Timings are printed, never asserted.
 
     python benchmarks/bench_hybrid_stages.py --problems runs/sets/heldout.json --n 40 [--compile]
 """
