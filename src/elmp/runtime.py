@@ -17,11 +17,15 @@ def set_threads(n: int) -> None:
     """torch's intra-op threads, numba's parallel workers (the PointNet++ ball query) and numpy's BLAS
     to ``n`` (numba's capped at its pool size, ``NUMBA_NUM_THREADS``): a ``--threads 1`` job then
     keeps to one core in all three."""
+    _set_torch_numba(n)
+    _blas().limit(limits=n, user_api="blas")  # (numpy's BLAS: the policy's numpy step)
+
+
+def _set_torch_numba(n: int) -> None:
     import numba
 
     torch.set_num_threads(n)
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
-    _blas().limit(limits=n, user_api="blas")  # (numpy's BLAS: the policy's numpy step)
 
 
 _CONTROLLER = []
@@ -56,7 +60,7 @@ def torch_threads(n: int | None) -> Iterator[None]:
     # changed its pool reset torch's OpenMP threads)
     try:
         with _blas().limit(limits=n, user_api="blas"):
-            set_threads(n)
+            _set_torch_numba(n)
             yield
     finally:
         torch.set_num_threads(old)

@@ -272,14 +272,14 @@ def test_the_numpy_projection_equals_the_tensor_projection(model, cloud_case, ta
 
 
 def test_the_jacobian_kernel_is_the_autograd_gradient(model):
-    from elmp.robot.compiled import _centres_many, fk_frames, points_jacobian_t
+    from elmp.robot.compiled import fk_frames, frame_points, points_jacobian_t
 
     rng = np.random.default_rng(0)
     q = rng.uniform(model.lower.numpy(), model.upper.numpy(), (3, model.robot.dof))
     frame = np.asarray(model.spheres.frame)
     local = np.broadcast_to(np.asarray(model.spheres.centres, dtype=np.float64), (3, len(frame), 3)).copy()
     F = fk_frames(model.robot, q)
-    c = _centres_many(F, frame, local)
+    c = frame_points(F, frame, local)
     f = rng.normal(size=c.shape)
     qt = torch.as_tensor(q).requires_grad_(True)
     (want,) = torch.autograd.grad((model.robot_sphere_centres(model.kin(qt)) * torch.as_tensor(f)).sum(), qt)

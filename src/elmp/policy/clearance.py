@@ -153,23 +153,21 @@ class CloudClearance:
         padding, a row without a scene) and the row's shift in the KD-tree."""
         if self._np is None:
             from elmp.geometry.sdf import FAR
+            from elmp.robot.compiled import sphere_layout
 
             m = self.model
             B = self.scene.shape[0]
             radii = m.spheres.radii.astype(np.float64).copy()
             radii[m.static_spheres.cpu().numpy()] = -FAR  # the fixed base: left out, as env_radii does
-            local = np.broadcast_to(np.asarray(m.spheres.centres, dtype=np.float64), (B, len(radii), 3))
-            frame = np.asarray(m.spheres.frame, dtype=np.int64)
+            ts = None if self.tool_spheres is None else self.tool_spheres.detach().cpu().double().numpy()
+            frame, local = sphere_layout(m.spheres.frame, m.spheres.centres, m.tcp_index, ts, B)
             r = np.broadcast_to(radii, (B, len(radii)))
-            if self.tool_spheres is not None:
-                ts = self.tool_spheres.detach().cpu().double().numpy()
-                local = np.concatenate([local, ts[..., :3]], 1)
-                frame = np.concatenate([frame, np.full(ts.shape[1], int(m.tcp_index), dtype=np.int64)])
+            if ts is not None:
                 r = np.concatenate([r, ts[..., 3]], 1)
             pr = self.point_radius.cpu().double().numpy()
             left_out = (r <= -FAR / 2) | ~self.has_scene.cpu().numpy()[:, None]
             self._np = {
-                "local": np.ascontiguousarray(local), "frame": frame,
+                "local": local, "frame": frame,
                 "radius": np.where(left_out, -FAR, r + pr[:, None]), "offset": self._offsets(B),
                 "target": None if self.target is None else self.target.detach().cpu().double().numpy(),
                 "points": self._points.detach().cpu().double().numpy(),
@@ -194,7 +192,7 @@ class CloudClearance:
         instead of autograd — the same iterations, nearest points, bound and steps as the tensor
         path (tested to agree to float rounding); most policy steps end at the first check. Rows
         whose configuration is not finite are left as they are."""
-        from elmp.robot.compiled import _centres_many, fk_frames, points_jacobian_t
+        from elmp.robot.compiled import fk_frames, frame_points, points_jacobian_t
 
         cfg = self.config
         a = self._arrays()
@@ -208,7 +206,7 @@ class CloudClearance:
         moved = False
         for _ in range(cfg.iterations):
             F = fk_frames(self.model.robot, np.where(finite[:, None], x, 0.0))
-            c = _centres_many(F, a["frame"], local)
+            c = frame_points(F, a["frame"], local)
             B, M, _ = c.shape
             _, flat = tree.query((c + offset[:, None]).reshape(-1, 3), k=1, distance_upper_bound=bound)
             flat = flat.reshape(B, M)

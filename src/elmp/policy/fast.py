@@ -37,7 +37,7 @@ def _gather(kp, rad, txyz, tfeat, clear_w, k):
     tx, ty, tz = txyz[:, 0].copy(), txyz[:, 1].copy(), txyz[:, 2].copy()
     for i in range(K):
         kx, ky, kz = kp[i, 0], kp[i, 1], kp[i, 2]
-        for j in range(S):  # (a branch-free loop: vectorised)
+        for j in range(S):  # (all distances first, in a branch-free loop)
             d_all[j] = (tx[j] - kx) ** 2 + (ty[j] - ky) ** 2 + (tz[j] - kz) ** 2
         n = 0
         for j in range(S):
@@ -285,7 +285,6 @@ class NumpyStep:
         def a(t):
             return t.detach().cpu().float().numpy().copy()
 
-        self.net = net
         self.kp_frame = net.kp_frame.cpu().numpy().astype(np.int64)
         self.kp_centres = a(net.kp_centres)  # (Ka, 3)
         self.kp_radius = a(net.kp_radius)  # (Ka,)

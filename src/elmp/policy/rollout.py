@@ -41,11 +41,12 @@ def pose_errors(T: torch.Tensor, T_target: torch.Tensor) -> tuple[torch.Tensor, 
 
 
 def pose_errors_np(T: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`pose_errors` of arrays, in their dtype."""
+    """:func:`pose_errors` of arrays (the geodesic angle of
+    :func:`~elmp.geometry.transforms.rotation_angle_between_np`)."""
+    from elmp.geometry.transforms import rotation_angle_between_np
+
     dp = np.linalg.norm(T[:, :3, 3] - T_target[:, :3, 3], axis=-1)
-    R = T[:, :3, :3].transpose(0, 2, 1) @ T_target[:, :3, :3]
-    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)
-    return dp, np.rad2deg(np.arccos(cos))
+    return dp, np.rad2deg(rotation_angle_between_np(T[:, :3, :3], T_target[:, :3, :3]))
 
 
 def target_matrices(problems, dtype=torch.float32, device="cpu") -> torch.Tensor:
@@ -99,7 +100,7 @@ def rollout(
     step) would otherwise run to ``max_steps``; None: every problem runs to the target or the cap.
 
     ``numpy_step``: on the CPU, a ``local`` network (not ``torch.compile``d) steps through
-    :class:`~elmp.policy.fast.NumpyStep` (the same arithmetic in numpy, ~3x faster at batch 1;
+    :class:`~elmp.policy.fast.NumpyStep` (the same arithmetic compiled, ~5x faster at batch 1;
     equal to float32 rounding); False: always the tensor step."""
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
@@ -147,7 +148,7 @@ def rollout(
         noise = torch.as_tensor(action_noise, dtype=dt, device=dev).reshape(B, 1) * net.action_scale.to(dt)
         gen = torch.Generator(device=dev).manual_seed(int(noise_seed))
     # the loop runs on numpy arrays (the model's dtype) with the compiled FK; the network's step on
-    # the model's device (or NumpyStep), the projection through tensors
+    # the model's device (or NumpyStep), the projection in numpy on the CPU (else through tensors)
     npdt = torch.empty((), dtype=dt).numpy().dtype
     Tg = T_target.cpu().numpy()
     tcp = model.tcp_index

@@ -164,17 +164,30 @@ def points_jacobian_t(robot: RobotDescription, frames: np.ndarray, frame, points
     return out
 
 
-def sphere_centres(frames: np.ndarray, frame, centres, tcp: int, tool: np.ndarray | None = None) -> np.ndarray:
-    """World centres (B, M[+Mt], 3) of spheres at ``centres`` (M, 3) in the frames ``frame`` (M,)
-    of ``frames`` (B, F, 4, 4) (:func:`fk_frames`), then of the tool's (B, Mt, 3+) in the frame
-    ``tcp`` — :meth:`elmp.robot.model.RobotModel.all_spheres` without tensors."""
-    B = len(frames)
-    local = np.broadcast_to(np.asarray(centres, dtype=np.float64), (B, *np.shape(centres)))
+def sphere_layout(frame, centres, tcp: int, tool: np.ndarray | None = None, rows: int = 1) -> tuple:
+    """The spheres of :meth:`elmp.robot.model.RobotModel.all_spheres` as :func:`frame_points` takes
+    them: robot spheres at ``centres`` (M, 3) in the frames ``frame`` (M,), then the tool's (rows,
+    Mt, 3+) in the frame ``tcp`` -> (frame (M+Mt,) int64, local centres (rows, M+Mt, 3) float64)."""
+    local = np.broadcast_to(np.asarray(centres, dtype=np.float64), (rows, *np.shape(centres)))
     sph_frame = np.asarray(frame, dtype=np.int64)
     if tool is not None:
         local = np.concatenate([local, np.asarray(tool, dtype=np.float64)[..., :3]], 1)
         sph_frame = np.concatenate([sph_frame, np.full(tool.shape[1], int(tcp), dtype=np.int64)])
-    return _centres_many(np.ascontiguousarray(frames, dtype=np.float64), sph_frame, np.ascontiguousarray(local))
+    return sph_frame, np.ascontiguousarray(local)
 
 
-__all__ = ["fk_frames", "kin_arrays", "points_jacobian_t", "sphere_centres"]
+def frame_points(frames: np.ndarray, frame: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """World positions (B, M, 3) of points at ``local`` (B, M, 3) in the frames ``frame`` (M,) of
+    ``frames`` (B, F, 4, 4) (:func:`fk_frames`); layouts from :func:`sphere_layout`."""
+    return _centres_many(np.ascontiguousarray(frames, dtype=np.float64), np.asarray(frame, dtype=np.int64),
+                         np.ascontiguousarray(local, dtype=np.float64))  # fmt: skip
+
+
+def sphere_centres(frames: np.ndarray, frame, centres, tcp: int, tool: np.ndarray | None = None) -> np.ndarray:
+    """World centres (B, M[+Mt], 3) of spheres at ``centres`` (M, 3) in the frames ``frame`` (M,)
+    of ``frames`` (B, F, 4, 4) (:func:`fk_frames`), then of the tool's (B, Mt, 3+) in the frame
+    ``tcp`` — :meth:`elmp.robot.model.RobotModel.all_spheres` without tensors."""
+    return frame_points(frames, *sphere_layout(frame, centres, tcp, tool, len(frames)))
+
+
+__all__ = ["fk_frames", "frame_points", "kin_arrays", "points_jacobian_t", "sphere_centres", "sphere_layout"]
