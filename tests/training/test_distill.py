@@ -186,3 +186,44 @@ def test_a_weighted_bc_loss_is_the_weighted_mean():
     b = bc_loss(m, q, d, q, tool)
     assert abs(float(a["action"]) - (1 * 0.07 + 3 * 0.0) / 4) < 1e-12
     assert abs(float(b["action"]) - 0.07 / 2) < 1e-12
+
+
+def test_resample_steps_keeps_the_ends_and_bounds_every_step():
+    path = np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.25]])
+    out = distill.resample_steps(path, 0.1)
+    np.testing.assert_array_equal(out[0], path[0]), np.testing.assert_array_equal(out[-1], path[-1])
+    assert np.abs(np.diff(out, axis=0)).max() <= 0.1 + 1e-12
+    assert len(out) == 7  # (0.55 rad of path in steps of at most 0.1: 6 equal steps)
+    # every point lies on the polyline: on its first leg (y = 0) or its second (x = 0.3)
+    assert np.all((np.abs(out[:, 1]) < 1e-12) | (np.abs(out[:, 0] - 0.3) < 1e-12))
+
+
+def test_recovery_labels_the_hybrids_verified_path_from_before_the_students_collision(policy):
+    from elmp.planning.registry import get_planner
+    from elmp.types import Trajectory
+    from elmp.verification.verify import verify
+
+    # the shipped network alone collides on the first, not on the second
+    problems = [sample_problem_at("dresser", 30100, 2), sample_problem_at("tabletop", 30100, 0)]
+    seeds = [statics_seed(30100, i) for i in (2, 0)]
+    rec = distill.Recovery(get_planner("hybrid"), back=3, step=0.05)
+    a = distill.label_chunk(policy, problems, seeds, DEFAULT_CLEARANCE, DEFAULT_HOMING, 150, rec)
+    plain = distill.label_chunk(policy, problems, seeds, DEFAULT_CLEARANCE, DEFAULT_HOMING, 150)
+    assert len(a["reached"]) == 3 and a["planned"].all() and a["statics_seed"][2] == seeds[0]
+    own = a["problem"] < 2  # the students' own states and labels are those of a round without recovery
+    for k in ("states", "labels", "step"):
+        np.testing.assert_array_equal(a[k][own], plain[k])
+    S, L = a["states"][a["problem"] == 2], a["labels"][a["problem"] == 2]
+    # the branch starts at a state the student visited, `back` steps before its first collision
+    student = plain["states"][plain["problem"] == 0]
+    traj, _ = verify(problems[0], Trajectory(problems[0].id, np.vstack([student, plain["labels"][plain["problem"] == 0][-1:]])))
+    first = traj.extras["collision"]["waypoint"]
+    hits = np.nonzero(np.abs(student - S[0]).max(1) == 0)[0]
+    assert len(hits) and hits[0] <= max(0, first - 3)
+    # each label is the next labelled state, no joint moving more than the step
+    np.testing.assert_array_equal(S[1:], L[:-1])
+    assert np.abs(L - S).max() <= 0.05 + 1e-12
+    # and the labelled path is a verified success of the branch problem (the independent continuous check)
+    branch = dataclasses.replace(problems[0], start=tuple(map(float, S[0])))
+    ok, _ = verify(branch, Trajectory(branch.id, np.vstack([S, L[-1:]])))
+    assert ok.extras["success"]

@@ -89,6 +89,9 @@ LABEL_FLAGS = {
     "out": "the labels file (HDF5) to write", "checkpoint": "the student (default: the shipped model)",
     "envs": "families, cycled", "n": "problems to roll out on", "seed": "problem seed (a training seed)",
     "chunk": "problems per rollout batch and shard", "max_steps": "rollout step cap", "threads": "torch threads",
+    "recovery": "also label, where the student collides, the hybrid's verified path from a few steps before",
+    "recovery_back": "steps before the student's first colliding waypoint that a recovery path starts",
+    "recovery_step": "rad: the largest joint step between a recovery path's labelled points",
     "force_new": "discard shards of another run and start over",
 }  # fmt: skip
 

@@ -53,6 +53,9 @@ class LabelConfig:
     threads: int | None = None
     clearance: dict | None = None  # ClearanceConfig fields (None: the planners' default)
     homing: dict | None = None  # HomingConfig fields (None: the planners' default)
+    recovery: bool = False  # also label the hybrid's verified path from shortly before each student collision
+    recovery_back: int = 3  # how many steps before the first colliding waypoint the recovery branches
+    recovery_step: float = 0.066  # rad: the recovery path's largest joint step per label (the student's median)
     force_new: bool = False
     progress: bool = True
 
@@ -73,6 +76,10 @@ class LabelConfig:
             raise InputError(f"must be in 1..4096, got {self.chunk!r}", "chunk")
         if not 1 <= int(self.max_steps) <= 10_000:
             raise InputError(f"must be in 1..10000, got {self.max_steps!r}", "max_steps")
+        if not 0 <= int(self.recovery_back) <= 1000:
+            raise InputError(f"must be in 0..1000, got {self.recovery_back!r}", "recovery_back")
+        if not 0.001 <= float(self.recovery_step) <= 1.0:
+            raise InputError(f"must be in [0.001, 1] rad, got {self.recovery_step!r}", "recovery_step")
         if int(self.seed) in VALIDATION or int(self.seed) in HELDOUT:
             raise InputError(f"seed {self.seed} is reserved for validation / held-out problems "
                              f"({VALIDATION.start}-{HELDOUT.stop - 1}); label training seeds", "seed")  # fmt: skip
@@ -100,11 +107,14 @@ def _teacher_configs(cfg: LabelConfig):
 def identity(cfg: LabelConfig, checkpoint_path: str) -> dict:
     """What makes two label runs the same run: a shard is reused only under an equal identity."""
     clearance, homing = _teacher_configs(cfg)
-    return {
+    ident = {
         "format": FORMAT, "checkpoint": _file_digest(checkpoint_path), "envs": list(cfg.envs), "n": int(cfg.n),
         "seed": int(cfg.seed), "chunk": int(cfg.chunk), "max_steps": int(cfg.max_steps),
         "clearance": clearance.to_dict(), "homing": homing.to_dict(),
     }  # fmt: skip
+    if cfg.recovery:  # (absent otherwise: runs without recovery keep the identity they had)
+        ident["recovery"] = {"back": int(cfg.recovery_back), "step": float(cfg.recovery_step)}
+    return ident
 
 
 def _differing(old: dict, new: dict) -> list[str]:
@@ -117,11 +127,75 @@ def statics_seed(seed: int, i: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(i), 7]).generate_state(1)[0])
 
 
-def label_chunk(policy, problems, seeds, clearance, homing, max_steps: int) -> dict[str, np.ndarray]:
+def resample_steps(path: np.ndarray, step: float) -> np.ndarray:
+    """The polyline ``path`` (T, dof) at equal spacing along it, no joint moving more than
+    ``step`` rad between consecutive points; its first and last points kept."""
+    path = np.asarray(path, dtype=np.float64)
+    seg = np.abs(np.diff(path, axis=0)).max(axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if len(path) < 2 or s[-1] <= 0:
+        return path[:1].copy()
+    n = max(1, int(np.ceil(s[-1] / step - 1e-9)))
+    u = np.linspace(0.0, s[-1], n + 1)
+    return np.stack([np.interp(u, s, path[:, j]) for j in range(path.shape[1])], axis=1)
+
+
+@dataclass
+class Recovery:
+    """Where the student collides, the hybrid teaches the way out: branch ``back`` steps before
+    the student's first colliding waypoint (the continuous verifier's), plan from there with
+    ``planner`` (the hybrid: a verified path, whichever of its stages found it), and label the
+    path's points, ``step`` rad apart, each with the next — states where the policy's own step
+    (the first teacher) is what failed."""
+
+    planner: object
+    back: int = 3
+    step: float = 0.066
+
+    def branch(self, problem, configs: np.ndarray):
+        """(the branch problem, its labelled states, their labels), or None: the student's path
+        ``configs`` does not collide, or the hybrid finds no verified path from the branch."""
+        import dataclasses
+
+        from elmp.types import Trajectory
+        from elmp.verification.verify import verify
+
+        configs = np.asarray(configs, dtype=np.float64)
+        if len(configs) < 2:
+            return None
+        t, _ = verify(problem, Trajectory(problem.id, configs, planner="network"))
+        col = t.extras.get("collision")
+        if t.extras.get("status") != "env_collision" or not col:
+            return None
+        # (the verifier bounds steps by splitting them; its waypoint counts the split path: map it back)
+        b = max(0, _source_index(configs, np.asarray(t.configurations), int(col["waypoint"])) - int(self.back))
+        branch = dataclasses.replace(problem, start=tuple(map(float, configs[b])))
+        got = self.planner.plan_many([branch])[0]
+        if not got.extras.get("success"):
+            return None
+        path = resample_steps(got.configurations, self.step)
+        if len(path) < 2:
+            return None
+        return branch, path[:-1], path[1:]
+
+
+def _source_index(configs: np.ndarray, bounded: np.ndarray, k: int) -> int:
+    """The index in ``configs`` of the last of its waypoints at or before waypoint ``k`` of
+    ``bounded`` (``configs`` with its long steps split: its waypoints in order, more between)."""
+    k = min(max(0, k), len(bounded) - 1)
+    d = np.abs(configs[:, None, :] - bounded[None, : k + 1, :]).max(-1)  # (T, k+1)
+    hit = np.nonzero(d.min(1) < 1e-9)[0]
+    return int(hit.max()) if len(hit) else 0
+
+
+def label_chunk(policy, problems, seeds, clearance, homing, max_steps: int,
+                recovery: Recovery | None = None) -> dict[str, np.ndarray]:  # fmt: skip
     """Roll the student out on ``problems`` and label its states -> the shard's arrays.
 
     Problems the policy cannot start (a colliding start, a target without collision-free IK) are
-    kept with no states (``planned`` False) so that the shard accounts for every problem."""
+    kept with no states (``planned`` False) so that the shard accounts for every problem.
+    ``recovery`` (optional): every student path that collides adds its :meth:`Recovery.branch`
+    as one more problem of the shard (the branch's start, the same observation seed)."""
     from elmp.planning.policy import policy_statics
     from elmp.policy.observation import stack_statics
     from elmp.policy.rollout import rollout
@@ -148,6 +222,20 @@ def label_chunk(policy, problems, seeds, clearance, homing, max_steps: int) -> d
             reached[k] = bool(r.reached[i])
     planned = np.zeros(len(problems), dtype=bool)
     planned[live] = True
+    problems, seeds = list(problems), list(seeds)
+    if recovery is not None and live:
+        extra = [recovery.branch(problems[k], r.configurations[i]) for i, k in enumerate(live)]
+        for i, k in enumerate(live):
+            if extra[i] is None:
+                continue
+            branch, S, L = extra[i]
+            row = len(problems)
+            problems.append(branch), seeds.append(seeds[k])
+            states.append(S), labels.append(L)
+            owner.append(np.full(len(L), row, dtype=np.int64)), steps.append(np.arange(len(L), dtype=np.int64))
+        added = len(problems) - len(planned)
+        reached = np.concatenate([reached, np.ones(added, dtype=bool)])
+        planned = np.concatenate([planned, np.ones(added, dtype=bool)])
     return {
         "states": np.concatenate(states), "labels": np.concatenate(labels), "problem": np.concatenate(owner),
         "step": np.concatenate(steps), "reached": reached, "planned": planned,
@@ -206,6 +294,11 @@ def _make_labels(cfg: LabelConfig, ck: str, loaded: dict) -> dict:
     policy = load_policy(loaded)
     if not getattr(policy.builder, "goal_q", False) and homing.active:
         homing = None  # (a network without the goal configuration never homes, as in the planners)
+    recovery = None
+    if cfg.recovery:
+        from elmp.planning.registry import get_planner
+
+        recovery = Recovery(get_planner("hybrid", checkpoint=ck), int(cfg.recovery_back), float(cfg.recovery_step))
     n_chunks = -(-int(cfg.n) // int(cfg.chunk))
     t0, done_before = time.perf_counter(), 0
     with torch_threads(cfg.threads):
@@ -218,12 +311,15 @@ def _make_labels(cfg: LabelConfig, ck: str, loaded: dict) -> dict:
             problems = [sample_problem_at(cfg.envs[i % len(cfg.envs)], cfg.seed, i) for i in idx]
             check_training_ids([p.id for p in problems], "teacher-label problems")
             arrays = label_chunk(policy, problems, [statics_seed(cfg.seed, i) for i in idx], clearance, homing,
-                                 cfg.max_steps)  # fmt: skip
+                                 cfg.max_steps, recovery)  # fmt: skip
             save_npz(path, arrays)
             if cfg.progress:
                 el = time.perf_counter() - t0
+                extra = len(arrays["reached"]) - len(problems)
+                rec = f", {extra} recovery paths" if cfg.recovery else ""
                 print(f"chunk {c + 1}/{n_chunks}: {len(arrays['states'])} states, reached "
-                      f"{int(arrays['reached'].sum())}/{len(problems)} ({el:.0f} s)", flush=True)  # fmt: skip
+                      f"{int(arrays['reached'][: len(problems)].sum())}/{len(problems)}{rec} ({el:.0f} s)",
+                      flush=True)  # fmt: skip
     summary = assemble(cfg.out, parts, n_chunks, ident)
     summary["resumed_chunks"] = done_before
     return summary
@@ -404,9 +500,11 @@ __all__ = [
     "LabelConfig",
     "LabelTensors",
     "Labels",
+    "Recovery",
     "assemble",
     "identity",
     "label_chunk",
     "make_labels",
+    "resample_steps",
     "statics_seed",
 ]
