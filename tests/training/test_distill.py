@@ -216,7 +216,8 @@ def test_recovery_labels_the_hybrids_verified_path_from_before_the_students_coll
     S, L = a["states"][a["problem"] == 2], a["labels"][a["problem"] == 2]
     # the branch starts at a state the student visited, `back` steps before its first collision
     student = plain["states"][plain["problem"] == 0]
-    traj, _ = verify(problems[0], Trajectory(problems[0].id, np.vstack([student, plain["labels"][plain["problem"] == 0][-1:]])))
+    path = np.vstack([student, plain["labels"][plain["problem"] == 0][-1:]])
+    traj, _ = verify(problems[0], Trajectory(problems[0].id, path))
     first = traj.extras["collision"]["waypoint"]
     hits = np.nonzero(np.abs(student - S[0]).max(1) == 0)[0]
     assert len(hits) and hits[0] <= max(0, first - 3)
