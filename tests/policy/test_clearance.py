@@ -284,3 +284,46 @@ def test_the_jacobian_kernel_is_the_autograd_gradient(model):
     qt = torch.as_tensor(q).requires_grad_(True)
     (want,) = torch.autograd.grad((model.robot_sphere_centres(model.kin(qt)) * torch.as_tensor(f)).sum(), qt)
     np.testing.assert_allclose(points_jacobian_t(model.robot, F, frame, c, f), want.numpy(), atol=1e-12, rtol=0)
+
+
+class _CountingTree:
+    """A KD-tree that counts the points it is asked about."""
+
+    def __init__(self, tree):
+        self.tree, self.n, self.asked = tree, tree.n, 0
+
+    def query(self, x, **kw):
+        self.asked += len(x)
+        return self.tree.query(x, **kw)
+
+
+def test_the_projection_skips_only_spheres_that_cannot_reach_the_margin(model, cloud_case):
+    """Along a path of small steps through the cloud, the projection that keeps its last check
+    (and looks up only the spheres whose clearance less their motion may be under the margin)
+    returns exactly what a fresh projection, which looks up every sphere, returns — and asks the
+    tree about far fewer spheres."""
+    q0, cloud, tool = cloud_case
+    tcp = model.tcp(model.frames(torch.as_tensor(q0[None], dtype=torch.float64)))[0].numpy()
+    # a box of points beside the TCP, which the path sweeps the tool through, and the far wall
+    box = tcp[:3, 3] + np.array([0.12, 0.0, 0.0]) + np.random.default_rng(1).uniform(-0.04, 0.04, (400, 3))
+    scene = torch.as_tensor(np.vstack([box, cloud[300:]])[None])
+    ts = torch.as_tensor(np.asarray(tool.spheres)[None])
+    cfg = ClearanceConfig(margin=0.05, taper=0.0)
+    kept = CloudClearance(model, scene, ts, None, cfg)
+    kept._tree = counting = _CountingTree(kept._tree)
+    rng = np.random.default_rng(2)
+    direction = rng.normal(size=len(q0))
+    direction /= np.abs(direction).max()
+    lo, hi = model.robot.lower, model.robot.upper
+    fresh_asked = moved = 0
+    for t in range(160):  # (steps of at most 5 mrad a joint: a policy's steps near contact)
+        q = np.clip(q0 + (t - 80) * 0.005 * direction, lo, hi)[None]
+        fresh = CloudClearance(model, scene, ts, None, cfg)
+        fresh._tree = ft = _CountingTree(fresh._tree)
+        want = fresh.project_array(q)
+        got = kept.project_array(q)
+        np.testing.assert_array_equal(got, want)
+        fresh_asked += ft.asked
+        moved += not np.array_equal(want, q)
+    assert moved > 5  # (the path passes through the cloud: the projection acts)
+    assert counting.asked < 0.5 * fresh_asked  # (here 0.28)

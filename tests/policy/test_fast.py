@@ -117,3 +117,26 @@ def test_the_rollout_with_the_numpy_step_equals_the_one_without(setup, helped):
         assert len(ca) == len(cb) > 1
         np.testing.assert_allclose(ca, cb, atol=1e-3 if helped else 1e-5, rtol=0)
     np.testing.assert_array_equal(a.reached, b.reached)
+
+
+def test_a_changed_network_is_repacked(setup):
+    """The packed weights are kept per network while its tensors are unchanged; an in-place update
+    (what an optimizer step or load_state_dict does) makes the next NumpyStep copy them again."""
+    policy, problems, st = setup
+    net = policy.net
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float32)
+    saved = {k: v.clone() for k, v in net.state_dict().items()}
+    try:
+        with torch.no_grad():
+            ctx = policy.context(st)
+            frames = policy.model.frames(q)
+            first = NumpyStep(policy, ctx)
+            assert NumpyStep(policy, ctx).mlps is first.mlps  # (kept: not copied again)
+            net.decoder[-1].bias.add_(0.5)  # in place, as an optimizer steps
+            ctx = policy.context(st)
+            want = policy.step(q, frames, ctx).numpy()
+            again = NumpyStep(policy, ctx)
+            assert again.mlps is not first.mlps
+            np.testing.assert_allclose(again(q.numpy(), frames.numpy()), want, atol=1e-5, rtol=0)
+    finally:
+        net.load_state_dict(saved)

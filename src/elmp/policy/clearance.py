@@ -32,6 +32,9 @@ import torch
 from elmp.errors import InputError
 from elmp.policy.config import ClearanceConfig
 
+#: m: how much farther than the margin needs the numpy projection looks up a sphere's nearest point
+#: (:meth:`CloudClearance._project_numpy`), so that a sphere found clear is skipped for a while
+SKIP_REACH = 0.2
 #: the rows' clouds lie this many times their largest coordinate (+ ROW_GAP m) apart in the shared KD-tree
 ROW_SPREAD, ROW_GAP = 4.0, 10.0
 
@@ -94,7 +97,10 @@ class CloudClearance:
         self._max_radius = max(radii)
         self.point_radius = torch.zeros(B, dtype=dt, device=dev) if point_radius is None else \
             torch.as_tensor(point_radius, dtype=dt, device=dev).reshape(B)  # fmt: skip
-        self._np = None  # the arrays of the compiled check (:meth:`_all_clear`), built on first use
+        self._np = None  # the arrays of the numpy projection (:meth:`_arrays`), built on first use
+        # per row, the sphere centres of the last numpy check and a lower bound of their clearance
+        # there (:meth:`_project_numpy` skips the spheres that cannot have come within the margin)
+        self._seen: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _offsets(self, rows) -> np.ndarray:
         """(len(rows), 3) the shift of each row's cloud in the shared KD-tree."""
@@ -191,7 +197,14 @@ class CloudClearance:
         the gradient of ``E`` through the compiled Jacobian (:func:`~elmp.robot.compiled.points_jacobian_t`)
         instead of autograd — the same iterations, nearest points, bound and steps as the tensor
         path (tested to agree to float rounding); most policy steps end at the first check. Rows
-        whose configuration is not finite are left as they are."""
+        whose configuration is not finite are left as they are.
+
+        Only the spheres that may be within the margin are looked up: a sphere's clearance is
+        1-Lipschitz in its centre, so one whose clearance at the last check (or a lower bound of
+        it: ``bound − r`` where the tree found no point within ``bound``) less how far its centre
+        has moved since is at least the margin has no penetration, and adds nothing to ``E`` or its
+        gradient — the result is the same as querying every sphere (tested)."""
+        from elmp.geometry.sdf import FAR
         from elmp.robot.compiled import fk_frames, frame_points, points_jacobian_t
 
         cfg = self.config
@@ -204,22 +217,38 @@ class CloudClearance:
         lo, hi = a["lower"], a["upper"]
         tree, points = self._tree, a["points"]
         moved = False
+        rix = np.arange(len(radius)) if rows is None else np.asarray(row)
+        if self._seen is None:
+            n_rows, n_sph = a["radius"].shape
+            self._seen = (np.zeros((n_rows, n_sph, 3)), np.full((n_rows, n_sph), -np.inf), np.zeros(n_rows, bool))
+        seen_c, seen_d, seen = self._seen
         for _ in range(cfg.iterations):
             F = fk_frames(self.model.robot, np.where(finite[:, None], x, 0.0))
             c = frame_points(F, a["frame"], local)
             B, M, _ = c.shape
-            _, flat = tree.query((c + offset[:, None]).reshape(-1, 3), k=1, distance_upper_bound=bound)
-            flat = flat.reshape(B, M)
-            near = (flat < tree.n) & finite[:, None]
-            # the distance to the unshifted point (the tree's is to a shifted copy: rounded by the shift)
-            diff = c - points[np.where(near, flat, 0)]
-            norm = np.sqrt(np.maximum((diff * diff).sum(-1), 1e-18))
-            d = np.where(near, norm, np.inf) - radius  # (left-out spheres: FAR beyond)
             m = self.config.margin
             if cfg.taper > 0:
                 e = F[:, self.model.tcp_index, :3, 3] - a["target"][row]
                 m = m * np.minimum(np.sqrt((e * e).sum(-1, keepdims=True)) / cfg.taper, 1.0)
-            pen = np.maximum(m - d, 0.0)
+            # a lower bound of each sphere's clearance from the last check (-inf: never checked)
+            moved_by = np.sqrt(((c - seen_c[rix]) ** 2).sum(-1))
+            lower = np.where(seen[rix][:, None], seen_d[rix] - moved_by, -np.inf)
+            ask = (lower < m) & finite[:, None] & (radius > -FAR / 2)
+            diff, norm = np.zeros_like(c), np.ones((B, M))
+            d = np.where(finite[:, None], lower, np.inf)
+            if ask.any():
+                # (looked up farther than the margin needs: a sphere found far clear is not asked again
+                # for as long as its motion stays within its clearance)
+                _, flat = tree.query((c + offset[:, None])[ask], k=1, distance_upper_bound=bound + SKIP_REACH)
+                near = flat < tree.n
+                # the distance to the unshifted point (the tree's is to a shifted copy: rounded by the shift)
+                dq = c[ask] - points[np.where(near, flat, 0)]
+                nq = np.sqrt(np.maximum((dq * dq).sum(-1), 1e-18))
+                diff[ask], norm[ask] = dq, nq
+                # (no point within the bound: the clearance is at least bound - r)
+                d[ask] = np.where(near, nq, bound + SKIP_REACH) - radius[ask]
+            seen_c[rix], seen_d[rix], seen[rix] = c, np.where(finite[:, None], d, -np.inf), finite
+            pen = np.where(ask, np.maximum(m - d, 0.0), 0.0)
             if not bool((pen > 0).any()):
                 break
             # dE/dc_i = -2 pen_i n_i (n_i the outward normal), pulled back through each sphere's Jacobian

@@ -16,6 +16,8 @@ call).
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 import torch
 from torch import nn
@@ -270,6 +272,37 @@ def supports(net) -> bool:
     )
 
 
+#: each network's packed weights (:func:`_weights`), with the parameter versions they were copied at
+_PACKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _weights(net, builder) -> dict:
+    """What :class:`NumpyStep` reads of ``net`` and its ``builder`` (float32 copies, the MLPs
+    packed): copied once per network and kept while its parameters and buffers are unchanged (a
+    rollout per planned problem would otherwise repack ~10 ms of weights; an optimizer step or
+    ``load_state_dict`` bumps the tensors' versions and the copy is made again)."""
+    tensors = [*net.parameters(), *net.buffers(), builder._lo, builder._span]
+    version = tuple((id(t), t._version) for t in tensors)
+    got = _PACKED.get(net)
+    if got is not None and got[0] == version:
+        return got[1]
+
+    def a(t):
+        return t.detach().cpu().float().numpy().copy()
+
+    w = {
+        "kp_frame": net.kp_frame.cpu().numpy().astype(np.int64), "kp_centres": a(net.kp_centres),  # (Ka, 3)
+        "kp_radius": a(net.kp_radius), "tcp": int(net.tcp_index), "n_tool": int(net.n_tool_kp),
+        "k": int(net.opts.neighbours), "clear_w": a(net.clear_w),
+        "xyz_w": a(net.xyz_proj.weight).T.copy(),  # (3, H), no bias
+        "kp_embed": a(net.kp_embed), "mlps": pack_mlps([net.kp_out, net.q_encoder, net.pose_encoder, net.decoder]),
+        "action_scale": a(net.action_scale), "goal_q": bool(net.cfg.goal_q),
+        "lo": a(builder._lo), "span": a(builder._span),
+    }  # fmt: skip
+    _PACKED[net] = (version, w)
+    return w
+
+
 class NumpyStep:
     """:meth:`LocalPolicyNet.step` of ``policy`` (a :class:`~elmp.policy.networks.Policy` whose
     network :func:`supports`) on the context ``ctx`` of :meth:`Policy.context`, in numpy.
@@ -285,20 +318,7 @@ class NumpyStep:
         def a(t):
             return t.detach().cpu().float().numpy().copy()
 
-        self.kp_frame = net.kp_frame.cpu().numpy().astype(np.int64)
-        self.kp_centres = a(net.kp_centres)  # (Ka, 3)
-        self.kp_radius = a(net.kp_radius)  # (Ka,)
-        self.tcp = int(net.tcp_index)
-        self.n_tool = int(net.n_tool_kp)
-        self.k = int(net.opts.neighbours)
-        self.clear_w = a(net.clear_w)
-        self.xyz_w = a(net.xyz_proj.weight).T.copy()  # (3, H), no bias
-        self.kp_embed = a(net.kp_embed)
-        self.mlps = pack_mlps([net.kp_out, net.q_encoder, net.pose_encoder, net.decoder])
-        self.action_scale = a(net.action_scale)
-        self.goal_q = bool(net.cfg.goal_q)
-        b = policy.builder
-        self.lo, self.span = a(b._lo), a(b._span)
+        self.__dict__.update(_weights(net, policy.builder))
         self.token_xyz = a(ctx["token_xyz"])  # (R, S, 3)
         self.token_feat = a(ctx["token_feat"])  # (R, S, H)
         self.scene_feat = a(ctx["scene_feat"])
