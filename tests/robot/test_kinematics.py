@@ -174,6 +174,27 @@ def test_compiled_fk_equals_the_torch_fk(robot):
         fk_frames(robot, np.zeros((2, robot.dof + 1)))
 
 
+def test_compiled_fk_with_tcp_errors_equals_the_frames_and_the_geodesic_angle(robot):
+    """fk_tcp_errors (the rollout's stopping test) = fk_frames plus the TCP's position error and
+    rotation_angle_between_np, at random targets and at the TCP itself (zero error, to rounding)."""
+    from elmp.geometry.transforms import rotation_angle_between_np
+    from elmp.robot.compiled import fk_frames, fk_tcp_errors
+
+    rng = np.random.default_rng(8)
+    qs = rng.uniform(robot.lower, robot.upper, (32, robot.dof))
+    tcp = robot.frame_index(robot.tcp)
+    F = fk_frames(robot, qs)
+    targets = fk_frames(robot, rng.uniform(robot.lower, robot.upper, (32, robot.dof)))[:, tcp]
+    got_F, dp, dr = fk_tcp_errors(robot, qs, tcp, targets)
+    np.testing.assert_array_equal(got_F, F)
+    np.testing.assert_allclose(dp, np.linalg.norm(F[:, tcp, :3, 3] - targets[:, :3, 3], axis=-1), atol=1e-14)
+    want = np.rad2deg(rotation_angle_between_np(F[:, tcp, :3, :3], targets[:, :3, :3]))
+    np.testing.assert_allclose(dr, want, atol=1e-10)
+    assert dr.max() > 90  # (large angles too)
+    _, dp0, dr0 = fk_tcp_errors(robot, qs, tcp, F[:, tcp])
+    assert dp0.max() == 0 and dr0.max() < 1e-6
+
+
 def test_compiled_sphere_centres_equal_the_sphere_model(model):
     """elmp.robot.compiled.sphere_centres (the projection's check) = RobotModel.all_spheres, with
     and without tool spheres; and RobotModel.frames without gradient (the compiled FK) equals the

@@ -205,7 +205,7 @@ class CloudClearance:
         has moved since is at least the margin has no penetration, and adds nothing to ``E`` or its
         gradient — the result is the same as querying every sphere (tested)."""
         from elmp.geometry.sdf import FAR
-        from elmp.robot.compiled import fk_frames, frame_points, points_jacobian_t
+        from elmp.robot.compiled import kin_arrays, points_jacobian_t
 
         cfg = self.config
         a = self._arrays()
@@ -217,37 +217,35 @@ class CloudClearance:
         lo, hi = a["lower"], a["upper"]
         tree, points = self._tree, a["points"]
         moved = False
-        rix = np.arange(len(radius)) if rows is None else np.asarray(row)
+        rix = np.arange(len(radius)) if rows is None else np.asarray(row, dtype=np.int64)
         if self._seen is None:
             n_rows, n_sph = a["radius"].shape
             self._seen = (np.zeros((n_rows, n_sph, 3)), np.full((n_rows, n_sph), -np.inf), np.zeros(n_rows, bool))
         seen_c, seen_d, seen = self._seen
+        kin = kin_arrays(self.model.robot)
+        target = a["target"][row] if cfg.taper > 0 else np.zeros((len(x), 3))
         for _ in range(cfg.iterations):
-            F = fk_frames(self.model.robot, np.where(finite[:, None], x, 0.0))
-            c = frame_points(F, a["frame"], local)
+            # FK, sphere centres, margins and the spheres to look up, in one compiled call (most
+            # policy steps end here: no sphere can be within its margin)
+            F, c, d, ask, m = _check_rows(x, finite, *kin, a["frame"], local, radius, seen_c, seen_d, seen, rix,
+                                          float(cfg.margin), float(cfg.taper), target, int(self.model.tcp_index),
+                                          -FAR / 2)  # fmt: skip
+            if not ask.any():
+                break
             B, M, _ = c.shape
-            m = self.config.margin
-            if cfg.taper > 0:
-                e = F[:, self.model.tcp_index, :3, 3] - a["target"][row]
-                m = m * np.minimum(np.sqrt((e * e).sum(-1, keepdims=True)) / cfg.taper, 1.0)
-            # a lower bound of each sphere's clearance from the last check (-inf: never checked)
-            moved_by = np.sqrt(((c - seen_c[rix]) ** 2).sum(-1))
-            lower = np.where(seen[rix][:, None], seen_d[rix] - moved_by, -np.inf)
-            ask = (lower < m) & finite[:, None] & (radius > -FAR / 2)
+            m = m[:, None]
             diff, norm = np.zeros_like(c), np.ones((B, M))
-            d = np.where(finite[:, None], lower, np.inf)
-            if ask.any():
-                # (looked up farther than the margin needs: a sphere found far clear is not asked again
-                # for as long as its motion stays within its clearance)
-                _, flat = tree.query((c + offset[:, None])[ask], k=1, distance_upper_bound=bound + SKIP_REACH)
-                near = flat < tree.n
-                # the distance to the unshifted point (the tree's is to a shifted copy: rounded by the shift)
-                dq = c[ask] - points[np.where(near, flat, 0)]
-                nq = np.sqrt(np.maximum((dq * dq).sum(-1), 1e-18))
-                diff[ask], norm[ask] = dq, nq
-                # (no point within the bound: the clearance is at least bound - r)
-                d[ask] = np.where(near, nq, bound + SKIP_REACH) - radius[ask]
-            seen_c[rix], seen_d[rix], seen[rix] = c, np.where(finite[:, None], d, -np.inf), finite
+            # (looked up farther than the margin needs: a sphere found far clear is not asked again
+            # for as long as its motion stays within its clearance)
+            _, flat = tree.query((c + offset[:, None])[ask], k=1, distance_upper_bound=bound + SKIP_REACH)
+            near = flat < tree.n
+            # the distance to the unshifted point (the tree's is to a shifted copy: rounded by the shift)
+            dq = c[ask] - points[np.where(near, flat, 0)]
+            nq = np.sqrt(np.maximum((dq * dq).sum(-1), 1e-18))
+            diff[ask], norm[ask] = dq, nq
+            # (no point within the bound: the clearance is at least bound - r)
+            d[ask] = np.where(near, nq, bound + SKIP_REACH) - radius[ask]
+            seen_d[rix] = np.where(finite[:, None], d, -np.inf)
             pen = np.where(ask, np.maximum(m - d, 0.0), 0.0)
             if not bool((pen > 0).any()):
                 break
@@ -296,6 +294,88 @@ class CloudClearance:
                 corr = corr.clamp(-cap, cap)
             q = torch.clamp(q - corr, lo, hi)
         return q
+
+
+def _compile_check_rows():
+    from elmp.geometry.compiled import _NJ
+    from elmp.robot.compiled import _centres, _fk
+
+    @_NJ
+    def check_rows(
+        x,
+        finite,
+        origin,
+        parent,
+        jidx,
+        axis,
+        jtype,
+        frame,
+        local,
+        radius,
+        seen_c,
+        seen_d,
+        seen,
+        rix,
+        margin,
+        taper,
+        target,
+        tcp,
+        left_out,
+    ):  # pragma: no cover - compiled
+        """The check of :meth:`CloudClearance._project_numpy` before its look-ups, rows x (B, dof):
+        frames (B,F,4,4), sphere centres (B,M,3), each sphere's clearance lower bound from the
+        last check (its clearance there less how far its centre moved; -inf: never checked; inf
+        for a non-finite row), which spheres to look up (the bound under the row's margin, a
+        finite row, a sphere not left out) and each row's margin (tapered near ``target``). The
+        last check's centres and bounds of the rows ``rix`` become these."""
+        B, M = x.shape[0], local.shape[1]
+        nF = origin.shape[0]
+        F = np.empty((B, nF, 4, 4))
+        c = np.empty((B, M, 3))
+        lower = np.empty((B, M))
+        ask = np.zeros((B, M), np.bool_)
+        m = np.full(B, margin)
+        zero = np.zeros(x.shape[1])
+        for b in range(B):
+            r = rix[b]
+            F[b] = _fk(x[b] if finite[b] else zero, origin, parent, jidx, axis, jtype)
+            if taper > 0:
+                e0 = F[b, tcp, 0, 3] - target[b, 0]
+                e1 = F[b, tcp, 1, 3] - target[b, 1]
+                e2 = F[b, tcp, 2, 3] - target[b, 2]
+                m[b] = margin * min(np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / taper, 1.0)
+            c[b] = _centres(F[b], frame, local[b])
+            for i in range(M):
+                if not finite[b]:
+                    lower[b, i] = np.inf
+                elif seen[r]:
+                    mv = 0.0
+                    for k in range(3):
+                        mv += (c[b, i, k] - seen_c[r, i, k]) ** 2
+                    lower[b, i] = seen_d[r, i] - np.sqrt(mv)
+                else:
+                    lower[b, i] = -np.inf
+                ask[b, i] = finite[b] and radius[b, i] > left_out and lower[b, i] < m[b]
+                for k in range(3):
+                    seen_c[r, i, k] = c[b, i, k]
+                seen_d[r, i] = lower[b, i] if finite[b] else -np.inf
+            seen[r] = finite[b]
+        return F, c, lower, ask, m
+
+    return check_rows
+
+
+class _LazyKernel:
+    def __init__(self, make):
+        self.make, self.fn = make, None
+
+    def __call__(self, *a):
+        if self.fn is None:
+            self.fn = self.make()
+        return self.fn(*a)
+
+
+_check_rows = _LazyKernel(_compile_check_rows)
 
 
 def clearance_clouds(problems, n: int, seeds) -> dict[str, torch.Tensor]:

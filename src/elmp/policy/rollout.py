@@ -40,15 +40,6 @@ def pose_errors(T: torch.Tensor, T_target: torch.Tensor) -> tuple[torch.Tensor, 
     return dp, torch.rad2deg(torch.arccos(cos))
 
 
-def pose_errors_np(T: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`pose_errors` of arrays (the geodesic angle of
-    :func:`~elmp.geometry.transforms.rotation_angle_between_np`)."""
-    from elmp.geometry.transforms import rotation_angle_between_np
-
-    dp = np.linalg.norm(T[:, :3, 3] - T_target[:, :3, 3], axis=-1)
-    return dp, np.rad2deg(rotation_angle_between_np(T[:, :3, :3], T_target[:, :3, :3]))
-
-
 def target_matrices(problems, dtype=torch.float32, device="cpu") -> torch.Tensor:
     return torch.as_tensor(np.stack([p.target.matrix for p in problems]), dtype=dtype, device=device)
 
@@ -105,7 +96,7 @@ def rollout(
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
     from elmp.policy.step import PolicyStep
-    from elmp.robot.compiled import fk_frames
+    from elmp.robot.compiled import fk_tcp_errors
 
     model = builder.model
     dt, dev = model.dtype, model.device
@@ -150,7 +141,7 @@ def rollout(
     # the loop runs on numpy arrays (the model's dtype) with the compiled FK; the network's step on
     # the model's device (or NumpyStep), the projection in numpy on the CPU (else through tensors)
     npdt = torch.empty((), dtype=dt).numpy().dtype
-    Tg = T_target.cpu().numpy()
+    Tg64 = np.ascontiguousarray(T_target.cpu().numpy(), dtype=np.float64)
     tcp = model.tcp_index
     q = np.stack([p.start for p in problems]).astype(npdt)
     active = np.ones(B, dtype=bool)
@@ -160,8 +151,8 @@ def rollout(
     first_action = None
     labels = [] if teacher else None
     for step in range(max_steps + 1):
-        frames = fk_frames(model.robot, q).astype(npdt)
-        dp, dr = pose_errors_np(frames[:, tcp], Tg)
+        frames, dp, dr = fk_tcp_errors(model.robot, q, tcp, Tg64)
+        frames = frames.astype(npdt)
         now = active & (dp < pos_tol) & (dr < rot_tol_deg)
         if now.any():
             stop_at[now] = step

@@ -101,6 +101,40 @@ def fk_frames(robot: RobotDescription, qs) -> np.ndarray:
 
 
 @_NJ
+def _fk_errors(qs, origin, parent, jidx, axis, jtype, tcp, targets):
+    out = np.empty((qs.shape[0], origin.shape[0], 4, 4))
+    dp = np.empty(qs.shape[0])
+    dr = np.empty(qs.shape[0])
+    for n in range(qs.shape[0]):
+        F = _fk(qs[n], origin, parent, jidx, axis, jtype)
+        out[n] = F
+        T, G = F[tcp], targets[n]
+        e = 0.0
+        for a in range(3):
+            e += (T[a, 3] - G[a, 3]) ** 2
+        dp[n] = np.sqrt(e)
+        R = np.empty((3, 3))  # T_Rᵀ G_R
+        for i in range(3):
+            for k in range(3):
+                R[i, k] = T[0, i] * G[0, k] + T[1, i] * G[1, k] + T[2, i] * G[2, k]
+        c = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0
+        v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+        dr[n] = np.rad2deg(np.arctan2(0.5 * np.sqrt(v0 * v0 + v1 * v1 + v2 * v2), c))
+    return out, dp, dr
+
+
+def fk_tcp_errors(robot: RobotDescription, qs, tcp: int, targets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`fk_frames` of ``qs`` (N, dof) and, in the same compiled call, the TCP's (frame
+    ``tcp``) position error (N,) m and geodesic rotation error (N,) degrees from ``targets`` (N,4,4)
+    — the rollout's stopping test (the angle as
+    :func:`~elmp.geometry.transforms.rotation_angle_between_np`: atan2 of the skew part and the trace)."""
+    qs = np.ascontiguousarray(np.atleast_2d(np.asarray(qs, dtype=np.float64)))
+    if qs.ndim != 2 or qs.shape[1] != robot.dof:
+        raise ValueError(f"configurations must be (N, {robot.dof}), got {qs.shape}")
+    return _fk_errors(qs, *kin_arrays(robot), int(tcp), np.ascontiguousarray(targets, dtype=np.float64))
+
+
+@_NJ
 def _centres(frames, sph_frame, sph_local):
     """frames (F,4,4) of one configuration -> world centres (M,3) of spheres at ``sph_local`` (M,3)
     in the frames ``sph_frame`` (M,)."""
@@ -190,4 +224,12 @@ def sphere_centres(frames: np.ndarray, frame, centres, tcp: int, tool: np.ndarra
     return frame_points(frames, *sphere_layout(frame, centres, tcp, tool, len(frames)))
 
 
-__all__ = ["fk_frames", "frame_points", "kin_arrays", "points_jacobian_t", "sphere_centres", "sphere_layout"]
+__all__ = [
+    "fk_frames",
+    "fk_tcp_errors",
+    "frame_points",
+    "kin_arrays",
+    "points_jacobian_t",
+    "sphere_centres",
+    "sphere_layout",
+]
