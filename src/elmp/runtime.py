@@ -7,16 +7,23 @@ setting as they found it.
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-import torch
+
+def _torch():
+    """torch if this process has imported it, else None: the planning path runs without torch
+    (its ~2 s import is most of a cold ``elmp plan``), and a thread setting must not import it."""
+    return sys.modules.get("torch")
 
 
 def set_threads(n: int) -> None:
     """torch's intra-op threads, numba's parallel workers (the PointNet++ ball query) and numpy's BLAS
     to ``n`` (numba's capped at its pool size, ``NUMBA_NUM_THREADS``): a ``--threads 1`` job then
-    keeps to one core in all three."""
+    keeps to one core in all three. Before torch is imported its setting is ``OMP_NUM_THREADS``,
+    which torch reads when it is."""
     _set_torch_numba(n)
     _blas().limit(limits=n, user_api="blas")  # (numpy's BLAS: the policy's numpy step)
 
@@ -24,7 +31,11 @@ def set_threads(n: int) -> None:
 def _set_torch_numba(n: int) -> None:
     import numba
 
-    torch.set_num_threads(n)
+    torch = _torch()
+    if torch is not None:
+        torch.set_num_threads(n)
+    else:
+        os.environ["OMP_NUM_THREADS"] = str(n)
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
 
 
@@ -53,7 +64,9 @@ def torch_threads(n: int | None) -> Iterator[None]:
         raise ValueError(f"torch_threads: need a thread count >= 1 or None, got {n!r}")
     import numba
 
-    old, old_nb = torch.get_num_threads(), numba.get_num_threads()
+    torch = _torch()
+    old_env = os.environ.get("OMP_NUM_THREADS")
+    old, old_nb = (torch.get_num_threads() if torch is not None else None), numba.get_num_threads()
     # numpy's BLAS too (the policy's numpy step, :mod:`elmp.policy.fast`): a pool of two threads at
     # batch 1 beside another job doubled the hybrid's time (reports/speed); restored on leaving
     # (torch's and numba's restored after the BLAS pool's: leaving the BLAS limit after numba had
@@ -63,5 +76,13 @@ def torch_threads(n: int | None) -> Iterator[None]:
             _set_torch_numba(n)
             yield
     finally:
-        torch.set_num_threads(old)
+        if torch is not None:
+            torch.set_num_threads(old)
+        else:  # (torch not imported on entering: its setting is the environment's again)
+            if old_env is None:
+                os.environ.pop("OMP_NUM_THREADS", None)
+            else:
+                os.environ["OMP_NUM_THREADS"] = old_env
+            if _torch() is not None:  # imported inside the block: its default, as if imported now
+                _torch().set_num_threads(int(old_env) if old_env else max(1, os.cpu_count() or 1))
         numba.set_num_threads(old_nb)

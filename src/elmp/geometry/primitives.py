@@ -17,6 +17,10 @@ import numpy as np
 from elmp.errors import InputError, as_positive, as_unit_quaternion, as_vector, require_key, require_mapping
 from elmp.geometry.transforms import invert_transform_np, pose_to_matrix_np, transform_points_np
 
+#: distance reported where a scene has no obstacle at all (fits float16 too); the radius of padding
+#: spheres is ``-FAR``
+FAR = 1.0e4
+
 IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 
 

@@ -21,10 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from elmp.geometry.primitives import Box, Cylinder, Sphere
-
-#: distance reported where a scene has no obstacle at all (fits float16 too)
-FAR = 1.0e4
+from elmp.geometry.primitives import FAR, Box, Cylinder, Sphere
 
 
 def _safe_norm(x: torch.Tensor, dim: int = -1) -> torch.Tensor:

@@ -44,7 +44,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.planning.approach import approach as near_contact_approach
 from elmp.planning.base import GLOBAL, Planner, as_problems, check_workers, no_trajectory, problem_indices, task_seed
 from elmp.policy.config import ClearanceConfig, HomingConfig
 from elmp.protocol import DT, MAX_STEPS
@@ -122,7 +121,7 @@ class HybridPlanner(Planner):
     def __init__(self, checkpoint=None, cfg: HybridConfig | None = None, workers: int = 1,
                  threads: int | None = 1, time_limit: float | None = None, device: str = "cpu",
                  name: str = "hybrid", clearance=_FROM_CFG, homing=_FROM_CFG, compile: bool = False):  # fmt: skip
-        from elmp.policy.checkpoint import check_robot, load_checkpoint, load_policy
+        from elmp.policy.checkpoint import check_robot, load_checkpoint
 
         cfg = cfg or HybridConfig()
         if time_limit is not None:
@@ -141,20 +140,62 @@ class HybridPlanner(Planner):
 
             checkpoint = default_checkpoint()
         self.path = checkpoint if isinstance(checkpoint, str) else None
-        ck = load_checkpoint(checkpoint, map_location=device) if isinstance(checkpoint, str) else checkpoint
-        if isinstance(ck, dict):
-            check_robot(ck)
-        try:
-            self.policy = load_policy(ck, device=device)
-        except (KeyError, TypeError, RuntimeError) as e:
-            raise InputError(f"cannot restore a policy from it ({type(e).__name__}: {e})", "checkpoint") from e
         self.compiled = bool(compile)
+        # the numpy policy (elmp.policy.bundle): a local network on the CPU plans without torch
+        self._numpy = None
+        self._policy = None
+        if self.path is not None and device == "cpu" and not self.compiled:
+            from elmp.policy.bundle import load_bundle
+
+            self._numpy = load_bundle(self.path)
+        if self._numpy is not None:
+            check_robot({"robot": self._numpy.info.get("robot", "panda")})
+            ck = self._numpy.info
+        else:
+            ck = load_checkpoint(checkpoint, map_location=device) if isinstance(checkpoint, str) else checkpoint
+            if isinstance(ck, dict):
+                check_robot(ck)
+            self._load_torch(ck)
+            if self.path is not None and device == "cpu" and not self.compiled:
+                from elmp.policy.bundle import numpy_policy_of
+
+                self._numpy = numpy_policy_of(self._policy, self.path, ck)
         if self.compiled:  # the policy step's no-gradient path in compiled kernels (elmp.policy.networks)
             from elmp.policy.networks import compile_policy
 
             compile_policy(self.policy.net, self.policy.builder)
+        kind = ck.get("network_kind") or ck.get("network", {}).get("kind")
         self.info = {"checkpoint": self.path, "stage": ck.get("stage"), "step": ck.get("step"),
-                     "network_kind": ck.get("network", {}).get("kind"), "compiled": self.compiled}  # fmt: skip
+                     "network_kind": kind, "compiled": self.compiled}  # fmt: skip
+
+    def _load_torch(self, ck) -> None:
+        from elmp.policy.checkpoint import load_checkpoint, load_policy
+
+        if isinstance(ck, dict) and "format" not in ck and self.path is not None:  # (a bundle's info: the file)
+            ck = load_checkpoint(self.path, map_location=self.device)
+        try:
+            self._policy = load_policy(ck, device=self.device)
+        except (KeyError, TypeError, RuntimeError) as e:
+            raise InputError(f"cannot restore a policy from it ({type(e).__name__}: {e})", "checkpoint") from e
+
+    @property
+    def policy(self):
+        """The torch :class:`~elmp.policy.networks.Policy` (loaded on first use when the numpy
+        policy planned without it): for what the numpy path does not do (noisy rollouts)."""
+        if self._policy is None:
+            self._load_torch(self._numpy.info)
+        return self._policy
+
+    @policy.setter
+    def policy(self, policy) -> None:
+        """Plan with another (torch) policy: the numpy policy, the checkpoint's, is dropped."""
+        self._policy, self._numpy = policy, None
+
+    @property
+    def model(self):
+        """The robot model of the policy (the numpy policy's tables, which build the torch model
+        only when a stage needs it)."""
+        return self._numpy.model if self._numpy is not None else self._policy.model
 
     def config(self) -> dict:
         d = dataclasses.asdict(self.cfg)  # (a ClearanceConfig inside becomes its dict)
@@ -174,36 +215,45 @@ class HybridPlanner(Planner):
                 return g
             # the given goal configuration collides: other IK solutions of the target may not
         checker = SphereChecker(p.scene, p.tool, env_margin=0.0)
-        goals, _ = collision_free_goals(self.policy.model, p.target.matrix, p.start, checker.valid_many,
+        goals, _ = collision_free_goals(self.model, p.target.matrix, p.start, checker.valid_many,
                                         n_goals=self.cfg.n_goals)  # fmt: skip
         if not len(goals):  # near contact: the sphere model is conservative; the mesh checker decides
             from elmp.planning.approach import mesh_valid_goals
 
-            goals = mesh_valid_goals(p, self.policy.model, self.cfg.n_goals)
+            goals = mesh_valid_goals(p, self.model, self.cfg.n_goals)
         return goals
 
     def _propose(self, p: Problem, goals: np.ndarray, seed: int, first_only: bool = False):
         """The K rollouts of the policy on ``p`` in one batch -> RolloutResult; ``first_only``: the
         first alone (the clean rollout to the first goal, the policy's own answer — the one that
         is judged first, and that most problems take)."""
-        from elmp.policy.observation import stack_statics
-        from elmp.policy.rollout import rollout
+        from elmp.policy.clearance import clearance_clouds_np
+        from elmp.policy.rollout import rollout, rollout_numpy
 
-        builder, K = self.policy.builder, self.cfg.n_rollouts
-        base = builder.statics(dataclasses.replace(p, goal_configuration=tuple(goals[0])), np.random.default_rng(seed))
-        rows = [dataclasses.replace(base, goal_q=goals[k % len(goals)].astype(np.float32)) for k in range(K)]
+        K = self.cfg.n_rollouts
         noise = np.array([0.0 if k < min(len(goals), K) else self.cfg.action_noise for k in range(K)])
         if first_only:
-            K, rows, noise = 1, rows[:1], noise[:1]
-        st = stack_statics(rows, device=self.policy.model.device)
+            K, noise = 1, noise[:1]
+        numpy = self._numpy is not None and not noise.any()  # (noisy rollouts: the torch policy's random stream)
+        builder = self._numpy.builder if numpy else self.policy.builder
+        base = builder.statics(dataclasses.replace(p, goal_configuration=tuple(goals[0])), np.random.default_rng(seed))
+        rows = [dataclasses.replace(base, goal_q=goals[k % len(goals)].astype(np.float32)) for k in range(K)]
         clouds, clear = None, self.cfg.clearance
         if clear is not None and clear.active and clear.cloud_points > 0:  # one cloud, shared by the K rollouts
-            from elmp.policy.clearance import clearance_clouds
-
-            one = clearance_clouds([p], clear.cloud_points, [seed])
-            clouds = {k: v.expand(K, *v.shape[1:]) for k, v in one.items()}
+            one = clearance_clouds_np([p], clear.cloud_points, [seed])
+            clouds = {k: np.broadcast_to(v, (K, *v.shape[1:])) for k, v in one.items()}
         c = self.cfg
         stall = (c.stall_steps, c.stall_rad, c.stall_m) if first_only and c.stall_steps > 0 else None
+        if numpy:
+            return rollout_numpy(self._numpy, [p] * K, rows, c.max_steps, clearance=clear, clearance_clouds=clouds,
+                                 homing=c.homing, stall=stall)  # fmt: skip
+        import torch
+
+        from elmp.policy.observation import stack_statics
+
+        st = stack_statics(rows, device=self.policy.model.device)
+        if clouds is not None:
+            clouds = {k: torch.as_tensor(np.array(v[:1])).expand(K, *v.shape[1:]) for k, v in clouds.items()}
         return rollout(self.policy.net, builder, [p] * K, c.max_steps, statics=st, action_noise=noise,
                        noise_seed=seed, clearance=clear, clearance_clouds=clouds, homing=c.homing,
                        stall=stall)  # fmt: skip
@@ -216,7 +266,7 @@ class HybridPlanner(Planner):
 
         reached = np.flatnonzero(r.reached)
         # (the sphere check only orders several reached rollouts; one is judged by the mesh check alone)
-        col = sphere_collisions(self.policy.model, [p] * len(reached), [r.configurations[k] for k in reached]) \
+        col = sphere_collisions(self.model, [p] * len(reached), [r.configurations[k] for k in reached]) \
             if len(reached) > 1 else np.zeros(len(reached), bool)  # fmt: skip
         lengths = [len(r.configurations[k]) for k in reached]
         order = [reached[i] for i in np.lexsort((lengths, col))]  # sphere-free first, then shorter
@@ -303,7 +353,9 @@ class HybridPlanner(Planner):
                             info[j]["stage"] = "policy" if k == 0 else "selection"
                             out[j] = sel
                         else:
-                            approach[j] = near_contact_approach(p, goals[0], self.policy.model, self.cfg.approach_m)
+                            from elmp.planning.approach import approach as near_contact_approach
+
+                            approach[j] = near_contact_approach(p, goals[0], self.model, self.cfg.approach_m)
                             info[j]["near_contact"] = approach[j] is not None
                         if out[j] is None and self.cfg.refine and time.perf_counter() - t0 < self.cfg.time_limit:
                             t2 = time.perf_counter()

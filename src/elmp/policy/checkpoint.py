@@ -31,11 +31,14 @@ import sys
 import time
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from elmp.errors import InputError
+
+if TYPE_CHECKING:  # (annotations only: check_robot and the bundle path need no torch)
+    import torch
 
 FORMAT = "elmp.checkpoint/1"
 STAGES = ("init", "bc", "apg")
@@ -103,15 +106,18 @@ class Checkpoint:
 
         return NetworkConfig.from_dict(self.network)
 
-    def policy(self, device="cpu", dtype=torch.float32):
+    def policy(self, device="cpu", dtype=None):
         """-> :class:`elmp.policy.networks.Policy` (network in eval mode) on the recorded robot,
-        normalising q with the recorded joint limits."""
+        normalising q with the recorded joint limits (``dtype`` default float32)."""
+        import torch
+
         from elmp.policy.networks import Policy, build_network
         from elmp.policy.observation import ObservationBuilder
         from elmp.policy.presets import ObservationPreset
         from elmp.robot.description import get_robot
         from elmp.robot.model import RobotModel
 
+        dtype = dtype or torch.float32
         model = RobotModel(get_robot(self.robot), dtype=dtype, device=device)
         cfg = self.network_config()
         limits = (np.asarray(self.normalisation["lower"]), np.asarray(self.normalisation["upper"]))
@@ -196,6 +202,12 @@ def ship_checkpoint(src: str | dict, dst: str, note: str | None = None, max_mb: 
     if mb > max_mb:
         os.unlink(dst)
         raise InputError(f"the shipped checkpoint would be {mb:.1f} MB, over the {max_mb:g} MB limit", "checkpoint")
+    from elmp.policy.bundle import beside_path, numpy_policy_of
+
+    # its numpy bundle beside it (elmp.policy.bundle): planning with it needs no torch
+    saved = load_checkpoint(dst)
+    if numpy_policy_of(load_policy(saved), dst, saved, beside_path(dst)) is None and os.path.exists(beside_path(dst)):
+        os.unlink(beside_path(dst))  # (an older network's bundle: never used for this file, but misleading)
     return out
 
 
@@ -205,12 +217,16 @@ def save_checkpoint(path: str, payload: dict) -> None:
     payload.setdefault("code_version", code_version())
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
+    import torch
+
     from elmp.files import atomic_write
 
     atomic_write(path, lambda f: torch.save(payload, f), binary=True)  # fsynced, then renamed
 
 
 def load_checkpoint(path: str, map_location="cpu") -> dict:
+    import torch
+
     if not os.path.exists(path):
         raise InputError(f"checkpoint {path} does not exist", "checkpoint")
     try:
@@ -228,7 +244,7 @@ def load_checkpoint(path: str, map_location="cpu") -> dict:
     return ck
 
 
-def load_policy(source, device="cpu", dtype=torch.float32):
+def load_policy(source, device="cpu", dtype=None):
     """The one way from a checkpoint to a :class:`elmp.policy.networks.Policy` (network in eval
     mode, with its observation builder): ``source`` is a checkpoint path, a loaded checkpoint
     dict, a Policy (returned as it is) or a ``(net, builder)`` pair."""
@@ -261,6 +277,8 @@ def fresh_checkpoint(network, observation, preset: str = "cpu", tool_points: boo
                      robot: str = "panda") -> dict:  # fmt: skip
     """A checkpoint of a freshly initialised network (stage "init"): APG from scratch, tests."""
     from dataclasses import asdict
+
+    import torch
 
     from elmp.policy.networks import build_network
     from elmp.policy.observation import ObservationBuilder

@@ -26,11 +26,17 @@ spheres (radius ``−FAR``) and rows whose scene is empty (``has_scene`` false).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from elmp.errors import InputError
+from elmp.geometry.compiled import _NJ
 from elmp.policy.config import ClearanceConfig
+from elmp.robot.compiled import _centres, _fk
+
+if TYPE_CHECKING:  # (annotations only: the numpy path runs without torch)
+    import torch
 
 #: m: how much farther than the margin needs the numpy projection looks up a sphere's nearest point
 #: (:meth:`CloudClearance._project_numpy`), so that a sphere found clear is skipped for a while
@@ -58,6 +64,8 @@ class CloudClearance:
     def __init__(self, model, scene: torch.Tensor, tool_spheres: torch.Tensor | None = None,
                  has_scene: torch.Tensor | None = None, config: ClearanceConfig | None = None,
                  target: torch.Tensor | None = None, point_radius: torch.Tensor | None = None):  # fmt: skip
+        import torch
+
         self.model = model
         self.config = config or ClearanceConfig()
         dt, dev = model.dtype, model.device
@@ -74,20 +82,8 @@ class CloudClearance:
         self.has_scene = hs & (self.scene.shape[1] > 0)
         self._tree = None
         if self.scene.shape[1] > 0:
-            from scipy.spatial import cKDTree
-
-            # one KD-tree over every row's cloud, row b shifted by b * offset along x: a query
-            # shifted the same way finds its nearest point in its own row (the rows lie farther
-            # apart than any scene is wide): a query costs O(log N) per sphere where a dense cdist
-            # costs O(N)
             raw = self.scene[:1] if self._shared else self.scene
-            raw = raw.detach().cpu().double().numpy()
-            # farther apart than any cloud point and any sphere centre (within the arm's reach) are from the origin
-            self._row_offset = ROW_SPREAD * max(float(np.abs(raw).max()), 2.0) + ROW_GAP
-            pts = raw + self._offsets(len(raw))[:, None]
-            # (a sliding-midpoint tree without compaction: cheaper to build, queries as fast; one
-            # is built per problem)
-            self._tree = cKDTree(pts.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
+            self._build_tree(raw.detach().cpu().double().numpy())
         if self.config.taper > 0 and target is None:
             raise InputError("a tapered margin needs the target positions", "target")
         self.target = None if target is None else target.to(dtype=dt, device=dev).reshape(B, 3)
@@ -97,10 +93,77 @@ class CloudClearance:
         self._max_radius = max(radii)
         self.point_radius = torch.zeros(B, dtype=dt, device=dev) if point_radius is None else \
             torch.as_tensor(point_radius, dtype=dt, device=dev).reshape(B)  # fmt: skip
+        self._max_point_radius = float(self.point_radius.max())
         self._np = None  # the arrays of the numpy projection (:meth:`_arrays`), built on first use
         # per row, the sphere centres of the last numpy check and a lower bound of their clearance
         # there (:meth:`_project_numpy` skips the spheres that cannot have come within the margin)
         self._seen: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def from_arrays(cls, tables, scene: np.ndarray, tool_spheres: np.ndarray | None = None,
+                    has_scene: np.ndarray | None = None, config: ClearanceConfig | None = None,
+                    target: np.ndarray | None = None,
+                    point_radius: np.ndarray | None = None) -> CloudClearance:  # fmt: skip
+        """The projection of numpy arrays (the parameters of the class, as arrays), without torch:
+        ``tables`` holds the robot's ``robot``, ``spheres``, ``static_mask`` and ``tcp_index``
+        (:class:`~elmp.policy.bundle.RobotTables`). It has :meth:`project_array` only (the numpy
+        planning path); a broadcast batch (stride 0) shares one tree, as an expanded tensor does."""
+        from elmp.geometry.primitives import FAR
+        from elmp.robot.compiled import sphere_layout
+
+        self = cls.__new__(cls)
+        self.model, self.config = tables, config or ClearanceConfig()
+        scene = np.asarray(scene, dtype=np.float64)
+        if scene.ndim != 3 or scene.shape[-1] != 3:
+            raise InputError(f"expected a (B, N, 3) cloud, got shape {tuple(scene.shape)}", "scene")
+        B, N = scene.shape[:2]
+        self._shared = B > 1 and scene.strides[0] == 0
+        self._tree = None
+        if N > 0:
+            self._build_tree(scene[:1] if self._shared else scene)
+        if self.config.taper > 0 and target is None:
+            raise InputError("a tapered margin needs the target positions", "target")
+        ts = None if tool_spheres is None else np.asarray(tool_spheres, dtype=np.float64)
+        sp = tables.spheres
+        radii = sp.radii.astype(np.float64).copy()
+        # (in float32, as the tensor projection of a float32 model takes it)
+        self._max_radius = max([float(np.float32(radii.max()))] + (
+            [float(np.float32(ts[..., 3].max()))] if ts is not None and ts.size else []))  # fmt: skip
+        pr = np.zeros(B) if point_radius is None else np.asarray(point_radius, dtype=np.float64).reshape(B)
+        self._max_point_radius = float(pr.max()) if B else 0.0
+        hs = np.ones(B, bool) if has_scene is None else np.asarray(has_scene, dtype=bool).reshape(B)
+        hs = hs & (N > 0)
+        radii[np.asarray(tables.static_mask, dtype=bool)] = -FAR  # the fixed base: left out
+        frame, local = sphere_layout(sp.frame, sp.centres, tables.tcp_index, ts, B)
+        r = np.broadcast_to(radii, (B, len(radii)))
+        if ts is not None:
+            r = np.concatenate([r, ts[..., 3]], 1)
+        left_out = (r <= -FAR / 2) | ~hs[:, None]
+        robot = tables.robot
+        tgt = None if target is None else np.asarray(target, np.float64).reshape(B, 3)
+        self._np = {
+            "local": local, "frame": frame, "radius": np.where(left_out, -FAR, r + pr[:, None]),
+            "offset": self._offsets(B), "target": tgt,
+            "points": (scene[0] if self._shared else scene).reshape(-1, 3),
+            "lower": np.asarray(robot.lower, np.float64), "upper": np.asarray(robot.upper, np.float64),
+        }  # fmt: skip
+        self._seen = None
+        return self
+
+    def _build_tree(self, raw: np.ndarray) -> None:
+        """The KD-tree over the clouds ``raw`` (R, N, 3) float64, one row per problem."""
+        from scipy.spatial import cKDTree
+
+        # one KD-tree over every row's cloud, row b shifted by b * offset along x: a query
+        # shifted the same way finds its nearest point in its own row (the rows lie farther
+        # apart than any scene is wide): a query costs O(log N) per sphere where a dense cdist
+        # costs O(N)
+        # farther apart than any cloud point and any sphere centre (within the arm's reach) are from the origin
+        self._row_offset = ROW_SPREAD * max(float(np.abs(raw).max()), 2.0) + ROW_GAP
+        pts = raw + self._offsets(len(raw))[:, None]
+        # (a sliding-midpoint tree without compaction: cheaper to build, queries as fast; one
+        # is built per problem)
+        self._tree = cKDTree(pts.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
 
     def _offsets(self, rows) -> np.ndarray:
         """(len(rows), 3) the shift of each row's cloud in the shared KD-tree."""
@@ -114,6 +177,8 @@ class CloudClearance:
         """centres (B, M, 3) -> (B, M) long: each centre's nearest point of its row's cloud, as an
         index into the flattened clouds, or -1 where none lies within ``bound`` (m) (no grad; a
         bound lets the KD-tree give up early on the many spheres far from everything)."""
+        import torch
+
         B, M, _ = centres.shape
         row = np.arange(B) if rows is None else rows.cpu().numpy()
         keys = (centres.detach().cpu().double().numpy() + self._offsets(row)[:, None]).reshape(-1, 3)
@@ -129,7 +194,9 @@ class CloudClearance:
         the frames; ``FAR`` for left-out spheres, rows without a scene and centres with no cloud
         point within ``bound``), and the nearest-point indices used (:meth:`nearest`; pass them
         back as ``nearest`` to reuse them at the same frames)."""
-        from elmp.geometry.sdf import FAR
+        import torch
+
+        from elmp.geometry.primitives import FAR
 
         pick = (lambda v: v) if rows is None else (lambda v: v.index_select(0, rows))
         ts = None if self.tool_spheres is None else pick(self.tool_spheres)
@@ -145,6 +212,8 @@ class CloudClearance:
 
     def margins(self, frames: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
         """(B, 1) the margin of each row at these frames: ``margin``, tapered near the target."""
+        import torch
+
         m = torch.full((frames.shape[0], 1), self.config.margin, dtype=frames.dtype, device=frames.device)
         if self.config.taper > 0:
             tgt = self.target if rows is None else self.target.index_select(0, rows)
@@ -158,7 +227,7 @@ class CloudClearance:
         (radius + the cloud's point radius; ``-FAR`` where left out: the fixed base, the tool's
         padding, a row without a scene) and the row's shift in the KD-tree."""
         if self._np is None:
-            from elmp.geometry.sdf import FAR
+            from elmp.geometry.primitives import FAR
             from elmp.robot.compiled import sphere_layout
 
             m = self.model
@@ -190,7 +259,7 @@ class CloudClearance:
 
     def _bound(self) -> float:
         """The KD-tree bound: only points within the margin of a sphere's surface matter."""
-        return self.config.margin + self._max_radius + float(self.point_radius.max()) + 1e-6
+        return self.config.margin + self._max_radius + self._max_point_radius + 1e-6
 
     def _project_numpy(self, q, rows, bound: float):
         """:meth:`project` on the CPU: float64 numpy with the compiled FK and sphere centres, and
@@ -204,13 +273,13 @@ class CloudClearance:
         it: ``bound − r`` where the tree found no point within ``bound``) less how far its centre
         has moved since is at least the margin has no penetration, and adds nothing to ``E`` or its
         gradient — the result is the same as querying every sphere (tested)."""
-        from elmp.geometry.sdf import FAR
+        from elmp.geometry.primitives import FAR
         from elmp.robot.compiled import kin_arrays, points_jacobian_t
 
         cfg = self.config
         a = self._arrays()
-        row = slice(None) if rows is None else np.asarray(rows.cpu() if isinstance(rows, torch.Tensor) else rows)
-        tensor = isinstance(q, torch.Tensor)
+        row = slice(None) if rows is None else np.asarray(rows.cpu() if hasattr(rows, "cpu") else rows)
+        tensor = hasattr(q, "detach")  # (a tensor: torch is imported, and the result is one too)
         x = (q.cpu().numpy() if tensor else q).astype(np.float64)
         local, radius, offset = a["local"][row], a["radius"][row], a["offset"][row]
         finite = np.isfinite(x).all(-1)
@@ -258,12 +327,18 @@ class CloudClearance:
             moved = True
         if not moved:
             return q
-        return torch.from_numpy(x).to(q.dtype) if tensor else x.astype(q.dtype)
+        if tensor:
+            import torch
+
+            return torch.from_numpy(x).to(q.dtype)
+        return x.astype(q.dtype)
 
     def project(self, q: torch.Tensor, rows: torch.Tensor | None = None, tensors: bool = False) -> torch.Tensor:
         """q (B, dof) -> the projected configurations (B, dof), clamped to the joint limits (no
         gradient). Stops early once no sphere of the batch is within its margin. On the CPU in
         numpy (:meth:`_project_numpy`) unless ``tensors``; on other devices with tensors."""
+        import torch
+
         cfg = self.config
         q = q.detach()
         if not cfg.active:
@@ -296,89 +371,70 @@ class CloudClearance:
         return q
 
 
-def _compile_check_rows():
-    from elmp.geometry.compiled import _NJ
-    from elmp.robot.compiled import _centres, _fk
-
-    @_NJ
-    def check_rows(
-        x,
-        finite,
-        origin,
-        parent,
-        jidx,
-        axis,
-        jtype,
-        frame,
-        local,
-        radius,
-        seen_c,
-        seen_d,
-        seen,
-        rix,
-        margin,
-        taper,
-        target,
-        tcp,
-        left_out,
-    ):  # pragma: no cover - compiled
-        """The check of :meth:`CloudClearance._project_numpy` before its look-ups, rows x (B, dof):
-        frames (B,F,4,4), sphere centres (B,M,3), each sphere's clearance lower bound from the
-        last check (its clearance there less how far its centre moved; -inf: never checked; inf
-        for a non-finite row), which spheres to look up (the bound under the row's margin, a
-        finite row, a sphere not left out) and each row's margin (tapered near ``target``). The
-        last check's centres and bounds of the rows ``rix`` become these."""
-        B, M = x.shape[0], local.shape[1]
-        nF = origin.shape[0]
-        F = np.empty((B, nF, 4, 4))
-        c = np.empty((B, M, 3))
-        lower = np.empty((B, M))
-        ask = np.zeros((B, M), np.bool_)
-        m = np.full(B, margin)
-        zero = np.zeros(x.shape[1])
-        for b in range(B):
-            r = rix[b]
-            F[b] = _fk(x[b] if finite[b] else zero, origin, parent, jidx, axis, jtype)
-            if taper > 0:
-                e0 = F[b, tcp, 0, 3] - target[b, 0]
-                e1 = F[b, tcp, 1, 3] - target[b, 1]
-                e2 = F[b, tcp, 2, 3] - target[b, 2]
-                m[b] = margin * min(np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / taper, 1.0)
-            c[b] = _centres(F[b], frame, local[b])
-            for i in range(M):
-                if not finite[b]:
-                    lower[b, i] = np.inf
-                elif seen[r]:
-                    mv = 0.0
-                    for k in range(3):
-                        mv += (c[b, i, k] - seen_c[r, i, k]) ** 2
-                    lower[b, i] = seen_d[r, i] - np.sqrt(mv)
-                else:
-                    lower[b, i] = -np.inf
-                ask[b, i] = finite[b] and radius[b, i] > left_out and lower[b, i] < m[b]
+@_NJ
+def _check_rows(
+    x,
+    finite,
+    origin,
+    parent,
+    jidx,
+    axis,
+    jtype,
+    frame,
+    local,
+    radius,
+    seen_c,
+    seen_d,
+    seen,
+    rix,
+    margin,
+    taper,
+    target,
+    tcp,
+    left_out,
+):  # pragma: no cover - compiled
+    """The check of :meth:`CloudClearance._project_numpy` before its look-ups, rows x (B, dof):
+    frames (B,F,4,4), sphere centres (B,M,3), each sphere's clearance lower bound from the
+    last check (its clearance there less how far its centre moved; -inf: never checked; inf
+    for a non-finite row), which spheres to look up (the bound under the row's margin, a
+    finite row, a sphere not left out) and each row's margin (tapered near ``target``). The
+    last check's centres and bounds of the rows ``rix`` become these."""
+    B, M = x.shape[0], local.shape[1]
+    nF = origin.shape[0]
+    F = np.empty((B, nF, 4, 4))
+    c = np.empty((B, M, 3))
+    lower = np.empty((B, M))
+    ask = np.zeros((B, M), np.bool_)
+    m = np.full(B, margin)
+    zero = np.zeros(x.shape[1])
+    for b in range(B):
+        r = rix[b]
+        F[b] = _fk(x[b] if finite[b] else zero, origin, parent, jidx, axis, jtype)
+        if taper > 0:
+            e0 = F[b, tcp, 0, 3] - target[b, 0]
+            e1 = F[b, tcp, 1, 3] - target[b, 1]
+            e2 = F[b, tcp, 2, 3] - target[b, 2]
+            m[b] = margin * min(np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / taper, 1.0)
+        c[b] = _centres(F[b], frame, local[b])
+        for i in range(M):
+            if not finite[b]:
+                lower[b, i] = np.inf
+            elif seen[r]:
+                mv = 0.0
                 for k in range(3):
-                    seen_c[r, i, k] = c[b, i, k]
-                seen_d[r, i] = lower[b, i] if finite[b] else -np.inf
-            seen[r] = finite[b]
-        return F, c, lower, ask, m
-
-    return check_rows
-
-
-class _LazyKernel:
-    def __init__(self, make):
-        self.make, self.fn = make, None
-
-    def __call__(self, *a):
-        if self.fn is None:
-            self.fn = self.make()
-        return self.fn(*a)
+                    mv += (c[b, i, k] - seen_c[r, i, k]) ** 2
+                lower[b, i] = seen_d[r, i] - np.sqrt(mv)
+            else:
+                lower[b, i] = -np.inf
+            ask[b, i] = finite[b] and radius[b, i] > left_out and lower[b, i] < m[b]
+            for k in range(3):
+                seen_c[r, i, k] = c[b, i, k]
+            seen_d[r, i] = lower[b, i] if finite[b] else -np.inf
+        seen[r] = finite[b]
+    return F, c, lower, ask, m
 
 
-_check_rows = _LazyKernel(_compile_check_rows)
-
-
-def clearance_clouds(problems, n: int, seeds) -> dict[str, torch.Tensor]:
+def clearance_clouds_np(problems, n: int, seeds) -> dict[str, np.ndarray]:
     """The clouds the projection keeps clear of, one per problem: ``n`` points sampled from its
     scene (``Scene.sample_surface``: by area on primitives, a cloud's own points) with the generator
     ``default_rng([seed, CLOUD_STREAM])`` of its own seed (so batching does not change them) ->
@@ -393,7 +449,14 @@ def clearance_clouds(problems, n: int, seeds) -> dict[str, torch.Tensor]:
         pts[b] = scene.sample_surface(n, np.random.default_rng([int(seed), CLOUD_STREAM]))
         has[b] = True
         rad[b] = cloud_radii([p])[0]
-    return {"scene": torch.as_tensor(pts), "has_scene": torch.as_tensor(has), "point_radius": torch.as_tensor(rad)}
+    return {"scene": pts, "has_scene": has, "point_radius": rad}
+
+
+def clearance_clouds(problems, n: int, seeds) -> dict[str, torch.Tensor]:
+    """:func:`clearance_clouds_np` as tensors."""
+    import torch
+
+    return {k: torch.as_tensor(v) for k, v in clearance_clouds_np(problems, n, seeds).items()}
 
 
 #: the random stream of :func:`clearance_clouds` beside a problem's observation stream
@@ -422,4 +485,12 @@ def cloud_radii(problems) -> list[float]:
     return [p.scene.cloud.radius if p.scene.cloud is not None else 0.0 for p in problems]
 
 
-__all__ = ["ClearanceConfig", "CloudClearance", "clearance_clouds", "clearance_for", "cloud_radii", "CLOUD_STREAM"]
+__all__ = [
+    "ClearanceConfig",
+    "CloudClearance",
+    "clearance_clouds",
+    "clearance_clouds_np",
+    "clearance_for",
+    "cloud_radii",
+    "CLOUD_STREAM",
+]

@@ -18,9 +18,8 @@ from __future__ import annotations
 
 import weakref
 
+import numba
 import numpy as np
-import torch
-from torch import nn
 
 from elmp.geometry.compiled import _NJ
 
@@ -135,6 +134,8 @@ def pack_mlps(modules) -> tuple:
     voff (n,))`` for :func:`_mlp`. Another layer raises TypeError (the caller keeps the tensors).
     A single row multiplies the (out, in) rows (BLAS gemv: 37 µs for the decoder's 1302 x 512
     layer against 78 µs the other way round), several rows the (in, out) matrix."""
+    from torch import nn
+
     kinds, ip, fp, woff, voff, w_oi, w_io, vec, ranges = [], [], [], [], [], [], [], [], []
     nw = nv = 0
 
@@ -174,6 +175,16 @@ def pack_mlps(modules) -> tuple:
     return (np.array(ranges, np.int64).reshape(-1, 2), np.array(kinds, np.int64), np.array(ip, np.int64).reshape(-1, 3),
             np.array(fp, np.float64), cat(w_oi), cat(w_io), np.array(woff, np.int64), cat(vec),
             np.array(voff, np.int64))  # fmt: skip
+
+
+def io_from_oi(kinds: np.ndarray, ip: np.ndarray, woff: np.ndarray, w_oi: np.ndarray) -> np.ndarray:
+    """The (in, out) copy of every linear weight of :func:`pack_mlps` from the (out, in) one (a
+    bundle stores only the latter)."""
+    w_io = np.empty_like(w_oi)
+    for i in np.flatnonzero(kinds == 0):
+        o, n, a = int(ip[i, 0]), int(ip[i, 1]), int(woff[i])
+        w_io[a : a + o * n] = w_oi[a : a + o * n].reshape(o, n).T.ravel()
+    return w_io
 
 
 @_NJ
@@ -258,9 +269,41 @@ def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, tx
     return _mlp(x, ranges[3, 0], ranges[3, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)[0] * action_scale
 
 
+@numba.njit(parallel=True, cache=True, nogil=True)
+def ball_query_kernel(c, x, r2, out):  # pragma: no cover - compiled
+    """The ball query of :func:`elmp.policy.pointnet2.ball_query` on float32 arrays: centres c
+    (B,S,3), points x (B,N,3), squared radius r2 -> out (B,S,k) int64: the first k points within
+    the radius in index order, padded with the first; a centre with none takes its nearest."""
+    B, S, _ = c.shape
+    N = x.shape[1]
+    K = out.shape[2]
+    for job in numba.prange(B * S):
+        b, s = job // S, job % S
+        cx, cy, cz = c[b, s, 0], c[b, s, 1], c[b, s, 2]
+        found = 0
+        best, best_d = 0, np.inf
+        for j in range(N):
+            dx, dy, dz = x[b, j, 0] - cx, x[b, j, 1] - cy, x[b, j, 2] - cz
+            d = dx * dx + dy * dy + dz * dz
+            if d < r2:
+                out[b, s, found] = j
+                found += 1
+                if found == K:
+                    break
+            elif found == 0 and d < best_d:
+                best, best_d = j, d
+        if found == 0:
+            out[b, s, 0] = best
+            found = 1
+        for i in range(found, K):
+            out[b, s, i] = out[b, s, 0]
+
+
 def supports(net) -> bool:
     """Whether ``net`` (possibly wrapped in ``.module``) has a numpy step: the ``local`` kind
     without ``exact_clearance``, float32, on the CPU."""
+    import torch
+
     from elmp.policy.local import LocalPolicyNet
 
     net = getattr(net, "module", net)
@@ -311,14 +354,17 @@ class NumpyStep:
     per context row -> Δq (B, dof) float32 numpy."""
 
     def __init__(self, policy, ctx: dict):
-        net = getattr(policy.net, "module", policy.net)
-        if not supports(net):
-            raise TypeError("NumpyStep needs a float32 local network without exact_clearance on the CPU")
+        weights = getattr(policy, "weights", None)  # (a NumpyPolicy: its arrays and an array context)
+        if weights is None:
+            net = getattr(policy.net, "module", policy.net)
+            if not supports(net):
+                raise TypeError("NumpyStep needs a float32 local network without exact_clearance on the CPU")
+            weights = _weights(net, policy.builder)
 
         def a(t):
-            return t.detach().cpu().float().numpy().copy()
+            return t.detach().cpu().float().numpy().copy() if hasattr(t, "detach") else np.array(t, np.float32)
 
-        self.__dict__.update(_weights(net, policy.builder))
+        self.__dict__.update(weights)
         self.token_xyz = a(ctx["token_xyz"])  # (R, S, 3)
         self.token_feat = a(ctx["token_feat"])  # (R, S, H)
         self.scene_feat = a(ctx["scene_feat"])

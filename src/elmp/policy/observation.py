@@ -25,12 +25,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from elmp.policy.presets import ObservationPreset
 from elmp.tools.tool import MAX_TOOL_SPHERES
+
+if TYPE_CHECKING:  # (annotations only: the statics and the numpy policy need no torch)
+    import torch
 
 ROBOT, SCENE, TARGET = 0, 1, 2
 SCENE_OVERSAMPLE = 2  # scene points are an FPS subset of this many times as many area samples
@@ -141,7 +144,7 @@ def problem_statics(
     """The constant parts of ``problem``'s observation; ``gripper_tcp`` (n_target, 3) is
     ``RobotSurface.gripper_points_tcp(n_target)``; ``goal_q``: fill ``Statics.goal_q`` with
     :func:`goal_configuration` (zeros otherwise)."""
-    from elmp.geometry.sdf import FAR
+    from elmp.geometry.primitives import FAR
 
     scene = problem.scene
     has_scene = bool(scene.obstacles) or scene.cloud is not None
@@ -182,6 +185,8 @@ _FLAGS = ("has_tool", "has_scene")
 
 def stack_statics(statics: list[Statics], device="cpu") -> dict[str, torch.Tensor]:
     """Batch a list of Statics into tensors (B, ...) keyed by field name."""
+    import torch
+
     out = {}
     for name in Statics.__dataclass_fields__:
         vals = [getattr(s, name) for s in statics]
@@ -197,6 +202,8 @@ class ObservationBuilder:
     def __init__(self, model, obs: ObservationPreset, tool_points: bool = True, goal_q: bool = False, limits=None):
         """``limits``: (lower, upper) (dof,) that map q to [−1, 1] (default: the model's joint
         limits; a checkpoint passes the limits it was trained with)."""
+        import torch
+
         self.model, self.obs, self.tool_points, self.goal_q = model, obs, bool(tool_points), bool(goal_q)
         surf = model.surface
         t = {"dtype": model.dtype, "device": model.device}
@@ -212,6 +219,8 @@ class ObservationBuilder:
 
     @staticmethod
     def _layout(surf, n_links: int, n_tool: int):
+        import torch
+
         counts = [int(c) for c in surf_allocation(surf, n_links)] + [n_tool]
         local, fidx = surf._selection(n_links, surf.links)
         order = torch.as_tensor(rank_interleave(counts), dtype=torch.long, device=local.device)
@@ -241,6 +250,8 @@ class ObservationBuilder:
             return full
         T = frames[:, self.model.tcp_index]
         tool_w = tool_tcp.to(frames.dtype) @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
+        import torch
+
         with_tool = torch.cat([links(self._arm), tool_w], 1)[:, self._arm[2]]
         return torch.where(has_tool[:, None, None], with_tool, full)
 
@@ -248,6 +259,8 @@ class ObservationBuilder:
         """q (B,7), frames = FK(q) (B,F,4,4), st = stacked statics (B,...) -> policy input:
         points (B,N,4), q_norm (B,7), pose (B,12), tool_box (B,7), and goal_norm (B,7) from
         ``st["goal_q"]`` when the builder serves goal-configuration networks."""
+        import torch
+
         dt = frames.dtype
         robot = self.robot_points(frames, st["tool_tcp"], st["has_tool"])
         xyz = torch.cat([robot, st["scene"].to(dt), st["target"].to(dt)], 1)

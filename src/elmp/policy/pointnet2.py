@@ -26,6 +26,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from elmp.policy.fast import ball_query_kernel as _ball_query_nb  # (torch-free: the numpy policy's too)
+
 
 def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """xyz (B,N,3) -> (B,m) indices of a farthest-point sample starting at index 0."""
@@ -113,51 +115,6 @@ def ball_query_dense(centres: torch.Tensor, xyz: torch.Tensor, radius: float, k:
         if bool((head == N).any()):
             head = torch.where(head == N, d2.argmin(-1, keepdim=True), head)
         return torch.where(first == N, head, first)
-
-
-def _compile_ball_query():
-    import numba
-
-    @numba.njit(parallel=True, cache=True, nogil=True)
-    def kernel(c, x, r2, out):  # pragma: no cover - compiled
-        B, S, _ = c.shape
-        N = x.shape[1]
-        K = out.shape[2]
-        for job in numba.prange(B * S):
-            b, s = job // S, job % S
-            cx, cy, cz = c[b, s, 0], c[b, s, 1], c[b, s, 2]
-            found = 0
-            best, best_d = 0, np.inf
-            for j in range(N):
-                dx, dy, dz = x[b, j, 0] - cx, x[b, j, 1] - cy, x[b, j, 2] - cz
-                d = dx * dx + dy * dy + dz * dz
-                if d < r2:
-                    out[b, s, found] = j
-                    found += 1
-                    if found == K:
-                        break
-                elif found == 0 and d < best_d:
-                    best, best_d = j, d
-            if found == 0:
-                out[b, s, 0] = best
-                found = 1
-            for i in range(found, K):
-                out[b, s, i] = out[b, s, 0]
-
-    return kernel
-
-
-class _Lazy:
-    def __init__(self, make):
-        self.make, self.fn = make, None
-
-    def __call__(self, *a):
-        if self.fn is None:
-            self.fn = self.make()
-        return self.fn(*a)
-
-
-_ball_query_nb = _Lazy(_compile_ball_query)
 
 
 def group(xyz: torch.Tensor, features: torch.Tensor | None, idx: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:

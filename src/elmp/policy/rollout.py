@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from elmp.protocol import MAX_STEPS, ORIENTATION_TOLERANCE_DEG, POSITION_TOLERANCE_M
+
+if TYPE_CHECKING:  # (annotations only: rollout_numpy runs without torch)
+    import torch
 
 
 @dataclass
@@ -34,17 +37,21 @@ class RolloutResult:
 
 def pose_errors(T: torch.Tensor, T_target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """T, T_target (B,4,4) -> position error (B,) m and geodesic rotation error (B,) degrees."""
+    import torch
+
     dp = (T[:, :3, 3] - T_target[:, :3, 3]).norm(dim=-1)
     R = T[:, :3, :3].transpose(1, 2) @ T_target[:, :3, :3]
     cos = ((R.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
     return dp, torch.rad2deg(torch.arccos(cos))
 
 
-def target_matrices(problems, dtype=torch.float32, device="cpu") -> torch.Tensor:
-    return torch.as_tensor(np.stack([p.target.matrix for p in problems]), dtype=dtype, device=device)
+def target_matrices(problems, dtype=None, device="cpu") -> torch.Tensor:
+    """The problems' target TCP poses (B, 4, 4) as a tensor (default float32)."""
+    import torch
+
+    return torch.as_tensor(np.stack([p.target.matrix for p in problems]), dtype=dtype or torch.float32, device=device)
 
 
-@torch.no_grad()
 def rollout(
     net,
     builder,
@@ -93,10 +100,23 @@ def rollout(
     ``numpy_step``: on the CPU, a ``local`` network (not ``torch.compile``d) steps through
     :class:`~elmp.policy.fast.NumpyStep` (the same arithmetic compiled, ~5x faster at batch 1;
     equal to float32 rounding); False: always the tensor step."""
+    import torch
+
+    with torch.no_grad():
+        return _rollout(net, builder, problems, max_steps, pos_tol, rot_tol_deg, seed, statics, action_noise,
+                        noise_seed, clearance, clearance_clouds, clearance_seeds, homing, teacher, stall,
+                        numpy_step)  # fmt: skip
+
+
+def _rollout(net, builder, problems, max_steps, pos_tol, rot_tol_deg, seed, statics, action_noise, noise_seed,
+             clearance, clearance_clouds, clearance_seeds, homing, teacher, stall,
+             numpy_step) -> RolloutResult:  # fmt: skip
+    """:func:`rollout` (under no_grad)."""
+    import torch
+
     from elmp.policy.networks import Policy
     from elmp.policy.observation import stack_statics
     from elmp.policy.step import PolicyStep
-    from elmp.robot.compiled import fk_tcp_errors
 
     model = builder.model
     dt, dev = model.dtype, model.device
@@ -141,8 +161,35 @@ def rollout(
     # the loop runs on numpy arrays (the model's dtype) with the compiled FK; the network's step on
     # the model's device (or NumpyStep), the projection in numpy on the CPU (else through tensors)
     npdt = torch.empty((), dtype=dt).numpy().dtype
-    Tg64 = np.ascontiguousarray(T_target.cpu().numpy(), dtype=np.float64)
-    tcp = model.tcp_index
+
+    def delta_of(q, frames):
+        if fast is not None:
+            delta = fast(q, frames)
+        else:
+            with torch.inference_mode():  # (the network's step alone: less dispatch than under no_grad)
+                delta = policy_step.delta(torch.from_numpy(q).to(dev), torch.from_numpy(frames).to(dev), ctx)
+            delta = delta.cpu().numpy()
+        if noise is not None:
+            delta = delta + (noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)).cpu().numpy()
+        return delta
+
+    try:
+        return _loop(model.robot, model.tcp_index, problems, T_target.cpu().numpy(), npdt, delta_of, policy_step,
+                     guard is not None, max_steps, pos_tol, rot_tol_deg, stall, teacher, t0)  # fmt: skip
+    finally:
+        net.train(was_training)
+
+
+def _loop(robot, tcp: int, problems, targets, npdt, delta_of, policy_step, projected: bool, max_steps: int,
+          pos_tol: float, rot_tol_deg: float, stall, teacher: bool, t0: float) -> RolloutResult:  # fmt: skip
+    """The closed loop of :func:`rollout` and :func:`rollout_numpy` on numpy arrays of dtype
+    ``npdt``: the compiled FK and the stopping test, ``delta_of(q, frames)`` the network's Δq
+    (numpy), ``policy_step`` (:class:`~elmp.policy.step.PolicyStep`) homing, clamp and the
+    projection of the rows still moving (``projected``)."""
+    from elmp.robot.compiled import fk_tcp_errors
+
+    Tg64 = np.ascontiguousarray(targets, dtype=np.float64)
+    B = len(problems)
     q = np.stack([p.start for p in problems]).astype(npdt)
     active = np.ones(B, dtype=bool)
     reached = np.zeros(B, dtype=bool)
@@ -151,7 +198,7 @@ def rollout(
     first_action = None
     labels = [] if teacher else None
     for step in range(max_steps + 1):
-        frames, dp, dr = fk_tcp_errors(model.robot, q, tcp, Tg64)
+        frames, dp, dr = fk_tcp_errors(robot, q, tcp, Tg64)
         frames = frames.astype(npdt)
         now = active & (dp < pos_tol) & (dr < rot_tol_deg)
         if now.any():
@@ -166,24 +213,16 @@ def rollout(
                 active &= ~stuck
         if step == max_steps or not active.any():
             break
-        if fast is not None:
-            delta = fast(q, frames)
-        else:
-            with torch.inference_mode():  # (the network's step alone: less dispatch than under no_grad)
-                delta = policy_step.delta(torch.from_numpy(q).to(dev), torch.from_numpy(frames).to(dev), ctx)
-            delta = delta.cpu().numpy()
-        if noise is not None:
-            delta = delta + (noise * torch.randn(delta.shape, generator=gen, dtype=dt, device=dev)).cpu().numpy()
+        delta = delta_of(q, frames)
         if first_action is None:
             first_action = time.perf_counter() - t0
-        live = np.flatnonzero(active) if guard is not None else None  # (projected: the rows still moving)
+        live = np.flatnonzero(active) if projected else None  # (projected: the rows still moving)
         q_next = policy_step(q, delta, dp, live)
         if teacher:  # the label is the helped step; the state follows the network alone
             labels.append(q_next.copy())
             q_next = policy_step.clamp(q, delta)
         q = np.where(active[:, None], q_next, q).astype(npdt, copy=False)
         history.append(q.copy())
-    net.train(was_training)
     H = np.stack(history, 1)  # (B, steps+1, dof)
     configs = [H[b, : min(stop_at[b], H.shape[1] - 1) + 1] for b in range(B)]
     if teacher:
@@ -200,9 +239,48 @@ def rollout(
     )
 
 
-@torch.no_grad()
+def rollout_numpy(policy, problems, statics, max_steps: int = MAX_STEPS, pos_tol: float = POSITION_TOLERANCE_M,
+                  rot_tol_deg: float = ORIENTATION_TOLERANCE_DEG, clearance=None, clearance_clouds: dict | None = None,
+                  homing=None, stall: tuple[int, float, float] | None = None) -> RolloutResult:  # fmt: skip
+    """:func:`rollout` of a :class:`~elmp.policy.bundle.NumpyPolicy` without torch: ``statics`` a
+    list of :class:`~elmp.policy.observation.Statics`, ``clearance_clouds`` the numpy clouds of
+    :func:`~elmp.policy.clearance.clearance_clouds_np` (needed when the projection samples its own);
+    no action noise and no teacher labels (those take :func:`rollout`). The same step as
+    :func:`rollout` with the numpy step (equal to float32 rounding: tested)."""
+    from elmp.policy.fast import NumpyStep
+    from elmp.policy.step import PolicyStep
+
+    t0 = time.perf_counter()
+    tables = policy.model
+    ctx = policy.context(statics)
+    fast = NumpyStep(policy, ctx)
+    targets = np.stack([p.target.matrix for p in problems]).astype(np.float32)  # (as target_matrices: float32)
+    guard = None
+    if clearance is not None and clearance.active:
+        from elmp.policy.clearance import CloudClearance, cloud_radii
+
+        tool = np.stack([s.tool_spheres for s in statics])
+        if clearance.cloud_points > 0:
+            if clearance_clouds is None:
+                raise ValueError("rollout_numpy: the projection's clouds are needed when cloud_points > 0")
+            cl = clearance_clouds
+        else:
+            cl = {"scene": np.stack([s.scene for s in statics]), "has_scene": np.array([s.has_scene for s in statics]),
+                  "point_radius": np.asarray(cloud_radii(problems))}  # fmt: skip
+        guard = CloudClearance.from_arrays(tables, cl["scene"], tool, cl["has_scene"], clearance,
+                                           targets[:, :3, 3], cl["point_radius"])  # fmt: skip
+    home_goal = None
+    if homing is not None and homing.active and policy.builder.goal_q:
+        home_goal = np.stack([s.goal_q for s in statics]).astype(np.float32)
+    policy_step = PolicyStep(policy, homing, home_goal, guard)
+    return _loop(tables.robot, tables.tcp_index, problems, targets, np.float32, fast, policy_step,
+                 guard is not None, max_steps, pos_tol, rot_tol_deg, stall, False, t0)  # fmt: skip
+
+
 def sphere_collisions(model, problems, configurations: list[np.ndarray]) -> np.ndarray:
     """(B,) bool: does any waypoint of each path collide under the sphere model (env or self)?"""
+    import torch
+
     from elmp.geometry.sdf import pack_scenes
     from elmp.robot.model import pack_tool_spheres
 

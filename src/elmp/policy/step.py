@@ -13,13 +13,21 @@ straight-through; teacher labels keep the network's own next state beside the he
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
+
+if TYPE_CHECKING:  # (annotations only: a numpy policy steps without torch)
+    import torch
 
 
 def _xp(q):
     """The array library of ``q``: numpy for arrays, torch for tensors (the step's helpers take either)."""
-    return np if isinstance(q, np.ndarray) else torch
+    if isinstance(q, np.ndarray):
+        return np
+    import torch
+
+    return torch
 
 
 def home(delta, q, dist, homing, goal):
@@ -51,11 +59,15 @@ class PolicyStep:
     def __init__(self, policy, homing=None, goal: torch.Tensor | None = None, projection=None):
         model = policy.model
         self.policy = policy
-        self.lower, self.upper = model.lower.to(model.dtype), model.upper.to(model.dtype)
         self.homing = homing if homing is not None and homing.active and goal is not None else None
         self.goal = goal if self.homing is not None else None
         self.projection = projection
         self._np = None  # (lower, upper, goal) as numpy, for steps on arrays
+        if isinstance(model.lower, np.ndarray):  # a numpy policy (elmp.policy.bundle): arrays only
+            self.lower, self.upper = model.lower, model.upper
+            self._np = (model.lower, model.upper, None if self.goal is None else np.asarray(self.goal))
+        else:
+            self.lower, self.upper = model.lower.to(model.dtype), model.upper.to(model.dtype)
 
     def delta(self, q: torch.Tensor, frames: torch.Tensor, ctx: dict, rows: torch.Tensor | None = None) -> torch.Tensor:
         """The network's Δq (B, dof) at q, in q's dtype (differentiable)."""
@@ -88,12 +100,15 @@ class PolicyStep:
             return q
         if isinstance(q, np.ndarray):
             project_array = getattr(self.projection, "project_array", None)
-            if project_array is not None and self.lower.device.type == "cpu":
+            on_cpu = isinstance(self.lower, np.ndarray) or self.lower.device.type == "cpu"
+            if project_array is not None and on_cpu:
                 if rows is None:
                     return project_array(q)
                 out = q.copy()
                 out[rows] = project_array(q[rows], rows)
                 return out
+            import torch
+
             dev = self.lower.device  # (a projection on another device: through its tensors)
             t = self.project(torch.from_numpy(q).to(dev), None if rows is None else torch.from_numpy(rows).to(dev))
             return t.cpu().numpy()

@@ -1,0 +1,118 @@
+"""The policy as numpy arrays (elmp.policy.bundle): the shipped bundle is the shipped checkpoint's,
+its encoding and step equal the torch policy's, the hybrid plans the same with it, and a cold
+``elmp plan`` runs without importing torch."""
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from elmp.checkpoints import shipped_path
+from elmp.policy import bundle
+from elmp.policy.checkpoint import load_checkpoint, load_policy
+from elmp.policy.fast import NumpyStep
+from elmp.policy.observation import stack_statics
+from elmp.problems.sampling import sample_problems
+
+
+@pytest.fixture(scope="module")
+def policies():
+    path = shipped_path()
+    return load_policy(path), bundle.load_bundle(path)
+
+
+def test_the_shipped_bundle_is_the_shipped_checkpoints(policies):
+    torch_policy, np_policy = policies
+    assert np_policy is not None, "elmp-cpu.npz missing or stale: elmp ship (or numpy_policy_of) writes it"
+    assert np_policy.info["source"] == bundle.file_digest(shipped_path())
+    ck = load_checkpoint(shipped_path())
+    assert np_policy.info["stage"] == ck["stage"] and np_policy.info["step"] == ck["step"]
+    # the bundle's arrays are those this code makes from the checkpoint (the same packing)
+    made = bundle.bundle_arrays(torch_policy, {**bundle.bundle_info(ck), "source": np_policy.info["source"]})
+    with np.load(bundle.beside_path(shipped_path())) as z:
+        assert sorted(z.files) == sorted(made)
+        for k in made:
+            np.testing.assert_array_equal(z[k], made[k], err_msg=k)
+
+
+def test_a_bundle_is_used_only_for_its_own_file(tmp_path, policies):
+    torch_policy, _ = policies
+    ck = load_checkpoint(shipped_path())
+    other = tmp_path / "other.pt"
+    other.write_bytes(open(shipped_path(), "rb").read() + b"\0")  # (another file: another digest)
+    beside = bundle.beside_path(shipped_path())
+    (tmp_path / "other.npz").write_bytes(open(beside, "rb").read())  # the shipped bundle, beside the wrong file
+    assert bundle.load_bundle(str(other)) is None  # (the bundle beside it is another file's)
+    got = bundle.numpy_policy_of(torch_policy, str(other), ck, str(tmp_path / "other.npz"))
+    assert got.info["source"] == bundle.file_digest(str(other))
+    assert bundle.load_bundle(str(other)).info["source"] == bundle.file_digest(str(other))
+
+
+def test_the_numpy_encoding_and_step_equal_the_torch_policys(policies):
+    torch_policy, np_policy = policies
+    problems = sample_problems("cubby", 2, seed=11) + sample_problems("tabletop", 1, seed=12, tool="none")
+    rows = []
+    for i, p in enumerate(problems):
+        st = torch_policy.builder.statics(dataclasses.replace(p, goal_configuration=tuple(p.start)),
+                                          np.random.default_rng(i))  # fmt: skip
+        rows.append(st)
+    with torch.no_grad():
+        ctx_t = torch_policy.context(stack_statics(rows))
+    ctx_n = np_policy.context(rows)
+    for k in ("token_xyz", "token_feat", "scene_feat", "tool_feat", "goal_norm"):
+        np.testing.assert_allclose(ctx_n[k], ctx_t[k].numpy(), atol=2e-5, rtol=1e-5, err_msg=k)
+    q = np.stack([p.start for p in problems]).astype(np.float32) + 0.1
+    F = torch_policy.model.frames(torch.as_tensor(q)).numpy()
+    with torch.no_grad():
+        want = torch_policy.step(torch.as_tensor(q), torch.as_tensor(F), ctx_t).numpy()
+    got = NumpyStep(np_policy, ctx_n)(q, F)
+    assert np.abs(want).max() > 1e-3
+    np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)
+
+
+def test_the_hybrid_plans_the_same_with_the_numpy_policy(policies):
+    from elmp.planning.hybrid import HybridPlanner
+
+    problems = sample_problems("tabletop", 2, seed=13) + sample_problems("cubby", 1, seed=14)
+    fast = HybridPlanner(shipped_path())
+    slow = HybridPlanner(load_checkpoint(shipped_path()))  # (a checkpoint dict: the torch policy)
+    assert fast._numpy is not None and slow._numpy is None
+    for a, b in zip(fast.plan_many(problems), slow.plan_many(problems)):
+        assert a.extras["status"] == b.extras["status"] and a.extras.get("stage") == b.extras.get("stage")
+        qa, qb = np.asarray(a.configurations), np.asarray(b.configurations)
+        assert qa.shape == qb.shape
+        if a.extras.get("stage") == "policy":
+            np.testing.assert_allclose(qa, qb, atol=1e-3)
+
+
+def test_a_cold_plan_never_imports_torch(tmp_path):
+    """elmp plan on one problem, the hybrid with the shipped model: torch is never imported (an
+    import hook refuses it), and the answer is a verified success."""
+    from elmp.problems.io import save_problems
+
+    p = sample_problems("tabletop", 1, seed=15)[0]
+    probs = tmp_path / "one.json"
+    save_problems([p], str(probs))
+    out = tmp_path / "out.json"
+    code = (
+        "import sys, runpy\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'torch' or name.startswith('torch.'):\n"
+        "            raise ImportError('torch was imported')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        f"sys.argv = ['elmp', 'plan', '--problems', {str(probs)!r}, '--out', {str(out)!r}]\n"
+        "runpy.run_module('elmp', run_name='__main__')\n"
+    )
+    env = {**os.environ, "ELMP_DEBUG": "1"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    import json
+
+    traj = json.loads(out.read_text())
+    first = traj["trajectories"][0] if "trajectories" in traj else traj
+    assert first["success"] is True
