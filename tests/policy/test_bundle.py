@@ -89,9 +89,11 @@ def test_the_hybrid_plans_the_same_with_the_numpy_policy(policies):
             np.testing.assert_allclose(qa, qb, atol=1e-3)
 
 
-def test_a_cold_plan_never_imports_torch(tmp_path):
-    """elmp plan on one problem, the hybrid with the shipped model: torch is never imported (an
-    import hook refuses it), and the answer is a verified success."""
+@pytest.mark.parametrize("planner", ["hybrid", "rrtconnect"])
+def test_a_cold_plan_never_imports_torch(tmp_path, planner):
+    """elmp plan on one problem, the hybrid with the shipped model (its policy stage) and
+    RRTConnect (the hybrid's fallback: goals by IK, near-contact checks): torch is never imported
+    (an import hook refuses it), and the answer is a verified success."""
     from elmp.problems.io import save_problems
 
     p = sample_problems("tabletop", 1, seed=15)[0]
@@ -105,7 +107,7 @@ def test_a_cold_plan_never_imports_torch(tmp_path):
         "        if name == 'torch' or name.startswith('torch.'):\n"
         "            raise ImportError('torch was imported')\n"
         "sys.meta_path.insert(0, Block())\n"
-        f"sys.argv = ['elmp', 'plan', '--problems', {str(probs)!r}, '--out', {str(out)!r}]\n"
+        f"sys.argv = ['elmp', 'plan', '--planner', {planner!r}, '--problems', {str(probs)!r}, '--out', {str(out)!r}]\n"
         "runpy.run_module('elmp', run_name='__main__')\n"
     )
     env = {**os.environ, "ELMP_DEBUG": "1"}

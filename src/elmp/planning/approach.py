@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import torch
 
 from elmp.types import Pose, Problem
 
@@ -69,6 +68,8 @@ def approach(problem: Problem, goal, model, approach_m: float = 0.05, env_margin
                             exempt_pairs=exempt_pairs)  # fmt: skip
     if checker.valid(goal):
         return None
+    import torch  # (only a goal near contact needs the IK's tensors: most calls end above)
+
     T = problem.target.matrix
     t = {"dtype": model.dtype, "device": model.device}
     unknown = [b for b in backoffs if b not in BACKOFFS]

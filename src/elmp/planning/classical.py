@@ -92,8 +92,9 @@ def near_contact_plan(problem: Problem, env_margin: float) -> tuple[Problem, np.
     margin), each margin of :data:`MARGIN_LADDER` below ``env_margin`` in turn. Nothing works:
     the problem unchanged at ``env_margin`` (the planner then says why)."""
     from elmp.planning.approach import approach
-    from elmp.robot.model import robot_model
+    from elmp.robot.description import default_robot
     from elmp.robot.sphere_checker import SphereChecker
+    from elmp.robot.tables import robot_tables
 
     start = np.asarray(problem.start, dtype=np.float64)[None]
     goal = np.asarray(problem.goal_configuration, dtype=np.float64)[None]
@@ -104,7 +105,8 @@ def near_contact_plan(problem: Problem, env_margin: float) -> tuple[Problem, np.
             continue
         if checker.valid_many(goal)[0]:
             return problem, None, m, exempt
-        app = approach(problem, problem.goal_configuration, robot_model(), env_margin=m, exempt_pairs=exempt)
+        app = approach(problem, problem.goal_configuration, robot_tables(default_robot()), env_margin=m,
+                       exempt_pairs=exempt)  # fmt: skip
         if app is not None:
             return app[0], app[1], m, exempt
     return problem, None, env_margin, exempt
@@ -120,7 +122,6 @@ def departure(problem: Problem, env_margin: float, exempt=None) -> tuple[Problem
     planner plans from it and the head is put in front of its path."""
     from elmp.planning.approach import approach
     from elmp.robot.compiled import fk_frames
-    from elmp.robot.model import robot_model
     from elmp.robot.sphere_checker import SphereChecker
     from elmp.types import Pose
 
@@ -131,6 +132,8 @@ def departure(problem: Problem, env_margin: float, exempt=None) -> tuple[Problem
     for m in (env_margin, *(x for x in MARGIN_LADDER if x < env_margin)):
         if SphereChecker(problem.scene, problem.tool, env_margin=m, exempt_pairs=exempt).valid_many(q0[None])[0]:
             return None
+    from elmp.robot.model import robot_model  # (a start in contact: the IK's tensors)
+
     model = robot_model()
     T0 = fk_frames(model.robot, q0[None])[0][model.robot.frame_index(model.robot.tcp)]
     mirrored = dataclasses.replace(problem, target=Pose.from_matrix(T0), goal_configuration=tuple(q0))
@@ -292,9 +295,10 @@ class OMPLPlanner(Planner):
 
     def _with_goals(self, problems: list[Problem]) -> tuple[list[Problem], list[float], list[str]]:
         """Problems without a goal configuration get the nearest collision-free IK solution."""
+        from elmp.robot.description import default_robot
         from elmp.robot.ik import collision_free_goals
-        from elmp.robot.model import robot_model
         from elmp.robot.sphere_checker import SphereChecker
+        from elmp.robot.tables import robot_tables
 
         out, extra_t, source = [], [], []
         for p in problems:
@@ -305,12 +309,14 @@ class OMPLPlanner(Planner):
                 continue
             t0 = time.perf_counter()
             checker = SphereChecker(p.scene, p.tool, env_margin=self.cfg.env_margin)
-            goals, _ = collision_free_goals(robot_model(), p.target.matrix, p.start, checker.valid_many)
+            # (the robot's tables: the torch model is built only if the analytic IK finds nothing)
+            model = robot_tables(default_robot())
+            goals, _ = collision_free_goals(model, p.target.matrix, p.start, checker.valid_many)
             src = "ik"
             if not len(goals):  # near contact: a goal the mesh checker accepts (reached by approach())
                 from elmp.planning.approach import mesh_valid_goals
 
-                goals, src = mesh_valid_goals(p, robot_model()), "ik_mesh"
+                goals, src = mesh_valid_goals(p, model), "ik_mesh"
             if len(goals):
                 p = dataclasses.replace(p, goal_configuration=tuple(float(x) for x in goals[0]))
             out.append(p)
