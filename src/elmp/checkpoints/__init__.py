@@ -5,7 +5,8 @@ use it when no ``--checkpoint`` is given.
 the ``cpu`` preset, trained by this repository's own pipeline; its ``provenance`` names the
 training commands (``elmp ship --checkpoint X`` writes it, see
 :func:`elmp.policy.checkpoint.ship_checkpoint`). ``python -m elmp.checkpoints`` prints what it
-holds.
+holds. ``elmp-cpu.npz`` beside it is the same model as numpy arrays, with which the hybrid plans
+on the CPU without importing torch (:mod:`elmp.policy.bundle`; ``elmp ship`` writes both).
 """
 
 from __future__ import annotations
