@@ -35,8 +35,11 @@ def test_the_shipped_bundle_is_the_shipped_checkpoints(policies):
     made = bundle.bundle_arrays(torch_policy, {**bundle.bundle_info(ck), "source": np_policy.info["source"]})
     with np.load(bundle.beside_path(shipped_path())) as z:
         assert sorted(z.files) == sorted(made)
-        for k in made:
-            np.testing.assert_array_equal(z[k], made[k], err_msg=k)
+        for k in made:  # (copies of the weights; the gripper's points come through FK: to rounding)
+            if k == "meta":
+                assert bytes(z[k]) == bytes(made[k])
+            else:
+                np.testing.assert_allclose(z[k], made[k], atol=1e-9, rtol=0, err_msg=k)
 
 
 def test_a_bundle_is_used_only_for_its_own_file(tmp_path, policies):
