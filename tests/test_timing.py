@@ -4,6 +4,7 @@ both ends, through every waypoint; and `elmp export` to MoveIt YAML and CSV."""
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -31,6 +32,9 @@ def paths():
     dither = conv[-1] + 2e-3 * np.outer((-1.0) ** np.arange(50), [1, -1, 1, 1, -1, 1, 1])
     yield "dithering", np.concatenate([conv, dither])
     yield "repeats", np.repeat(np.linspace(ROBOT.neutral, ROBOT.neutral + 0.3, 10), 3, axis=0)
+    # a hybrid path into a stop (held-out cubby-9001-000026's): TOPP-RA's solution decelerated 1.4x
+    # the limit between its last two waypoints before the finite-difference acceleration was checked
+    yield "into a stop", np.load(os.path.join(os.path.dirname(__file__), "fixtures", "stop_path.npy")).astype(float)
 
 
 @pytest.mark.parametrize("name, q", list(paths()))

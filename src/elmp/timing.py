@@ -12,7 +12,10 @@ bounds are lowered and the path parameterised again (each round halves the exces
 whose excess survives those rounds (waypoints crowded near a stop, as a closed-loop policy's are)
 is slowed uniformly: scaling time by k divides velocities by k, accelerations by k² and the
 finite-difference jerk by k³, so k = excess^(1/3) meets every limit exactly and any path can be
-timed. :func:`check_limits` is the independent check: finite differences of the returned samples.
+timed; the same slowing (k = excess^(1/2)) takes out a finite-difference acceleration over the limit
+(TOPP-RA bounds the acceleration at its grid points only: into a stop the mean deceleration between
+the last two waypoints can exceed it). :func:`check_limits` is the independent check: finite
+differences of the returned samples.
 """
 
 from __future__ import annotations
@@ -219,17 +222,26 @@ def _timed(q: np.ndarray, robot, fraction: float, max_rounds: int, velocity_scal
         if excess <= 1.0:
             break
         a_lim = a_lim / np.sqrt(2.0)  # jerk ~ acceleration / switching time, which grows as accelerations fall
+    # the finite-difference acceleration between samples too (what check_limits measures): TOPP-RA
+    # bounds the acceleration at its grid points, and into a stop the mean between the last two
+    # waypoints can exceed it (1 of 100 held-out hybrid paths by 1.6x)
+    acc_excess = _rate_excess(t_u, v_u, acc)
     k = 1.0
-    if excess > 1.0:  # uniform slowing (module docstring); the margin absorbs rounding
-        k = excess ** (1.0 / 3.0) * (1.0 + 1e-6)
+    if excess > 1.0 or acc_excess > 1.0:  # uniform slowing (module docstring); the margin absorbs rounding
+        k = max(excess ** (1.0 / 3.0), acc_excess**0.5) * (1.0 + 1e-6)
         t_u, v_u, a_u = t_u * k, v_u / k, a_u / k**2
     return traj, k, owner, t_u, v_u, a_u
 
 
+def _rate_excess(t: np.ndarray, x: np.ndarray, limit: np.ndarray) -> float:
+    """The largest ratio to ``limit`` of the finite-difference rate of ``x`` (T, dof) between samples at ``t``."""
+    r = np.abs(np.diff(x, axis=0)) / np.maximum(np.diff(t), 1e-9)[:, None]
+    return float((r / limit).max(initial=0.0))
+
+
 def _jerk_excess(t: np.ndarray, a: np.ndarray, jerk: np.ndarray) -> float:
     """The largest ratio of the finite-difference jerk between samples to the limit."""
-    j = np.abs(np.diff(a, axis=0)) / np.maximum(np.diff(t), 1e-9)[:, None]
-    return float((j / jerk).max(initial=0.0))
+    return _rate_excess(t, a, jerk)
 
 
 def _times_at(inst, s: np.ndarray) -> np.ndarray:
