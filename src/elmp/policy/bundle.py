@@ -162,7 +162,7 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
 
 def beside_path(checkpoint: str) -> str:
     """Where a checkpoint's bundle lies beside it (``X.pt`` -> ``X.npz``): ``elmp ship`` writes
-    it there (the shipped model's ships so); any other is cached (:func:`write_bundle`)."""
+    it there (the shipped model's ships so); any other is cached (:func:`numpy_policy_of`)."""
     root, ext = os.path.splitext(checkpoint)
     return (root if ext == ".pt" else checkpoint) + ".npz"
 
