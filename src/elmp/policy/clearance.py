@@ -106,11 +106,8 @@ class CloudClearance:
                     point_radius: np.ndarray | None = None) -> CloudClearance:  # fmt: skip
         """The projection of numpy arrays (the parameters of the class, as arrays), without torch:
         ``tables`` holds the robot's ``robot``, ``spheres``, ``static_mask`` and ``tcp_index``
-        (:class:`~elmp.policy.bundle.RobotTables`). It has :meth:`project_array` only (the numpy
+        (:class:`~elmp.robot.tables.RobotTables`). It has :meth:`project_array` only (the numpy
         planning path); a broadcast batch (stride 0) shares one tree, as an expanded tensor does."""
-        from elmp.geometry.primitives import FAR
-        from elmp.robot.compiled import sphere_layout
-
         self = cls.__new__(cls)
         self.model, self.config = tables, config or ClearanceConfig()
         scene = np.asarray(scene, dtype=np.float64)
@@ -124,29 +121,17 @@ class CloudClearance:
         if self.config.taper > 0 and target is None:
             raise InputError("a tapered margin needs the target positions", "target")
         ts = None if tool_spheres is None else np.asarray(tool_spheres, dtype=np.float64)
-        sp = tables.spheres
-        radii = sp.radii.astype(np.float64).copy()
         # (in float32, as the tensor projection of a float32 model takes it)
-        self._max_radius = max([float(np.float32(radii.max()))] + (
+        self._max_radius = max([float(np.float32(tables.spheres.radii.max()))] + (
             [float(np.float32(ts[..., 3].max()))] if ts is not None and ts.size else []))  # fmt: skip
         pr = np.zeros(B) if point_radius is None else np.asarray(point_radius, dtype=np.float64).reshape(B)
         self._max_point_radius = float(pr.max()) if B else 0.0
         hs = np.ones(B, bool) if has_scene is None else np.asarray(has_scene, dtype=bool).reshape(B)
-        hs = hs & (N > 0)
-        radii[np.asarray(tables.static_mask, dtype=bool)] = -FAR  # the fixed base: left out
-        frame, local = sphere_layout(sp.frame, sp.centres, tables.tcp_index, ts, B)
-        r = np.broadcast_to(radii, (B, len(radii)))
-        if ts is not None:
-            r = np.concatenate([r, ts[..., 3]], 1)
-        left_out = (r <= -FAR / 2) | ~hs[:, None]
-        robot = tables.robot
         tgt = None if target is None else np.asarray(target, np.float64).reshape(B, 3)
-        self._np = {
-            "local": local, "frame": frame, "radius": np.where(left_out, -FAR, r + pr[:, None]),
-            "offset": self._offsets(B), "target": tgt,
-            "points": (scene[0] if self._shared else scene).reshape(-1, 3),
-            "lower": np.asarray(robot.lower, np.float64), "upper": np.asarray(robot.upper, np.float64),
-        }  # fmt: skip
+        robot = tables.robot
+        self._np = self._layout(tables.spheres, tables.static_mask, tables.tcp_index, ts, pr, hs & (N > 0), tgt,
+                                (scene[0] if self._shared else scene).reshape(-1, 3),
+                                np.asarray(robot.lower, np.float64), np.asarray(robot.upper, np.float64))  # fmt: skip
         self._seen = None
         return self
 
@@ -222,33 +207,41 @@ class CloudClearance:
         return m
 
     def _arrays(self) -> dict:
-        """float64 numpy copies of what the numpy projection reads, per row (once per projection): every
-        sphere's centre in its frame (robot, then tool: (B, M+Mt, 3)), frame, effective radius
-        (radius + the cloud's point radius; ``-FAR`` where left out: the fixed base, the tool's
-        padding, a row without a scene) and the row's shift in the KD-tree."""
+        """float64 numpy copies of what the numpy projection reads, per row (once per projection):
+        see :func:`_layout`."""
         if self._np is None:
-            from elmp.geometry.primitives import FAR
-            from elmp.robot.compiled import sphere_layout
-
             m = self.model
-            B = self.scene.shape[0]
-            radii = m.spheres.radii.astype(np.float64).copy()
-            radii[m.static_spheres.cpu().numpy()] = -FAR  # the fixed base: left out, as env_radii does
-            ts = None if self.tool_spheres is None else self.tool_spheres.detach().cpu().double().numpy()
-            frame, local = sphere_layout(m.spheres.frame, m.spheres.centres, m.tcp_index, ts, B)
-            r = np.broadcast_to(radii, (B, len(radii)))
-            if ts is not None:
-                r = np.concatenate([r, ts[..., 3]], 1)
-            pr = self.point_radius.cpu().double().numpy()
-            left_out = (r <= -FAR / 2) | ~self.has_scene.cpu().numpy()[:, None]
-            self._np = {
-                "local": local, "frame": frame,
-                "radius": np.where(left_out, -FAR, r + pr[:, None]), "offset": self._offsets(B),
-                "target": None if self.target is None else self.target.detach().cpu().double().numpy(),
-                "points": self._points.detach().cpu().double().numpy(),
-                "lower": m.lower.cpu().double().numpy(), "upper": m.upper.cpu().double().numpy(),
-            }  # fmt: skip
+
+            def f64(t):
+                return None if t is None else t.detach().cpu().double().numpy()
+
+            self._np = self._layout(m.spheres, m.static_spheres.cpu().numpy(), m.tcp_index, f64(self.tool_spheres),
+                                    f64(self.point_radius), self.has_scene.cpu().numpy(), f64(self.target),
+                                    f64(self._points), f64(m.lower), f64(m.upper))  # fmt: skip
         return self._np
+
+    def _layout(self, spheres, static_mask, tcp_index: int, tool_spheres, point_radius, has_scene, target, points,
+                lower, upper) -> dict:  # fmt: skip
+        """The numpy projection's arrays, from numpy inputs (B rows): every sphere's centre in its
+        frame (robot, then tool: (B, M+Mt, 3)), frame, effective radius (radius + the cloud's point
+        radius; ``-FAR`` where left out: the fixed base ``static_mask``, the tool's padding, a row
+        without a scene), the row's shift in the KD-tree, the targets, the cloud points and the
+        joint limits."""
+        from elmp.geometry.primitives import FAR
+        from elmp.robot.compiled import sphere_layout
+
+        B = len(has_scene)
+        radii = spheres.radii.astype(np.float64).copy()
+        radii[np.asarray(static_mask, dtype=bool)] = -FAR  # the fixed base: left out, as env_radii does
+        frame, local = sphere_layout(spheres.frame, spheres.centres, tcp_index, tool_spheres, B)
+        r = np.broadcast_to(radii, (B, len(radii)))
+        if tool_spheres is not None:
+            r = np.concatenate([r, tool_spheres[..., 3]], 1)
+        left_out = (r <= -FAR / 2) | ~np.asarray(has_scene, dtype=bool)[:, None]
+        return {
+            "local": local, "frame": frame, "radius": np.where(left_out, -FAR, r + point_radius[:, None]),
+            "offset": self._offsets(B), "target": target, "points": points, "lower": lower, "upper": upper,
+        }  # fmt: skip
 
     def project_array(self, q: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """:meth:`project` of an array (B, dof) of the rows ``rows`` (all: None) -> an array of q's
