@@ -141,38 +141,31 @@ class HybridPlanner(Planner):
             checkpoint = default_checkpoint()
         self.path = checkpoint if isinstance(checkpoint, str) else None
         self.compiled = bool(compile)
-        # the numpy policy (elmp.policy.bundle): a local network on the CPU plans without torch
-        self._numpy = None
-        self._policy = None
-        if self.path is not None and device == "cpu" and not self.compiled:
-            from elmp.policy.bundle import load_bundle
+        from elmp.policy.bundle import bundle_info, load_bundle, numpy_policy_of
 
-            self._numpy = load_bundle(self.path)
+        # the numpy policy (elmp.policy.bundle): a local network on the CPU plans without torch
+        numpy = self.path is not None and device == "cpu" and not self.compiled
+        self._numpy = load_bundle(self.path) if numpy else None
+        self._policy = None
         if self._numpy is not None:
             check_robot({"robot": self._numpy.info.get("robot", "panda")})
-            ck = self._numpy.info
         else:
             ck = load_checkpoint(checkpoint, map_location=device) if isinstance(checkpoint, str) else checkpoint
             if isinstance(ck, dict):
                 check_robot(ck)
             self._load_torch(ck)
-            if self.path is not None and device == "cpu" and not self.compiled:
-                from elmp.policy.bundle import numpy_policy_of
-
-                self._numpy = numpy_policy_of(self._policy, self.path, ck)
+            self._numpy = numpy_policy_of(self._policy, self.path, ck) if numpy else None
         if self.compiled:  # the policy step's no-gradient path in compiled kernels (elmp.policy.networks)
             from elmp.policy.networks import compile_policy
 
             compile_policy(self.policy.net, self.policy.builder)
-        kind = ck.get("network_kind") or ck.get("network", {}).get("kind")
-        self.info = {"checkpoint": self.path, "stage": ck.get("stage"), "step": ck.get("step"),
-                     "network_kind": kind, "compiled": self.compiled}  # fmt: skip
+        meta = self._numpy.info if self._numpy is not None else bundle_info(ck)
+        self.info = {"checkpoint": self.path, "stage": meta["stage"], "step": meta["step"],
+                     "network_kind": meta["network_kind"], "compiled": self.compiled}  # fmt: skip
 
     def _load_torch(self, ck) -> None:
-        from elmp.policy.checkpoint import load_checkpoint, load_policy
+        from elmp.policy.checkpoint import load_policy
 
-        if isinstance(ck, dict) and "format" not in ck and self.path is not None:  # (a bundle's info: the file)
-            ck = load_checkpoint(self.path, map_location=self.device)
         try:
             self._policy = load_policy(ck, device=self.device)
         except (KeyError, TypeError, RuntimeError) as e:
@@ -180,10 +173,13 @@ class HybridPlanner(Planner):
 
     @property
     def policy(self):
-        """The torch :class:`~elmp.policy.networks.Policy` (loaded on first use when the numpy
-        policy planned without it): for what the numpy path does not do (noisy rollouts)."""
+        """The torch :class:`~elmp.policy.networks.Policy` (loaded from the checkpoint file on
+        first use when the numpy policy planned without it): for what the numpy path does not do
+        (noisy rollouts)."""
         if self._policy is None:
-            self._load_torch(self._numpy.info)
+            from elmp.policy.checkpoint import load_checkpoint
+
+            self._load_torch(load_checkpoint(self.path, map_location=self.device))
         return self._policy
 
     @policy.setter

@@ -30,7 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from elmp.robot.tables import RobotTables
+from elmp.robot.tables import RobotTables, robot_tables
+
+#: the arrays of :func:`~elmp.policy.fast.pack_mlps`, in its order
+PACK = ("ranges", "kinds", "ip", "fp", "w_oi", "w_io", "woff", "vec", "voff")
 
 #: bump when the arrays or their meaning change (an older bundle is then rebuilt, never misread)
 FORMAT = "elmp.numpy-policy/1"
@@ -71,21 +74,20 @@ class NumpyPolicy:
     local = True
 
     def __init__(self, arrays: dict, checkpoint: str | None = None):
+        from elmp.policy.fast import io_from_oi
         from elmp.policy.presets import ObservationPreset
         from elmp.robot.description import get_robot
 
         meta = json.loads(bytes(arrays["meta"]).decode())
         self.info, self.checkpoint = meta["info"], checkpoint
-        self.model = RobotTables(get_robot(meta["info"].get("robot", "panda")))
+        self.model = robot_tables(get_robot(meta["info"].get("robot", "panda")))
         self.builder = NumpyBuilder(self.model, ObservationPreset(**meta["observation"]), arrays["gripper_tcp"],
                                     bool(meta["tool_points"]), bool(meta["goal_q"]))  # fmt: skip
         self._sa = meta["tokens"]  # n_tokens, radius, k
         m = meta["mlps"]  # the step's 4 stacks, then the encoder's 4 (token SA mlp, token proj, xyz proj, tool)
-        from elmp.policy.fast import io_from_oi
-
-        a = {k: arrays[f"mlp_{k}"] for k in ("ranges", "kinds", "ip", "fp", "w_oi", "woff", "vec", "voff")}
+        a = {k: arrays[f"mlp_{k}"] for k in PACK if k != "w_io"}
         a["w_io"] = io_from_oi(a["kinds"], a["ip"], a["woff"], a["w_oi"])
-        pack = tuple(a[k] for k in ("ranges", "kinds", "ip", "fp", "w_oi", "w_io", "woff", "vec", "voff"))
+        pack = tuple(a[k] for k in PACK)
         self._pack = pack
         self.weights = {
             "kp_frame": arrays["kp_frame"].astype(np.int64), "kp_centres": arrays["kp_centres"],
@@ -151,8 +153,7 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
         "tokens": {"n_tokens": int(o.n_tokens), "radius": float(o.token_radius), "k": int(o.token_k)},
         "mlps": {"tcp": w["tcp"], "n_tool": w["n_tool"], "k": w["k"]},
     }  # fmt: skip
-    names = ("ranges", "kinds", "ip", "fp", "w_oi", "w_io", "woff", "vec", "voff")
-    out = {f"mlp_{k}": v for k, v in zip(names, pack) if k != "w_io"}  # (w_io: the transposes, made on loading)
+    out = {f"mlp_{k}": v for k, v in zip(PACK, pack) if k != "w_io"}  # (w_io: the transposes, made on loading)
     out.update({k: w[k] for k in ("kp_frame", "kp_centres", "kp_radius", "clear_w", "xyz_w", "kp_embed",
                                   "action_scale", "lo", "span")})  # fmt: skip
     out["gripper_tcp"] = np.asarray(b.gripper_tcp, dtype=np.float64)

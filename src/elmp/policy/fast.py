@@ -136,7 +136,7 @@ def pack_mlps(modules) -> tuple:
     layer against 78 µs the other way round), several rows the (in, out) matrix."""
     from torch import nn
 
-    kinds, ip, fp, woff, voff, w_oi, w_io, vec, ranges = [], [], [], [], [], [], [], [], []
+    kinds, ip, fp, woff, voff, w_oi, vec, ranges = [], [], [], [], [], [], [], []
     nw = nv = 0
 
     def f32(t):
@@ -152,7 +152,7 @@ def pack_mlps(modules) -> tuple:
             if isinstance(m, nn.Linear):
                 w = f32(m.weight)
                 kinds.append(0), ip.append((w.shape[0], w.shape[1], int(m.bias is not None))), fp.append(0.0)
-                w_oi.append(w.ravel()), w_io.append(np.ascontiguousarray(w.T).ravel())
+                w_oi.append(w.ravel())
                 nw += w.size
                 if m.bias is not None:
                     vec.append(f32(m.bias))
@@ -172,14 +172,15 @@ def pack_mlps(modules) -> tuple:
     def cat(parts):
         return np.concatenate(parts).astype(np.float32) if parts else np.zeros(0, np.float32)
 
-    return (np.array(ranges, np.int64).reshape(-1, 2), np.array(kinds, np.int64), np.array(ip, np.int64).reshape(-1, 3),
-            np.array(fp, np.float64), cat(w_oi), cat(w_io), np.array(woff, np.int64), cat(vec),
-            np.array(voff, np.int64))  # fmt: skip
+    kinds, ip, woff, w_oi = np.array(kinds, np.int64), np.array(ip, np.int64).reshape(-1, 3), \
+        np.array(woff, np.int64), cat(w_oi)  # fmt: skip
+    return (np.array(ranges, np.int64).reshape(-1, 2), kinds, ip, np.array(fp, np.float64), w_oi,
+            io_from_oi(kinds, ip, woff, w_oi), woff, cat(vec), np.array(voff, np.int64))  # fmt: skip
 
 
 def io_from_oi(kinds: np.ndarray, ip: np.ndarray, woff: np.ndarray, w_oi: np.ndarray) -> np.ndarray:
     """The (in, out) copy of every linear weight of :func:`pack_mlps` from the (out, in) one (a
-    bundle stores only the latter)."""
+    bundle stores only the latter; :func:`pack_mlps` makes it so too)."""
     w_io = np.empty_like(w_oi)
     for i in np.flatnonzero(kinds == 0):
         o, n, a = int(ip[i, 0]), int(ip[i, 1]), int(woff[i])

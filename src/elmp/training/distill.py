@@ -85,16 +85,6 @@ class LabelConfig:
                              f"({VALIDATION.start}-{HELDOUT.stop - 1}); label training seeds", "seed")  # fmt: skip
 
 
-def _file_digest(path: str) -> str:
-    import hashlib
-
-    h = hashlib.sha1()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
-
-
 def _teacher_configs(cfg: LabelConfig):
     from elmp.planning.policy import DEFAULT_CLEARANCE, DEFAULT_HOMING
     from elmp.policy.config import ClearanceConfig, HomingConfig
@@ -106,9 +96,11 @@ def _teacher_configs(cfg: LabelConfig):
 
 def identity(cfg: LabelConfig, checkpoint_path: str) -> dict:
     """What makes two label runs the same run: a shard is reused only under an equal identity."""
+    from elmp.policy.bundle import file_digest
+
     clearance, homing = _teacher_configs(cfg)
     ident = {
-        "format": FORMAT, "checkpoint": _file_digest(checkpoint_path), "envs": list(cfg.envs), "n": int(cfg.n),
+        "format": FORMAT, "checkpoint": file_digest(checkpoint_path)[:16], "envs": list(cfg.envs), "n": int(cfg.n),
         "seed": int(cfg.seed), "chunk": int(cfg.chunk), "max_steps": int(cfg.max_steps),
         "clearance": clearance.to_dict(), "homing": homing.to_dict(),
     }  # fmt: skip
