@@ -372,15 +372,11 @@ def refine_goals(model: RobotModel, q_end: torch.Tensor, T_target: np.ndarray, i
 
 
 def resample_path(path: np.ndarray, n: int) -> np.ndarray:
-    """path (T,dof) -> (n,dof) evenly spaced by arc length in joint space (first and last kept)."""
-    path = np.asarray(path, dtype=np.float64)
-    if len(path) == 1:
-        return np.repeat(path, n, axis=0)
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-    if s[-1] <= 0:
-        return np.repeat(path[:1], n, axis=0)
-    u = np.linspace(0.0, s[-1], n)
-    return np.stack([np.interp(u, s, path[:, j]) for j in range(path.shape[1])], axis=1)
+    """path (T,dof) -> (n,dof) evenly spaced by arc length in joint space (first and last kept):
+    :func:`~elmp.planning.postprocess.resample_polyline`."""
+    from elmp.planning.postprocess import resample_polyline
+
+    return resample_polyline(path, n)
 
 
 def plan(problem: Problem, cfg: OptimizerConfig = OptimizerConfig(), seed: int = 0, init=None) -> Trajectory:

@@ -63,9 +63,12 @@ def shortcut(path: np.ndarray, checker, rng: np.random.Generator, iters: int) ->
     return path[keep]
 
 
-def resample_polyline(path: np.ndarray, n: int) -> np.ndarray:
-    """n points (n,dof) equally spaced by joint-space arc length along the polyline (its vertices' hull)."""
-    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+def resample_polyline(path: np.ndarray, n: int, norm: str = "l2") -> np.ndarray:
+    """n points (n,dof) equally spaced by joint-space arc length along the polyline (its vertices' hull),
+    the length measured in the ``norm`` of each segment: ``"l2"`` or ``"max"`` (the largest joint's motion)."""
+    path = np.asarray(path, dtype=np.float64)
+    d = np.abs(np.diff(path, axis=0))
+    seg = d.max(axis=1) if norm == "max" else np.linalg.norm(d, axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     if s[-1] == 0:
         return np.repeat(path[:1], n, axis=0)

@@ -122,14 +122,13 @@ def statics_seed(seed: int, i: int) -> int:
 def resample_steps(path: np.ndarray, step: float) -> np.ndarray:
     """The polyline ``path`` (T, dof) at equal spacing along it, no joint moving more than
     ``step`` rad between consecutive points; its first and last points kept."""
+    from elmp.planning.postprocess import resample_polyline
+
     path = np.asarray(path, dtype=np.float64)
-    seg = np.abs(np.diff(path, axis=0)).max(axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if len(path) < 2 or s[-1] <= 0:
+    length = float(np.abs(np.diff(path, axis=0)).max(axis=1).sum()) if len(path) > 1 else 0.0
+    if length <= 0:
         return path[:1].copy()
-    n = max(1, int(np.ceil(s[-1] / step - 1e-9)))
-    u = np.linspace(0.0, s[-1], n + 1)
-    return np.stack([np.interp(u, s, path[:, j]) for j in range(path.shape[1])], axis=1)
+    return resample_polyline(path, max(1, int(np.ceil(length / step - 1e-9))) + 1, norm="max")
 
 
 @dataclass
