@@ -239,6 +239,7 @@ class ObservationBuilder:
     def robot_points(self, frames: torch.Tensor, tool_tcp: torch.Tensor, has_tool: torch.Tensor) -> torch.Tensor:
         """frames (B,F,4,4), tool_tcp (B,n_tool,3), has_tool (B,) bool -> (B, n_robot, 3) world,
         in the segment's interleaved FPS order."""
+        import torch
 
         def links(layout):
             local, fidx, _ = layout
@@ -250,8 +251,6 @@ class ObservationBuilder:
             return full
         T = frames[:, self.model.tcp_index]
         tool_w = tool_tcp.to(frames.dtype) @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
-        import torch
-
         with_tool = torch.cat([links(self._arm), tool_w], 1)[:, self._arm[2]]
         return torch.where(has_tool[:, None, None], with_tool, full)
 
