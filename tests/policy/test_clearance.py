@@ -231,7 +231,8 @@ def test_an_expanded_batch_shares_one_tree_and_gives_the_same_distances(model, c
     cfg = ClearanceConfig(taper=0.0)
     shared = CloudClearance(model, one.expand(K, -1, -1), config=cfg)
     copied = CloudClearance(model, one.repeat(K, 1, 1), config=cfg)
-    assert shared._tree.n == len(cloud) and copied._tree.n == K * len(cloud)
+    assert shared._kdtree().n == len(cloud) and copied._kdtree().n == K * len(cloud)
+    assert len(shared._grids()[5]) == len(cloud) and len(copied._grids()[5]) == K * len(cloud)
     rng = np.random.default_rng(2)
     qs = torch.as_tensor(q + rng.normal(scale=0.2, size=(K, 7)), dtype=torch.float64)
     frames = model.frames(qs)
@@ -286,22 +287,21 @@ def test_the_jacobian_kernel_is_the_autograd_gradient(model):
     np.testing.assert_allclose(points_jacobian_t(model.robot, F, frame, c, f), want.numpy(), atol=1e-12, rtol=0)
 
 
-class _CountingTree:
-    """A KD-tree that counts the points it is asked about."""
-
-    def __init__(self, tree):
-        self.tree, self.n, self.asked = tree, tree.n, 0
-
-    def query(self, x, **kw):
-        self.asked += len(x)
-        return self.tree.query(x, **kw)
-
-
-def test_the_projection_skips_only_spheres_that_cannot_reach_the_margin(model, cloud_case):
+def test_the_projection_skips_only_spheres_that_cannot_reach_the_margin(model, cloud_case, monkeypatch):
     """Along a path of small steps through the cloud, the projection that keeps its last check
     (and looks up only the spheres whose clearance less their motion may be under the margin)
     returns exactly what a fresh projection, which looks up every sphere, returns — and asks the
-    tree about far fewer spheres."""
+    cloud about far fewer spheres."""
+    from elmp.policy import clearance
+
+    asked = [0]
+    look_up = clearance._look_up
+
+    def counting(c, ask, *args):
+        asked[0] += int(ask.sum())
+        return look_up(c, ask, *args)
+
+    monkeypatch.setattr(clearance, "_look_up", counting)
     q0, cloud, tool = cloud_case
     tcp = model.tcp(model.frames(torch.as_tensor(q0[None], dtype=torch.float64)))[0].numpy()
     # a box of points beside the TCP, which the path sweeps the tool through, and the far wall
@@ -310,7 +310,7 @@ def test_the_projection_skips_only_spheres_that_cannot_reach_the_margin(model, c
     ts = torch.as_tensor(np.asarray(tool.spheres)[None])
     cfg = ClearanceConfig(margin=0.05, taper=0.0)
     kept = CloudClearance(model, scene, ts, None, cfg)
-    kept._tree = counting = _CountingTree(kept._tree)
+    kept_asked = 0
     rng = np.random.default_rng(2)
     direction = rng.normal(size=len(q0))
     direction /= np.abs(direction).max()
@@ -319,11 +319,13 @@ def test_the_projection_skips_only_spheres_that_cannot_reach_the_margin(model, c
     for t in range(160):  # (steps of at most 5 mrad a joint: a policy's steps near contact)
         q = np.clip(q0 + (t - 80) * 0.005 * direction, lo, hi)[None]
         fresh = CloudClearance(model, scene, ts, None, cfg)
-        fresh._tree = ft = _CountingTree(fresh._tree)
+        before = asked[0]
         want = fresh.project_array(q)
+        fresh_asked += asked[0] - before
+        before = asked[0]
         got = kept.project_array(q)
+        kept_asked += asked[0] - before
         np.testing.assert_array_equal(got, want)
-        fresh_asked += ft.asked
         moved += not np.array_equal(want, q)
     assert moved > 5  # (the path passes through the cloud: the projection acts)
-    assert counting.asked < 0.5 * fresh_asked  # (here 0.28)
+    assert kept_asked < 0.5 * fresh_asked  # (here 0.28)

@@ -150,3 +150,87 @@ def test_cloud_points_meet_a_posed_tool_primitive_where_it_is(robot, swept, chec
         scene = Scene((), cloud=PointCloud(point[None], radius=0.002))
         assert (("tool[0]", -1) in checker.check(q, scene, ROD).env_pairs) is touches
         assert swept.check(JointPath(q[None]), scene, ROD).env is touches
+
+
+def test_interval_motion_equals_the_paths_own_evaluation_and_variation():
+    from elmp.robot.swept import _interval_motion
+
+    rng = np.random.default_rng(3)
+    for kind in ("spline", "linear"):
+        q = np.cumsum(rng.normal(0, 0.2, (12, 7)), axis=0)
+        path = JointPath(q, kind)
+        piece = rng.integers(0, path.n_pieces, 200)
+        lo, hi = path.knots[piece], path.knots[piece + 1]
+        a = lo + rng.uniform(0, 0.5, 200) * (hi - lo)
+        b = a + rng.uniform(0, 1, 200) * (hi - a)
+        mid = 0.5 * (a + b)
+        qm, tv = _interval_motion(path.coeffs, path.knots, piece, a, b)
+        np.testing.assert_allclose(qm, path.evaluate(piece, mid), atol=1e-12)
+        want = np.maximum(path.variation(piece, a, mid), path.variation(piece, mid, b))
+        np.testing.assert_allclose(tv, want * (1 + 1e-9), rtol=1e-9, atol=1e-13)
+
+
+def test_pair_bounds_never_exceed_the_exact_distance(robot, swept, checker):
+    """The compiled lower bounds (bounding balls, signed distances at cover-ball centres, cover-ball
+    pairs) against coal's exact distance, for env and self pairs at random configurations."""
+    import coal
+
+    from elmp.geometry.primitives import Cylinder
+    from elmp.robot.mesh_checker import coal_shape
+    from elmp.robot.swept import _obstacle_arrays, _pair_bounds
+
+    obstacles = list(enumerate([Box((0.5, 0.0, 0.4), I4, (0.05, 0.3, 0.3)), Sphere((0.3, 0.3, 0.6), I4, 0.08),
+                                Cylinder((0.2, -0.4, 0.3), (0.92, 0.38, 0.0, 0.0), 0.06, 0.5)]))  # fmt: skip
+    names, geos, local, frame, centre, radius, _, _, _, cc, cr = swept._bodies(None)
+    nl = len(names)
+    pairs = [(0, b, y) for b in range(1, nl) for y in range(len(obstacles))]
+    pairs += [(2, a, b) for a, b in checker.self_pairs]
+    kinds, pa, pb = (np.array(x, dtype=np.int64) for x in zip(*pairs))
+    rng = np.random.default_rng(0)
+    q = rng.uniform(robot.lower, robot.upper, (40, robot.dof))
+    T = np.einsum("nbij,bjk->nbik", fk_frames(robot, q)[:, frame], local)
+    item_int = np.repeat(np.arange(len(q)), len(pairs))
+    item_pair = np.tile(np.arange(len(pairs)), len(q))
+    tv = np.zeros((len(q), robot.dof))  # D = 0: every bound taken as far as it goes
+    lb, D = _pair_bounds(item_int, item_pair, kinds, pa, pb, tv, np.ones((len(pairs), robot.dof)), T, centre,
+                         radius, cc, cr, *_obstacle_arrays(obstacles))  # fmt: skip
+    assert (D == 0).all()
+    req, gaps, ogeo = coal.DistanceRequest(), [], [coal_shape(o) for _, o in obstacles]
+    for i, (n, p) in enumerate(zip(item_int, item_pair)):
+        kind, a, b = pairs[p]
+        ta = coal.Transform3s(T[n, a, :3, :3].copy(), T[n, a, :3, 3].copy())
+        if kind == 0:
+            o = obstacles[b][1]
+            tb = coal.Transform3s(o.T[:3, :3].copy(), o.T[:3, 3].copy())
+            d = coal.distance(geos[a], ta, ogeo[b], tb, req, coal.DistanceResult())
+        else:
+            tb = coal.Transform3s(T[n, b, :3, :3].copy(), T[n, b, :3, 3].copy())
+            d = coal.distance(geos[a], ta, geos[b], tb, req, coal.DistanceResult())
+        if d > 0:
+            assert lb[i] <= d * (1 + 1e-6) + 1e-9, (pairs[p], lb[i], d)
+            gaps.append(d - lb[i])
+    assert np.median(gaps) < 0.1  # and not vacuous
+
+
+def test_a_tighter_bound_asks_fewer_queries_with_the_same_verdicts(robot, swept):
+    """The cover balls spare most distance queries; the verdicts are those of one-ball bounds."""
+    import elmp
+    from elmp.robot import swept as S
+
+    problems = elmp.sample_problems("cubby", 2, seed=91) + elmp.sample_problems("tabletop", 2, seed=91)
+    rng = np.random.default_rng(2)
+    one_ball = SweptChecker(swept.mesh)
+    one_ball._link_cover = S._link_covers(robot, swept.mesh.links, 1)
+    asked = {"cover": 0, "one": 0}
+    for p in problems:
+        steps = np.cumsum(rng.normal(0, 0.03, (25, 7)), axis=0)  # a planner's steps of a few centiradians
+        q = np.clip(np.concatenate([[p.start], p.start + steps]), robot.lower, robot.upper)
+        for kind in ("spline", "linear"):
+            path = JointPath(q, kind)
+            a = swept.check(path, p.scene, p.tool)
+            b = one_ball.check(path, p.scene, p.tool)
+            assert (a.env, a.self, a.env_first, a.self_first, a.certified) == \
+                (b.env, b.self, b.env_first, b.self_first, b.certified)  # fmt: skip
+            asked["cover"] += a.n_queries
+            asked["one"] += b.n_queries
+    assert asked["cover"] < 0.85 * asked["one"]

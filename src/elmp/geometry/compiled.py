@@ -125,6 +125,22 @@ def hidden_free(points, arrays, depth: float = 1e-3) -> np.ndarray:
 CLOUD_CAP = 0.10
 
 
+def cell_sort(points: np.ndarray, h: float, lo: np.ndarray | None = None) -> tuple:
+    """points (N, 3) binned into cubic cells of side ``h`` from corner ``lo`` (default: just below
+    the points' minimum) -> (lo (3,), dims (3,) int64, start (C+1,) int64, order (N,) int64): the
+    points of cell ``(i * dims[1] + j) * dims[2] + k`` are ``points[order[start[cell]:start[cell+1]]]``."""
+    points = np.asarray(points, dtype=np.float64)
+    lo = points.min(0) - 1e-6 if lo is None else np.asarray(lo, dtype=np.float64)
+    ext = points.max(0) + 1e-6 - lo
+    dims = np.maximum(np.ceil(ext / h).astype(np.int64), 1)
+    ijk = np.minimum(((points - lo) / h).astype(np.int64), dims - 1)
+    cell = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(cell, kind="stable")
+    counts = np.bincount(cell, minlength=int(np.prod(dims)))
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return lo.astype(np.float64), dims, start, order.astype(np.int64)
+
+
 def grid_arrays(points: np.ndarray, radius: float, max_cells: int = 4_000_000) -> tuple:
     """points (N, 3), point radius -> (lo (3,), h (1,), dims (3,) int64, start (C+1,) int64,
     sorted points (N, 3), free (C,) lower bound per cell on the distance to any point, radius (1,)).
@@ -134,14 +150,8 @@ def grid_arrays(points: np.ndarray, radius: float, max_cells: int = 4_000_000) -
     lo = points.min(0) - 1e-6
     ext = points.max(0) + 1e-6 - lo
     h = max(0.03, float(np.cbrt(np.prod(np.maximum(ext, 0.03)) / max_cells)))
-    dims = np.maximum(np.ceil(ext / h).astype(np.int64), 1)
-    ijk = np.minimum(((points - lo) / h).astype(np.int64), dims - 1)
-    cell = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    order = np.argsort(cell, kind="stable")
-    C = int(np.prod(dims))
-    counts = np.bincount(cell, minlength=C)
-    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    occ = (counts > 0).reshape(tuple(dims))
+    lo, dims, start, order = cell_sort(points, h, lo)
+    occ = (np.diff(start) > 0).reshape(tuple(dims))
     edt = distance_transform_edt(~occ) if (~occ).any() else np.zeros(occ.shape)
     free = np.maximum(edt - math.sqrt(3.0), 0.0).reshape(-1) * h
     return (lo.astype(np.float64), np.array([h]), dims, start, np.ascontiguousarray(points[order]),
@@ -162,6 +172,45 @@ def _box_gap(x, lo, hi):
     if x > hi:
         return x - hi
     return 0.0
+
+
+@_NJ
+def grid_nearest(x, y, z, ub, lo, h, dims, base, start, pts):  # pragma: no cover - compiled
+    """The nearest of the cell-sorted points ``pts`` (:func:`cell_sort`; this grid's cells at
+    ``start[base:]``) to (x, y, z) closer than ``ub`` -> (its index into pts, squared distance), or
+    (-1, ub²) when none is. Exact: shells of cells around the query's (clamped) cell, until every
+    unvisited cell lies farther than the best point found."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ix = min(max(int(math.floor((x - lo[0]) / h)), 0), nx - 1)
+    iy = min(max(int(math.floor((y - lo[1]) / h)), 0), ny - 1)
+    iz = min(max(int(math.floor((z - lo[2]) / h)), 0), nz - 1)
+    d2, best = ub * ub, -1
+    K = int(math.ceil(ub / h)) + 1
+    for k in range(K + 1):
+        for i in range(max(ix - k, 0), min(ix + k, nx - 1) + 1):
+            for j in range(max(iy - k, 0), min(iy + k, ny - 1) + 1):
+                on_face = abs(i - ix) == k or abs(j - iy) == k
+                step = 1 if on_face else max(2 * k, 1)
+                for kk in range(-k, k + 1, step):
+                    kz = iz + kk
+                    if kz < 0 or kz >= nz:
+                        continue
+                    bx = _box_gap(x, lo[0] + i * h, lo[0] + (i + 1) * h)
+                    by = _box_gap(y, lo[1] + j * h, lo[1] + (j + 1) * h)
+                    bz = _box_gap(z, lo[2] + kz * h, lo[2] + (kz + 1) * h)
+                    if bx * bx + by * by + bz * bz >= d2:
+                        continue
+                    cell = base + (i * ny + j) * nz + kz
+                    for p in range(start[cell], start[cell + 1]):
+                        dx, dy, dz = x - pts[p, 0], y - pts[p, 1], z - pts[p, 2]
+                        e = dx * dx + dy * dy + dz * dz
+                        if e < d2:
+                            d2, best = e, p
+        # a cell beyond shell k differs from the home cell by more than k along some axis, and the
+        # query lies in the home cell's slab of that axis (or beyond the grid's face): >= k h away
+        if d2 <= (k * h) * (k * h):
+            break
+    return best, d2
 
 
 @_NJ
@@ -187,34 +236,7 @@ def cloud_min(c, rad, lo, h_arr, dims, start, pts, free, prad_arr, stop_below):
         if low - r - prad >= best:
             continue
         lim = best + r + prad  # a point farther than this cannot lower best
-        d2 = lim * lim
-        K = int(math.ceil(lim / h)) + 1
-        for k in range(K + 1):
-            # every cell at Chebyshev index distance k from (ix, iy, iz)
-            for i in range(max(ix - k, 0), min(ix + k, nx - 1) + 1):
-                for j in range(max(iy - k, 0), min(iy + k, ny - 1) + 1):
-                    on_face = abs(i - ix) == k or abs(j - iy) == k
-                    kz = 1 if on_face else 2 * k
-                    for kk in range(-k, k + 1, max(kz, 1)):
-                        kzc = iz + kk
-                        if kzc < 0 or kzc >= nz:
-                            continue
-                        # distance from (x, y, z) to the cell's box: skip cells that cannot help
-                        bx = _box_gap(x, lo[0] + i * h, lo[0] + (i + 1) * h)
-                        by = _box_gap(y, lo[1] + j * h, lo[1] + (j + 1) * h)
-                        bz = _box_gap(z, lo[2] + kzc * h, lo[2] + (kzc + 1) * h)
-                        if bx * bx + by * by + bz * bz >= d2:
-                            continue
-                        cell = (i * ny + j) * nz + kzc
-                        for p in range(start[cell], start[cell + 1]):
-                            dx, dy, dz = pts[p, 0] - x, pts[p, 1] - y, pts[p, 2] - z
-                            e = dx * dx + dy * dy + dz * dz
-                            if e < d2:
-                                d2 = e
-            # a cell beyond shell k differs from the home cell by more than k along some axis, and
-            # the query lies in the home cell's slab of that axis (or beyond the grid's face): ≥ k·h away
-            if math.sqrt(d2) <= k * h:
-                break
+        _, d2 = grid_nearest(x, y, z, lim, lo, h, dims, 0, start, pts)
         d = math.sqrt(d2) - r - prad
         if d < best:
             best = d

@@ -26,12 +26,13 @@ spheres (radius ``−FAR``) and rows whose scene is empty (``has_scene`` false).
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from elmp.errors import InputError
-from elmp.geometry.compiled import _NJ
+from elmp.geometry.compiled import _NJ, grid_nearest
 from elmp.policy.config import ClearanceConfig
 from elmp.robot.compiled import _centres, _fk
 
@@ -80,10 +81,8 @@ class CloudClearance:
         self.tool_spheres = None if tool_spheres is None else tool_spheres.to(dtype=dt, device=dev)
         hs = torch.ones(B, dtype=torch.bool, device=dev) if has_scene is None else has_scene.to(dev).bool()
         self.has_scene = hs & (self.scene.shape[1] > 0)
-        self._tree = None
-        if self.scene.shape[1] > 0:
-            raw = self.scene[:1] if self._shared else self.scene
-            self._build_tree(raw.detach().cpu().double().numpy())
+        raw = self.scene[:1] if self._shared else self.scene
+        self._set_cloud(raw.detach().cpu().double().numpy())
         if self.config.taper > 0 and target is None:
             raise InputError("a tapered margin needs the target positions", "target")
         self.target = None if target is None else target.to(dtype=dt, device=dev).reshape(B, 3)
@@ -115,9 +114,7 @@ class CloudClearance:
             raise InputError(f"expected a (B, N, 3) cloud, got shape {tuple(scene.shape)}", "scene")
         B, N = scene.shape[:2]
         self._shared = B > 1 and scene.strides[0] == 0
-        self._tree = None
-        if N > 0:
-            self._build_tree(scene[:1] if self._shared else scene)
+        self._set_cloud(scene[:1] if self._shared else scene)
         if self.config.taper > 0 and target is None:
             raise InputError("a tapered margin needs the target positions", "target")
         ts = None if tool_spheres is None else np.asarray(tool_spheres, dtype=np.float64)
@@ -135,20 +132,47 @@ class CloudClearance:
         self._seen = None
         return self
 
-    def _build_tree(self, raw: np.ndarray) -> None:
-        """The KD-tree over the clouds ``raw`` (R, N, 3) float64, one row per problem."""
-        from scipy.spatial import cKDTree
-
-        # one KD-tree over every row's cloud, row b shifted by b * offset along x: a query
-        # shifted the same way finds its nearest point in its own row (the rows lie farther
-        # apart than any scene is wide): a query costs O(log N) per sphere where a dense cdist
-        # costs O(N)
+    def _set_cloud(self, raw: np.ndarray) -> None:
+        """The clouds ``raw`` (R, N, 3) float64, one row per problem (one for a shared batch); their
+        look-up structures are built on first use: the KD-tree for the tensor path
+        (:meth:`_kdtree`), the cell grids for the numpy one (:meth:`_grids`)."""
+        self._raw = np.ascontiguousarray(raw, dtype=np.float64)
+        self._has_cloud = raw.shape[1] > 0
+        self._tree, self._grid = None, None
         # farther apart than any cloud point and any sphere centre (within the arm's reach) are from the origin
-        self._row_offset = ROW_SPREAD * max(float(np.abs(raw).max()), 2.0) + ROW_GAP
-        pts = raw + self._offsets(len(raw))[:, None]
-        # (a sliding-midpoint tree without compaction: cheaper to build, queries as fast; one
-        # is built per problem)
-        self._tree = cKDTree(pts.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
+        self._row_offset = ROW_SPREAD * max(float(np.abs(raw).max()), 2.0) + ROW_GAP if self._has_cloud else 0.0
+
+    def _kdtree(self):
+        """The KD-tree over every row's cloud, row b shifted by b * offset along x: a query
+        shifted the same way finds its nearest point in its own row (the rows lie farther apart
+        than any scene is wide): a query costs O(log N) per sphere where a dense cdist costs O(N)."""
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            pts = self._raw + self._offsets(len(self._raw))[:, None]
+            # (a sliding-midpoint tree without compaction: cheaper to build, queries as fast)
+            self._tree = cKDTree(pts.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
+        return self._tree
+
+    def _grids(self) -> tuple:
+        """Each row's cloud binned into cubic cells (:func:`elmp.geometry.compiled.cell_sort`) of
+        half the numpy projection's look-up reach: (lo (R, 3), h, dims (R, 3), base (R,) — the
+        row's first cell in ``start`` —, start, the cell-sorted points (R·N, 3))."""
+        if self._grid is None:
+            from elmp.geometry.compiled import cell_sort
+
+            R, N, _ = self._raw.shape
+            h = 0.5 * (self._bound() + SKIP_REACH)
+            lo, dims, base, starts, pts = np.zeros((R, 3)), np.zeros((R, 3), np.int64), np.zeros(R, np.int64), [], []
+            n_cells = 0
+            for r in range(R):
+                lo[r], dims[r], start, order = cell_sort(self._raw[r], h)
+                base[r] = n_cells + r  # (each row's start array has one entry more than its cells)
+                n_cells += int(np.prod(dims[r]))
+                starts.append(start + r * N)
+                pts.append(self._raw[r][order])
+            self._grid = (lo, float(h), dims, base, np.concatenate(starts), np.concatenate(pts))
+        return self._grid
 
     def _offsets(self, rows) -> np.ndarray:
         """(len(rows), 3) the shift of each row's cloud in the shared KD-tree."""
@@ -169,8 +193,9 @@ class CloudClearance:
         keys = (centres.detach().cpu().double().numpy() + self._offsets(row)[:, None]).reshape(-1, 3)
         finite = np.isfinite(keys).all(-1)  # a non-finite configuration (a bad network output) has no nearest point
         keys[~finite] = 0.0
-        _, flat = self._tree.query(keys, k=1, distance_upper_bound=bound)
-        flat = np.where((flat >= self._tree.n) | ~finite, -1, flat)  # beyond the bound: no point
+        tree = self._kdtree()
+        _, flat = tree.query(keys, k=1, distance_upper_bound=bound)
+        flat = np.where((flat >= tree.n) | ~finite, -1, flat)  # beyond the bound: no point
         return torch.as_tensor(flat, dtype=torch.long, device=centres.device).reshape(B, M)
 
     def distances(self, frames: torch.Tensor, rows: torch.Tensor | None = None, bound: float = np.inf,
@@ -187,7 +212,7 @@ class CloudClearance:
         ts = None if self.tool_spheres is None else pick(self.tool_spheres)
         c, r = self.model.all_spheres(frames, ts)
         r = self.model.env_radii(r)
-        if self._tree is None:
+        if not self._has_cloud:
             return torch.full_like(r, FAR), torch.full(r.shape, -1, dtype=torch.long, device=r.device)
         idx = self.nearest(c, rows, bound) if nearest is None else nearest
         p = self._points.index_select(0, idx.clamp_min(0).reshape(-1)).reshape(c.shape)
@@ -246,7 +271,7 @@ class CloudClearance:
     def project_array(self, q: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """:meth:`project` of an array (B, dof) of the rows ``rows`` (all: None) -> an array of q's
         dtype (q itself where nothing moved): the rollout's, on the CPU without tensors."""
-        if not self.config.active or self._tree is None:
+        if not self.config.active or not self._has_cloud:
             return q
         return self._project_numpy(q, rows, self._bound())
 
@@ -274,12 +299,13 @@ class CloudClearance:
         row = slice(None) if rows is None else np.asarray(rows.cpu() if hasattr(rows, "cpu") else rows)
         tensor = hasattr(q, "detach")  # (a tensor: torch is imported, and the result is one too)
         x = (q.cpu().numpy() if tensor else q).astype(np.float64)
-        local, radius, offset = a["local"][row], a["radius"][row], a["offset"][row]
+        local, radius = a["local"][row], a["radius"][row]
         finite = np.isfinite(x).all(-1)
         lo, hi = a["lower"], a["upper"]
-        tree, points = self._tree, a["points"]
+        grid = self._grids()
         moved = False
         rix = np.arange(len(radius)) if rows is None else np.asarray(row, dtype=np.int64)
+        grid_row = np.zeros(len(rix), np.int64) if self._shared else rix
         if self._seen is None:
             n_rows, n_sph = a["radius"].shape
             self._seen = (np.zeros((n_rows, n_sph, 3)), np.full((n_rows, n_sph), -np.inf), np.zeros(n_rows, bool))
@@ -294,22 +320,12 @@ class CloudClearance:
                                           -FAR / 2)  # fmt: skip
             if not ask.any():
                 break
-            B, M, _ = c.shape
-            m = m[:, None]
-            diff, norm = np.zeros_like(c), np.ones((B, M))
-            # (looked up farther than the margin needs: a sphere found far clear is not asked again
-            # for as long as its motion stays within its clearance)
-            _, flat = tree.query((c + offset[:, None])[ask], k=1, distance_upper_bound=bound + SKIP_REACH)
-            near = flat < tree.n
-            # the distance to the unshifted point (the tree's is to a shifted copy: rounded by the shift)
-            dq = c[ask] - points[np.where(near, flat, 0)]
-            nq = np.sqrt(np.maximum((dq * dq).sum(-1), 1e-18))
-            diff[ask], norm[ask] = dq, nq
-            # (no point within the bound: the clearance is at least bound - r)
-            d[ask] = np.where(near, nq, bound + SKIP_REACH) - radius[ask]
-            seen_d[rix] = np.where(finite[:, None], d, -np.inf)
-            pen = np.where(ask, np.maximum(m - d, 0.0), 0.0)
-            if not bool((pen > 0).any()):
+            # the nearest cloud point of each sphere asked, its clearance and penetration, in one
+            # compiled call (looked up farther than the margin needs: a sphere found far clear is
+            # not asked again for as long as its motion stays within its clearance)
+            diff, norm, pen, hit = _look_up(c, ask, d, m, radius, finite, rix, grid_row, seen_d, bound + SKIP_REACH,
+                                            *grid)  # fmt: skip
+            if not hit:
                 break
             # dE/dc_i = -2 pen_i n_i (n_i the outward normal), pulled back through each sphere's Jacobian
             g = points_jacobian_t(self.model.robot, F, a["frame"], c, (-2.0 * pen / norm)[..., None] * diff)
@@ -337,7 +353,7 @@ class CloudClearance:
         if not cfg.active:
             return q
         bound = self._bound()
-        if self._tree is None:
+        if not self._has_cloud:
             return q  # no cloud: nothing to keep clear of
         if q.device.type == "cpu" and not tensors:
             return self._project_numpy(q, rows, bound)
@@ -362,6 +378,39 @@ class CloudClearance:
                 corr = corr.clamp(-cap, cap)
             q = torch.clamp(q - corr, lo, hi)
         return q
+
+
+@_NJ
+def _look_up(c, ask, d, m, radius, finite, rix, grid_row, seen_d, ub, lo, h, dims, base, start, pts):
+    """The look-ups of :meth:`CloudClearance._project_numpy` after its check: for each sphere
+    asked (``ask`` (B, M)), its nearest point of its row's cloud closer than ``ub``
+    (:func:`~elmp.geometry.compiled.grid_nearest`, exact), the offset from it (``diff``), its
+    distance (``norm``, 1 where none) and the clearance ``d`` (distance − radius; ``ub`` − radius
+    where no point is that close: a lower bound), written into ``d``; the penetrations
+    ``max(m_b − d, 0)`` of the spheres asked; the rows' clearances recorded in ``seen_d`` (−inf for
+    a non-finite row). -> diff (B, M, 3), norm (B, M), pen (B, M), whether any penetrates."""
+    B, M = ask.shape
+    diff = np.zeros((B, M, 3))
+    norm = np.ones((B, M))
+    pen = np.zeros((B, M))
+    hit = False
+    for b in range(B):
+        g = grid_row[b]
+        for i in range(M):
+            if ask[b, i]:
+                j, _ = grid_nearest(c[b, i, 0], c[b, i, 1], c[b, i, 2], ub, lo[g], h, dims[g], base[g], start, pts)
+                if j >= 0:
+                    dx, dy, dz = c[b, i, 0] - pts[j, 0], c[b, i, 1] - pts[j, 1], c[b, i, 2] - pts[j, 2]
+                    nq = math.sqrt(max(dx * dx + dy * dy + dz * dz, 1e-18))
+                    diff[b, i, 0], diff[b, i, 1], diff[b, i, 2] = dx, dy, dz
+                    norm[b, i] = nq
+                    d[b, i] = nq - radius[b, i]
+                else:
+                    d[b, i] = ub - radius[b, i]
+                pen[b, i] = max(m[b] - d[b, i], 0.0)
+                hit = hit or pen[b, i] > 0.0
+            seen_d[rix[b], i] = d[b, i] if finite[b] else -np.inf
+    return diff, norm, pen, hit
 
 
 @_NJ

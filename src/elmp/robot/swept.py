@@ -16,7 +16,10 @@ between two bodies at ``m`` exceeds their motion bound, they cannot touch anywhe
 ``[a, b]``; otherwise the interval is halved and each half checked again, for that pair only.
 A distance <= 0 at a midpoint is a collision on the path; a pair still unresolved when its
 motion bound falls below ``tolerance`` (10 µm) is within that distance of contact and counted
-as a collision too — the check never calls a path free that it has not proven free.
+as a collision too — the check never calls a path free that it has not proven free. Most
+pairs need no exact distance: a lower bound on it already exceeds the motion bound — the bodies'
+bounding balls, the obstacle's signed distance at a ball's centre, and each link hull covered by a
+few balls that contain it exactly (:mod:`elmp.geometry.cover`), all in one compiled pass.
 
 Bodies and pairs are those of :class:`~elmp.robot.mesh_checker.MeshCollisionChecker`: each
 link's convex hull, the tool's exact primitives, the scene's exact primitives (``coal``'s GJK
@@ -27,11 +30,13 @@ links it may not touch; the fixed base is left out of environment pairs.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from elmp.geometry.compiled import _NJ, _box_dist, _cyl_dist
 from elmp.robot.description import PRISMATIC
 from elmp.robot.joint_path import JointPath
 
@@ -42,6 +47,8 @@ MAX_QUERIES = 2_000_000
 #: coal's DistanceRequest solves GJK to a relative tolerance of 1e-6: a distance is trusted only
 #: after shrinking it by (a margin over) that
 GJK_RELATIVE_SLACK = 1e-5
+#: balls per link hull in the bounds that spare distance queries (:mod:`elmp.geometry.cover`)
+COVER_BALLS = 3
 
 
 @dataclass
@@ -67,6 +74,150 @@ class SweptReport:
         return self.certified and not (self.env or self.self)
 
 
+@_NJ
+def _cubic(c, j, piece, t):
+    return ((c[0, piece, j] * t + c[1, piece, j]) * t + c[2, piece, j]) * t + c[3, piece, j]
+
+
+@_NJ
+def _variation(c, j, piece, ta, tb):
+    """Total variation of joint j's cubic on ``piece`` over local parameters [ta, tb]: its values at
+    ta, at the roots of its derivative inside (ta, tb) and at tb (the roots by the numerically
+    stable form, as :meth:`~elmp.robot.joint_path.JointPath.variation`)."""
+    A, B, C = 3.0 * c[0, piece, j], 2.0 * c[1, piece, j], c[2, piece, j]
+    r1, r2 = ta, ta
+    disc = B * B - 4.0 * A * C
+    if disc >= 0.0:
+        sq = math.sqrt(disc)
+        qq = -0.5 * (B + (sq if B >= 0.0 else -sq))
+        if A != 0.0:
+            r1 = qq / A
+            r2 = C / qq if qq != 0.0 else 0.0
+        elif qq != 0.0:
+            r2 = C / qq
+        else:
+            r2 = ta
+    if not (ta < r1 < tb):
+        r1 = ta
+    if not (ta < r2 < tb):
+        r2 = ta
+    if r1 > r2:
+        r1, r2 = r2, r1
+    v0, v1, v2, v3 = _cubic(c, j, piece, ta), _cubic(c, j, piece, r1), _cubic(c, j, piece, r2), _cubic(c, j, piece, tb)
+    return abs(v1 - v0) + abs(v2 - v1) + abs(v3 - v2)
+
+
+@_NJ
+def _interval_motion(coeffs, knots, piece, a, b):
+    """For each interval [a_n, b_n] of piece ``piece_n``: q at its midpoint and, per joint, the
+    larger total variation of its two halves -> (n, dof), (n, dof)."""
+    n, dof = piece.shape[0], coeffs.shape[2]
+    q = np.empty((n, dof))
+    tv = np.empty((n, dof))
+    for i in range(n):
+        k = piece[i]
+        ta, tb = a[i] - knots[k], b[i] - knots[k]
+        tm = 0.5 * (a[i] + b[i]) - knots[k]
+        for j in range(dof):
+            q[i, j] = _cubic(coeffs, j, k, tm)
+            tv[i, j] = max(_variation(coeffs, j, k, ta, tm), _variation(coeffs, j, k, tm, tb)) * (1.0 + 1e-9)
+    return q, tv
+
+
+@_NJ
+def _tx(T, p):
+    """T @ p for a rigid 4x4 T and a point p (3,) -> x, y, z."""
+    return (T[0, 0] * p[0] + T[0, 1] * p[1] + T[0, 2] * p[2] + T[0, 3],
+            T[1, 0] * p[0] + T[1, 1] * p[1] + T[1, 2] * p[2] + T[1, 3],
+            T[2, 0] * p[0] + T[2, 1] * p[1] + T[2, 2] * p[2] + T[2, 3])  # fmt: skip
+
+
+@_NJ
+def _obstacle_sd(kind, y, o_R, o_c, o_prm, x, yy, z):
+    """Signed distance of a world point to obstacle y of :func:`_obstacle_arrays` (the exact SDFs
+    of :mod:`elmp.geometry.compiled`)."""
+    dx, dy, dz = x - o_c[y, 0], yy - o_c[y, 1], z - o_c[y, 2]
+    if kind == 2:
+        return math.sqrt(dx * dx + dy * dy + dz * dz) - o_prm[y, 0]
+    if kind == 0:
+        return _box_dist(y, dx, dy, dz, o_R, o_prm)
+    return _cyl_dist(y, dx, dy, dz, o_R, o_prm)
+
+
+@_NJ
+def _pair_bounds(item_int, item_pair, kinds, pa, pb, tv, weight, T, centre, radius, cover_c, cover_r,
+                 o_kind, o_R, o_c, o_prm, o_rad):  # fmt: skip
+    """Per work item (interval n, pair p): the pair's motion bound D over the interval and a lower
+    bound on its distance at the midpoint -> lb (m,), D (m,). Environment pairs: the bounding
+    balls, then the obstacle's signed distance at the body's cover-ball centres less their radii;
+    self pairs: the bounding balls, then the nearest pair of cover balls; the cloud: -inf (its
+    query decides)."""
+    m, dof, K = item_int.shape[0], weight.shape[1], cover_c.shape[1]
+    lb = np.empty(m)
+    D = np.empty(m)
+    for i in range(m):
+        n, p = item_int[i], item_pair[i]
+        d = 0.0
+        for j in range(dof):
+            d += weight[p, j] * tv[n, j]
+        D[i] = d
+        kind, a = kinds[p], pa[p]
+        if kind == 1:
+            lb[i] = -np.inf
+            continue
+        Ta = T[n, a]
+        ax, ay, az = _tx(Ta, centre[a])
+        if kind == 0:
+            y = pb[p]
+            ex, ey, ez = ax - o_c[y, 0], ay - o_c[y, 1], az - o_c[y, 2]
+            best = math.sqrt(ex * ex + ey * ey + ez * ez) - radius[a] - o_rad[y]
+            if best <= d:
+                best = max(best, _obstacle_sd(o_kind[y], y, o_R, o_c, o_prm, ax, ay, az) - radius[a])
+            if best <= d:
+                cov = np.inf
+                for k in range(K):
+                    cx, cy, cz = _tx(Ta, cover_c[a, k])
+                    cov = min(cov, _obstacle_sd(o_kind[y], y, o_R, o_c, o_prm, cx, cy, cz) - cover_r[a, k])
+                best = max(best, cov)
+            lb[i] = best
+            continue
+        b = pb[p]
+        Tb = T[n, b]
+        bx, by, bz = _tx(Tb, centre[b])
+        ex, ey, ez = ax - bx, ay - by, az - bz
+        best = math.sqrt(ex * ex + ey * ey + ez * ez) - radius[a] - radius[b]
+        if best <= d:
+            wb = np.empty((K, 3))
+            for k in range(K):
+                wb[k, 0], wb[k, 1], wb[k, 2] = _tx(Tb, cover_c[b, k])
+            cov = np.inf
+            for k in range(K):
+                cx, cy, cz = _tx(Ta, cover_c[a, k])
+                for l in range(K):
+                    ex, ey, ez = cx - wb[l, 0], cy - wb[l, 1], cz - wb[l, 2]
+                    cov = min(cov, math.sqrt(ex * ex + ey * ey + ez * ez) - cover_r[a, k] - cover_r[b, l])
+            best = max(best, cov)
+        lb[i] = best
+    return lb, D
+
+
+def _obstacle_arrays(obstacles) -> tuple:
+    """The non-padding obstacles as :func:`_pair_bounds` takes them: kind (0 box, 1 cylinder, 2
+    sphere), rotation, centre, parameters (half extents / radius, half height / radius), bounding radius."""
+    n = len(obstacles)
+    kind, R, c = np.zeros(n, dtype=np.int64), np.zeros((n, 3, 3)), np.zeros((n, 3))
+    prm, rad = np.zeros((n, 3)), np.zeros(n)
+    for i, (_, o) in enumerate(obstacles):
+        R[i], c[i], rad[i] = o.T[:3, :3], o.T[:3, 3], o.bounding_radius
+        if o.type == "box":
+            prm[i] = o.half_extents
+        elif o.type == "cylinder":
+            kind[i], prm[i, :2] = 1, (o.radius, 0.5 * o.height)
+        else:
+            kind[i], prm[i, 0] = 2, o.radius
+    return kind, R, c, prm, rad
+
+
 def _reach(robot, frames: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """(nb, dof): for body b on frame ``frames[b]`` (bounding sphere ``centre`` in that frame,
     ``radius``), an upper bound on the distance of any of its points from each actuated joint
@@ -90,6 +241,30 @@ def _reach(robot, frames: np.ndarray, centre: np.ndarray, radius: np.ndarray) ->
             length += float(seg[i])
             i = int(parent[i])
     return out
+
+
+#: bump when :func:`elmp.geometry.cover.convex_cover` changes (the covers are cached on disk)
+COVER_VERSION = 1
+
+
+def _link_covers(robot, links, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each collision link's hull covered by ``k`` balls (:func:`elmp.geometry.cover.convex_cover`,
+    in the link frame) -> centres (L, k, 3), radii (L, k); cached on disk beside the hulls, keyed
+    by the same meshes."""
+    from elmp.cache import cache_dir, digest, load_npz, save_npz
+    from elmp.robot.spheres import HULL_VERSION, _mesh_hash, link_hulls
+
+    links = list(links)
+    path = f"{cache_dir()}/covers-{robot.name}-{digest(COVER_VERSION, HULL_VERSION, _mesh_hash(robot), links, k)}.npz"
+    z = load_npz(path)
+    if z is None:
+        from elmp.geometry.cover import convex_cover
+
+        hulls = link_hulls(robot)
+        cover = [convex_cover(hulls[n][0], hulls[n][1], k) for n in links]
+        z = {"centres": np.array([c for c, _ in cover]), "radii": np.array([r for _, r in cover])}
+        save_npz(path, z)
+    return z["centres"], z["radii"]
 
 
 def _moves(robot, frames: np.ndarray) -> np.ndarray:
@@ -119,6 +294,7 @@ class SweptChecker:
         self._link_reach = _reach(self.robot, self.mesh.frame_idx, self.mesh.hull_centre, self.mesh.hull_radius)
         self._link_moves = _moves(self.robot, self.mesh.frame_idx)
         self._tcp = self.robot.frame_index(self.robot.tcp)
+        self._link_cover = _link_covers(self.robot, self.mesh.links, COVER_BALLS)
 
     # ------------------------------------------------------------------------------- setup
     def _bodies(self, tool):
@@ -140,7 +316,12 @@ class SweptChecker:
             moves = np.concatenate([self._link_moves, _moves(self.robot, frame[nl:])])
         else:
             reach, moves = self._link_reach, self._link_moves
-        return names, geos, local, frame, centre, radius, reach, moves, prims
+        cc, cr = self._link_cover
+        if prims:  # a tool primitive: its own bounding ball (centre 0 in its frame), repeated
+            K = cc.shape[1]
+            cc = np.concatenate([cc, np.zeros((len(prims), K, 3))])
+            cr = np.concatenate([cr, np.repeat(radius[nl:, None], K, 1)])
+        return names, geos, local, frame, centre, radius, reach, moves, prims, cc, cr
 
     # ------------------------------------------------------------------------------- check
     def check(
@@ -165,7 +346,7 @@ class SweptChecker:
 
         t_start = time.perf_counter()
         m = self.mesh
-        names, geos, local, frame, centre_l, radius, reach, moves, prims = self._bodies(tool)
+        names, geos, local, frame, centre_l, radius, reach, moves, prims, cover_c, cover_r = self._bodies(tool)
         nl, nb = len(m.links), len(names)
         obstacles = [(i, o) for i, o in enumerate(scene.obstacles if scene is not None else ()) if not o.is_padding]
         cloud = getattr(scene, "cloud", None) if scene is not None else None
@@ -191,8 +372,7 @@ class SweptChecker:
         ogeo = [coal_shape(o) for _, o in obstacles]
         otf = [coal.Transform3s(np.ascontiguousarray(o.T[:3, :3]), np.ascontiguousarray(o.T[:3, 3]))
                for _, o in obstacles]  # fmt: skip
-        oc = np.array([o.center for _, o in obstacles]).reshape(-1, 3)
-        orad = np.array([o.bounding_radius for _, o in obstacles])
+        o_arrays = _obstacle_arrays(obstacles)
         # relative-motion weights per pair: joints moving one body and not the other
         wa = np.where(kinds[:, None] == 2, reach[pa] * (moves[pa] & ~moves[np.where(kinds == 2, pb, 0)]), reach[pa])
         wb = np.where(kinds[:, None] == 2, reach[np.where(kinds == 2, pb, 0)] *
@@ -235,34 +415,15 @@ class SweptChecker:
                 q = path.point[None].repeat(len(used), 0)
                 tv = np.zeros((len(used), path.dof))
             else:
-                q = path.evaluate(piece, mid)
-                tv = np.maximum(path.variation(piece, a, mid), path.variation(piece, mid, b))
-                tv *= 1.0 + 1e-9  # rounding
+                q, tv = _interval_motion(path.coeffs, path.knots, piece, a, b)
             rep.n_configurations += len(used)
             F = fk_frames(self.robot, q)
             T = np.einsum("nbij,bjk->nbik", F[:, frame], local)  # (n, nb, 4, 4)
-            c = np.einsum("nbij,bj->nbi", T[..., :3, :3], centre_l) + T[..., :3, 3]
-            D = np.einsum("kd,kd->k", weight[item_pair], tv[item_int])
             kp, A, B = kinds[item_pair], pa[item_pair], pb[item_pair]
-            # bounding-sphere lower bounds
-            lb = np.full(len(item_pair), -np.inf)
-            e = kp == 0
-            if e.any():
-                lb[e] = np.linalg.norm(c[item_int[e], A[e]] - oc[B[e]], axis=1) - radius[A[e]] - orad[B[e]]
-                # tighter where that does not resolve the pair: the obstacle's exact signed distance
-                # at the body's bounding-sphere centre, less the sphere's radius (a large box's own
-                # bounding sphere says little about a link near its face)
-                open_ = np.flatnonzero(e & ~(lb > D))
-                if len(open_):
-                    ob_of = B[open_]
-                    for y in np.unique(ob_of):
-                        sel = open_[ob_of == y]
-                        sd = obstacles[y][1].sdf(c[item_int[sel], A[sel]]) - radius[A[sel]]
-                        lb[sel] = np.maximum(lb[sel], sd)
-            s_ = kp == 2
-            if s_.any():
-                lb[s_] = np.linalg.norm(c[item_int[s_], A[s_]] - c[item_int[s_], B[s_]], axis=1) - radius[A[s_]] - \
-                    radius[B[s_]]  # fmt: skip
+            # lower bounds from the bodies' bounding and cover balls (compiled; :func:`_pair_bounds`)
+            lb, D = _pair_bounds(item_int, item_pair, kinds, pa, pb, tv, weight, T, centre_l, radius, cover_c,
+                                 cover_r, *o_arrays)  # fmt: skip
+            c = None if cloud is None else np.einsum("nbij,bj->nbi", T[..., :3, :3], centre_l) + T[..., :3, 3]
             todo = np.flatnonzero(~(lb > D))
             dist = np.full(len(item_pair), np.inf)
             # the queries, in a loop over plain Python values (numpy scalars cost more to index and
