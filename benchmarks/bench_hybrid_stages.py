@@ -4,7 +4,8 @@ Plans the first ``--n`` problems of a problem file one at a time (as ``elmp.plan
 serve`` do) with a hybrid variant and with RRTConnect, interleaved problem by problem so that the
 machine's load falls on both alike. Prints, per variant, the median and 95th percentile of the
 wall time per problem (verification and timing included, as a user sees it), success, and for the
-hybrid the median of each stage's time (``stage_time_s``: checks, policy, refine, fallback) and how
+hybrid the median of each stage's time (``stage_time_s``: checks, policy, refine, fallback; the
+timing of a verified path runs on the timing worker while it is verified, inside its stage) and how
 often each stage produced the path; then the ratio hybrid / RRTConnect of that variant's run.
 
 Each variant runs in **a process of its own** (beside its own RRTConnect): a ``torch.compile``d

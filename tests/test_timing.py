@@ -34,7 +34,12 @@ def paths():
     yield "repeats", np.repeat(np.linspace(ROBOT.neutral, ROBOT.neutral + 0.3, 10), 3, axis=0)
     # a hybrid path into a stop (held-out cubby-9001-000026's): TOPP-RA's solution decelerated 1.4x
     # the limit between its last two waypoints before the finite-difference acceleration was checked
-    yield "into a stop", np.load(os.path.join(os.path.dirname(__file__), "fixtures", "stop_path.npy")).astype(float)
+    yield "into a stop", _fixture("stop_path.npy")
+    yield "slow end", _fixture("slow_end_path.npy")
+
+
+def _fixture(name: str) -> np.ndarray:
+    return np.load(os.path.join(os.path.dirname(__file__), "fixtures", name)).astype(float)
 
 
 @pytest.mark.parametrize("name, q", list(paths()))
@@ -47,6 +52,22 @@ def test_within_the_datasheet_limits_and_at_rest(name, q):
     assert timed.duration > 0
     # the path itself is unchanged: times are per waypoint, repeats get the same time
     assert len(timed.time_from_start) == len(q)
+
+
+def test_no_crawl_into_the_end(monkeypatch):
+    """A hybrid path (held-out tabletop-9000-000074's) that TOPP-RA's forward pass timed at 47 s on
+    an even grid (a near-zero path velocity at the last interior grid point, where the clamped
+    spline's path velocity vanishes) and the limit test's paths: within 15 % of their time on a
+    3,000-point grid."""
+    from elmp import timing
+
+    cases = [("slow end", _fixture("slow_end_path.npy")), *paths()]
+    ours = [time_parameterize(q, ROBOT).duration for _, q in cases]
+    monkeypatch.setattr(timing, "GRID_POINTS", 3000)
+    for (name, q), d in zip(cases, ours):
+        fine = time_parameterize(q, ROBOT).duration
+        assert fine <= d <= 1.15 * fine, (name, d, fine)
+    assert ours[0] < 3.0  # (47 s before)
 
 
 def test_a_single_configuration_is_at_rest():

@@ -46,7 +46,23 @@ def _plan_many(problems, planner, checkpoint, seed, velocity_scale, acceleration
         if v is not None:
             check_scale(v, name)
     p = _planner(get_planner, planner, checkpoint, options)
-    return finish(problems, p.plan_many(problems, seed=seed), velocity_scale, acceleration_scale)
+    return plan_and_finish(p, problems, seed, velocity_scale, acceleration_scale)
+
+
+def plan_and_finish(planner, problems, seed: int = 0, velocity_scale: float | None = None,
+                    acceleration_scale: float | None = None, **plan_options) -> list[Trajectory]:  # fmt: skip
+    """``planner.plan_many(problems, seed, **plan_options)`` then :func:`finish`; a planner that
+    can time its results while it verifies them (``times_while_verifying``: the hybrid) is given
+    each problem's scales and does so — the same timing, overlapped with the check on the second
+    core (:mod:`elmp.planning.timing_worker`)."""
+    from elmp.timing import scales_of
+
+    if not getattr(planner, "times_while_verifying", False):
+        return finish(problems, planner.plan_many(problems, seed=seed, **plan_options), velocity_scale,
+                      acceleration_scale)  # fmt: skip
+    scales = [scales_of(p.extras, velocity_scale, acceleration_scale, f"{p.id}.") for p in problems]
+    out = planner.plan_many(problems, seed=seed, timing=scales, **plan_options)
+    return finish(problems, out, velocity_scale, acceleration_scale, timed=["time_from_start" in t.extras for t in out])
 
 
 _PLANNERS: dict = {}  # (name, checkpoint and its file's state, options) -> a built planner, kept warm
@@ -74,18 +90,20 @@ def _planner(get_planner, name, checkpoint, options):
     return _PLANNERS[key]
 
 
-def finish(problems, trajectories, velocity_scale: float | None = None,
-           acceleration_scale: float | None = None) -> list[Trajectory]:  # fmt: skip
+def finish(problems, trajectories, velocity_scale: float | None = None, acceleration_scale: float | None = None,
+           timed=None) -> list[Trajectory]:  # fmt: skip
     """What every planned result goes through before a user sees it: verification (unless the
     planner verified it with the same check: hybrid) and a time parameterisation (at the given
-    scales, else each problem's own ``velocity_scale`` / ``acceleration_scale``, else 1)."""
+    scales, else each problem's own ``velocity_scale`` / ``acceleration_scale``, else 1) — unless
+    ``timed[i]``: the planner timed result i at those scales already (:func:`plan_and_finish`)."""
     from elmp.timing import scales_of, with_timing
     from elmp.verification.verify import verify
 
     out = []
-    for p, t in zip(problems, trajectories):
+    for i, (p, t) in enumerate(zip(problems, trajectories)):
         v = t if t.verified else verify(p, t)[0]
-        out.append(with_timing(v, **scales_of(p.extras, velocity_scale, acceleration_scale, f"{p.id}.")))
+        done = timed is not None and timed[i]
+        out.append(v if done else with_timing(v, **scales_of(p.extras, velocity_scale, acceleration_scale, f"{p.id}.")))
     return out
 
 

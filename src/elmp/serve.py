@@ -31,7 +31,7 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
     from fastapi import FastAPI, Request
     from fastapi.responses import JSONResponse, Response
 
-    from elmp.api import finish
+    from elmp.api import plan_and_finish
     from elmp.planning.registry import get_planner
     from elmp.problems.io import problems_from_dict
     from elmp.robot.description import default_robot, robot_ref, use_robot
@@ -42,10 +42,12 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
     lock = threading.Lock()
     state = {"ready": False, "served": 0}
     if warm:
+        from elmp.planning.timing_worker import warm as warm_timing
         from elmp.problems.sampling import sample_problems
 
+        warm_timing()  # (its start-up on the second core while the planner warms)
         [probe] = sample_problems("tabletop", 1, seed=9999)
-        finish([probe], p.plan_many([probe], seed=0))
+        plan_and_finish(p, [probe], 0)
     state["ready"] = True
     app = FastAPI(title="elmp", docs_url=None, redoc_url=None, openapi_url=None)
 
@@ -92,7 +94,7 @@ def make_app(planner: str = "hybrid", checkpoint=None, max_body_bytes: int = MAX
 
         def work():
             with lock, use_robot(robot):  # (a worker thread does not inherit the robot context)
-                out = finish(problems, p.plan_many(problems, seed=seed), **scales)
+                out = plan_and_finish(p, problems, seed, **scales)
                 state["served"] += 1
                 return out
 

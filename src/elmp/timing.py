@@ -117,8 +117,14 @@ def time_parameterize(configurations, robot, fraction: float = 0.9, max_rounds: 
     one waypoint (or none that differ) is at rest at time 0. ``max_rounds`` rounds of lowered
     acceleration bounds, then uniform slowing if still needed."""
     q = np.asarray(configurations, dtype=np.float64)
+    return timed_path(q, *_limits(robot, fraction, velocity_scale, acceleration_scale), max_rounds)
+
+
+def timed_path(q: np.ndarray, vel: np.ndarray, acc: np.ndarray, jerk: np.ndarray, max_rounds: int = 4) -> TimedPath:
+    """:func:`time_parameterize` of waypoints ``q`` (T, dof) float64 under these limits (already
+    scaled): the computation alone, on plain arrays (what a timing worker process runs)."""
     T, dof = q.shape
-    timed = _timed(q, robot, fraction, max_rounds, velocity_scale, acceleration_scale)
+    timed = _timed_limits(q, vel, acc, jerk, max_rounds)
     if timed is None:
         z = np.zeros((T, dof))
         return TimedPath(np.zeros(T), z, z.copy())
@@ -194,10 +200,14 @@ def _timed(q: np.ndarray, robot, fraction: float, max_rounds: int, velocity_scal
     slow-down k ≥ 1, owner (T,) distinct-waypoint index of each waypoint, times, velocities and
     accelerations at the distinct waypoints), or None when no two waypoints differ. The timed
     curve is ``trajectory(t / k)``."""
+    return _timed_limits(q, *_limits(robot, fraction, velocity_scale, acceleration_scale), max_rounds)
+
+
+def _timed_limits(q: np.ndarray, vel: np.ndarray, acc: np.ndarray, jerk: np.ndarray, max_rounds: int):
+    """:func:`_timed` under these (scaled) limits."""
     toppra = _toppra()
     algo, constraint = toppra.algorithm, toppra.constraint
 
-    vel, acc, jerk = _limits(robot, fraction, velocity_scale, acceleration_scale)
     u, owner = dedupe(q)
     if len(u) < 2:
         return None
@@ -206,10 +216,9 @@ def _timed(q: np.ndarray, robot, fraction: float, max_rounds: int, velocity_scal
     # the path JointPath(q, "spline") describes and the verification checks (elmp.robot.joint_path)
     path = toppra.SplineInterpolator(s, u, bc_type="clamped")  # zero path velocity at both ends
     a_lim = acc.copy()
-    grid = np.unique(np.concatenate([s, np.linspace(0, 1, 200)]))
+    grid = timing_grid(s)
     for _ in range(max_rounds):
-        cons = [constraint.JointVelocityConstraint(np.stack([-vel, vel], 1)),
-                constraint.JointAccelerationConstraint(np.stack([-a_lim, a_lim], 1))]  # fmt: skip
+        cons = _constraints(constraint, vel, a_lim)
         inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
         traj = inst.compute_trajectory(0, 0)
         if traj is None:
@@ -231,6 +240,48 @@ def _timed(q: np.ndarray, robot, fraction: float, max_rounds: int, velocity_scal
         k = max(excess ** (1.0 / 3.0), acc_excess**0.5) * (1.0 + 1e-6)
         t_u, v_u, a_u = t_u * k, v_u / k, a_u / k**2
     return traj, k, owner, t_u, v_u, a_u
+
+
+#: TOPP-RA's grid: the waypoints, this many evenly spaced points, and END_POINTS halving towards each
+#: end (a coarser grid plans a few ms faster and times every path a few per cent slower: the choice
+#: and its measurements are in reports/speed, fourteenth session)
+GRID_POINTS = 200
+END_POINTS = 6
+
+
+def timing_grid(s: np.ndarray) -> np.ndarray:
+    """TOPP-RA's grid for waypoint parameters ``s`` (0 … 1): the waypoints, :data:`GRID_POINTS`
+    evenly spaced points, and points at 1/2, 1/4, … 1/2^END_POINTS of the first and last
+    segments from the ends. The clamped spline's path velocity vanishes at both ends (q' -> 0 with
+    q'' large there); on an even grid TOPP-RA's forward pass can then leave a near-zero path
+    velocity at the last interior grid point (toppra issue #104, a known failure), and the last
+    interval is timed at tens of seconds; grid points crowding towards the ends take that out
+    (``tests/test_timing.py`` holds a path it happened to).
+
+    An even point within a quarter of its spacing of a waypoint or an end point is left out: two
+    grid points a rounding error apart (k/99 beside a waypoint at 1/9) make TOPP-RA's constant
+    path acceleration over that interval, and the joint accelerations it reports there, enormous."""
+    halves = 0.5 ** np.arange(1, END_POINTS + 1)
+    fixed = np.unique(np.concatenate([s, s[1] * halves, 1.0 - (1.0 - s[-2]) * halves]))
+    even = np.linspace(0.0, 1.0, GRID_POINTS)
+    i = np.clip(np.searchsorted(fixed, even), 1, len(fixed) - 1)
+    near = np.minimum(np.abs(even - fixed[i - 1]), np.abs(fixed[i] - even))
+    return np.union1d(fixed, even[near > 0.25 / (GRID_POINTS - 1)])
+
+
+_CONSTRAINTS: dict = {}
+
+
+def _constraints(constraint, vel: np.ndarray, acc: np.ndarray) -> list:
+    """toppra's joint velocity and acceleration constraints for these limits, built once per process
+    (they hold only the limits; building one formats every limit into a log string, ~1 ms)."""
+    key = (vel.tobytes(), acc.tobytes())
+    if key not in _CONSTRAINTS:
+        if len(_CONSTRAINTS) > 64:
+            _CONSTRAINTS.clear()
+        _CONSTRAINTS[key] = [constraint.JointVelocityConstraint(np.stack([-vel, vel], 1)),
+                             constraint.JointAccelerationConstraint(np.stack([-acc, acc], 1))]  # fmt: skip
+    return _CONSTRAINTS[key]
 
 
 def _rate_excess(t: np.ndarray, x: np.ndarray, limit: np.ndarray) -> float:
@@ -279,20 +330,25 @@ def check_limits(timed: TimedPath, configurations, robot, tol: float = 1e-6) -> 
     }  # fmt: skip
 
 
-def with_timing(trajectory, robot=None, velocity_scale: float = 1.0, acceleration_scale: float = 1.0):
+def with_timing(trajectory, robot=None, velocity_scale: float = 1.0, acceleration_scale: float = 1.0,
+                timed: TimedPath | None = None):  # fmt: skip
     """``trajectory`` (:class:`elmp.types.Trajectory`) with ``joint_names``, ``time_from_start``,
     ``velocities`` and ``accelerations`` in its extras (a run without a path: the start, at rest),
     timed at ``velocity_scale`` / ``acceleration_scale`` of the limits (recorded beside them when
-    not 1)."""
+    not 1); ``timed``: the :func:`time_parameterize` of its configurations at those scales,
+    computed already (a timing worker's, :mod:`elmp.planning.timing_worker`)."""
     import dataclasses
 
     from elmp.robot.description import default_robot
 
     robot = robot or default_robot()
     q = np.asarray(trajectory.configurations, dtype=np.float64)
-    timed = time_parameterize(q, robot, velocity_scale=velocity_scale, acceleration_scale=acceleration_scale) \
-        if trajectory.planned else \
-        TimedPath(np.zeros(len(q)), np.zeros_like(q), np.zeros_like(q))  # fmt: skip
+    if not trajectory.planned:
+        timed = TimedPath(np.zeros(len(q)), np.zeros_like(q), np.zeros_like(q))
+    elif timed is None:
+        timed = time_parameterize(q, robot, velocity_scale=velocity_scale, acceleration_scale=acceleration_scale)
+    elif len(timed.time_from_start) != len(q):
+        raise ValueError(f"a timing of {len(timed.time_from_start)} waypoints for a path of {len(q)}")
     ex = dict(trajectory.extras, joint_names=list(robot.joint_names), **timed.to_dict())
     for key, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale)):
         if v != 1.0:

@@ -25,12 +25,12 @@ def cmd_plan(args) -> int:
     planner = planner_from_args(args)
     ctx, tick = eval_progress(args.quiet, len(problems), f"planning ({planner.name})")
     t0 = time.perf_counter()
-    with ctx:
-        trajs = planner.plan_many(problems, seed=args.seed, progress=None if tick is None else
-                                  (lambda k: tick("plan", k, len(problems))), indices=indices)  # fmt: skip
-    from elmp.api import finish
+    from elmp.api import plan_and_finish
 
-    trajs = finish(problems, trajs, args.velocity_scale, args.acceleration_scale)  # every result verified and timed
+    with ctx:  # every result verified and timed
+        trajs = plan_and_finish(planner, problems, args.seed, args.velocity_scale, args.acceleration_scale,
+                                progress=None if tick is None else (lambda k: tick("plan", k, len(problems))),
+                                indices=indices)  # fmt: skip
     wall = time.perf_counter() - t0
     write_trajectories(args.out, trajs)
     ok = sum(bool(t.success) for t in trajs)

@@ -32,7 +32,9 @@ Per problem, within ``time_limit`` seconds (stages are skipped once it is spent)
 A problem no stage solved is a run without a trajectory whose status is the last stage's reason.
 Times: ``planning_time_s`` is the problem's own time through every stage it used, verification
 included (a global planner: the first action is the verified path, so the cold start is the
-same); ``extras["stage_time_s"]`` splits it.
+same); ``extras["stage_time_s"]`` splits it. Planned through :func:`elmp.api.plan_and_finish`
+(``elmp.plan``, ``elmp plan``, ``elmp serve``), a verified success is also timed while it is
+verified (:mod:`elmp.planning.timing_worker`), inside the stage that found it.
 """
 
 from __future__ import annotations
@@ -254,7 +256,25 @@ class HybridPlanner(Planner):
                        noise_seed=seed, clearance=clear, clearance_clouds=clouds, homing=c.homing,
                        stall=stall)  # fmt: skip
 
-    def _select(self, p: Problem, r, checker, skip_first: bool = False):
+    def _verify(self, p: Problem, tr: Trajectory, checker, scales: dict | None) -> Trajectory:
+        """``tr`` verified (:func:`~elmp.verification.verify.verify`) and, with ``scales``
+        (velocity / acceleration scaling) and a verified success, timed at them — the timing on
+        the timing worker while the check runs (:mod:`elmp.planning.timing_worker`)."""
+        if scales is None:
+            return verify(p, tr, checker)[0]
+        from elmp.planning.timing_worker import start_timing
+        from elmp.timing import with_timing
+        from elmp.verification.verify import prepared
+
+        tr = prepared(p, tr, checker.robot)
+        pending = start_timing(tr.configurations, checker.robot, **scales)
+        v, _ = verify(p, tr, checker, is_prepared=True)
+        if v.status is not PlanStatus.OK:
+            pending.cancel()
+            return v
+        return with_timing(v, checker.robot, **scales, timed=pending.result())
+
+    def _select(self, p: Problem, r, checker, skip_first: bool = False, scales: dict | None = None):
         """Mesh-verify the reached rollouts, best first -> (index, verified Trajectory) or (None, best
         index); ``skip_first``: rollout 0 was judged already (and failed)."""
         from elmp.policy.rollout import sphere_collisions
@@ -277,8 +297,7 @@ class HybridPlanner(Planner):
             # a policy grazes surfaces, and a graze shallower than the cloud's gaps is unseen by it
             if margin is not None and not margin.path_valid(r.configurations[k]):
                 continue
-            tr = self._trajectory(p, r.configurations[k], self.cfg.dt)
-            tr, _ = verify(p, tr, checker)
+            tr = self._verify(p, self._trajectory(p, r.configurations[k], self.cfg.dt), checker, scales)
             if tr.status is PlanStatus.OK:
                 return int(k), tr
         # the rollout to refine: a reached one that looked free, else the one that ended nearest
@@ -290,7 +309,8 @@ class HybridPlanner(Planner):
                           planner=self.name, extras={"success": True, "reason": "ok", "has_trajectory": True,
                                                      **extras})  # fmt: skip
 
-    def _refine(self, p: Problem, init: np.ndarray, budget: float, seed: int, checker, approach=None):
+    def _refine(self, p: Problem, init: np.ndarray, budget: float, seed: int, checker, approach=None,
+                scales: dict | None = None):  # fmt: skip
         from elmp.planning.optimizer import OptimizerConfig, plan
 
         cfg = OptimizerConfig(iterations=self.cfg.refine_iterations, time_budget_s=max(budget, 0.1))
@@ -299,11 +319,19 @@ class HybridPlanner(Planner):
         if not out.planner_success:
             return None, out.planner_reason
         q = out.configurations if approach is None else np.concatenate([out.configurations, approach[1]])
-        tr, _ = verify(p, self._trajectory(p, q, out.dt, approach=approach is not None), checker)
+        tr = self._verify(p, self._trajectory(p, q, out.dt, approach=approach is not None), checker, scales)
         return (tr if tr.status is PlanStatus.OK else None), str(tr.status)
 
     # ------------------------------------------------------------------ planning
-    def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None) -> list[Trajectory]:
+    #: plan_many takes ``timing`` (see there): api.plan_and_finish lets it time while it verifies
+    times_while_verifying = True
+
+    def plan_many(self, problems, seed=0, workers=None, progress=None, indices=None,
+                  timing: list[dict] | None = None) -> list[Trajectory]:  # fmt: skip
+        """Plan ``problems`` (see the class); ``timing``: per problem, the velocity / acceleration
+        scales (``{"velocity_scale": .., "acceleration_scale": ..}``) to time each verified success
+        at — timed while it is verified (:meth:`_verify`), the timing in its extras
+        (:func:`elmp.timing.with_timing`); None: untimed (:func:`elmp.api.finish` times them)."""
         from elmp.robot.description import robot_for, use_robot
         from elmp.robot.mesh_checker import mesh_checker
         from elmp.runtime import torch_threads
@@ -337,10 +365,11 @@ class HybridPlanner(Planner):
                     else:
                         t1 = time.perf_counter()
                         r = self._propose(p, goals, s, first_only=True)  # most problems take the first
-                        k, sel = self._select(p, r, checker)
+                        sc = None if timing is None else timing[j]
+                        k, sel = self._select(p, r, checker, scales=sc)
                         if k is None and self.cfg.n_rollouts > 1:  # then all K (the first not judged again)
                             r = self._propose(p, goals, s)
-                            k, sel = self._select(p, r, checker, skip_first=True)
+                            k, sel = self._select(p, r, checker, skip_first=True, scales=sc)
                         stage_t[j]["policy"] = time.perf_counter() - t1
                         info[j].update(
                             n_rollouts=self.cfg.n_rollouts, n_reached=int(r.reached.sum()), n_goals=len(goals)
@@ -356,7 +385,7 @@ class HybridPlanner(Planner):
                         if out[j] is None and self.cfg.refine and time.perf_counter() - t0 < self.cfg.time_limit:
                             t2 = time.perf_counter()
                             budget = min(self.cfg.refine_time_s, self.cfg.time_limit - (t2 - t0))
-                            tr, why = self._refine(p, r.configurations[sel], budget, s, checker, approach[j])
+                            tr, why = self._refine(p, r.configurations[sel], budget, s, checker, approach[j], sc)
                             stage_t[j]["refine"] = time.perf_counter() - t2
                             info[j]["refine_reason"] = why
                             if tr is not None:
@@ -370,7 +399,7 @@ class HybridPlanner(Planner):
                     if progress is not None:
                         progress(done)
         if pending and self.cfg.fallback is not None:
-            self._fallback(problems, idx, pending, spent, stage_t, info, out, seed, workers, checker, approach)
+            self._fallback(problems, idx, pending, spent, stage_t, info, out, seed, workers, checker, approach, timing)
         for j in pending:
             if out[j] is None:
                 reason = info[j].get("fallback_reason") or info[j].get("refine_reason") or "no_solution"
@@ -388,7 +417,8 @@ class HybridPlanner(Planner):
             progress(len(problems))
         return result
 
-    def _fallback(self, problems, idx, pending, spent, stage_t, info, out, seed, workers, checker, approach) -> None:
+    def _fallback(self, problems, idx, pending, spent, stage_t, info, out, seed, workers, checker, approach,
+                  timing=None) -> None:  # fmt: skip
         """RRTConnect on what the policy stages left, within the time limit: one run per problem
         (up to its 5 s), then, while time is left, new runs (new seeds) for the problems it found
         no path for -- a narrow passage is a matter of luck per run."""
@@ -415,8 +445,8 @@ class HybridPlanner(Planner):
                     q = tr.configurations
                     if approach.get(j):
                         q = np.concatenate([q, approach[j][1]])
-                    v, _ = verify(problems[j], self._trajectory(problems[j], q, tr.dt, approach=bool(approach.get(j))),
-                                  checker)  # fmt: skip
+                    v = self._trajectory(problems[j], q, tr.dt, approach=bool(approach.get(j)))
+                    v = self._verify(problems[j], v, checker, None if timing is None else timing[j])
                     if v.status is PlanStatus.OK:
                         info[j]["stage"] = "fallback"
                         info[j].pop("fallback_reason", None)

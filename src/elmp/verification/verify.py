@@ -257,14 +257,20 @@ def at_start(problem: Problem, trajectory: Trajectory) -> Trajectory:
     return dataclasses.replace(trajectory, configurations=q)
 
 
+def prepared(problem: Problem, trajectory: Trajectory, robot=None) -> Trajectory:
+    """The path :func:`verify` checks: ``trajectory`` at the problem's exact start
+    (:func:`at_start`) and bounded (:func:`bounded`); a run without a path as it is."""
+    return bounded(at_start(problem, trajectory), robot=robot) if trajectory.planned else trajectory
+
+
 def verify(
-    problem: Problem, trajectory: Trajectory, checker=None, deadline: float | None = None
+    problem: Problem, trajectory: Trajectory, checker=None, deadline: float | None = None, is_prepared: bool = False
 ) -> tuple[Trajectory, TrajectoryRecord]:
-    """Bound the steps of ``trajectory`` of ``problem`` (:func:`bounded`) and check it
-    continuously -> (the trajectory with its verdict, the record). ``deadline``
-    (``time.monotonic()``): past it the check stops and the verdict is ``unverified``."""
+    """Bound the steps of ``trajectory`` of ``problem`` (:func:`prepared`; ``is_prepared``: it
+    is that already) and check it continuously -> (the trajectory with its verdict, the record).
+    ``deadline`` (``time.monotonic()``): past it the check stops and the verdict is ``unverified``."""
     planned = trajectory.planned
-    if planned:
-        trajectory = bounded(at_start(problem, trajectory), robot=checker.robot if checker is not None else None)
+    if planned and not is_prepared:
+        trajectory = prepared(problem, trajectory, robot=checker.robot if checker is not None else None)
     record = evaluate_trajectory(problem, trajectory if planned else None, checker, deadline=deadline)
     return with_verdict(problem, trajectory, record), record
