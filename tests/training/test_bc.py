@@ -219,3 +219,37 @@ def test_killed_anywhere_then_rerun_gives_the_uninterrupted_result(generated, tm
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
     assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp")]  # no half-written file left
+
+
+def test_network_sizes_over_the_preset(generated, tmp_path):
+    """--network KEY=VALUE: a wider local network trains, its checkpoint records the sizes and loads
+    as that network; unknown keys and bad values are named errors."""
+    from elmp.policy.config import NetworkConfig, override_network
+    from elmp.policy.presets import get_preset
+
+    ck = train_bc(cfg(generated[0], tmp_path / "w.pt", max_steps=1, network=("decoder=48,32", "kp_hidden=24",
+                                                                              "n_tokens=32"), **LOCAL))  # fmt: skip
+    net = NetworkConfig.from_dict(ck["network"])
+    assert net.decoder == (48, 32) and net.options.kp_hidden == 24 and net.options.n_tokens == 32
+    loaded = load_policy(str(tmp_path / "w.pt")).net
+    assert loaded.cfg.decoder == (48, 32) and loaded.opts.kp_hidden == 24
+    base = get_preset("cpu").network("local")
+    assert override_network(base, ()) == base
+    for bad in ("decoder", "decoder=", "width=3", "decoder=0,4", "decoder=40", "n_tokens=1.5", "token_radius=-1"):
+        with pytest.raises(InputError) as e:
+            override_network(base, (bad,))
+        assert e.value.field == "network"
+
+
+def test_init_across_sizes_that_hold_no_weights(generated, tmp_path):
+    """--init from a local network with another token count and neighbours (the same weights)
+    starts from its weights; a network whose weights differ in shape is refused, naming --init."""
+    first = train_bc(cfg(generated[0], tmp_path / "a.pt", max_steps=1, **LOCAL))
+    again = train_bc(cfg(generated[0], tmp_path / "b.pt", max_steps=1, lr=1e-12, init=str(tmp_path / "a.pt"),
+                         network=("n_tokens=24", "neighbours=2"), **LOCAL))  # fmt: skip
+    for k, v in first["model"].items():
+        torch.testing.assert_close(again["model"][k], v, rtol=0, atol=1e-9)
+    with pytest.raises(InputError) as e:
+        train_bc(cfg(generated[0], tmp_path / "c.pt", max_steps=1, init=str(tmp_path / "a.pt"),
+                     network=("kp_hidden=24",), **LOCAL))  # fmt: skip
+    assert e.value.field == "init"

@@ -38,6 +38,7 @@ BC_FLAGS = {
               "IK solution of the target pose); not in the paper",
     "exact_clearance": "kind local: each keypoint also sees its nearest raw scene point (--init from a network "
                        "without it widens that network: same actions at step 0)",
+    "network": "KEY=VALUE sizes over the preset's network (decoder=1024,512,512 kp_hidden=128 n_tokens=512 ...)",
     "labels": "teacher-labels files (teacher-student rounds; several: aggregated) whose states each step adds",
     "labels_batch": "labelled states per step", "label_weight": "weight of the teacher-label term",
     "label_focus": "the labelled states where the teacher stepped in (projection, homing) weigh 1 + this",

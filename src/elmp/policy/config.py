@@ -161,6 +161,51 @@ class NetworkConfig:
         return cls(**d, options=opts)
 
 
+def override_network(cfg: NetworkConfig, items) -> NetworkConfig:
+    """``cfg`` with sizes changed by ``KEY=VALUE`` strings (``elmp train-bc --network``): a field
+    every kind has (``decoder=1024,512,512``) or one of the kind's own options (``n_tokens=512``,
+    ``kp_hidden=128``); a tuple field takes comma-separated integers. InputError naming ``network``
+    for an unknown key or a value of the wrong kind."""
+    common = {f.name: f for f in dataclasses.fields(cfg) if f.name not in ("kind", "options", "goal_q", "dof")}
+    own = {f.name: f for f in dataclasses.fields(cfg.options)} if cfg.options is not None else {}
+    top, opts = {}, {}
+    for item in items or ():
+        key, sep, text = str(item).partition("=")
+        key = key.strip()
+        if not sep or not text.strip():
+            raise InputError(f"expected KEY=VALUE, got {item!r}", "network")
+        if key in common:
+            old, dest = getattr(cfg, key), top
+        elif key in own:
+            old, dest = getattr(cfg.options, key), opts
+        else:
+            raise InputError(f"unknown size {key!r}; known: {sorted(common) + sorted(own)}", "network")
+        try:
+            if isinstance(old, tuple):
+                v = tuple(int(x) for x in text.split(","))
+                ok = all(x > 0 for x in v)
+            elif isinstance(old, bool):
+                v = {"true": True, "false": False}[text.strip().lower()]
+                ok = True
+            elif isinstance(old, int):
+                v = int(text)
+                ok = v > 0
+            else:
+                v = float(text)
+                ok = math.isfinite(v) and v > 0
+        except (ValueError, KeyError):
+            ok = False
+        if ok and key == "decoder" and any(x >= 16 and x % 16 for x in v):  # (GroupNorm in 16 groups)
+            raise InputError(f"decoder widths of 16 or more must be multiples of 16, got {text!r}", "network")
+        if not ok:
+            kind = type(old).__name__
+            want = "positive integers, comma-separated" if isinstance(old, tuple) else f"a positive {kind}"
+            raise InputError(f"{key}: expected {want} like {old!r}, got {text!r}", "network")
+        dest[key] = v
+    out = dataclasses.replace(cfg, **top)
+    return out.with_options(**opts) if opts else out
+
+
 def _check_non_negative(cfg, prefix: str, numbers=(), integers=()) -> None:
     """InputError naming ``prefix.field`` unless each of ``numbers`` is a finite number >= 0 and
     each of ``integers`` an integer >= 0."""

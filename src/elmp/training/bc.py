@@ -149,7 +149,7 @@ def train_bc(cfg: BCConfig) -> dict:
 def _train_bc(cfg: BCConfig) -> dict:
     from elmp.data.dataset import ExpertDataset
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
-    from elmp.policy.config import network_kind
+    from elmp.policy.config import network_kind, override_network
     from elmp.policy.local import widen_state
     from elmp.policy.networks import NetworkConfig, Policy, build_network, set_action_scale
     from elmp.policy.presets import get_preset
@@ -170,6 +170,7 @@ def _train_bc(cfg: BCConfig) -> dict:
     net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q))
     if cfg.exact_clearance:  # (BCConfig allows it for the local kind only)
         net_cfg = net_cfg.with_options(exact_clearance=True)
+    net_cfg = override_network(net_cfg, cfg.network)
     model = RobotModel(dtype=torch.float32, device=device)
     tool_points = network_kind(cfg.kind).tool_points
     ds = ExpertDataset(cfg.data, preset.observation, seed=cfg.data_seed, tool_points=tool_points, model=model,
@@ -210,7 +211,12 @@ def _train_bc(cfg: BCConfig) -> dict:
         theirs = ck.get("network") or {}
         widen = (bool(theirs) and hasattr(net_cfg.options, "exact_clearance")
                  and NetworkConfig.from_dict(theirs).with_options(exact_clearance=True) == net_cfg)  # fmt: skip
-        if not theirs or (NetworkConfig.from_dict(theirs) != net_cfg and not widen):
+        mine = net.state_dict()
+        # sizes that hold no weights (the local kind's token count, neighbours) may differ
+        same_shapes = set(mine) == set(ck["model"]) and all(ck["model"][k].shape == v.shape for k, v in mine.items())
+        same_kind = theirs.get("kind") == net_cfg.kind and theirs.get("goal_q", False) == net_cfg.goal_q
+        resized = bool(theirs) and same_kind and same_shapes
+        if not theirs or (NetworkConfig.from_dict(theirs) != net_cfg and not widen and not resized):
             raise InputError(
                 f"{cfg.init} holds a {theirs.get('kind')} network (goal_q={theirs.get('goal_q', False)}, preset "
                 f"{ck.get('preset')}), not the {net_cfg.kind} network (goal_q={net_cfg.goal_q}, preset {preset.name}) "

@@ -56,6 +56,7 @@ class BCConfig:
     data_limit: int | None = None  # only the trajectories of the data file's first N tasks
     goal_q: bool = False  # condition the network on the goal configuration (NetworkConfig.goal_q)
     exact_clearance: bool = False  # kind local: nearest raw scene point per keypoint (NetworkConfig)
+    network: tuple[str, ...] = ()  # KEY=VALUE sizes over the preset's (elmp.policy.config.override_network)
     #: teacher-student rounds (elmp.training.distill): labels files of ``teacher-labels``, aggregated;
     #: each step adds ``labels_batch`` of their states, the network's step regressed onto the label
     labels: tuple[str, ...] = ()
@@ -82,6 +83,7 @@ class BCConfig:
             raise InputError(f"must be >= 1 (a number of tasks), got {self.data_limit!r}", "data_limit")
         self.val_envs = tuple(self.val_envs)
         self.labels = tuple(self.labels or ())
+        self.network = tuple(self.network or ())
         if self.labels and not kind.context:
             raise InputError(f"teacher labels train a network that encodes its scene once (--kind local), not "
                              f"{self.kind!r}", "labels")  # fmt: skip
