@@ -134,6 +134,18 @@ def test_bc_on_labels_alone_moves_the_network_toward_the_labels(tmp_path, genera
     before = label_error(shipped_path())
     train_bc(cfg)
     assert label_error(str(tmp_path / "s.pt")) < 0.7 * before
+    # the one-sided clearance term: trained with it, logged beside the label terms
+    cl = dataclasses.replace(cfg, out=str(tmp_path / "c.pt"), max_steps=3, label_clearance=10.0)
+    train_bc(cl)
+    import csv
+    import glob
+
+    rows = list(csv.DictReader(open(glob.glob(str(tmp_path / "c.logs" / "*.csv"))[0])))
+    assert len(rows) == 3 and all(float(r["label_clearance"]) >= 0 for r in rows)
+    for bad in (dict(label_clearance=-1.0), dict(label_clearance_margin=float("nan"))):
+        with pytest.raises(InputError) as e:
+            dataclasses.replace(cfg, **bad)
+        assert e.value.field == next(iter(bad))
     with pytest.raises(InputError, match="labels"):
         BCConfig(data=str(data), out="x.pt", expert_weight=0.0)
     with pytest.raises(InputError, match="local"):

@@ -42,6 +42,10 @@ BC_FLAGS = {
     "labels": "teacher-labels files (teacher-student rounds; several: aggregated) whose states each step adds",
     "labels_batch": "labelled states per step", "label_weight": "weight of the teacher-label term",
     "label_focus": "the labelled states where the teacher stepped in (projection, homing) weigh 1 + this",
+    "label_clearance": "weight of a one-sided clearance term at the labelled states: a sphere of the network's step "
+                       "nearer the scene than the label's (up to --label-clearance-margin) costs the square of the "
+                       "difference, in m (0: off)",
+    "label_clearance_margin": "m: the clearance term looks only at spheres the label holds nearer than this",
     "expert_weight": "weight of the expert term (0: the labels only)",
 }  # fmt: skip
 

@@ -30,8 +30,8 @@ from elmp.training.config import AMP_MODES, BCConfig, check_amp  # noqa: F401  (
 from elmp.training.recorder import Recorder
 
 CSV_FIELDS = (
-    "step", "epoch", "loss", "action", "fk", "label_action", "label_fk", "grad_norm", "lr", "samples_per_s",
-    "val_success", "val_reached", "val_collision", "val_position_error",
+    "step", "epoch", "loss", "action", "fk", "label_action", "label_fk", "label_clearance", "grad_norm", "lr",
+    "samples_per_s", "val_success", "val_reached", "val_collision", "val_position_error",
 )  # fmt: skip
 
 
@@ -103,7 +103,7 @@ def _add_label_loss(losses, cfg, step, model, policy, amp, lab) -> dict:
     """``losses`` (or None) plus the teacher-label term: the network's step at the labelled states
     ``lab`` (:class:`~elmp.training.distill.LabelTensors`) regressed onto the teacher's (the BC
     loss with the label as the next waypoint)."""
-    from elmp.training.losses import bc_loss
+    from elmp.training.losses import bc_loss, clearance_loss
 
     j = lab.batch(cfg.labels_batch, cfg.seed, step)
     uniq, rows = torch.unique(lab.problem[j], return_inverse=True)
@@ -112,13 +112,17 @@ def _add_label_loss(losses, cfg, step, model, policy, amp, lab) -> dict:
         ctx = policy.context({name: v[uniq] for name, v in lab.bank.items()})
         delta = policy.step(q, model.frames(q), ctx, rows)
     w = None if lab.weight is None else lab.weight[j]
-    lb = bc_loss(model, q, delta.float(), y, lab.bank["tool_spheres"][uniq][rows], cfg.lambda_action, cfg.lambda_fk, w)
-    if losses is None:
-        return {"loss": cfg.label_weight * lb["loss"], "action": lb["action"], "fk": lb["fk"],
-                "label_action": lb["action"], "label_fk": lb["fk"]}  # fmt: skip
-    out = dict(losses)
-    out["loss"] = losses["loss"] + cfg.label_weight * lb["loss"]
+    tool_spheres = lab.bank["tool_spheres"][uniq][rows]
+    lb = bc_loss(model, q, delta.float(), y, tool_spheres, cfg.lambda_action, cfg.lambda_fk, w)
+    term = cfg.label_weight * lb["loss"]
+    out = {"action": lb["action"], "fk": lb["fk"]} if losses is None else dict(losses)
     out["label_action"], out["label_fk"] = lb["action"], lb["fk"]
+    if cfg.label_clearance > 0:
+        cl = clearance_loss(model, q + delta.float(), y, lab.scenes.index(lab.problem[j]), tool_spheres,
+                            cfg.label_clearance_margin, w)  # fmt: skip
+        out["label_clearance"] = cl
+        term = term + cfg.label_clearance * cl
+    out["loss"] = term if losses is None else losses["loss"] + term
     return out
 
 
@@ -240,7 +244,7 @@ def _train_bc(cfg: BCConfig) -> dict:
     if cfg.labels:  # teacher-student rounds: the aggregated on-policy labels
         from elmp.training.distill import Labels
 
-        lab = Labels(cfg.labels).tensors(builder, device, cfg.label_focus)
+        lab = Labels(cfg.labels).tensors(builder, device, cfg.label_focus, scenes=cfg.label_clearance > 0)
     sampler = EpochSampler(n_items, bs, cfg.seed, d.rank, d.world)
     total = cfg.max_steps if cfg.max_steps is not None else math.ceil(cfg.epochs * sampler.batches_per_epoch)
     amp, scaler = amp_context(cfg.amp, device)

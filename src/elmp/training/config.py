@@ -63,6 +63,10 @@ class BCConfig:
     labels_batch: int = 512
     label_weight: float = 1.0
     label_focus: float = 0.0  # the corrective labelled states (the teacher stepped in) weigh 1 + this
+    #: weight of the one-sided clearance term: the network's step may not bring a sphere nearer the
+    #: scene than the teacher's label does, up to ``label_clearance_margin`` (m) (0: off)
+    label_clearance: float = 0.0
+    label_clearance_margin: float = 0.05
     expert_weight: float = 1.0  # 0: the labels only (the expert file still gives the data's scale)
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
@@ -89,7 +93,7 @@ class BCConfig:
                              f"{self.kind!r}", "labels")  # fmt: skip
         if int(self.labels_batch) < 1:
             raise InputError(f"must be >= 1 (states per step), got {self.labels_batch!r}", "labels_batch")
-        for name in ("label_weight", "expert_weight", "label_focus"):
+        for name in ("label_weight", "expert_weight", "label_focus", "label_clearance", "label_clearance_margin"):
             v = getattr(self, name)
             if not (v >= 0 and math.isfinite(v)):
                 raise InputError(f"{name} must be a non-negative number, got {v!r}", name)

@@ -432,10 +432,17 @@ class Labels:
         filler = next(iter(rows.values()))  # (problems without states are never indexed; any constants fill their row)
         return stack_statics([rows.get(k, filler) for k in range(len(self.problems))])
 
-    def tensors(self, builder, device, focus: float = 0.0) -> LabelTensors:
+    def tensors(self, builder, device, focus: float = 0.0, scenes: bool = False) -> LabelTensors:
         """The states, labels and observation constants on ``device``, for training; ``focus``:
-        the corrective states (:meth:`corrective`) weigh ``1 + focus`` in the loss, the others 1."""
+        the corrective states (:meth:`corrective`) weigh ``1 + focus`` in the loss, the others 1;
+        ``scenes``: also every problem's obstacles, packed (for a clearance term)."""
         import torch
+
+        packed = None
+        if scenes:
+            from elmp.geometry.sdf import pack_scenes
+
+            packed = pack_scenes([p.scene for p in self.problems], device=device)
 
         _, first, count = np.unique(self.problem, return_index=True, return_counts=True)  # (grouped by problem)
         w = 1.0 + float(focus) * self.corrective() if focus else np.ones(len(self.states))
@@ -445,7 +452,7 @@ class Labels:
             problem=torch.as_tensor(self.problem, dtype=torch.long, device=device),
             bank={k: v.to(device) for k, v in self.bank(builder).items()},
             starts=torch.as_tensor(first), counts=torch.as_tensor(count),
-            weight=torch.as_tensor(w, dtype=torch.float32, device=device),
+            weight=torch.as_tensor(w, dtype=torch.float32, device=device), scenes=packed,
         )  # fmt: skip
 
 
@@ -466,6 +473,7 @@ class LabelTensors:
     starts: object
     counts: object
     weight: object = None  # (N,) each state's weight in the loss (None: 1)
+    scenes: object = None  # PackedScenes, one row per problem (None: not packed)
 
     def batch(self, n: int, seed: int, step: int):
         """Which states step ``step`` trains on: (n,) indices, :data:`STATES_PER_PROBLEM` from each

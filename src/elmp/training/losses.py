@@ -42,3 +42,26 @@ def bc_loss(
     m = valid[:B].to(err.dtype)
     fk = mean((err * m).sum(-1) / m.sum(-1))
     return {"loss": lambda_action * action + lambda_fk * fk, "action": action.detach(), "fk": fk.detach()}
+
+
+def clearance_loss(
+    model,
+    q_pred: torch.Tensor,
+    q_label: torch.Tensor,
+    scenes,
+    tool_spheres: torch.Tensor,
+    margin: float,
+    weight: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """One-sided clearance imitation: ``Σ_i relu(min(d_i(label), m) − d_i(q_pred))²`` averaged
+    over the batch, ``d_i`` the signed distance of robot / tool sphere ``i`` to its scene.
+
+    Zero wherever the prediction keeps every sphere at least as clear as the label does (or
+    clear of ``margin`` ``m``), so it never pulls against the label itself: it makes the error
+    of an imitated step towards an obstacle cost more than the same error away from it.
+    q_pred, q_label (B,dof); scenes PackedScenes (B rows); tool_spheres (B,S,4); ``weight`` (B,)."""
+    with torch.no_grad():
+        d_label = model.env_distance(model.frames(q_label), scenes, tool_spheres).clamp_max(margin)
+    d_pred = model.env_distance(model.frames(q_pred), scenes, tool_spheres)
+    per = torch.relu(d_label - d_pred).square().sum(-1)
+    return per.mean() if weight is None else (per * weight).sum() / weight.sum()
