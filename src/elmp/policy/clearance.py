@@ -127,7 +127,6 @@ class CloudClearance:
         tgt = None if target is None else np.asarray(target, np.float64).reshape(B, 3)
         robot = tables.robot
         self._np = self._layout(tables.spheres, tables.static_mask, tables.tcp_index, ts, pr, hs & (N > 0), tgt,
-                                (scene[0] if self._shared else scene).reshape(-1, 3),
                                 np.asarray(robot.lower, np.float64), np.asarray(robot.upper, np.float64))  # fmt: skip
         self._seen = None
         return self
@@ -242,16 +241,16 @@ class CloudClearance:
 
             self._np = self._layout(m.spheres, m.static_spheres.cpu().numpy(), m.tcp_index, f64(self.tool_spheres),
                                     f64(self.point_radius), self.has_scene.cpu().numpy(), f64(self.target),
-                                    f64(self._points), f64(m.lower), f64(m.upper))  # fmt: skip
+                                    f64(m.lower), f64(m.upper))  # fmt: skip
         return self._np
 
-    def _layout(self, spheres, static_mask, tcp_index: int, tool_spheres, point_radius, has_scene, target, points,
-                lower, upper) -> dict:  # fmt: skip
+    def _layout(self, spheres, static_mask, tcp_index: int, tool_spheres, point_radius, has_scene, target, lower,
+                upper) -> dict:  # fmt: skip
         """The numpy projection's arrays, from numpy inputs (B rows): every sphere's centre in its
         frame (robot, then tool: (B, M+Mt, 3)), frame, effective radius (radius + the cloud's point
         radius; ``-FAR`` where left out: the fixed base ``static_mask``, the tool's padding, a row
-        without a scene), the row's shift in the KD-tree, the targets, the cloud points and the
-        joint limits."""
+        without a scene), the targets and the joint limits (the cloud is looked up in
+        :meth:`_grids`)."""
         from elmp.geometry.primitives import FAR
         from elmp.robot.compiled import sphere_layout
 
@@ -265,7 +264,7 @@ class CloudClearance:
         left_out = (r <= -FAR / 2) | ~np.asarray(has_scene, dtype=bool)[:, None]
         return {
             "local": local, "frame": frame, "radius": np.where(left_out, -FAR, r + point_radius[:, None]),
-            "offset": self._offsets(B), "target": target, "points": points, "lower": lower, "upper": upper,
+            "target": target, "lower": lower, "upper": upper,
         }  # fmt: skip
 
     def project_array(self, q: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:

@@ -311,16 +311,15 @@ class SweptChecker:
         radius = np.concatenate([m.hull_radius, [p.bounding_radius for p in prims]])
         # reach is measured from the frame's origin: the tool's centre in the TCP frame
         c_frame = np.concatenate([m.hull_centre, local[nl:, :3, 3]]) if prims else m.hull_centre
+        cc, cr = self._link_cover
         if prims:
             reach = np.concatenate([self._link_reach, _reach(self.robot, frame[nl:], c_frame[nl:], radius[nl:])])
             moves = np.concatenate([self._link_moves, _moves(self.robot, frame[nl:])])
+            K = cc.shape[1]  # a tool primitive's cover: its own bounding ball, repeated
+            cc = np.concatenate([cc, np.repeat(centre[nl:, None], K, 1)])
+            cr = np.concatenate([cr, np.repeat(radius[nl:, None], K, 1)])
         else:
             reach, moves = self._link_reach, self._link_moves
-        cc, cr = self._link_cover
-        if prims:  # a tool primitive: its own bounding ball (centre 0 in its frame), repeated
-            K = cc.shape[1]
-            cc = np.concatenate([cc, np.zeros((len(prims), K, 3))])
-            cr = np.concatenate([cr, np.repeat(radius[nl:, None], K, 1)])
         return names, geos, local, frame, centre, radius, reach, moves, prims, cc, cr
 
     # ------------------------------------------------------------------------------- check
