@@ -31,22 +31,36 @@ def step_errors(policy, L: Labels, bank: dict, chunk: int = 4096) -> np.ndarray:
     return np.concatenate(out)
 
 
-def main(path: str, checkpoints: list[str]) -> None:
-    torch.set_num_threads(1)
-    L = Labels([path])
+def report(policy, L: Labels, e: np.ndarray) -> dict:
+    """``e`` the step errors of ``policy`` at ``L``'s states -> the mean error on the non-corrective
+    states (``rest``, rad²) and ``error / correction`` on the corrective ones near the target
+    (``homing``) and elsewhere (``projection``), with their counts and mean corrections."""
     corr = L.corrective()
     nxt = np.vstack([L.states[1:], L.states[-1:]])
     size = np.square(L.labels - nxt).sum(-1)  # the correction: the label against the student's own next state
     tgt = np.array([L.problems[k].target.position for k in L.problem])
+    with torch.no_grad():
+        frames = policy.model.frames(torch.as_tensor(L.states, dtype=torch.float32))
+        tcp = policy.model.tcp(frames)[:, :3, 3].numpy()
+    near = np.linalg.norm(tcp - tgt, axis=1) < DEFAULT_HOMING.radius + 0.01
+    out = {"states": len(L), "corrective": float(corr.mean()), "rest": float(e[~corr].mean())}
+    for name, sel in (("homing", corr & near), ("projection", corr & ~near)):
+        out[name] = float(e[sel].mean() / size[sel].mean()) if sel.any() else float("nan")
+        out[f"{name}_n"], out[f"{name}_correction"] = int(sel.sum()), float(size[sel].mean()) if sel.any() else 0.0
+        out[f"{name}_error"] = float(e[sel].mean()) if sel.any() else 0.0
+    return out
+
+
+def main(path: str, checkpoints: list[str]) -> None:
+    torch.set_num_threads(1)
+    L = Labels([path])
     for ck in checkpoints:
         p = load_policy(ck)
-        e = step_errors(p, L, L.bank(p.builder))
-        tcp = p.model.tcp(p.model.frames(torch.as_tensor(L.states, dtype=torch.float32)))[:, :3, 3].numpy()
-        near = np.linalg.norm(tcp - tgt, axis=1) < DEFAULT_HOMING.radius + 0.01
-        print(f"{ck}: {len(L)} states, corrective {corr.mean():.1%}; error on the rest {e[~corr].mean():.2e} rad²")
-        for name, sel in (("near the target (homing)", corr & near), ("elsewhere (projection)", corr & ~near)):
-            print(f"  {name:26s} {sel.sum():6d} states: correction {size[sel].mean():.2e}, error {e[sel].mean():.2e}"
-                  f" rad² (error / correction {e[sel].mean() / size[sel].mean():.2f})")
+        r = report(p, L, step_errors(p, L, L.bank(p.builder)))
+        print(f"{ck}: {r['states']} states, corrective {r['corrective']:.1%}; error on the rest {r['rest']:.2e} rad²")
+        for name, label in (("homing", "near the target (homing)"), ("projection", "elsewhere (projection)")):
+            print(f"  {label:26s} {r[name + '_n']:6d} states: correction {r[name + '_correction']:.2e}, error "
+                  f"{r[name + '_error']:.2e} rad² (error / correction {r[name]:.2f})")
 
 
 if __name__ == "__main__":
