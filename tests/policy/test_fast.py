@@ -97,6 +97,7 @@ def test_which_networks_have_a_numpy_step(setup, model32):
     policy.net.float()
     builder = ObservationBuilder(model32, TINY.observation, goal_q=True)
     assert not supports(build_network(LOCAL.with_options(exact_clearance=True), builder))
+    assert not supports(build_network(LOCAL.with_options(jacobian_head=True), builder))
     assert not supports(build_network(TINY.network("elmp"), builder))
 
 

@@ -8,7 +8,9 @@ import pytest
 import torch
 
 from elmp.policy.config import PointNetOptions
-from elmp.policy.local import flat_gather, nearest_points, nearest_tokens, token_cells, widen_state
+from elmp.policy.local import (
+    flat_gather, jacobian_transpose, joint_map, nearest_points, nearest_tokens, token_cells, widen_state, widens,
+)  # fmt: skip
 from elmp.policy.networks import NetworkConfig, Policy, build_network
 from elmp.policy.observation import ObservationBuilder, stack_statics
 from elmp.policy.presets import get_preset
@@ -28,13 +30,18 @@ def _problems_statics(builder):
     return problems, st
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["tokens", "exact-clearance"])
+@pytest.fixture(scope="module", params=["tokens", "exact_clearance", "jacobian_head"])
 def setup(model, request):
     torch.manual_seed(0)
     builder = ObservationBuilder(model, TINY.observation, goal_q=True)
-    net = build_network(LOCAL.with_options(exact_clearance=request.param), builder).double()
-    if request.param:  # it starts at zero (widen_state); the tests need it to act
+    opts = {} if request.param == "tokens" else {request.param: True}
+    net = build_network(LOCAL.with_options(**opts), builder).double()
+    # the widening options start at zero (widen_state); the tests need them to act
+    if request.param == "exact_clearance":
         torch.nn.init.normal_(net.exact_proj.weight, std=0.5)
+    if request.param == "jacobian_head":
+        torch.nn.init.normal_(net.push.weight, std=0.5)
+        torch.nn.init.normal_(net.push.bias, std=0.5)
     problems, st = _problems_statics(builder)
     q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
     return Policy(net, builder), st, q
@@ -105,12 +112,16 @@ def test_nearest_points_match_a_whole_cloud_search(model):
     assert n_mid_exact >= 0.99 * n_mid
 
 
-def test_widening_keeps_the_actions(model):
-    """--exact-clearance --init from a network without it: the same actions before any training."""
+@pytest.mark.parametrize("option", ["exact_clearance", "jacobian_head"])
+def test_widening_keeps_the_actions(model, option):
+    """--exact-clearance (or jacobian_head=true) --init from a network without it: the same actions
+    before any training."""
     torch.manual_seed(0)
     builder = ObservationBuilder(model, TINY.observation, goal_q=True)
     narrow = build_network(LOCAL, builder).double()
-    wide = build_network(LOCAL.with_options(exact_clearance=True), builder).double()
+    wide = build_network(LOCAL.with_options(**{option: True}), builder).double()
+    assert widens(narrow.cfg, wide.cfg) and not widens(wide.cfg, narrow.cfg)
+    assert not widens(narrow.cfg, LOCAL.with_options(**{option: True}, kp_out=8))  # a real change is not one
     wide.load_state_dict(widen_state(narrow.state_dict(), wide))
     problems, st = _problems_statics(builder)
     q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
@@ -198,3 +209,24 @@ def test_config_round_trip():
     old = {k: v for k, v in flat.items() if k not in ("n_tokens", "token_channels")}  # a checkpoint before kind local
     assert NetworkConfig.from_dict(old).options.n_tokens == NetworkConfig(kind="local").options.n_tokens
     assert NetworkConfig.from_dict({**d, "kind": "elmp", "options": None}).options == PointNetOptions()
+
+
+def test_jacobian_transpose_equals_autograd(model):
+    """``Σ_k J_k(q)ᵀ F_k`` of the Jacobian head against autograd's gradient of ``Σ_k F_k · p_k(q)``
+    (``F`` held fixed), for the robot's sphere keypoints and tool points on the TCP, float64."""
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
+    net = build_network(LOCAL.with_options(jacobian_head=True), builder).double()
+    problems, st = _problems_statics(builder)
+    g = torch.Generator().manual_seed(2)
+    q0 = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
+    q = (q0 + 0.3 * torch.randn(q0.shape, generator=g, dtype=torch.float64)).requires_grad_(True)
+    kp, _ = net.keypoints(model.frames(q), {"tool_tcp": st["tool_tcp"]})
+    F = torch.randn(kp.shape, generator=g, dtype=torch.float64)
+    (auto,) = torch.autograd.grad((kp * F).sum(), q)
+    jm = joint_map(model.robot, net.kp_frame, net.tcp_index, net.n_tool_kp)
+    with torch.no_grad():
+        got = jacobian_transpose(model.frames(q), kp, F, jm)
+    torch.testing.assert_close(got, auto, rtol=1e-9, atol=1e-10)
+    assert jm["moves"][-1].sum() == model.robot.dof  # a tool point moves with every joint
+    assert jm["moves"].sum(0).min() >= 1  # every joint moves some keypoint

@@ -253,3 +253,14 @@ def test_init_across_sizes_that_hold_no_weights(generated, tmp_path):
         train_bc(cfg(generated[0], tmp_path / "c.pt", max_steps=1, init=str(tmp_path / "a.pt"),
                      network=("kp_hidden=24",), **LOCAL))  # fmt: skip
     assert e.value.field == "init"
+
+
+def test_init_widens_to_the_jacobian_head(generated, tmp_path):
+    """--init from a local network, --network jacobian_head=true: the head's zero weights are added
+    (the other weights start as they were), and the run trains them."""
+    first = train_bc(cfg(generated[0], tmp_path / "a.pt", max_steps=1, **LOCAL))
+    wide = train_bc(cfg(generated[0], tmp_path / "j.pt", max_steps=2, lr=1e-3, init=str(tmp_path / "a.pt"),
+                        network=("jacobian_head=true",), **LOCAL))  # fmt: skip
+    assert load_policy(str(tmp_path / "j.pt")).net.opts.jacobian_head
+    assert set(wide["model"]) - set(first["model"]) == {"push.weight", "push.bias"}
+    assert wide["model"]["push.weight"].abs().sum() > 0  # trained from zero

@@ -45,6 +45,7 @@ class LocalOptions:
     kp_out: int = 16
     n_tool_keypoints: int = 16
     exact_clearance: bool = False  # also the nearest raw scene point of each keypoint
+    jacobian_head: bool = False  # also a push per keypoint, mapped to joints through the Jacobian transpose
 
 
 def _options_from_dict(cls, d: dict):

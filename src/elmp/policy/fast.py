@@ -302,7 +302,7 @@ def ball_query_kernel(c, x, r2, out):  # pragma: no cover - compiled
 
 def supports(net) -> bool:
     """Whether ``net`` (possibly wrapped in ``.module``) has a numpy step: the ``local`` kind
-    without ``exact_clearance``, float32, on the CPU."""
+    without ``exact_clearance`` or ``jacobian_head``, float32, on the CPU."""
     import torch
 
     from elmp.policy.local import LocalPolicyNet
@@ -311,6 +311,7 @@ def supports(net) -> bool:
     return (
         isinstance(net, LocalPolicyNet)
         and not net.opts.exact_clearance
+        and not net.opts.jacobian_head
         and net.kp_radius.device.type == "cpu"
         and net.kp_radius.dtype == torch.float32
     )

@@ -31,7 +31,15 @@ points a robot pose that q and FK state exactly. This network splits the work:
   (:func:`widen_state`) and starts from exactly the same actions;
 - the keypoint features are concatenated in their fixed order (the decoder knows which link is
   near what), with encodings of ``[q, q_goal, q_goal − q]`` and of the target pose and the
-  current TCP error → MLP decoder (GroupNorm) → Δq × ``action_scale``.
+  current TCP error → MLP decoder (GroupNorm) → Δq × ``action_scale``;
+- with ``jacobian_head``, each keypoint's feature also gives a push ``F_k`` (a linear map to
+  3-D, world frame), and the step adds ``Σ_k J_k(q)ᵀ F_k`` — the joint motion of those pushes
+  through the analytic Jacobian of the keypoint (``z_j · ((p_k − o_j) × F_k)`` for a revolute
+  joint ``j`` that moves it). The clearance projection's correction has exactly this form (the
+  gradient of ``Σ relu(m − d_k)²`` is ``Σ_k J_kᵀ`` times the keypoint's surface normal), so the
+  head has to learn only a local function of what each keypoint sees, not the products with
+  the arm's Jacobian that a decoder over concatenated features must approximate. The map
+  starts at zero (a network trained without it widens to the same actions, :func:`widen_state`).
 
 The input is still a point cloud (a depth camera's cloud works as in ``deploy``), the tool enters
 as points, and the whole step is differentiable in q (APG): keypoints come from FK, and the
@@ -40,6 +48,7 @@ relative positions carry the gradient.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -108,15 +117,71 @@ def nearest_points(keys: torch.Tensor, points: torch.Tensor, cells: torch.Tensor
         return cand.gather(2, d.argmin(-1)[..., None])[..., 0]
 
 
+#: the options that only add zero-initialised weights: a network without them widens to one with them
+WIDENING_OPTIONS = {"exact_clearance": "exact_proj.", "jacobian_head": "push."}
+
+
+def widens(theirs, mine) -> bool:
+    """Whether NetworkConfig ``mine`` is ``theirs`` with some of :data:`WIDENING_OPTIONS` turned on."""
+    if theirs.kind != "local" or mine.kind != "local":
+        return False
+    on = {k: True for k in WIDENING_OPTIONS if getattr(mine.options, k) and not getattr(theirs.options, k)}
+    return bool(on) and theirs.with_options(**on) == mine
+
+
 def widen_state(state: dict, net: nn.Module) -> dict:
-    """A state dict of a ``local`` network without ``exact_clearance`` -> one for ``net`` (which has
-    it): the clearance map's zero initial weights are added, nothing else may differ."""
+    """A state dict of a ``local`` network without some of :data:`WIDENING_OPTIONS` -> one for
+    ``net`` (which has them): their zero initial weights are added, nothing else may differ."""
     own = net.state_dict()
     missing = [k for k in own if k not in state]
     extra = [k for k in state if k not in own]
-    if extra or any(not k.startswith("exact_proj.") for k in missing):
+    if extra or any(not k.startswith(tuple(WIDENING_OPTIONS.values())) for k in missing):
         raise ValueError(f"not a widening: missing {missing}, unexpected {extra}")
     return {**state, **{k: own[k] for k in missing}}
+
+
+def joint_map(robot, kp_frame: torch.Tensor, tcp_index: int, n_tool_kp: int) -> dict[str, torch.Tensor]:
+    """What the Jacobian head needs of ``robot`` (a RobotDescription): its actuated frames ``frame``
+    (A,), their local joint axes ``axis`` (A,3), ``revolute`` (A,) float, ``joint`` (A, dof) one-hot
+    of the joint that drives each, and ``moves`` (K, A) float: whether frame ``a`` is the frame of
+    keypoint ``k`` (``kp_frame``, then ``n_tool_kp`` tool keypoints on the TCP frame) or one of its
+    ancestors."""
+    from elmp.robot.description import PRISMATIC, REVOLUTE
+
+    act = [i for i, j in enumerate(robot.joint_index) if j >= 0 and robot.joint_type[i] in (REVOLUTE, PRISMATIC)]
+    frames = [int(f) for f in kp_frame.tolist()] + [int(tcp_index)] * int(n_tool_kp)
+    moves = torch.zeros(len(frames), len(act))
+    for k, f in enumerate(frames):
+        while f >= 0:
+            if f in act:
+                moves[k, act.index(f)] = 1.0
+            f = robot.parent[f]
+    joint = torch.zeros(len(act), robot.dof)
+    joint[torch.arange(len(act)), torch.tensor([robot.joint_index[i] for i in act], dtype=torch.long)] = 1.0
+    return {
+        "frame": torch.tensor(act, dtype=torch.long),
+        "axis": torch.tensor(np.asarray(robot.axis, dtype=np.float32)[act]),
+        "revolute": torch.tensor([float(robot.joint_type[i] == REVOLUTE) for i in act]),
+        "joint": joint,
+        "moves": moves,
+    }
+
+
+def jacobian_transpose(frames: torch.Tensor, points: torch.Tensor, forces: torch.Tensor, jm: dict) -> torch.Tensor:
+    """frames (B,F,4,4) = FK(q), points (B,K,3) world, forces (B,K,3) world, ``jm`` from
+    :func:`joint_map` -> (B, dof) ``Σ_k J_k(q)ᵀ F_k``: per actuated frame ``a`` with world axis
+    ``z_a`` through ``o_a``, ``z_a · Σ_k moves_ka (p_k − o_a) × F_k`` (revolute) or
+    ``z_a · Σ_k moves_ka F_k`` (prismatic), summed into the joint that drives it."""
+    T = frames[:, jm["frame"]]  # (B,A,4,4)
+    z = (T[..., :3, :3] @ jm["axis"].to(frames.dtype)[None, :, :, None])[..., 0]  # (B,A,3)
+    o = T[..., :3, 3]
+    m = jm["moves"].to(frames.dtype)  # (K,A)
+    r = points[:, :, None] - o[:, None]  # (B,K,A,3)
+    moment = torch.linalg.cross(r, forces[:, :, None].expand_as(r), dim=-1)  # (B,K,A,3)
+    rev = jm["revolute"].to(frames.dtype)[None, None, :, None]
+    lever = (rev * moment + (1 - rev) * forces[:, :, None]) * m[None, :, :, None]  # (B,K,A,3)
+    tau = (lever.sum(1) * z).sum(-1)  # (B,A)
+    return tau @ jm["joint"].to(frames.dtype)
 
 
 class LocalPolicyNet(nn.Module):
@@ -158,6 +223,13 @@ class LocalPolicyNet(nn.Module):
             nn.init.zeros_(self.exact_proj.weight)
             nn.init.zeros_(self.exact_proj.bias)
         self.kp_out = nn.Sequential(nn.LeakyReLU(0.01), nn.Linear(H, C), nn.LeakyReLU(0.01))
+        if o.jacobian_head:
+            self.push = nn.Linear(C, 3)
+            nn.init.zeros_(self.push.weight)
+            nn.init.zeros_(self.push.bias)
+            jm = joint_map(model.robot, self.kp_frame, self.tcp_index, self.n_tool_kp)
+            for name, v in jm.items():
+                self.register_buffer(f"jm_{name}", v, persistent=False)
         self.tool_encoder = mlp([3, *cfg.tool_encoder])
         dof = cfg.dof
         self.q_encoder = mlp([dof * (3 if cfg.goal_q else 1), *cfg.q_encoder])
@@ -227,6 +299,7 @@ class LocalPolicyNet(nn.Module):
             dist = rel_n.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
             h = h + self.exact_proj(torch.cat([dist - rad[..., None], rel_n / dist], -1))
         f = self.kp_out(h)  # (B,K,C)
+        mask = None
         if self.n_tool_kp:
             has = pick(ctx["has_tool"]).to(dt)
             mask = torch.ones(B, self.n_kp, 1, dtype=dt, device=q.device)
@@ -234,6 +307,11 @@ class LocalPolicyNet(nn.Module):
             f, clear_min = f * mask, clear.amin(2) * mask
         else:
             clear_min = clear.amin(2)
+        push = None
+        if self.opts.jacobian_head:
+            forces = self.push(f) if mask is None else self.push(f) * mask  # (B,K,3); none on an absent tool
+            jm = {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
+            push = jacobian_transpose(frames, kp, forces, jm)
         qn = q_norm
         if self.cfg.goal_q:
             gn = pick(ctx["goal_norm"]).to(dt)
@@ -246,4 +324,5 @@ class LocalPolicyNet(nn.Module):
             f.flatten(1), clear_min.flatten(1), pick(ctx["scene_feat"]).to(dt), pick(ctx["tool_feat"]).to(dt),
             self.q_encoder(qn), self.pose_encoder(torch.cat([pose, tcp_err], -1)),
         ]  # fmt: skip
-        return self.decoder(torch.cat(parts, -1)) * self.action_scale
+        out = self.decoder(torch.cat(parts, -1)) * self.action_scale
+        return out if push is None else out + push

@@ -154,7 +154,7 @@ def _train_bc(cfg: BCConfig) -> dict:
     from elmp.data.dataset import ExpertDataset
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
     from elmp.policy.config import network_kind, override_network
-    from elmp.policy.local import widen_state
+    from elmp.policy.local import widen_state, widens
     from elmp.policy.networks import NetworkConfig, Policy, build_network, set_action_scale
     from elmp.policy.presets import get_preset
     from elmp.robot.description import robot_ref
@@ -213,8 +213,7 @@ def _train_bc(cfg: BCConfig) -> dict:
             raise InputError(f"{cfg.init} is a policy of robot {ck.get('robot', 'panda')!r}; the expert data "
                              f"{cfg.data} is {robot_ref(model.robot)!r}'s", "init")  # fmt: skip
         theirs = ck.get("network") or {}
-        widen = (bool(theirs) and hasattr(net_cfg.options, "exact_clearance")
-                 and NetworkConfig.from_dict(theirs).with_options(exact_clearance=True) == net_cfg)  # fmt: skip
+        widen = bool(theirs) and widens(NetworkConfig.from_dict(theirs), net_cfg)
         mine = net.state_dict()
         # sizes that hold no weights (the local kind's token count, neighbours) may differ
         same_shapes = set(mine) == set(ck["model"]) and all(ck["model"][k].shape == v.shape for k, v in mine.items())
