@@ -9,8 +9,15 @@ import torch
 
 from elmp.policy.config import PointNetOptions
 from elmp.policy.local import (
-    flat_gather, jacobian_transpose, joint_map, nearest_points, nearest_tokens, token_cells, widen_state, widens,
-)  # fmt: skip
+    flat_gather,
+    jacobian_transpose,
+    joint_map,
+    nearest_points,
+    nearest_tokens,
+    token_cells,
+    widen_state,
+    widens,
+)
 from elmp.policy.networks import NetworkConfig, Policy, build_network
 from elmp.policy.observation import ObservationBuilder, stack_statics
 from elmp.policy.presets import get_preset
