@@ -27,13 +27,16 @@ def model32(model):
     return model.to(torch.float32)  # (the dtype a policy plans in)
 
 
-@pytest.fixture(scope="module")
-def setup(model32):
+@pytest.fixture(scope="module", params=["tokens", "jacobian_head"])
+def setup(model32, request):
     torch.manual_seed(0)
     builder = ObservationBuilder(model32, TINY.observation, goal_q=True)
-    net = build_network(LOCAL, builder).eval()
-    with torch.no_grad():  # (a fresh network's embeddings start at zero: make every term act)
+    net = build_network(LOCAL.with_options(jacobian_head=request.param == "jacobian_head"), builder).eval()
+    with torch.no_grad():  # (a fresh network's embeddings and push start at zero: make every term act)
         net.kp_embed.normal_(std=0.5)
+        if net.opts.jacobian_head:
+            net.push.weight.normal_(std=0.01)  # (a push of the size of a step: larger ones throw the
+            net.push.bias.normal_(std=0.01)  # arm to its limits, where rounding splits the two rollouts)
     problems = sample_problems("cubby", 2, seed=3) + sample_problems("tabletop", 1, seed=4, tool="none")
     st = stack_statics([builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)])
     return Policy(net, builder), problems, st
@@ -97,7 +100,7 @@ def test_which_networks_have_a_numpy_step(setup, model32):
     policy.net.float()
     builder = ObservationBuilder(model32, TINY.observation, goal_q=True)
     assert not supports(build_network(LOCAL.with_options(exact_clearance=True), builder))
-    assert not supports(build_network(LOCAL.with_options(jacobian_head=True), builder))
+    assert supports(build_network(LOCAL.with_options(jacobian_head=True), builder))
     assert not supports(build_network(TINY.network("elmp"), builder))
 
 

@@ -74,7 +74,7 @@ class NumpyPolicy:
     local = True
 
     def __init__(self, arrays: dict, checkpoint: str | None = None):
-        from elmp.policy.fast import io_from_oi
+        from elmp.policy.fast import JACOBIAN_KEYS, NO_JACOBIAN, io_from_oi
         from elmp.policy.presets import ObservationPreset
         from elmp.robot.description import get_robot
 
@@ -96,6 +96,8 @@ class NumpyPolicy:
             "mlps": (pack[0][:4], *pack[1:]), "action_scale": arrays["action_scale"], "goal_q": bool(meta["goal_q"]),
             "lo": arrays["lo"], "span": arrays["span"],
         }  # fmt: skip
+        has_head = "push_w" in arrays
+        self.weights.update({k: arrays[k] for k in JACOBIAN_KEYS} if has_head else NO_JACOBIAN, jac=has_head)
 
     def _mlp(self, x: np.ndarray, stack: int) -> np.ndarray:
         from elmp.policy.fast import _mlp
@@ -137,7 +139,7 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
     """The bundle of ``policy`` (a torch :class:`~elmp.policy.networks.Policy`), or None when its
     network has no numpy form (another kind, ``exact_clearance``, not float32 on the CPU).
     ``info``: stage, step, network kind and robot, recorded (with ``source``, the file's digest)."""
-    from elmp.policy.fast import _weights, pack_mlps, supports
+    from elmp.policy.fast import JACOBIAN_KEYS, _weights, pack_mlps, supports
 
     net = getattr(policy.net, "module", policy.net)
     if not policy.local or not supports(net):
@@ -156,6 +158,8 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
     out = {f"mlp_{k}": v for k, v in zip(PACK, pack) if k != "w_io"}  # (w_io: the transposes, made on loading)
     out.update({k: w[k] for k in ("kp_frame", "kp_centres", "kp_radius", "clear_w", "xyz_w", "kp_embed",
                                   "action_scale", "lo", "span")})  # fmt: skip
+    if w["jac"]:  # (a bundle without them: a network without the Jacobian head)
+        out.update({k: w[k] for k in JACOBIAN_KEYS})
     out["gripper_tcp"] = np.asarray(b.gripper_tcp, dtype=np.float64)
     out["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     return out

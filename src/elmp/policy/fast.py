@@ -78,7 +78,7 @@ def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, 
     keypoints placed by the frames F (nF,4,4) float32 (the sphere centres ``kp_centres`` (Ka,3) in
     the frames ``kp_frame``, then the tool points ``tool_tcp`` (Kt,3) in the TCP frame, radius 0)
     -> (K,H) the :func:`_gather` of their k nearest tokens less ``xyz_w``-projected keypoint plus
-    its embedding, and (K,) the nearest clearance."""
+    its embedding, (K,) the nearest clearance and (K,3) the keypoints."""
     Ka, Kt = kp_centres.shape[0], tool_tcp.shape[0]
     K = Ka + Kt
     kp = np.empty((K, 3), np.float32)
@@ -100,7 +100,40 @@ def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, 
             h[i, c] = (
                 h[i, c] - (kp[i, 0] * xyz_w[0, c] + kp[i, 1] * xyz_w[1, c] + kp[i, 2] * xyz_w[2, c]) + kp_embed[i, c]
             )
-    return h, cmin
+    return h, cmin, kp
+
+
+@_NJ
+def _jacobian_push(F, kp, f, keep, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out):
+    """Adds to ``out`` (dof,) the Jacobian head of :meth:`LocalPolicyNet.step` for one row: each
+    keypoint's push ``keep_i · (f_i push_w + push_b)`` (world frame) through the Jacobian of its
+    point ``kp_i`` (see :func:`elmp.policy.local.jacobian_transpose`)."""
+    K, C = f.shape
+    A = jm_frame.shape[0]
+    z = np.empty((A, 3), np.float32)
+    for a in range(A):
+        T = F[jm_frame[a]]
+        for r in range(3):
+            z[a, r] = T[r, 0] * jm_axis[a, 0] + T[r, 1] * jm_axis[a, 1] + T[r, 2] * jm_axis[a, 2]
+    for i in range(K):
+        if keep[i] == 0:
+            continue
+        fx, fy, fz = push_b[0], push_b[1], push_b[2]
+        for c in range(C):
+            fx += f[i, c] * push_w[c, 0]
+            fy += f[i, c] * push_w[c, 1]
+            fz += f[i, c] * push_w[c, 2]
+        fx, fy, fz = fx * keep[i], fy * keep[i], fz * keep[i]
+        for a in range(A):
+            if jm_moves[i, a] == 0:
+                continue
+            if jm_rev[a] != 0:
+                T = F[jm_frame[a]]
+                rx, ry, rz = kp[i, 0] - T[0, 3], kp[i, 1] - T[1, 3], kp[i, 2] - T[2, 3]
+                lx, ly, lz = ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx
+            else:
+                lx, ly, lz = fx, fy, fz
+            out[jm_joint[a]] += z[a, 0] * lx + z[a, 1] * ly + z[a, 2] * lz
 
 
 @_NJ
@@ -223,12 +256,14 @@ def _mlp(x, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff):
 @_NJ
 def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, txyz, tfeat, clear_w, xyz_w, kp_embed, k,
               lo, span, goal_norm, goal_q, pose, scene_feat, tool_feat, action_scale,
-              ranges, kinds, ip, fp, w_oi, w_io, woff, vec, voff):  # fmt: skip
+              ranges, kinds, ip, fp, w_oi, w_io, woff, vec, voff,
+              jac, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves):  # fmt: skip
     """:meth:`LocalPolicyNet.step` of one row in one compiled call: the keypoint block
     (:func:`_keypoint_features`), ``kp_out`` (stack 0 of the packed MLPs), the tool keypoints
     masked by ``has_tool``, the q encoding of ``[q, goal, goal − q]`` normalised (stack 1), the
-    target pose and the TCP's error (stack 2), the decoder (stack 3) -> Δq (dof,)."""
-    h, cmin = _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat, clear_w, xyz_w,
+    target pose and the TCP's error (stack 2), the decoder (stack 3), with ``jac`` the Jacobian
+    head (:func:`_jacobian_push`) -> Δq (dof,)."""
+    h, cmin, kp = _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat, clear_w, xyz_w,
                                  kp_embed, k)  # fmt: skip
     f = _mlp(h, ranges[0, 0], ranges[0, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)  # (K, C)
     K, C = f.shape
@@ -267,7 +302,12 @@ def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, tx
         for v in part:
             x[0, m] = v
             m += 1
-    return _mlp(x, ranges[3, 0], ranges[3, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)[0] * action_scale
+    out = _mlp(x, ranges[3, 0], ranges[3, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)[0] * action_scale
+    if jac:
+        keep = np.ones(K, np.float32)
+        keep[Ka:] = has_tool
+        _jacobian_push(F, kp, f, keep, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out)
+    return out
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
@@ -302,7 +342,7 @@ def ball_query_kernel(c, x, r2, out):  # pragma: no cover - compiled
 
 def supports(net) -> bool:
     """Whether ``net`` (possibly wrapped in ``.module``) has a numpy step: the ``local`` kind
-    without ``exact_clearance`` or ``jacobian_head``, float32, on the CPU."""
+    without ``exact_clearance``, float32, on the CPU."""
     import torch
 
     from elmp.policy.local import LocalPolicyNet
@@ -311,7 +351,6 @@ def supports(net) -> bool:
     return (
         isinstance(net, LocalPolicyNet)
         and not net.opts.exact_clearance
-        and not net.opts.jacobian_head
         and net.kp_radius.device.type == "cpu"
         and net.kp_radius.dtype == torch.float32
     )
@@ -319,6 +358,36 @@ def supports(net) -> bool:
 
 #: each network's packed weights (:func:`_weights`), with the parameter versions they were copied at
 _PACKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+#: the Jacobian head's arrays (:func:`jacobian_arrays`), as a bundle stores them
+JACOBIAN_KEYS = ("push_w", "push_b", "jm_frame", "jm_axis", "jm_rev", "jm_joint", "jm_moves")
+
+
+#: the Jacobian head's arrays of a network without it (never read: typed for the compiled step)
+NO_JACOBIAN = {
+    "push_w": np.zeros((0, 3), np.float32), "push_b": np.zeros(3, np.float32), "jm_frame": np.zeros(0, np.int64),
+    "jm_axis": np.zeros((0, 3), np.float32), "jm_rev": np.zeros(0, np.float32), "jm_joint": np.zeros(0, np.int64),
+    "jm_moves": np.zeros((0, 0), np.float32),
+}  # fmt: skip
+
+
+def jacobian_arrays(net) -> dict:
+    """The Jacobian head of ``net`` as float32 / int64 arrays: ``push_w`` (C,3), ``push_b`` (3,),
+    the joint map of :func:`elmp.policy.local.joint_map` (``jm_joint`` the joint index of each
+    actuated frame) and ``jac``; without the head, ``jac`` False and empty arrays."""
+    if not net.opts.jacobian_head:
+        return {"jac": False, **NO_JACOBIAN}
+
+    def a(t):
+        return t.detach().cpu().float().numpy().copy()
+
+    return {
+        "jac": True, "push_w": a(net.push.weight).T.copy(), "push_b": a(net.push.bias),
+        "jm_frame": net.jm_frame.cpu().numpy().astype(np.int64), "jm_axis": a(net.jm_axis),
+        "jm_rev": a(net.jm_revolute), "jm_joint": net.jm_joint.argmax(1).cpu().numpy().astype(np.int64),
+        "jm_moves": a(net.jm_moves),
+    }  # fmt: skip
 
 
 def _weights(net, builder) -> dict:
@@ -344,6 +413,7 @@ def _weights(net, builder) -> dict:
         "action_scale": a(net.action_scale), "goal_q": bool(net.cfg.goal_q),
         "lo": a(builder._lo), "span": a(builder._span),
     }  # fmt: skip
+    w.update(jacobian_arrays(net))
     _PACKED[net] = (version, w)
     return w
 
@@ -386,7 +456,8 @@ class NumpyStep:
                 F[b], q[b], self.kp_frame, self.kp_centres, self.kp_radius, self.tcp, self.tool_tcp[b],
                 np.float32(self.has_tool[b]), self.token_xyz[b], self.token_feat[b], self.clear_w, self.xyz_w,
                 self.kp_embed, self.k, self.lo, self.span, goal[b], self.goal_q, self.pose[b], self.scene_feat[b],
-                self.tool_feat[b], self.action_scale, *self.mlps)  # fmt: skip
+                self.tool_feat[b], self.action_scale, *self.mlps, self.jac, self.push_w, self.push_b, self.jm_frame,
+                self.jm_axis, self.jm_rev, self.jm_joint, self.jm_moves)  # fmt: skip
         return out
 
 
