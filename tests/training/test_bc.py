@@ -253,6 +253,7 @@ def test_init_across_sizes_that_hold_no_weights(generated, tmp_path):
         train_bc(cfg(generated[0], tmp_path / "c.pt", max_steps=1, init=str(tmp_path / "a.pt"),
                      network=("kp_hidden=24",), **LOCAL))  # fmt: skip
     assert e.value.field == "init"
+    assert "kp_hidden: 64 there, 24 here" in str(e.value) and "--network" in str(e.value)  # (which size differs)
 
 
 def test_init_widens_to_the_jacobian_head(generated, tmp_path):

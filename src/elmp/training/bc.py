@@ -150,6 +150,19 @@ def train_bc(cfg: BCConfig) -> dict:
         return _train_bc(cfg)
 
 
+def _size_differences(theirs, mine) -> str:
+    """The sizes two NetworkConfigs of one kind differ in: ``"kp_hidden: 64 there, 128 here, ..."``."""
+    out = []
+    for a, b in ((theirs, mine), (theirs.options, mine.options)):
+        if a is None or b is None:
+            continue
+        for f in dataclasses.fields(a):
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            if f.name != "options" and x != y:
+                out.append(f"{f.name}: {x} there, {y} here")
+    return "; ".join(out)
+
+
 def _train_bc(cfg: BCConfig) -> dict:
     from elmp.data.dataset import ExpertDataset
     from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
@@ -220,10 +233,12 @@ def _train_bc(cfg: BCConfig) -> dict:
         same_kind = theirs.get("kind") == net_cfg.kind and theirs.get("goal_q", False) == net_cfg.goal_q
         resized = bool(theirs) and same_kind and same_shapes
         if not theirs or (NetworkConfig.from_dict(theirs) != net_cfg and not widen and not resized):
+            sizes = _size_differences(NetworkConfig.from_dict(theirs), net_cfg) if same_kind else ""
             raise InputError(
                 f"{cfg.init} holds a {theirs.get('kind')} network (goal_q={theirs.get('goal_q', False)}, preset "
                 f"{ck.get('preset')}), not the {net_cfg.kind} network (goal_q={net_cfg.goal_q}, preset {preset.name}) "
-                "this run builds; match --kind / --goal-q / --preset", "init",
+                "this run builds; match --kind / --goal-q / --preset" +
+                (f", and its sizes ({sizes}) with --network KEY=VALUE" if sizes else ""), "init",
             )  # fmt: skip
         net.load_state_dict(widen_state(ck["model"], net) if widen else ck["model"])
     ddp, sync = data_parallel(net, d, device)
