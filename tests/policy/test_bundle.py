@@ -123,34 +123,33 @@ def test_a_cold_plan_never_imports_torch(tmp_path, planner):
     assert first["success"] is True
 
 
-def test_a_jacobian_head_networks_bundle_steps_as_its_torch_policy(tmp_path, policies):
-    """The shipped network widened with the Jacobian head (its push made to act): the bundle
-    written for it holds the head, and its numpy step equals the torch step."""
+def test_bundles_with_and_without_the_jacobian_head(tmp_path, policies):
+    """The shipped network has the Jacobian head and its bundle holds it (its step: the test
+    above); the same network without the head (its push dropped) makes a bundle without those
+    arrays, read back as a network without the head, whose numpy step equals its torch step."""
     from elmp.policy.config import NetworkConfig
-    from elmp.policy.local import widen_state
-    from elmp.policy.networks import Policy, build_network
+    from elmp.policy.fast import JACOBIAN_KEYS
+    from elmp.policy.networks import build_network
 
-    torch_policy, _ = policies
+    torch_policy, np_policy = policies
+    assert torch_policy.net.opts.jacobian_head and np_policy.weights["jac"]
     ck = load_checkpoint(shipped_path())
-    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True)
+    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=False)
     net = build_network(cfg, torch_policy.builder)
-    net.load_state_dict(widen_state(ck["model"], net))
-    with torch.no_grad():
-        net.push.weight.normal_(std=0.02, generator=torch.Generator().manual_seed(0))
-        net.push.bias.fill_(0.01)
-    path = tmp_path / "jac.pt"
+    net.load_state_dict({k: v for k, v in ck["model"].items() if not k.startswith("push.")})
+    path = tmp_path / "plain.pt"
     torch.save({**ck, "network": cfg.to_dict(), "model": net.state_dict()}, path)
-    jac = load_policy(str(path))
-    np_policy = bundle.numpy_policy_of(jac, str(path), load_checkpoint(str(path)), str(tmp_path / "jac.npz"))
-    assert np_policy.weights["jac"] and bundle.load_bundle(str(path)).weights["jac"]
-    assert not bundle.load_bundle(shipped_path()).weights["jac"]
+    plain = load_policy(str(path))
+    made = bundle.numpy_policy_of(plain, str(path), load_checkpoint(str(path)), str(tmp_path / "plain.npz"))
+    with np.load(tmp_path / "plain.npz") as z:
+        assert not set(JACOBIAN_KEYS) & set(z.files)
+    assert not made.weights["jac"] and not bundle.load_bundle(str(path)).weights["jac"]
     problems = sample_problems("dresser", 2, seed=13) + sample_problems("tabletop", 1, seed=14, tool="none")
-    rows = [jac.builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)]
+    rows = [plain.builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)]
     q = np.stack([p.start for p in problems]).astype(np.float32) + 0.1
-    F = jac.model.frames(torch.as_tensor(q)).numpy()
+    F = plain.model.frames(torch.as_tensor(q)).numpy()
     with torch.no_grad():
-        want = jac.step(torch.as_tensor(q), torch.as_tensor(F), jac.context(stack_statics(rows))).numpy()
-        plain = Policy(torch_policy.net, torch_policy.builder)
-        base = plain.step(torch.as_tensor(q), torch.as_tensor(F), plain.context(stack_statics(rows))).numpy()
-    assert np.abs(want - base).max() > 1e-3  # (the head acts)
-    np.testing.assert_allclose(NumpyStep(np_policy, np_policy.context(rows))(q, F), want, atol=2e-5, rtol=0)
+        want = plain.step(torch.as_tensor(q), torch.as_tensor(F), plain.context(stack_statics(rows))).numpy()
+        full = torch_policy.step(torch.as_tensor(q), torch.as_tensor(F), torch_policy.context(stack_statics(rows)))
+    assert np.abs(want - full.numpy()).max() > 1e-4  # (the shipped head acts)
+    np.testing.assert_allclose(NumpyStep(made, made.context(rows))(q, F), want, atol=2e-5, rtol=0)
