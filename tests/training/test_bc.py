@@ -265,3 +265,15 @@ def test_init_widens_to_the_jacobian_head(generated, tmp_path):
     assert load_policy(str(tmp_path / "j.pt")).net.opts.jacobian_head
     assert set(wide["model"]) - set(first["model"]) == {"push.weight", "push.bias"}
     assert wide["model"]["push.weight"].abs().sum() > 0  # trained from zero
+
+
+def test_init_keeps_the_sizes_of_its_network(generated, tmp_path):
+    """--init without --network: the run builds the init's network (its sizes and heads), not the
+    preset's, so fine-tuning the shipped model (which has the Jacobian head) needs no flags."""
+    from elmp.policy.config import NetworkConfig
+
+    sizes = ("decoder=48,32", "jacobian_head=true")
+    first = train_bc(cfg(generated[0], tmp_path / "a.pt", max_steps=1, network=sizes, **LOCAL))
+    again = train_bc(cfg(generated[0], tmp_path / "b.pt", max_steps=1, lr=1e-12, init=str(tmp_path / "a.pt"), **LOCAL))
+    net = NetworkConfig.from_dict(again["network"])
+    assert net == NetworkConfig.from_dict(first["network"]) and net.decoder == (48, 32) and net.options.jacobian_head

@@ -120,8 +120,10 @@ def test_bc_on_labels_alone_moves_the_network_toward_the_labels(tmp_path, genera
     assert len(L) == len(L.labels) == len(L.problem) and L.states.shape[1] == 7
     data, _ = generated
     cfg = BCConfig(data=str(data), out=str(tmp_path / "s.pt"), kind="local", goal_q=True, init=shipped_path(),
-                   labels=(str(lab),), expert_weight=0.0, labels_batch=64, max_steps=30, lr=1e-3, val_n=0,
+                   labels=(str(lab),), expert_weight=0.0, labels_batch=64, max_steps=30, lr=3e-4, val_n=0,
                    progress=False, checkpoint_every=1000)  # fmt: skip
+    # (lr 3e-4: at 1e-3 the shipped network's Jacobian head overshoots in its first steps on two
+    # problems' labels — its push sums over every keypoint, so an Adam step moves it far)
 
     def label_error(ck):
         p = load_policy(ck)

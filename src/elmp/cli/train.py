@@ -32,7 +32,7 @@ BC_FLAGS = {
     "val_problems": "a problem file for validation instead of sampled problems",
     "checkpoint_every": "steps between checkpoints", "log_dir": "CSV / TensorBoard logs (default: <stem>.logs)",
     "device": "torch device", "threads": "torch threads",
-    "init": "start from this checkpoint's weights",
+    "init": "start from this checkpoint's weights (and its network's sizes, unless --network changes them)",
     "data_limit": "use only the trajectories of the data file's first N tasks (data-size ablations)",
     "goal_q": "condition the network on the goal configuration as well (the problem's, or the nearest collision-free "
               "IK solution of the target pose); not in the paper",

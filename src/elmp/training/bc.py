@@ -185,6 +185,11 @@ def _train_bc(cfg: BCConfig) -> dict:
     device = cfg.device if not str(cfg.device).startswith("cuda") or d.world == 1 else f"cuda:{d.local_rank}"
     preset = get_preset(cfg.preset)
     net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q))
+    init_ck = load_checkpoint(cfg.init, map_location=device) if cfg.init else None
+    if init_ck is not None and init_ck.get("network"):  # --init: its sizes, unless --network changes them
+        theirs = NetworkConfig.from_dict(init_ck["network"])
+        if theirs.kind == net_cfg.kind and theirs.goal_q == net_cfg.goal_q:
+            net_cfg = theirs
     if cfg.exact_clearance:  # (BCConfig allows it for the local kind only)
         net_cfg = net_cfg.with_options(exact_clearance=True)
     net_cfg = override_network(net_cfg, cfg.network)
@@ -221,7 +226,7 @@ def _train_bc(cfg: BCConfig) -> dict:
         step, best = int(ck["step"]), float(ck.get("metrics", {}).get("best_val_success", -1.0))
         torch.set_rng_state(ck["rng"])
     elif cfg.init:
-        ck = load_checkpoint(cfg.init, map_location=device)
+        ck = init_ck
         if ck.get("robot", "panda") != robot_ref(model.robot):
             raise InputError(f"{cfg.init} is a policy of robot {ck.get('robot', 'panda')!r}; the expert data "
                              f"{cfg.data} is {robot_ref(model.robot)!r}'s", "init")  # fmt: skip
