@@ -277,3 +277,8 @@ def test_init_keeps_the_sizes_of_its_network(generated, tmp_path):
     again = train_bc(cfg(generated[0], tmp_path / "b.pt", max_steps=1, lr=1e-12, init=str(tmp_path / "a.pt"), **LOCAL))
     net = NetworkConfig.from_dict(again["network"])
     assert net == NetworkConfig.from_dict(first["network"]) and net.decoder == (48, 32) and net.options.jacobian_head
+    # the lineage goes through the init: both runs' commands, oldest first
+    from elmp.policy.checkpoint import lineage
+
+    assert [(s["stage"], s["step"]) for s in lineage(again)] == [("bc", 1), ("bc", 1)]
+    assert lineage(again)[0]["command"] == first["config"]["command"] is not None

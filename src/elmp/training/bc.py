@@ -217,6 +217,8 @@ def _train_bc(cfg: BCConfig) -> dict:
     set_action_scale(net, np.diff(ds.trajectories, axis=1))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     step, best = 0, -1.0
+    # the lineage (policy.checkpoint.lineage): what this run started from, and what that started from
+    init_info = None if init_ck is None else {k: init_ck.get(k) for k in ("stage", "step", "config", "data", "init")}
     if cfg.resume and os.path.exists(cfg.out):
         ck = load_checkpoint(cfg.out, map_location=device)
         if ck.get("stage") != "bc" or NetworkConfig.from_dict(ck["network"]) != net_cfg:
@@ -225,6 +227,7 @@ def _train_bc(cfg: BCConfig) -> dict:
         opt.load_state_dict(ck["optimizer"])
         step, best = int(ck["step"]), float(ck.get("metrics", {}).get("best_val_success", -1.0))
         torch.set_rng_state(ck["rng"])
+        init_info = ck.get("init")
     elif cfg.init:
         ck = init_ck
         if ck.get("robot", "panda") != robot_ref(model.robot):
@@ -278,6 +281,7 @@ def _train_bc(cfg: BCConfig) -> dict:
             optimizer=opt.state_dict(), rng=torch.get_rng_state(), robot=robot_ref(model.robot),
             metrics=dict(metrics, best_val_success=rec.best if rec is not None else best),
             data={"path": os.path.abspath(cfg.data), "trajectories": ds.K, "samples": len(ds), "limit": ds.limit},
+            init=init_info,
         ).to_dict()  # fmt: skip
 
     rec = Recorder(cfg.out, cfg.log_dir, step, total, CSV_FIELDS, "BC", cfg.progress, cfg.checkpoint_every, best) \
