@@ -273,7 +273,7 @@ def test_init_keeps_the_sizes_of_its_network(generated, tmp_path):
     from elmp.policy.config import NetworkConfig
 
     sizes = ("decoder=48,32", "jacobian_head=true")
-    first = train_bc(cfg(generated[0], tmp_path / "a.pt", max_steps=1, network=sizes, **LOCAL))
+    first = train_bc(cfg(generated[0], tmp_path / "a.pt", max_steps=1, network=sizes, command="elmp train-bc", **LOCAL))
     again = train_bc(cfg(generated[0], tmp_path / "b.pt", max_steps=1, lr=1e-12, init=str(tmp_path / "a.pt"), **LOCAL))
     net = NetworkConfig.from_dict(again["network"])
     assert net == NetworkConfig.from_dict(first["network"]) and net.decoder == (48, 32) and net.options.jacobian_head
