@@ -167,6 +167,12 @@ def invocation() -> str:
     return shlex.join([prog, *sys.argv[1:]])
 
 
+def init_record(ck: dict) -> dict:
+    """What a run records of the checkpoint it started from (its ``init``; :func:`lineage` walks
+    these): that checkpoint's stage, step, training config, data and its own ``init``."""
+    return {k: ck.get(k) for k in ("stage", "step", "config", "data", "init")}
+
+
 def lineage(ck: dict) -> list[dict]:
     """The training stages behind a checkpoint, oldest first: ``[{"stage", "step", "command",
     "data"}, …]`` (BC, then APG …), from its ``init`` chain."""

@@ -110,11 +110,13 @@ def _jacobian_push(F, kp, f, keep, push_w, push_b, jm_frame, jm_axis, jm_rev, jm
     point ``kp_i`` (see :func:`elmp.policy.local.jacobian_transpose`)."""
     K, C = f.shape
     A = jm_frame.shape[0]
-    z = np.empty((A, 3), np.float32)
+    z = np.empty((A, 3), np.float32)  # each actuated frame's world axis, through its origin o
+    o = np.empty((A, 3), np.float32)
     for a in range(A):
         T = F[jm_frame[a]]
         for r in range(3):
             z[a, r] = T[r, 0] * jm_axis[a, 0] + T[r, 1] * jm_axis[a, 1] + T[r, 2] * jm_axis[a, 2]
+            o[a, r] = T[r, 3]
     for i in range(K):
         if keep[i] == 0:
             continue
@@ -128,8 +130,7 @@ def _jacobian_push(F, kp, f, keep, push_w, push_b, jm_frame, jm_axis, jm_rev, jm
             if jm_moves[i, a] == 0:
                 continue
             if jm_rev[a] != 0:
-                T = F[jm_frame[a]]
-                rx, ry, rz = kp[i, 0] - T[0, 3], kp[i, 1] - T[1, 3], kp[i, 2] - T[2, 3]
+                rx, ry, rz = kp[i, 0] - o[a, 0], kp[i, 1] - o[a, 1], kp[i, 2] - o[a, 2]
                 lx, ly, lz = ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx
             else:
                 lx, ly, lz = fx, fy, fz
@@ -360,6 +361,11 @@ def supports(net) -> bool:
 _PACKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+def _f32(t) -> np.ndarray:
+    """A float32 numpy copy of tensor ``t``."""
+    return t.detach().cpu().float().numpy().copy()
+
+
 #: the Jacobian head's arrays (:func:`jacobian_arrays`), as a bundle stores them
 JACOBIAN_KEYS = ("push_w", "push_b", "jm_frame", "jm_axis", "jm_rev", "jm_joint", "jm_moves")
 
@@ -378,10 +384,7 @@ def jacobian_arrays(net) -> dict:
     actuated frame) and ``jac``; without the head, ``jac`` False and empty arrays."""
     if not net.opts.jacobian_head:
         return {"jac": False, **NO_JACOBIAN}
-
-    def a(t):
-        return t.detach().cpu().float().numpy().copy()
-
+    a = _f32
     return {
         "jac": True, "push_w": a(net.push.weight).T.copy(), "push_b": a(net.push.bias),
         "jm_frame": net.jm_frame.cpu().numpy().astype(np.int64), "jm_axis": a(net.jm_axis),
@@ -401,9 +404,7 @@ def _weights(net, builder) -> dict:
     if got is not None and got[0] == version:
         return got[1]
 
-    def a(t):
-        return t.detach().cpu().float().numpy().copy()
-
+    a = _f32
     w = {
         "kp_frame": net.kp_frame.cpu().numpy().astype(np.int64), "kp_centres": a(net.kp_centres),  # (Ka, 3)
         "kp_radius": a(net.kp_radius), "tcp": int(net.tcp_index), "n_tool": int(net.n_tool_kp),

@@ -280,7 +280,7 @@ def train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
 
 def _train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
     from elmp.geometry.sdf import pack_scenes
-    from elmp.policy.checkpoint import Checkpoint, load_checkpoint, load_policy
+    from elmp.policy.checkpoint import Checkpoint, init_record, load_checkpoint, load_policy
     from elmp.policy.observation import stack_statics
     from elmp.policy.presets import get_preset
     from elmp.policy.rollout import target_matrices
@@ -309,10 +309,7 @@ def _train_apg(cfg: APGConfig, checkpoint: str | dict) -> dict:
         step, best = int(src["step"]), float(src.get("metrics", {}).get("best_val_success", -1.0))
         if src.get("rng") is not None:
             torch.set_rng_state(src["rng"])
-    init_info = {"stage": src.get("stage"), "step": src.get("step"), "config": src.get("config"),
-                 "data": src.get("data"), "init": src.get("init")}  # fmt: skip
-    if resuming:
-        init_info = src.get("init", init_info)
+    init_info = src.get("init", init_record(src)) if resuming else init_record(src)
     ddp, sync = data_parallel(net, d, device)
     preset = get_preset(cfg.preset)
     bs = cfg.batch_size or preset.apg_batch_size

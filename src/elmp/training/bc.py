@@ -165,7 +165,7 @@ def _size_differences(theirs, mine) -> str:
 
 def _train_bc(cfg: BCConfig) -> dict:
     from elmp.data.dataset import ExpertDataset
-    from elmp.policy.checkpoint import Checkpoint, load_checkpoint, normalisation
+    from elmp.policy.checkpoint import Checkpoint, init_record, load_checkpoint, normalisation
     from elmp.policy.config import network_kind, override_network
     from elmp.policy.local import widen_state, widens
     from elmp.policy.networks import NetworkConfig, Policy, build_network, set_action_scale
@@ -186,10 +186,9 @@ def _train_bc(cfg: BCConfig) -> dict:
     preset = get_preset(cfg.preset)
     net_cfg = dataclasses.replace(preset.network(cfg.kind), goal_q=bool(cfg.goal_q))
     init_ck = load_checkpoint(cfg.init, map_location=device) if cfg.init else None
-    if init_ck is not None and init_ck.get("network"):  # --init: its sizes, unless --network changes them
-        theirs = NetworkConfig.from_dict(init_ck["network"])
-        if theirs.kind == net_cfg.kind and theirs.goal_q == net_cfg.goal_q:
-            net_cfg = theirs
+    init_cfg = NetworkConfig.from_dict(init_ck["network"]) if init_ck is not None and init_ck.get("network") else None
+    if init_cfg is not None and init_cfg.kind == net_cfg.kind and init_cfg.goal_q == net_cfg.goal_q:
+        net_cfg = init_cfg  # --init: its sizes, unless --network changes them
     if cfg.exact_clearance:  # (BCConfig allows it for the local kind only)
         net_cfg = net_cfg.with_options(exact_clearance=True)
     net_cfg = override_network(net_cfg, cfg.network)
@@ -218,7 +217,7 @@ def _train_bc(cfg: BCConfig) -> dict:
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     step, best = 0, -1.0
     # the lineage (policy.checkpoint.lineage): what this run started from, and what that started from
-    init_info = None if init_ck is None else {k: init_ck.get(k) for k in ("stage", "step", "config", "data", "init")}
+    init_info = None if init_ck is None else init_record(init_ck)
     if cfg.resume and os.path.exists(cfg.out):
         ck = load_checkpoint(cfg.out, map_location=device)
         if ck.get("stage") != "bc" or NetworkConfig.from_dict(ck["network"]) != net_cfg:
@@ -234,14 +233,14 @@ def _train_bc(cfg: BCConfig) -> dict:
             raise InputError(f"{cfg.init} is a policy of robot {ck.get('robot', 'panda')!r}; the expert data "
                              f"{cfg.data} is {robot_ref(model.robot)!r}'s", "init")  # fmt: skip
         theirs = ck.get("network") or {}
-        widen = bool(theirs) and widens(NetworkConfig.from_dict(theirs), net_cfg)
+        widen = init_cfg is not None and widens(init_cfg, net_cfg)
         mine = net.state_dict()
         # sizes that hold no weights (the local kind's token count, neighbours) may differ
         same_shapes = set(mine) == set(ck["model"]) and all(ck["model"][k].shape == v.shape for k, v in mine.items())
         same_kind = theirs.get("kind") == net_cfg.kind and theirs.get("goal_q", False) == net_cfg.goal_q
         resized = bool(theirs) and same_kind and same_shapes
-        if not theirs or (NetworkConfig.from_dict(theirs) != net_cfg and not widen and not resized):
-            sizes = _size_differences(NetworkConfig.from_dict(theirs), net_cfg) if same_kind else ""
+        if not theirs or (init_cfg != net_cfg and not widen and not resized):
+            sizes = _size_differences(init_cfg, net_cfg) if same_kind else ""
             raise InputError(
                 f"{cfg.init} holds a {theirs.get('kind')} network (goal_q={theirs.get('goal_q', False)}, preset "
                 f"{ck.get('preset')}), not the {net_cfg.kind} network (goal_q={net_cfg.goal_q}, preset {preset.name}) "
