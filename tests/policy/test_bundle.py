@@ -153,3 +153,43 @@ def test_bundles_with_and_without_the_jacobian_head(tmp_path, policies):
         full = torch_policy.step(torch.as_tensor(q), torch.as_tensor(F), torch_policy.context(stack_statics(rows)))
     assert np.abs(want - full.numpy()).max() > 1e-4  # (the shipped head acts)
     np.testing.assert_allclose(NumpyStep(made, made.context(rows))(q, F), want, atol=2e-5, rtol=0)
+
+
+def test_a_bundle_with_an_mlp_push(tmp_path, policies):
+    """A network whose Jacobian head is an MLP push with a scale (``push_hidden``, ``push_scale``):
+    its bundle records both and packs the MLP, and the numpy step read back from it equals the torch
+    step (the head acting, at another scale than 1)."""
+    from elmp.policy.config import NetworkConfig
+    from elmp.policy.networks import build_network
+
+    torch_policy, _ = policies
+    ck = load_checkpoint(shipped_path())
+    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True, push_hidden=24, push_scale=0.3)
+    torch.manual_seed(5)
+    net = build_network(cfg, torch_policy.builder)
+    net.load_state_dict({k: v for k, v in ck["model"].items() if not k.startswith("push.")}, strict=False)
+    with torch.no_grad():
+        net.push[-1].weight.normal_(std=0.02)
+        net.push[-1].bias.normal_(std=0.02)
+    path = tmp_path / "mlp.pt"
+    torch.save({**ck, "network": cfg.to_dict(), "model": net.state_dict()}, path)
+    policy = load_policy(str(path))
+    made = bundle.numpy_policy_of(policy, str(path), load_checkpoint(str(path)), str(tmp_path / "mlp.npz"))
+    read = bundle.load_bundle(str(path))
+    assert read.weights["push_h"] and read.weights["push_scale"] == np.float32(0.3)
+    assert len(read.weights["mlps"][0]) == 5  # (the step's four stacks and the push)
+    problems = sample_problems("cubby", 2, seed=15) + sample_problems("tabletop", 1, seed=16, tool="none")
+    rows = [policy.builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)]
+    q = np.stack([p.start for p in problems]).astype(np.float32) + 0.1
+    F = policy.model.frames(torch.as_tensor(q)).numpy()
+    with torch.no_grad():
+        ctx = policy.context(stack_statics(rows))
+        want = policy.step(torch.as_tensor(q), torch.as_tensor(F), ctx).numpy()
+        last = policy.net.push[-1]
+        saved = last.weight.clone(), last.bias.clone()
+        last.weight.zero_(), last.bias.zero_()
+        without = policy.step(torch.as_tensor(q), torch.as_tensor(F), ctx).numpy()
+        last.weight.copy_(saved[0]), last.bias.copy_(saved[1])
+    assert np.abs(want - without).max() > 1e-3  # (the push acts)
+    for p in (made, read):
+        np.testing.assert_allclose(NumpyStep(p, p.context(rows))(q, F), want, atol=2e-5, rtol=0)

@@ -27,16 +27,22 @@ def model32(model):
     return model.to(torch.float32)  # (the dtype a policy plans in)
 
 
-@pytest.fixture(scope="module", params=["tokens", "jacobian_head"])
+#: the step's variants: no head, the linear Jacobian head, its MLP push (scaled)
+HEADS = {"tokens": {}, "jacobian_head": {"jacobian_head": True},
+         "push_mlp": {"jacobian_head": True, "push_hidden": 32, "push_scale": 0.5}}  # fmt: skip
+
+
+@pytest.fixture(scope="module", params=list(HEADS))
 def setup(model32, request):
     torch.manual_seed(0)
     builder = ObservationBuilder(model32, TINY.observation, goal_q=True)
-    net = build_network(LOCAL.with_options(jacobian_head=request.param == "jacobian_head"), builder).eval()
+    net = build_network(LOCAL.with_options(**HEADS[request.param]), builder).eval()
     with torch.no_grad():  # (a fresh network's embeddings and push start at zero: make every term act)
         net.kp_embed.normal_(std=0.5)
         if net.opts.jacobian_head:
-            net.push.weight.normal_(std=0.01)  # (a push of the size of a step: larger ones throw the
-            net.push.bias.normal_(std=0.01)  # arm to its limits, where rounding splits the two rollouts)
+            last = net.push if net.opts.push_hidden == 0 else net.push[-1]
+            last.weight.normal_(std=0.01)  # (a push of the size of a step: larger ones throw the
+            last.bias.normal_(std=0.01)  # arm to its limits, where rounding splits the two rollouts)
     problems = sample_problems("cubby", 2, seed=3) + sample_problems("tabletop", 1, seed=4, tool="none")
     st = stack_statics([builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)])
     return Policy(net, builder), problems, st

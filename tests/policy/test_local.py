@@ -37,18 +37,23 @@ def _problems_statics(builder):
     return problems, st
 
 
-@pytest.fixture(scope="module", params=["tokens", "exact_clearance", "jacobian_head"])
+#: the network's variants the tests run over (the options each turns on)
+VARIANTS = {"tokens": {}, "exact_clearance": {"exact_clearance": True}, "jacobian_head": {"jacobian_head": True},
+            "push_mlp": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5}}  # fmt: skip
+
+
+@pytest.fixture(scope="module", params=list(VARIANTS))
 def setup(model, request):
     torch.manual_seed(0)
     builder = ObservationBuilder(model, TINY.observation, goal_q=True)
-    opts = {} if request.param == "tokens" else {request.param: True}
-    net = build_network(LOCAL.with_options(**opts), builder).double()
+    net = build_network(LOCAL.with_options(**VARIANTS[request.param]), builder).double()
     # the widening options start at zero (widen_state); the tests need them to act
     if request.param == "exact_clearance":
         torch.nn.init.normal_(net.exact_proj.weight, std=0.5)
-    if request.param == "jacobian_head":
-        torch.nn.init.normal_(net.push.weight, std=0.5)
-        torch.nn.init.normal_(net.push.bias, std=0.5)
+    if net.opts.jacobian_head:
+        last = net.push if net.opts.push_hidden == 0 else net.push[-1]
+        torch.nn.init.normal_(last.weight, std=0.5)
+        torch.nn.init.normal_(last.bias, std=0.5)
     problems, st = _problems_statics(builder)
     q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
     return Policy(net, builder), st, q
@@ -119,16 +124,19 @@ def test_nearest_points_match_a_whole_cloud_search(model):
     assert n_mid_exact >= 0.99 * n_mid
 
 
-@pytest.mark.parametrize("option", ["exact_clearance", "jacobian_head"])
-def test_widening_keeps_the_actions(model, option):
-    """--exact-clearance (or jacobian_head=true) --init from a network without it: the same actions
-    before any training."""
+@pytest.mark.parametrize("variant", ["exact_clearance", "jacobian_head", "push_mlp"])
+def test_widening_keeps_the_actions(model, variant):
+    """--exact-clearance (or jacobian_head=true, with any push sizes) --init from a network without
+    it: the same actions before any training."""
     torch.manual_seed(0)
     builder = ObservationBuilder(model, TINY.observation, goal_q=True)
     narrow = build_network(LOCAL, builder).double()
-    wide = build_network(LOCAL.with_options(**{option: True}), builder).double()
+    wide = build_network(LOCAL.with_options(**VARIANTS[variant]), builder).double()
     assert widens(narrow.cfg, wide.cfg) and not widens(wide.cfg, narrow.cfg)
-    assert not widens(narrow.cfg, LOCAL.with_options(**{option: True}, kp_out=8))  # a real change is not one
+    assert not widens(narrow.cfg, LOCAL.with_options(**VARIANTS[variant], kp_out=8))  # a real change is not one
+    if variant == "push_mlp":  # a head of other sizes is a change of the head, not a widening
+        assert not widens(LOCAL.with_options(jacobian_head=True), wide.cfg)
+        assert not widens(narrow.cfg, LOCAL.with_options(push_hidden=16))  # (sizes of a head it does not get)
     wide.load_state_dict(widen_state(narrow.state_dict(), wide))
     problems, st = _problems_statics(builder)
     q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
@@ -137,6 +145,33 @@ def test_widening_keeps_the_actions(model, option):
     assert torch.equal(a.step(q, frames, a.context(st)), b.step(q, frames, b.context(st)))
     with pytest.raises(ValueError, match="not a widening"):
         widen_state(wide.state_dict(), narrow)
+
+
+def test_more_tool_keypoints_keep_the_actions(model):
+    """--network n_tool_keypoints=N --init from a network with fewer (here 8 -> 16, the tiny
+    preset's tool points; with the Jacobian head turned on at the same time): the same actions
+    before any training, and the new keypoints do act once their weights move."""
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
+    narrow = build_network(LOCAL.with_options(n_tool_keypoints=8), builder).double()
+    wide_cfg = LOCAL.with_options(n_tool_keypoints=16, jacobian_head=True, push_hidden=16, push_scale=0.5)
+    wide = build_network(wide_cfg, builder).double()
+    assert wide.n_kp == narrow.n_kp + 8
+    more = narrow.cfg.with_options(n_tool_keypoints=12)
+    assert widens(narrow.cfg, wide.cfg) and widens(narrow.cfg, more) and not widens(more, narrow.cfg)
+    with torch.no_grad():  # (a trained network's embeddings are not zero)
+        narrow.kp_embed.normal_(std=0.5)
+    wide.load_state_dict(widen_state(narrow.state_dict(), wide))
+    problems, st = _problems_statics(builder)
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
+    a, b = Policy(narrow, builder), Policy(wide, builder)
+    frames = model.frames(q)
+    want = a.step(q, frames, a.context(st))
+    torch.testing.assert_close(b.step(q, frames, b.context(st)), want, atol=1e-12, rtol=0)
+    with torch.no_grad():  # the new keypoints' decoder columns: the step now depends on them
+        C = wide.opts.kp_out
+        wide.decoder[0][0].weight[:, narrow.n_kp * C : wide.n_kp * C].normal_(std=0.5)
+    assert (b.step(q, frames, b.context(st)) - want).abs().max() > 1e-4
 
 
 def test_shapes_and_keypoints(setup, model):

@@ -84,20 +84,25 @@ class NumpyPolicy:
         self.builder = NumpyBuilder(self.model, ObservationPreset(**meta["observation"]), arrays["gripper_tcp"],
                                     bool(meta["tool_points"]), bool(meta["goal_q"]))  # fmt: skip
         self._sa = meta["tokens"]  # n_tokens, radius, k
-        m = meta["mlps"]  # the step's 4 stacks, then the encoder's 4 (token SA mlp, token proj, xyz proj, tool)
+        # the step's 4 stacks, then the encoder's 4 (token SA mlp, token proj, xyz proj, tool), then the
+        # Jacobian head's MLP push where it has one (the step's fifth)
+        m = meta["mlps"]
         a = {k: arrays[f"mlp_{k}"] for k in PACK if k != "w_io"}
         a["w_io"] = io_from_oi(a["kinds"], a["ip"], a["woff"], a["w_oi"])
         pack = tuple(a[k] for k in PACK)
         self._pack = pack
+        step = [0, 1, 2, 3, 8] if m.get("push_h") else [0, 1, 2, 3]
         self.weights = {
             "kp_frame": arrays["kp_frame"].astype(np.int64), "kp_centres": arrays["kp_centres"],
             "kp_radius": arrays["kp_radius"], "tcp": int(m["tcp"]), "n_tool": int(m["n_tool"]), "k": int(m["k"]),
             "clear_w": arrays["clear_w"], "xyz_w": arrays["xyz_w"], "kp_embed": arrays["kp_embed"],
-            "mlps": (pack[0][:4], *pack[1:]), "action_scale": arrays["action_scale"], "goal_q": bool(meta["goal_q"]),
+            "mlps": (pack[0][step], *pack[1:]), "action_scale": arrays["action_scale"], "goal_q": bool(meta["goal_q"]),
             "lo": arrays["lo"], "span": arrays["span"],
         }  # fmt: skip
         has_head = "push_w" in arrays
         self.weights.update({k: arrays[k] for k in JACOBIAN_KEYS} if has_head else NO_JACOBIAN, jac=has_head)
+        if has_head:  # (bundles before push_hidden / push_scale: a linear push, scale 1)
+            self.weights.update(push_h=bool(m.get("push_h", False)), push_scale=np.float32(m.get("push_scale", 1.0)))
 
     def _mlp(self, x: np.ndarray, stack: int) -> np.ndarray:
         from elmp.policy.fast import _mlp
@@ -139,15 +144,15 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
     """The bundle of ``policy`` (a torch :class:`~elmp.policy.networks.Policy`), or None when its
     network has no numpy form (another kind, ``exact_clearance``, not float32 on the CPU).
     ``info``: stage, step, network kind and robot, recorded (with ``source``, the file's digest)."""
-    from elmp.policy.fast import JACOBIAN_KEYS, _weights, pack_mlps, supports
+    from elmp.policy.fast import JACOBIAN_KEYS, _weights, pack_mlps, step_stacks, supports
 
     net = getattr(policy.net, "module", policy.net)
     if not policy.local or not supports(net):
         return None
     b = policy.builder
     w = _weights(net, b)
-    pack = pack_mlps([net.kp_out, net.q_encoder, net.pose_encoder, net.decoder, net.tokens.mlp, net.token_proj,
-                      net.xyz_proj, net.tool_encoder])  # fmt: skip
+    steps = step_stacks(net)
+    pack = pack_mlps([*steps[:4], net.tokens.mlp, net.token_proj, net.xyz_proj, net.tool_encoder, *steps[4:]])
     o = net.opts
     meta = {
         "format": FORMAT, "info": info, "observation": dataclasses.asdict(b.obs),
@@ -155,6 +160,8 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
         "tokens": {"n_tokens": int(o.n_tokens), "radius": float(o.token_radius), "k": int(o.token_k)},
         "mlps": {"tcp": w["tcp"], "n_tool": w["n_tool"], "k": w["k"]},
     }  # fmt: skip
+    if w["push_h"] or float(w["push_scale"]) != 1.0:  # (absent: a linear push at scale 1, as bundles before)
+        meta["mlps"].update(push_h=bool(w["push_h"]), push_scale=float(w["push_scale"]))
     out = {f"mlp_{k}": v for k, v in zip(PACK, pack) if k != "w_io"}  # (w_io: the transposes, made on loading)
     out.update({k: w[k] for k in ("kp_frame", "kp_centres", "kp_radius", "clear_w", "xyz_w", "kp_embed",
                                   "action_scale", "lo", "span")})  # fmt: skip

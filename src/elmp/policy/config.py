@@ -46,6 +46,8 @@ class LocalOptions:
     n_tool_keypoints: int = 16
     exact_clearance: bool = False  # also the nearest raw scene point of each keypoint
     jacobian_head: bool = False  # also a push per keypoint, mapped to joints through the Jacobian transpose
+    push_hidden: int = 0  # the head's push: 0 a linear map of the keypoint's feature, else an MLP this wide
+    push_scale: float = 1.0  # the push's output is multiplied by this (an Adam step on it moves the arm less)
 
 
 def _options_from_dict(cls, d: dict):

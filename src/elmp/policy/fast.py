@@ -104,11 +104,29 @@ def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, 
 
 
 @_NJ
-def _jacobian_push(F, kp, f, keep, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out):
+def _push_forces(h, f, push_h, push_scale, push_w, push_b, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff):
+    """The Jacobian head's push of every keypoint (K, 3), world frame, × ``push_scale``: a linear
+    map of its feature ``f`` (``push_w``, ``push_b``), or with ``push_h`` the MLP stack ``r0 .. r1``
+    of the packed arrays on the block's hidden layer ``h``."""
+    if push_h:
+        F = _mlp(h, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff)
+    else:
+        F = np.dot(np.ascontiguousarray(f), push_w)
+        for i in range(F.shape[0]):
+            for c in range(3):
+                F[i, c] += push_b[c]
+    for i in range(F.shape[0]):
+        for c in range(3):
+            F[i, c] *= push_scale
+    return F
+
+
+@_NJ
+def _jacobian_push(F, kp, forces, keep, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out):
     """Adds to ``out`` (dof,) the Jacobian head of :meth:`LocalPolicyNet.step` for one row: each
-    keypoint's push ``keep_i · (f_i push_w + push_b)`` (world frame) through the Jacobian of its
-    point ``kp_i`` (see :func:`elmp.policy.local.jacobian_transpose`)."""
-    K, C = f.shape
+    keypoint's push ``keep_i · forces_i`` (world frame, :func:`_push_forces`) through the Jacobian
+    of its point ``kp_i`` (see :func:`elmp.policy.local.jacobian_transpose`)."""
+    K = forces.shape[0]
     A = jm_frame.shape[0]
     z = np.empty((A, 3), np.float32)  # each actuated frame's world axis, through its origin o
     o = np.empty((A, 3), np.float32)
@@ -120,11 +138,7 @@ def _jacobian_push(F, kp, f, keep, push_w, push_b, jm_frame, jm_axis, jm_rev, jm
     for i in range(K):
         if keep[i] == 0:
             continue
-        fx, fy, fz = push_b[0], push_b[1], push_b[2]
-        for c in range(C):
-            fx += f[i, c] * push_w[c, 0]
-            fy += f[i, c] * push_w[c, 1]
-            fz += f[i, c] * push_w[c, 2]
+        fx, fy, fz = forces[i, 0], forces[i, 1], forces[i, 2]
         fx, fy, fz = fx * keep[i], fy * keep[i], fz * keep[i]
         for a in range(A):
             if jm_moves[i, a] == 0:
@@ -258,12 +272,12 @@ def _mlp(x, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff):
 def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, txyz, tfeat, clear_w, xyz_w, kp_embed, k,
               lo, span, goal_norm, goal_q, pose, scene_feat, tool_feat, action_scale,
               ranges, kinds, ip, fp, w_oi, w_io, woff, vec, voff,
-              jac, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves):  # fmt: skip
+              jac, push_h, push_scale, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves):  # fmt: skip
     """:meth:`LocalPolicyNet.step` of one row in one compiled call: the keypoint block
     (:func:`_keypoint_features`), ``kp_out`` (stack 0 of the packed MLPs), the tool keypoints
     masked by ``has_tool``, the q encoding of ``[q, goal, goal − q]`` normalised (stack 1), the
     target pose and the TCP's error (stack 2), the decoder (stack 3), with ``jac`` the Jacobian
-    head (:func:`_jacobian_push`) -> Δq (dof,)."""
+    head (:func:`_push_forces`, with ``push_h`` its MLP as stack 4; :func:`_jacobian_push`) -> Δq (dof,)."""
     h, cmin, kp = _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat, clear_w, xyz_w,
                                  kp_embed, k)  # fmt: skip
     f = _mlp(h, ranges[0, 0], ranges[0, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)  # (K, C)
@@ -307,7 +321,10 @@ def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, tx
     if jac:
         keep = np.ones(K, np.float32)
         keep[Ka:] = has_tool
-        _jacobian_push(F, kp, f, keep, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out)
+        r0, r1 = (ranges[4, 0], ranges[4, 1]) if push_h else (0, 0)
+        forces = _push_forces(h, f, push_h, push_scale, push_w, push_b, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec,
+                              voff)  # fmt: skip
+        _jacobian_push(F, kp, forces, keep, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out)
     return out
 
 
@@ -372,6 +389,7 @@ JACOBIAN_KEYS = ("push_w", "push_b", "jm_frame", "jm_axis", "jm_rev", "jm_joint"
 
 #: the Jacobian head's arrays of a network without it (never read: typed for the compiled step)
 NO_JACOBIAN = {
+    "push_h": False, "push_scale": np.float32(1.0),
     "push_w": np.zeros((0, 3), np.float32), "push_b": np.zeros(3, np.float32), "jm_frame": np.zeros(0, np.int64),
     "jm_axis": np.zeros((0, 3), np.float32), "jm_rev": np.zeros(0, np.float32), "jm_joint": np.zeros(0, np.int64),
     "jm_moves": np.zeros((0, 0), np.float32),
@@ -379,18 +397,29 @@ NO_JACOBIAN = {
 
 
 def jacobian_arrays(net) -> dict:
-    """The Jacobian head of ``net`` as float32 / int64 arrays: ``push_w`` (C,3), ``push_b`` (3,),
-    the joint map of :func:`elmp.policy.local.joint_map` (``jm_joint`` the joint index of each
-    actuated frame) and ``jac``; without the head, ``jac`` False and empty arrays."""
+    """The Jacobian head of ``net`` as float32 / int64 arrays: ``push_w`` (C,3), ``push_b`` (3,) of a
+    linear push (empty with an MLP push: ``push_h``, its stack packed as the step's fifth),
+    ``push_scale``, the joint map of :func:`elmp.policy.local.joint_map` (``jm_joint`` the joint
+    index of each actuated frame) and ``jac``; without the head, ``jac`` False and empty arrays."""
     if not net.opts.jacobian_head:
         return {"jac": False, **NO_JACOBIAN}
     a = _f32
+    push_h = int(net.opts.push_hidden) > 0
+    w, b = (np.zeros((0, 3), np.float32), np.zeros(3, np.float32)) if push_h else (a(net.push.weight).T.copy(),
+                                                                                     a(net.push.bias))  # fmt: skip
     return {
-        "jac": True, "push_w": a(net.push.weight).T.copy(), "push_b": a(net.push.bias),
+        "jac": True, "push_h": push_h, "push_scale": np.float32(net.opts.push_scale), "push_w": w, "push_b": b,
         "jm_frame": net.jm_frame.cpu().numpy().astype(np.int64), "jm_axis": a(net.jm_axis),
         "jm_rev": a(net.jm_revolute), "jm_joint": net.jm_joint.argmax(1).cpu().numpy().astype(np.int64),
         "jm_moves": a(net.jm_moves),
     }  # fmt: skip
+
+
+def step_stacks(net) -> list:
+    """The MLP stacks of ``net``'s step, in the order :func:`_step_row` reads them: ``kp_out``, the
+    q and pose encoders, the decoder, and the Jacobian head's MLP push where it has one."""
+    extra = [net.push] if net.opts.jacobian_head and int(net.opts.push_hidden) > 0 else []
+    return [net.kp_out, net.q_encoder, net.pose_encoder, net.decoder, *extra]
 
 
 def _weights(net, builder) -> dict:
@@ -410,7 +439,7 @@ def _weights(net, builder) -> dict:
         "kp_radius": a(net.kp_radius), "tcp": int(net.tcp_index), "n_tool": int(net.n_tool_kp),
         "k": int(net.opts.neighbours), "clear_w": a(net.clear_w),
         "xyz_w": a(net.xyz_proj.weight).T.copy(),  # (3, H), no bias
-        "kp_embed": a(net.kp_embed), "mlps": pack_mlps([net.kp_out, net.q_encoder, net.pose_encoder, net.decoder]),
+        "kp_embed": a(net.kp_embed), "mlps": pack_mlps(step_stacks(net)),
         "action_scale": a(net.action_scale), "goal_q": bool(net.cfg.goal_q),
         "lo": a(builder._lo), "span": a(builder._span),
     }  # fmt: skip
@@ -457,7 +486,8 @@ class NumpyStep:
                 F[b], q[b], self.kp_frame, self.kp_centres, self.kp_radius, self.tcp, self.tool_tcp[b],
                 np.float32(self.has_tool[b]), self.token_xyz[b], self.token_feat[b], self.clear_w, self.xyz_w,
                 self.kp_embed, self.k, self.lo, self.span, goal[b], self.goal_q, self.pose[b], self.scene_feat[b],
-                self.tool_feat[b], self.action_scale, *self.mlps, self.jac, self.push_w, self.push_b, self.jm_frame,
+                self.tool_feat[b], self.action_scale, *self.mlps, self.jac, self.push_h, self.push_scale, self.push_w,
+                self.push_b, self.jm_frame,
                 self.jm_axis, self.jm_rev, self.jm_joint, self.jm_moves)  # fmt: skip
         return out
 

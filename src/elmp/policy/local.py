@@ -32,14 +32,18 @@ points a robot pose that q and FK state exactly. This network splits the work:
 - the keypoint features are concatenated in their fixed order (the decoder knows which link is
   near what), with encodings of ``[q, q_goal, q_goal − q]`` and of the target pose and the
   current TCP error → MLP decoder (GroupNorm) → Δq × ``action_scale``;
-- with ``jacobian_head``, each keypoint's feature also gives a push ``F_k`` (a linear map to
-  3-D, world frame), and the step adds ``Σ_k J_k(q)ᵀ F_k`` — the joint motion of those pushes
-  through the analytic Jacobian of the keypoint (``z_j · ((p_k − o_j) × F_k)`` for a revolute
-  joint ``j`` that moves it). The clearance projection's correction has exactly this form (the
-  gradient of ``Σ relu(m − d_k)²`` is ``Σ_k J_kᵀ`` times the keypoint's surface normal), so the
-  head has to learn only a local function of what each keypoint sees, not the products with
-  the arm's Jacobian that a decoder over concatenated features must approximate. The map
-  starts at zero (a network trained without it widens to the same actions, :func:`widen_state`).
+- with ``jacobian_head``, each keypoint also gives a push ``F_k`` in the world frame — a linear
+  map of its feature, or with ``push_hidden`` > 0 an MLP of that width on the keypoint block's
+  hidden layer, times ``push_scale`` — and the step adds ``Σ_k J_k(q)ᵀ F_k``, the joint motion of
+  those pushes through the analytic Jacobian of the keypoint (``z_j · ((p_k − o_j) × F_k)`` for a
+  revolute joint ``j`` that moves it). The clearance projection's correction has exactly this
+  form (the gradient of ``Σ relu(m − d_k)²`` is ``Σ_k J_kᵀ`` times the keypoint's surface
+  normal), so the head has to learn only a local function of what each keypoint sees, not the
+  products with the arm's Jacobian that a decoder over concatenated features must approximate.
+  Its last layer starts at zero (a network trained without it widens to the same actions,
+  :func:`widen_state`). The push sums over every keypoint, so one optimiser step on the head
+  moves the arm far more than one on the decoder (whose output is × ``action_scale``);
+  ``push_scale`` evens that out.
 
 The input is still a point cloud (a depth camera's cloud works as in ``deploy``), the tool enters
 as points, and the whole step is differentiable in q (APG): keypoints come from FK, and the
@@ -120,23 +124,57 @@ def nearest_points(keys: torch.Tensor, points: torch.Tensor, cells: torch.Tensor
 #: the options that only add zero-initialised weights: a network without them widens to one with them
 WIDENING_OPTIONS = {"exact_clearance": "exact_proj.", "jacobian_head": "push."}
 
+#: the sizes of an option's new weights, free to be chosen when a network widens to it
+WIDENING_SIZES = {"jacobian_head": ("push_hidden", "push_scale")}
+
 
 def widens(theirs, mine) -> bool:
-    """Whether NetworkConfig ``mine`` is ``theirs`` with some of :data:`WIDENING_OPTIONS` turned on."""
+    """Whether NetworkConfig ``mine`` is ``theirs`` with some of :data:`WIDENING_OPTIONS` turned on
+    (with any sizes of :data:`WIDENING_SIZES` for the options turned on) and/or more tool keypoints
+    (``n_tool_keypoints``: the new ones enter with zero weights, :func:`widen_state`)."""
     if theirs.kind != "local" or mine.kind != "local":
         return False
-    on = {k: True for k in WIDENING_OPTIONS if getattr(mine.options, k) and not getattr(theirs.options, k)}
-    return bool(on) and theirs.with_options(**on) == mine
+    a, b = theirs.options, mine.options
+    on = {k: True for k in WIDENING_OPTIONS if getattr(b, k) and not getattr(a, k)}
+    sizes = {s: getattr(b, s) for k in on for s in WIDENING_SIZES.get(k, ())}
+    if b.n_tool_keypoints > a.n_tool_keypoints:
+        sizes["n_tool_keypoints"] = b.n_tool_keypoints
+    return bool(on or sizes) and theirs.with_options(**on, **sizes) == mine
+
+
+def _more_tool_keypoints(state: dict, net: nn.Module) -> dict:
+    """``state`` of a ``local`` network with fewer tool keypoints than ``net`` -> the same network
+    with ``net``'s: the new keypoints (appended after the old tool keypoints) get a zero embedding
+    and zero decoder columns for their feature and clearance, so the actions do not change (the
+    decoder's input is ``[features (K·C), clearances (K), rest]``: the new columns go at the end of
+    each of the first two blocks). A Jacobian head sees them at once: widen before training it."""
+    old_k = int(state["kp_embed"].shape[0])
+    extra = net.n_kp - old_k
+    if extra <= 0:
+        return state
+    C = int(net.opts.kp_out)
+    out = dict(state)
+    out["kp_embed"] = torch.cat([state["kp_embed"], state["kp_embed"].new_zeros(extra, state["kp_embed"].shape[1])])
+    key = "decoder.0.0.weight"  # the decoder's first Linear (mlp's first layer)
+    assert isinstance(net.decoder[0][0], nn.Linear)
+    w = state[key]
+    z = w.new_zeros
+    out[key] = torch.cat([w[:, : old_k * C], z(w.shape[0], extra * C), w[:, old_k * C : old_k * (C + 1)],
+                          z(w.shape[0], extra), w[:, old_k * (C + 1) :]], 1)  # fmt: skip
+    return out
 
 
 def widen_state(state: dict, net: nn.Module) -> dict:
-    """A state dict of a ``local`` network without some of :data:`WIDENING_OPTIONS` -> one for
-    ``net`` (which has them): their zero initial weights are added, nothing else may differ."""
+    """A state dict of a ``local`` network without some of :data:`WIDENING_OPTIONS` (or with fewer
+    tool keypoints) -> one for ``net`` (which has them): their zero initial weights are added,
+    nothing else may differ."""
+    state = _more_tool_keypoints(state, net)
     own = net.state_dict()
     missing = [k for k in own if k not in state]
     extra = [k for k in state if k not in own]
-    if extra or any(not k.startswith(tuple(WIDENING_OPTIONS.values())) for k in missing):
-        raise ValueError(f"not a widening: missing {missing}, unexpected {extra}")
+    bad = [k for k in own if k in state and state[k].shape != own[k].shape]
+    if extra or bad or any(not k.startswith(tuple(WIDENING_OPTIONS.values())) for k in missing):
+        raise ValueError(f"not a widening: missing {missing}, unexpected {extra}, reshaped {bad}")
     return {**state, **{k: own[k] for k in missing}}
 
 
@@ -224,9 +262,14 @@ class LocalPolicyNet(nn.Module):
             nn.init.zeros_(self.exact_proj.bias)
         self.kp_out = nn.Sequential(nn.LeakyReLU(0.01), nn.Linear(H, C), nn.LeakyReLU(0.01))
         if o.jacobian_head:
-            self.push = nn.Linear(C, 3)
-            nn.init.zeros_(self.push.weight)
-            nn.init.zeros_(self.push.bias)
+            P = int(o.push_hidden)
+            # linear on the keypoint's feature (C), or an MLP on the block's hidden layer (H, before
+            # kp_out's activation, which the MLP repeats); the last layer starts at zero either way
+            self.push = nn.Linear(C, 3) if P == 0 else nn.Sequential(
+                nn.LeakyReLU(0.01), nn.Linear(H, P), nn.LeakyReLU(0.01), nn.Linear(P, 3))  # fmt: skip
+            last = self.push if P == 0 else self.push[-1]
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
             jm = joint_map(model.robot, self.kp_frame, self.tcp_index, self.n_tool_kp)
             for name, v in jm.items():
                 self.register_buffer(f"jm_{name}", v, persistent=False)
@@ -309,7 +352,8 @@ class LocalPolicyNet(nn.Module):
             clear_min = clear.amin(2)
         push = None
         if self.opts.jacobian_head:
-            forces = self.push(f) if mask is None else self.push(f) * mask  # (B,K,3); none on an absent tool
+            forces = self.push(f if self.opts.push_hidden == 0 else h) * float(self.opts.push_scale)  # (B,K,3)
+            forces = forces if mask is None else forces * mask  # none on an absent tool
             jm = {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
             push = jacobian_transpose(frames, kp, forces, jm)
         qn = q_norm
