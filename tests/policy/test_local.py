@@ -39,7 +39,9 @@ def _problems_statics(builder):
 
 #: the network's variants the tests run over (the options each turns on)
 VARIANTS = {"tokens": {}, "exact_clearance": {"exact_clearance": True}, "jacobian_head": {"jacobian_head": True},
-            "push_mlp": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5}}  # fmt: skip
+            "push_mlp": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5},
+            "push_normal": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5, "push_normal": True,
+                            "exact_clearance": True}}  # fmt: skip
 
 
 @pytest.fixture(scope="module", params=list(VARIANTS))
@@ -48,7 +50,7 @@ def setup(model, request):
     builder = ObservationBuilder(model, TINY.observation, goal_q=True)
     net = build_network(LOCAL.with_options(**VARIANTS[request.param]), builder).double()
     # the widening options start at zero (widen_state); the tests need them to act
-    if request.param == "exact_clearance":
+    if net.opts.exact_clearance:
         torch.nn.init.normal_(net.exact_proj.weight, std=0.5)
     if net.opts.jacobian_head:
         last = net.push if net.opts.push_hidden == 0 else net.push[-1]
@@ -124,7 +126,7 @@ def test_nearest_points_match_a_whole_cloud_search(model):
     assert n_mid_exact >= 0.99 * n_mid
 
 
-@pytest.mark.parametrize("variant", ["exact_clearance", "jacobian_head", "push_mlp"])
+@pytest.mark.parametrize("variant", ["exact_clearance", "jacobian_head", "push_mlp", "push_normal"])
 def test_widening_keeps_the_actions(model, variant):
     """--exact-clearance (or jacobian_head=true, with any push sizes) --init from a network without
     it: the same actions before any training."""
@@ -272,3 +274,37 @@ def test_jacobian_transpose_equals_autograd(model):
     torch.testing.assert_close(got, auto, rtol=1e-9, atol=1e-10)
     assert jm["moves"][-1].sum() == model.robot.dof  # a tool point moves with every joint
     assert jm["moves"].sum(0).min() >= 1  # every joint moves some keypoint
+
+
+def test_the_normal_push_is_along_each_keypoints_outward_normal(model):
+    """push_normal: with only the normal output acting (a length of 1 everywhere), the head adds
+    ``Σ_k J_kᵀ (push_scale · n_k)``, ``n_k`` the unit vector from the keypoint's nearest point of
+    the scene cloud to the keypoint; tool keypoints only with a tool."""
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
+    net = build_network(LOCAL.with_options(**VARIANTS["push_normal"]), builder).double()
+    problems, st = _problems_statics(builder)
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
+    policy = Policy(net, builder)
+    frames = model.frames(q)
+    with torch.no_grad():
+        ctx = policy.context(st)
+        base = policy.step(q, frames, ctx)
+        net.push[-1].bias[3] = 1.0  # (its weights start at zero: the length is 1 for every keypoint)
+        got = policy.step(q, frames, ctx) - base
+        kp, _ = net.keypoints(frames, ctx)
+        scene = st["scene"].to(kp.dtype)
+        # the network's nearest point (among its nearest tokens' cells: test_nearest_points_match_a_whole_
+        # cloud_search), which is the whole cloud's for nearly every keypoint
+        nearest = nearest_points(kp, scene, ctx["cells"], nearest_tokens(kp, ctx["token_xyz"], net.opts.neighbours))
+        assert (nearest == torch.cdist(kp, scene).argmin(-1)).double().mean() > 0.95
+        near = scene.gather(1, nearest[..., None].expand(-1, -1, 3))
+        n = (kp - near) / (kp - near).norm(dim=-1, keepdim=True)
+        keep = torch.ones(kp.shape[:2], dtype=kp.dtype)
+        keep[:, -net.n_tool_kp :] = st["has_tool"].to(kp.dtype)[:, None]
+        jm = joint_map(model.robot, net.kp_frame, net.tcp_index, net.n_tool_kp)
+        want = jacobian_transpose(frames, kp, 0.5 * n * keep[..., None], jm)
+    assert not bool(st["has_tool"].all())  # (a row without a tool: its tool keypoints push nothing)
+    torch.testing.assert_close(got, want, rtol=1e-9, atol=1e-10)
+    with pytest.raises(ValueError, match="push_normal needs"):
+        build_network(LOCAL.with_options(jacobian_head=True, push_hidden=8, push_normal=True), builder)

@@ -48,6 +48,7 @@ class LocalOptions:
     jacobian_head: bool = False  # also a push per keypoint, mapped to joints through the Jacobian transpose
     push_hidden: int = 0  # the head's push: 0 a linear map of the keypoint's feature, else an MLP this wide
     push_scale: float = 1.0  # the push's output is multiplied by this (an Adam step on it moves the arm less)
+    push_normal: bool = False  # the MLP push also scales each keypoint's outward normal (needs exact_clearance)
 
 
 def _options_from_dict(cls, d: dict):

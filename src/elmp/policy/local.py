@@ -43,7 +43,9 @@ points a robot pose that q and FK state exactly. This network splits the work:
   Its last layer starts at zero (a network trained without it widens to the same actions,
   :func:`widen_state`). The push sums over every keypoint, so one optimiser step on the head
   moves the arm far more than one on the decoder (whose output is × ``action_scale``);
-  ``push_scale`` evens that out.
+  ``push_scale`` evens that out. With ``push_normal`` (and ``exact_clearance``), the MLP gives a
+  fourth output, a length along the keypoint's outward normal (from its nearest raw scene point):
+  the projection's own direction, so the head needs to learn only how far.
 
 The input is still a point cloud (a depth camera's cloud works as in ``deploy``), the tool enters
 as points, and the whole step is differentiable in q (APG): keypoints come from FK, and the
@@ -125,7 +127,7 @@ def nearest_points(keys: torch.Tensor, points: torch.Tensor, cells: torch.Tensor
 WIDENING_OPTIONS = {"exact_clearance": "exact_proj.", "jacobian_head": "push."}
 
 #: the sizes of an option's new weights, free to be chosen when a network widens to it
-WIDENING_SIZES = {"jacobian_head": ("push_hidden", "push_scale")}
+WIDENING_SIZES = {"jacobian_head": ("push_hidden", "push_scale", "push_normal")}
 
 
 def widens(theirs, mine) -> bool:
@@ -263,10 +265,13 @@ class LocalPolicyNet(nn.Module):
         self.kp_out = nn.Sequential(nn.LeakyReLU(0.01), nn.Linear(H, C), nn.LeakyReLU(0.01))
         if o.jacobian_head:
             P = int(o.push_hidden)
+            if o.push_normal and not (P > 0 and o.exact_clearance):
+                raise ValueError("push_normal needs an MLP push (push_hidden > 0) and exact_clearance")
             # linear on the keypoint's feature (C), or an MLP on the block's hidden layer (H, before
             # kp_out's activation, which the MLP repeats); the last layer starts at zero either way
+            out = 3 + int(o.push_normal)
             self.push = nn.Linear(C, 3) if P == 0 else nn.Sequential(
-                nn.LeakyReLU(0.01), nn.Linear(H, P), nn.LeakyReLU(0.01), nn.Linear(P, 3))  # fmt: skip
+                nn.LeakyReLU(0.01), nn.Linear(H, P), nn.LeakyReLU(0.01), nn.Linear(P, out))  # fmt: skip
             last = self.push if P == 0 else self.push[-1]
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
@@ -341,6 +346,7 @@ class LocalPolicyNet(nn.Module):
             rel_n = near - kp
             dist = rel_n.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
             h = h + self.exact_proj(torch.cat([dist - rad[..., None], rel_n / dist], -1))
+            outward = -rel_n / dist
         f = self.kp_out(h)  # (B,K,C)
         mask = None
         if self.n_tool_kp:
@@ -352,7 +358,9 @@ class LocalPolicyNet(nn.Module):
             clear_min = clear.amin(2)
         push = None
         if self.opts.jacobian_head:
-            forces = self.push(f if self.opts.push_hidden == 0 else h) * float(self.opts.push_scale)  # (B,K,3)
+            forces = self.push(f if self.opts.push_hidden == 0 else h) * float(self.opts.push_scale)  # (B,K,3|4)
+            if self.opts.push_normal:
+                forces = forces[..., :3] + forces[..., 3:] * outward
             forces = forces if mask is None else forces * mask  # none on an absent tool
             jm = {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
             push = jacobian_transpose(frames, kp, forces, jm)
