@@ -282,3 +282,18 @@ def test_init_keeps_the_sizes_of_its_network(generated, tmp_path):
 
     assert [(s["stage"], s["step"]) for s in lineage(again)] == [("bc", 1), ("bc", 1)]
     assert lineage(again)[0]["command"] == first["config"]["command"] is not None
+
+
+def test_train_only_trains_those_parameters_alone(generated, tmp_path):
+    """--train-only push.: a Jacobian head widened onto an --init network trains, every other
+    weight stays as the init gave it; a prefix that names no parameter is refused, naming the field."""
+    first = train_bc(cfg(generated[0], tmp_path / "a.pt", max_steps=1, **LOCAL))
+    head = train_bc(cfg(generated[0], tmp_path / "h.pt", max_steps=3, lr=1e-3, init=str(tmp_path / "a.pt"),
+                        network=("jacobian_head=true", "push_hidden=8", "push_scale=0.1"), train_only=("push.",),
+                        **LOCAL))  # fmt: skip
+    for k, v in first["model"].items():
+        assert torch.equal(head["model"][k], v), k
+    assert head["model"]["push.3.weight"].abs().sum() > 0  # (the head's last layer, trained from zero)
+    with pytest.raises(InputError) as e:
+        train_bc(cfg(generated[0], tmp_path / "x.pt", max_steps=1, train_only=("nothing.",), **LOCAL))
+    assert e.value.field == "train_only" and "nothing." in str(e.value)

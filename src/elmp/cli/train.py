@@ -47,6 +47,8 @@ BC_FLAGS = {
                        "difference, in m (0: off)",
     "label_clearance_margin": "m: the clearance term looks only at spheres the label holds nearer than this",
     "expert_weight": "weight of the expert term (0: the labels only)",
+    "train_only": "train only the parameters whose names start with one of these (push. exact_proj.: a new head "
+                  "on a network held as --init gave it); default: every parameter",
 }  # fmt: skip
 
 

@@ -43,9 +43,10 @@ points a robot pose that q and FK state exactly. This network splits the work:
   Its last layer starts at zero (a network trained without it widens to the same actions,
   :func:`widen_state`). The push sums over every keypoint, so one optimiser step on the head
   moves the arm far more than one on the decoder (whose output is × ``action_scale``);
-  ``push_scale`` evens that out. With ``push_normal`` (and ``exact_clearance``), the MLP gives a
-  fourth output, a length along the keypoint's outward normal (from its nearest raw scene point):
-  the projection's own direction, so the head needs to learn only how far.
+  ``push_scale`` evens that out. With ``push_normal`` (and ``exact_clearance``), the MLP also
+  reads the keypoint's exact clearance (to its nearest raw scene point) and gives a fourth output,
+  a length along the keypoint's outward normal from that point: the projection's own direction,
+  so the head needs to learn only how far.
 
 The input is still a point cloud (a depth camera's cloud works as in ``deploy``), the tool enters
 as points, and the whole step is differentiable in q (APG): keypoints come from FK, and the
@@ -269,9 +270,9 @@ class LocalPolicyNet(nn.Module):
                 raise ValueError("push_normal needs an MLP push (push_hidden > 0) and exact_clearance")
             # linear on the keypoint's feature (C), or an MLP on the block's hidden layer (H, before
             # kp_out's activation, which the MLP repeats); the last layer starts at zero either way
-            out = 3 + int(o.push_normal)
+            n = int(o.push_normal)  # (the normal push also reads the keypoint's exact clearance, and gives a length)
             self.push = nn.Linear(C, 3) if P == 0 else nn.Sequential(
-                nn.LeakyReLU(0.01), nn.Linear(H, P), nn.LeakyReLU(0.01), nn.Linear(P, out))  # fmt: skip
+                nn.LeakyReLU(0.01), nn.Linear(H + n, P), nn.LeakyReLU(0.01), nn.Linear(P, 3 + n))  # fmt: skip
             last = self.push if P == 0 else self.push[-1]
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
@@ -345,7 +346,8 @@ class LocalPolicyNet(nn.Module):
             near = flat_gather(scene, nearest_points(kp, scene, ctx["cells"], idx, rows)[..., None], rows)[:, :, 0]
             rel_n = near - kp
             dist = rel_n.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
-            h = h + self.exact_proj(torch.cat([dist - rad[..., None], rel_n / dist], -1))
+            exact = dist - rad[..., None]
+            h = h + self.exact_proj(torch.cat([exact, rel_n / dist], -1))
             outward = -rel_n / dist
         f = self.kp_out(h)  # (B,K,C)
         mask = None
@@ -358,9 +360,11 @@ class LocalPolicyNet(nn.Module):
             clear_min = clear.amin(2)
         push = None
         if self.opts.jacobian_head:
-            forces = self.push(f if self.opts.push_hidden == 0 else h) * float(self.opts.push_scale)  # (B,K,3|4)
             if self.opts.push_normal:
+                forces = self.push(torch.cat([h, exact], -1)) * float(self.opts.push_scale)  # (B,K,4)
                 forces = forces[..., :3] + forces[..., 3:] * outward
+            else:
+                forces = self.push(f if self.opts.push_hidden == 0 else h) * float(self.opts.push_scale)  # (B,K,3)
             forces = forces if mask is None else forces * mask  # none on an absent tool
             jm = {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
             push = jacobian_transpose(frames, kp, forces, jm)

@@ -214,6 +214,14 @@ def _train_bc(cfg: BCConfig) -> dict:
     net = build_network(net_cfg, builder).to(device)
     policy = Policy(net, builder)
     set_action_scale(net, np.diff(ds.trajectories, axis=1))
+    if cfg.train_only:  # (frozen parameters get no gradient, so Adam leaves them)
+        names = [n for n, _ in net.named_parameters()]
+        for prefix in cfg.train_only:
+            if not any(n.startswith(prefix) for n in names):
+                raise InputError(f"{prefix!r} starts no parameter name of this network (e.g. {names[0]!r}, "
+                                 f"{names[-1]!r})", "train_only")  # fmt: skip
+        for n, p in net.named_parameters():
+            p.requires_grad_(n.startswith(cfg.train_only))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     step, best = 0, -1.0
     # the lineage (policy.checkpoint.lineage): what this run started from, and what that started from

@@ -68,6 +68,9 @@ class BCConfig:
     label_clearance: float = 0.0
     label_clearance_margin: float = 0.05
     expert_weight: float = 1.0  # 0: the labels only (the expert file still gives the data's scale)
+    #: train only the parameters whose names start with one of these (``push.``: a Jacobian head on a
+    #: network held as --init gave it); empty: every parameter
+    train_only: tuple[str, ...] = ()
     command: str | None = None  # the CLI command line, recorded in the checkpoint
 
     def __post_init__(self):
@@ -88,6 +91,7 @@ class BCConfig:
         self.val_envs = tuple(self.val_envs)
         self.labels = tuple(self.labels or ())
         self.network = tuple(self.network or ())
+        self.train_only = tuple(self.train_only or ())
         if self.labels and not kind.context:
             raise InputError(f"teacher labels train a network that encodes its scene once (--kind local), not "
                              f"{self.kind!r}", "labels")  # fmt: skip
