@@ -155,28 +155,35 @@ def test_bundles_with_and_without_the_jacobian_head(tmp_path, policies):
     np.testing.assert_allclose(NumpyStep(made, made.context(rows))(q, F), want, atol=2e-5, rtol=0)
 
 
-def test_a_bundle_with_an_mlp_push(tmp_path, policies):
-    """A network whose Jacobian head is an MLP push with a scale (``push_hidden``, ``push_scale``):
-    its bundle records both and packs the MLP, and the numpy step read back from it equals the torch
-    step (the head acting, at another scale than 1)."""
+@pytest.mark.parametrize("head", ["mlp", "exact_normal"])
+def test_a_bundle_with_an_mlp_push(tmp_path, policies, head):
+    """A network whose Jacobian head is an MLP push with a scale (``push_hidden``, ``push_scale``;
+    ``exact_normal``: with exact clearance and the normal push): its bundle records them and packs
+    the MLP (and the exact map), and the numpy step read back from it — its context made without
+    torch, the tokens' cells included — equals the torch step (the head acting, at a scale not 1)."""
     from elmp.policy.config import NetworkConfig
     from elmp.policy.networks import build_network
 
     torch_policy, _ = policies
     ck = load_checkpoint(shipped_path())
-    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True, push_hidden=24, push_scale=0.3)
+    extra = dict(exact_clearance=True, push_normal=True) if head == "exact_normal" else {}
+    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True, push_hidden=24, push_scale=0.3,
+                                                              **extra)  # fmt: skip
     torch.manual_seed(5)
     net = build_network(cfg, torch_policy.builder)
     net.load_state_dict({k: v for k, v in ck["model"].items() if not k.startswith("push.")}, strict=False)
     with torch.no_grad():
         net.push[-1].weight.normal_(std=0.02)
         net.push[-1].bias.normal_(std=0.02)
+        if head == "exact_normal":
+            net.exact_proj.weight.normal_(std=0.05)
     path = tmp_path / "mlp.pt"
     torch.save({**ck, "network": cfg.to_dict(), "model": net.state_dict()}, path)
     policy = load_policy(str(path))
     made = bundle.numpy_policy_of(policy, str(path), load_checkpoint(str(path)), str(tmp_path / "mlp.npz"))
     read = bundle.load_bundle(str(path))
     assert read.weights["push_h"] and read.weights["push_scale"] == np.float32(0.3)
+    assert read.weights["exact"] == read.weights["push_normal"] == (head == "exact_normal")
     assert len(read.weights["mlps"][0]) == 5  # (the step's four stacks and the push)
     problems = sample_problems("cubby", 2, seed=15) + sample_problems("tabletop", 1, seed=16, tool="none")
     rows = [policy.builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)]
@@ -193,3 +200,19 @@ def test_a_bundle_with_an_mlp_push(tmp_path, policies):
     assert np.abs(want - without).max() > 1e-3  # (the push acts)
     for p in (made, read):
         np.testing.assert_allclose(NumpyStep(p, p.context(rows))(q, F), want, atol=2e-5, rtol=0)
+
+
+def test_the_numpy_token_cells_are_the_tensor_ones():
+    """The bundle's context makes each token's Voronoi cell without torch: the same cells as
+    :func:`elmp.policy.local.token_cells` on benchmark scenes' clouds."""
+    from elmp.policy.fast import token_cells_np
+    from elmp.policy.local import token_cells
+
+    problems = sample_problems("cubby", 2, seed=17) + sample_problems("bin", 1, seed=18)
+    clouds = np.stack([p.scene.sample_surface(2048, np.random.default_rng(i)) for i, p in enumerate(problems)])
+    clouds = clouds.astype(np.float32)
+    want = token_cells(torch.as_tensor(clouds), 256).numpy()
+    got = token_cells_np(clouds, 256)
+    assert got.shape == want.shape
+    same = (np.sort(got, -1) == np.sort(want, -1)).all(-1)  # (a cell's points, whatever the padding)
+    assert same.mean() > 0.99  # (a point equidistant to two tokens to rounding may fall in either)

@@ -29,7 +29,9 @@ def model32(model):
 
 #: the step's variants: no head, the linear Jacobian head, its MLP push (scaled)
 HEADS = {"tokens": {}, "jacobian_head": {"jacobian_head": True},
-         "push_mlp": {"jacobian_head": True, "push_hidden": 32, "push_scale": 0.5}}  # fmt: skip
+         "push_mlp": {"jacobian_head": True, "push_hidden": 32, "push_scale": 0.5},
+         "exact_normal": {"exact_clearance": True, "jacobian_head": True, "push_hidden": 32, "push_scale": 0.5,
+                          "push_normal": True}}  # fmt: skip
 
 
 @pytest.fixture(scope="module", params=list(HEADS))
@@ -39,6 +41,9 @@ def setup(model32, request):
     net = build_network(LOCAL.with_options(**HEADS[request.param]), builder).eval()
     with torch.no_grad():  # (a fresh network's embeddings and push start at zero: make every term act)
         net.kp_embed.normal_(std=0.5)
+        if net.opts.exact_clearance:  # (small: the nearest point switches discontinuously, as the projection's)
+            net.exact_proj.weight.normal_(std=0.05)
+            net.exact_proj.bias.normal_(std=0.01)
         if net.opts.jacobian_head:
             last = net.push if net.opts.push_hidden == 0 else net.push[-1]
             last.weight.normal_(std=0.01)  # (a push of the size of a step: larger ones throw the
@@ -74,9 +79,10 @@ def test_the_gather_is_the_k_nearest_tokens_max(setup):
     tx = rng.normal(size=(30, 3)).astype(np.float32)
     tf = rng.normal(size=(30, 5)).astype(np.float32)
     w = rng.normal(size=5).astype(np.float32)
-    h, cmin = _gather(kp, rad, tx, tf, w, 4)
+    h, cmin, nbr = _gather(kp, rad, tx, tf, w, 4)
     d = np.linalg.norm(tx[None] - kp[:, None], axis=-1)  # (9, 30)
     near = np.argsort(d, 1)[:, :4]
+    np.testing.assert_array_equal(np.sort(nbr, 1), np.sort(near, 1))  # (the tokens themselves)
     clear = np.take_along_axis(d, near, 1) - rad[:, None]
     want = (tf[near] + clear[..., None] * w).max(1)
     np.testing.assert_allclose(h, want, atol=1e-5)
@@ -105,7 +111,7 @@ def test_which_networks_have_a_numpy_step(setup, model32):
     assert not supports(policy.net.double())  # float64: the tensor step
     policy.net.float()
     builder = ObservationBuilder(model32, TINY.observation, goal_q=True)
-    assert not supports(build_network(LOCAL.with_options(exact_clearance=True), builder))
+    assert supports(build_network(LOCAL.with_options(exact_clearance=True), builder))
     assert supports(build_network(LOCAL.with_options(jacobian_head=True), builder))
     assert not supports(build_network(TINY.network("elmp"), builder))
 
@@ -113,7 +119,8 @@ def test_which_networks_have_a_numpy_step(setup, model32):
 @pytest.mark.parametrize("helped", [False, True], ids=["network-alone", "projection-homing"])
 def test_the_rollout_with_the_numpy_step_equals_the_one_without(setup, helped):
     """To float32 rounding for the network alone; with the projection, a nearest cloud point may
-    switch between two rounding-close configurations, so there to 1e-3 rad over 12 steps."""
+    switch between two rounding-close configurations, so there to 1e-3 rad over 12 steps (1e-2 for
+    a network that itself looks up each keypoint's nearest cloud point: a second such switch)."""
     from elmp.policy.config import ClearanceConfig, HomingConfig
     from elmp.policy.rollout import rollout
 
@@ -125,7 +132,8 @@ def test_the_rollout_with_the_numpy_step_equals_the_one_without(setup, helped):
     b = rollout(policy.net, policy.builder, problems, numpy_step=False, **kw)
     for ca, cb in zip(a.configurations, b.configurations):
         assert len(ca) == len(cb) > 1
-        np.testing.assert_allclose(ca, cb, atol=1e-3 if helped else 1e-5, rtol=0)
+        tol = (1e-2 if policy.net.opts.exact_clearance else 1e-3) if helped else 1e-5
+        np.testing.assert_allclose(ca, cb, atol=tol, rtol=0)
     np.testing.assert_array_equal(a.reached, b.reached)
 
 

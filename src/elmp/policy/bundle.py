@@ -74,7 +74,7 @@ class NumpyPolicy:
     local = True
 
     def __init__(self, arrays: dict, checkpoint: str | None = None):
-        from elmp.policy.fast import JACOBIAN_KEYS, NO_JACOBIAN, io_from_oi
+        from elmp.policy.fast import EXACT_KEYS, JACOBIAN_KEYS, NO_EXACT, NO_JACOBIAN, io_from_oi
         from elmp.policy.presets import ObservationPreset
         from elmp.robot.description import get_robot
 
@@ -102,7 +102,10 @@ class NumpyPolicy:
         has_head = "push_w" in arrays
         self.weights.update({k: arrays[k] for k in JACOBIAN_KEYS} if has_head else NO_JACOBIAN, jac=has_head)
         if has_head:  # (bundles before push_hidden / push_scale: a linear push, scale 1)
-            self.weights.update(push_h=bool(m.get("push_h", False)), push_scale=np.float32(m.get("push_scale", 1.0)))
+            self.weights.update(push_h=bool(m.get("push_h", False)), push_normal=bool(m.get("push_normal", False)),
+                                push_scale=np.float32(m.get("push_scale", 1.0)))  # fmt: skip
+        exact = "exact_w" in arrays  # (a bundle without them: a network without exact_clearance)
+        self.weights.update({k: arrays[k] for k in EXACT_KEYS} if exact else NO_EXACT, exact=exact)
 
     def _mlp(self, x: np.ndarray, stack: int) -> np.ndarray:
         from elmp.policy.fast import _mlp
@@ -134,6 +137,10 @@ class NumpyPolicy:
             "tool_feat": np.concatenate([tool_f, np.stack([s.tool_box for s in statics]).astype(np.float32)], -1),
             "tool_tcp": tool, "has_tool": has, "pose": np.stack([s.pose for s in statics]).astype(np.float32),
         }  # fmt: skip
+        if self.weights["exact"]:  # (each keypoint's nearest scene point: the cloud and its tokens' cells)
+            from elmp.policy.fast import token_cells_np
+
+            ctx.update(scene=scene, cells=token_cells_np(scene, S))
         if self.weights["goal_q"]:
             g = np.stack([s.goal_q for s in statics]).astype(np.float32)
             ctx["goal_norm"] = (2 * (g - self.weights["lo"]) / self.weights["span"] - 1).astype(np.float32)
@@ -144,7 +151,7 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
     """The bundle of ``policy`` (a torch :class:`~elmp.policy.networks.Policy`), or None when its
     network has no numpy form (another kind, ``exact_clearance``, not float32 on the CPU).
     ``info``: stage, step, network kind and robot, recorded (with ``source``, the file's digest)."""
-    from elmp.policy.fast import JACOBIAN_KEYS, _weights, pack_mlps, step_stacks, supports
+    from elmp.policy.fast import EXACT_KEYS, JACOBIAN_KEYS, _weights, pack_mlps, step_stacks, supports
 
     net = getattr(policy.net, "module", policy.net)
     if not policy.local or not supports(net):
@@ -161,12 +168,15 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
         "mlps": {"tcp": w["tcp"], "n_tool": w["n_tool"], "k": w["k"]},
     }  # fmt: skip
     if w["push_h"] or float(w["push_scale"]) != 1.0:  # (absent: a linear push at scale 1, as bundles before)
-        meta["mlps"].update(push_h=bool(w["push_h"]), push_scale=float(w["push_scale"]))
+        meta["mlps"].update(push_h=bool(w["push_h"]), push_normal=bool(w["push_normal"]),
+                            push_scale=float(w["push_scale"]))  # fmt: skip
     out = {f"mlp_{k}": v for k, v in zip(PACK, pack) if k != "w_io"}  # (w_io: the transposes, made on loading)
     out.update({k: w[k] for k in ("kp_frame", "kp_centres", "kp_radius", "clear_w", "xyz_w", "kp_embed",
                                   "action_scale", "lo", "span")})  # fmt: skip
     if w["jac"]:  # (a bundle without them: a network without the Jacobian head)
         out.update({k: w[k] for k in JACOBIAN_KEYS})
+    if w["exact"]:
+        out.update({k: w[k] for k in EXACT_KEYS})
     out["gripper_tcp"] = np.asarray(b.gripper_tcp, dtype=np.float64)
     out["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     return out

@@ -8,8 +8,8 @@ arrays copied from the network's weights when it is built (:func:`pack_mlps`), t
 through BLAS: the result agrees with the tensor step to float32 rounding (the products sum in
 another order; tested to 1e-5 rad), never bitwise.
 
-Only inference: no gradient, the CPU, the ``local`` kind without ``exact_clearance`` (:func:`supports`
-says which networks qualify; every other case keeps the tensor step). The weights are copied at
+Only inference: no gradient, the CPU, the ``local`` kind (:func:`supports` says which networks
+qualify; every other case keeps the tensor step). The weights are copied at
 construction, so a network trained after it was built needs a new one (the rollout builds one per
 call).
 """
@@ -27,11 +27,13 @@ from elmp.geometry.compiled import _NJ
 @_NJ
 def _gather(kp, rad, txyz, tfeat, clear_w, k):
     """kp (K,3), rad (K,), tokens txyz (S,3) with features tfeat (S,H) -> (K,H) the max over each
-    keypoint's k nearest tokens of ``tfeat + clear · clear_w`` (clear = |token − kp| − r), and
-    (K,) the smallest such clearance: the gather of :meth:`LocalPolicyNet.step` for one row."""
+    keypoint's k nearest tokens of ``tfeat + clear · clear_w`` (clear = |token − kp| − r), (K,)
+    the smallest such clearance, and (K,k) those tokens (−1 past S): the gather of
+    :meth:`LocalPolicyNet.step` for one row."""
     K, S, H = kp.shape[0], txyz.shape[0], tfeat.shape[1]
     out = np.empty((K, H), np.float32)
     cmin = np.empty(K, np.float32)
+    nbr = np.full((K, k), -1, np.int64)
     best_d = np.empty(k, np.float32)
     best_j = np.empty(k, np.int64)
     d_all = np.empty(S, np.float32)
@@ -61,6 +63,7 @@ def _gather(kp, rad, txyz, tfeat, clear_w, k):
         c_lo = np.inf
         for m in range(n):
             j = best_j[m]
+            nbr[i, m] = j
             dx, dy, dz = txyz[j, 0] - kp[i, 0], txyz[j, 1] - kp[i, 1], txyz[j, 2] - kp[i, 2]
             c = np.float32(np.sqrt(max(dx * dx + dy * dy + dz * dz, np.float32(1e-12)))) - rad[i]
             c_lo = min(c_lo, c)
@@ -69,7 +72,7 @@ def _gather(kp, rad, txyz, tfeat, clear_w, k):
                 if v > out[i, h]:
                     out[i, h] = v
         cmin[i] = c_lo
-    return out, cmin
+    return out, cmin, nbr
 
 
 @_NJ
@@ -78,7 +81,8 @@ def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, 
     keypoints placed by the frames F (nF,4,4) float32 (the sphere centres ``kp_centres`` (Ka,3) in
     the frames ``kp_frame``, then the tool points ``tool_tcp`` (Kt,3) in the TCP frame, radius 0)
     -> (K,H) the :func:`_gather` of their k nearest tokens less ``xyz_w``-projected keypoint plus
-    its embedding, (K,) the nearest clearance and (K,3) the keypoints."""
+    its embedding, (K,) the nearest clearance, (K,3) the keypoints, (K,) their radii and (K,k)
+    their nearest tokens."""
     Ka, Kt = kp_centres.shape[0], tool_tcp.shape[0]
     K = Ka + Kt
     kp = np.empty((K, 3), np.float32)
@@ -93,22 +97,67 @@ def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, 
             x, y, z = tool_tcp[i - Ka, 0], tool_tcp[i - Ka, 1], tool_tcp[i - Ka, 2]
         for a in range(3):
             kp[i, a] = T[a, 0] * x + T[a, 1] * y + T[a, 2] * z + T[a, 3]
-    h, cmin = _gather(kp, rad, txyz, tfeat, clear_w, k)
+    h, cmin, nbr = _gather(kp, rad, txyz, tfeat, clear_w, k)
     H = h.shape[1]
     for i in range(K):
         for c in range(H):
             h[i, c] = (
                 h[i, c] - (kp[i, 0] * xyz_w[0, c] + kp[i, 1] * xyz_w[1, c] + kp[i, 2] * xyz_w[2, c]) + kp_embed[i, c]
             )
-    return h, cmin, kp
+    return h, cmin, kp, rad, nbr
 
 
 @_NJ
-def _push_forces(h, f, push_h, push_scale, push_w, push_b, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff):
+def _exact_clearance(kp, rad, nbr, scene, cells, exact_w, exact_b, h):
+    """``exact_clearance`` of :meth:`LocalPolicyNet.step` for one row: each keypoint's nearest point
+    of the scene cloud (N,3) among the cells (S,M) (:func:`elmp.policy.local.token_cells`) of its
+    nearest tokens ``nbr`` (K,k); adds ``exact_w [d − r, rel / d] + exact_b`` to ``h`` (K,H) in
+    place -> (K,) the clearance ``d − r`` and (K,3) the outward normal ``−rel / d``."""
+    K, k = nbr.shape
+    M = cells.shape[1]
+    H = h.shape[1]
+    ex = np.empty(K, np.float32)
+    out = np.empty((K, 3), np.float32)
+    for i in range(K):
+        best, bj = np.inf, 0
+        for m in range(k):
+            t = nbr[i, m]
+            if t < 0:
+                continue
+            for c in range(M):
+                j = cells[t, c]
+                d = (scene[j, 0] - kp[i, 0]) ** 2 + (scene[j, 1] - kp[i, 1]) ** 2 + (scene[j, 2] - kp[i, 2]) ** 2
+                if d < best:
+                    best, bj = d, j
+        rx, ry, rz = scene[bj, 0] - kp[i, 0], scene[bj, 1] - kp[i, 1], scene[bj, 2] - kp[i, 2]
+        dist = np.float32(np.sqrt(max(rx * rx + ry * ry + rz * rz, np.float32(1e-12))))
+        e = dist - rad[i]
+        nx, ny, nz = rx / dist, ry / dist, rz / dist
+        for c in range(H):
+            h[i, c] += exact_w[c, 0] * e + exact_w[c, 1] * nx + exact_w[c, 2] * ny + exact_w[c, 3] * nz + exact_b[c]
+        ex[i] = e
+        out[i, 0], out[i, 1], out[i, 2] = -nx, -ny, -nz
+    return ex, out
+
+
+@_NJ
+def _push_forces(h, f, ex, outward, push_h, push_normal, push_scale, push_w, push_b, r0, r1, kinds, ip, fp, w_oi, w_io,
+                 woff, vec, voff):  # fmt: skip
     """The Jacobian head's push of every keypoint (K, 3), world frame, × ``push_scale``: a linear
     map of its feature ``f`` (``push_w``, ``push_b``), or with ``push_h`` the MLP stack ``r0 .. r1``
-    of the packed arrays on the block's hidden layer ``h``."""
-    if push_h:
+    of the packed arrays on the block's hidden layer ``h`` — with ``push_normal`` on ``[h, ex]``
+    (ex the exact clearance), its fourth output a length along ``outward``."""
+    if push_h and push_normal:
+        K, H = h.shape
+        x = np.empty((K, H + 1), np.float32)
+        x[:, :H] = h
+        x[:, H] = ex
+        raw = _mlp(x, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff)
+        F = np.empty((K, 3), np.float32)
+        for i in range(K):
+            for c in range(3):
+                F[i, c] = raw[i, c] + raw[i, 3] * outward[i, c]
+    elif push_h:
         F = _mlp(h, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff)
     else:
         F = np.dot(np.ascontiguousarray(f), push_w)
@@ -272,14 +321,21 @@ def _mlp(x, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff):
 def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, txyz, tfeat, clear_w, xyz_w, kp_embed, k,
               lo, span, goal_norm, goal_q, pose, scene_feat, tool_feat, action_scale,
               ranges, kinds, ip, fp, w_oi, w_io, woff, vec, voff,
-              jac, push_h, push_scale, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves):  # fmt: skip
+              jac, push_h, push_normal, push_scale, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves,
+              exact, exact_w, exact_b, scene, cells):  # fmt: skip
     """:meth:`LocalPolicyNet.step` of one row in one compiled call: the keypoint block
     (:func:`_keypoint_features`), ``kp_out`` (stack 0 of the packed MLPs), the tool keypoints
     masked by ``has_tool``, the q encoding of ``[q, goal, goal − q]`` normalised (stack 1), the
     target pose and the TCP's error (stack 2), the decoder (stack 3), with ``jac`` the Jacobian
-    head (:func:`_push_forces`, with ``push_h`` its MLP as stack 4; :func:`_jacobian_push`) -> Δq (dof,)."""
-    h, cmin, kp = _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat, clear_w, xyz_w,
-                                 kp_embed, k)  # fmt: skip
+    head (:func:`_push_forces`, with ``push_h`` its MLP as stack 4; :func:`_jacobian_push`), with
+    ``exact`` each keypoint's nearest scene point (:func:`_exact_clearance`, the row's ``scene`` cloud
+    and its token ``cells``) -> Δq (dof,)."""
+    h, cmin, kp, rad, nbr = _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat,
+                                               clear_w, xyz_w, kp_embed, k)  # fmt: skip
+    if exact:
+        ex, outward = _exact_clearance(kp, rad, nbr, scene, cells, exact_w, exact_b, h)
+    else:
+        ex, outward = np.zeros(h.shape[0], np.float32), np.zeros((h.shape[0], 3), np.float32)
     f = _mlp(h, ranges[0, 0], ranges[0, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff)  # (K, C)
     K, C = f.shape
     Ka = K - tool_tcp.shape[0]
@@ -322,8 +378,8 @@ def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, tx
         keep = np.ones(K, np.float32)
         keep[Ka:] = has_tool
         r0, r1 = (ranges[4, 0], ranges[4, 1]) if push_h else (0, 0)
-        forces = _push_forces(h, f, push_h, push_scale, push_w, push_b, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec,
-                              voff)  # fmt: skip
+        forces = _push_forces(h, f, ex, outward, push_h, push_normal, push_scale, push_w, push_b, r0, r1, kinds, ip,
+                              fp, w_oi, w_io, woff, vec, voff)  # fmt: skip
         _jacobian_push(F, kp, forces, keep, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out)
     return out
 
@@ -359,18 +415,15 @@ def ball_query_kernel(c, x, r2, out):  # pragma: no cover - compiled
 
 
 def supports(net) -> bool:
-    """Whether ``net`` (possibly wrapped in ``.module``) has a numpy step: the ``local`` kind
-    without ``exact_clearance``, float32, on the CPU."""
+    """Whether ``net`` (possibly wrapped in ``.module``) has a numpy step: the ``local`` kind,
+    float32, on the CPU."""
     import torch
 
     from elmp.policy.local import LocalPolicyNet
 
     net = getattr(net, "module", net)
     return (
-        isinstance(net, LocalPolicyNet)
-        and not net.opts.exact_clearance
-        and net.kp_radius.device.type == "cpu"
-        and net.kp_radius.dtype == torch.float32
+        isinstance(net, LocalPolicyNet) and net.kp_radius.device.type == "cpu" and net.kp_radius.dtype == torch.float32
     )
 
 
@@ -389,11 +442,45 @@ JACOBIAN_KEYS = ("push_w", "push_b", "jm_frame", "jm_axis", "jm_rev", "jm_joint"
 
 #: the Jacobian head's arrays of a network without it (never read: typed for the compiled step)
 NO_JACOBIAN = {
-    "push_h": False, "push_scale": np.float32(1.0),
+    "push_h": False, "push_normal": False, "push_scale": np.float32(1.0),
     "push_w": np.zeros((0, 3), np.float32), "push_b": np.zeros(3, np.float32), "jm_frame": np.zeros(0, np.int64),
     "jm_axis": np.zeros((0, 3), np.float32), "jm_rev": np.zeros(0, np.float32), "jm_joint": np.zeros(0, np.int64),
     "jm_moves": np.zeros((0, 0), np.float32),
 }  # fmt: skip
+
+
+def token_cells_np(points: np.ndarray, n_tokens: int) -> np.ndarray:
+    """:func:`elmp.policy.local.token_cells` in numpy: points (R,N,3) whose first ``n_tokens`` are
+    the tokens -> (R,S,M) int64, each token's Voronoi cell (in point order), padded with the token."""
+    R, N, _ = points.shape
+    S = min(int(n_tokens), N)
+    cells = []
+    for r in range(R):
+        p = points[r].astype(np.float32)
+        owner = ((p[:, None, :] - p[None, :S, :]) ** 2).sum(-1).argmin(-1)  # (N,)
+        owner[:S] = np.arange(S)  # (ties: a token owns itself)
+        cells.append([np.flatnonzero(owner == t) for t in range(S)])
+    M = max(len(c) for row in cells for c in row)
+    out = np.repeat(np.arange(S, dtype=np.int64)[None, :, None], R, 0).repeat(M, 2)
+    for r, row in enumerate(cells):
+        for t, c in enumerate(row):
+            out[r, t, : len(c)] = c
+    return out
+
+
+#: the exact-clearance arrays (:func:`exact_arrays`), as a bundle stores them
+EXACT_KEYS = ("exact_w", "exact_b")
+
+#: the exact-clearance arrays of a network without it (never read: typed for the compiled step)
+NO_EXACT = {"exact": False, "exact_w": np.zeros((0, 4), np.float32), "exact_b": np.zeros(0, np.float32)}
+
+
+def exact_arrays(net) -> dict:
+    """``exact_clearance`` of ``net``: ``exact_w`` (H,4), ``exact_b`` (H,) of its linear map of
+    ``[d − r, rel / d]``, and ``exact``; without it, ``exact`` False and empty arrays."""
+    if not net.opts.exact_clearance:
+        return dict(NO_EXACT)
+    return {"exact": True, "exact_w": _f32(net.exact_proj.weight), "exact_b": _f32(net.exact_proj.bias)}
 
 
 def jacobian_arrays(net) -> dict:
@@ -408,7 +495,8 @@ def jacobian_arrays(net) -> dict:
     w, b = (np.zeros((0, 3), np.float32), np.zeros(3, np.float32)) if push_h else (a(net.push.weight).T.copy(),
                                                                                      a(net.push.bias))  # fmt: skip
     return {
-        "jac": True, "push_h": push_h, "push_scale": np.float32(net.opts.push_scale), "push_w": w, "push_b": b,
+        "jac": True, "push_h": push_h, "push_normal": bool(net.opts.push_normal),
+        "push_scale": np.float32(net.opts.push_scale), "push_w": w, "push_b": b,
         "jm_frame": net.jm_frame.cpu().numpy().astype(np.int64), "jm_axis": a(net.jm_axis),
         "jm_rev": a(net.jm_revolute), "jm_joint": net.jm_joint.argmax(1).cpu().numpy().astype(np.int64),
         "jm_moves": a(net.jm_moves),
@@ -444,6 +532,7 @@ def _weights(net, builder) -> dict:
         "lo": a(builder._lo), "span": a(builder._span),
     }  # fmt: skip
     w.update(jacobian_arrays(net))
+    w.update(exact_arrays(net))
     _PACKED[net] = (version, w)
     return w
 
@@ -460,7 +549,7 @@ class NumpyStep:
         if weights is None:
             net = getattr(policy.net, "module", policy.net)
             if not supports(net):
-                raise TypeError("NumpyStep needs a float32 local network without exact_clearance on the CPU")
+                raise TypeError("NumpyStep needs a float32 local network on the CPU")
             weights = _weights(net, policy.builder)
 
         def a(t):
@@ -475,6 +564,13 @@ class NumpyStep:
         self.has_tool = a(ctx["has_tool"])
         self.pose = a(ctx["pose"])
         self.goal_norm = a(ctx["goal_norm"]) if self.goal_q else None
+        R = self.token_xyz.shape[0]
+        if self.exact:  # each row's scene cloud and its tokens' cells (Policy.context / NumpyPolicy.context)
+            self.scene = a(ctx["scene"])
+            c = ctx["cells"]
+            self.cells = np.ascontiguousarray(c.cpu().numpy() if hasattr(c, "cpu") else c, dtype=np.int64)
+        else:
+            self.scene, self.cells = np.zeros((R, 0, 3), np.float32), np.zeros((R, 0, 0), np.int64)
 
     def __call__(self, q, frames) -> np.ndarray:
         q = np.ascontiguousarray(q, dtype=np.float32)
@@ -486,9 +582,9 @@ class NumpyStep:
                 F[b], q[b], self.kp_frame, self.kp_centres, self.kp_radius, self.tcp, self.tool_tcp[b],
                 np.float32(self.has_tool[b]), self.token_xyz[b], self.token_feat[b], self.clear_w, self.xyz_w,
                 self.kp_embed, self.k, self.lo, self.span, goal[b], self.goal_q, self.pose[b], self.scene_feat[b],
-                self.tool_feat[b], self.action_scale, *self.mlps, self.jac, self.push_h, self.push_scale, self.push_w,
-                self.push_b, self.jm_frame,
-                self.jm_axis, self.jm_rev, self.jm_joint, self.jm_moves)  # fmt: skip
+                self.tool_feat[b], self.action_scale, *self.mlps, self.jac, self.push_h, self.push_normal,
+                self.push_scale, self.push_w, self.push_b, self.jm_frame, self.jm_axis, self.jm_rev, self.jm_joint,
+                self.jm_moves, self.exact, self.exact_w, self.exact_b, self.scene[b], self.cells[b])  # fmt: skip
         return out
 
 
