@@ -12,6 +12,11 @@ from dataclasses import asdict, dataclass
 
 from elmp.errors import InputError
 
+#: the normal push (``LocalOptions.push_normal``) reads a keypoint's exact clearance in these units
+#: (m), capped at this many: in metres it is a few per cent of its first layer's input, too faint to
+#: place a kink at the projection's margin (5 cm) within the steps an Adam learning rate allows
+CLEARANCE_UNIT, CLEARANCE_CAP = 0.02, 5.0
+
 
 @dataclass(frozen=True)
 class SAConfig:

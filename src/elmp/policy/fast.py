@@ -22,6 +22,9 @@ import numba
 import numpy as np
 
 from elmp.geometry.compiled import _NJ
+from elmp.policy.config import CLEARANCE_CAP, CLEARANCE_UNIT
+
+_UNIT, _CAP = np.float32(CLEARANCE_UNIT), np.float32(CLEARANCE_CAP)  # (float32 globals: frozen into the compiled step)
 
 
 @_NJ
@@ -146,12 +149,14 @@ def _push_forces(h, f, ex, outward, push_h, push_normal, push_scale, push_w, pus
     """The Jacobian head's push of every keypoint (K, 3), world frame, × ``push_scale``: a linear
     map of its feature ``f`` (``push_w``, ``push_b``), or with ``push_h`` the MLP stack ``r0 .. r1``
     of the packed arrays on the block's hidden layer ``h`` — with ``push_normal`` on ``[h, ex]``
-    (ex the exact clearance), its fourth output a length along ``outward``."""
+    (ex the exact clearance, in :data:`~elmp.policy.config.CLEARANCE_UNIT` capped at ``CLEARANCE_CAP``),
+    its fourth output a length along ``outward``."""
     if push_h and push_normal:
         K, H = h.shape
         x = np.empty((K, H + 1), np.float32)
         x[:, :H] = h
-        x[:, H] = ex
+        for i in range(K):
+            x[i, H] = min(ex[i] / _UNIT, _CAP)
         raw = _mlp(x, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff)
         F = np.empty((K, 3), np.float32)
         for i in range(K):

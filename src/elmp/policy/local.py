@@ -44,7 +44,8 @@ points a robot pose that q and FK state exactly. This network splits the work:
   :func:`widen_state`). The push sums over every keypoint, so one optimiser step on the head
   moves the arm far more than one on the decoder (whose output is × ``action_scale``);
   ``push_scale`` evens that out. With ``push_normal`` (and ``exact_clearance``), the MLP also
-  reads the keypoint's exact clearance (to its nearest raw scene point) and gives a fourth output,
+  reads the keypoint's exact clearance to its nearest raw scene point (in units of
+  :data:`~elmp.policy.config.CLEARANCE_UNIT`, capped at ``CLEARANCE_CAP``) and gives a fourth output,
   a length along the keypoint's outward normal from that point: the projection's own direction,
   so the head needs to learn only how far.
 
@@ -59,6 +60,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from elmp.policy.config import CLEARANCE_CAP, CLEARANCE_UNIT
 from elmp.policy.pointnet2 import SetAbstraction, max_pool, mlp
 
 
@@ -361,7 +363,8 @@ class LocalPolicyNet(nn.Module):
         push = None
         if self.opts.jacobian_head:
             if self.opts.push_normal:
-                forces = self.push(torch.cat([h, exact], -1)) * float(self.opts.push_scale)  # (B,K,4)
+                unit = (exact / CLEARANCE_UNIT).clamp(max=CLEARANCE_CAP)
+                forces = self.push(torch.cat([h, unit], -1)) * float(self.opts.push_scale)  # (B,K,4)
                 forces = forces[..., :3] + forces[..., 3:] * outward
             else:
                 forces = self.push(f if self.opts.push_hidden == 0 else h) * float(self.opts.push_scale)  # (B,K,3)
