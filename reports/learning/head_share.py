@@ -12,22 +12,10 @@ import sys
 
 import numpy as np
 import torch
+from label_error import steps  # (beside this script)
 
 from elmp.policy.checkpoint import load_policy
 from elmp.training.distill import Labels
-
-
-def steps(policy, L: Labels, bank: dict, chunk: int = 4096) -> np.ndarray:
-    """Δq of ``policy`` at every state of ``L`` (N, dof)."""
-    out = []
-    for a in range(0, len(L), chunk):
-        sl = slice(a, a + chunk)
-        q = torch.as_tensor(L.states[sl], dtype=torch.float32)
-        uniq, rows = torch.unique(torch.as_tensor(L.problem[sl]), return_inverse=True)
-        with torch.no_grad():
-            out.append(policy.step(q, policy.model.frames(q), policy.context({k: v[uniq] for k, v in bank.items()}),
-                                   rows).numpy())  # fmt: skip
-    return np.concatenate(out)
 
 
 def main(path: str, checkpoints: list[str]) -> None:

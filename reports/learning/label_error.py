@@ -19,7 +19,8 @@ from elmp.policy.checkpoint import load_policy
 from elmp.training.distill import Labels
 
 
-def step_errors(policy, L: Labels, bank: dict, chunk: int = 4096) -> np.ndarray:
+def steps(policy, L: Labels, bank: dict, chunk: int = 4096) -> np.ndarray:
+    """Δq of ``policy`` at every labelled state of ``L`` (N, dof), the problems' statics from ``bank``."""
     out = []
     for a in range(0, len(L), chunk):
         sl = slice(a, a + chunk)
@@ -27,8 +28,13 @@ def step_errors(policy, L: Labels, bank: dict, chunk: int = 4096) -> np.ndarray:
         uniq, rows = torch.unique(torch.as_tensor(L.problem[sl]), return_inverse=True)
         with torch.no_grad():
             d = policy.step(q, policy.model.frames(q), policy.context({k: v[uniq] for k, v in bank.items()}), rows)
-        out.append((q + d - torch.as_tensor(L.labels[sl], dtype=torch.float32)).square().sum(-1).numpy())
+        out.append(d.numpy())
     return np.concatenate(out)
+
+
+def step_errors(policy, L: Labels, bank: dict) -> np.ndarray:
+    """``‖q + Δq_net(q) − label‖²`` at every labelled state of ``L``."""
+    return np.square(L.states + steps(policy, L, bank) - L.labels).sum(-1)
 
 
 def report(policy, L: Labels, e: np.ndarray) -> dict:
