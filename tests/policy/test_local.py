@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from elmp.errors import InputError
 from elmp.policy.config import PointNetOptions
 from elmp.policy.local import (
     flat_gather,
@@ -306,5 +307,6 @@ def test_the_normal_push_is_along_each_keypoints_outward_normal(model):
         want = jacobian_transpose(frames, kp, 0.5 * n * keep[..., None], jm)
     assert not bool(st["has_tool"].all())  # (a row without a tool: its tool keypoints push nothing)
     torch.testing.assert_close(got, want, rtol=1e-9, atol=1e-10)
-    with pytest.raises(ValueError, match="push_normal needs"):
-        build_network(LOCAL.with_options(jacobian_head=True, push_hidden=8, push_normal=True), builder)
+    with pytest.raises(InputError, match="push_normal=true needs") as e:  # (the config refuses it, naming --network)
+        LOCAL.with_options(jacobian_head=True, push_hidden=8, push_normal=True)
+    assert e.value.field == "network"

@@ -55,6 +55,11 @@ class LocalOptions:
     push_scale: float = 1.0  # the push's output is multiplied by this (an Adam step on it moves the arm less)
     push_normal: bool = False  # the MLP push also scales each keypoint's outward normal (needs exact_clearance)
 
+    def __post_init__(self):
+        if self.push_normal and not (self.jacobian_head and int(self.push_hidden) > 0 and self.exact_clearance):
+            raise InputError("push_normal=true needs jacobian_head=true, push_hidden > 0 and exact_clearance=true",
+                             "network")  # fmt: skip
+
 
 def _options_from_dict(cls, d: dict):
     """``cls`` (an options dataclass) from its dict: lists back to tuples, nested SAConfigs rebuilt;

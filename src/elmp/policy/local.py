@@ -268,8 +268,6 @@ class LocalPolicyNet(nn.Module):
         self.kp_out = nn.Sequential(nn.LeakyReLU(0.01), nn.Linear(H, C), nn.LeakyReLU(0.01))
         if o.jacobian_head:
             P = int(o.push_hidden)
-            if o.push_normal and not (P > 0 and o.exact_clearance):
-                raise ValueError("push_normal needs an MLP push (push_hidden > 0) and exact_clearance")
             # linear on the keypoint's feature (C), or an MLP on the block's hidden layer (H, before
             # kp_out's activation, which the MLP repeats); the last layer starts at zero either way
             n = int(o.push_normal)  # (the normal push also reads the keypoint's exact clearance, and gives a length)
