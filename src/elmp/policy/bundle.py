@@ -149,7 +149,7 @@ class NumpyPolicy:
 
 def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
     """The bundle of ``policy`` (a torch :class:`~elmp.policy.networks.Policy`), or None when its
-    network has no numpy form (another kind, ``exact_clearance``, not float32 on the CPU).
+    network has no numpy form (another kind, not float32 on the CPU).
     ``info``: stage, step, network kind and robot, recorded (with ``source``, the file's digest)."""
     from elmp.policy.fast import EXACT_KEYS, JACOBIAN_KEYS, _weights, pack_mlps, step_stacks, supports
 
