@@ -1,6 +1,7 @@
 """The Markdown rows of reproduction.md's tables, from metrics files (run from the repository root):
 
     python reports/reproduction/rows.py NAME=LABEL ...   # NAME: reports/reproduction/metrics/NAME.json
+    python reports/reproduction/rows.py PATH.json=LABEL ...   # any metrics file, its records beside it
 
 Columns: success (Wilson 95 % interval), env / tool / self collision, smooth, within 1 / 5 cm, within
 5 / 15 / 30 degrees, then the EE and joint path lengths averaged over every trajectory (the metrics
@@ -27,9 +28,13 @@ def pct(x) -> str:
     return "–" if x is None else f"{100 * x:.1f}"
 
 
+def metrics_path(name: str) -> str:
+    return name if name.endswith(".json") else f"{M}/{name}.json"
+
+
 def records_of(doc: dict, name: str) -> list[dict]:
     src = doc.get("rescored_from")
-    path = src.replace(".json", ".records.jsonl") if src else f"{M}/{name}.records.jsonl"
+    path = (src or metrics_path(name)).replace(".json", ".records.jsonl")
     ids = {p["id"] for p in json.load(open(doc["problems"]))["problems"]}
     recs = [r for r in map(json.loads, open(path)) if r["problem_id"] in ids]
     if len(recs) != doc["n"]:
@@ -38,9 +43,9 @@ def records_of(doc: dict, name: str) -> list[dict]:
 
 
 def row(name: str, label: str) -> str:
-    if not os.path.exists(f"{M}/{name}.json"):
+    if not os.path.exists(metrics_path(name)):
         return f"| {label} | (not run) |"
-    doc = json.load(open(f"{M}/{name}.json"))
+    doc = json.load(open(metrics_path(name)))
     recs = records_of(doc, name)
     lo, hi = doc["ci95"]["success_rate"]
     ee = np.mean([r["ee_path_length_m"] for r in recs if r["ee_path_length_m"] is not None])

@@ -76,3 +76,33 @@ def test_transfer_bad_config(tmp_path, pre):
         TransferConfig(checkpoint=pre, env="bin", out=str(tmp_path), planners=("rrtconnect",))
     with pytest.raises(InputError, match="checkpoint"):
         TransferConfig(checkpoint=str(tmp_path / "none.pt"), env="bin", out=str(tmp_path))
+
+
+def test_transfer_apg_passes(tmp_path):
+    """With several passes each budget's APG run is its own, from the pre-trained checkpoint,
+    cycling over exactly the budget's first problems for passes × N / batch iterations."""
+    import torch
+
+    from elmp.problems.io import load_problems
+
+    p = get_preset("cpu")
+    pre = tmp_path / "pre.pt"
+    ck = fresh_checkpoint(dataclasses.replace(p.network("local"), goal_q=True), p.observation)
+    ck["stage"] = "bc"
+    torch.save(ck, pre)
+    out = tmp_path / "t"
+    cfg = TransferConfig(checkpoint=str(pre), env="bin", out=str(out), budgets=(2, 4), batch_size=2, horizon=2,
+                         apg_passes=2, bc_epochs=0.05, planner_time_limit=1.0, n_eval=1, eval_steps=2,
+                         eval_batch_size=1, planners=("network",), threads=1, progress=False)  # fmt: skip
+    logs = []
+    run_transfer(cfg, log=logs.append)
+    stream = [q.id for q in stream_problems(cfg)]
+    for n in (2, 4):
+        ck = load_checkpoint(str(out / f"apg-{n}.pt"))
+        assert ck["stage"] == "apg" and ck["step"] == n  # 2 passes × n problems / batch 2
+        assert [q.id for q in load_problems(str(out / f"problems-{n}.json")).problems] == stream[:n]
+    assert not (out / "apg.pt").exists() and any("2 passes" in line for line in logs)
+    from elmp.errors import InputError
+
+    with pytest.raises(InputError, match="apg_passes"):
+        TransferConfig(checkpoint=str(pre), env="bin", out=str(tmp_path), apg_passes=0)

@@ -93,6 +93,7 @@ TRANSFER_FLAGS = {
     "budgets": "numbers of problems", "batch_size": "APG problems per iteration",
     "horizon": "APG rollout steps per problem", "apg_lr": "APG learning rate",
     "apg_w_target": "APG target-loss weight", "apg_target_form": "APG target loss form",
+    "apg_passes": "APG passes over each budget's problems (1: one run through them, snapshotted at each budget)",
     "bc_lr": "BC learning rate", "bc_epochs": "BC passes over each budget's trajectories",
     "bc_batch_size": "BC transitions per step (a network trained on whole trajectories: its preset's trajectories)",
     "planner": "expert planner of the BC arm",

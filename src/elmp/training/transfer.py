@@ -6,8 +6,11 @@ and writes into ``cfg.out``:
 
 1. ``problems.json`` — the first ``max(budgets)`` problems of the APG problem stream of
    ``cfg.env`` (training seeds ≥ 20000), in the order APG draws them;
-2. APG: one fine-tuning run (``apg.pt``, resumable) stopped at each budget N, a snapshot
-   ``apg-N.pt`` after N problems (N / batch iterations);
+2. APG: with ``apg_passes`` 1, one fine-tuning run (``apg.pt``, resumable) stopped at each
+   budget N, a snapshot ``apg-N.pt`` after N problems (N / batch iterations), each problem seen
+   once; with more passes, one run per budget from the same checkpoint (``apg-N.run``,
+   resumable) cycling over the first N problems (``problems-N.json``) for ``apg_passes`` × N /
+   batch iterations — as BC's ``bc_epochs`` passes over the same problems' trajectories;
 3. BC: expert trajectories for the same problems (``expert.h5``, the classical expert planner,
    resumable), then one BC fine-tuning run per budget from the same checkpoint on the
    trajectories of the first N problems (``bc-N.pt``; ``bc_epochs`` passes over them);
@@ -50,6 +53,8 @@ class TransferConfig:
     # the goal-configuration BC model; the APGLossWeights default of 10 let them win
     apg_w_target: float = 100.0
     apg_target_form: str = "squared"
+    # APG passes over each budget's problems (1: one run through the stream, snapshotted at each budget)
+    apg_passes: float = 1.0
     bc_lr: float = 1e-4
     bc_epochs: float = 4.0
     bc_batch_size: int = 64  # transitions per step (a network trained on whole trajectories: its preset's count)
@@ -81,6 +86,9 @@ class TransferConfig:
         for name in self.planners:
             if name not in EVAL_PLANNERS:
                 raise InputError(f"expected one of {list(EVAL_PLANNERS)}, got {name!r}", "planners")
+        if not float(self.apg_passes) > 0:
+            raise InputError(f"must be > 0, got {self.apg_passes!r}", "apg_passes")
+        self.apg_passes = float(self.apg_passes)
         self.apg_weights()  # a bad target form is refused here, before anything is written
         if not os.path.exists(self.checkpoint):
             raise InputError(f"{self.checkpoint}: no such file", "checkpoint")
@@ -118,7 +126,8 @@ def eval_problems(cfg: TransferConfig) -> list:
     return sample_problems(cfg.env, cfg.n_eval, EVAL_SEEDS.get(cfg.env, 9400))
 
 
-def _apg_arm(cfg: TransferConfig, log) -> dict[int, str]:
+def _apg_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
+    from elmp.problems.io import ProblemSet, save_problems
     from elmp.training.apg import APGConfig, train_apg
 
     paths = {}
@@ -126,14 +135,23 @@ def _apg_arm(cfg: TransferConfig, log) -> dict[int, str]:
         snap = os.path.join(cfg.out, f"apg-{n}.pt")
         if not os.path.exists(snap):
             t0 = time.perf_counter()
-            acfg = APGConfig(out=os.path.join(cfg.out, "apg.pt"), envs=(cfg.env,), horizon=cfg.horizon,
-                             batch_size=cfg.batch_size, max_steps=_iterations(cfg, n), lr=cfg.apg_lr,
+            if cfg.apg_passes == 1.0:  # one run through the stream, snapshotted at each budget
+                run, steps, pfile = os.path.join(cfg.out, "apg.pt"), _iterations(cfg, n), None
+            else:  # a run of its own per budget, cycling over the budget's problems
+                run = os.path.join(cfg.out, f"apg-{n}.run")
+                steps = max(1, -(-round(cfg.apg_passes * n) // cfg.batch_size))
+                pfile = os.path.join(cfg.out, f"problems-{n}.json")
+                if not os.path.exists(pfile):
+                    save_problems(ProblemSet(problems[:n]), pfile)
+            acfg = APGConfig(out=run, envs=(cfg.env,), horizon=cfg.horizon, problems=pfile,
+                             batch_size=cfg.batch_size, max_steps=steps, lr=cfg.apg_lr,
                              weights=cfg.apg_weights(),
                              val_n=0, checkpoint_every=5, threads=cfg.threads, progress=cfg.progress,
                              command=cfg.command)  # fmt: skip
             train_apg(acfg, cfg.checkpoint)
             shutil.copyfile(acfg.out, snap)
-            log(f"APG to {n} problems ({acfg.max_steps} iterations): {time.perf_counter() - t0:.0f} s")
+            log(f"APG at {n} problems ({cfg.apg_passes:g} passes, {acfg.max_steps} iterations): "
+                f"{time.perf_counter() - t0:.0f} s")
         paths[n] = snap
     return paths
 
@@ -266,7 +284,7 @@ def run_transfer(cfg: TransferConfig, log=print) -> dict:
     if not os.path.exists(pfile):
         save_problems(ProblemSet(problems), pfile)
     held = eval_problems(cfg)
-    apg = _apg_arm(cfg, log)
+    apg = _apg_arm(cfg, problems, log)
     bc = _bc_arm(cfg, problems, log)
     from elmp.evaluation.metrics import paired_comparison
 
