@@ -150,8 +150,10 @@ def _apg_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
                              command=cfg.command)  # fmt: skip
             train_apg(acfg, cfg.checkpoint)
             shutil.copyfile(acfg.out, snap)
-            log(f"APG at {n} problems ({cfg.apg_passes:g} passes, {acfg.max_steps} iterations): "
-                f"{time.perf_counter() - t0:.0f} s")
+            log(
+                f"APG at {n} problems ({cfg.apg_passes:g} passes, {acfg.max_steps} iterations): "
+                f"{time.perf_counter() - t0:.0f} s"
+            )
         paths[n] = snap
     return paths
 
