@@ -242,3 +242,34 @@ def test_recovery_labels_the_hybrids_verified_path_from_before_the_students_coll
     branch = dataclasses.replace(problems[0], start=tuple(map(float, S[0])))
     ok, _ = verify(branch, Trajectory(branch.id, np.vstack([S, L[-1:]])))
     assert ok.extras["success"]
+
+
+def test_teacher_labels_cli_takes_the_teachers_projection_and_homing(tmp_path):
+    """--clearance-* / --homing-* set the teacher's projection and homing (here the network's own
+    observation cloud, a larger homing radius): the file says so and equals the same LabelConfig's."""
+    import json
+
+    from elmp.cli import main
+
+    out = tmp_path / "cli.h5"
+    rc = main(["teacher-labels", "--n", "2", "--chunk", "2", "--max-steps", "5", "--seed", "30000", "--out", str(out),
+               "--clearance-cloud-points", "0", "--homing-radius", "0.05", "--threads", "1", "--quiet"])  # fmt: skip
+    assert rc == 0
+    with h5py.File(out, "r") as f:
+        ident = json.loads(f.attrs["identity"])
+    assert ident["clearance"]["cloud_points"] == 0 and ident["clearance"]["margin"] == DEFAULT_CLEARANCE.margin
+    assert ident["homing"]["radius"] == 0.05 and ident["homing"]["max_step"] == DEFAULT_HOMING.max_step
+    same = tmp_path / "api.h5"
+    clr = {**dataclasses.asdict(DEFAULT_CLEARANCE), "cloud_points": 0}
+    hom = {**dataclasses.asdict(DEFAULT_HOMING), "radius": 0.05}
+    make_labels(LabelConfig(out=str(same), n=2, chunk=2, max_steps=5, seed=30_000, threads=1, progress=False,
+                            clearance=clr, homing=hom))  # fmt: skip
+    a, b = _arrays(out), _arrays(same)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    # without the flags: the planners' defaults, as before
+    plain = tmp_path / "plain.h5"
+    assert main(["teacher-labels", "--n", "1", "--chunk", "1", "--max-steps", "3", "--seed", "30000", "--out",
+                 str(plain), "--threads", "1", "--quiet"]) == 0  # fmt: skip
+    with h5py.File(plain, "r") as f:
+        assert json.loads(f.attrs["identity"])["clearance"]["cloud_points"] == DEFAULT_CLEARANCE.cloud_points

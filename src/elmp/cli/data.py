@@ -97,11 +97,18 @@ LABEL_FLAGS = {
 
 
 def cmd_teacher_labels(args) -> int:
+    import dataclasses
+
     from elmp.cli.flags import config_kwargs
+    from elmp.cli.options import clearance_from_args, homing_from_args
     from elmp.training.distill import LabelConfig, make_labels, summary_line
 
+    clearance, homing = clearance_from_args(args), homing_from_args(args)  # None: the planners' defaults
     cfg = LabelConfig(
-        **config_kwargs(LabelConfig, args, flags={"envs": "env"}, names=LABEL_FLAGS), progress=not args.quiet
+        **config_kwargs(LabelConfig, args, flags={"envs": "env"}, names=LABEL_FLAGS),
+        clearance=None if clearance is None else dataclasses.asdict(clearance),
+        homing=None if homing is None else dataclasses.asdict(homing),
+        progress=not args.quiet,
     )
     print(summary_line(make_labels(cfg)))
     return 0
@@ -184,6 +191,11 @@ def register(sub) -> None:
     from elmp.training.distill import LabelConfig
 
     add_config_flags(s, LabelConfig, LABEL_FLAGS, flags={"envs": "env"}, types={"seed": seed_arg})
+    from elmp.cli.options import add_clearance_options, add_homing_options
+
+    g = s.add_argument_group("the teacher (unset: --planner policy's defaults)")
+    add_clearance_options(g, "teacher: ")
+    add_homing_options(g, "teacher: ")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_teacher_labels, outputs=("out",))
 
