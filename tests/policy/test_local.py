@@ -42,7 +42,9 @@ def _problems_statics(builder):
 VARIANTS = {"tokens": {}, "exact_clearance": {"exact_clearance": True}, "jacobian_head": {"jacobian_head": True},
             "push_mlp": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5},
             "push_normal": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5, "push_normal": True,
-                            "exact_clearance": True}}  # fmt: skip
+                            "exact_clearance": True},
+            "lookahead": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5, "push_normal": True,
+                          "exact_clearance": True, "lookahead": True}}  # fmt: skip
 
 
 @pytest.fixture(scope="module", params=list(VARIANTS))
@@ -57,6 +59,9 @@ def setup(model, request):
         last = net.push if net.opts.push_hidden == 0 else net.push[-1]
         torch.nn.init.normal_(last.weight, std=0.5)
         torch.nn.init.normal_(last.bias, std=0.5)
+    if net.opts.lookahead:
+        torch.nn.init.normal_(net.look[-1].weight, std=0.5)
+        torch.nn.init.normal_(net.look_embed, std=0.5)
     problems, st = _problems_statics(builder)
     q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
     return Policy(net, builder), st, q
@@ -127,7 +132,7 @@ def test_nearest_points_match_a_whole_cloud_search(model):
     assert n_mid_exact >= 0.99 * n_mid
 
 
-@pytest.mark.parametrize("variant", ["exact_clearance", "jacobian_head", "push_mlp", "push_normal"])
+@pytest.mark.parametrize("variant", ["exact_clearance", "jacobian_head", "push_mlp", "push_normal", "lookahead"])
 def test_widening_keeps_the_actions(model, variant):
     """--exact-clearance (or jacobian_head=true, with any push sizes) --init from a network without
     it: the same actions before any training."""
@@ -309,4 +314,41 @@ def test_the_normal_push_is_along_each_keypoints_outward_normal(model):
     torch.testing.assert_close(got, want, rtol=1e-9, atol=1e-10)
     with pytest.raises(InputError, match="push_normal=true needs") as e:  # (the config refuses it, naming --network)
         LOCAL.with_options(jacobian_head=True, push_hidden=8, push_normal=True)
+    assert e.value.field == "network"
+
+
+def test_the_lookahead_pushes_along_the_normals_at_the_proposed_configuration(model):
+    """lookahead: with only its length acting (1 everywhere), the step adds ``Σ_k J_k(q')ᵀ
+    (push_scale · n'_k)`` at ``q' = q + Δq`` (the step without it), ``n'_k`` the outward normal from
+    keypoint k's nearest scene point at q'; the config refuses it without its needs, naming --network;
+    such a network has no numpy step."""
+    from elmp.policy.fast import supports
+
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
+    net = build_network(LOCAL.with_options(**VARIANTS["lookahead"]), builder).double()
+    problems, st = _problems_statics(builder)
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
+    policy = Policy(net, builder)
+    frames = model.frames(q)
+    with torch.no_grad():
+        ctx = policy.context(st)
+        base = policy.step(q, frames, ctx)  # (the look-ahead's last layer is zero: this is the step without it)
+        net.look[-1].bias[0] = 1.0
+        got = policy.step(q, frames, ctx) - base
+        f2 = model.frames(q + base).double()
+        kp, _ = net.keypoints(f2, ctx)
+        scene = st["scene"].to(kp.dtype)
+        nearest = nearest_points(kp, scene, ctx["cells"], nearest_tokens(kp, ctx["token_xyz"], net.opts.neighbours))
+        near = scene.gather(1, nearest[..., None].expand(-1, -1, 3))
+        n = (kp - near) / (kp - near).norm(dim=-1, keepdim=True)
+        keep = torch.ones(kp.shape[:2], dtype=kp.dtype)
+        keep[:, -net.n_tool_kp :] = st["has_tool"].to(kp.dtype)[:, None]
+        jm = joint_map(model.robot, net.kp_frame, net.tcp_index, net.n_tool_kp)
+        want = jacobian_transpose(f2, kp, 0.5 * n * keep[..., None], jm)
+    torch.testing.assert_close(got, want, rtol=1e-6, atol=1e-7)
+    assert got.abs().max() > 1e-3  # (it acts)
+    assert not supports(net.float())
+    with pytest.raises(InputError, match="lookahead=true needs") as e:
+        LOCAL.with_options(jacobian_head=True, lookahead=True)
     assert e.value.field == "network"

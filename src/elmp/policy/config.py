@@ -54,11 +54,16 @@ class LocalOptions:
     push_hidden: int = 0  # the head's push: 0 a linear map of the keypoint's feature, else an MLP this wide
     push_scale: float = 1.0  # the push's output is multiplied by this (an Adam step on it moves the arm less)
     push_normal: bool = False  # the MLP push also scales each keypoint's outward normal (needs exact_clearance)
+    # a second push at the configuration the step proposes: FK there, each keypoint's exact clearance
+    # and outward normal there, a learned length along it (needs jacobian_head and exact_clearance)
+    lookahead: bool = False
 
     def __post_init__(self):
         if self.push_normal and not (self.jacobian_head and int(self.push_hidden) > 0 and self.exact_clearance):
             raise InputError("push_normal=true needs jacobian_head=true, push_hidden > 0 and exact_clearance=true",
                              "network")  # fmt: skip
+        if self.lookahead and not (self.jacobian_head and self.exact_clearance):
+            raise InputError("lookahead=true needs jacobian_head=true and exact_clearance=true", "network")
 
 
 def _options_from_dict(cls, d: dict):

@@ -421,14 +421,17 @@ def ball_query_kernel(c, x, r2, out):  # pragma: no cover - compiled
 
 def supports(net) -> bool:
     """Whether ``net`` (possibly wrapped in ``.module``) has a numpy step: the ``local`` kind,
-    float32, on the CPU."""
+    float32, on the CPU, without the look-ahead."""
     import torch
 
     from elmp.policy.local import LocalPolicyNet
 
     net = getattr(net, "module", net)
     return (
-        isinstance(net, LocalPolicyNet) and net.kp_radius.device.type == "cpu" and net.kp_radius.dtype == torch.float32
+        isinstance(net, LocalPolicyNet)
+        and net.kp_radius.device.type == "cpu"
+        and net.kp_radius.dtype == torch.float32
+        and not net.opts.lookahead  # (its second FK and search per step have no numpy form)
     )
 
 

@@ -48,6 +48,14 @@ points a robot pose that q and FK state exactly. This network splits the work:
   :data:`~elmp.policy.config.CLEARANCE_UNIT`, capped at ``CLEARANCE_CAP``) and gives a fourth output,
   a length along the keypoint's outward normal from that point: the projection's own direction,
   so the head needs to learn only how far.
+- with ``lookahead``, the step looks where it goes: at ``q' = q + Δq`` (the decoder's and the
+  head's step) it places the keypoints again by FK, finds each one's exact clearance and outward
+  normal there, and adds ``Σ_k J_k(q')ᵀ (ℓ_k n'_k)``, with the length ``ℓ_k`` a small MLP of the
+  keypoint's learned embedding and its clearance at ``q'`` (× ``push_scale``; its last layer starts
+  at zero, so it widens onto a network without it). The clearance projection the network is
+  distilled from corrects ``q'``, not ``q``: after a step of 0.1 rad the tool is 5–15 cm from where
+  the keypoints at ``q`` saw the scene. Torch only (no numpy step): it costs a second FK and
+  nearest-point search per step.
 
 The input is still a point cloud (a depth camera's cloud works as in ``deploy``), the tool enters
 as points, and the whole step is differentiable in q (APG): keypoints come from FK, and the
@@ -126,8 +134,11 @@ def nearest_points(keys: torch.Tensor, points: torch.Tensor, cells: torch.Tensor
         return cand.gather(2, d.argmin(-1)[..., None])[..., 0]
 
 
+#: the look-ahead head's sizes: a per-keypoint embedding, and the hidden width of its length MLP
+LOOK_EMBED, LOOK_HIDDEN = 8, 32
+
 #: the options that only add zero-initialised weights: a network without them widens to one with them
-WIDENING_OPTIONS = {"exact_clearance": "exact_proj.", "jacobian_head": "push."}
+WIDENING_OPTIONS = {"exact_clearance": "exact_proj.", "jacobian_head": "push.", "lookahead": "look"}
 
 #: the sizes of an option's new weights, free to be chosen when a network widens to it
 WIDENING_SIZES = {"jacobian_head": ("push_hidden", "push_scale", "push_normal")}
@@ -279,6 +290,14 @@ class LocalPolicyNet(nn.Module):
             jm = joint_map(model.robot, self.kp_frame, self.tcp_index, self.n_tool_kp)
             for name, v in jm.items():
                 self.register_buffer(f"jm_{name}", v, persistent=False)
+        if o.lookahead:
+            #: the FK of the look-ahead (the robot model is not a submodule: its tensors are not weights)
+            object.__setattr__(self, "_fk", model.frames)
+            self.look_embed = nn.Parameter(torch.zeros(self.n_kp, LOOK_EMBED))
+            self.look = nn.Sequential(nn.Linear(LOOK_EMBED + 1, LOOK_HIDDEN), nn.LeakyReLU(0.01),
+                                      nn.Linear(LOOK_HIDDEN, 1))  # fmt: skip
+            nn.init.zeros_(self.look[-1].weight)
+            nn.init.zeros_(self.look[-1].bias)
         self.tool_encoder = mlp([3, *cfg.tool_encoder])
         dof = cfg.dof
         self.q_encoder = mlp([dof * (3 if cfg.goal_q else 1), *cfg.q_encoder])
@@ -382,4 +401,28 @@ class LocalPolicyNet(nn.Module):
             self.q_encoder(qn), self.pose_encoder(torch.cat([pose, tcp_err], -1)),
         ]  # fmt: skip
         out = self.decoder(torch.cat(parts, -1)) * self.action_scale
-        return out if push is None else out + push
+        out = out if push is None else out + push
+        if self.opts.lookahead:
+            out = out + self._look(q + out, ctx, rows, pick, mask)
+        return out
+
+    def _look(self, q2: torch.Tensor, ctx: dict, rows, pick, mask) -> torch.Tensor:
+        """The look-ahead push at the proposed configuration ``q2`` (B,dof): ``Σ_k J_k(q2)ᵀ (ℓ_k n_k)``
+        with ``n_k`` the outward normal from keypoint k's nearest raw scene point at ``q2`` and
+        ``ℓ_k`` the look MLP of its embedding and exact clearance there (in CLEARANCE_UNITs)."""
+        frames = self._fk(q2).to(q2.dtype)
+        dt = frames.dtype
+        kp, rad = self.keypoints(frames, {"tool_tcp": pick(ctx["tool_tcp"])})
+        txyz = ctx["token_xyz"].to(dt)
+        idx = nearest_tokens(kp, txyz if rows is None else txyz.index_select(0, rows), self.opts.neighbours)
+        scene = ctx["scene"].to(dt)
+        near = flat_gather(scene, nearest_points(kp, scene, ctx["cells"], idx, rows)[..., None], rows)[:, :, 0]
+        rel = near - kp
+        dist = rel.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
+        unit = ((dist - rad[..., None]) / CLEARANCE_UNIT).clamp(max=CLEARANCE_CAP)
+        emb = self.look_embed.to(dt).expand(kp.shape[0], -1, -1)
+        length = self.look(torch.cat([emb, unit], -1)) * float(self.opts.push_scale)  # (B,K,1)
+        forces = length * (-rel / dist)
+        forces = forces if mask is None else forces * mask
+        jm = {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
+        return jacobian_transpose(frames, kp, forces, jm)
