@@ -282,34 +282,46 @@ def test_jacobian_transpose_equals_autograd(model):
     assert jm["moves"].sum(0).min() >= 1  # every joint moves some keypoint
 
 
+def _variant_inputs(model, variant: str):
+    """A float64 network of ``variant`` (seeded), its Policy, the test problems' statics, their
+    starts and FK there."""
+    torch.manual_seed(0)
+    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
+    net = build_network(LOCAL.with_options(**VARIANTS[variant]), builder).double()
+    problems, st = _problems_statics(builder)
+    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
+    return net, Policy(net, builder), st, q, model.frames(q)
+
+
+def _normal_pushes(model, net, frames, ctx, st) -> torch.Tensor:
+    """``Σ_k J_kᵀ (0.5 · n_k)`` at ``frames``, ``n_k`` the unit vector from keypoint k's nearest point
+    of the scene cloud to it (tool keypoints only with a tool): the push of a length of 1 everywhere
+    at push_scale 0.5, computed apart from the network."""
+    kp, _ = net.keypoints(frames, ctx)
+    scene = st["scene"].to(kp.dtype)
+    # the network's nearest point (among its nearest tokens' cells: test_nearest_points_match_a_whole_
+    # cloud_search), which is the whole cloud's for nearly every keypoint
+    nearest = nearest_points(kp, scene, ctx["cells"], nearest_tokens(kp, ctx["token_xyz"], net.opts.neighbours))
+    assert (nearest == torch.cdist(kp, scene).argmin(-1)).double().mean() > 0.95
+    near = scene.gather(1, nearest[..., None].expand(-1, -1, 3))
+    n = (kp - near) / (kp - near).norm(dim=-1, keepdim=True)
+    keep = torch.ones(kp.shape[:2], dtype=kp.dtype)
+    keep[:, -net.n_tool_kp :] = st["has_tool"].to(kp.dtype)[:, None]
+    jm = joint_map(model.robot, net.kp_frame, net.tcp_index, net.n_tool_kp)
+    return jacobian_transpose(frames, kp, 0.5 * n * keep[..., None], jm)
+
+
 def test_the_normal_push_is_along_each_keypoints_outward_normal(model):
     """push_normal: with only the normal output acting (a length of 1 everywhere), the head adds
     ``Σ_k J_kᵀ (push_scale · n_k)``, ``n_k`` the unit vector from the keypoint's nearest point of
     the scene cloud to the keypoint; tool keypoints only with a tool."""
-    torch.manual_seed(0)
-    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
-    net = build_network(LOCAL.with_options(**VARIANTS["push_normal"]), builder).double()
-    problems, st = _problems_statics(builder)
-    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
-    policy = Policy(net, builder)
-    frames = model.frames(q)
+    net, policy, st, q, frames = _variant_inputs(model, "push_normal")
     with torch.no_grad():
         ctx = policy.context(st)
         base = policy.step(q, frames, ctx)
         net.push[-1].bias[3] = 1.0  # (its weights start at zero: the length is 1 for every keypoint)
         got = policy.step(q, frames, ctx) - base
-        kp, _ = net.keypoints(frames, ctx)
-        scene = st["scene"].to(kp.dtype)
-        # the network's nearest point (among its nearest tokens' cells: test_nearest_points_match_a_whole_
-        # cloud_search), which is the whole cloud's for nearly every keypoint
-        nearest = nearest_points(kp, scene, ctx["cells"], nearest_tokens(kp, ctx["token_xyz"], net.opts.neighbours))
-        assert (nearest == torch.cdist(kp, scene).argmin(-1)).double().mean() > 0.95
-        near = scene.gather(1, nearest[..., None].expand(-1, -1, 3))
-        n = (kp - near) / (kp - near).norm(dim=-1, keepdim=True)
-        keep = torch.ones(kp.shape[:2], dtype=kp.dtype)
-        keep[:, -net.n_tool_kp :] = st["has_tool"].to(kp.dtype)[:, None]
-        jm = joint_map(model.robot, net.kp_frame, net.tcp_index, net.n_tool_kp)
-        want = jacobian_transpose(frames, kp, 0.5 * n * keep[..., None], jm)
+        want = _normal_pushes(model, net, frames, ctx, st)
     assert not bool(st["has_tool"].all())  # (a row without a tool: its tool keypoints push nothing)
     torch.testing.assert_close(got, want, rtol=1e-9, atol=1e-10)
     with pytest.raises(InputError, match="push_normal=true needs") as e:  # (the config refuses it, naming --network)
@@ -324,28 +336,13 @@ def test_the_lookahead_pushes_along_the_normals_at_the_proposed_configuration(mo
     such a network has no numpy step."""
     from elmp.policy.fast import supports
 
-    torch.manual_seed(0)
-    builder = ObservationBuilder(model, TINY.observation, goal_q=True)
-    net = build_network(LOCAL.with_options(**VARIANTS["lookahead"]), builder).double()
-    problems, st = _problems_statics(builder)
-    q = torch.as_tensor(np.stack([p.start for p in problems]), dtype=torch.float64)
-    policy = Policy(net, builder)
-    frames = model.frames(q)
+    net, policy, st, q, frames = _variant_inputs(model, "lookahead")
     with torch.no_grad():
         ctx = policy.context(st)
         base = policy.step(q, frames, ctx)  # (the look-ahead's last layer is zero: this is the step without it)
         net.look[-1].bias[0] = 1.0
         got = policy.step(q, frames, ctx) - base
-        f2 = model.frames(q + base).double()
-        kp, _ = net.keypoints(f2, ctx)
-        scene = st["scene"].to(kp.dtype)
-        nearest = nearest_points(kp, scene, ctx["cells"], nearest_tokens(kp, ctx["token_xyz"], net.opts.neighbours))
-        near = scene.gather(1, nearest[..., None].expand(-1, -1, 3))
-        n = (kp - near) / (kp - near).norm(dim=-1, keepdim=True)
-        keep = torch.ones(kp.shape[:2], dtype=kp.dtype)
-        keep[:, -net.n_tool_kp :] = st["has_tool"].to(kp.dtype)[:, None]
-        jm = joint_map(model.robot, net.kp_frame, net.tcp_index, net.n_tool_kp)
-        want = jacobian_transpose(f2, kp, 0.5 * n * keep[..., None], jm)
+        want = _normal_pushes(model, net, model.frames(q + base).double(), ctx, st)
     torch.testing.assert_close(got, want, rtol=1e-6, atol=1e-7)
     assert got.abs().max() > 1e-3  # (it acts)
     assert not supports(net.float())

@@ -361,11 +361,7 @@ class LocalPolicyNet(nn.Module):
         # max over the neighbours, then the keypoint's own term (constant over them)
         h = max_pool(h, 2) - self.xyz_proj(kp) + self.kp_embed.to(dt)  # (B,K,H)
         if self.opts.exact_clearance:
-            scene = ctx["scene"].to(dt)
-            near = flat_gather(scene, nearest_points(kp, scene, ctx["cells"], idx, rows)[..., None], rows)[:, :, 0]
-            rel_n = near - kp
-            dist = rel_n.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
-            exact = dist - rad[..., None]
+            exact, rel_n, dist = self._nearest(kp, rad, idx, ctx, rows)
             h = h + self.exact_proj(torch.cat([exact, rel_n / dist], -1))
             outward = -rel_n / dist
         f = self.kp_out(h)  # (B,K,C)
@@ -406,6 +402,16 @@ class LocalPolicyNet(nn.Module):
             out = out + self._look(q + out, ctx, rows, pick, mask)
         return out
 
+    def _nearest(self, kp: torch.Tensor, rad: torch.Tensor, idx: torch.Tensor, ctx: dict, rows):
+        """Keypoints ``kp`` (B,K,3) with radii ``rad`` (B,K) and nearest tokens ``idx`` -> each one's
+        exact clearance to its nearest raw scene point (B,K,1), the offset to that point (B,K,3) and
+        its length (B,K,1)."""
+        scene = ctx["scene"].to(kp.dtype)
+        near = flat_gather(scene, nearest_points(kp, scene, ctx["cells"], idx, rows)[..., None], rows)[:, :, 0]
+        rel = near - kp
+        dist = rel.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
+        return dist - rad[..., None], rel, dist
+
     def _look(self, q2: torch.Tensor, ctx: dict, rows, pick, mask) -> torch.Tensor:
         """The look-ahead push at the proposed configuration ``q2`` (B,dof): ``Σ_k J_k(q2)ᵀ (ℓ_k n_k)``
         with ``n_k`` the outward normal from keypoint k's nearest raw scene point at ``q2`` and
@@ -415,11 +421,8 @@ class LocalPolicyNet(nn.Module):
         kp, rad = self.keypoints(frames, {"tool_tcp": pick(ctx["tool_tcp"])})
         txyz = ctx["token_xyz"].to(dt)
         idx = nearest_tokens(kp, txyz if rows is None else txyz.index_select(0, rows), self.opts.neighbours)
-        scene = ctx["scene"].to(dt)
-        near = flat_gather(scene, nearest_points(kp, scene, ctx["cells"], idx, rows)[..., None], rows)[:, :, 0]
-        rel = near - kp
-        dist = rel.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
-        unit = ((dist - rad[..., None]) / CLEARANCE_UNIT).clamp(max=CLEARANCE_CAP)
+        exact, rel, dist = self._nearest(kp, rad, idx, ctx, rows)
+        unit = (exact / CLEARANCE_UNIT).clamp(max=CLEARANCE_CAP)
         emb = self.look_embed.to(dt).expand(kp.shape[0], -1, -1)
         length = self.look(torch.cat([emb, unit], -1)) * float(self.opts.push_scale)  # (B,K,1)
         forces = length * (-rel / dist)
