@@ -44,7 +44,9 @@ VARIANTS = {"tokens": {}, "exact_clearance": {"exact_clearance": True}, "jacobia
             "push_normal": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5, "push_normal": True,
                             "exact_clearance": True},
             "lookahead": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5, "push_normal": True,
-                          "exact_clearance": True, "lookahead": True}}  # fmt: skip
+                          "exact_clearance": True, "lookahead": True},
+            "lookahead_target": {"jacobian_head": True, "push_hidden": 16, "push_scale": 0.5, "push_normal": True,
+                                 "exact_clearance": True, "lookahead": True, "lookahead_target": True}}  # fmt: skip
 
 
 @pytest.fixture(scope="module", params=list(VARIANTS))
@@ -132,7 +134,9 @@ def test_nearest_points_match_a_whole_cloud_search(model):
     assert n_mid_exact >= 0.99 * n_mid
 
 
-@pytest.mark.parametrize("variant", ["exact_clearance", "jacobian_head", "push_mlp", "push_normal", "lookahead"])
+@pytest.mark.parametrize(
+    "variant", ["exact_clearance", "jacobian_head", "push_mlp", "push_normal", "lookahead", "lookahead_target"]
+)
 def test_widening_keeps_the_actions(model, variant):
     """--exact-clearance (or jacobian_head=true, with any push sizes) --init from a network without
     it: the same actions before any training."""
@@ -349,3 +353,13 @@ def test_the_lookahead_pushes_along_the_normals_at_the_proposed_configuration(mo
     with pytest.raises(InputError, match="lookahead=true needs") as e:
         LOCAL.with_options(jacobian_head=True, lookahead=True)
     assert e.value.field == "network"
+    with pytest.raises(InputError, match="lookahead_target=true needs"):
+        LOCAL.with_options(lookahead_target=True)
+    # the target's distance is read where the step lands: a network with it differs from one without
+    wide, wpolicy, *_ = _variant_inputs(model, "lookahead_target")
+    with torch.no_grad():
+        wide.look[-1].weight.normal_(std=0.5)
+        c = wpolicy.context(st)
+        one = wpolicy.step(q, frames, c)
+        wide.look[0].weight[:, -1] += 1.0  # (the column of the distance to the target)
+        assert (wpolicy.step(q, frames, c) - one).abs().max() > 1e-6

@@ -57,6 +57,7 @@ class LocalOptions:
     # a second push at the configuration the step proposes: FK there, each keypoint's exact clearance
     # and outward normal there, a learned length along it (needs jacobian_head and exact_clearance)
     lookahead: bool = False
+    lookahead_target: bool = False  # the look-ahead's length also reads the TCP's distance to the target at q'
 
     def __post_init__(self):
         if self.push_normal and not (self.jacobian_head and int(self.push_hidden) > 0 and self.exact_clearance):
@@ -64,6 +65,8 @@ class LocalOptions:
                              "network")  # fmt: skip
         if self.lookahead and not (self.jacobian_head and self.exact_clearance):
             raise InputError("lookahead=true needs jacobian_head=true and exact_clearance=true", "network")
+        if self.lookahead_target and not self.lookahead:
+            raise InputError("lookahead_target=true needs lookahead=true", "network")
 
 
 def _options_from_dict(cls, d: dict):

@@ -52,7 +52,9 @@ points a robot pose that q and FK state exactly. This network splits the work:
   head's step) it places the keypoints again by FK, finds each one's exact clearance and outward
   normal there, and adds ``Σ_k J_k(q')ᵀ (ℓ_k n'_k)``, with the length ``ℓ_k`` a small MLP of the
   keypoint's learned embedding and its clearance at ``q'`` (× ``push_scale``; its last layer starts
-  at zero, so it widens onto a network without it). The clearance projection the network is
+  at zero, so it widens onto a network without it; with ``lookahead_target`` it also reads the TCP's
+  distance to the target at ``q'``, in metres capped at 1, as the projection's margin tapers near
+  the target). The clearance projection the network is
   distilled from corrects ``q'``, not ``q``: after a step of 0.1 rad the tool is 5–15 cm from where
   the keypoints at ``q`` saw the scene. Torch only (no numpy step): it costs a second FK and
   nearest-point search per step.
@@ -141,7 +143,7 @@ LOOK_EMBED, LOOK_HIDDEN = 8, 32
 WIDENING_OPTIONS = {"exact_clearance": "exact_proj.", "jacobian_head": "push.", "lookahead": "look"}
 
 #: the sizes of an option's new weights, free to be chosen when a network widens to it
-WIDENING_SIZES = {"jacobian_head": ("push_hidden", "push_scale", "push_normal")}
+WIDENING_SIZES = {"jacobian_head": ("push_hidden", "push_scale", "push_normal"), "lookahead": ("lookahead_target",)}
 
 
 def widens(theirs, mine) -> bool:
@@ -294,7 +296,8 @@ class LocalPolicyNet(nn.Module):
             #: the FK of the look-ahead (the robot model is not a submodule: its tensors are not weights)
             object.__setattr__(self, "_fk", model.frames)
             self.look_embed = nn.Parameter(torch.zeros(self.n_kp, LOOK_EMBED))
-            self.look = nn.Sequential(nn.Linear(LOOK_EMBED + 1, LOOK_HIDDEN), nn.LeakyReLU(0.01),
+            n_in = LOOK_EMBED + 1 + int(o.lookahead_target)
+            self.look = nn.Sequential(nn.Linear(n_in, LOOK_HIDDEN), nn.LeakyReLU(0.01),
                                       nn.Linear(LOOK_HIDDEN, 1))  # fmt: skip
             nn.init.zeros_(self.look[-1].weight)
             nn.init.zeros_(self.look[-1].bias)
@@ -424,7 +427,12 @@ class LocalPolicyNet(nn.Module):
         exact, rel, dist = self._nearest(kp, rad, idx, ctx, rows)
         unit = (exact / CLEARANCE_UNIT).clamp(max=CLEARANCE_CAP)
         emb = self.look_embed.to(dt).expand(kp.shape[0], -1, -1)
-        length = self.look(torch.cat([emb, unit], -1)) * float(self.opts.push_scale)  # (B,K,1)
+        parts = [emb, unit]
+        if self.opts.lookahead_target:  # (the projection's margin tapers to 0 near the target)
+            tgt = pick(ctx["pose"]).to(dt)[:, :3]
+            reach = (frames[:, self.tcp_index, :3, 3] - tgt).norm(dim=-1, keepdim=True).clamp(max=1.0)
+            parts.append(reach[:, None].expand(-1, kp.shape[1], -1))
+        length = self.look(torch.cat(parts, -1)) * float(self.opts.push_scale)  # (B,K,1)
         forces = length * (-rel / dist)
         forces = forces if mask is None else forces * mask
         jm = {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
