@@ -356,7 +356,7 @@ class LocalPolicyNet(nn.Module):
         pick = (lambda v: v) if rows is None else (lambda v: v.index_select(0, rows))
         kp, rad = self.keypoints(frames, {"tool_tcp": pick(ctx["tool_tcp"])})
         txyz = ctx["token_xyz"].to(dt)
-        idx = nearest_tokens(kp, txyz if rows is None else txyz.index_select(0, rows), self.opts.neighbours)
+        idx = self._neighbours(kp, txyz, rows)
         nxyz = flat_gather(txyz, idx, rows)  # (B,K,k,3)
         rel = nxyz - kp[:, :, None]
         clear = rel.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt() - rad[:, :, None, None]
@@ -385,8 +385,7 @@ class LocalPolicyNet(nn.Module):
             else:
                 forces = self.push(f if self.opts.push_hidden == 0 else h) * float(self.opts.push_scale)  # (B,K,3)
             forces = forces if mask is None else forces * mask  # none on an absent tool
-            jm = {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
-            push = jacobian_transpose(frames, kp, forces, jm)
+            push = jacobian_transpose(frames, kp, forces, self._joint_map())
         qn = q_norm
         if self.cfg.goal_q:
             gn = pick(ctx["goal_norm"]).to(dt)
@@ -405,6 +404,14 @@ class LocalPolicyNet(nn.Module):
             out = out + self._look(q + out, ctx, rows, pick, mask)
         return out
 
+    def _joint_map(self) -> dict[str, torch.Tensor]:
+        """The Jacobian head's :func:`joint_map`, from its buffers (so it follows ``.to()``)."""
+        return {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
+
+    def _neighbours(self, kp: torch.Tensor, txyz: torch.Tensor, rows) -> torch.Tensor:
+        """Each keypoint's ``neighbours`` nearest tokens (B,K,k) among its row's token positions."""
+        return nearest_tokens(kp, txyz if rows is None else txyz.index_select(0, rows), self.opts.neighbours)
+
     def _nearest(self, kp: torch.Tensor, rad: torch.Tensor, idx: torch.Tensor, ctx: dict, rows):
         """Keypoints ``kp`` (B,K,3) with radii ``rad`` (B,K) and nearest tokens ``idx`` -> each one's
         exact clearance to its nearest raw scene point (B,K,1), the offset to that point (B,K,3) and
@@ -422,8 +429,7 @@ class LocalPolicyNet(nn.Module):
         frames = self._fk(q2).to(q2.dtype)
         dt = frames.dtype
         kp, rad = self.keypoints(frames, {"tool_tcp": pick(ctx["tool_tcp"])})
-        txyz = ctx["token_xyz"].to(dt)
-        idx = nearest_tokens(kp, txyz if rows is None else txyz.index_select(0, rows), self.opts.neighbours)
+        idx = self._neighbours(kp, ctx["token_xyz"].to(dt), rows)
         exact, rel, dist = self._nearest(kp, rad, idx, ctx, rows)
         unit = (exact / CLEARANCE_UNIT).clamp(max=CLEARANCE_CAP)
         emb = self.look_embed.to(dt).expand(kp.shape[0], -1, -1)
@@ -435,5 +441,4 @@ class LocalPolicyNet(nn.Module):
         length = self.look(torch.cat(parts, -1)) * float(self.opts.push_scale)  # (B,K,1)
         forces = length * (-rel / dist)
         forces = forces if mask is None else forces * mask
-        jm = {k: getattr(self, f"jm_{k}") for k in ("frame", "axis", "revolute", "joint", "moves")}
-        return jacobian_transpose(frames, kp, forces, jm)
+        return jacobian_transpose(frames, kp, forces, self._joint_map())

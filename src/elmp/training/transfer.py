@@ -139,7 +139,7 @@ def _apg_arm(cfg: TransferConfig, problems: list, log) -> dict[int, str]:
                 run, steps, pfile = os.path.join(cfg.out, "apg.pt"), _iterations(cfg, n), None
             else:  # a run of its own per budget, cycling over the budget's problems
                 run = os.path.join(cfg.out, f"apg-{n}.run")
-                steps = max(1, -(-round(cfg.apg_passes * n) // cfg.batch_size))
+                steps = max(1, _iterations(cfg, round(cfg.apg_passes * n)))
                 pfile = os.path.join(cfg.out, f"problems-{n}.json")
                 if not os.path.exists(pfile):
                     save_problems(ProblemSet(problems[:n]), pfile)
