@@ -3,6 +3,7 @@ its encoding and step equal the torch policy's, the hybrid plans the same with i
 ``elmp plan`` runs without importing torch."""
 
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -155,18 +156,22 @@ def test_bundles_with_and_without_the_jacobian_head(tmp_path, policies):
     np.testing.assert_allclose(NumpyStep(made, made.context(rows))(q, F), want, atol=2e-5, rtol=0)
 
 
-@pytest.mark.parametrize("head", ["mlp", "exact_normal"])
+@pytest.mark.parametrize("head", ["mlp", "exact_normal", "lookahead"])
 def test_a_bundle_with_an_mlp_push(tmp_path, policies, head):
     """A network whose Jacobian head is an MLP push with a scale (``push_hidden``, ``push_scale``;
-    ``exact_normal``: with exact clearance and the normal push): its bundle records them and packs
-    the MLP (and the exact map), and the numpy step read back from it — its context made without
-    torch, the tokens' cells included — equals the torch step (the head acting, at a scale not 1)."""
+    ``exact_normal``: with exact clearance and the normal push; ``lookahead``: and the look-ahead
+    at q + Δq reading the target): its bundle records them and packs the MLPs (and the exact map,
+    the look-ahead's embedding), and the numpy step read back from it — its context made without
+    torch, the tokens' cells included — equals the torch step (the head acting, at a scale not 1;
+    the look-ahead acting). A look-ahead bundle is of the format a reader before it rejects."""
     from elmp.policy.config import NetworkConfig
     from elmp.policy.networks import build_network
 
     torch_policy, _ = policies
     ck = load_checkpoint(shipped_path())
-    extra = dict(exact_clearance=True, push_normal=True) if head == "exact_normal" else {}
+    extra = dict(exact_clearance=True, push_normal=True) if head != "mlp" else {}
+    if head == "lookahead":
+        extra.update(lookahead=True, lookahead_target=True, lookahead_steps=2)
     cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True, push_hidden=24, push_scale=0.3,
                                                               **extra)  # fmt: skip
     torch.manual_seed(5)
@@ -175,16 +180,25 @@ def test_a_bundle_with_an_mlp_push(tmp_path, policies, head):
     with torch.no_grad():
         net.push[-1].weight.normal_(std=0.02)
         net.push[-1].bias.normal_(std=0.02)
-        if head == "exact_normal":
+        if head != "mlp":
             net.exact_proj.weight.normal_(std=0.05)
+        if head == "lookahead":
+            net.look_embed.normal_(std=0.5)
+            net.look[-1].weight.normal_(std=0.05)
+            net.look[-1].bias.normal_(std=0.02)
     path = tmp_path / "mlp.pt"
     torch.save({**ck, "network": cfg.to_dict(), "model": net.state_dict()}, path)
     policy = load_policy(str(path))
     made = bundle.numpy_policy_of(policy, str(path), load_checkpoint(str(path)), str(tmp_path / "mlp.npz"))
     read = bundle.load_bundle(str(path))
     assert read.weights["push_h"] and read.weights["push_scale"] == np.float32(0.3)
-    assert read.weights["exact"] == read.weights["push_normal"] == (head == "exact_normal")
-    assert len(read.weights["mlps"][0]) == 5  # (the step's four stacks and the push)
+    assert read.weights["exact"] == read.weights["push_normal"] == (head != "mlp")
+    assert read.weights["look"] == read.weights["look_target"] == (head == "lookahead")
+    assert read.weights["look_n"] == (2 if head == "lookahead" else 0)
+    assert len(read.weights["mlps"][0]) == 5 + (head == "lookahead")  # (the step's four stacks, the push, the look)
+    with np.load(tmp_path / "mlp.npz") as z:
+        fmt = json.loads(bytes(z["meta"]).decode())["format"]
+    assert fmt == (bundle.LOOK_FORMAT if head == "lookahead" else bundle.FORMAT)
     problems = sample_problems("cubby", 2, seed=15) + sample_problems("tabletop", 1, seed=16, tool="none")
     rows = [policy.builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)]
     q = np.stack([p.start for p in problems]).astype(np.float32) + 0.1
@@ -198,6 +212,12 @@ def test_a_bundle_with_an_mlp_push(tmp_path, policies, head):
         without = policy.step(torch.as_tensor(q), torch.as_tensor(F), ctx).numpy()
         last.weight.copy_(saved[0]), last.bias.copy_(saved[1])
     assert np.abs(want - without).max() > 1e-3  # (the push acts)
+    if head == "lookahead":
+        with torch.no_grad():
+            policy.net.look[-1].bias.add_(1.0)
+            moved = policy.step(torch.as_tensor(q), torch.as_tensor(F), ctx).numpy()
+            policy.net.look[-1].bias.sub_(1.0)
+        assert np.abs(moved - want).max() > 1e-3  # (the look-ahead acts)
     for p in (made, read):
         np.testing.assert_allclose(NumpyStep(p, p.context(rows))(q, F), want, atol=2e-5, rtol=0)
 

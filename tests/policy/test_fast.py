@@ -31,7 +31,10 @@ def model32(model):
 HEADS = {"tokens": {}, "jacobian_head": {"jacobian_head": True},
          "push_mlp": {"jacobian_head": True, "push_hidden": 32, "push_scale": 0.5},
          "exact_normal": {"exact_clearance": True, "jacobian_head": True, "push_hidden": 32, "push_scale": 0.5,
-                          "push_normal": True}}  # fmt: skip
+                          "push_normal": True},
+         "lookahead": {"exact_clearance": True, "jacobian_head": True, "push_hidden": 32, "push_scale": 0.5,
+                       "push_normal": True, "lookahead": True, "lookahead_target": True, "lookahead_steps": 2},
+         "lookahead_linear": {"exact_clearance": True, "jacobian_head": True, "lookahead": True}}  # fmt: skip
 
 
 @pytest.fixture(scope="module", params=list(HEADS))
@@ -48,6 +51,10 @@ def setup(model32, request):
             last = net.push if net.opts.push_hidden == 0 else net.push[-1]
             last.weight.normal_(std=0.01)  # (a push of the size of a step: larger ones throw the
             last.bias.normal_(std=0.01)  # arm to its limits, where rounding splits the two rollouts)
+        if net.opts.lookahead:  # (as the push: a look-ahead of a step's size, whatever its scale)
+            net.look_embed.normal_(std=0.5)
+            net.look[-1].weight.normal_(std=0.005 / net.opts.push_scale)
+            net.look[-1].bias.normal_(std=0.005 / net.opts.push_scale)
     problems = sample_problems("cubby", 2, seed=3) + sample_problems("tabletop", 1, seed=4, tool="none")
     st = stack_statics([builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)])
     return Policy(net, builder), problems, st
@@ -64,6 +71,11 @@ def test_the_numpy_step_equals_the_tensor_step(setup):
         want = policy.step(q, frames, ctx).numpy()
         got = NumpyStep(policy, ctx)(q.numpy(), frames.numpy())
         assert np.abs(want).max() > 1e-3  # (a step that does something)
+        if policy.net.opts.lookahead:  # (and a look-ahead that acts in it)
+            saved = policy.net.look[-1].bias.clone()
+            policy.net.look[-1].bias.add_(1.0)
+            assert np.abs(policy.step(q, frames, ctx).numpy() - want).max() > 1e-3
+            policy.net.look[-1].bias.copy_(saved)
         np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
         for b in range(len(problems)):  # one row at a time: the single-row matrix products
             one = {k: v[b : b + 1] for k, v in st.items()}
@@ -113,6 +125,8 @@ def test_which_networks_have_a_numpy_step(setup, model32):
     builder = ObservationBuilder(model32, TINY.observation, goal_q=True)
     assert supports(build_network(LOCAL.with_options(exact_clearance=True), builder))
     assert supports(build_network(LOCAL.with_options(jacobian_head=True), builder))
+    look = LOCAL.with_options(jacobian_head=True, exact_clearance=True, lookahead=True)
+    assert supports(build_network(look, builder))
     assert not supports(build_network(TINY.network("elmp"), builder))
 
 

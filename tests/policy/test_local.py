@@ -337,7 +337,7 @@ def test_the_lookahead_pushes_along_the_normals_at_the_proposed_configuration(mo
     """lookahead: with only its length acting (1 everywhere), the step adds ``Σ_k J_k(q')ᵀ
     (push_scale · n'_k)`` at ``q' = q + Δq`` (the step without it), ``n'_k`` the outward normal from
     keypoint k's nearest scene point at q'; the config refuses it without its needs, naming --network;
-    such a network has no numpy step."""
+    such a network has a numpy step (tested equal in tests/policy/test_fast.py)."""
     from elmp.policy.fast import supports
 
     net, policy, st, q, frames = _variant_inputs(model, "lookahead")
@@ -349,7 +349,7 @@ def test_the_lookahead_pushes_along_the_normals_at_the_proposed_configuration(mo
         want = _normal_pushes(model, net, model.frames(q + base).double(), ctx, st)
     torch.testing.assert_close(got, want, rtol=1e-6, atol=1e-7)
     assert got.abs().max() > 1e-3  # (it acts)
-    assert not supports(net.float())
+    assert supports(net.float())
     with pytest.raises(InputError, match="lookahead=true needs") as e:
         LOCAL.with_options(jacobian_head=True, lookahead=True)
     assert e.value.field == "network"
@@ -363,3 +363,28 @@ def test_the_lookahead_pushes_along_the_normals_at_the_proposed_configuration(mo
         one = wpolicy.step(q, frames, c)
         wide.look[0].weight[:, -1] += 1.0  # (the column of the distance to the target)
         assert (wpolicy.step(q, frames, c) - one).abs().max() > 1e-6
+
+
+def test_lookahead_steps_apply_the_lookahead_again_where_it_landed(model):
+    """lookahead_steps=2: the step is the one-look step plus a second look-ahead at the
+    configuration the first landed on (the same weights: the one-step network's state loads as it
+    is); the option refuses 0, more than 8, and a network without the look-ahead, naming --network."""
+    net, policy, st, q, frames = _variant_inputs(model, "lookahead_target")
+    with torch.no_grad():
+        net.look[-1].weight.normal_(std=0.5)
+        net.look[-1].bias.fill_(0.3)
+        two = build_network(net.cfg.with_options(lookahead_steps=2), policy.builder).double()
+        two.load_state_dict(net.state_dict())
+        ctx = policy.context(st)
+        first = policy.step(q, frames, ctx)
+        mask = torch.ones(q.shape[0], net.n_kp, 1, dtype=q.dtype)
+        mask[:, -net.n_tool_kp :] = st["has_tool"].to(q.dtype)[:, None, None]
+        want = first + net._look(q + first, ctx, None, lambda v: v, mask)
+        got = Policy(two, policy.builder).step(q, frames, ctx)
+    torch.testing.assert_close(got, want, rtol=1e-9, atol=1e-10)
+    assert (got - first).abs().max() > 1e-4  # (the second look acts)
+    for bad in ({"lookahead_steps": 0}, {"lookahead_steps": 9}, {"lookahead": False, "lookahead_target": False,
+                                                                 "lookahead_steps": 2}):  # fmt: skip
+        with pytest.raises(InputError, match="lookahead_steps") as e:
+            net.cfg.with_options(**bad)
+        assert e.value.field == "network"

@@ -35,8 +35,11 @@ from elmp.robot.tables import RobotTables, robot_tables
 #: the arrays of :func:`~elmp.policy.fast.pack_mlps`, in its order
 PACK = ("ranges", "kinds", "ip", "fp", "w_oi", "w_io", "woff", "vec", "voff")
 
-#: bump when the arrays or their meaning change (an older bundle is then rebuilt, never misread)
+#: bump when the arrays or their meaning change (an older bundle is then rebuilt, never misread);
+#: a network with the look-ahead writes LOOK_FORMAT, which a reader from before it rejects (it
+#: would step without the look-ahead), and every other network FORMAT, as before
 FORMAT = "elmp.numpy-policy/1"
+LOOK_FORMAT = "elmp.numpy-policy/2"
 
 
 def file_digest(path: str) -> str:
@@ -74,7 +77,7 @@ class NumpyPolicy:
     local = True
 
     def __init__(self, arrays: dict, checkpoint: str | None = None):
-        from elmp.policy.fast import EXACT_KEYS, JACOBIAN_KEYS, NO_EXACT, NO_JACOBIAN, io_from_oi
+        from elmp.policy.fast import EXACT_KEYS, JACOBIAN_KEYS, NO_EXACT, NO_JACOBIAN, io_from_oi, no_look
         from elmp.policy.presets import ObservationPreset
         from elmp.robot.description import get_robot
 
@@ -92,6 +95,8 @@ class NumpyPolicy:
         pack = tuple(a[k] for k in PACK)
         self._pack = pack
         step = [0, 1, 2, 3, 8] if m.get("push_h") else [0, 1, 2, 3]
+        if "look_embed" in arrays:  # (the look-ahead's MLP: after the push's, the step's last)
+            step.append(step[-1] + 1 if m.get("push_h") else 8)
         self.weights = {
             "kp_frame": arrays["kp_frame"].astype(np.int64), "kp_centres": arrays["kp_centres"],
             "kp_radius": arrays["kp_radius"], "tcp": int(m["tcp"]), "n_tool": int(m["n_tool"]), "k": int(m["k"]),
@@ -106,6 +111,14 @@ class NumpyPolicy:
                                 push_scale=np.float32(m.get("push_scale", 1.0)))  # fmt: skip
         exact = "exact_w" in arrays  # (a bundle without them: a network without exact_clearance)
         self.weights.update({k: arrays[k] for k in EXACT_KEYS} if exact else NO_EXACT, exact=exact)
+        if "look_embed" in arrays:  # (the look-ahead: its MLP the step's last stack, the FK the robot's)
+            from elmp.robot.compiled import kin_arrays
+
+            self.weights.update(look=True, look_target=bool(m["look_target"]), look_n=int(m.get("look_steps", 1)),
+                                look_i=len(step) - 1,
+                                look_embed=arrays["look_embed"], kin=kin_arrays(self.model.robot))  # fmt: skip
+        else:
+            self.weights.update(no_look())
 
     def _mlp(self, x: np.ndarray, stack: int) -> np.ndarray:
         from elmp.policy.fast import _mlp
@@ -151,7 +164,7 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
     """The bundle of ``policy`` (a torch :class:`~elmp.policy.networks.Policy`), or None when its
     network has no numpy form (another kind, not float32 on the CPU).
     ``info``: stage, step, network kind and robot, recorded (with ``source``, the file's digest)."""
-    from elmp.policy.fast import EXACT_KEYS, JACOBIAN_KEYS, _weights, pack_mlps, step_stacks, supports
+    from elmp.policy.fast import EXACT_KEYS, JACOBIAN_KEYS, LOOK_KEYS, _weights, pack_mlps, step_stacks, supports
 
     net = getattr(policy.net, "module", policy.net)
     if not policy.local or not supports(net):
@@ -162,7 +175,7 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
     pack = pack_mlps([*steps[:4], net.tokens.mlp, net.token_proj, net.xyz_proj, net.tool_encoder, *steps[4:]])
     o = net.opts
     meta = {
-        "format": FORMAT, "info": info, "observation": dataclasses.asdict(b.obs),
+        "format": LOOK_FORMAT if w["look"] else FORMAT, "info": info, "observation": dataclasses.asdict(b.obs),
         "tool_points": bool(b.tool_points), "goal_q": bool(b.goal_q),
         "tokens": {"n_tokens": int(o.n_tokens), "radius": float(o.token_radius), "k": int(o.token_k)},
         "mlps": {"tcp": w["tcp"], "n_tool": w["n_tool"], "k": w["k"]},
@@ -177,6 +190,9 @@ def bundle_arrays(policy, info: dict) -> dict[str, np.ndarray] | None:
         out.update({k: w[k] for k in JACOBIAN_KEYS})
     if w["exact"]:
         out.update({k: w[k] for k in EXACT_KEYS})
+    if w["look"]:  # (a bundle without it: a network without the look-ahead)
+        out.update({k: w[k] for k in LOOK_KEYS})
+        meta["mlps"].update(look_target=bool(w["look_target"]), look_steps=int(w["look_n"]))
     out["gripper_tcp"] = np.asarray(b.gripper_tcp, dtype=np.float64)
     out["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     return out
@@ -209,7 +225,7 @@ def load_bundle(checkpoint: str) -> NumpyPolicy | None:
         if arrays is None or "meta" not in arrays:
             continue
         meta = json.loads(bytes(arrays["meta"]).decode())
-        if meta.get("format") == FORMAT and meta["info"].get("source") == digest:
+        if meta.get("format") in (FORMAT, LOOK_FORMAT) and meta["info"].get("source") == digest:
             return NumpyPolicy(arrays, checkpoint)
     return None
 

@@ -58,6 +58,9 @@ class LocalOptions:
     # and outward normal there, a learned length along it (needs jacobian_head and exact_clearance)
     lookahead: bool = False
     lookahead_target: bool = False  # the look-ahead's length also reads the TCP's distance to the target at q'
+    # the look-ahead applied this many times, each at the configuration the last one proposed (the
+    # same weights: a sweep of the step's landing point, not a wider network)
+    lookahead_steps: int = 1
 
     def __post_init__(self):
         if self.push_normal and not (self.jacobian_head and int(self.push_hidden) > 0 and self.exact_clearance):
@@ -67,6 +70,10 @@ class LocalOptions:
             raise InputError("lookahead=true needs jacobian_head=true and exact_clearance=true", "network")
         if self.lookahead_target and not self.lookahead:
             raise InputError("lookahead_target=true needs lookahead=true", "network")
+        if not 1 <= int(self.lookahead_steps) <= 8:
+            raise InputError(f"lookahead_steps must be 1 to 8, got {self.lookahead_steps}", "network")
+        if int(self.lookahead_steps) > 1 and not self.lookahead:
+            raise InputError("lookahead_steps > 1 needs lookahead=true", "network")
 
 
 def _options_from_dict(cls, d: dict):

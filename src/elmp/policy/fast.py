@@ -23,19 +23,16 @@ import numpy as np
 
 from elmp.geometry.compiled import _NJ
 from elmp.policy.config import CLEARANCE_CAP, CLEARANCE_UNIT
+from elmp.robot.compiled import _fk
 
 _UNIT, _CAP = np.float32(CLEARANCE_UNIT), np.float32(CLEARANCE_CAP)  # (float32 globals: frozen into the compiled step)
 
 
 @_NJ
-def _gather(kp, rad, txyz, tfeat, clear_w, k):
-    """kp (K,3), rad (K,), tokens txyz (S,3) with features tfeat (S,H) -> (K,H) the max over each
-    keypoint's k nearest tokens of ``tfeat + clear · clear_w`` (clear = |token − kp| − r), (K,)
-    the smallest such clearance, and (K,k) those tokens (−1 past S): the gather of
-    :meth:`LocalPolicyNet.step` for one row."""
-    K, S, H = kp.shape[0], txyz.shape[0], tfeat.shape[1]
-    out = np.empty((K, H), np.float32)
-    cmin = np.empty(K, np.float32)
+def _knn(kp, txyz, k):
+    """kp (K,3), tokens txyz (S,3) -> (K,k) each keypoint's k nearest tokens, nearest first (−1
+    past S): the neighbour search of :meth:`LocalPolicyNet._neighbours` for one row."""
+    K, S = kp.shape[0], txyz.shape[0]
     nbr = np.full((K, k), -1, np.int64)
     best_d = np.empty(k, np.float32)
     best_j = np.empty(k, np.int64)
@@ -61,12 +58,29 @@ def _gather(kp, rad, txyz, tfeat, clear_w, k):
                 m -= 1
             best_d[m] = d
             best_j[m] = j
+        for m in range(n):
+            nbr[i, m] = best_j[m]
+    return nbr
+
+
+@_NJ
+def _gather(kp, rad, txyz, tfeat, clear_w, k):
+    """kp (K,3), rad (K,), tokens txyz (S,3) with features tfeat (S,H) -> (K,H) the max over each
+    keypoint's k nearest tokens (:func:`_knn`) of ``tfeat + clear · clear_w`` (clear = |token − kp| − r),
+    (K,) the smallest such clearance, and (K,k) those tokens (−1 past S): the gather of
+    :meth:`LocalPolicyNet.step` for one row."""
+    K, H = kp.shape[0], tfeat.shape[1]
+    nbr = _knn(kp, txyz, k)
+    out = np.empty((K, H), np.float32)
+    cmin = np.empty(K, np.float32)
+    for i in range(K):
         for h in range(H):
             out[i, h] = -np.inf
         c_lo = np.inf
-        for m in range(n):
-            j = best_j[m]
-            nbr[i, m] = j
+        for m in range(k):
+            j = nbr[i, m]
+            if j < 0:
+                break
             dx, dy, dz = txyz[j, 0] - kp[i, 0], txyz[j, 1] - kp[i, 1], txyz[j, 2] - kp[i, 2]
             c = np.float32(np.sqrt(max(dx * dx + dy * dy + dz * dz, np.float32(1e-12)))) - rad[i]
             c_lo = min(c_lo, c)
@@ -79,13 +93,10 @@ def _gather(kp, rad, txyz, tfeat, clear_w, k):
 
 
 @_NJ
-def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat, clear_w, xyz_w, kp_embed, k):
-    """One row's keypoint block of :meth:`LocalPolicyNet.step` before its ``kp_out`` layers: the
-    keypoints placed by the frames F (nF,4,4) float32 (the sphere centres ``kp_centres`` (Ka,3) in
-    the frames ``kp_frame``, then the tool points ``tool_tcp`` (Kt,3) in the TCP frame, radius 0)
-    -> (K,H) the :func:`_gather` of their k nearest tokens less ``xyz_w``-projected keypoint plus
-    its embedding, (K,) the nearest clearance, (K,3) the keypoints, (K,) their radii and (K,k)
-    their nearest tokens."""
+def _place(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp):
+    """The keypoints of :meth:`LocalPolicyNet.keypoints` placed by the frames F (nF,4,4) float32:
+    the sphere centres ``kp_centres`` (Ka,3) in the frames ``kp_frame``, then the tool points
+    ``tool_tcp`` (Kt,3) in the TCP frame -> (K,3) world positions, (K,) radii (tool points 0)."""
     Ka, Kt = kp_centres.shape[0], tool_tcp.shape[0]
     K = Ka + Kt
     kp = np.empty((K, 3), np.float32)
@@ -100,6 +111,17 @@ def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, 
             x, y, z = tool_tcp[i - Ka, 0], tool_tcp[i - Ka, 1], tool_tcp[i - Ka, 2]
         for a in range(3):
             kp[i, a] = T[a, 0] * x + T[a, 1] * y + T[a, 2] * z + T[a, 3]
+    return kp, rad
+
+
+@_NJ
+def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat, clear_w, xyz_w, kp_embed, k):
+    """One row's keypoint block of :meth:`LocalPolicyNet.step` before its ``kp_out`` layers: the
+    keypoints placed by the frames F (:func:`_place`) -> (K,H) the :func:`_gather` of their k
+    nearest tokens less ``xyz_w``-projected keypoint plus its embedding, (K,) the nearest
+    clearance, (K,3) the keypoints, (K,) their radii and (K,k) their nearest tokens."""
+    kp, rad = _place(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp)
+    K = kp.shape[0]
     h, cmin, nbr = _gather(kp, rad, txyz, tfeat, clear_w, k)
     H = h.shape[1]
     for i in range(K):
@@ -111,16 +133,15 @@ def _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, 
 
 
 @_NJ
-def _exact_clearance(kp, rad, nbr, scene, cells, exact_w, exact_b, h):
-    """``exact_clearance`` of :meth:`LocalPolicyNet.step` for one row: each keypoint's nearest point
-    of the scene cloud (N,3) among the cells (S,M) (:func:`elmp.policy.local.token_cells`) of its
-    nearest tokens ``nbr`` (K,k); adds ``exact_w [d − r, rel / d] + exact_b`` to ``h`` (K,H) in
-    place -> (K,) the clearance ``d − r`` and (K,3) the outward normal ``−rel / d``."""
+def _nearest_point(kp, rad, nbr, scene, cells):
+    """Each keypoint's nearest point of the scene cloud (N,3) among the cells (S,M)
+    (:func:`elmp.policy.local.token_cells`) of its nearest tokens ``nbr`` (K,k) (what
+    :meth:`LocalPolicyNet._nearest` finds) -> (K,) the clearance ``d − r``, (K,3) the unit
+    direction ``rel / d`` towards that point."""
     K, k = nbr.shape
     M = cells.shape[1]
-    H = h.shape[1]
     ex = np.empty(K, np.float32)
-    out = np.empty((K, 3), np.float32)
+    nrm = np.empty((K, 3), np.float32)
     for i in range(K):
         best, bj = np.inf, 0
         for m in range(k):
@@ -134,13 +155,23 @@ def _exact_clearance(kp, rad, nbr, scene, cells, exact_w, exact_b, h):
                     best, bj = d, j
         rx, ry, rz = scene[bj, 0] - kp[i, 0], scene[bj, 1] - kp[i, 1], scene[bj, 2] - kp[i, 2]
         dist = np.float32(np.sqrt(max(rx * rx + ry * ry + rz * rz, np.float32(1e-12))))
-        e = dist - rad[i]
-        nx, ny, nz = rx / dist, ry / dist, rz / dist
+        ex[i] = dist - rad[i]
+        nrm[i, 0], nrm[i, 1], nrm[i, 2] = rx / dist, ry / dist, rz / dist
+    return ex, nrm
+
+
+@_NJ
+def _exact_clearance(kp, rad, nbr, scene, cells, exact_w, exact_b, h):
+    """``exact_clearance`` of :meth:`LocalPolicyNet.step` for one row (:func:`_nearest_point`):
+    adds ``exact_w [d − r, rel / d] + exact_b`` to ``h`` (K,H) in place -> (K,) the clearance
+    ``d − r`` and (K,3) the outward normal ``−rel / d``."""
+    ex, nrm = _nearest_point(kp, rad, nbr, scene, cells)
+    K, H = h.shape
+    for i in range(K):
+        e, nx, ny, nz = ex[i], nrm[i, 0], nrm[i, 1], nrm[i, 2]
         for c in range(H):
             h[i, c] += exact_w[c, 0] * e + exact_w[c, 1] * nx + exact_w[c, 2] * ny + exact_w[c, 3] * nz + exact_b[c]
-        ex[i] = e
-        out[i, 0], out[i, 1], out[i, 2] = -nx, -ny, -nz
-    return ex, out
+    return ex, -nrm
 
 
 @_NJ
@@ -203,6 +234,42 @@ def _jacobian_push(F, kp, forces, keep, jm_frame, jm_axis, jm_rev, jm_joint, jm_
             else:
                 lx, ly, lz = fx, fy, fz
             out[jm_joint[a]] += z[a, 0] * lx + z[a, 1] * ly + z[a, 2] * lz
+
+
+@_NJ
+def _look_push(q2, kin_origin, kin_parent, kin_jidx, kin_axis, kin_jtype, kp_frame, kp_centres, kp_radius, tcp,
+               tool_tcp, keep, txyz, k, scene, cells, look_embed, look_target, pose, push_scale, r0, r1, kinds, ip, fp,
+               w_oi, w_io, woff, vec, voff, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out):  # fmt: skip
+    """Adds to ``out`` (dof,) the look-ahead push of :meth:`LocalPolicyNet._look` at the proposed
+    configuration ``q2`` (dof,) for one row: the compiled FK there (float64, as the tensor FK
+    without gradient, then float32), the keypoints (:func:`_place`), their nearest tokens
+    (:func:`_knn`) and raw scene points (:func:`_nearest_point`), the look MLP (ops ``r0 .. r1``)
+    of ``[look_embed_k, clearance in CLEARANCE_UNITs capped, (look_target) the TCP's distance to
+    the target capped at 1 m]`` × ``push_scale`` as a length along the outward normal, through the
+    Jacobian at ``q2`` (:func:`_jacobian_push`, tool points kept by ``keep``)."""
+    F2 = _fk(q2.astype(np.float64), kin_origin, kin_parent, kin_jidx, kin_axis, kin_jtype).astype(np.float32)
+    kp, rad = _place(F2, kp_frame, kp_centres, kp_radius, tcp, tool_tcp)
+    nbr = _knn(kp, txyz, k)
+    ex, nrm = _nearest_point(kp, rad, nbr, scene, cells)
+    K, E = look_embed.shape
+    x = np.empty((K, E + 1 + int(look_target)), np.float32)
+    reach = np.float32(0.0)
+    if look_target:
+        dx, dy, dz = F2[tcp, 0, 3] - pose[0], F2[tcp, 1, 3] - pose[1], F2[tcp, 2, 3] - pose[2]
+        reach = min(np.float32(np.sqrt(dx * dx + dy * dy + dz * dz)), np.float32(1.0))
+    for i in range(K):
+        for c in range(E):
+            x[i, c] = look_embed[i, c]
+        x[i, E] = min(ex[i] / _UNIT, _CAP)
+        if look_target:
+            x[i, E + 1] = reach
+    length = _mlp(x, r0, r1, kinds, ip, fp, w_oi, w_io, woff, vec, voff)  # (K, 1)
+    forces = np.empty((K, 3), np.float32)
+    for i in range(K):
+        ell = length[i, 0] * push_scale
+        for c in range(3):
+            forces[i, c] = -ell * nrm[i, c]
+    _jacobian_push(F2, kp, forces, keep, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out)
 
 
 @_NJ
@@ -327,14 +394,18 @@ def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, tx
               lo, span, goal_norm, goal_q, pose, scene_feat, tool_feat, action_scale,
               ranges, kinds, ip, fp, w_oi, w_io, woff, vec, voff,
               jac, push_h, push_normal, push_scale, push_w, push_b, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves,
-              exact, exact_w, exact_b, scene, cells):  # fmt: skip
+              exact, exact_w, exact_b, scene, cells,
+              look, look_target, look_n, look_i, look_embed, kin_origin, kin_parent, kin_jidx, kin_axis,
+              kin_jtype):  # fmt: skip
     """:meth:`LocalPolicyNet.step` of one row in one compiled call: the keypoint block
     (:func:`_keypoint_features`), ``kp_out`` (stack 0 of the packed MLPs), the tool keypoints
     masked by ``has_tool``, the q encoding of ``[q, goal, goal − q]`` normalised (stack 1), the
     target pose and the TCP's error (stack 2), the decoder (stack 3), with ``jac`` the Jacobian
     head (:func:`_push_forces`, with ``push_h`` its MLP as stack 4; :func:`_jacobian_push`), with
     ``exact`` each keypoint's nearest scene point (:func:`_exact_clearance`, the row's ``scene`` cloud
-    and its token ``cells``) -> Δq (dof,)."""
+    and its token ``cells``), with ``look`` the look-ahead at ``q + Δq``, ``look_n`` times (:func:`_look_push`, its MLP
+    the stack ``look_i``, the FK from the ``kin_*`` arrays of :func:`elmp.robot.compiled.kin_arrays`)
+    -> Δq (dof,)."""
     h, cmin, kp, rad, nbr = _keypoint_features(F, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, txyz, tfeat,
                                                clear_w, xyz_w, kp_embed, k)  # fmt: skip
     if exact:
@@ -386,6 +457,11 @@ def _step_row(F, q, kp_frame, kp_centres, kp_radius, tcp, tool_tcp, has_tool, tx
         forces = _push_forces(h, f, ex, outward, push_h, push_normal, push_scale, push_w, push_b, r0, r1, kinds, ip,
                               fp, w_oi, w_io, woff, vec, voff)  # fmt: skip
         _jacobian_push(F, kp, forces, keep, jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out)
+        for _ in range(look_n if look else 0):  # (lookahead needs the head and exact clearance: LocalOptions)
+            _look_push(q + out, kin_origin, kin_parent, kin_jidx, kin_axis, kin_jtype, kp_frame, kp_centres,
+                       kp_radius, tcp, tool_tcp, keep, txyz, k, scene, cells, look_embed, look_target, pose,
+                       push_scale, ranges[look_i, 0], ranges[look_i, 1], kinds, ip, fp, w_oi, w_io, woff, vec, voff,
+                       jm_frame, jm_axis, jm_rev, jm_joint, jm_moves, out)  # fmt: skip
     return out
 
 
@@ -421,7 +497,7 @@ def ball_query_kernel(c, x, r2, out):  # pragma: no cover - compiled
 
 def supports(net) -> bool:
     """Whether ``net`` (possibly wrapped in ``.module``) has a numpy step: the ``local`` kind,
-    float32, on the CPU, without the look-ahead."""
+    float32, on the CPU."""
     import torch
 
     from elmp.policy.local import LocalPolicyNet
@@ -431,7 +507,6 @@ def supports(net) -> bool:
         isinstance(net, LocalPolicyNet)
         and net.kp_radius.device.type == "cpu"
         and net.kp_radius.dtype == torch.float32
-        and not net.opts.lookahead  # (its second FK and search per step have no numpy form)
     )
 
 
@@ -476,6 +551,31 @@ def token_cells_np(points: np.ndarray, n_tokens: int) -> np.ndarray:
     return out
 
 
+#: the look-ahead's arrays (:func:`look_arrays`) a bundle stores (the FK's come from the robot)
+LOOK_KEYS = ("look_embed",)
+
+
+def no_look() -> dict:
+    """The look-ahead's arrays of a network without it (never read: typed for the compiled step)."""
+    z = np.zeros
+    return {"look": False, "look_target": False, "look_n": 0, "look_i": 0, "look_embed": z((0, 0), np.float32),
+            "kin": (z((0, 4, 4)), z(0, np.int64), z(0, np.int64), z((0, 3)), z(0, np.int64))}  # fmt: skip
+
+
+def look_arrays(net, robot) -> dict:
+    """The look-ahead of ``net`` (``lookahead``): ``look_embed`` (K,8), ``look_target``, ``look_n``
+    (``lookahead_steps``), the stack
+    index ``look_i`` of its MLP in :func:`step_stacks` (the last), and ``kin`` the compiled FK's
+    arrays of ``robot`` (:func:`elmp.robot.compiled.kin_arrays`); without it, :func:`no_look`."""
+    if not net.opts.lookahead:
+        return no_look()
+    from elmp.robot.compiled import kin_arrays
+
+    return {"look": True, "look_target": bool(net.opts.lookahead_target), "look_n": int(net.opts.lookahead_steps),
+            "look_i": len(step_stacks(net)) - 1,
+            "look_embed": _f32(net.look_embed), "kin": kin_arrays(robot)}  # fmt: skip
+
+
 #: the exact-clearance arrays (:func:`exact_arrays`), as a bundle stores them
 EXACT_KEYS = ("exact_w", "exact_b")
 
@@ -513,9 +613,11 @@ def jacobian_arrays(net) -> dict:
 
 def step_stacks(net) -> list:
     """The MLP stacks of ``net``'s step, in the order :func:`_step_row` reads them: ``kp_out``, the
-    q and pose encoders, the decoder, and the Jacobian head's MLP push where it has one."""
+    q and pose encoders, the decoder, the Jacobian head's MLP push where it has one, and the
+    look-ahead's MLP where it has one."""
     extra = [net.push] if net.opts.jacobian_head and int(net.opts.push_hidden) > 0 else []
-    return [net.kp_out, net.q_encoder, net.pose_encoder, net.decoder, *extra]
+    look = [net.look] if net.opts.lookahead else []
+    return [net.kp_out, net.q_encoder, net.pose_encoder, net.decoder, *extra, *look]
 
 
 def _weights(net, builder) -> dict:
@@ -541,6 +643,7 @@ def _weights(net, builder) -> dict:
     }  # fmt: skip
     w.update(jacobian_arrays(net))
     w.update(exact_arrays(net))
+    w.update(look_arrays(net, builder.model.robot))
     _PACKED[net] = (version, w)
     return w
 
@@ -592,7 +695,8 @@ class NumpyStep:
                 self.kp_embed, self.k, self.lo, self.span, goal[b], self.goal_q, self.pose[b], self.scene_feat[b],
                 self.tool_feat[b], self.action_scale, *self.mlps, self.jac, self.push_h, self.push_normal,
                 self.push_scale, self.push_w, self.push_b, self.jm_frame, self.jm_axis, self.jm_rev, self.jm_joint,
-                self.jm_moves, self.exact, self.exact_w, self.exact_b, self.scene[b], self.cells[b])  # fmt: skip
+                self.jm_moves, self.exact, self.exact_w, self.exact_b, self.scene[b], self.cells[b], self.look,
+                self.look_target, self.look_n, self.look_i, self.look_embed, *self.kin)  # fmt: skip
         return out
 
 

@@ -56,8 +56,9 @@ points a robot pose that q and FK state exactly. This network splits the work:
   distance to the target at ``q'``, in metres capped at 1, as the projection's margin tapers near
   the target). The clearance projection the network is
   distilled from corrects ``q'``, not ``q``: after a step of 0.1 rad the tool is 5–15 cm from where
-  the keypoints at ``q`` saw the scene. Torch only (no numpy step): it costs a second FK and
-  nearest-point search per step.
+  the keypoints at ``q`` saw the scene. It costs a second FK and nearest-point search per step
+  (the numpy step has it too); with ``lookahead_steps`` = n it is applied n times, each at the
+  configuration the last one proposed (the same weights).
 
 The input is still a point cloud (a depth camera's cloud works as in ``deploy``), the tool enters
 as points, and the whole step is differentiable in q (APG): keypoints come from FK, and the
@@ -400,8 +401,9 @@ class LocalPolicyNet(nn.Module):
         ]  # fmt: skip
         out = self.decoder(torch.cat(parts, -1)) * self.action_scale
         out = out if push is None else out + push
-        if self.opts.lookahead:
-            out = out + self._look(q + out, ctx, rows, pick, mask)
+        if self.opts.lookahead:  # (lookahead_steps times, each where the last one landed)
+            for _ in range(int(self.opts.lookahead_steps)):
+                out = out + self._look(q + out, ctx, rows, pick, mask)
         return out
 
     def _joint_map(self) -> dict[str, torch.Tensor]:
