@@ -504,9 +504,7 @@ def supports(net) -> bool:
 
     net = getattr(net, "module", net)
     return (
-        isinstance(net, LocalPolicyNet)
-        and net.kp_radius.device.type == "cpu"
-        and net.kp_radius.dtype == torch.float32
+        isinstance(net, LocalPolicyNet) and net.kp_radius.device.type == "cpu" and net.kp_radius.dtype == torch.float32
     )
 
 
