@@ -156,33 +156,47 @@ def test_bundles_with_and_without_the_jacobian_head(tmp_path, policies):
     np.testing.assert_allclose(NumpyStep(made, made.context(rows))(q, F), want, atol=2e-5, rtol=0)
 
 
-@pytest.mark.parametrize("head", ["mlp", "exact_normal", "lookahead"])
+#: the heads of test_a_bundle_with_an_mlp_push: an MLP push; with exact clearance and the normal push;
+#: and the look-ahead (twice, reading the target); the look-ahead beside a linear push
+BUNDLE_HEADS = {
+    "mlp": {"push_hidden": 24},
+    "exact_normal": {"push_hidden": 24, "exact_clearance": True, "push_normal": True},
+    "lookahead": {"push_hidden": 24, "exact_clearance": True, "push_normal": True, "lookahead": True,
+                  "lookahead_target": True, "lookahead_steps": 2},
+    "lookahead_linear": {"push_hidden": 0, "exact_clearance": True, "lookahead": True},
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("head", list(BUNDLE_HEADS))
 def test_a_bundle_with_an_mlp_push(tmp_path, policies, head):
     """A network whose Jacobian head is an MLP push with a scale (``push_hidden``, ``push_scale``;
     ``exact_normal``: with exact clearance and the normal push; ``lookahead``: and the look-ahead
-    at q + Δq reading the target): its bundle records them and packs the MLPs (and the exact map,
-    the look-ahead's embedding), and the numpy step read back from it — its context made without
-    torch, the tokens' cells included — equals the torch step (the head acting, at a scale not 1;
-    the look-ahead acting). A look-ahead bundle is of the format a reader before it rejects."""
-    from elmp.policy.config import NetworkConfig
-    from elmp.policy.networks import build_network
+    at q + Δq, twice, reading the target; ``lookahead_linear``: the look-ahead beside a linear
+    push): its bundle records them and packs the MLPs (and the exact map, the look-ahead's
+    embedding), and the numpy step read back from it — its context made without torch, the tokens'
+    cells included — equals the torch step (the head acting, at a scale not 1; the look-ahead
+    acting, and its count honoured: the bundle read with one look equals the torch network with
+    one). A look-ahead bundle is of the format a reader before it rejects."""
+    import copy
 
+    from elmp.policy.config import NetworkConfig
+    from elmp.policy.networks import Policy, build_network
+
+    opts = BUNDLE_HEADS[head]
+    push_h, look = opts["push_hidden"] > 0, opts.get("lookahead", False)
     torch_policy, _ = policies
     ck = load_checkpoint(shipped_path())
-    extra = dict(exact_clearance=True, push_normal=True) if head != "mlp" else {}
-    if head == "lookahead":
-        extra.update(lookahead=True, lookahead_target=True, lookahead_steps=2)
-    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True, push_hidden=24, push_scale=0.3,
-                                                              **extra)  # fmt: skip
+    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True, push_scale=0.3, **opts)
     torch.manual_seed(5)
     net = build_network(cfg, torch_policy.builder)
     net.load_state_dict({k: v for k, v in ck["model"].items() if not k.startswith("push.")}, strict=False)
+    last = net.push[-1] if push_h else net.push
     with torch.no_grad():
-        net.push[-1].weight.normal_(std=0.02)
-        net.push[-1].bias.normal_(std=0.02)
-        if head != "mlp":
+        last.weight.normal_(std=0.02 if push_h else 0.002)  # (the linear push reads the 16 features)
+        last.bias.normal_(std=0.02)
+        if cfg.options.exact_clearance:
             net.exact_proj.weight.normal_(std=0.05)
-        if head == "lookahead":
+        if look:
             net.look_embed.normal_(std=0.5)
             net.look[-1].weight.normal_(std=0.05)
             net.look[-1].bias.normal_(std=0.02)
@@ -191,35 +205,48 @@ def test_a_bundle_with_an_mlp_push(tmp_path, policies, head):
     policy = load_policy(str(path))
     made = bundle.numpy_policy_of(policy, str(path), load_checkpoint(str(path)), str(tmp_path / "mlp.npz"))
     read = bundle.load_bundle(str(path))
-    assert read.weights["push_h"] and read.weights["push_scale"] == np.float32(0.3)
-    assert read.weights["exact"] == read.weights["push_normal"] == (head != "mlp")
-    assert read.weights["look"] == read.weights["look_target"] == (head == "lookahead")
-    assert read.weights["look_n"] == (2 if head == "lookahead" else 0)
-    assert len(read.weights["mlps"][0]) == 5 + (head == "lookahead")  # (the step's four stacks, the push, the look)
+    assert read.weights["push_h"] == push_h and read.weights["push_scale"] == np.float32(0.3)
+    assert read.weights["exact"] == cfg.options.exact_clearance
+    assert read.weights["push_normal"] == cfg.options.push_normal
+    assert read.weights["look"] == look and read.weights["look_target"] == cfg.options.lookahead_target
+    assert read.weights["look_n"] == (cfg.options.lookahead_steps if look else 0)
+    assert len(read.weights["mlps"][0]) == 4 + push_h + look  # (the step's four stacks, the push, the look)
     with np.load(tmp_path / "mlp.npz") as z:
         fmt = json.loads(bytes(z["meta"]).decode())["format"]
-    assert fmt == (bundle.LOOK_FORMAT if head == "lookahead" else bundle.FORMAT)
+    assert fmt == (bundle.LOOK_FORMAT if look else bundle.FORMAT)
     problems = sample_problems("cubby", 2, seed=15) + sample_problems("tabletop", 1, seed=16, tool="none")
     rows = [policy.builder.statics(p, np.random.default_rng(i)) for i, p in enumerate(problems)]
     q = np.stack([p.start for p in problems]).astype(np.float32) + 0.1
     F = policy.model.frames(torch.as_tensor(q)).numpy()
+    qt, Ft = torch.as_tensor(q), torch.as_tensor(F)
     with torch.no_grad():
         ctx = policy.context(stack_statics(rows))
-        want = policy.step(torch.as_tensor(q), torch.as_tensor(F), ctx).numpy()
-        last = policy.net.push[-1]
-        saved = last.weight.clone(), last.bias.clone()
-        last.weight.zero_(), last.bias.zero_()
-        without = policy.step(torch.as_tensor(q), torch.as_tensor(F), ctx).numpy()
-        last.weight.copy_(saved[0]), last.bias.copy_(saved[1])
+        want = policy.step(qt, Ft, ctx).numpy()
+        plast = policy.net.push[-1] if push_h else policy.net.push
+        saved = plast.weight.clone(), plast.bias.clone()
+        plast.weight.zero_(), plast.bias.zero_()
+        without = policy.step(qt, Ft, ctx).numpy()
+        plast.weight.copy_(saved[0]), plast.bias.copy_(saved[1])
+        if look:
+            lw = policy.net.look[-1]
+            saved = lw.weight.clone(), lw.bias.clone()
+            lw.weight.zero_(), lw.bias.zero_()
+            unlooked = policy.step(qt, Ft, ctx).numpy()
+            lw.weight.copy_(saved[0]), lw.bias.copy_(saved[1])
+            assert np.abs(unlooked - want).max() > 1e-3  # (the look-ahead acts)
     assert np.abs(want - without).max() > 1e-3  # (the push acts)
-    if head == "lookahead":
-        with torch.no_grad():
-            policy.net.look[-1].bias.add_(1.0)
-            moved = policy.step(torch.as_tensor(q), torch.as_tensor(F), ctx).numpy()
-            policy.net.look[-1].bias.sub_(1.0)
-        assert np.abs(moved - want).max() > 1e-3  # (the look-ahead acts)
     for p in (made, read):
         np.testing.assert_allclose(NumpyStep(p, p.context(rows))(q, F), want, atol=2e-5, rtol=0)
+    if look and cfg.options.lookahead_steps > 1:  # the count is honoured: one look is another step
+        one_cfg = cfg.with_options(lookahead_steps=1)
+        one = build_network(one_cfg, policy.builder)
+        one.load_state_dict(policy.net.state_dict())
+        with torch.no_grad():
+            want1 = Policy(one, policy.builder).step(qt, Ft, ctx).numpy()
+        assert np.abs(want1 - want).max() > 1e-4
+        read1 = copy.copy(read)
+        read1.weights = {**read.weights, "look_n": 1}
+        np.testing.assert_allclose(NumpyStep(read1, read1.context(rows))(q, F), want1, atol=2e-5, rtol=0)
 
 
 def test_the_numpy_token_cells_are_the_tensor_ones():

@@ -16,6 +16,11 @@ except ImportError as e:  # pragma: no cover
     raise ImportError("elmp needs numba: pip install numba") from e
 
 
+#: every kernel's decorator. numba's on-disk cache keys a function on its own source file: a kernel
+#: that calls one of another file (``robot.compiled._fk`` from the sphere checker, the clearance
+#: projection and the numpy policy step) keeps its compiled copy of that callee until its own file
+#: changes — after editing a shared kernel, delete the ``__pycache__/*.nbi|*.nbc`` files (an install
+#: rewrites every file, so it does)
 _NJ = numba.njit(cache=True, fastmath=False, nogil=True)
 
 

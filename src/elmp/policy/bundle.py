@@ -88,7 +88,8 @@ class NumpyPolicy:
                                     bool(meta["tool_points"]), bool(meta["goal_q"]))  # fmt: skip
         self._sa = meta["tokens"]  # n_tokens, radius, k
         # the step's 4 stacks, then the encoder's 4 (token SA mlp, token proj, xyz proj, tool), then the
-        # Jacobian head's MLP push where it has one (the step's fifth)
+        # Jacobian head's MLP push where it has one (8), then the look-ahead's MLP where it has one (9, or
+        # 8 beside a linear push): the step reads stacks 0-3 and those last ones
         m = meta["mlps"]
         a = {k: arrays[f"mlp_{k}"] for k in PACK if k != "w_io"}
         a["w_io"] = io_from_oi(a["kinds"], a["ip"], a["woff"], a["w_oi"])
@@ -257,6 +258,7 @@ def numpy_policy_of(policy, checkpoint: str, ck: dict, path: str | None = None) 
 
 __all__ = [
     "FORMAT",
+    "LOOK_FORMAT",
     "NumpyPolicy",
     "RobotTables",
     "beside_path",

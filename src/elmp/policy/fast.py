@@ -562,9 +562,9 @@ def no_look() -> dict:
 
 def look_arrays(net, robot) -> dict:
     """The look-ahead of ``net`` (``lookahead``): ``look_embed`` (K,8), ``look_target``, ``look_n``
-    (``lookahead_steps``), the stack
-    index ``look_i`` of its MLP in :func:`step_stacks` (the last), and ``kin`` the compiled FK's
-    arrays of ``robot`` (:func:`elmp.robot.compiled.kin_arrays`); without it, :func:`no_look`."""
+    (``lookahead_steps``), the stack index ``look_i`` of its MLP in :func:`step_stacks` (the last),
+    and ``kin`` the compiled FK's arrays of ``robot`` (:func:`elmp.robot.compiled.kin_arrays`);
+    without it, :func:`no_look`."""
     if not net.opts.lookahead:
         return no_look()
     from elmp.robot.compiled import kin_arrays
