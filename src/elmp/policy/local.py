@@ -144,8 +144,10 @@ LOOK_EMBED, LOOK_HIDDEN = 8, 32
 WIDENING_OPTIONS = {"exact_clearance": "exact_proj.", "jacobian_head": "push.", "lookahead": "look"}
 
 #: the sizes of an option's new weights, free to be chosen when a network widens to it
-WIDENING_SIZES = {"jacobian_head": ("push_hidden", "push_scale", "push_normal"),
-                  "lookahead": ("lookahead_target", "lookahead_steps")}
+WIDENING_SIZES = {
+    "jacobian_head": ("push_hidden", "push_scale", "push_normal"),
+    "lookahead": ("lookahead_target", "lookahead_steps"),
+}
 
 
 def widens(theirs, mine) -> bool:
