@@ -55,3 +55,29 @@ def test_the_block_limits_numpys_blas_and_restores_it():
     with torch_threads(1):
         assert set(blas()) == {1}
     assert blas() == before
+
+
+def test_the_limit_covers_the_blas_that_numbas_dot_loads_later():
+    """numba's compiled ``np.dot`` (the numpy policy step) calls scipy's own OpenBLAS, which a fresh
+    process loads only when a kernel first links it: a thread limit set before must cover it too
+    (left at the machine's core count it spins beside another job; reports/speed). In a fresh
+    process with torch loaded (then OMP_NUM_THREADS, read by OpenBLAS as it loads, is not what
+    limits it): set_threads(1), then a compiled dot; every BLAS pool then has one thread, scipy's among them."""
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "import json, numpy as np, torch\n"
+        "from elmp.runtime import set_threads\n"
+        "set_threads(1)\n"
+        "from elmp.policy.fast import _mlp, pack_mlps\n"
+        "packed = pack_mlps([torch.nn.Sequential(torch.nn.Linear(3, 2))])\n"
+        "_mlp(np.ones((5, 3), np.float32), 0, 1, *packed[1:])\n"
+        "from threadpoolctl import threadpool_info\n"
+        "print(json.dumps([[i['filepath'], i['num_threads']] for i in threadpool_info() if i['user_api'] == 'blas']))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    pools = json.loads(out.stdout.strip().splitlines()[-1])
+    assert any("scipy_openblas-" in path or "scipy/" in path for path, _ in pools), pools  # (numba's BLAS is found)
+    assert {n for _, n in pools} == {1}, pools

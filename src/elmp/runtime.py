@@ -44,9 +44,17 @@ _CONTROLLER = []
 
 def _blas():
     """The process's threadpoolctl controller (its scan of the loaded libraries, ~1 ms with torch
-    loaded, done once; a limit through it then costs ~30 µs)."""
+    loaded, done once; a limit through it then costs ~30 µs). numba's compiled ``np.dot`` (the
+    numpy policy step) calls scipy's OpenBLAS, a library apart from numpy's that is loaded only when
+    a kernel first links it: it is loaded before the scan, so that its pool is limited too (left at
+    two threads, it spins beside another job: a batch-20 numpy step took 160 ms instead of 3 ms)."""
     if not _CONTROLLER:
         import numpy  # noqa: F401  (its BLAS must be loaded to be found)
+
+        try:  # numba's np.dot calls scipy's own OpenBLAS, loaded on first use: load it now, to be limited too
+            import scipy.linalg.cython_blas  # noqa: F401
+        except ImportError:  # pragma: no cover - numba's dot needs scipy; without it there is no such pool
+            pass
         from threadpoolctl import ThreadpoolController
 
         _CONTROLLER.append(ThreadpoolController())
