@@ -135,9 +135,9 @@ def test_bundles_with_and_without_the_jacobian_head(tmp_path, policies):
     torch_policy, np_policy = policies
     assert torch_policy.net.opts.jacobian_head and np_policy.weights["jac"]
     ck = load_checkpoint(shipped_path())
-    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=False)
+    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=False, push_normal=False, **NO_LOOK)
     net = build_network(cfg, torch_policy.builder)
-    net.load_state_dict({k: v for k, v in ck["model"].items() if not k.startswith("push.")})
+    net.load_state_dict({k: v for k, v in ck["model"].items() if not k.startswith(("push.", "look"))})
     path = tmp_path / "plain.pt"
     torch.save({**ck, "network": cfg.to_dict(), "model": net.state_dict()}, path)
     plain = load_policy(str(path))
@@ -156,8 +156,12 @@ def test_bundles_with_and_without_the_jacobian_head(tmp_path, policies):
     np.testing.assert_allclose(NumpyStep(made, made.context(rows))(q, F), want, atol=2e-5, rtol=0)
 
 
+#: the shipped network's options turned off where a test builds a network without them
+NO_LOOK = {"lookahead": False, "lookahead_target": False, "lookahead_steps": 1}
+BASE = {"exact_clearance": False, "push_normal": False, **NO_LOOK}
+
 #: the heads of test_a_bundle_with_an_mlp_push: an MLP push; with exact clearance and the normal push;
-#: and the look-ahead (twice, reading the target); the look-ahead beside a linear push
+#: and the look-ahead (twice, reading the target); the look-ahead beside a linear push (each over BASE)
 BUNDLE_HEADS = {
     "mlp": {"push_hidden": 24},
     "exact_normal": {"push_hidden": 24, "exact_clearance": True, "push_normal": True},
@@ -186,10 +190,11 @@ def test_a_bundle_with_an_mlp_push(tmp_path, policies, head):
     push_h, look = opts["push_hidden"] > 0, opts.get("lookahead", False)
     torch_policy, _ = policies
     ck = load_checkpoint(shipped_path())
-    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True, push_scale=0.3, **opts)
+    cfg = NetworkConfig.from_dict(ck["network"]).with_options(jacobian_head=True, push_scale=0.3, **{**BASE, **opts})
     torch.manual_seed(5)
     net = build_network(cfg, torch_policy.builder)
-    net.load_state_dict({k: v for k, v in ck["model"].items() if not k.startswith("push.")}, strict=False)
+    net.load_state_dict({k: v for k, v in ck["model"].items() if not k.startswith(("push.", "look"))},
+                        strict=False)  # fmt: skip
     last = net.push[-1] if push_h else net.push
     with torch.no_grad():
         last.weight.normal_(std=0.02 if push_h else 0.002)  # (the linear push reads the 16 features)

@@ -9,7 +9,8 @@ export PATH=/work/main/.venv/bin:$PATH
 mkdir -p $O
 M=reports/reproduction/metrics-sixteenth
 run() {  # planner set
-  [ -s $O/$1-$2.json ] || elmp evaluate --planner $1 --checkpoint $C --problems runs/sets/$2.json --batch-size 20 \
+  local bs="--batch-size 20"; [ $1 = hybrid ] && bs=""  # (the hybrid plans one problem at a time)
+  [ -s $O/$1-$2.json ] || elmp evaluate --planner $1 --checkpoint $C --problems runs/sets/$2.json $bs \
     --threads $T --json $O/$1-$2.json --records $O/$1-$2.records.jsonl --quiet || [ $? -eq 3 ]
   elmp compare $M/$1-$2.records.jsonl $O/$1-$2.records.jsonl --labels j1 new
 }
