@@ -13,22 +13,11 @@ test, so the ratios say what a look-ahead (a second FK and nearest-point search 
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import torch
 
-
-def median_time(fn, repeats: int, warmup: int = 3) -> float:
-    """Median seconds per call of ``fn``."""
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+from bench_policy import timeit as median_time  # (the median seconds per call; run as a script from benchmarks/)
 
 
 def main() -> None:
