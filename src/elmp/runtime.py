@@ -50,11 +50,7 @@ def _blas():
     two threads, it spins beside another job: a batch-20 numpy step took 160 ms instead of 3 ms)."""
     if not _CONTROLLER:
         import numpy  # noqa: F401  (its BLAS must be loaded to be found)
-
-        try:  # numba's np.dot calls scipy's own OpenBLAS, loaded on first use: load it now, to be limited too
-            import scipy.linalg.cython_blas  # noqa: F401
-        except ImportError:  # pragma: no cover - numba's dot needs scipy; without it there is no such pool
-            pass
+        import scipy.linalg.cython_blas  # noqa: F401  (numba's np.dot calls it: loaded on first use otherwise)
         from threadpoolctl import ThreadpoolController
 
         _CONTROLLER.append(ThreadpoolController())

@@ -96,8 +96,8 @@ class NumpyPolicy:
         pack = tuple(a[k] for k in PACK)
         self._pack = pack
         step = [0, 1, 2, 3, 8] if m.get("push_h") else [0, 1, 2, 3]
-        if "look_embed" in arrays:  # (the look-ahead's MLP: after the push's, the step's last)
-            step.append(step[-1] + 1 if m.get("push_h") else 8)
+        if "look_embed" in arrays:  # (the look-ahead's MLP: the last stack packed, the step's last)
+            step.append(len(pack[0]) - 1)
         self.weights = {
             "kp_frame": arrays["kp_frame"].astype(np.int64), "kp_centres": arrays["kp_centres"],
             "kp_radius": arrays["kp_radius"], "tcp": int(m["tcp"]), "n_tool": int(m["n_tool"]), "k": int(m["k"]),
