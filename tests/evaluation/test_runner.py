@@ -141,7 +141,7 @@ def test_policy_with_the_clearance_projection(files, capsys):
     assert on["name"] == "elmp-init+clearance"
     assert on["clearance"] == {
         "margin": 0.5,
-        "iterations": 3,
+        "iterations": 6,
         "step": 2.0,
         "taper": 0.1,
         "cloud_points": 16384,
