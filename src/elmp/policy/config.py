@@ -256,8 +256,8 @@ class ClearanceConfig:
     one iteration, so one policy step's correction is at most ``iterations × max_correction`` —
     unbounded, the projection jumps the arm up to a radian between waypoints, through obstacles
     that only a continuous check of the swept path sees (the default was chosen on selection
-    problems under that check: ``reports/verification/README.md``; six iterations and a 10 cm taper
-    instead of three and 25 cm, on the selection sets: ``reports/learning/README.md``, twentieth session);
+    problems under that check: ``reports/verification/README.md``; the iterations and the taper on
+    the selection sets: ``reports/learning/README.md``);
     ``taper`` (m, 0: off): while the TCP is within this distance of the target position the
     margin of every sphere shrinks linearly to 0 (a target may lie closer to an obstacle than
     ``margin``: near it the projection only resolves penetration); ``cloud_points``: the size of

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Stronger teachers? --planner policy with l7 on the second selection set: the projection's iteration
-# count / per-iteration bound / taper (defaults 3 / 0.02 rad / 0.25 m); paired with the defaults
+# count / per-iteration bound / taper (the defaults when this ran: 3 / 0.02 rad / 0.25 m, spelled out
+# below so that a rerun measures the same; the defaults since: 6 iterations, taper 0.10 m); paired with them
 set -uo pipefail
 cd /work/main
 export PATH=/work/main/.venv/bin:$PATH PYTHONPATH=/tmp/snap20a/src
@@ -8,7 +9,8 @@ O=runs/r20/selb; mkdir -p $O
 probe() {  # name flags...
   local n=$1; shift
   [ -s $O/pol-l7-$n.json ] || elmp evaluate --planner policy --checkpoint runs/r19/student-l7.pt --problems runs/sel300b.json \
-    --batch-size 20 --threads 1 --json $O/pol-l7-$n.json --records $O/pol-l7-$n.records.jsonl --quiet "$@" | grep -E "^(all|cubby)|problems/s"
+    --batch-size 20 --threads 1 --json $O/pol-l7-$n.json --records $O/pol-l7-$n.records.jsonl --quiet \
+    --clearance-iterations 3 --clearance-taper 0.25 "$@" | grep -E "^(all|cubby)|problems/s"
   [ $n = default ] || elmp compare $O/pol-l7-default.records.jsonl $O/pol-l7-$n.records.jsonl --labels default $n
 }
 probe default
